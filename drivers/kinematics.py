@@ -1,0 +1,174 @@
+"""Kinematics of a three-wheeled omnidirectional robot (paper, section III).
+
+Frames and units
+----------------
+* World frame: pose (x, y, θ) in m, m, rad; θ is the angle of the body axis X_m (eq. 6).
+* Body frame: velocity (u, v, ω) in m/s, m/s, rad/s, with u along X_m, v along Y_m.
+* Wheels: rim speeds q̇ in m/s (eq. 7: wheel radius × wheel angular speed) and wheel angular
+  speeds in rad/s. Motor rpm and encoder counts are the job of :class:`WheelGearing`.
+
+Eq. 7 maps body velocity to rim speeds::
+
+    [q̇1]   [ cos δ   sin δ   L_w ] [u]
+    [q̇2] = [-cos δ   sin δ   L_w ] [v]
+    [q̇3]   [   0      -1     L_w ] [ω]
+
+with δ the wheel orientation in the body frame and L_w the distance of each wheel from the
+robot's centre. Its determinant is 2 L_w cos δ (1 + sin δ), so the matrix is invertible for
+L_w > 0, cos δ ≠ 0 and sin δ ≠ -1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+# Smallest |det| of eq. 7's matrix divided by L_w we accept: below it the wheels cannot
+# produce every body motion with bounded speeds.
+_MIN_NORMALISED_DETERMINANT = 1e-3
+
+
+def body_to_world(theta: ArrayLike, u: ArrayLike, v: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Eq. 6: body-frame velocity (u, v) [m/s] at heading θ [rad] → world velocity (ẋ, ẏ) [m/s]."""
+    c, s = np.cos(theta), np.sin(theta)
+    return c * np.asarray(u) - s * np.asarray(v), s * np.asarray(u) + c * np.asarray(v)
+
+
+def world_to_body(theta: ArrayLike, xdot: ArrayLike, ydot: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Inverse of eq. 6: world velocity (ẋ, ẏ) [m/s] at heading θ [rad] → body (u, v) [m/s]."""
+    c, s = np.cos(theta), np.sin(theta)
+    return c * np.asarray(xdot) + s * np.asarray(ydot), -s * np.asarray(xdot) + c * np.asarray(ydot)
+
+
+def integrate_body_velocity(
+    pose: tuple[float, float, float], u: float, v: float, omega: float, dt: float
+) -> tuple[float, float, float]:
+    """Integrate eq. 6 exactly over ``dt`` [s] for a body velocity held constant.
+
+    ``pose`` is (x [m], y [m], θ [rad]) in the world frame; the result is the pose after ``dt``.
+    The body moves on a circular arc (a straight line when ω = 0): this is the SE(2)
+    exponential, so odometry and the simulated plant do not drift with the step size.
+    """
+    x, y, theta = pose
+    dtheta = omega * dt
+    if abs(dtheta) < 1e-9:
+        # Series of sin(a)/a and (1 - cos a)/a to second order.
+        a = 1.0 - dtheta * dtheta / 6.0
+        b = dtheta / 2.0
+    else:
+        a = math.sin(dtheta) / dtheta
+        b = (1.0 - math.cos(dtheta)) / dtheta
+    # Displacement in the body frame at the start of the interval.
+    dx_body = (a * u - b * v) * dt
+    dy_body = (b * u + a * v) * dt
+    c, s = math.cos(theta), math.sin(theta)
+    return (x + c * dx_body - s * dy_body, y + s * dx_body + c * dy_body, theta + dtheta)
+
+
+@dataclass(frozen=True)
+class OmniKinematics:
+    """Eq. 7 and its inverse for one robot.
+
+    Attributes:
+        delta: wheel orientation δ in the body frame [rad] (π/6 for wheels 120° apart).
+        wheel_distance: L_w, distance from the robot centre to each wheel [m].
+        wheel_radius: radius of the omni wheels [m].
+    """
+
+    delta: float
+    wheel_distance: float
+    wheel_radius: float
+
+    def __post_init__(self) -> None:
+        for name in ("delta", "wheel_distance", "wheel_radius"):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+        if self.wheel_distance <= 0.0:
+            raise ValueError(f"wheel_distance must be > 0 m, got {self.wheel_distance}")
+        if self.wheel_radius <= 0.0:
+            raise ValueError(f"wheel_radius must be > 0 m, got {self.wheel_radius}")
+        normalised = 2.0 * math.cos(self.delta) * (1.0 + math.sin(self.delta))
+        if abs(normalised) < _MIN_NORMALISED_DETERMINANT:
+            raise ValueError(
+                f"delta = {self.delta} rad makes eq. 7 singular (cos δ (1 + sin δ) ≈ 0): "
+                "the wheels cannot produce every body motion"
+            )
+
+    @property
+    def rim_matrix(self) -> NDArray:
+        """Eq. 7's matrix: rim speeds [m/s] = matrix @ (u, v, ω)."""
+        c, s, lw = math.cos(self.delta), math.sin(self.delta), self.wheel_distance
+        return np.array([[c, s, lw], [-c, s, lw], [0.0, -1.0, lw]])
+
+    @property
+    def wheel_matrix(self) -> NDArray:
+        """Body velocity (u, v, ω) → wheel angular speeds [rad/s]: eq. 7 divided by the radius."""
+        return self.rim_matrix / self.wheel_radius
+
+    def wheel_speeds(self, u: float, v: float, omega: float) -> NDArray:
+        """Eq. 7: body velocity (u, v [m/s], ω [rad/s]) → three wheel angular speeds [rad/s]."""
+        return self.wheel_matrix @ np.array([u, v, omega], dtype=float)
+
+    def body_velocity(self, wheel_speeds: ArrayLike) -> NDArray:
+        """Inverse of eq. 7: three wheel angular speeds [rad/s] → (u, v, ω) in the body frame."""
+        speeds = np.asarray(wheel_speeds, dtype=float)
+        if speeds.shape != (3,):
+            raise ValueError(f"expected three wheel speeds, got shape {speeds.shape}")
+        return np.linalg.solve(self.wheel_matrix, speeds)
+
+    def wheel_speed_constraints(self, max_wheel_speed: float) -> tuple[NDArray, NDArray]:
+        """Wheel speed limit |wheel angular speed| ≤ ``max_wheel_speed`` [rad/s] as ``A x ≤ b``.
+
+        ``x`` is the body velocity (u, v, ω); ``A`` has shape (6, 3) and ``b`` shape (6,). The
+        constraint is linear in x because eq. 7 is, which is what the NMPC needs.
+        """
+        if not max_wheel_speed > 0.0:
+            raise ValueError(f"max_wheel_speed must be > 0 rad/s, got {max_wheel_speed}")
+        m = self.wheel_matrix
+        return np.vstack([m, -m]), np.full(6, float(max_wheel_speed))
+
+
+@dataclass(frozen=True)
+class WheelGearing:
+    """Conversions between wheel quantities (SI) and motor quantities at the drive.
+
+    Attributes:
+        gear_ratio: motor turns per wheel turn (> 0).
+        encoder_counts_per_turn: encoder increments per *motor* turn, after quadrature (> 0).
+        signs: per wheel, +1 or -1: the sign of a positive motor speed seen as wheel speed, so a
+            motor mounted the other way round is corrected here and nowhere else.
+    """
+
+    gear_ratio: float
+    encoder_counts_per_turn: int
+    signs: tuple[int, int, int] = (1, 1, 1)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.gear_ratio) and self.gear_ratio > 0.0):
+            raise ValueError(f"gear_ratio must be > 0, got {self.gear_ratio!r}")
+        if self.encoder_counts_per_turn <= 0:
+            raise ValueError(
+                f"encoder_counts_per_turn must be > 0, got {self.encoder_counts_per_turn!r}"
+            )
+        if len(self.signs) != 3 or any(sign not in (-1, 1) for sign in self.signs):
+            raise ValueError(f"signs must be three values of +1 or -1, got {self.signs!r}")
+
+    def motor_rpm(self, wheel_speeds: ArrayLike) -> NDArray:
+        """Wheel angular speeds [rad/s] → motor speeds [rpm], with the per-wheel sign."""
+        speeds = np.asarray(wheel_speeds, dtype=float)
+        return speeds * np.asarray(self.signs) * self.gear_ratio * 60.0 / (2.0 * math.pi)
+
+    def wheel_speeds(self, motor_rpm: ArrayLike) -> NDArray:
+        """Motor speeds [rpm] → wheel angular speeds [rad/s], with the per-wheel sign."""
+        rpm = np.asarray(motor_rpm, dtype=float)
+        return rpm * np.asarray(self.signs) * 2.0 * math.pi / (60.0 * self.gear_ratio)
+
+    def wheel_angles(self, encoder_counts: ArrayLike) -> NDArray:
+        """Motor encoder positions [increments] → wheel angles [rad], with the per-wheel sign."""
+        counts = np.asarray(encoder_counts, dtype=float)
+        turns = counts / (self.encoder_counts_per_turn * self.gear_ratio)
+        return turns * np.asarray(self.signs) * 2.0 * math.pi
