@@ -1,0 +1,120 @@
+"""A follower's reference pose and velocities from the leader's reference point (paper, eqs. 4-5).
+
+Given the leader's reference point C at cumulative arc length s_c [m] moving at u_c [m/s], the
+follower i has its path point at σ = s_i = s_c + p_i(s_c) and its reference position on the
+offset curve P(σ) = r(σ) + Q(σ) n(σ), with n the path's left normal.
+
+The paper writes eq. 5 with q and its derivatives taken along the path at the follower, d/dσ.
+The formation defines q as a function of s_c, and when p changes (a follower dropping back),
+dσ/ds_c = 1 + p'(s_c) ≠ 1. So, with ' = d/ds_c,
+
+    Q'  = dq/dσ   = q' / (1 + p'),
+    Q'' = d²q/dσ² = (q'' (1 + p') - q' p'') / (1 + p')³,
+    u_p = dσ/dt   = u_c (1 + p'),
+
+and then eqs. 4-5 literally (k_p = k(σ), dk_p/ds = dk/ds(σ)):
+
+    H = √((1 - k_p Q)² + Q'²),   G = (1 - k_p Q)(-k_p Q' - Q dk_p/ds) + Q' Q'',
+    a = -2 k_p Q' - Q dk_p/ds - (1 - k_p Q) G / H²,   b = k_p - k_p² Q + Q'' - Q' G / H²,
+    κ_i = sign(b) √(a² + b²) / H²,   u_i = H u_p (eq. 4),   ω_i = κ_i u_i (eq. 5).
+
+(a, b) is the component of P'' normal to P' in the path's (tangent, normal) frame, so κ_i is the
+signed curvature of the offset curve; the sign is that of b as long as 1 - k_p Q > 0, which
+``Formation.check`` guarantees. The reference heading is the direction of motion along the
+offset curve, θ_i = θ_r(σ) + atan2(Q', 1 - k_p Q).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from robot_agent.geometry.formation import Formation, FormationOffset
+
+if TYPE_CHECKING:
+    from robot_agent.geometry.path import Path
+
+LEADER = 0
+"""Robot id 0 in :func:`follower_reference` stands for the leader: its reference is C itself."""
+
+
+@dataclass(frozen=True)
+class FollowerReference:
+    """A follower's reference at one instant (floats) or over a horizon (arrays of one shape).
+
+    Attributes:
+        s: path arc length σ = s_c + p of the follower's path point [m], cumulative.
+        x, y: reference position in the world frame [m].
+        theta: reference heading, the direction of motion along the offset curve [rad], (-π, π].
+        u: reference speed along the offset curve [m/s] (eq. 4).
+        omega: reference yaw rate [rad/s] (eq. 5).
+        kappa: curvature of the offset curve [1/m] (eq. 5), positive turning left.
+        p, q: the formation offset at s_c [m].
+    """
+
+    s: float | NDArray
+    x: float | NDArray
+    y: float | NDArray
+    theta: float | NDArray
+    u: float | NDArray
+    omega: float | NDArray
+    kappa: float | NDArray
+    p: float | NDArray
+    q: float | NDArray
+
+
+def follower_reference(
+    path: Path, formation: Formation, follower_id: int, s_c: ArrayLike, u_c: ArrayLike
+) -> FollowerReference:
+    """Reference of ``follower_id`` when C is at ``s_c`` [m] moving at ``u_c`` [m/s] (eqs. 4-5).
+
+    ``s_c`` and ``u_c`` broadcast against each other; scalars give floats, arrays give arrays.
+    ``follower_id`` 0 (:data:`LEADER`) gives the leader's reference, C itself.
+    """
+    s_c_arr, u_c_arr = np.broadcast_arrays(np.asarray(s_c, dtype=float), np.asarray(u_c, dtype=float))
+    if follower_id == LEADER:
+        zero = np.zeros(s_c_arr.shape)
+        offset = FormationOffset(zero, zero, zero, zero, zero, zero)
+    else:
+        offset = formation.offset(follower_id, s_c_arr)
+    progress = 1.0 + offset.dp  # dσ/ds_c
+    sigma = s_c_arr + offset.p
+    q = offset.q
+    q1 = offset.dq / progress
+    q2 = (offset.ddq * progress - offset.dq * offset.ddp) / progress**3
+    u_p = u_c_arr * progress
+
+    frame = path.frame(sigma)
+    k, dk = frame.kappa, frame.dkappa
+    along = 1.0 - k * q  # 1 - k_p q
+    h_sq = along**2 + q1**2
+    h = np.sqrt(h_sq)
+    g = along * (-k * q1 - q * dk) + q1 * q2
+    a = -2.0 * k * q1 - q * dk - along * g / h_sq
+    b = k - k * k * q + q2 - q1 * g / h_sq
+    kappa = np.sign(b) * np.sqrt(a * a + b * b) / h_sq
+    u = h * u_p  # eq. 4
+    omega = kappa * u  # eq. 5
+
+    x = frame.x - q * np.sin(frame.theta)
+    y = frame.y + q * np.cos(frame.theta)
+    theta = frame.theta + np.arctan2(q1, along)
+    theta = np.pi - np.mod(np.pi - theta, 2.0 * np.pi)
+
+    def out(value: NDArray) -> float | NDArray:
+        return float(value) if value.ndim == 0 else value
+
+    return FollowerReference(
+        s=out(sigma),
+        x=out(x),
+        y=out(y),
+        theta=out(theta),
+        u=out(u),
+        omega=out(omega),
+        kappa=out(kappa),
+        p=out(np.asarray(offset.p)),
+        q=out(np.asarray(q)),
+    )
