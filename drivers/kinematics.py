@@ -151,9 +151,7 @@ class WheelGearing:
         if not (math.isfinite(self.gear_ratio) and self.gear_ratio > 0.0):
             raise ValueError(f"gear_ratio must be > 0, got {self.gear_ratio!r}")
         if self.encoder_counts_per_turn <= 0:
-            raise ValueError(
-                f"encoder_counts_per_turn must be > 0, got {self.encoder_counts_per_turn!r}"
-            )
+            raise ValueError(f"encoder_counts_per_turn must be > 0, got {self.encoder_counts_per_turn!r}")
         if len(self.signs) != 3 or any(sign not in (-1, 1) for sign in self.signs):
             raise ValueError(f"signs must be three values of +1 or -1, got {self.signs!r}")
 

@@ -146,9 +146,7 @@ class Table:
             raise self.error(key, f"expected true or false, got {_type_name(value)}")
         return value
 
-    def string(
-        self, key: str, default: str | object = _MISSING, *, choices: Sequence[str] | None = None
-    ) -> str:
+    def string(self, key: str, default: str | object = _MISSING, *, choices: Sequence[str] | None = None) -> str:
         value = self.raw(key, default)
         if not isinstance(value, str):
             raise self.error(key, f"expected a string, got {_type_name(value)}")
@@ -196,8 +194,12 @@ class Table:
             raise self.error(key, f"expected an array of tables, got {_type_name(value)}")
         return [Table(item, self.file, f"{self.key_name(key)}[{i}]") for i, item in enumerate(value)]
 
-    def keys(self) -> list[str]:
-        return list(self.data)
+    def __iter__(self):
+        """The keys of this table, in file order."""
+        return iter(list(self.data))
+
+    def __len__(self) -> int:
+        return len(self.data)
 
     def finish(self) -> None:
         """Raise for the first key of this table that no getter asked for (a likely typo)."""

@@ -65,7 +65,9 @@ def test_value_first_and_second_derivative_continuous_at_every_transition_end(pa
             before, after = paper.offset(follower, s - eps), paper.offset(follower, s + eps)
             for name in ("p", "dp", "ddp", "q", "dq", "ddq"):
                 assert float(getattr(before, name)) == pytest.approx(float(getattr(after, name)), abs=1e-6), (
-                    follower, s, name,
+                    follower,
+                    s,
+                    name,
                 )
 
 
@@ -149,13 +151,43 @@ def test_too_steep_p_transition_is_rejected(tmp_path, lemniscate):
     "shapes, schedule, key, message",
     [
         (TRIANGLE, '[[schedule]]\nshape = "column"\n', "schedule[0].shape", "unknown shape"),
-        (TRIANGLE, START + '[[schedule]]\nshape = "triangle"\nwindow = [9.0, 6.0]\n', "schedule[1].window", "must increase"),
-        (TRIANGLE, START + '[[schedule]]\nshape = "triangle"\nwindow = [nan, 6.0]\n', "schedule[1].window[0]", "finite"),
+        (
+            TRIANGLE,
+            START + '[[schedule]]\nshape = "triangle"\nwindow = [9.0, 6.0]\n',
+            "schedule[1].window",
+            "must increase",
+        ),
+        (
+            TRIANGLE,
+            START + '[[schedule]]\nshape = "triangle"\nwindow = [nan, 6.0]\n',
+            "schedule[1].window[0]",
+            "finite",
+        ),
         (TRIANGLE, START + '[[schedule]]\nshape = "triangle"\n', "schedule[1].window", "missing"),
-        (TRIANGLE, START + '[[schedule]]\nshape = "triangle"\nwindow = [1.0, "x"]\n', "schedule[1].window[1]", "number"),
-        (TRIANGLE, START + '[[schedule]]\nshape = "triangle"\nwindow = [1, 2]\nwindows = { "3.p" = [1, 2] }\n', None, "unknown follower"),
-        (TRIANGLE, START + '[[schedule]]\nshape = "triangle"\nwindow = [1, 2]\nwindows = { "1.z" = [1, 2] }\n', "schedule[1].windows.1.z", "expected a key"),
-        (TRIANGLE, START + '[[schedule]]\nshape = "triangle"\nwindow = [1, 2]\nwindows = { "1.p" = [0, 2] }\n', "schedule[1].windows.1.p", "inside"),
+        (
+            TRIANGLE,
+            START + '[[schedule]]\nshape = "triangle"\nwindow = [1.0, "x"]\n',
+            "schedule[1].window[1]",
+            "number",
+        ),
+        (
+            TRIANGLE,
+            START + '[[schedule]]\nshape = "triangle"\nwindow = [1, 2]\nwindows = { "3.p" = [1, 2] }\n',
+            None,
+            "unknown follower",
+        ),
+        (
+            TRIANGLE,
+            START + '[[schedule]]\nshape = "triangle"\nwindow = [1, 2]\nwindows = { "1.z" = [1, 2] }\n',
+            "schedule[1].windows.1.z",
+            "expected a key",
+        ),
+        (
+            TRIANGLE,
+            START + '[[schedule]]\nshape = "triangle"\nwindow = [1, 2]\nwindows = { "1.p" = [0, 2] }\n',
+            "schedule[1].windows.1.p",
+            "inside",
+        ),
         (TRIANGLE, START + '[[schedule]]\nshape = "triangle"\nwindw = [1, 2]\n', "schedule[1].window", "missing"),
         (TRIANGLE, '[[schedule]]\nshape = "triangle"\nwindow = [0, 1]\n', "schedule[0].window", "no window"),
         ("[shapes.triangle]\n1 = [-0.7]\n", START, "shapes.triangle.1", "expected 2 numbers"),

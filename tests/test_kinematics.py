@@ -54,9 +54,7 @@ def test_singular_wheel_angle_is_rejected(delta):
         OmniKinematics(delta=delta, wheel_distance=0.2, wheel_radius=0.04)
 
 
-@pytest.mark.parametrize(
-    "kwargs", [{"wheel_distance": 0.0}, {"wheel_radius": -0.01}, {"wheel_distance": math.nan}]
-)
+@pytest.mark.parametrize("kwargs", [{"wheel_distance": 0.0}, {"wheel_radius": -0.01}, {"wheel_distance": math.nan}])
 def test_bad_geometry_is_rejected(kwargs):
     values = {"delta": math.pi / 6, "wheel_distance": 0.2, "wheel_radius": 0.04, **kwargs}
     with pytest.raises(ValueError):

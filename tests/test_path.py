@@ -50,7 +50,7 @@ def test_position_and_curvature_at_the_same_arc_length(lemniscate):
     """Position within 1e-4 m; curvature within 1e-3 relative where |k| > 0.05 1/m."""
     worst_position = worst_curvature = 0.0
     for s in np.linspace(0.0, lemniscate.length, 301)[:-1]:
-        t = brentq(lambda t: exact_arc_length(t) - s, 0.0, 2 * math.pi, xtol=1e-14)
+        t = brentq(lambda t, s=s: exact_arc_length(t) - s, 0.0, 2 * math.pi, xtol=1e-14)
         x, y = exact_point(t)
         worst_position = max(worst_position, float(np.hypot(*(lemniscate.point(s) - (x, y)))))
         k = exact_curvature(t)

@@ -217,8 +217,7 @@ class Formation:
             for (follower, coordinate), (sub_start, sub_end) in entry.windows.items():
                 if (follower, coordinate) not in current:
                     raise FormationError(
-                        f"schedule[{index}]: window for unknown follower/coordinate "
-                        f"{follower}.{coordinate}"
+                        f"schedule[{index}]: window for unknown follower/coordinate {follower}.{coordinate}"
                     )
                 if not (start <= sub_start < sub_end <= end):
                     raise FormationError(
@@ -235,8 +234,7 @@ class Formation:
                     current[key] = value
         for follower in followers:
             profiles[follower] = {
-                c: OffsetProfile(first.offsets[follower]["pq".index(c)], tuple(ramps[(follower, c)]))
-                for c in "pq"
+                c: OffsetProfile(first.offsets[follower]["pq".index(c)], tuple(ramps[(follower, c)])) for c in "pq"
             }
         return profiles
 
@@ -313,4 +311,3 @@ class Formation:
 
 def _robot_name(robot: int) -> str:
     return "the leader" if robot == 0 else f"follower {robot}"
-

@@ -65,13 +65,13 @@ def formation_from_table(table: Table) -> Formation:
     name = table.string("name", "formation")
     version = table.integer("version", 1, minimum=0)
     shapes_table = table.table("shapes")
-    if not shapes_table.keys():
+    if not len(shapes_table):
         raise shapes_table.error(None, "at least one shape is needed")
     shapes = {}
-    for shape_name in shapes_table.keys():
+    for shape_name in shapes_table:
         shape_table = shapes_table.table(shape_name)
         offsets = {}
-        for key in shape_table.keys():
+        for key in shape_table:
             if not key.isdigit() or int(key) < 1:
                 raise shape_table.error(key, "follower ids are positive integers (1, 2, ...)")
             p, q = shape_table.numbers(key, length=2)
@@ -96,10 +96,10 @@ def formation_from_table(table: Table) -> Formation:
         else:
             window = _window(entry, "window")
             sub = entry.table("windows", optional=True)
-            for key in sub.keys():
+            for key in sub:
                 match = _WINDOW_KEY.match(key)
                 if match is None:
-                    raise sub.error(key, "expected a key like \"2.p\" or \"1.q\"")
+                    raise sub.error(key, 'expected a key like "2.p" or "1.q"')
                 sub_window = _window(sub, key)
                 if not (window[0] <= sub_window[0] and sub_window[1] <= window[1]):
                     raise sub.error(key, f"must lie inside the entry's window {list(window)}")

@@ -28,6 +28,7 @@ the path is extended beyond both ends by straight lines along the end tangents.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path as FilePath
@@ -145,7 +146,7 @@ class Path:
         span = breaks[-1] - breaks[0]
         # 1. arc-length table s(t) on a t grid that contains every breakpoint.
         pieces = []
-        for t0, t1 in zip(breaks[:-1], breaks[1:], strict=True):
+        for t0, t1 in itertools.pairwise(breaks):
             count = max(_MIN_INTERVALS_PER_PIECE, math.ceil(_ARC_TABLE_INTERVALS * (t1 - t0) / span))
             pieces.append(np.linspace(t0, t1, count + 1)[:-1])
         t_grid = np.concatenate([*pieces, breaks[-1:]])
@@ -187,12 +188,8 @@ class Path:
         # pass evaluates everything (numpy's per-call cost dominates for small inputs).
         self._coefficients = np.stack(
             [
-                _quintic_coefficients(
-                    x0, np.cos(th0), -k0 * np.sin(th0), x1, np.cos(th1), -k1 * np.sin(th1), h
-                ),
-                _quintic_coefficients(
-                    y0, np.sin(th0), k0 * np.cos(th0), y1, np.sin(th1), k1 * np.cos(th1), h
-                ),
+                _quintic_coefficients(x0, np.cos(th0), -k0 * np.sin(th0), x1, np.cos(th1), -k1 * np.sin(th1), h),
+                _quintic_coefficients(y0, np.sin(th0), k0 * np.cos(th0), y1, np.sin(th1), k1 * np.cos(th1), h),
                 ctheta,
                 np.hstack([ctheta[:, 1:] * _D1, zeros]) / h[:, None],
                 np.hstack([ctheta[:, 2:] * _D2, zeros, zeros]) / (h * h)[:, None],

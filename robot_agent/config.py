@@ -1,0 +1,183 @@
+"""Typed configuration of a robot and of its fleet, loaded from TOML at start-up.
+
+A robot file names the fleet file it belongs to (shared by every robot of the fleet)::
+
+    # robot.toml
+    fleet = "fleet.toml"           # relative to this file
+
+    [robot]
+    id = 1                         # robot id in the fleet (0 is the leader's formation slot)
+    name = "omni-1"
+
+    [kinematics]                   # eq. 7 and the drive train
+    wheel_angle_deg = 30.0         # δ, wheel orientation in the body frame
+    wheel_distance_m = 0.185       # L_w
+    wheel_radius_m = 0.04
+    gear_ratio = 12.0              # motor turns per wheel turn
+    encoder_counts_per_turn = 2000 # per motor turn, after quadrature
+    wheel_signs = [1, 1, 1]
+    max_wheel_speed_rad_s = 25.0
+
+    # fleet.toml
+    name = "lab"
+
+    [path]                         # inline (see robot_agent.geometry.path_file) or file = "..."
+    curve = "lemniscate"
+    a = 2.3
+
+    [formation]                    # builtin = "paper", or file = "formation.toml"
+    builtin = "paper"
+
+    [safety]
+    robot_radius_m = 0.25
+    clearance_m = 0.1
+
+Loading checks everything, the formation included (collisions, curvature, progress, on the
+actual path), and raises a one-line :class:`ConfigError` naming the file and key of the first
+problem. Programs print it and exit with code 2, before any motor moves.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+
+from drivers.kinematics import OmniKinematics, WheelGearing
+from robot_agent.geometry import Formation, FormationError, Path, SafetyLimits
+from robot_agent.geometry.formation import BUILTIN_FORMATIONS
+from robot_agent.geometry.formation_file import formation_from_table, read_formation_file
+from robot_agent.geometry.path_file import path_from_table, read_path_file
+from robot_agent.toml_reader import ConfigError, Table, load_toml
+
+BUILTIN_PATHS = {"lemniscate": FilePath(__file__).resolve().parent / "data" / "paths" / "lemniscate.toml"}
+"""Paths shipped with the package, by name."""
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """What every robot of a fleet shares: the path, the formation and the safety distances."""
+
+    name: str
+    path: Path
+    formation: Formation
+    limits: SafetyLimits
+    file: FilePath | None = None
+
+
+@dataclass(frozen=True)
+class DriveTrainConfig:
+    """Kinematics (eq. 7), gearing and the wheel speed limit [rad/s] of one robot."""
+
+    kinematics: OmniKinematics
+    gearing: WheelGearing
+    max_wheel_speed: float
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """One robot: its identity, drive train and fleet."""
+
+    id: int
+    name: str
+    drive: DriveTrainConfig
+    fleet: FleetConfig
+    file: FilePath | None = None
+
+
+def load_fleet_config(file: str | FilePath) -> FleetConfig:
+    """Load and validate a fleet file (path, formation, safety)."""
+    return fleet_from_table(load_toml(file))
+
+
+def fleet_from_table(table: Table) -> FleetConfig:
+    name = table.string("name")
+    if not name or not all(ch.isalnum() or ch in "-_" for ch in name):
+        raise table.error("name", "fleet names use letters, digits, '-' and '_' only")
+    safety = table.table("safety", optional=True)
+    limits = SafetyLimits(
+        robot_radius=safety.number("robot_radius_m", 0.25, positive=True),
+        clearance=safety.number("clearance_m", 0.1, minimum=0.0),
+        curvature_margin=safety.number("curvature_margin", 0.2, minimum=0.0, maximum=0.9),
+        min_progress=safety.number("min_progress", 0.05, minimum=0.0, maximum=0.9),
+    )
+    safety.finish()
+    path = _path(table.table("path"))
+    formation_table = table.table("formation")
+    formation = _formation(formation_table)
+    try:
+        formation.check(path, limits)
+    except FormationError as exc:
+        raise formation_table.error(None, f"formation {formation.name!r} on path {path.name}: {exc}") from None
+    table.finish()
+    return FleetConfig(name=name, path=path, formation=formation, limits=limits, file=table.file)
+
+
+def _path(table: Table) -> Path:
+    if table.has("file") or table.has("builtin"):
+        if table.has("file"):
+            path = read_path_file(table.file_path("file"))
+        else:
+            name = table.string("builtin", choices=tuple(BUILTIN_PATHS))
+            path = read_path_file(BUILTIN_PATHS[name])
+        table.finish()
+        return path
+    return path_from_table(table)
+
+
+def _formation(table: Table) -> Formation:
+    if table.has("file") or table.has("builtin"):
+        if table.has("file"):
+            formation = read_formation_file(table.file_path("file"))
+        else:
+            name = table.string("builtin", choices=tuple(BUILTIN_FORMATIONS))
+            formation = read_formation_file(BUILTIN_FORMATIONS[name])
+        table.finish()
+        return formation
+    return formation_from_table(table)
+
+
+def load_robot_config(file: str | FilePath) -> RobotConfig:
+    """Load and validate a robot file and the fleet file it names."""
+    table = load_toml(file)
+    fleet = load_fleet_config(table.file_path("fleet"))
+    robot = table.table("robot")
+    robot_id = robot.integer("id", minimum=0, maximum=255)
+    name = robot.string("name", f"omni-{robot_id}")
+    robot.finish()
+    drive = drive_train_from_table(table.table("kinematics"))
+    table.finish()
+    return RobotConfig(id=robot_id, name=name, drive=drive, fleet=fleet, file=table.file)
+
+
+def drive_train_from_table(table: Table) -> DriveTrainConfig:
+    """Kinematics and gearing from a ``[kinematics]`` table (units in the key names)."""
+    delta = math.radians(table.number("wheel_angle_deg", 30.0, minimum=-90.0, maximum=90.0))
+    distance = table.number("wheel_distance_m", positive=True)
+    radius = table.number("wheel_radius_m", positive=True)
+    try:
+        kinematics = OmniKinematics(delta, distance, radius)
+    except ValueError as exc:
+        raise table.error("wheel_angle_deg", str(exc)) from None
+    gear_ratio = table.number("gear_ratio", positive=True)
+    counts = table.integer("encoder_counts_per_turn", minimum=1)
+    signs = table.numbers("wheel_signs", [1, 1, 1], length=3)
+    if any(sign not in (-1.0, 1.0) for sign in signs):
+        raise table.error("wheel_signs", f"each sign is 1 or -1, got {signs}")
+    gearing = WheelGearing(gear_ratio, counts, (int(signs[0]), int(signs[1]), int(signs[2])))
+    max_speed = table.number("max_wheel_speed_rad_s", positive=True)
+    table.finish()
+    return DriveTrainConfig(kinematics=kinematics, gearing=gearing, max_wheel_speed=max_speed)
+
+
+__all__ = [
+    "BUILTIN_PATHS",
+    "ConfigError",
+    "DriveTrainConfig",
+    "FleetConfig",
+    "RobotConfig",
+    "drive_train_from_table",
+    "fleet_from_table",
+    "load_fleet_config",
+    "load_robot_config",
+]

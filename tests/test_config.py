@@ -1,0 +1,99 @@
+"""Typed configuration loading: every bad value is one line naming the file and the key."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path as FilePath
+
+import pytest
+
+from robot_agent.config import load_fleet_config, load_robot_config
+from robot_agent.toml_reader import ConfigError
+
+EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
+
+
+@pytest.fixture
+def config_dir(tmp_path) -> FilePath:
+    for name in ("robot.toml", "fleet.toml"):
+        shutil.copy(EXAMPLES / name, tmp_path / name)
+    return tmp_path
+
+
+def test_examples_load():
+    robot = load_robot_config(EXAMPLES / "robot.toml")
+    assert robot.id == 1 and robot.name == "omni-1"
+    assert robot.drive.kinematics.delta == pytest.approx(math.pi / 6)
+    assert robot.drive.gearing.signs == (1, 1, 1)
+    assert robot.fleet.name == "lab"
+    assert robot.fleet.path.length == pytest.approx(12.061, abs=5e-4)
+    assert robot.fleet.formation.followers == [1, 2]
+    assert robot.fleet.limits.robot_radius == 0.25
+
+
+def replace(file: FilePath, old: str, new: str) -> None:
+    text = file.read_text()
+    assert old in text, old
+    file.write_text(text.replace(old, new, 1))
+
+
+@pytest.mark.parametrize(
+    "file, old, new, key, message",
+    [
+        ("robot.toml", "id = 1\n", "", "robot.id", "missing"),
+        ("robot.toml", "id = 1", 'id = "one"', "robot.id", "expected an integer"),
+        ("robot.toml", "wheel_radius_m = 0.04", "wheel_radius_m = -0.04", "kinematics.wheel_radius_m", "must be > 0"),
+        ("robot.toml", "wheel_radius_m = 0.04", "wheel_radius_m = nan", "kinematics.wheel_radius_m", "finite"),
+        ("robot.toml", "wheel_angle_deg = 30.0", "wheel_angle_deg = 90.0", "kinematics.wheel_angle_deg", "singular"),
+        ("robot.toml", "wheel_signs = [1, 1, 1]", "wheel_signs = [1, 2, 1]", "kinematics.wheel_signs", "1 or -1"),
+        ("robot.toml", "gear_ratio = 12.0", "gear_ratoi = 12.0", "kinematics.gear_ratio", "missing"),
+        ("robot.toml", "[robot]", "[robot]\ncolour = 'red'", "robot.colour", "unknown key"),
+        ("fleet.toml", 'name = "lab"', 'name = "my lab!"', "name", "letters, digits"),
+        ("fleet.toml", 'builtin = "paper"', 'builtin = "diamond"', "formation.builtin", "unknown value"),
+        ("fleet.toml", 'builtin = "lemniscate"', 'builtin = "spiral"', "path.builtin", "unknown value"),
+        ("fleet.toml", "robot_radius_m = 0.25", "robot_radius_m = -0.25", "safety.robot_radius_m", "must be > 0"),
+        (
+            "fleet.toml",
+            "robot_radius_m = 0.25",
+            "robot_radius_m = 0.45",
+            "formation",
+            "the leader and follower 1 come 0.63 m apart",
+        ),
+    ],
+)
+def test_bad_values_name_file_and_key(config_dir, file, old, new, key, message):
+    replace(config_dir / file, old, new)
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(config_dir / "robot.toml")
+    text = str(info.value)
+    assert info.value.file == str(config_dir / file), text
+    assert info.value.key == key, text
+    assert message in text
+    assert "\n" not in text
+
+
+def test_overlapping_transitions_in_a_fleet_formation_file(config_dir):
+    (config_dir / "formation.toml").write_text(
+        'name = "overlap"\n'
+        "[shapes.a]\n1 = [-0.7, 0.5]\n[shapes.b]\n1 = [-0.7, 0.0]\n"
+        '[[schedule]]\nshape = "a"\n'
+        '[[schedule]]\nshape = "b"\nwindow = [2.0, 4.0]\n'
+        '[[schedule]]\nshape = "a"\nwindow = [3.0, 5.0]\n'
+    )
+    replace(config_dir / "fleet.toml", 'builtin = "paper"', 'file = "formation.toml"')
+    with pytest.raises(ConfigError) as info:
+        load_fleet_config(config_dir / "fleet.toml")
+    assert info.value.file == str(config_dir / "formation.toml")
+    assert "overlap" not in (info.value.key or "") and "inside the previous transition" in str(info.value)
+
+
+def test_missing_and_malformed_files(config_dir):
+    replace(config_dir / "robot.toml", 'fleet = "fleet.toml"', 'fleet = "nowhere.toml"')
+    with pytest.raises(ConfigError, match=r"nowhere\.toml: file not found"):
+        load_robot_config(config_dir / "robot.toml")
+    (config_dir / "fleet.toml").write_text("name = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_fleet_config(config_dir / "fleet.toml")
+    with pytest.raises(ConfigError, match="is a directory"):
+        load_fleet_config(config_dir)

@@ -1,0 +1,73 @@
+"""House rules that a reader of the repository relies on."""
+
+from __future__ import annotations
+
+import ast
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+LOWER = ("drivers", "localization", "comms")
+PROJECT = ("robot_agent", "drivers", "localization", "comms", "tools", "tests", "bench")
+
+
+def project_files():
+    for folder in PROJECT:
+        yield from (ROOT / folder).rglob("*.py")
+
+
+def quick_start_lines() -> list[str]:
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Quick start", 1)[1]
+    block = re.search(r"```[a-z]*\n(.*?)```", section, re.S)
+    assert block is not None, "the Quick start section has no fenced code block"
+    return [line for line in block.group(1).splitlines() if line.strip()]
+
+
+def test_quick_start_has_exactly_two_command_lines():
+    lines = quick_start_lines()
+    assert len(lines) == 2, lines
+    assert "pytest" in lines[1]
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert quick_start_lines()[1] in ci.splitlines()
+
+
+def imported_top_level_packages(file: Path) -> set[str]:
+    tree = ast.parse(file.read_text(), filename=str(file))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+def test_imports_point_one_way():
+    """tools -> robot_agent -> {drivers, localization, comms}; the lower three stay apart."""
+    for package in LOWER:
+        for file in (ROOT / package).rglob("*.py"):
+            forbidden = imported_top_level_packages(file) & {"robot_agent", "tools", *LOWER} - {package}
+            if package == "drivers" and "sim" in file.parts:
+                forbidden -= {"localization"}  # the simulated camera uses the camera model
+            assert not forbidden, f"{file.relative_to(ROOT)} imports {sorted(forbidden)}"
+    for file in (ROOT / "robot_agent").rglob("*.py"):
+        assert "tools" not in imported_top_level_packages(file), file
+    for file in project_files():
+        if file.relative_to(ROOT).parts[0] != "comms":
+            assert "zenoh" not in imported_top_level_packages(file), f"{file}: only comms/ imports zenoh"
+
+
+def test_ruff_is_clean():
+    result = subprocess.run(
+        [sys.executable, "-m", "ruff", "check", "--no-cache", str(ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
