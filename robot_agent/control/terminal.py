@@ -1,0 +1,61 @@
+"""The terminal controller of eq. 14 and the stability condition (12), for both error models.
+
+With V = ½ x_e' x_e (eq. 11) and u_e = -K x_e, K = diag(α, β, γ) (eq. 14), both error models
+(eqs. 13 and 15) have the form ẋ_e = A x_e + u_e with A skew-symmetric, so x_e' A x_e = 0 and
+
+    V̇ + F = x_e' u_e + x_e' Q x_e + u_e' R u_e = Σ_i (q_i + r_i g_i² - g_i) x_i²,
+
+which is ≤ 0 for every state exactly when q_i + r_i g_i² - g_i ≤ 0 for each i. For Table I with
+α = β = γ = 2 the three margins are -0.6 (leader), -0.2 (follower 1) and -1.1 (follower 2): condition
+(12) holds everywhere, and the terminal region Ω is limited only by the input constraints
+(the terminal controller's command must be feasible there). ``tests/test_terminal.py`` checks
+it numerically with the nonlinear error models.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_agent.control.settings import TerminalGains, Weights
+
+
+def condition_12_margins(weights: Weights, gains: TerminalGains) -> NDArray:
+    """q_i + r_i g_i² - g_i per error coordinate; condition (12) holds iff all are ≤ 0."""
+    q, r, g = np.array(weights.q), np.array(weights.r), np.array(gains.vector)
+    return q + r * g * g - g
+
+
+def leader_terminal_control(error: NDArray, kappa: float, gains: TerminalGains, desired_speed: float) -> NDArray:
+    """Eq. 14 for the path-following model (eq. 13): (u, v, ω, ṡ) with u_e = -K x_e.
+
+    ``error`` is (x_e, y_e, θ_e) in the path frame at the virtual vehicle [m, m, rad]; ṡ is the
+    desired speed, the robot's velocity along and across the path then follows from u_e.
+    """
+    x_e, y_e, theta_e = (float(v) for v in error)
+    s_dot = desired_speed
+    along = s_dot - gains.alpha * x_e  # velocity along the tangent, from u_e1 = -α x_e
+    across = -gains.beta * y_e  # from u_e2 = -β y_e
+    omega = kappa * s_dot - gains.gamma * theta_e  # from u_e3 = ω - k ṡ = -γ θ_e
+    c, s = math.cos(theta_e), math.sin(theta_e)
+    # (along, across) = R(θ_e) (u, v): body velocity seen in the path frame.
+    return np.array([c * along + s * across, -s * along + c * across, omega, s_dot])
+
+
+def follower_terminal_control(
+    error: NDArray, reference_speed: float, reference_yaw_rate: float, gains: TerminalGains
+) -> NDArray:
+    """Eq. 14 for the tracking model (eq. 15): (u, v, ω) with u_e = -K x_e.
+
+    ``error`` is (x_e, y_e, θ_e) of the reference in the robot frame [m, m, rad].
+    """
+    x_e, y_e, theta_e = (float(v) for v in error)
+    return np.array(
+        [
+            reference_speed * math.cos(theta_e) + gains.alpha * x_e,
+            reference_speed * math.sin(theta_e) + gains.beta * y_e,
+            reference_yaw_rate + gains.gamma * theta_e,
+        ]
+    )
