@@ -1,0 +1,177 @@
+"""The leader's NMPC: path following with the virtual vehicle's rate ṡ in the cost (paper, IV-A).
+
+The state is the pose error (x_e, y_e, θ_e) in the path frame at the virtual vehicle's arc length
+s (eq. 13), plus s itself; the decision variables per step are the body velocity (u, v, ω) and
+ṡ, so the optimizer chooses how fast the reference point advances. The cost is eq. 9 with
+
+    F = x_e' Q x_e + u_e' R u_e + w_s (ṡ - u_o)²
+
+(the last term makes ṡ track the desired speed u_o), integrated as Σ δ F over the horizon, plus
+the terminal penalty V = ½ x_e' x_e of eq. 11 at the end. The curvature along the horizon is
+k(s) of the *predicted* s. The desired heading is the path tangent, θ_b = θ_r.
+
+How k(s) enters the model: before each solve, k is fitted by a Chebyshev polynomial of degree
+12 over the arc the horizon can reach, [s_k, s_k + ṡ_max N δ], and the coefficients are
+parameters of the solve; the model evaluates that polynomial at its predicted s (Clenshaw's
+recurrence, plain arithmetic). On the lemniscate this is exact to 1e-8 1/m (degree 8 already
+is, over any 1.6 m); a B-spline interpolant call inside the model cost 4× more per solve.
+
+The controller owns the virtual vehicle: ``reset(pose)`` puts s at the pose's projection, and
+each ``solve`` advances s by the applied ṡ times δ. The solution carries what the leader
+broadcasts: s_k, the optimal sequence ṡ_k|k … ṡ_k+N-1|k and δ_k.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_agent.control.models import path_following, rk4
+from robot_agent.control.mpc import ModelPredictiveController, Solution
+from robot_agent.control.settings import MPCSettings
+from robot_agent.control.terminal import leader_terminal_control
+from robot_agent.geometry import Path
+
+_CURVATURE_DEGREE = 12
+# Layout of the parameter vector.
+_DT, _SPEED, _REACH, _COEFFICIENTS = 0, 1, 2, 3
+
+
+def _clenshaw(t, coefficients):
+    """Σ c_j T_j(t) by Clenshaw's recurrence (works on CasADi symbols and floats)."""
+    b1 = b2 = 0.0
+    for c in reversed(coefficients[1:]):
+        b1, b2 = 2.0 * t * b1 - b2 + c, b1
+    return t * b1 - b2 + coefficients[0]
+
+
+@dataclass(frozen=True)
+class LeaderSolution(Solution):
+    """A leader solve: :class:`Solution` plus what the leader broadcasts.
+
+    Attributes:
+        s: the virtual vehicle's cumulative arc length s_k at the start of this step [m].
+        s_dot: the optimal ṡ sequence ṡ_k|k … ṡ_k+N-1|k [m/s], one per step of length ``dt``.
+        path_s: predicted s at each step, shape (N + 1,) [m].
+    """
+
+    s: float
+    s_dot: NDArray
+    path_s: NDArray
+
+
+def _wrap(angle: float) -> float:
+    return math.pi - (math.pi - angle) % (2.0 * math.pi)
+
+
+class LeaderMPC(ModelPredictiveController):
+    """Path-following NMPC of the leader; build once, ``reset`` once, then ``solve`` each cycle."""
+
+    def __init__(self, path: Path, settings: MPCSettings) -> None:
+        self.path = path
+        sqrt_q = np.sqrt(settings.weights.q)
+        sqrt_r = np.sqrt(settings.weights.r)
+        sqrt_w = math.sqrt(settings.path_rate_weight)
+        degree = _CURVATURE_DEGREE
+        nodes = np.cos(np.pi * (np.arange(degree + 1) + 0.5) / (degree + 1))  # Chebyshev points
+        self._fit_nodes = (nodes + 1.0) / 2.0  # fractions of the reachable arc
+        self._fit = np.linalg.pinv(np.polynomial.chebyshev.chebvander(nodes, degree))
+
+        def kappa(sigma, q):
+            """k at arc length s_k + σ from the Chebyshev coefficients in q."""
+            return _clenshaw(2.0 * sigma / q[_REACH] - 1.0, [q[_COEFFICIENTS + j] for j in range(degree + 1)])
+
+        # State (x_e, y_e, θ_e, σ) with σ the arc length since s_k; control (u, v, ω, ṡ);
+        # parameters q = (δ, u_o, reachable arc, Chebyshev coefficients of k), the same every step.
+        def step(x, c, q):
+            def rate(state):
+                xdot, _ = path_following(state, c, kappa(state[3], q))
+                return casadi.vertcat(xdot, c[3])
+
+            return rk4(rate, x, q[_DT])
+
+        def stage_residual(x, c, q):
+            _, u_e = path_following(x, c, kappa(x[3], q))
+            return casadi.sqrt(q[_DT]) * casadi.vertcat(sqrt_r * u_e, sqrt_w * (c[3] - q[_SPEED]), sqrt_q * x[:3])
+
+        def terminal_residual(x):
+            return math.sqrt(0.5) * x[:3]  # eq. 11: V = ½ x_e' x_e
+
+        n_parameters = _COEFFICIENTS + degree + 1
+        super().__init__(settings, 4, 4, n_parameters, step, stage_residual, terminal_residual, "leader")
+        self._s: float | None = None
+
+    def _path_parameters(self, pose: tuple[float, float, float], s_now: float, dt: float):
+        """(errors x_e, y_e, θ_e at s_now, reachable arc [m], Chebyshev coefficients of k over it).
+
+        One evaluation of the path: the virtual vehicle's point and the fit nodes together.
+        """
+        reach = max(self.settings.limits.max_path_rate * self.settings.horizon * dt, 1e-3)
+        frame = self.path.frame(np.concatenate([[s_now], s_now + reach * self._fit_nodes]))
+        dx, dy = pose[0] - float(frame.x[0]), pose[1] - float(frame.y[0])
+        theta = float(frame.theta[0])
+        c, s = math.cos(theta), math.sin(theta)
+        errors = np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(pose[2] - theta)])
+        return errors, reach, self._fit @ frame.kappa[1:], float(frame.kappa[0])
+
+    # -- virtual vehicle ----------------------------------------------------------------------
+    @property
+    def s(self) -> float:
+        """The virtual vehicle's cumulative arc length [m]."""
+        if self._s is None:
+            raise RuntimeError("LeaderMPC: call reset(pose) before using the virtual vehicle")
+        return self._s
+
+    def reset(self, pose: tuple[float, float, float], s_guess: float | None = None, window: float = 1.0) -> float:
+        """Put the virtual vehicle at the projection of ``pose`` (near ``s_guess`` if given)."""
+        self._s = self.path.project(pose[:2], s_guess, window).s
+        self.forget_plan()
+        return self._s
+
+    def errors(self, pose: tuple[float, float, float]) -> NDArray:
+        """(x_e, y_e, θ_e) of ``pose`` in the path frame at the virtual vehicle [m, m, rad]."""
+        return self._path_parameters(pose, self.s, 0.05)[0]
+
+    # -- the cycle ----------------------------------------------------------------------------
+    def solve(self, pose: tuple[float, float, float], dt: float, desired_speed: float | None = None) -> LeaderSolution:
+        """One NMPC step from the robot ``pose`` (x, y, θ) [m, m, rad], world frame.
+
+        ``dt`` is this cycle's step length δ_k [s]; ``desired_speed`` overrides u_o (e.g. 0 to
+        bring the virtual vehicle to rest). Advances the virtual vehicle by ṡ_k|k δ_k.
+        """
+        u_o = self.settings.desired_speed if desired_speed is None else float(desired_speed)
+        if not 0.0 <= u_o <= self.settings.limits.max_path_rate:
+            raise ValueError(f"desired speed {u_o} m/s outside [0, {self.settings.limits.max_path_rate}]")
+        s_now = self.s
+        error, reach, coefficients, kappa_now = self._path_parameters(pose, s_now, dt)
+        parameters = np.concatenate([[dt, u_o, reach], coefficients])
+        x0 = np.array([*error, 0.0])
+
+        def terminal() -> NDArray:
+            return leader_terminal_control(error, kappa_now, self.settings.terminal, u_o)
+
+        plan, states, stats = self._optimize(x0, np.tile(parameters[:, None], (1, self.settings.horizon)), dt, terminal)
+        s_dot = plan[:, 3].copy()
+        path_s = s_now + states[:, 3]
+        self._s = s_now + float(s_dot[0]) * dt
+        return LeaderSolution(
+            command=plan[0, :3].copy(),
+            controls=plan,
+            errors=states[:, :3],
+            dt=dt,
+            stats=stats,
+            s=s_now,
+            s_dot=s_dot,
+            path_s=path_s,
+        )
+
+    def predicted_poses(self, solution: LeaderSolution) -> NDArray:
+        """World poses (x, y, θ) of the predicted trajectory, shape (N + 1, 3)."""
+        frame = self.path.frame(solution.path_s)
+        c, s = np.cos(frame.theta), np.sin(frame.theta)
+        x_e, y_e, theta_e = solution.errors.T
+        return np.column_stack([frame.x + c * x_e - s * y_e, frame.y + s * x_e + c * y_e, frame.theta + theta_e])
