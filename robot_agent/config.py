@@ -9,6 +9,10 @@ A robot file names the fleet file it belongs to (shared by every robot of the fl
     id = 1                         # robot id in the fleet (0 is the leader's formation slot)
     name = "omni-1"
 
+    [control]                      # NMPC; every key optional (Table I defaults)
+    table_i = "follower1"          # Q, R from a column of Table I (or q = [...], r = [...])
+    horizon = 20                   # N steps of δ_k
+
     [kinematics]                   # eq. 7 and the drive train
     wheel_angle_deg = 30.0         # δ, wheel orientation in the body frame
     wheel_distance_m = 0.185       # L_w
@@ -20,6 +24,7 @@ A robot file names the fleet file it belongs to (shared by every robot of the fl
 
     # fleet.toml
     name = "lab"
+    speed_m_s = 0.4                # u_o, the leader's desired speed along the path
 
     [path]                         # inline (see robot_agent.geometry.path_file) or file = "..."
     curve = "lemniscate"
@@ -44,6 +49,7 @@ from dataclasses import dataclass
 from pathlib import Path as FilePath
 
 from drivers.kinematics import OmniKinematics, WheelGearing
+from robot_agent.control.settings import TABLE_I, ControlLimitSettings, MPCSettings, TerminalGains, Weights
 from robot_agent.geometry import Formation, FormationError, Path, SafetyLimits
 from robot_agent.geometry.formation import BUILTIN_FORMATIONS
 from robot_agent.geometry.formation_file import formation_from_table, read_formation_file
@@ -62,6 +68,7 @@ class FleetConfig:
     path: Path
     formation: Formation
     limits: SafetyLimits
+    speed: float = 0.4
     file: FilePath | None = None
 
 
@@ -76,11 +83,12 @@ class DriveTrainConfig:
 
 @dataclass(frozen=True)
 class RobotConfig:
-    """One robot: its identity, drive train and fleet."""
+    """One robot: its identity, drive train, controller and fleet."""
 
     id: int
     name: str
     drive: DriveTrainConfig
+    control: MPCSettings
     fleet: FleetConfig
     file: FilePath | None = None
 
@@ -94,6 +102,7 @@ def fleet_from_table(table: Table) -> FleetConfig:
     name = table.string("name")
     if not name or not all(ch.isalnum() or ch in "-_" for ch in name):
         raise table.error("name", "fleet names use letters, digits, '-' and '_' only")
+    speed = table.number("speed_m_s", 0.4, minimum=0.0)
     safety = table.table("safety", optional=True)
     limits = SafetyLimits(
         robot_radius=safety.number("robot_radius_m", 0.25, positive=True),
@@ -110,7 +119,7 @@ def fleet_from_table(table: Table) -> FleetConfig:
     except FormationError as exc:
         raise formation_table.error(None, f"formation {formation.name!r} on path {path.name}: {exc}") from None
     table.finish()
-    return FleetConfig(name=name, path=path, formation=formation, limits=limits, file=table.file)
+    return FleetConfig(name=name, path=path, formation=formation, limits=limits, speed=speed, file=table.file)
 
 
 def _path(table: Table) -> Path:
@@ -146,8 +155,62 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
     name = robot.string("name", f"omni-{robot_id}")
     robot.finish()
     drive = drive_train_from_table(table.table("kinematics"))
+    control = control_from_table(table.table("control", optional=True), drive, fleet.speed)
     table.finish()
-    return RobotConfig(id=robot_id, name=name, drive=drive, fleet=fleet, file=table.file)
+    return RobotConfig(id=robot_id, name=name, drive=drive, control=control, fleet=fleet, file=table.file)
+
+
+def control_from_table(table: Table, drive: DriveTrainConfig, desired_speed: float) -> MPCSettings:
+    """NMPC settings from a ``[control]`` table; every key is optional (Table I defaults).
+
+    ``table_i`` names a column of the paper's Table I (leader, follower1, follower2) for Q and
+    R; ``q`` and ``r`` (three numbers each) override it. The wheel speed limit comes from the
+    ``[kinematics]`` table.
+    """
+    column = table.string("table_i", "leader", choices=tuple(TABLE_I))
+    base = TABLE_I[column]
+    q = tuple(table.numbers("q", list(base.q), length=3))
+    r = tuple(table.numbers("r", list(base.r), length=3))
+    for key, values in (("q", q), ("r", r)):
+        if any(value <= 0.0 for value in values):
+            raise table.error(key, f"weights must be > 0, got {list(values)}")
+    gains = TerminalGains(
+        alpha=table.number("alpha", 2.0, minimum=0.0),
+        beta=table.number("beta", 2.0, minimum=0.0),
+        gamma=table.number("gamma", 2.0, minimum=0.0),
+    )
+    defaults = ControlLimitSettings()
+    max_path_rate = table.number("max_path_rate_m_s", defaults.max_path_rate, positive=True)
+    if desired_speed > max_path_rate:
+        raise table.error("max_path_rate_m_s", f"must be >= the fleet's speed_m_s ({desired_speed:g})")
+    limits = ControlLimitSettings(
+        max_wheel_speed=drive.max_wheel_speed,
+        max_wheel_acceleration=table.number(
+            "max_wheel_acceleration_rad_s2", defaults.max_wheel_acceleration, positive=True
+        ),
+        max_speed=table.number("max_speed_m_s", defaults.max_speed, positive=True),
+        max_yaw_rate=table.number("max_yaw_rate_rad_s", defaults.max_yaw_rate, positive=True),
+        max_path_rate=max_path_rate,
+    )
+    try:
+        settings = MPCSettings(
+            kinematics=drive.kinematics,
+            horizon=table.integer("horizon", 20, minimum=1, maximum=200),
+            weights=Weights(q, r),  # type: ignore[arg-type]
+            terminal=gains,
+            limits=limits,
+            path_rate_weight=table.number("path_rate_weight", 1.0, positive=True),
+            desired_speed=desired_speed,
+            max_iterations=table.integer("max_iterations", 1, minimum=1, maximum=50),
+            cold_start_iterations=table.integer("cold_start_iterations", 10, minimum=1, maximum=100),
+            max_consecutive_failures=table.integer("max_consecutive_failures", 5, minimum=1),
+        )
+    except ValueError as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise table.error(None, str(exc)) from None
+    table.finish()
+    return settings
 
 
 def drive_train_from_table(table: Table) -> DriveTrainConfig:
@@ -176,6 +239,7 @@ __all__ = [
     "DriveTrainConfig",
     "FleetConfig",
     "RobotConfig",
+    "control_from_table",
     "drive_train_from_table",
     "fleet_from_table",
     "load_fleet_config",

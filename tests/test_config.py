@@ -97,3 +97,39 @@ def test_missing_and_malformed_files(config_dir):
         load_fleet_config(config_dir / "fleet.toml")
     with pytest.raises(ConfigError, match="is a directory"):
         load_fleet_config(config_dir)
+
+
+def test_control_settings_come_from_the_robot_file_with_table_i_defaults(config_dir):
+    robot = load_robot_config(EXAMPLES / "robot.toml")
+    control = robot.control
+    assert control.weights.q == (1.0, 1.0, 1.0) and control.weights.r == (0.2, 0.2, 0.2)  # follower1
+    assert control.horizon == 20 and control.terminal.vector == (2.0, 2.0, 2.0)
+    assert control.limits.max_wheel_speed == robot.drive.max_wheel_speed
+    assert control.desired_speed == robot.fleet.speed == 0.4
+    # Without a [control] table: the leader's column of Table I.
+    text = (config_dir / "robot.toml").read_text()
+    (config_dir / "robot.toml").write_text(text.split("[control]")[0])
+    control = load_robot_config(config_dir / "robot.toml").control
+    assert control.weights.q == (1.0, 1.0, 1.0) and control.weights.r == (0.1, 0.1, 0.1)
+    replace(config_dir / "robot.toml", "[kinematics]", '[control]\ntable_i = "follower2"\nhorizon = 3\n\n[kinematics]')
+    control = load_robot_config(config_dir / "robot.toml").control
+    assert control.weights.q == (0.5, 0.5, 0.5) and control.horizon == 3
+
+
+@pytest.mark.parametrize(
+    "old, new, key, message",
+    [
+        ('table_i = "follower1"', 'table_i = "follower3"', "control.table_i", "unknown value"),
+        ("horizon = 20", "horizon = 0", "control.horizon", "must be >= 1"),
+        ("alpha = 2.0", "alpha = -2.0", "control.alpha", "must be >= 0"),
+        ("max_path_rate_m_s = 0.8", "max_path_rate_m_s = 0.3", "control.max_path_rate_m_s", "speed_m_s"),
+        ("horizon = 20", "horizon = 20\nq = [1, 0, 1]", "control.q", "must be > 0"),
+        ("horizon = 20", "horizn = 20", "control.horizn", "unknown key"),
+    ],
+)
+def test_bad_control_values(config_dir, old, new, key, message):
+    replace(config_dir / "robot.toml", old, new)
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(config_dir / "robot.toml")
+    assert info.value.key == key, str(info.value)
+    assert message in str(info.value)
