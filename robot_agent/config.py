@@ -123,27 +123,23 @@ def fleet_from_table(table: Table) -> FleetConfig:
 
 
 def _path(table: Table) -> Path:
-    if table.has("file") or table.has("builtin"):
-        if table.has("file"):
-            path = read_path_file(table.file_path("file"))
-        else:
-            name = table.string("builtin", choices=tuple(BUILTIN_PATHS))
-            path = read_path_file(BUILTIN_PATHS[name])
-        table.finish()
-        return path
-    return path_from_table(table)
+    return _file_builtin_or_inline(table, BUILTIN_PATHS, read_path_file, path_from_table)
 
 
 def _formation(table: Table) -> Formation:
-    if table.has("file") or table.has("builtin"):
-        if table.has("file"):
-            formation = read_formation_file(table.file_path("file"))
-        else:
-            name = table.string("builtin", choices=tuple(BUILTIN_FORMATIONS))
-            formation = read_formation_file(BUILTIN_FORMATIONS[name])
-        table.finish()
-        return formation
-    return formation_from_table(table)
+    return _file_builtin_or_inline(table, BUILTIN_FORMATIONS, read_formation_file, formation_from_table)
+
+
+def _file_builtin_or_inline(table: Table, builtins: dict, read_file, from_table):
+    """A table that says ``file = "..."``, ``builtin = "name"``, or holds the definition itself."""
+    if not (table.has("file") or table.has("builtin")):
+        return from_table(table)
+    if table.has("file"):
+        value = read_file(table.file_path("file"))
+    else:
+        value = read_file(builtins[table.string("builtin", choices=tuple(builtins))])
+    table.finish()
+    return value
 
 
 def load_robot_config(file: str | FilePath) -> RobotConfig:

@@ -18,17 +18,7 @@ from robot_agent.control import (
     LeaderMPC,
 )
 from robot_agent.control.sqp import QPFailure
-from robot_agent.geometry import Formation, Path, follower_reference
-
-
-@pytest.fixture(scope="module")
-def lemniscate() -> Path:
-    return Path.lemniscate()
-
-
-@pytest.fixture(scope="module")
-def paper() -> Formation:
-    return Formation.paper()
+from robot_agent.geometry import follower_reference
 
 
 def constant(dt):

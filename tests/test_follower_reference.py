@@ -13,16 +13,6 @@ from robot_agent.geometry.formation import ScheduleEntry, Shape
 U_C = 0.4  # m/s, the paper's u_o
 
 
-@pytest.fixture(scope="module")
-def lemniscate() -> Path:
-    return Path.lemniscate()
-
-
-@pytest.fixture(scope="module")
-def paper() -> Formation:
-    return Formation.paper()
-
-
 def finite_difference_motion(path, formation, follower, s_c, ds):
     """Speed, direction of motion and turn rate of the reference *positions* at s_c (time = s_c / u_c)."""
     samples = np.concatenate([s_c[:1] - 2 * ds, s_c[:1] - ds, s_c, s_c[-1:] + ds, s_c[-1:] + 2 * ds])

@@ -5,19 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot_agent.geometry import Formation, FormationError, Path, SafetyLimits
+from robot_agent.geometry import Formation, FormationError, SafetyLimits
 from robot_agent.geometry.formation import BUILTIN_FORMATIONS, ScheduleEntry, Shape
 from robot_agent.toml_reader import ConfigError
-
-
-@pytest.fixture(scope="module")
-def paper() -> Formation:
-    return Formation.paper()
-
-
-@pytest.fixture(scope="module")
-def lemniscate() -> Path:
-    return Path.lemniscate()
 
 
 def offsets(formation: Formation, follower: int, s: float) -> tuple[float, float]:

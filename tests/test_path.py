@@ -35,11 +35,6 @@ def exact_curvature(t: float) -> float:
     return math.copysign(3.0 * math.hypot(x, y) / A**2, x)
 
 
-@pytest.fixture(scope="module")
-def lemniscate() -> Path:
-    return Path.lemniscate(A)
-
-
 def test_lemniscate_length(lemniscate):
     assert lemniscate.length == pytest.approx(12.061, abs=5e-4)
     assert lemniscate.length == pytest.approx(exact_arc_length(2 * math.pi), abs=1e-9)
