@@ -1,0 +1,134 @@
+"""CANopen constants and the CiA 402 drive state machine, shared by the driver and the simulation.
+
+Object indices, COB-ID bases, NMT commands, controlword commands and statusword states are
+named here once; nothing else in ``drivers/`` writes a magic number. The state machine is CiA
+402 section 6.3 as the Maxon EPOS4 firmware implements it (EPOS4 Firmware Specification,
+"Device Control").
+"""
+
+from __future__ import annotations
+
+import enum
+
+# -- COB-ID bases (CiA 301 predefined connection set) ------------------------------------------
+NMT_COB_ID = 0x000
+SYNC_COB_ID = 0x080
+EMCY_BASE = 0x080
+TPDO_BASES = (0x180, 0x280, 0x380, 0x480)
+RPDO_BASES = (0x200, 0x300, 0x400, 0x500)
+SDO_TX_BASE = 0x580
+SDO_RX_BASE = 0x600
+HEARTBEAT_BASE = 0x700
+PDO_DISABLED = 0x8000_0000  # bit 31 of a PDO COB-ID
+
+# -- NMT (CiA 301) -----------------------------------------------------------------------------
+NMT_START = 0x01
+NMT_STOP = 0x02
+NMT_PRE_OPERATIONAL = 0x80
+NMT_RESET_NODE = 0x81
+NMT_RESET_COMMUNICATION = 0x82
+NMT_STATE_BOOTUP = 0x00
+NMT_STATE_STOPPED = 0x04
+NMT_STATE_OPERATIONAL = 0x05
+NMT_STATE_PRE_OPERATIONAL = 0x7F
+
+# -- object dictionary indices ---------------------------------------------------------------
+ERROR_REGISTER = 0x1001
+CONSUMER_HEARTBEAT = 0x1016
+PRODUCER_HEARTBEAT = 0x1017
+IDENTITY = 0x1018
+RPDO_PARAMETERS = 0x1400
+RPDO_MAPPING = 0x1600
+TPDO_PARAMETERS = 0x1800
+TPDO_MAPPING = 0x1A00
+ABORT_CONNECTION_OPTION = 0x6007
+ERROR_CODE = 0x603F
+CONTROLWORD = 0x6040
+STATUSWORD = 0x6041
+QUICK_STOP_OPTION = 0x605A
+MODES_OF_OPERATION = 0x6060
+MODES_OF_OPERATION_DISPLAY = 0x6061
+POSITION_ACTUAL = 0x6064
+VELOCITY_ACTUAL = 0x606C
+MAX_PROFILE_VELOCITY = 0x607F
+PROFILE_ACCELERATION = 0x6083
+PROFILE_DECELERATION = 0x6084
+QUICK_STOP_DECELERATION = 0x6085
+TARGET_VELOCITY = 0x60FF
+
+# -- modes of operation (0x6060) ---------------------------------------------------------------
+PROFILE_VELOCITY_MODE = 3
+CYCLIC_SYNCHRONOUS_VELOCITY_MODE = 9
+
+# -- controlword commands (0x6040) -------------------------------------------------------------
+CW_DISABLE_VOLTAGE = 0x0000
+CW_QUICK_STOP = 0x0002
+CW_SHUTDOWN = 0x0006
+CW_SWITCH_ON = 0x0007
+CW_ENABLE_OPERATION = 0x000F
+CW_FAULT_RESET = 0x0080  # acts on its rising edge
+CW_HALT = 0x0100
+
+# -- options ---------------------------------------------------------------------------------
+QUICK_STOP_WITH_QUICK_STOP_RAMP = 2  # 0x605A: ramp down, then switch on disabled
+ABORT_CONNECTION_QUICK_STOP = 3  # 0x6007: quick stop on a lost connection (heartbeat)
+
+
+class State(enum.Enum):
+    """CiA 402 drive states, with the statusword bits (mask, value) that identify them."""
+
+    NOT_READY_TO_SWITCH_ON = (0x4F, 0x00)
+    SWITCH_ON_DISABLED = (0x4F, 0x40)
+    READY_TO_SWITCH_ON = (0x6F, 0x21)
+    SWITCHED_ON = (0x6F, 0x23)
+    OPERATION_ENABLED = (0x6F, 0x27)
+    QUICK_STOP_ACTIVE = (0x6F, 0x07)
+    FAULT_REACTION_ACTIVE = (0x4F, 0x0F)
+    FAULT = (0x4F, 0x08)
+
+    @property
+    def statusword_bits(self) -> int:
+        return self.value[1]
+
+
+def state_of(statusword: int) -> State:
+    """The CiA 402 state a statusword reports."""
+    for state in State:
+        mask, value = state.value
+        if statusword & mask == value:
+            return state
+    return State.NOT_READY_TO_SWITCH_ON
+
+
+SW_VOLTAGE_ENABLED = 0x0010
+SW_WARNING = 0x0080
+SW_REMOTE = 0x0200
+SW_TARGET_REACHED = 0x0400
+
+
+def next_state(state: State, controlword: int, previous_controlword: int) -> State:
+    """The state after the drive receives ``controlword`` (CiA 402 transitions 2-12, 15)."""
+    if state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+        rising = controlword & CW_FAULT_RESET and not previous_controlword & CW_FAULT_RESET
+        return State.SWITCH_ON_DISABLED if state is State.FAULT and rising else state
+    command = controlword & 0x8F
+    if not controlword & 0x02:  # disable voltage: bit 1 clear
+        return State.SWITCH_ON_DISABLED
+    if not controlword & 0x04:  # quick stop: bit 2 clear (bit 1 set)
+        if state is State.OPERATION_ENABLED:
+            return State.QUICK_STOP_ACTIVE
+        if state is State.QUICK_STOP_ACTIVE:
+            return state
+        return State.SWITCH_ON_DISABLED
+    if command & 0x0F == CW_SHUTDOWN:
+        if state in (State.SWITCH_ON_DISABLED, State.SWITCHED_ON, State.OPERATION_ENABLED):
+            return State.READY_TO_SWITCH_ON
+    elif command & 0x0F == CW_SWITCH_ON:
+        if state in (State.READY_TO_SWITCH_ON, State.OPERATION_ENABLED):
+            return State.SWITCHED_ON
+    elif command & 0x0F == CW_ENABLE_OPERATION:
+        if state in (State.SWITCHED_ON, State.QUICK_STOP_ACTIVE):
+            return State.OPERATION_ENABLED
+        if state is State.READY_TO_SWITCH_ON:
+            return State.SWITCHED_ON  # the EPOS4 passes through "switched on"
+    return state
