@@ -1,0 +1,137 @@
+"""Simulated hardware: Maxon EPOS4 drives on a CAN bus (more to come: robot plant, camera).
+
+``SimulatedDrives(bus)`` puts three simulated EPOS4 nodes (:mod:`drivers.sim.epos`) on a
+python-can bus, boots them and steps their motors on a clock thread. The driver
+(:class:`drivers.epos.EposBank`) talks to them over the bus exactly as it would to real drives;
+two python-can ``virtual`` buses on the same channel see each other's frames.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import can
+import numpy as np
+
+from drivers.sim.epos import DEFAULT_DCF, MotorSettings, SimulatedEpos, SimulatedNetwork
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DEFAULT_DCF", "MotorSettings", "SimulatedDrives", "SimulatedEpos"]
+
+
+class SimulatedDrives:
+    """Three (or any number of) simulated EPOS4 drives on ``bus``.
+
+    Args:
+        bus: the python-can bus the drives sit on (not closed by :meth:`close`: the caller owns it).
+        node_ids: CANopen node ids.
+        motor: encoder resolution and motor lag.
+        step_period: period of the motor simulation [s].
+        seed: seed of the random faults (dropped frames, encoder noise).
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        node_ids: Sequence[int] = (1, 2, 3),
+        *,
+        motor: MotorSettings | None = None,
+        step_period: float = 0.001,
+        seed: int = 0,
+        dcf: Path = DEFAULT_DCF,
+    ) -> None:
+        self.bus = bus
+        self.step_period = step_period
+        self._rng = np.random.default_rng(seed)
+        self.network = SimulatedNetwork(bus, self._passes)
+        self.network.NOTIFIER_CYCLE = 0.1
+        motor = motor or MotorSettings()
+        self.nodes = {node_id: SimulatedEpos(self.network, node_id, motor, self._rng, dcf) for node_id in node_ids}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _passes(self, can_id: int) -> bool:
+        node = self.nodes.get(can_id & 0x7F)
+        return node.passes(can_id) if node is not None else True
+
+    def start(self) -> SimulatedDrives:
+        """Power on: the drives boot (boot-up messages) and their motors start being simulated."""
+        if self._thread is not None:
+            return self
+        self.network.connect()
+        for node in self.nodes.values():
+            node.boot()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="simulated-epos", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        last = time.monotonic()
+        while not self._stop.wait(self.step_period):
+            now = time.monotonic()
+            dt = min(now - last, 0.05)
+            last = now
+            for node in self.nodes.values():
+                try:
+                    node.step(dt, now)
+                except Exception:  # a bug in the simulation must not die silently
+                    log.exception("simulated EPOS node %d: step failed", node.node_id)
+
+    def close(self) -> None:
+        """Power off: stop the motors' simulation, heartbeats and bus listening."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        for node in self.nodes.values():
+            node.node.nmt.stop_heartbeat()
+        if self.network.notifier is not None:
+            self.network.notifier.stop(1.0)
+            self.network.notifier = None
+
+    def __enter__(self) -> SimulatedDrives:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- what the robot plant needs -------------------------------------------------------------
+    def motor_positions(self) -> np.ndarray:
+        """True motor positions [increments], before encoder faults, in node order."""
+        return np.array([node.position for node in self.nodes.values()])
+
+    def motor_velocities(self) -> np.ndarray:
+        """True motor speeds [rpm], in node order."""
+        return np.array([node.velocity_rpm for node in self.nodes.values()])
+
+    # -- fault injection ---------------------------------------------------------------------------
+    def inject_overcurrent(self, node_id: int, persistent: bool = False) -> None:
+        """Overcurrent on ``node_id``: EMCY 0x2310, fault; ``persistent`` blocks fault resets."""
+        self.nodes[node_id].inject_overcurrent(persistent)
+
+    def clear_overcurrent(self, node_id: int) -> None:
+        self.nodes[node_id].clear_overcurrent()
+
+    def silence(self, node_id: int) -> None:
+        """``node_id`` stops sending anything (heartbeat, SDO answers, PDOs), as if unplugged."""
+        node = self.nodes[node_id]
+        node.silent = True
+        node.node.nmt.stop_heartbeat()
+
+    def drop_frames(self, node_id: int, probability: float) -> None:
+        """Each frame ``node_id`` sends is lost with ``probability``."""
+        self.nodes[node_id].drop_probability = float(probability)
+
+    def set_encoder_noise(self, node_id: int, std_increments: float) -> None:
+        """Gaussian noise on the position ``node_id`` reports [increments]."""
+        self.nodes[node_id].encoder_noise = float(std_increments)
+
+    def invert_encoder(self, node_id: int, inverted: bool = True) -> None:
+        """The encoder of ``node_id`` wired the wrong way round: position and velocity negated."""
+        self.nodes[node_id].encoder_inverted = inverted
