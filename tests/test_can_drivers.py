@@ -1,0 +1,300 @@
+"""Hardware-in-the-loop tests of the EPOS driver against the simulated drives.
+
+They run on python-can's ``virtual`` interface (a fresh channel per test), and the same tests
+run on SocketCAN ``vcan0`` when the machine has it (``deploy/vcan.sh`` creates it). This machine
+has no kernel CAN support, so there the vcan variants skip with that reason.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import uuid
+from pathlib import Path
+
+import can
+import canopen
+import numpy as np
+import pytest
+
+from drivers import cia402
+from drivers.can_bus import BusError, open_bus, open_logged_bus, parse_spec
+from drivers.cia402 import State, state_of
+from drivers.epos import DEFAULT_DCF, DriveError, EposBank
+from drivers.kinematics import OmniKinematics, WheelGearing
+from drivers.odometry import WheelOdometry
+from drivers.sim import SimulatedDrives
+
+VCAN = Path("/sys/class/net/vcan0").exists()
+GEARING = WheelGearing(gear_ratio=12.0, encoder_counts_per_turn=2000)
+
+
+def wait_until(condition, timeout: float = 2.0, period: float = 0.01, action=None) -> bool:
+    """Poll ``condition`` (calling ``action`` each period) until it holds or ``timeout`` passes."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if action is not None:
+            action()
+        if condition():
+            return True
+        time.sleep(period)
+    return condition()
+
+
+@pytest.fixture(
+    params=[
+        "virtual",
+        pytest.param(
+            "vcan0",
+            marks=pytest.mark.skipif(not VCAN, reason="needs SocketCAN vcan0 (deploy/vcan.sh); this kernel has none"),
+        ),
+    ]
+)
+def buses(request):
+    """Two buses that see each other: one for the drives, one for the driver."""
+    spec = f"virtual:{uuid.uuid4().hex}" if request.param == "virtual" else "socketcan:vcan0"
+    drive_bus, host_bus = open_bus(spec), open_bus(spec)
+    yield drive_bus, host_bus
+    drive_bus.shutdown()
+    host_bus.shutdown()
+
+
+@pytest.fixture
+def rig(buses):
+    """Simulated drives and a started driver; everything closed afterwards."""
+    drive_bus, host_bus = buses
+    drives = SimulatedDrives(drive_bus, motor=None).start()
+    bank = EposBank(host_bus, gearing=GEARING)
+    bank.start()
+    yield drives, bank
+    bank.close()
+    drives.close()
+
+
+def drive_for(bank: EposBank, speeds, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        bank.set_wheel_speeds(speeds)
+        time.sleep(0.01)
+
+
+def test_start_enables_and_commanded_speeds_are_reached_within_the_ramp(rig):
+    drives, bank = rig
+    assert bank.read().enabled
+    target = np.array([6.0, -4.0, 2.5])  # rad/s at the wheels
+    # 100 rad/s² ramps 6 rad/s in 0.06 s; the motor lags 10 ms; 0.4 s is ample.
+    drive_for(bank, target, 0.4)
+    feedback = bank.read()
+    np.testing.assert_allclose(feedback.speeds, target, rtol=0.01, atol=0.02)
+    assert feedback.faults == ()
+    np.testing.assert_allclose(drives.motor_velocities(), GEARING.motor_rpm(target), rtol=0.01)
+    drive_for(bank, np.zeros(3), 0.3)
+    np.testing.assert_allclose(bank.read().speeds, 0.0, atol=0.02)
+
+
+def test_wheel_angles_follow_the_motors(rig):
+    drives, bank = rig
+    drive_for(bank, [3.0, 3.0, 3.0], 0.5)
+    drive_for(bank, [0.0, 0.0, 0.0], 0.2)
+    angles = bank.read().angles
+    true = GEARING.wheel_angles(drives.motor_positions())
+    np.testing.assert_allclose(angles, true, atol=0.01)
+    assert np.all(angles > 0.8)  # about 3 rad/s for most of 0.5 s
+
+
+def test_lost_host_heartbeat_quick_stops_the_drives_within_the_consumer_timeout(rig):
+    drives, bank = rig
+    drive_for(bank, [5.0, 5.0, 5.0], 0.3)
+    bank._heartbeat_task.stop()  # the host dies: no heartbeat, no commands
+    lost = time.monotonic()
+    assert wait_until(
+        lambda: all(n.state in (State.FAULT, State.FAULT_REACTION_ACTIVE) for n in drives.nodes.values()), 1.0
+    )
+    detected = time.monotonic() - lost
+    assert detected < bank.options.consumer_timeout_ms / 1000.0 + 0.1
+    assert wait_until(lambda: np.all(np.abs(drives.motor_velocities()) < 1.0), 0.5)
+
+
+def test_overcurrent_emcy_stops_all_wheels_and_is_reported(rig):
+    drives, bank = rig
+    drive_for(bank, [5.0, 5.0, 5.0], 0.3)
+    drives.inject_overcurrent(2)
+    assert wait_until(lambda: any(f.code == 0x2310 for f in bank.read().faults), 1.0)
+    fault = next(f for f in bank.read().faults if f.code == 0x2310)
+    assert fault.node_id == 2 and "overcurrent" in fault.message
+    drive_for(bank, [5.0, 5.0, 5.0], 0.3)  # whatever is asked, the wheels stay stopped
+    np.testing.assert_allclose(drives.motor_velocities(), 0.0, atol=1.0)
+
+
+def test_fault_reset_recovers_and_a_persistent_fault_is_bounded(rig):
+    drives, bank = rig
+    drives.inject_overcurrent(1)
+    assert wait_until(lambda: bank.read().faults != (), 1.0)
+    assert bank.fault_reset()
+    assert bank.read().faults == ()
+    drive_for(bank, [4.0, 4.0, 4.0], 0.3)
+    np.testing.assert_allclose(bank.read().speeds, 4.0, rtol=0.02)
+    drives.inject_overcurrent(3, persistent=True)
+    assert wait_until(lambda: bank.read().faults != (), 1.0)
+    assert not bank.fault_reset()
+    drives.clear_overcurrent(3)
+    assert bank.fault_reset()
+
+
+def test_a_silent_node_is_detected(rig):
+    drives, bank = rig
+    drive_for(bank, [2.0, 2.0, 2.0], 0.2)
+    drives.silence(3)
+    assert wait_until(lambda: any(f.kind == "heartbeat" and f.node_id == 3 for f in bank.read().faults), 1.0)
+    drive_for(bank, [2.0, 2.0, 2.0], 0.3)
+    np.testing.assert_allclose(drives.motor_velocities()[:2], 0.0, atol=1.0)
+
+
+def test_read_only_and_wrongly_sized_writes_are_refused(rig):
+    _, bank = rig
+    node = bank.nodes[1]
+    with pytest.raises(canopen.SdoAbortedError) as info:
+        node.sdo[cia402.STATUSWORD].raw = 0x27
+    assert info.value.code == 0x06010002  # attempt to write a read-only object
+    with pytest.raises(canopen.SdoAbortedError) as info:
+        node.sdo.download(cia402.MODES_OF_OPERATION, 0, b"\x03\x00\x00\x00")
+    assert info.value.code == 0x06070010  # data type does not match, length
+    with pytest.raises(canopen.SdoAbortedError) as info:
+        node.sdo.upload(0x6090, 0)
+    assert info.value.code == 0x06020000  # object does not exist
+
+
+def test_an_independent_client_drives_a_simulated_node_through_cia402(buses):
+    drive_bus, host_bus = buses
+    drives = SimulatedDrives(drive_bus, node_ids=(5,)).start()
+    network = canopen.Network(host_bus)
+    network.NOTIFIER_CYCLE = 0.1
+    network.connect()
+    try:
+        node = network.add_node(5, str(DEFAULT_DCF))
+        node.nmt.send_command(cia402.NMT_START)
+        assert state_of(node.sdo[cia402.STATUSWORD].raw) is State.SWITCH_ON_DISABLED
+        for controlword, expected in (
+            (cia402.CW_SHUTDOWN, State.READY_TO_SWITCH_ON),
+            (cia402.CW_SWITCH_ON, State.SWITCHED_ON),
+            (cia402.CW_ENABLE_OPERATION, State.OPERATION_ENABLED),
+        ):
+            node.sdo[cia402.CONTROLWORD].raw = controlword
+            assert state_of(node.sdo[cia402.STATUSWORD].raw) is expected
+        node.sdo[cia402.TARGET_VELOCITY].raw = 600
+        assert wait_until(lambda: abs(node.sdo[cia402.VELOCITY_ACTUAL].raw - 600) < 10, 1.0)
+        node.sdo[cia402.CONTROLWORD].raw = cia402.CW_QUICK_STOP
+        # 0x605A keeps the dictionary's value 6: ramp down and stay in QUICK STOP ACTIVE.
+        assert node.sdo[cia402.QUICK_STOP_OPTION].raw == 6
+        assert wait_until(lambda: abs(node.sdo[cia402.VELOCITY_ACTUAL].raw) < 2, 1.0)
+        assert state_of(node.sdo[cia402.STATUSWORD].raw) is State.QUICK_STOP_ACTIVE
+        assert node.sdo[cia402.IDENTITY][1].raw == 0xFB  # maxon's vendor id, from the real dictionary
+    finally:
+        network.notifier.stop(1.0)
+        drives.close()
+
+
+def test_every_configuration_write_exists_is_writable_and_fits_its_type():
+    """Checked against maxon's EPOS4 object dictionary, for the defaults and for large limits."""
+    od = canopen.import_od(str(DEFAULT_DCF), node_id=2)
+    for options in ({}, {"max_wheel_speed": 400.0, "acceleration": 5000.0, "cyclic_synchronous": True}):
+        bus = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
+        try:
+            writes = EposBank(bus, **options).configuration()
+        finally:
+            bus.shutdown()
+        assert len(writes) > 20
+        for index, subindex, value in writes:
+            entry = od[index]
+            variable = entry if isinstance(entry, canopen.objectdictionary.ODVariable) else entry[subindex]
+            assert variable.writable, f"0x{index:04X}:{subindex:02X} {variable.name} is not writable"
+            variable.encode_raw(value + (2 if index & 0xFE00 in (0x1400, 0x1800) and subindex == 1 else 0))
+            if variable.max is not None:
+                assert variable.min <= value <= variable.max
+
+
+def test_a_drive_that_never_boots_is_named(buses):
+    drive_bus, host_bus = buses
+    drives = SimulatedDrives(drive_bus, node_ids=(1, 2)).start()
+    bank = EposBank(host_bus, boot_timeout=0.3)
+    try:
+        with pytest.raises(DriveError, match=r"EPOS node 3 did not boot within 0\.3 s"):
+            bank.start()
+    finally:
+        bank.close()
+        drives.close()
+
+
+def test_commands_before_start_are_refused():
+    bus = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
+    try:
+        with pytest.raises(DriveError, match="start"):
+            EposBank(bus).set_wheel_speeds([0, 0, 0])
+        with pytest.raises(ValueError, match="three wheel drives"):
+            EposBank(bus, node_ids=(1, 2))
+    finally:
+        bus.shutdown()
+
+
+def test_odometry_from_the_drives_matches_the_commanded_motion(rig):
+    drives, bank = rig
+    kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
+    odometry = WheelOdometry(kinematics)
+    odometry.update(bank.read().angles)
+    body = np.array([0.3, 0.1, 0.5])  # u, v, ω
+    drive_for(bank, kinematics.wheel_speeds(*body), 1.0)
+    drive_for(bank, np.zeros(3), 0.2)
+    step = odometry.update(bank.read().angles)
+    true_turned = GEARING.wheel_angles(drives.motor_positions())
+    expected = WheelOdometry(kinematics)
+    expected.update(np.zeros(3))
+    np.testing.assert_allclose(step.pose, expected.update(true_turned).pose, atol=0.01)
+    assert step.pose[2] == pytest.approx(0.5, rel=0.1)  # about 1 s at 0.5 rad/s
+
+
+def test_odometry_is_exact_for_constant_body_velocity():
+    kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
+    odometry = WheelOdometry(kinematics, pose=(1.0, 2.0, 0.3))
+    odometry.update(np.zeros(3))
+    # Pure rotation: every wheel turns by L_w Δθ / r.
+    angle = kinematics.wheel_distance * 1.0 / kinematics.wheel_radius
+    step = odometry.update(np.full(3, angle))
+    assert step.pose == pytest.approx((1.0, 2.0, 1.3))
+    np.testing.assert_allclose(step.displacement, [0.0, 0.0, 1.0], atol=1e-12)
+    # Many small steps of a constant twist end where one big step does.
+    body = np.array([0.4, -0.1, 0.7])
+    small = WheelOdometry(kinematics)
+    small.update(np.zeros(3))
+    for k in range(1, 101):
+        small.update(kinematics.wheel_matrix @ body * k * 0.01)
+    big = WheelOdometry(kinematics)
+    big.update(np.zeros(3))
+    np.testing.assert_allclose(big.update(kinematics.wheel_matrix @ body).pose, small.pose, atol=1e-12)
+
+
+def test_bus_specs():
+    assert parse_spec("socketcan:can0") == ("socketcan", "can0")
+    for bad in ("can0", "serial:ttyUSB0", "virtual:"):
+        with pytest.raises(BusError):
+            parse_spec(bad)
+    if not VCAN:
+        # The real SocketCAN path, as far as this machine allows: a one-line error, no traceback.
+        with pytest.raises(BusError, match="socketcan:vcan0: cannot open"):
+            open_bus("socketcan:vcan0")
+
+
+def test_traffic_can_be_recorded_in_a_candump_log(tmp_path):
+    channel = uuid.uuid4().hex
+    log_file = tmp_path / "traffic.log"
+    peer = open_bus(f"virtual:{channel}")
+    bus = open_logged_bus(f"virtual:{channel}", log_file)
+    try:
+        bus.send(can.Message(arbitration_id=0x201, data=b"\x0f\x00\x10\x00\x00\x00", is_extended_id=False))
+        peer.send(can.Message(arbitration_id=0x181, data=b"\x27\x02", is_extended_id=False))
+        assert bus.recv(1.0) is not None
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+    frames = list(can.LogReader(str(log_file)))
+    assert [frame.arbitration_id for frame in frames] == [0x201, 0x181]
+    assert log_file.read_text().split()[2].startswith("201#")  # candump -L format
