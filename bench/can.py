@@ -1,0 +1,116 @@
+"""CAN traffic and driver cost of the cyclic wheel control, against the simulated EPOS4 drives.
+
+    python bench/can.py [--seconds 3] [--json]
+
+For control rates of 50 and 100 Hz, the driver runs ``set_wheel_speeds`` + ``read()`` every
+period while a third bus on the same virtual channel counts every frame. Bus load is given in %
+of 1 Mbit/s with the worst-case bit count of a CAN 2.0A frame (44 + 8n bits plus worst-case bit
+stuffing, plus 3 bits of interframe space). The time per ``set_wheel_speeds`` + ``read()`` is
+measured from Python (median, p95).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+# This file is bench/can.py: run as a script, its folder would shadow the python-can package.
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent))
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+import uuid  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from drivers.can_bus import open_bus  # noqa: E402
+from drivers.epos import EposBank  # noqa: E402
+from drivers.sim import SimulatedDrives  # noqa: E402
+
+BITRATE = 1_000_000
+
+
+def frame_bits(data_length: int) -> int:
+    """Worst-case bits on the wire of a standard CAN data frame with ``data_length`` bytes."""
+    stuffed = 34 + 8 * data_length  # the bits subject to stuffing
+    return 44 + 8 * data_length + (stuffed - 1) // 4 + 3
+
+
+def run(rate_hz: float, seconds: float) -> dict:
+    channel = f"bench-{uuid.uuid4().hex}"
+    drive_bus, host_bus, monitor = (
+        open_bus(f"virtual:{channel}"),
+        open_bus(f"virtual:{channel}"),
+        open_bus(f"virtual:{channel}"),
+    )
+    drives = SimulatedDrives(drive_bus).start()
+    bank = EposBank(host_bus)
+    bank.start()
+    counts = {"frames": 0, "bits": 0}
+    stop = threading.Event()
+
+    def count() -> None:
+        while not stop.is_set():
+            message = monitor.recv(0.1)
+            if message is not None:
+                counts["frames"] += 1
+                counts["bits"] += frame_bits(len(message.data))
+
+    counter = threading.Thread(target=count, daemon=True)
+    counter.start()
+    period = 1.0 / rate_hz
+    times = []
+    started = time.monotonic()
+    next_cycle = started
+    speeds = np.array([5.0, -5.0, 2.0])
+    counts.update(frames=0, bits=0)
+    while time.monotonic() - started < seconds:
+        t0 = time.perf_counter()
+        bank.set_wheel_speeds(speeds)
+        bank.read()
+        times.append(time.perf_counter() - t0)
+        next_cycle += period
+        time.sleep(max(0.0, next_cycle - time.monotonic()))
+    elapsed = time.monotonic() - started
+    frames, bits = counts["frames"], counts["bits"]
+    stop.set()
+    counter.join(1.0)
+    bank.close()
+    drives.close()
+    for bus in (drive_bus, host_bus, monitor):
+        bus.shutdown()
+    ms = np.asarray(times) * 1e3
+    return {
+        "rate_hz": rate_hz,
+        "frames_per_s": round(frames / elapsed, 1),
+        "bus_load_percent": round(100.0 * bits / elapsed / BITRATE, 2),
+        "cycle_median_ms": round(float(np.median(ms)), 4),
+        "cycle_p95_ms": round(float(np.percentile(ms, 95)), 4),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=3.0, help="measurement time per rate [s]")
+    parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    args = parser.parse_args(argv)
+    for rate in (50.0, 100.0):
+        row = run(rate, args.seconds)
+        if args.json:
+            print(json.dumps(row), flush=True)
+        else:
+            print(
+                f"{rate:5.0f} Hz: {row['frames_per_s']:7.1f} frames/s, bus load {row['bus_load_percent']:5.2f} % "
+                f"of 1 Mbit/s; set_wheel_speeds + read: median {row['cycle_median_ms']:.3f} ms, "
+                f"p95 {row['cycle_p95_ms']:.3f} ms",
+                flush=True,
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
