@@ -1,7 +1,7 @@
 """Hardware-in-the-loop tests of the EPOS driver against the simulated drives.
 
 They run on python-can's ``virtual`` interface (a fresh channel per test), and the same tests
-run on SocketCAN ``vcan0`` when the machine has it (``deploy/vcan.sh`` creates it). This machine
+run on SocketCAN ``vcan0`` when the machine has it (``ip link add vcan0 type vcan``). This machine
 has no kernel CAN support, so there the vcan variants skip with that reason.
 """
 
@@ -41,15 +41,12 @@ def wait_until(condition, timeout: float = 2.0, period: float = 0.01, action=Non
     return condition()
 
 
-@pytest.fixture(
-    params=[
-        "virtual",
-        pytest.param(
-            "vcan0",
-            marks=pytest.mark.skipif(not VCAN, reason="needs SocketCAN vcan0 (deploy/vcan.sh); this kernel has none"),
-        ),
-    ]
+NO_VCAN = pytest.mark.skipif(
+    not VCAN, reason="needs SocketCAN vcan0 (ip link add vcan0 type vcan); this kernel has none"
 )
+
+
+@pytest.fixture(params=["virtual", pytest.param("vcan0", marks=NO_VCAN)])
 def buses(request):
     """Two buses that see each other: one for the drives, one for the driver."""
     spec = f"virtual:{uuid.uuid4().hex}" if request.param == "virtual" else "socketcan:vcan0"
