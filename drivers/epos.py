@@ -22,8 +22,9 @@ here, motor rpm and encoder increments on the bus (:class:`drivers.kinematics.Wh
 
 Faults: EMCY messages are decoded and named; a drive in fault, an EMCY, a drive whose heartbeat
 stops or a failing send quick-stops all three and is reported in ``read().faults``.
-``fault_reset()`` tries a bounded number of times. ``close()`` always leaves the drives
-quick-stopped and disabled.
+``fault_reset()`` tries a bounded number of times; after a bus error, ``recover()`` reopens the
+bus with backoff and starts again. ``close()`` always leaves the drives quick-stopped and
+disabled.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import math
 import struct
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -152,18 +153,9 @@ class EposBank:
         if len(node_ids) != 3:
             raise ValueError(f"an omni robot has three wheel drives, got node ids {list(node_ids)}")
         self.node_ids = tuple(node_ids)
-        self.bus = bus
-        self.network = canopen.Network(bus)
-        self.network.NOTIFIER_CYCLE = 0.1  # the bus thread notices a stop within 0.1 s
-        self.nodes = {
-            node_id: self.network.add_node(node_id, canopen.import_od(str(self.options.dcf), node_id=node_id))
-            for node_id in self.node_ids
-        }
-        for node in self.nodes.values():
-            node.sdo.RESPONSE_TIMEOUT = self.options.sdo_timeout
-        self._drives = {node_id: _DriveState() for node_id in self.node_ids}
         self._faults: list[DriveFault] = []
         self._lock = threading.Lock()
+        self._rebuild(bus)
         self._heartbeat_task = None
         self._started = False
         self._stopped = False  # wheels held at zero after a fault, until fault_reset()
@@ -476,6 +468,48 @@ class EposBank:
             drive.heartbeat = max(drive.heartbeat, now - self.options.drive_timeout / 2)
         self._stopped = False
         return True
+
+    def recover(self, open_bus: Callable[[], can.BusABC], attempts: int = 5, first_delay: float = 0.1) -> bool:
+        """After a bus error or bus-off: reopen the bus and start again, with backoff.
+
+        ``open_bus`` makes a fresh bus (e.g. ``lambda: drivers.can_bus.open_bus("socketcan:can0")``);
+        waits double from ``first_delay`` between attempts. The wheels stay stopped throughout;
+        True when the drives are enabled again on the new bus.
+        """
+        self.close()
+        delay = first_delay
+        for attempt in range(1, attempts + 1):
+            try:
+                bus = open_bus()
+            except Exception as exc:  # any failure to open counts as a failed attempt
+                log.warning("reopening the CAN bus, attempt %d/%d: %s", attempt, attempts, exc)
+            else:
+                self._rebuild(bus)
+                try:
+                    self.start()
+                    log.info("CAN bus reopened and drives enabled after %d attempt(s)", attempt)
+                    return True
+                except DriveError as exc:
+                    log.warning("restarting the drives, attempt %d/%d: %s", attempt, attempts, exc)
+                    self.close()
+            time.sleep(delay)
+            delay *= 2.0
+        return False
+
+    def _rebuild(self, bus: can.BusABC) -> None:
+        """The same drives on a new bus: a fresh canopen network, state and fault list."""
+        self.bus = bus
+        self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = 0.1
+        self.nodes = {
+            node_id: self.network.add_node(node_id, canopen.import_od(str(self.options.dcf), node_id=node_id))
+            for node_id in self.node_ids
+        }
+        for node in self.nodes.values():
+            node.sdo.RESPONSE_TIMEOUT = self.options.sdo_timeout
+        self._drives = {node_id: _DriveState() for node_id in self.node_ids}
+        with self._lock:
+            self._faults.clear()
 
     def close(self) -> None:
         """Quick-stop and disable all drives, stop the host heartbeat, stop listening.

@@ -295,3 +295,73 @@ def test_traffic_can_be_recorded_in_a_candump_log(tmp_path):
     frames = list(can.LogReader(str(log_file)))
     assert [frame.arbitration_id for frame in frames] == [0x201, 0x181]
     assert log_file.read_text().split()[2].startswith("201#")  # candump -L format
+
+
+class FlakyBus(can.BusABC):
+    """A bus whose sending can be broken on purpose (a stand-in for bus-off)."""
+
+    def __init__(self, inner: can.BusABC) -> None:
+        self.inner = inner
+        self.broken = False
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg, timeout=None):
+        if self.broken:
+            raise can.CanOperationError("bus-off (injected)")
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        return self.inner.recv(timeout), False
+
+    def shutdown(self):
+        self.inner.shutdown()
+        super().shutdown()
+
+
+# The host heartbeat's sending thread dies on the broken bus, as it would on a real bus-off.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+def test_a_bus_error_stops_the_wheels_and_recover_reopens_with_backoff():
+    channel = f"virtual:{uuid.uuid4().hex}"
+    drive_bus = open_bus(channel)
+    drives = SimulatedDrives(drive_bus).start()
+    flaky = FlakyBus(open_bus(channel))
+    bank = EposBank(flaky, gearing=GEARING)
+    replacement = []
+    try:
+        bank.start()
+        drive_for(bank, [4.0, 4.0, 4.0], 0.2)
+        flaky.broken = True
+        bank.set_wheel_speeds([4.0, 4.0, 4.0])
+        assert any(f.kind == "bus" and "bus-off" in f.message for f in bank.read().faults)
+        # The drives stop by themselves once the host's heartbeat (on the broken bus) is gone.
+        assert wait_until(lambda: np.all(np.abs(drives.motor_velocities()) < 1.0), 1.5)
+        openings = iter([OSError("interface still down"), None])
+
+        def reopen():
+            failure = next(openings)
+            if failure is not None:
+                raise failure
+            bus = open_bus(channel)
+            replacement.append(bus)
+            return bus
+
+        assert bank.recover(reopen, first_delay=0.01)
+        assert bank.read().faults == ()
+        drive_for(bank, [3.0, 3.0, 3.0], 0.3)
+        np.testing.assert_allclose(bank.read().speeds, 3.0, rtol=0.02)
+    finally:
+        bank.close()
+        drives.close()
+        for bus in (drive_bus, flaky, *replacement):
+            bus.shutdown()
+
+
+def test_dropped_frames_and_encoder_noise_do_not_raise_false_faults(rig):
+    drives, bank = rig
+    for node_id in (1, 2, 3):
+        drives.drop_frames(node_id, 0.2)
+        drives.set_encoder_noise(node_id, 2.0)
+    drive_for(bank, [5.0, -5.0, 5.0], 0.5)
+    feedback = bank.read()
+    assert feedback.faults == ()
+    np.testing.assert_allclose(feedback.speeds, [5.0, -5.0, 5.0], rtol=0.02)
