@@ -1,0 +1,197 @@
+"""Wire messages of the fleet, their compact encoding and their validation.
+
+Every message carries the schema version, the fleet, its sender's id, a sequence number and a
+fleet-clock stamp [s]. Encoding: msgpack through ``msgspec``, with each message a tagged array
+(no field names on the wire). msgspec decodes straight into typed structs and rejects wrong types
+and shapes in compiled code; this module then checks what types cannot say (version, finite
+numbers, δ > 0, ranges, array sizes).
+
+``decode(payload)`` returns a valid message or raises :class:`InvalidMessage`, nothing else,
+whatever the bytes: receivers count and drop what fails, and nothing raises into the control loop.
+
+Units: SI (m, s, rad, m/s); poses are (x, y, θ) in the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Union
+
+import msgspec
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD_BYTES = 8192
+MAX_HORIZON = 200
+MAX_PATH_RATE = 10.0  # m/s; a plan beyond this is corrupt, not fast
+MAX_STEP = 1.0  # s, the largest plausible sampling period δ
+MAX_ROBOT_ID = 255
+COMMAND_ACTIONS = ("stop", "resume", "emergency_stop")
+ALL_ROBOTS = -1
+
+
+class InvalidMessage(ValueError):
+    """A payload that is not a valid message of this schema; ``str()`` says why in one line."""
+
+
+class LeaderPlan(msgspec.Struct, tag="plan", array_like=True, frozen=True):
+    """What the leader broadcasts every cycle (paper, section IV-A).
+
+    Attributes:
+        version, fleet, sender, seq, stamp: the envelope (stamp on the fleet clock [s]).
+        s: the virtual vehicle's cumulative arc length s_k at ``stamp`` [m].
+        s_dot: the optimal ṡ_k|k … ṡ_k+N-1|k [m/s], one per step of length ``dt``.
+        dt: the leader's sampling period δ_k [s], the step of ``s_dot``.
+        pose: the leader's pose estimate (x, y, θ).
+        formation_version: the version of the formation file the leader uses.
+    """
+
+    version: int
+    fleet: str
+    sender: int
+    seq: int
+    stamp: float
+    s: float
+    s_dot: list[float]
+    dt: float
+    pose: tuple[float, float, float]
+    formation_version: int
+
+
+class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
+    """Telemetry of one robot, every cycle.
+
+    Attributes:
+        role: "leader" or "follower".
+        pose: pose estimate (x, y, θ); reference: its reference pose; errors: (x_e, y_e, θ_e).
+        confidence: localization confidence in [0, 1].
+        cycle_ms, solve_ms: the last cycle's duration and NMPC solve time [ms].
+        solver_status: the NMPC status; fallbacks: NMPC fallbacks so far.
+        safety_state: the safety supervisor's state.
+    """
+
+    version: int
+    fleet: str
+    sender: int
+    seq: int
+    stamp: float
+    role: str
+    pose: tuple[float, float, float]
+    reference: tuple[float, float, float]
+    errors: tuple[float, float, float]
+    confidence: float
+    cycle_ms: float
+    solve_ms: float
+    solver_status: str
+    fallbacks: int
+    safety_state: str
+
+
+class Command(msgspec.Struct, tag="cmd", array_like=True, frozen=True):
+    """An operator command: stop, resume or emergency stop, for one robot or all (target -1)."""
+
+    version: int
+    fleet: str
+    sender: int
+    seq: int
+    stamp: float
+    action: str
+    target: int
+
+
+class ClockRequest(msgspec.Struct, tag="clock?", array_like=True, frozen=True):
+    """A clock query: t1 is the client's local send time [s]."""
+
+    version: int
+    fleet: str
+    sender: int
+    seq: int
+    t1: float
+
+
+class ClockReply(msgspec.Struct, tag="clock!", array_like=True, frozen=True):
+    """The time master's answer: t1 echoed, t2 receive and t3 send times on the fleet clock [s]."""
+
+    version: int
+    fleet: str
+    sender: int
+    seq: int
+    t1: float
+    t2: float
+    t3: float
+
+
+Message = Union[LeaderPlan, RobotState, Command, ClockRequest, ClockReply]  # noqa: UP007 — msgspec wants a Union
+
+_ENCODER = msgspec.msgpack.Encoder()
+_DECODER = msgspec.msgpack.Decoder(Message)
+
+
+def encode(message: Message) -> bytes:
+    """The message as bytes (validated first: an invalid message is never sent)."""
+    _validate(message)
+    return _ENCODER.encode(message)
+
+
+def decode(payload: bytes) -> Message:
+    """A valid message from ``payload``, or :class:`InvalidMessage` saying why."""
+    if not isinstance(payload, bytes | bytearray | memoryview):
+        raise InvalidMessage(f"payload is {type(payload).__name__}, not bytes")
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise InvalidMessage(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    try:
+        message = _DECODER.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        raise InvalidMessage(f"malformed: {exc}") from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:  # defensive: never anything else
+        raise InvalidMessage(f"malformed: {exc}") from None
+    _validate(message)
+    return message
+
+
+def _finite(name: str, *values: float) -> None:
+    for value in values:
+        if not math.isfinite(value):
+            raise InvalidMessage(f"{name} is not finite ({value})")
+
+
+def _validate(message: Message) -> None:
+    if message.version != SCHEMA_VERSION:
+        raise InvalidMessage(f"schema version {message.version}, this program speaks {SCHEMA_VERSION}")
+    if not message.fleet or len(message.fleet) > 64:
+        raise InvalidMessage("fleet name empty or longer than 64 characters")
+    if not 0 <= message.sender <= MAX_ROBOT_ID:
+        raise InvalidMessage(f"sender id {message.sender} outside 0..{MAX_ROBOT_ID}")
+    if not 0 <= message.seq < 2**63:
+        raise InvalidMessage(f"sequence number {message.seq} outside 0..2^63")
+    if isinstance(message, LeaderPlan):
+        _finite("stamp", message.stamp)
+        _finite("s", message.s)
+        _finite("pose", *message.pose)
+        _finite("s_dot", *message.s_dot)
+        _finite("dt", message.dt)
+        if not 1 <= len(message.s_dot) <= MAX_HORIZON:
+            raise InvalidMessage(f"s_dot has {len(message.s_dot)} entries, expected 1..{MAX_HORIZON}")
+        if not 0.0 < message.dt <= MAX_STEP:
+            raise InvalidMessage(f"dt = {message.dt} s outside (0, {MAX_STEP}]")
+        if any(not 0.0 <= value <= MAX_PATH_RATE for value in message.s_dot):
+            raise InvalidMessage(f"s_dot outside [0, {MAX_PATH_RATE}] m/s")
+        if message.formation_version < 0:
+            raise InvalidMessage("negative formation version")
+    elif isinstance(message, RobotState):
+        _finite("stamp", message.stamp)
+        _finite("pose", *message.pose, *message.reference, *message.errors)
+        _finite("timing", message.cycle_ms, message.solve_ms, message.confidence)
+        if message.role not in ("leader", "follower"):
+            raise InvalidMessage(f"unknown role {message.role!r}")
+        if not 0.0 <= message.confidence <= 1.0:
+            raise InvalidMessage(f"confidence {message.confidence} outside [0, 1]")
+    elif isinstance(message, Command):
+        _finite("stamp", message.stamp)
+        if message.action not in COMMAND_ACTIONS:
+            raise InvalidMessage(f"unknown command {message.action!r}")
+        if not (message.target == ALL_ROBOTS or 0 <= message.target <= MAX_ROBOT_ID):
+            raise InvalidMessage(f"command target {message.target} is neither -1 (all) nor a robot id")
+    elif isinstance(message, ClockReply):
+        _finite("clock", message.t1, message.t2, message.t3)
+    elif isinstance(message, ClockRequest):
+        _finite("clock", message.t1)
