@@ -1,0 +1,114 @@
+"""Opening a Zenoh session from the robot's configuration.
+
+``SessionSettings`` say how the robot joins the fleet network: peer or client mode, the
+endpoints it listens on and connects to, multicast scouting (off unless the deployment turns it
+on: tests and simulations run on loopback only), optional TLS or mutual TLS with certificate
+paths, and optionally a Zenoh json5 file (the library's own format) whose settings are applied
+first and then overridden by the explicit ones. A session that cannot open reports the endpoints
+and the reason in one line (:class:`SessionError`).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})$")
+
+
+class SessionError(RuntimeError):
+    """A session that cannot be opened; one line with the endpoints and the reason."""
+
+
+@dataclass(frozen=True)
+class TlsSettings:
+    """TLS for the fleet's links; with ``mutual`` both sides present a certificate.
+
+    Attributes:
+        ca: the certificate authority that signed every fleet member's certificate (PEM).
+        certificate, key: this robot's certificate and private key (PEM).
+        mutual: require and verify the peer's certificate too (mTLS).
+    """
+
+    ca: Path
+    certificate: Path
+    key: Path
+    mutual: bool = True
+
+
+@dataclass(frozen=True)
+class SessionSettings:
+    """How one robot joins the fleet network (see the module docstring)."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    tls: TlsSettings | None = None
+    config_file: Path | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("peer", "client"):
+            raise ValueError(f"zenoh mode must be 'peer' or 'client', got {self.mode!r}")
+        for endpoint in (*self.listen, *self.connect):
+            if not _ENDPOINT.match(endpoint):
+                raise ValueError(f"zenoh endpoint {endpoint!r}: expected PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+        if self.mode == "client" and not self.connect:
+            raise ValueError("zenoh client mode needs at least one connect endpoint (the router)")
+        if self.tls is not None:
+            for name in ("ca", "certificate", "key"):
+                if not Path(getattr(self.tls, name)).is_file():
+                    raise ValueError(f"zenoh TLS {name} file not found: {getattr(self.tls, name)}")
+
+
+def zenoh_config(settings: SessionSettings) -> zenoh.Config:
+    """The ``zenoh.Config`` for ``settings``."""
+    if settings.config_file is not None:
+        try:
+            config = zenoh.Config.from_file(str(settings.config_file))
+        except Exception as exc:  # zenoh raises its own error type for any bad file
+            raise SessionError(f"zenoh config {settings.config_file}: {exc}") from None
+    else:
+        config = zenoh.Config()
+    values = {
+        "mode": settings.mode,
+        "listen/endpoints": list(settings.listen),
+        "connect/endpoints": list(settings.connect),
+        "scouting/multicast/enabled": settings.multicast_scouting,
+        "scouting/gossip/enabled": settings.multicast_scouting,
+    }
+    if settings.tls is not None:
+        tls = settings.tls
+        values.update(
+            {
+                "transport/link/tls/root_ca_certificate": str(tls.ca),
+                "transport/link/tls/listen_certificate": str(tls.certificate),
+                "transport/link/tls/listen_private_key": str(tls.key),
+                "transport/link/tls/connect_certificate": str(tls.certificate),
+                "transport/link/tls/connect_private_key": str(tls.key),
+                "transport/link/tls/enable_mtls": tls.mutual,
+            }
+        )
+    values.update(settings.extra)
+    for key, value in values.items():
+        try:
+            config.insert_json5(key, json.dumps(value))
+        except Exception as exc:
+            raise SessionError(f"zenoh config key {key}: {exc}") from None
+    return config
+
+
+def open_session(settings: SessionSettings) -> zenoh.Session:
+    """An open Zenoh session, or :class:`SessionError` naming the endpoints and the reason."""
+    config = zenoh_config(settings)
+    try:
+        return zenoh.open(config)
+    except Exception as exc:  # zenoh.ZError and friends: report them in one line
+        where = ", ".join([*(f"listen {e}" for e in settings.listen), *(f"connect {e}" for e in settings.connect)])
+        reason = re.sub(r" at /\S+\.rs:\d+\.?", "", " ".join(str(exc).split()))
+        raise SessionError(f"zenoh session ({where or 'no endpoints'}): cannot open: {reason}") from None
