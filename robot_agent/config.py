@@ -48,6 +48,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 
+from comms.session import SessionSettings, TlsSettings
 from drivers.kinematics import OmniKinematics, WheelGearing
 from robot_agent.control.settings import TABLE_I, ControlLimitSettings, MPCSettings, TerminalGains, Weights
 from robot_agent.geometry import Formation, FormationError, Path, SafetyLimits
@@ -89,6 +90,7 @@ class RobotConfig:
     name: str
     drive: DriveTrainConfig
     control: MPCSettings
+    comms: SessionSettings
     fleet: FleetConfig
     file: FilePath | None = None
 
@@ -152,8 +154,50 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
     robot.finish()
     drive = drive_train_from_table(table.table("kinematics"))
     control = control_from_table(table.table("control", optional=True), drive, fleet.speed)
+    comms = comms_from_table(table.table("comms", optional=True))
     table.finish()
-    return RobotConfig(id=robot_id, name=name, drive=drive, control=control, fleet=fleet, file=table.file)
+    return RobotConfig(id=robot_id, name=name, drive=drive, control=control, comms=comms, fleet=fleet, file=table.file)
+
+
+def comms_from_table(table: Table) -> SessionSettings:
+    """Zenoh session settings from a ``[comms]`` table (all optional; loopback-safe defaults).
+
+    Keys: ``mode`` (peer|client), ``listen`` and ``connect`` (arrays of endpoints such as
+    "tls/192.168.10.11:7447"), ``multicast_scouting`` (default false), ``zenoh_config`` (a Zenoh
+    json5 file applied first), and a ``[comms.tls]`` table with ``ca``, ``certificate``, ``key``
+    (file paths relative to the robot file) and ``mutual`` (default true).
+    """
+    mode = table.string("mode", "peer", choices=("peer", "client"))
+    listen = tuple(_strings(table, "listen"))
+    connect = tuple(_strings(table, "connect"))
+    multicast = table.boolean("multicast_scouting", False)
+    config_file = table.file_path("zenoh_config") if table.has("zenoh_config") else None
+    if config_file is not None and not config_file.is_file():
+        raise table.error("zenoh_config", f"file not found: {config_file}")
+    tls = None
+    if table.has("tls"):
+        tls_table = table.table("tls")
+        tls = TlsSettings(
+            ca=tls_table.file_path("ca"),
+            certificate=tls_table.file_path("certificate"),
+            key=tls_table.file_path("key"),
+            mutual=tls_table.boolean("mutual", True),
+        )
+        tls_table.finish()
+    table.finish()
+    try:
+        return SessionSettings(
+            mode=mode, listen=listen, connect=connect, multicast_scouting=multicast, tls=tls, config_file=config_file
+        )
+    except ValueError as exc:
+        raise table.error(None, str(exc)) from None
+
+
+def _strings(table: Table, key: str) -> list[str]:
+    values = table.raw(key, [])
+    if not isinstance(values, list) or not all(isinstance(value, str) for value in values):
+        raise table.error(key, "expected an array of strings")
+    return values
 
 
 def control_from_table(table: Table, drive: DriveTrainConfig, desired_speed: float) -> MPCSettings:
@@ -235,6 +279,7 @@ __all__ = [
     "DriveTrainConfig",
     "FleetConfig",
     "RobotConfig",
+    "comms_from_table",
     "control_from_table",
     "drive_train_from_table",
     "fleet_from_table",

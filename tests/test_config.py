@@ -133,3 +133,35 @@ def test_bad_control_values(config_dir, old, new, key, message):
         load_robot_config(config_dir / "robot.toml")
     assert info.value.key == key, str(info.value)
     assert message in str(info.value)
+
+
+def test_comms_settings_come_from_the_robot_file(config_dir):
+    comms = load_robot_config(EXAMPLES / "robot.toml").comms
+    assert comms.mode == "peer" and not comms.multicast_scouting
+    assert comms.listen == ("tcp/127.0.0.1:7448",) and comms.connect == ("tcp/127.0.0.1:7447",)
+    for name in ("ca.pem", "me.pem", "me.key"):
+        (config_dir / name).write_text("-----BEGIN-----\n")
+    replace(
+        config_dir / "robot.toml",
+        "# [comms.tls]",
+        '[comms.tls]\nca = "ca.pem"\ncertificate = "me.pem"\nkey = "me.key"\n#',
+    )
+    tls = load_robot_config(config_dir / "robot.toml").comms.tls
+    assert tls.ca == config_dir / "ca.pem" and tls.mutual
+
+
+@pytest.mark.parametrize(
+    "old, new, key, message",
+    [
+        ('mode = "peer"', 'mode = "router"', "comms.mode", "unknown value"),
+        ('listen = ["tcp/127.0.0.1:7448"]', 'listen = ["127.0.0.1"]', "comms", "expected PROTOCOL/HOST:PORT"),
+        ('listen = ["tcp/127.0.0.1:7448"]', "listen = [7448]", "comms.listen", "array of strings"),
+        ('mode = "peer"', 'mode = "peer"\nzenoh_config = "none.json5"', "comms.zenoh_config", "file not found"),
+    ],
+)
+def test_bad_comms_values(config_dir, old, new, key, message):
+    replace(config_dir / "robot.toml", old, new)
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(config_dir / "robot.toml")
+    assert info.value.key == key, str(info.value)
+    assert message in str(info.value)
