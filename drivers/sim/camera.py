@@ -1,0 +1,108 @@
+"""The simulated omnidirectional camera: the frame the real camera would see from a true pose.
+
+A per-pixel ground-ray table is computed once from the camera model (which may differ from the
+model the localization uses: that is how calibration is tested): for every pixel of the mirror
+ring, the ground point it sees in the robot frame. Rendering a frame is then a rotation and
+translation of those points and a lookup in the field raster: green carpet, white lines,
+a grey floor beyond the field, the robot's own dark body in the middle, black outside the
+mirror, other robots as dark discs, then image noise, blur and a brightness factor. BGR uint8.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from localization.camera import CameraModel
+from localization.field import Field
+
+CARPET = np.array([40, 140, 45], np.float32)  # BGR
+LINE = np.array([235, 235, 235], np.float32)
+FLOOR = np.array([95, 95, 100], np.float32)
+BODY = np.array([25, 25, 25], np.float32)
+ROBOT = np.array([20, 20, 20], np.float32)
+
+
+_NOISE_BANK = 8
+
+
+class SimulatedCamera:
+    """Renders frames (BGR, ``model.image_size``) from true robot poses on ``field``."""
+
+    def __init__(
+        self,
+        field: Field,
+        model: CameraModel | None = None,
+        *,
+        noise_std: float = 6.0,
+        blur: bool = True,
+        robot_radius: float = 0.25,
+        seed: int = 0,
+    ) -> None:
+        self.field = field
+        self.model = model or CameraModel()
+        self.blur = blur
+        self.robot_radius = robot_radius
+        self._rng = np.random.default_rng(seed)
+        height, width = self.model.image_size
+        v, u = np.mgrid[0:height, 0:width].astype(np.float32)
+        x, y = self.model.pixel_to_robot(u, v)
+        self._valid = np.isfinite(x)
+        inverse = 1.0 / field.resolution
+        # The ground-ray table in field-raster cells, robot frame.
+        self._x = (np.where(self._valid, x, 0.0) * inverse).astype(np.float32)
+        self._y = (np.where(self._valid, y, 0.0) * inverse).astype(np.float32)
+        # The field as a BGR image (one pixel per raster cell), with an extra row at the bottom:
+        # column 0 black (beyond the mirror), column 1 the robot's body.
+        rows, cols = field.shape
+        ys = field.y0 + field.resolution * np.arange(rows)
+        xs = field.x0 + field.resolution * np.arange(cols)
+        grid_x, grid_y = np.meshgrid(xs, ys)
+        picture = np.where(field.on_carpet(grid_x, grid_y)[..., None], CARPET, FLOOR)
+        picture[field.paint] = LINE
+        extra = np.zeros((1, cols, 3), np.float32)
+        extra[0, 1] = BODY
+        self._picture = np.vstack([picture, extra]).astype(np.uint8)
+        radius = np.hypot(u - self.model.center_px[0], v - self.model.center_px[1])
+        self._special_x = np.where(radius <= self.model.inner_px, 1.0, 0.0).astype(np.float32)
+        self._special_y = np.float32(rows)
+        self._origin = (field.x0, field.y0)
+        # Image noise: a few noise images drawn once (as saturating +/- parts), picked per frame.
+        self._noise = []
+        for _ in range(_NOISE_BANK if noise_std else 0):
+            noise = self._rng.normal(0.0, noise_std, (height, width, 3))
+            self._noise.append((np.clip(noise, 0, 255).astype(np.uint8), np.clip(-noise, 0, 255).astype(np.uint8)))
+
+    def render(
+        self,
+        pose: tuple[float, float, float],
+        others: Sequence[tuple[float, float]] = (),
+        brightness: float = 1.0,
+    ) -> NDArray:
+        """The frame seen from ``pose`` (x, y, θ) [m, m, rad], world frame."""
+        resolution = self.field.resolution
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        col0 = (pose[0] - self._origin[0]) / resolution
+        row0 = (pose[1] - self._origin[1]) / resolution
+        map_x = cv2.addWeighted(self._x, c, self._y, -s, col0)
+        map_y = cv2.addWeighted(self._x, s, self._y, c, row0)
+        np.copyto(map_x, self._special_x, where=~self._valid)
+        np.copyto(map_y, self._special_y, where=~self._valid)
+        frame = cv2.remap(self._picture, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        for ox, oy in others:
+            dx = map_x - (ox - self._origin[0]) / resolution
+            dy = map_y - (oy - self._origin[1]) / resolution
+            disc = self._valid & (dx * dx + dy * dy < (self.robot_radius / resolution) ** 2)
+            frame[disc] = ROBOT.astype(np.uint8)
+        if self._noise:
+            positive, negative = self._noise[int(self._rng.integers(len(self._noise)))]
+            frame = cv2.subtract(cv2.add(frame, positive), negative)
+        if brightness != 1.0:
+            frame = cv2.convertScaleAbs(frame, alpha=brightness)
+        if self.blur:
+            frame = cv2.GaussianBlur(frame, (3, 3), 0.8)
+        return frame
