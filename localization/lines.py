@@ -1,0 +1,156 @@
+"""Field-line points from an omnidirectional frame: radial scan lines, green → white → green.
+
+Along ``rays`` radial scan lines (evenly spaced in angle, over the useful ring of the mirror)
+the pixels are classified with colour classes: white (bright, unsaturated: the lines) and green
+(the carpet). A run of white with green just before and just after it is a line crossing; the
+centre of the run, a pixel radius, goes through the camera model to a ground distance, and with
+the ray's angle to a point in the robot frame [m]. The points per frame are capped (evenly
+thinned) so the measurement update has a bounded cost.
+
+The mirror centre drifts (a bump, a loose mount) and a few pixels of error there move far
+points by decimetres. With ``track_center`` the extractor measures it in every frame: the
+robot's own body appears as a dark disc centred on the mirror axis; its edge along each ray is
+fitted with a circle (least squares) every ``center_interval`` frames, and when the fitted
+centre moves by more than half a pixel the rays are re-centred.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from localization.camera import CameraModel
+
+
+@dataclass(frozen=True)
+class ColorClasses:
+    """Pixel classes in BGR (learned by the calibration tool; defaults fit the simulation).
+
+    White: every channel ≥ ``white_min`` and channel spread ≤ ``white_max_spread``.
+    Green: G - max(B, R) ≥ ``green_margin`` and G ≥ ``green_min``.
+    """
+
+    white_min: int = 170
+    white_max_spread: int = 60
+    green_min: int = 70
+    green_margin: int = 35
+
+
+class BadFrame(ValueError):
+    """A frame that cannot be used (missing, wrong size or type)."""
+
+
+class LineExtractor:
+    """Line points (robot frame) from frames of one camera model."""
+
+    def __init__(
+        self,
+        model: CameraModel,
+        rays: int = 90,
+        max_points: int = 150,
+        colors: ColorClasses | None = None,
+        max_run_px: int = 40,
+        gap_px: int = 3,
+        line_width: float = 0.125,
+        track_center: bool = True,
+        center_interval: int = 10,
+    ) -> None:
+        self.model = model
+        self.track_center = track_center
+        self.center_interval = max(1, center_interval)
+        self._frames = 0
+        self.center = model.center_px
+        self.colors = colors or ColorClasses()
+        self.max_points = max_points
+        self.max_run_px = max_run_px
+        self.gap_px = gap_px
+        self.radii = np.arange(model.inner_px + 2.0, model.outer_px - 2.0, 1.0)
+        self.angles = np.linspace(0.0, 2.0 * math.pi, rays, endpoint=False)
+        self._distances = model.distance(self.radii)
+        # A crossing is about as wide as a line at that range: a much longer run is a ray grazing
+        # a line (its midpoint is not on the line's centre) and is rejected.
+        metres_per_px = np.gradient(self._distances)
+        self._max_run = np.minimum(2.5 * line_width / metres_per_px + 3.0, max_run_px)
+        # Radii around the body's edge, for the centre fit.
+        self._edge_radii = np.arange(max(model.inner_px * 0.6, 1.0), model.inner_px * 1.4, 0.5)
+        self._place_rays(self.center)
+
+    def _pixels(self, center: tuple[float, float], radii: NDArray) -> NDArray:
+        """Flat pixel indices (rays, len(radii)) of the rays around ``center``."""
+        height, width = self.model.image_size
+        alpha = -(self.angles[:, None] - self.model.angle_offset_rad)
+        u = np.clip(np.rint(center[0] + radii * np.cos(alpha)).astype(int), 0, width - 1)
+        v = np.clip(np.rint(center[1] + radii * np.sin(alpha)).astype(int), 0, height - 1)
+        return v * width + u
+
+    def _place_rays(self, center: tuple[float, float]) -> None:
+        self.center = center
+        self._flat = self._pixels(center, self.radii)
+        self._edge_flat = self._pixels(center, self._edge_radii)
+
+    def _track_center(self, frame: NDArray) -> None:
+        """Fit a circle to the body's edge (first bright sample along each ray) and re-centre."""
+        brightness = frame.reshape(-1, 3)[self._edge_flat].max(axis=2)  # (rays, radii)
+        bright = brightness > 60
+        found = bright.any(axis=1)
+        first = np.argmax(bright, axis=1)
+        if found.sum() < 0.8 * len(self.angles):
+            return
+        radius = self._edge_radii[first[found]] - 0.25
+        alpha = -(self.angles[found] - self.model.angle_offset_rad)
+        u = self.center[0] + radius * np.cos(alpha)
+        v = self.center[1] + radius * np.sin(alpha)
+        # Algebraic circle fit: u² + v² + D u + E v + F = 0.
+        system = np.column_stack([u, v, np.ones_like(u)])
+        (d, e, _), *_ = np.linalg.lstsq(system, -(u * u + v * v), rcond=None)
+        cu, cv = -d / 2.0, -e / 2.0
+        fitted = math.hypot(cu - self.model.center_px[0], cv - self.model.center_px[1])
+        if not (math.isfinite(cu) and math.isfinite(cv)) or fitted > 0.1 * self.model.inner_px + 10.0:
+            return  # implausible: keep the current centre
+        if math.hypot(cu - self.center[0], cv - self.center[1]) > 0.5:
+            self._place_rays((float(cu), float(cv)))
+
+    def extract(self, frame: NDArray) -> NDArray:
+        """Line points (N, 2) [m] in the robot frame; raises :class:`BadFrame` for unusable frames."""
+        height, width = self.model.image_size
+        if frame is None:
+            raise BadFrame("no frame")
+        if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.shape != (height, width, 3):
+            raise BadFrame(f"expected a {height}×{width} BGR uint8 frame, got {getattr(frame, 'shape', type(frame))}")
+        if self.track_center and self._frames % self.center_interval == 0:
+            self._track_center(frame)  # a mirror does not move between frames: every Nth is enough
+        self._frames += 1
+        pixels = frame.reshape(-1, 3)[self._flat].astype(np.int16)  # (rays, samples, 3)
+        b, g, r = pixels[..., 0], pixels[..., 1], pixels[..., 2]
+        low = np.minimum(np.minimum(b, g), r)
+        high = np.maximum(np.maximum(b, g), r)
+        c = self.colors
+        white = (low >= c.white_min) & (high - low <= c.white_max_spread)
+        green = (g >= c.green_min) & (g - np.maximum(b, r) >= c.green_margin)
+        # White runs, all rays at once: pad each ray with False at both ends, so that in row-major
+        # order every run start (rising edge) pairs with the next run end (falling edge).
+        rays, samples = white.shape
+        padded = np.zeros((rays, samples + 2), dtype=np.int8)
+        padded[:, 1:-1] = white
+        edges = np.diff(padded, axis=1)  # (rays, samples + 1): +1 at a run's first sample, -1 after its last
+        ray_start, start = np.nonzero(edges == 1)
+        _, stop = np.nonzero(edges == -1)  # one past the run's last sample
+        length = stop - start
+        # Green within gap_px before the start and after the end, by prefix sums over green.
+        counts = np.zeros((rays, samples + 1), dtype=np.int32)
+        np.cumsum(green, axis=1, out=counts[:, 1:])
+        gap = self.gap_px
+        before = counts[ray_start, start] - counts[ray_start, np.maximum(start - gap, 0)]
+        after = counts[ray_start, np.minimum(stop + gap, samples)] - counts[ray_start, stop]
+        keep = (length <= self._max_run[np.minimum(start, samples - 1)]) & (before > 0) & (after > 0)
+        centre = 0.5 * (start[keep] + stop[keep] - 1)
+        distance = np.interp(centre, np.arange(samples), self._distances)
+        angle = self.angles[ray_start[keep]]
+        finite = np.isfinite(distance)
+        result = np.column_stack([distance * np.cos(angle), distance * np.sin(angle)])[finite]
+        if len(result) > self.max_points:
+            result = result[np.linspace(0, len(result) - 1, self.max_points).astype(int)]
+        return result
