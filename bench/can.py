@@ -11,25 +11,19 @@ measured from Python (median, p95).
 
 from __future__ import annotations
 
+import argparse
+import json
 import sys
-from pathlib import Path
+import threading
+import time
+import uuid
 
-# This file is bench/can.py: run as a script, its folder would shadow the python-can package.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-sys.path.insert(0, str(_HERE.parent))
+import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
+import numpy as np
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import threading  # noqa: E402
-import time  # noqa: E402
-import uuid  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from drivers.can_bus import open_bus  # noqa: E402
-from drivers.epos import EposBank  # noqa: E402
-from drivers.sim import SimulatedDrives  # noqa: E402
+from drivers.can_bus import open_bus
+from drivers.epos import EposBank
+from drivers.sim import SimulatedDrives
 
 BITRATE = 1_000_000
 

@@ -22,11 +22,9 @@ import sys
 import threading
 import time
 import timeit
-from pathlib import Path
 
+import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from comms import topics
 from comms.clock import ClockServer, ClockSynchronizer, FleetClock, SkewedClock

@@ -23,12 +23,10 @@ import json
 import math
 import sys
 import time
-from pathlib import Path as FilePath
 
+import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 import casadi
 import numpy as np
-
-sys.path.insert(0, str(FilePath(__file__).resolve().parent.parent))
 
 from drivers.kinematics import OmniKinematics, integrate_body_velocity
 from robot_agent.control import TABLE_I, FollowerMPC, LeaderMPC, MPCSettings

@@ -1,0 +1,117 @@
+"""Localization figures: cost per frame and accuracy in closed loop on the simulated camera.
+
+    python bench/localization.py [--json]
+
+Costs (median, p95 over a drive along the paper's path): rendering a frame (the simulated
+camera, which costs nothing on a robot), line extraction, the MCL update at 300 / 1000 / 3000
+particles × 100 points, and extraction + update with 1000 particles. Accuracy (after the first
+2 s, 20 s at 0.4 m/s, 30 fps, odometry with 2 % scale noise): position and heading RMS with the
+nominal camera and with a mismatched one (centre 5 px off, radial mapping 3 % off); seconds to
+relocalize after a 2 m kidnap; seconds to converge from a global start with the symmetry hint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
+import numpy as np
+from test_localization import run, settled_after
+
+from drivers.sim.camera import SimulatedCamera
+from localization.camera import CameraModel
+from localization.field import Field
+from localization.lines import LineExtractor
+from localization.mcl import MCLSettings, MonteCarloLocalization
+from robot_agent.geometry import Path
+
+
+def timing(name: str, seconds: list[float], **extra) -> dict:
+    ms = np.asarray(seconds) * 1e3
+    return {
+        "measure": name,
+        "median_ms": round(float(np.median(ms)), 4),
+        "p95_ms": round(float(np.percentile(ms, 95)), 4),
+        **extra,
+    }
+
+
+def costs(field: Field, path: Path) -> list[dict]:
+    model = CameraModel()
+    camera, extractor = SimulatedCamera(field, model, seed=1), LineExtractor(model)
+    frames, points, render_s, extract_s = [], [], [], []
+    for s in np.linspace(0.0, 12.0, 200):
+        pose = (*path.point(s), float(path.heading(s)))
+        start = time.perf_counter()
+        frame = camera.render(pose)
+        render_s.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        found = extractor.extract(frame)
+        extract_s.append(time.perf_counter() - start)
+        frames.append(frame)
+        points.append(found)
+    rows = [timing("render frame (simulation only)", render_s), timing("line extraction", extract_s)]
+    rng = np.random.default_rng(0)
+    for particles in (300, 1000, 3000):
+        mcl = MonteCarloLocalization(field, MCLSettings(particles=particles), seed=2)
+        mcl.initialize((*path.point(0.0), float(path.heading(0.0))))
+        update_s = []
+        for found in points:
+            chosen = found[rng.choice(len(found), 100, replace=len(found) < 100)]
+            start = time.perf_counter()
+            mcl.update(chosen)
+            update_s.append(time.perf_counter() - start)
+        rows.append(timing(f"MCL update, {particles} particles x 100 points", update_s, particles=particles))
+    mcl = MonteCarloLocalization(field, MCLSettings(particles=1000), seed=3)
+    mcl.initialize((*path.point(0.0), float(path.heading(0.0))))
+    combined = []
+    for frame in frames:
+        start = time.perf_counter()
+        mcl.update(extractor.extract(frame))
+        combined.append(time.perf_counter() - start)
+    rows.append(timing("line extraction + MCL update (1000 particles)", combined))
+    return rows
+
+
+def accuracy(field: Field, path: Path) -> list[dict]:
+    out = []
+    for name, camera in (("nominal camera", None), ("mismatched camera", CameraModel().with_changes((5.0, 0.0), 1.03))):
+        rows = run(field, path, true_camera=camera)
+        after = rows[rows[:, 0] > 2.0]
+        out.append(
+            {
+                "measure": f"accuracy, {name}",
+                "position_rms_m": round(float(math.sqrt(np.mean(after[:, 1] ** 2))), 4),
+                "position_max_m": round(float(after[:, 1].max()), 4),
+                "heading_rms_deg": round(float(math.degrees(math.sqrt(np.mean(after[:, 2] ** 2)))), 3),
+            }
+        )
+    kidnap = run(field, path, seconds=14.0, kidnap_at=8.0)
+    out.append({"measure": "kidnapped 2 m: relocalized after", "seconds": round(settled_after(kidnap, 8.0), 2)})
+    start = run(field, path, seconds=10.0, start="global")
+    out.append(
+        {"measure": "global start (symmetry hint): converged after", "seconds": round(settled_after(start, 0.0), 2)}
+    )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    args = parser.parse_args(argv)
+    field, path = Field(), Path.lemniscate()
+    for row in [*costs(field, path), *accuracy(field, path)]:
+        if args.json:
+            print(json.dumps(row), flush=True)
+        else:
+            values = ", ".join(f"{k} {v}" for k, v in row.items() if k != "measure")
+            print(f"{row['measure']:52s} {values}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,244 @@
+"""Monte Carlo Localization on the field lines (paper, section V; Thrun et al., Probabilistic
+Robotics, ch. 8; the omni motion model and augmented MCL as in nav2_amcl).
+
+* Particles (x, y, θ) in the world frame [m, m, rad].
+* Motion update: the odometry displacement (Δx, Δy, Δθ) in the body frame, with Gaussian noise
+  whose spread grows with the motion (alpha1: rotation from rotation, alpha2: rotation from
+  translation, alpha3: translation from translation, alpha4: translation from rotation,
+  alpha5: strafe from translation), applied in each particle's own frame.
+* Measurement update: the line points (robot frame) of the frame, transformed by every
+  particle and looked up in the likelihood field (distance to the nearest line); each point
+  contributes z_hit·exp(-d²/2σ²) + z_rand, a robust mixture: a point far from every line lowers a
+  particle's weight but does not zero it. σ grows with the point's range (σ₀ + k·range), because
+  one pixel of the mirror covers more ground far away; points beyond ``max_range`` are unused.
+* Low-variance resampling when the effective sample size drops below a fraction of N.
+* Recovery (augmented MCL): short- and long-term averages of the per-point likelihood; when the
+  short one falls below the long one, random particles are injected (a kidnapped robot
+  relocalizes), with headings near the current estimate: a robot that was carried away keeps
+  its heading, which resolves the field's 180° symmetry. Global initialization is uniform over
+  the field; there the symmetry is resolved by a hint (which half of the field the robot is in).
+* Estimate: the weighted mean of the best cluster (circular mean for θ), its covariance, and a
+  confidence in [0, 1] for the safety supervisor.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from localization.field import Field
+
+
+@dataclass(frozen=True)
+class MCLSettings:
+    """Filter parameters (units as named; alphas are dimensionless)."""
+
+    particles: int = 1000
+    alpha1: float = 0.05
+    alpha2: float = 0.02
+    alpha3: float = 0.05
+    alpha4: float = 0.02
+    alpha5: float = 0.02
+    min_noise: float = 0.002  # m or rad per update, so a standing robot's particles do not collapse
+    sigma_hit: float = 0.04  # m, at the robot
+    sigma_per_metre: float = 0.03  # the spread grows with range: one pixel covers more ground far away
+    max_range: float = 5.0  # m; farther line points are not used
+    z_hit: float = 0.9
+    z_rand: float = 0.1
+    resample_ratio: float = 0.5
+    alpha_slow: float = 0.001
+    alpha_fast: float = 0.2
+    cluster_radius: float = 0.5  # m
+    max_points: int = 100
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """The filter's pose (x, y, θ), its 3×3 covariance and a confidence in [0, 1]."""
+
+    x: float
+    y: float
+    theta: float
+    covariance: NDArray
+    confidence: float
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        return (self.x, self.y, self.theta)
+
+
+_INJECT_CAP = 0.5  # at most this share of the particles is replaced per frame (0.25 took up to 4.5 s to recover)
+
+
+def _wrap(angle: NDArray) -> NDArray:
+    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
+
+
+class MonteCarloLocalization:
+    """The particle filter; build once, initialize, then predict/update per frame."""
+
+    def __init__(self, field: Field, settings: MCLSettings | None = None, seed: int = 0) -> None:
+        self.field = field
+        self.settings = settings or MCLSettings()
+        self._rng = np.random.default_rng(seed)
+        n = self.settings.particles
+        self.particles = np.zeros((n, 3))
+        self.weights = np.full(n, 1.0 / n)
+        self._w_slow = 0.0
+        self._w_fast = 0.0
+        self._hint: float | None = None
+        self.last_likelihood = 0.0
+        # Log-likelihood rasters, one per range band (σ grows with range), computed once: the
+        # measurement update is then one lookup per point and particle, no exp/log per element.
+        s = self.settings
+        self._band_edges = np.array([1.5, 3.0])  # m
+        band_ranges = (0.75, 2.25, 0.5 * (3.0 + s.max_range))
+        distance = field.distance.astype(np.float32)
+        log_likelihood = np.concatenate(
+            [
+                np.log(
+                    s.z_hit * np.exp(-0.5 * (distance / (s.sigma_hit + s.sigma_per_metre * r)) ** 2) + s.z_rand
+                ).ravel()
+                for r in band_ranges
+            ]
+        )  # the bands one after the other: band b's cell i is at b * cells + i
+        # Quantized to 8 bits over [log z_rand, log(z_hit + z_rand)] (steps of 0.009): three bands
+        # of a 20 m × 14 m field fit in 2 MB, where float32 took 25 MB and the lookups missed cache.
+        self._log_floor = math.log(s.z_rand)
+        self._log_step = (math.log(s.z_hit + s.z_rand) - self._log_floor) / 255.0
+        self._rasters = np.rint((log_likelihood - self._log_floor) / self._log_step).clip(0, 255).astype(np.uint8)
+        self._cells = distance.size
+
+    # -- initialization -----------------------------------------------------------------------
+    def initialize(self, pose: tuple[float, float, float], std: tuple[float, float, float] = (0.1, 0.1, 0.1)) -> None:
+        """Particles around a known start pose."""
+        n = self.settings.particles
+        self.particles = np.column_stack([self._rng.normal(pose[i], std[i], n) for i in range(3)])
+        self.particles[:, 2] = _wrap(self.particles[:, 2])
+        self.weights = np.full(n, 1.0 / n)
+        self._w_slow = self._w_fast = 0.0
+
+    def initialize_global(self, half: float | None = None) -> None:
+        """Uniform over the carpet; ``half`` = +1 or -1 keeps x on that side (the symmetry hint)."""
+        self._hint = half
+        self.particles = self._random_particles(self.settings.particles)
+        self.weights = np.full(self.settings.particles, 1.0 / self.settings.particles)
+        self._w_slow = self._w_fast = 0.0
+
+    def _random_particles(self, count: int, heading: float | None = None) -> NDArray:
+        """Uniform over the field; headings uniform, or near ``heading`` (which resolves the
+        field's 180° symmetry for a robot that was moved but not turned)."""
+        d = self.field.dimensions
+        x = self._rng.uniform(-d.length / 2, d.length / 2, count)
+        if self._hint is not None:
+            x = np.abs(x) * math.copysign(1.0, self._hint)
+        y = self._rng.uniform(-d.width / 2, d.width / 2, count)
+        if heading is None:
+            theta = self._rng.uniform(-math.pi, math.pi, count)
+        else:
+            theta = _wrap(heading + self._rng.normal(0.0, 0.3, count))
+        return np.column_stack([x, y, theta])
+
+    # -- motion --------------------------------------------------------------------------------
+    def predict(self, displacement: ArrayLike) -> None:
+        """Move every particle by the body-frame displacement (Δx, Δy, Δθ), with noise."""
+        dx, dy, dtheta = (float(v) for v in displacement)
+        s, n = self.settings, len(self.particles)
+        translation = math.hypot(dx, dy)
+        rotation = abs(dtheta)
+        sigma_rot = math.sqrt(s.alpha1 * rotation**2 + s.alpha2 * translation**2) + s.min_noise
+        sigma_trans = math.sqrt(s.alpha3 * translation**2 + s.alpha4 * rotation**2) + s.min_noise
+        sigma_strafe = math.sqrt(s.alpha4 * rotation**2 + s.alpha5 * translation**2) + s.min_noise
+        rng = self._rng
+        ndx = dx + rng.normal(0.0, sigma_trans, n)
+        ndy = dy + rng.normal(0.0, sigma_strafe, n)
+        ndtheta = dtheta + rng.normal(0.0, sigma_rot, n)
+        theta = self.particles[:, 2]
+        c, sn = np.cos(theta), np.sin(theta)
+        self.particles[:, 0] += c * ndx - sn * ndy
+        self.particles[:, 1] += sn * ndx + c * ndy
+        self.particles[:, 2] = _wrap(theta + ndtheta)
+
+    # -- measurement ---------------------------------------------------------------------------
+    def update(self, points: ArrayLike) -> None:
+        """Weight the particles by the line points (M, 2) [m] seen in the robot frame."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        s = self.settings
+        ranges = np.hypot(points[:, 0], points[:, 1])
+        points, ranges = points[ranges <= s.max_range], ranges[ranges <= s.max_range]
+        if len(points) == 0:
+            return
+        if len(points) > s.max_points:
+            chosen = np.linspace(0, len(points) - 1, s.max_points).astype(int)
+            points, ranges = points[chosen], ranges[chosen]
+        field = self.field
+        inverse = 1.0 / field.resolution
+        theta = self.particles[:, 2]
+        c, sn = np.cos(theta), np.sin(theta)
+        local = (points * inverse).astype(np.float32).T  # (2, M) in raster cells
+        # Rotations of all points by all particles as two small matrix products (BLAS).
+        col = np.column_stack([c, -sn]).astype(np.float32) @ local
+        row = np.column_stack([sn, c]).astype(np.float32) @ local
+        col += ((self.particles[:, 0] - field.x0) * inverse + 0.5).astype(np.float32)[:, None]
+        row += ((self.particles[:, 1] - field.y0) * inverse + 0.5).astype(np.float32)[:, None]
+        rows, cols = field.shape
+        np.clip(col, 0, cols - 1, out=col)
+        np.clip(row, 0, rows - 1, out=row)
+        cells = row.astype(np.int32)
+        cells *= cols
+        cells += col.astype(np.int32)
+        cells += (np.searchsorted(self._band_edges, ranges) * self._cells).astype(np.int32)
+        quantized = self._rasters[cells].sum(axis=1, dtype=np.int32)
+        log_weight = len(points) * self._log_floor + self._log_step * quantized.astype(np.float64)
+        # Per-point geometric mean likelihood: comparable across frames with different M.
+        per_point = np.exp(log_weight / len(points))
+        average = float(np.sum(self.weights * per_point))
+        self.last_likelihood = average / (s.z_hit + s.z_rand)
+        weights = self.weights * np.exp(log_weight - log_weight.max())
+        total = weights.sum()
+        self.weights = (
+            weights / total if total > 0 and np.isfinite(total) else np.full(len(weights), 1.0 / len(weights))
+        )
+        self._w_slow = average if self._w_slow == 0.0 else self._w_slow + s.alpha_slow * (average - self._w_slow)
+        self._w_fast = average if self._w_fast == 0.0 else self._w_fast + s.alpha_fast * (average - self._w_fast)
+        inject = max(0.0, 1.0 - self._w_fast / self._w_slow) if self._w_slow > 0 else 0.0
+        if inject > 0.05 or 1.0 / np.sum(self.weights**2) < s.resample_ratio * len(self.weights):
+            self._resample(inject)
+
+    def _resample(self, inject: float) -> None:
+        """Low-variance resampling; with probability ``inject`` (at most 50 %) a particle is
+        replaced by a random one (augmented MCL), every frame until the likelihood recovers."""
+        n = len(self.particles)
+        random_count = int(self._rng.binomial(n, min(inject, _INJECT_CAP)))
+        heading = self.estimate().theta if random_count else None
+        kept = n - random_count
+        positions = (self._rng.random() + np.arange(kept)) / kept
+        indices = np.minimum(np.searchsorted(np.cumsum(self.weights), positions), n - 1)
+        particles = self.particles[indices]
+        if random_count:
+            particles = np.vstack([particles, self._random_particles(random_count, heading)])
+        self.particles = particles
+        self.weights = np.full(n, 1.0 / n)
+
+    # -- estimate -------------------------------------------------------------------------------
+    def estimate(self) -> PoseEstimate:
+        """Weighted mean of the cluster around the heaviest particle (circular mean for θ)."""
+        best = self.particles[int(np.argmax(self.weights))]
+        offset = self.particles[:, :2] - best[:2]
+        close = np.einsum("ij,ij->i", offset, offset) < self.settings.cluster_radius**2
+        angle_close = np.abs(_wrap(self.particles[:, 2] - best[2])) < 0.5
+        member = close & angle_close
+        weights = self.weights[member]
+        cluster = self.particles[member]
+        total = float(weights.sum())
+        w = weights / total
+        x, y = float(w @ cluster[:, 0]), float(w @ cluster[:, 1])
+        theta = math.atan2(float(w @ np.sin(cluster[:, 2])), float(w @ np.cos(cluster[:, 2])))
+        residual = np.column_stack([cluster[:, 0] - x, cluster[:, 1] - y, _wrap(cluster[:, 2] - theta)])
+        covariance = (residual * w[:, None]).T @ residual
+        spread = math.sqrt(max(covariance[0, 0] + covariance[1, 1], 0.0))
+        confidence = total * self.last_likelihood * math.exp(-spread / 0.1)
+        return PoseEstimate(x, y, theta, covariance, float(min(max(confidence, 0.0), 1.0)))

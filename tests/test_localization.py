@@ -1,0 +1,212 @@
+"""Localization: camera model, simulated camera, line extraction, MCL (issue 5's acceptance)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers.sim.camera import SimulatedCamera
+from localization.camera import CameraModel
+from localization.field import Field, FieldDimensions
+from localization.lines import BadFrame, LineExtractor
+from localization.localizer import Localizer
+from localization.mcl import MCLSettings, MonteCarloLocalization
+from robot_agent.geometry import Path
+
+FPS = 30.0
+SPEED = 0.4
+
+
+@pytest.fixture(scope="module")
+def field() -> Field:
+    return Field()
+
+
+@pytest.fixture(scope="module")
+def path() -> Path:
+    return Path.lemniscate()
+
+
+def pose_on(path: Path, s: float, shift=(0.0, 0.0)) -> tuple[float, float, float]:
+    point = path.point(s)
+    return (float(point[0]) + shift[0], float(point[1]) + shift[1], float(path.heading(s)))
+
+
+def body_displacement(before, after) -> np.ndarray:
+    c, s = math.cos(before[2]), math.sin(before[2])
+    dx, dy = after[0] - before[0], after[1] - before[1]
+    return np.array([c * dx + s * dy, -s * dx + c * dy, math.remainder(after[2] - before[2], 2 * math.pi)])
+
+
+def run(field, path, *, true_camera=None, seconds=20.0, kidnap_at=None, start="known", seed=0):
+    """The robot drives the paper's path at 0.4 m/s; odometry has 2 % scale noise plus jitter.
+
+    Returns rows (t, position error [m], heading error [rad]) of the localization using the
+    nominal camera model, the frames rendered by ``true_camera``.
+    """
+    nominal = CameraModel()
+    camera = SimulatedCamera(field, true_camera or nominal, seed=seed + 1)
+    localizer = Localizer(field, nominal, MCLSettings(particles=1000), seed=seed + 2)
+    rng = np.random.default_rng(seed + 3)
+    shift = (0.0, 0.0)
+    previous = pose_on(path, 0.0)
+    if start == "known":
+        localizer.initialize(previous)
+    else:
+        localizer.initialize_global(half=1.0)  # the hint: the robot starts in the x > 0 half
+    rows = []
+    for k in range(1, int(seconds * FPS)):
+        t = k / FPS
+        kidnapped = kidnap_at is not None and abs(t - kidnap_at) < 0.5 / FPS
+        if kidnapped:
+            shift = (1.2, 1.6)  # carried 2 m away; odometry does not notice
+        current = pose_on(path, SPEED * t, shift)
+        step = np.array([SPEED / FPS, 0.0, 0.0]) if kidnapped else body_displacement(previous, current)
+        localizer.predict(step * (1 + 0.02 * rng.standard_normal(3)) + rng.normal(0, [0.002, 0.002, 0.003]))
+        localizer.correct(camera.render(current))
+        estimate = localizer.estimate()
+        previous = current
+        error = math.hypot(estimate.x - current[0], estimate.y - current[1])
+        rows.append((t, error, abs(math.remainder(estimate.theta - current[2], 2 * math.pi))))
+    return np.array(rows)
+
+
+def test_closed_loop_accuracy_with_the_nominal_camera(field, path):
+    rows = run(field, path)
+    after = rows[rows[:, 0] > 2.0]
+    assert math.sqrt(np.mean(after[:, 1] ** 2)) <= 0.03
+    assert math.degrees(math.sqrt(np.mean(after[:, 2] ** 2))) <= 1.5
+    assert np.max(after[:, 1]) <= 0.10
+
+
+def test_closed_loop_accuracy_with_a_mismatched_camera(field, path):
+    """The real mirror centre 5 px off and its radial mapping 3 % off the nominal model."""
+    rows = run(field, path, true_camera=CameraModel().with_changes((5.0, 0.0), 1.03))
+    after = rows[rows[:, 0] > 2.0]
+    assert math.sqrt(np.mean(after[:, 1] ** 2)) <= 0.06
+
+
+def settled_after(rows, moment, tolerance=0.10):
+    """Seconds after ``moment`` until the error stays below ``tolerance``."""
+    later = rows[rows[:, 0] > moment]
+    bad = np.flatnonzero(later[:, 1] > tolerance)
+    if bad.size == 0:
+        return 0.0
+    if bad[-1] + 1 >= len(later):
+        return math.inf
+    return float(later[bad[-1] + 1, 0] - moment)
+
+
+def test_a_kidnapped_robot_relocalizes_within_3_s(field, path):
+    rows = run(field, path, seconds=16.0, kidnap_at=8.0)
+    assert rows[np.searchsorted(rows[:, 0], 8.1), 1] > 1.0  # it really was lost
+    assert settled_after(rows, 8.0) <= 3.0
+
+
+def test_a_global_start_with_the_symmetry_hint_converges_within_5_s(field, path):
+    rows = run(field, path, seconds=10.0, start="global")
+    assert settled_after(rows, 0.0) <= 5.0
+
+
+def test_line_points_lie_on_the_field_lines(field, path):
+    model = CameraModel()
+    camera, extractor = SimulatedCamera(field, model, seed=4), LineExtractor(model)
+    for s in np.linspace(0.0, 12.0, 6):
+        pose = pose_on(path, s)
+        points = extractor.extract(camera.render(pose))
+        assert 20 <= len(points) <= extractor.max_points
+        c, sn = math.cos(pose[2]), math.sin(pose[2])
+        distance = field.distance_to_lines(
+            pose[0] + c * points[:, 0] - sn * points[:, 1], pose[1] + sn * points[:, 0] + c * points[:, 1]
+        )
+        # Measured at these poses: median 0-2 cm, 90 % within 2-4.2 cm; a few points 6-8 cm off.
+        assert np.median(distance) <= 0.02
+        assert np.percentile(distance, 90) <= 0.05
+
+
+def test_the_extractor_tracks_a_shifted_mirror_centre(field):
+    true_model = CameraModel().with_changes((5.0, -3.0))
+    extractor = LineExtractor(CameraModel())
+    extractor.extract(SimulatedCamera(field, true_model, seed=5).render((1.0, 0.5, 0.3)))
+    assert extractor.center == pytest.approx(true_model.center_px, abs=1.0)
+
+
+def test_the_simulated_camera_shows_body_lines_and_other_robots(field):
+    model = CameraModel()
+    camera = SimulatedCamera(field, model, noise_std=0.0, blur=False)
+    frame = camera.render((0.0, 1.0, 0.0))
+    assert frame.shape == (480, 480, 3) and frame.dtype == np.uint8
+    cx, cy = (int(v) for v in model.center_px)
+    assert frame[cy, cx].max() < 40  # the robot's own body
+    assert frame[5, 5].max() == 0  # outside the mirror
+    # The halfway line x = 0 runs through the robot: straight "up" in the robot frame (+y) is white.
+    u, v = model.ray_pixels(math.pi / 2, [model.radius(0.6)])
+    assert frame[int(round(v[0])), int(round(u[0]))].min() > 200
+    occluded = camera.render((0.0, 1.0, 0.0), others=[(0.0, 1.6)])
+    assert occluded[int(round(v[0])), int(round(u[0]))].max() < 40  # a robot 0.6 m to the left hides it
+
+
+def test_bad_frames_never_raise_and_lower_the_confidence(field):
+    localizer = Localizer(field, CameraModel())
+    localizer.initialize((1.0, 0.5, 0.3), (0.02, 0.02, 0.02))
+    good = SimulatedCamera(field, CameraModel()).render((1.0, 0.5, 0.3))
+    assert localizer.correct(good)
+    confident = localizer.estimate().confidence
+    for frame in (
+        None,
+        np.zeros((480, 480, 3), np.uint8),
+        np.full((480, 480, 3), 255, np.uint8),
+        np.zeros((10, 10, 3), np.uint8),
+        good.astype(float),
+    ):
+        assert not localizer.correct(frame)
+    assert localizer.estimate().confidence < confident * 0.5
+    # None, the 10×10 frame and the float frame are unusable; the black and white ones too dark/bright.
+    assert localizer.skipped["bad frame"] == 3 and localizer.skipped["black or saturated frame"] == 2
+    localizer.predict([math.nan, 0.0, 0.0])  # ignored, not raised
+    assert localizer.correct(good)
+    assert localizer.estimate().confidence == pytest.approx(confident, rel=0.5)
+    with pytest.raises(BadFrame):
+        LineExtractor(CameraModel()).extract(None)
+
+
+def test_camera_model_round_trip_and_validation(tmp_path):
+    model = CameraModel().with_changes((3.0, -2.0), 1.05)
+    file = tmp_path / "camera.toml"
+    file.write_text(model.to_toml())
+    loaded = CameraModel.load(file)
+    assert loaded.center_px == pytest.approx(model.center_px)
+    np.testing.assert_allclose(loaded.ground_distance_m, model.ground_distance_m, rtol=1e-5)
+    x, y = loaded.pixel_to_robot(*loaded.ray_pixels(0.7, [120.0]))
+    assert math.atan2(float(y[0]), float(x[0])) == pytest.approx(0.7)
+    assert math.hypot(float(x[0]), float(y[0])) == pytest.approx(float(loaded.distance(120.0)))
+    with pytest.raises(ValueError, match="increase strictly"):
+        CameraModel(pixel_radius=(10.0, 5.0), ground_distance_m=(0.1, 0.2))
+    (tmp_path / "bad.toml").write_text("center_px = [1, 2]\n")
+    with pytest.raises(ValueError, match="incomplete"):
+        CameraModel.load(tmp_path / "bad.toml")
+
+
+def test_field_model(field, tmp_path):
+    assert field.resolution <= 0.02
+    assert float(field.distance_to_lines(0.0, 3.0)) == pytest.approx(0.0, abs=0.02)  # halfway line
+    assert float(field.distance_to_lines(2.0, 0.0)) == pytest.approx(0.0, abs=0.02)  # centre circle
+    assert float(field.distance_to_lines(1.0, 0.0)) == pytest.approx(1.0, abs=0.03)
+    (tmp_path / "field.toml").write_text("[field]\nlength = 12.0\nwidth = 8.0\npenalty_area_width = 5.0\n")
+    small = Field.load(tmp_path / "field.toml")
+    assert small.dimensions.length == 12.0
+    with pytest.raises(ValueError):
+        FieldDimensions(width=-1.0)
+
+
+def test_mcl_is_deterministic_for_a_seed(field):
+    results = []
+    for _ in range(2):
+        mcl = MonteCarloLocalization(field, MCLSettings(particles=200), seed=9)
+        mcl.initialize((0.5, 0.5, 0.0))
+        mcl.predict((0.01, 0.0, 0.0))
+        mcl.update(np.array([[1.0, 0.0], [0.0, 1.5]]))
+        results.append(mcl.estimate().pose)
+    assert results[0] == results[1]
