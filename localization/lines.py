@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -123,8 +124,9 @@ class LineExtractor:
         if self.track_center and self._frames % self.center_interval == 0:
             self._track_center(frame)  # a mirror does not move between frames: every Nth is enough
         self._frames += 1
-        pixels = frame.reshape(-1, 3)[self._flat].astype(np.int16)  # (rays, samples, 3)
-        b, g, r = pixels[..., 0], pixels[..., 1], pixels[..., 2]
+        # Gather the ray samples from each colour plane (cv2.split gives contiguous planes; one
+        # fancy index on the interleaved image cost four times as much).
+        b, g, r = (plane.ravel()[self._flat].astype(np.int16) for plane in cv2.split(frame))
         low = np.minimum(np.minimum(b, g), r)
         high = np.maximum(np.maximum(b, g), r)
         c = self.colors
