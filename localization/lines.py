@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from localization.camera import CameraModel
+from localization.mirror import body_circle
 
 
 @dataclass(frozen=True)
@@ -75,8 +76,6 @@ class LineExtractor:
         # a line (its midpoint is not on the line's centre) and is rejected.
         metres_per_px = np.gradient(self._distances)
         self._max_run = np.minimum(2.5 * line_width / metres_per_px + 3.0, max_run_px)
-        # Radii around the body's edge, for the centre fit.
-        self._edge_radii = np.arange(max(model.inner_px * 0.6, 1.0), model.inner_px * 1.4, 0.5)
         self._place_rays(self.center)
 
     def _pixels(self, center: tuple[float, float], radii: NDArray) -> NDArray:
@@ -90,32 +89,35 @@ class LineExtractor:
     def _place_rays(self, center: tuple[float, float]) -> None:
         self.center = center
         self._flat = self._pixels(center, self.radii)
-        self._edge_flat = self._pixels(center, self._edge_radii)
 
     def _track_center(self, frame: NDArray) -> None:
-        """Fit a circle to the body's edge (first bright sample along each ray) and re-centre."""
-        brightness = frame.reshape(-1, 3)[self._edge_flat].max(axis=2)  # (rays, radii)
-        bright = brightness > 60
-        found = bright.any(axis=1)
-        first = np.argmax(bright, axis=1)
-        if found.sum() < 0.8 * len(self.angles):
+        """Re-centre the rays on the body's edge circle (:func:`localization.mirror.body_circle`)."""
+        fit = body_circle(frame, self.center, self.model.inner_px, rays=len(self.angles))
+        if fit is None:
             return
-        radius = self._edge_radii[first[found]] - 0.25
-        alpha = -(self.angles[found] - self.model.angle_offset_rad)
-        u = self.center[0] + radius * np.cos(alpha)
-        v = self.center[1] + radius * np.sin(alpha)
-        # Algebraic circle fit: u² + v² + D u + E v + F = 0.
-        system = np.column_stack([u, v, np.ones_like(u)])
-        (d, e, _), *_ = np.linalg.lstsq(system, -(u * u + v * v), rcond=None)
-        cu, cv = -d / 2.0, -e / 2.0
-        fitted = math.hypot(cu - self.model.center_px[0], cv - self.model.center_px[1])
-        if not (math.isfinite(cu) and math.isfinite(cv)) or fitted > 0.1 * self.model.inner_px + 10.0:
+        cu, cv, _ = fit
+        moved = math.hypot(cu - self.model.center_px[0], cv - self.model.center_px[1])
+        if moved > 0.1 * self.model.inner_px + 10.0:
             return  # implausible: keep the current centre
         if math.hypot(cu - self.center[0], cv - self.center[1]) > 0.5:
-            self._place_rays((float(cu), float(cv)))
+            self._place_rays((cu, cv))
 
     def extract(self, frame: NDArray) -> NDArray:
         """Line points (N, 2) [m] in the robot frame; raises :class:`BadFrame` for unusable frames."""
+        rays, centre = self.crossings(frame)
+        distance = np.interp(centre, np.arange(self.radii.size), self._distances)
+        angle = self.angles[rays]
+        finite = np.isfinite(distance)
+        result = np.column_stack([distance * np.cos(angle), distance * np.sin(angle)])[finite]
+        if len(result) > self.max_points:
+            result = result[np.linspace(0, len(result) - 1, self.max_points).astype(int)]
+        return result
+
+    def crossings(self, frame: NDArray) -> tuple[NDArray, NDArray]:
+        """(ray index, centre of the white run as a sample index along the ray) of each crossing.
+
+        The sample index i is at pixel radius ``self.radii[0] + i`` from ``self.center``.
+        """
         height, width = self.model.image_size
         if frame is None:
             raise BadFrame("no frame")
@@ -148,11 +150,4 @@ class LineExtractor:
         before = counts[ray_start, start] - counts[ray_start, np.maximum(start - gap, 0)]
         after = counts[ray_start, np.minimum(stop + gap, samples)] - counts[ray_start, stop]
         keep = (length <= self._max_run[np.minimum(start, samples - 1)]) & (before > 0) & (after > 0)
-        centre = 0.5 * (start[keep] + stop[keep] - 1)
-        distance = np.interp(centre, np.arange(samples), self._distances)
-        angle = self.angles[ray_start[keep]]
-        finite = np.isfinite(distance)
-        result = np.column_stack([distance * np.cos(angle), distance * np.sin(angle)])[finite]
-        if len(result) > self.max_points:
-            result = result[np.linspace(0, len(result) - 1, self.max_points).astype(int)]
-        return result
+        return ray_start[keep], 0.5 * (start[keep] + stop[keep] - 1)
