@@ -83,6 +83,15 @@ class DriveTrainConfig:
 
 
 @dataclass(frozen=True)
+class DrivesConfig:
+    """The wheel drives: CAN bus spec, CANopen node ids of wheels 1-3, expected serial numbers."""
+
+    can: str = "socketcan:can0"
+    node_ids: tuple[int, int, int] = (1, 2, 3)
+    serial_numbers: tuple[int, int, int] | None = None
+
+
+@dataclass(frozen=True)
 class RobotConfig:
     """One robot: its identity, drive train, controller and fleet."""
 
@@ -92,6 +101,7 @@ class RobotConfig:
     control: MPCSettings
     comms: SessionSettings
     fleet: FleetConfig
+    drives: DrivesConfig = DrivesConfig()
     file: FilePath | None = None
 
 
@@ -155,8 +165,30 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
     drive = drive_train_from_table(table.table("kinematics"))
     control = control_from_table(table.table("control", optional=True), drive, fleet.speed)
     comms = comms_from_table(table.table("comms", optional=True))
+    drives = drives_from_table(table.table("drives", optional=True))
     table.finish()
-    return RobotConfig(id=robot_id, name=name, drive=drive, control=control, comms=comms, fleet=fleet, file=table.file)
+    return RobotConfig(
+        id=robot_id, name=name, drive=drive, control=control, comms=comms, fleet=fleet, drives=drives, file=table.file
+    )
+
+
+def drives_from_table(table: Table) -> DrivesConfig:
+    """``[drives]``: ``can`` (bus spec), ``node_ids`` (wheels 1-3), optional ``serial_numbers``."""
+    can = table.string("can", "socketcan:can0")
+    interface, _, channel = can.partition(":")
+    if interface not in ("socketcan", "virtual") or not channel:
+        raise table.error("can", f"expected socketcan:IFACE or virtual:NAME, got {can!r}")
+    ids = table.numbers("node_ids", [1, 2, 3], length=3)
+    if any(not (1 <= v <= 127 and v == int(v)) for v in ids) or len(set(ids)) != 3:
+        raise table.error("node_ids", f"three different CANopen node ids in 1..127, got {ids}")
+    serials = None
+    if table.has("serial_numbers"):
+        values = table.numbers("serial_numbers", length=3)
+        if any(v < 0 or v != int(v) for v in values):
+            raise table.error("serial_numbers", "serial numbers are non-negative integers")
+        serials = (int(values[0]), int(values[1]), int(values[2]))
+    table.finish()
+    return DrivesConfig(can=can, node_ids=(int(ids[0]), int(ids[1]), int(ids[2])), serial_numbers=serials)
 
 
 def comms_from_table(table: Table) -> SessionSettings:
@@ -277,6 +309,7 @@ __all__ = [
     "BUILTIN_PATHS",
     "ConfigError",
     "DriveTrainConfig",
+    "DrivesConfig",
     "FleetConfig",
     "RobotConfig",
     "comms_from_table",

@@ -132,6 +132,17 @@ class SimulatedDrives:
         """Gaussian noise on the position ``node_id`` reports [increments]."""
         self.nodes[node_id].encoder_noise = float(std_increments)
 
+    def swap_drives(self, first: int, second: int) -> None:
+        """The drives at two node ids swapped (wrong node id set, or mounted on each other's
+        wheel): each now answers with the other's serial number."""
+        a, b = self.nodes[first], self.nodes[second]
+        a.serial_number, b.serial_number = b.serial_number, a.serial_number
+
+    def set_encoder_resolution(self, node_id: int, counts_per_turn: int) -> None:
+        """The encoder of ``node_id`` has ``counts_per_turn`` increments per motor turn."""
+        node = self.nodes[node_id]
+        node.motor = MotorSettings(counts_per_turn, node.motor.time_constant)
+
     def invert_encoder(self, node_id: int, inverted: bool = True) -> None:
         """The encoder of ``node_id`` wired the wrong way round: position and velocity negated."""
         self.nodes[node_id].encoder_inverted = inverted

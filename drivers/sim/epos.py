@@ -98,6 +98,7 @@ class SimulatedEpos:
         self.network = network
         self.node.add_write_callback(self._on_write)
         self.node.add_read_callback(self._on_read)
+        self.serial_number = 0x2900_1300 + node_id  # 0x1018:4, unique per simulated drive
         # Drive state.
         self.state = State.SWITCH_ON_DISABLED
         self.nmt_state = cia402.NMT_STATE_BOOTUP
@@ -184,6 +185,8 @@ class SimulatedEpos:
             return self._fault_code
         if index == cia402.ERROR_REGISTER:
             return 0x01 if self._fault_code else 0x00
+        if index == cia402.IDENTITY and subindex == 4:
+            return self.serial_number
         return None
 
     def _reported(self, value: float, noise: bool) -> float:
