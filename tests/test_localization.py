@@ -40,15 +40,15 @@ def body_displacement(before, after) -> np.ndarray:
     return np.array([c * dx + s * dy, -s * dx + c * dy, math.remainder(after[2] - before[2], 2 * math.pi)])
 
 
-def run(field, path, *, true_camera=None, seconds=20.0, kidnap_at=None, start="known", seed=0):
+def run(field, path, *, true_camera=None, model=None, seconds=20.0, kidnap_at=None, start="known", seed=0):
     """The robot drives the paper's path at 0.4 m/s; odometry has 2 % scale noise plus jitter.
 
-    Returns rows (t, position error [m], heading error [rad]) of the localization using the
-    nominal camera model, the frames rendered by ``true_camera``.
+    Returns rows (t, position error [m], heading error [rad]) of the localization using
+    ``model`` (default: the nominal camera model), the frames rendered by ``true_camera``.
     """
     nominal = CameraModel()
     camera = SimulatedCamera(field, true_camera or nominal, seed=seed + 1)
-    localizer = Localizer(field, nominal, MCLSettings(particles=1000), seed=seed + 2)
+    localizer = Localizer(field, model or nominal, MCLSettings(particles=1000), seed=seed + 2)
     rng = np.random.default_rng(seed + 3)
     shift = (0.0, 0.0)
     previous = pose_on(path, 0.0)

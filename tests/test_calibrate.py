@@ -1,0 +1,133 @@
+"""omni-calibrate: camera (issue 10's acceptance), wheels (--sim fault injection), clock."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path as FilePath
+
+import cv2
+import numpy as np
+import pytest
+from test_localization import run
+from zenoh_helpers import free_port
+
+from comms.clock import ClockServer, FleetClock, SkewedClock
+from comms.session import SessionSettings, open_session
+from localization.camera import CameraModel
+from localization.field import Field
+from robot_agent.geometry import Path
+from tools import calibrate
+
+EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
+POSES = ["1,0.5,0.3", "-2,1.5,2", "3.5,-2,-1", "-5.5,-3,0.7", "6.5,2,-2.5", "0.3,-4,1.2"]
+
+
+def true_camera() -> CameraModel:
+    """The mirror centre 8 px off, the mapping 5 % longer at 3 m and curved differently."""
+    nominal = CameraModel()
+    distance = np.asarray(nominal.ground_distance_m)
+    return CameraModel(
+        center_px=(nominal.center_px[0] + 6.4, nominal.center_px[1] - 4.8),
+        pixel_radius=nominal.pixel_radius,
+        ground_distance_m=tuple(distance * (1.0 + 0.05 * (distance / 3.0) ** 2)),
+        inner_px=nominal.inner_px,
+        outer_px=nominal.outer_px,
+    )
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("calibration")
+    truth = folder / "true.toml"
+    truth.write_text(true_camera().to_toml())
+    out, picture = folder / "camera.toml", folder / "overlay.png"
+    argv = ["camera", "--from", "sim", "--sim-camera", str(truth), "--out", str(out), "--overlay", str(picture)]
+    for pose in POSES:
+        argv += ["--pose", pose]
+    assert calibrate.main(argv) == 0
+    return out, picture
+
+
+def test_the_fitted_mapping_is_within_2_percent_and_the_centre_within_1_px(fitted):
+    out, picture = fitted
+    model, truth = CameraModel.load(out), true_camera()
+    assert math.dist(model.center_px, truth.center_px) <= 1.0
+    radii = np.linspace(float(truth.radius(0.5)), float(truth.radius(4.0)), 200)
+    error = np.abs(model.distance(radii) - truth.distance(radii))
+    assert np.all(error <= np.maximum(0.02 * truth.distance(radii), 0.03))
+    assert cv2.imread(str(picture)) is not None
+    assert "[colors]" in out.read_text()
+
+
+def test_mcl_with_the_fitted_file_meets_the_localization_accuracy(fitted):
+    rows = run(Field(), Path.lemniscate(), true_camera=true_camera(), model=CameraModel.load(fitted[0]), seconds=12.0)
+    after = rows[rows[:, 0] > 2.0]
+    assert math.sqrt(np.mean(after[:, 1] ** 2)) <= 0.03
+
+
+def test_bad_camera_inputs_give_one_line_and_a_non_zero_exit(tmp_path, capsys):
+    black = tmp_path / "black.png"
+    cv2.imwrite(str(black), np.zeros((480, 480, 3), np.uint8))
+    out = str(tmp_path / "camera.toml")
+    assert calibrate.main(["camera", "--from", str(black), "--pose", "1,1,0", "--out", out]) == 1
+    assert calibrate.main(["camera", "--from", "sim", "--pose", "30,0,0", "--out", out]) == 1
+    assert calibrate.main(["camera", "--from", str(tmp_path / "missing.png"), "--pose", "1,1,0", "--out", out]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line]
+    assert len(lines) == 3 and "Traceback" not in "".join(lines)
+    assert "body" in lines[0] or "no field lines" in lines[0] or "crossings" in lines[0]
+    assert "off the field" in lines[1] and "cannot read image" in lines[2]
+
+
+def test_wheels_pass_on_correct_wiring(capsys):
+    assert calibrate.main(["wheels", "--config", str(EXAMPLES / "robot.toml"), "--sim", "--yes"]) == 0
+    output = capsys.readouterr().out
+    assert "spinning wheel 1" in output and "match the configuration" in output
+
+
+def test_a_wrong_sign_and_a_swapped_pair_are_detected(capsys):
+    argv = [
+        "wheels",
+        "--config",
+        str(EXAMPLES / "robot.toml"),
+        "--sim",
+        "--yes",
+        "--inject-wrong-sign",
+        "2",
+        "--inject-swap",
+        "1,3",
+    ]
+    assert calibrate.main(argv) == 1
+    output = capsys.readouterr().out
+    assert "wheel 2: the encoder counts backwards" in output
+    assert "[kinematics] wheel_signs = [1, -1, 1]" in output
+    assert "[drives] node_ids = [3, 2, 1]" in output
+
+
+def test_wrong_encoder_counts_are_detected(capsys):
+    argv = ["wheels", "--config", str(EXAMPLES / "robot.toml"), "--sim", "--yes", "--inject-counts", "3:4000"]
+    assert calibrate.main(argv) == 1
+    output = capsys.readouterr().out
+    measured = int(output.split("encoder_counts_per_turn = ")[1].split()[0])
+    assert measured == pytest.approx(4000, rel=0.02)  # from 1 s of spinning: ramps and timing
+
+
+def test_clock_offset_and_round_trip_to_the_master(tmp_path, capsys):
+    port = free_port()
+    for name in ("robot.toml", "fleet.toml"):
+        shutil.copy(EXAMPLES / name, tmp_path / name)
+    text = (tmp_path / "robot.toml").read_text()
+    text = text.replace('listen = ["tcp/127.0.0.1:7448"]', "listen = []").replace(
+        "tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}"
+    )
+    (tmp_path / "robot.toml").write_text(text)
+    assert calibrate.main(["clock", "--config", str(tmp_path / "robot.toml"), "--exchanges", "3"]) == 1  # no master yet
+    master = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
+    try:
+        server = ClockServer(master, "lab", 0, FleetClock(SkewedClock(offset=0.25)))
+        assert calibrate.main(["clock", "--config", str(tmp_path / "robot.toml"), "--exchanges", "10"]) == 0
+        output = capsys.readouterr().out
+        assert "exchanges answered" in output and "round trip" in output
+        server.close()
+    finally:
+        master.close()

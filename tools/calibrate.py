@@ -1,0 +1,331 @@
+"""``omni-calibrate``: field calibration of the omnidirectional camera, the wheels and the clock.
+
+    omni-calibrate camera --from FILE.png|/dev/videoN|sim --pose X,Y,THETA [--pose ...]
+                          [--field FIELD.toml] [--initial camera.toml] [--sim-camera TRUE.toml]
+                          --out camera.toml [--overlay overlay.png]
+    omni-calibrate wheels --config ROBOT.toml [--can SPEC] [--sim] [--yes]
+                          [--inject-wrong-sign N] [--inject-swap A,B] [--inject-counts N:COUNTS]
+    omni-calibrate clock --config ROBOT.toml [--exchanges 20]
+
+Each prints a short report and exits 0 when the calibration is good, 1 when it failed or is
+poor, 2 for bad arguments or configuration (one line, no traceback). ``wheels`` never moves a
+wheel without saying so first, and asks for confirmation unless ``--yes`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import uuid
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from robot_agent.config import load_robot_config
+from robot_agent.toml_reader import ConfigError
+
+POOR_RESIDUAL_M = 0.05  # RMS residual in any band from 0.5 m to 4 m above this: a poor calibration
+
+
+def _pose(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, theta = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (metres, radians), got {text!r}") from None
+    if not all(math.isfinite(v) for v in (x, y, theta)):
+        raise argparse.ArgumentTypeError(f"pose {text!r} is not finite")
+    return (x, y, theta)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="omni-calibrate", description="Field calibration: camera, wheels, clock.")
+    commands = parser.add_subparsers(dest="command", required=True)
+    camera = commands.add_parser("camera", help="fit the camera model from frames at known poses")
+    camera.add_argument("--from", dest="source", required=True, help="an image file, /dev/videoN, or sim")
+    camera.add_argument("--pose", type=_pose, action="append", required=True, help="X,Y,THETA of a frame (repeat)")
+    camera.add_argument("--field", type=FilePath, help="field TOML (default: RoboCup MSL)")
+    camera.add_argument("--initial", type=FilePath, help="camera TOML to start from (default: the nominal model)")
+    camera.add_argument("--sim-camera", type=FilePath, help="with --from sim: the true camera of the simulation")
+    camera.add_argument("--out", type=FilePath, required=True, help="camera TOML to write")
+    camera.add_argument("--overlay", type=FilePath, help="PNG with the field lines projected by the fitted model")
+    wheels = commands.add_parser("wheels", help="check drive identities, wheel signs and encoder counts")
+    wheels.add_argument("--config", type=FilePath, required=True, help="robot TOML")
+    wheels.add_argument("--can", help="CAN spec (default: the robot file's [drives] can)")
+    wheels.add_argument("--sim", action="store_true", help="against simulated drives on a virtual bus")
+    wheels.add_argument("--yes", action="store_true", help="do not ask before moving the wheels")
+    wheels.add_argument("--speed", type=float, default=1.0, help="wheel speed of the test spin [rad/s]")
+    wheels.add_argument("--inject-wrong-sign", type=int, metavar="WHEEL", help="(--sim) reverse one encoder")
+    wheels.add_argument("--inject-swap", metavar="A,B", help="(--sim) swap the drives of two wheels")
+    wheels.add_argument("--inject-counts", metavar="WHEEL:COUNTS", help="(--sim) another encoder resolution")
+    clock = commands.add_parser("clock", help="offset and round trip to the fleet's time master")
+    clock.add_argument("--config", type=FilePath, required=True, help="robot TOML")
+    clock.add_argument("--exchanges", type=int, default=20, help="number of exchanges (default 20)")
+    return parser
+
+
+def _join_negative_poses(argv: list[str]) -> list[str]:
+    """``--pose -2,1,0`` as ``--pose=-2,1,0``: argparse takes a leading '-' for an option."""
+    joined, index = [], 0
+    while index < len(argv):
+        if argv[index] == "--pose" and index + 1 < len(argv) and argv[index + 1][:2].lstrip("-")[:1].isdigit():
+            joined.append(f"--pose={argv[index + 1]}")
+            index += 2
+        else:
+            joined.append(argv[index])
+            index += 1
+    return joined
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(_join_negative_poses(sys.argv[1:] if argv is None else list(argv)))
+    try:
+        if args.command == "camera":
+            return camera_command(args)
+        if args.command == "wheels":
+            return wheels_command(args)
+        return clock_command(args)
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"omni-calibrate {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+# -- camera -----------------------------------------------------------------------------------
+def _frames(args, field, initial) -> list:
+    import cv2
+
+    from localization.camera import CameraModel
+
+    if args.source == "sim":
+        from drivers.sim.camera import SimulatedCamera
+
+        true_model = CameraModel.load(args.sim_camera) if args.sim_camera else initial
+        camera = SimulatedCamera(field, true_model, seed=7)
+        return [camera.render(pose) for pose in args.pose]
+    if args.source.startswith("/dev/video"):
+        capture = cv2.VideoCapture(args.source)
+        if not capture.isOpened():
+            raise OSError(f"cannot open camera {args.source}")
+        frames = []
+        try:
+            for pose in args.pose:
+                input(f"Place the robot at {pose} and press Enter ")
+                ok, frame = capture.read()
+                if not ok:
+                    raise OSError(f"no frame from {args.source}")
+                frames.append(frame)
+        finally:
+            capture.release()
+        return frames
+    frame = cv2.imread(args.source, cv2.IMREAD_COLOR)
+    if frame is None:
+        raise OSError(f"cannot read image {args.source}")
+    if len(args.pose) != 1:
+        raise ValueError("an image file is one frame: give exactly one --pose")
+    return [frame]
+
+
+def camera_command(args) -> int:
+    import cv2
+
+    from localization.calibration import BANDS, CalibrationError, View, calibrate_camera, overlay
+    from localization.camera import CameraModel
+    from localization.field import Field
+
+    field = Field.load(args.field) if args.field else Field()
+    initial = CameraModel.load(args.initial) if args.initial else CameraModel()
+    frames = _frames(args, field, initial)
+    for frame in frames:
+        if frame.shape[:2] != tuple(initial.image_size):
+            raise ValueError(
+                f"frame size {frame.shape[1]}×{frame.shape[0]} differs from the model's {initial.image_size}"
+            )
+    try:
+        result = calibrate_camera([View(f, p) for f, p in zip(frames, args.pose, strict=True)], field, initial)
+    except CalibrationError as exc:
+        print(f"omni-calibrate camera: failed: {exc}", file=sys.stderr)
+        return 1
+    model = result.model
+    offset = math.degrees(model.angle_offset_rad)
+    print(f"mirror centre: ({model.center_px[0]:.2f}, {model.center_px[1]:.2f}) px; angle offset {offset:+.2f}°")
+    print(f"line crossings matched: {result.matches} in {len(frames)} frame(s)")
+    print("residual RMS per distance band:")
+    poor = False
+    for band in BANDS:
+        value = result.residuals[band]
+        flag = ""
+        if band[1] <= 4.0 and (not math.isfinite(value) or value > POOR_RESIDUAL_M):
+            flag, poor = "  <- poor", True
+        print(
+            f"  {band[0]:.1f}-{band[1]:.1f} m: {value * 100:6.2f} cm{flag}"
+            if math.isfinite(value)
+            else f"  {band[0]:.1f}-{band[1]:.1f} m: no data{flag}"
+        )
+    colors = result.colors
+    text = model.to_toml() + (
+        f"\n[colors]\nwhite_min = {colors.white_min}\nwhite_max_spread = {colors.white_max_spread}\n"
+        f"green_min = {colors.green_min}\ngreen_margin = {colors.green_margin}\n"
+    )
+    args.out.write_text(text)
+    print(f"wrote {args.out}")
+    if args.overlay:
+        cv2.imwrite(str(args.overlay), overlay(frames[0], field, args.pose[0], model))
+        print(f"wrote {args.overlay}")
+    if poor:
+        print("calibration is poor: add frames from poses with more lines in view", file=sys.stderr)
+        return 1
+    return 0
+
+
+# -- wheels -----------------------------------------------------------------------------------
+def wheels_command(args) -> int:
+    import canopen
+
+    from drivers import cia402
+    from drivers.can_bus import open_bus
+    from drivers.epos import DriveError, EposBank
+
+    robot = load_robot_config(args.config)
+    gearing, drives = robot.drive.gearing, robot.drives
+    spec = args.can or drives.can
+    simulated = None
+    if args.sim:
+        from drivers.sim import MotorSettings, SimulatedDrives
+
+        spec = f"virtual:calibrate-{uuid.uuid4().hex}"
+        simulated = SimulatedDrives(
+            open_bus(spec), node_ids=drives.node_ids, motor=MotorSettings(gearing.encoder_counts_per_turn)
+        )
+        if args.inject_wrong_sign:
+            simulated.invert_encoder(drives.node_ids[args.inject_wrong_sign - 1])
+        if args.inject_swap:
+            a, b = (int(v) for v in args.inject_swap.split(","))
+            simulated.swap_drives(drives.node_ids[a - 1], drives.node_ids[b - 1])
+        if args.inject_counts:
+            wheel, counts = (int(v) for v in args.inject_counts.split(":"))
+            simulated.set_encoder_resolution(drives.node_ids[wheel - 1], counts)
+        if drives.serial_numbers is None:
+            drives = type(drives)(
+                drives.can, drives.node_ids, tuple(simulated.nodes[n].serial_number for n in drives.node_ids)
+            )
+            if args.inject_swap:  # the configuration records the serials as they were before the swap
+                a, b = (int(v) for v in args.inject_swap.split(","))
+                serials = list(drives.serial_numbers)
+                serials[a - 1], serials[b - 1] = serials[b - 1], serials[a - 1]
+                drives = type(drives)(drives.can, drives.node_ids, tuple(serials))
+        simulated.start()
+    bus = open_bus(spec)
+    bank = EposBank(bus, drives.node_ids, gearing=gearing, max_wheel_speed=robot.drive.max_wheel_speed)
+    problems = []
+    try:
+        bank.start()
+        print("drives (identity 0x1018):")
+        serials = {}
+        for wheel, node_id in enumerate(drives.node_ids, start=1):
+            node = bank.nodes[node_id]
+            vendor, product, serial = (int(node.sdo[cia402.IDENTITY][sub].raw) for sub in (1, 2, 4))
+            serials[node_id] = serial
+            print(f"  wheel {wheel}: node {node_id}, vendor 0x{vendor:08X}, product 0x{product:08X}, serial {serial}")
+        node_ids = list(drives.node_ids)
+        if drives.serial_numbers is not None:
+            for wheel, (node_id, expected) in enumerate(
+                zip(drives.node_ids, drives.serial_numbers, strict=True), start=1
+            ):
+                if serials[node_id] != expected:
+                    owner = [n for n, s in serials.items() if s == expected]
+                    where = f"answers at node {owner[0]}" if owner else "does not answer"
+                    found = serials[node_id]
+                    problems.append(
+                        f"wheel {wheel}: node {node_id} has serial {found}; wheel {wheel}'s drive ({expected}) {where}"
+                    )
+                    if owner:
+                        node_ids[wheel - 1] = owner[0]
+        if not args.yes:
+            answer = input("The wheels will spin one after the other. Is the robot lifted? [y/N] ")
+            if answer.strip().lower() not in ("y", "yes"):
+                print("not moving the wheels", file=sys.stderr)
+                return 1
+        signs, counts = list(gearing.signs), gearing.encoder_counts_per_turn
+        measured_counts = []
+        for wheel, node_id in enumerate(drives.node_ids, start=1):
+            print(f"spinning wheel {wheel} (node {node_id}) forward at {args.speed:g} rad/s for 1 s")
+            before = int(bank.nodes[node_id].sdo[cia402.POSITION_ACTUAL].raw)
+            command = np.zeros(3)
+            command[wheel - 1] = args.speed
+            started = time.monotonic()
+            while time.monotonic() - started < 1.0:
+                bank.set_wheel_speeds(command)
+                time.sleep(0.01)
+            elapsed = time.monotonic() - started
+            for _ in range(30):
+                bank.set_wheel_speeds(np.zeros(3))
+                time.sleep(0.01)
+            after = int(bank.nodes[node_id].sdo[cia402.POSITION_ACTUAL].raw)
+            turned = (after - before) * gearing.signs[wheel - 1]  # as the configuration expects
+            expected = args.speed * elapsed / (2 * math.pi) * gearing.gear_ratio * counts
+            ratio = turned / expected if expected else 0.0
+            if ratio < 0:
+                problems.append(f"wheel {wheel}: the encoder counts backwards")
+                signs[wheel - 1] = -signs[wheel - 1]
+            if not 0.9 <= abs(ratio) <= 1.1:
+                measured_counts.append((wheel, round(counts * abs(ratio))))
+                problems.append(f"wheel {wheel}: {abs(ratio):.2f} × the expected encoder counts")
+            print(f"  moved {after - before:+d} increments ({ratio:+.2f} × expected)")
+    except DriveError as exc:
+        print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
+        return 1
+    except (canopen.SdoCommunicationError, canopen.SdoAbortedError) as exc:
+        print(f"omni-calibrate wheels: SDO failed: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        bank.close()
+        bus.shutdown()
+        if simulated is not None:
+            simulated.close()
+            simulated.bus.shutdown()
+    if not problems:
+        print("wheels: identities, signs and encoder counts match the configuration")
+        return 0
+    print("problems found:")
+    for problem in problems:
+        print(f"  {problem}")
+    print("corrected configuration lines:")
+    if node_ids != list(drives.node_ids):
+        print(f"  [drives] node_ids = {node_ids}")
+    if signs != list(gearing.signs):
+        print(f"  [kinematics] wheel_signs = {signs}")
+    for wheel, value in measured_counts:
+        print(f"  [kinematics] encoder_counts_per_turn = {value}   # measured on wheel {wheel}")
+    return 1
+
+
+# -- clock ------------------------------------------------------------------------------------
+def clock_command(args) -> int:
+    from comms.clock import ClockSynchronizer, FleetClock
+    from comms.session import SessionError, open_session
+
+    robot = load_robot_config(args.config)
+    try:
+        session = open_session(robot.comms)
+    except SessionError as exc:
+        print(f"omni-calibrate clock: {exc}", file=sys.stderr)
+        return 1
+    try:
+        sync = ClockSynchronizer(session, robot.fleet.name, robot.id, FleetClock())
+        samples = [sample for _ in range(max(1, args.exchanges)) if (sample := sync.exchange(timeout=0.5)) is not None]
+    finally:
+        session.close()
+    if not samples:
+        print(f"omni-calibrate clock: no answer from the time master of fleet {robot.fleet.name!r}", file=sys.stderr)
+        return 1
+    offsets = np.array([s.offset for s in samples]) * 1e3
+    trips = np.array([s.round_trip for s in samples]) * 1e3
+    print(f"{len(samples)} of {args.exchanges} exchanges answered")
+    print(f"offset     min {offsets.min():+.3f}  median {np.median(offsets):+.3f}  max {offsets.max():+.3f} ms")
+    print(f"round trip min {trips.min():.3f}  median {np.median(trips):.3f}  max {trips.max():.3f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
