@@ -131,3 +131,10 @@ def test_clock_offset_and_round_trip_to_the_master(tmp_path, capsys):
         server.close()
     finally:
         master.close()
+
+
+def test_a_missing_v4l2_camera_is_one_line(tmp_path, capsys):
+    """The real-camera path, as far as this machine allows (it has no /dev/video9)."""
+    argv = ["camera", "--from", "/dev/video9", "--pose", "1,1,0", "--out", str(tmp_path / "c.toml")]
+    assert calibrate.main(argv) == 2
+    assert "cannot open camera /dev/video9" in capsys.readouterr().err
