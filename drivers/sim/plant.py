@@ -1,0 +1,55 @@
+"""The simulated robot body: its true pose, moved by what the simulated drives really do.
+
+Every step, the motors' true positions (increments, before any encoder fault) become wheel
+angles through the gearing, the turned angles become a body displacement through the inverse
+of eq. 7, and the true pose moves along it, integrated exactly (eq. 6). Optional wheel slip
+scales each wheel's ground contact by a random factor. This is the world the simulated camera
+renders; the agent never reads it (it only sees encoders and frames), so in simulation the
+localization is really exercised.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from drivers.kinematics import OmniKinematics, WheelGearing, integrate_body_velocity
+from drivers.sim import SimulatedDrives
+
+
+class SimulatedRobot:
+    """True pose (x, y, θ) [m, m, rad] of a robot driven by ``drives``."""
+
+    def __init__(
+        self,
+        drives: SimulatedDrives,
+        kinematics: OmniKinematics,
+        gearing: WheelGearing,
+        pose: tuple[float, float, float],
+        slip: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        self.drives, self.kinematics, self.gearing = drives, kinematics, gearing
+        self.slip = slip
+        self._rng = np.random.default_rng(seed)
+        self._lock = threading.Lock()
+        self._pose = pose
+        self._angles = gearing.wheel_angles(drives.motor_positions())
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        with self._lock:
+            return self._pose
+
+    def step(self) -> tuple[float, float, float]:
+        """Move the true pose by the wheels' motion since the last step; returns the new pose."""
+        angles = self.gearing.wheel_angles(self.drives.motor_positions())
+        turned = angles - self._angles
+        self._angles = angles
+        if self.slip:
+            turned = turned * (1.0 - self.slip * self._rng.random(3))
+        u, v, omega = self.kinematics.body_velocity(turned)  # a displacement: dt = 1
+        with self._lock:
+            self._pose = integrate_body_velocity(self._pose, u, v, omega, 1.0)
+            return self._pose
