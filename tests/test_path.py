@@ -218,3 +218,13 @@ def test_bad_csv_names_the_line(tmp_path):
         Path.from_file(tmp_path / "missing.csv")
     with pytest.raises(ConfigError, match="unknown path file type"):
         Path.from_file(tmp_path / "path.txt")
+
+
+def test_frame_at_agrees_with_frame(lemniscate):
+    for s in np.linspace(-3.0, 30.0, 97):
+        x, y, theta, kappa = lemniscate.frame_at(float(s))
+        frame = lemniscate.frame(s)
+        assert (x, y, kappa) == pytest.approx((float(frame.x), float(frame.y), float(frame.kappa)), abs=1e-12)
+        assert math.remainder(theta - float(frame.theta), 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+    line = Path.from_waypoints([[0.0, 0.0], [3.0, 0.0]], closed=False)
+    assert line.frame_at(-1.0)[:2] == pytest.approx((-1.0, 0.0))  # beyond the ends: the extension

@@ -80,6 +80,10 @@ class LeaderMPC(ModelPredictiveController):
         nodes = np.cos(np.pi * (np.arange(degree + 1) + 0.5) / (degree + 1))  # Chebyshev points
         self._fit_nodes = (nodes + 1.0) / 2.0  # fractions of the reachable arc
         self._fit = np.linalg.pinv(np.polynomial.chebyshev.chebvander(nodes, degree))
+        # k(s) on a 1 mm table: linear interpolation is within 1e-6 1/m and costs microseconds.
+        margin = 0.0 if path.closed else 10.0
+        self._table_s = np.arange(-margin, path.length + margin + 1e-3, 1e-3)
+        self._table_k = path.curvature(self._table_s)
 
         def kappa(sigma, q):
             """k at arc length s_k + σ from the Chebyshev coefficients in q."""
@@ -111,12 +115,15 @@ class LeaderMPC(ModelPredictiveController):
         One evaluation of the path: the virtual vehicle's point and the fit nodes together.
         """
         reach = max(self.settings.limits.max_path_rate * self.settings.horizon * dt, 1e-3)
-        frame = self.path.frame(np.concatenate([[s_now], s_now + reach * self._fit_nodes]))
-        dx, dy = pose[0] - float(frame.x[0]), pose[1] - float(frame.y[0])
-        theta = float(frame.theta[0])
+        x, y, theta, kappa = self.path.frame_at(s_now)
+        dx, dy = pose[0] - x, pose[1] - y
         c, s = math.cos(theta), math.sin(theta)
         errors = np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(pose[2] - theta)])
-        return errors, reach, self._fit @ frame.kappa[1:], float(frame.kappa[0])
+        samples = s_now + reach * self._fit_nodes
+        if self.path.closed:
+            samples = np.mod(samples, self.path.length)
+        curvature = np.interp(samples, self._table_s, self._table_k)
+        return errors, reach, self._fit @ curvature, kappa
 
     # -- virtual vehicle ----------------------------------------------------------------------
     @property

@@ -61,6 +61,9 @@ class ControlConstraints:
         """One step's rows as ``current @ c_k + previous @ c_{k-1}`` (the first step has no c_{-1})."""
         static_upper = np.concatenate([np.full(3, limits.max_wheel_speed), np.full(len(angles), self.polygon_bound)])
         self._static_upper = static_upper
+        per_step_upper = np.concatenate([static_upper, np.zeros(3)])
+        self._upper_template = np.tile(per_step_upper, horizon)
+        self._accel_rows = np.tile(np.r_[np.zeros(len(static_upper)), np.ones(3)], horizon).astype(bool)
         upper = [limits.max_speed, limits.max_speed, limits.max_yaw_rate]
         lower = [-limits.max_speed, -limits.max_speed, -limits.max_yaw_rate]
         if m == 4:
@@ -72,8 +75,9 @@ class ControlConstraints:
     def bounds(self, dt: float, last_control: NDArray) -> tuple[NDArray, NDArray]:
         """(lba, uba) for step length ``dt`` [s] after applying ``last_control`` (u, v, ω)."""
         accel = self.limits.max_wheel_acceleration * dt
-        upper = np.tile(np.concatenate([self._static_upper, np.full(3, accel)]), self.horizon)
-        lower = -upper.copy()
+        upper = self._upper_template.copy()
+        upper[self._accel_rows] = accel
+        lower = -upper
         first_accel = slice(self.rows_per_step - 3, self.rows_per_step)
         last_wheels = self.wheel @ np.asarray(last_control, dtype=float)[:3]
         upper[first_accel] += last_wheels

@@ -163,6 +163,7 @@ class CondensedSQP:
         # The terminal rows come in relative order too: block d is c_{N-1-d}.
         self._terminal_columns = np.concatenate([np.arange((n - 1 - d) * nu, (n - d) * nu) for d in range(n)])
         self._jacobian = np.zeros((n * nr + self.n_rt, n_z))
+        self._diagonal = np.diag_indices(n_z)
         states, costs = cost_step.mapaccum(n)(x0, controls, params)
         r_t_cost, _ = terminal(states[:, -1])
         total = casadi.sum2(costs) + casadi.sumsqr(r_t_cost)
@@ -191,7 +192,7 @@ class CondensedSQP:
         jac[n * nr :, self._terminal_columns] = jac_terminal
         r = np.concatenate([packed[:nr].T.ravel(), r_terminal.ravel()])
         h = 2.0 * (jac.T @ jac)
-        h[np.diag_indices_from(h)] += _REGULARIZATION * (1.0 + np.trace(h) / self.n_z)
+        h[self._diagonal] += _REGULARIZATION * (1.0 + np.trace(h) / self.n_z)
         g = 2.0 * (jac.T @ r)
         return h, g, np.column_stack([x0, states]).T, float(r @ r)
 

@@ -28,6 +28,7 @@ the path is extended beyond both ends by straight lines along the end tangents.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 from dataclasses import dataclass
@@ -199,6 +200,8 @@ class Path:
         self._s_nodes = s_nodes
         self._h = h
         self._last = len(h) - 1
+        self._rows: list | None = None  # plain-Python copy of the coefficients, for frame_at
+        self._nodes: list | None = None
         self._start = (float(x0[0]), float(y0[0]), float(th0[0]))
         self._end = (float(x1[-1]), float(y1[-1]), float(th1[-1]))
 
@@ -298,6 +301,28 @@ class Path:
         s = np.asarray(s, dtype=float)
         _, x, y, theta, kappa, dkappa = self._evaluate(s)
         return PathFrame(s=s, x=x, y=y, theta=_wrap_angle(theta), kappa=kappa, dkappa=dkappa)
+
+    def frame_at(self, s: float) -> tuple[float, float, float, float]:
+        """(x, y, θ_r, k) at one arc length, in plain Python floats: for the control loop, where a
+        numpy call's fixed cost (tens of µs) exceeds the arithmetic. Same values as :meth:`frame`."""
+        if self.closed:
+            s = s % self.length
+        elif not 0.0 <= s <= self.length:
+            frame = self.frame(s)
+            return float(frame.x), float(frame.y), float(frame.theta), float(frame.kappa)
+        if self._rows is None:
+            self._rows = self._coefficients.tolist()
+            self._nodes = self._s_nodes.tolist()
+        index = min(bisect.bisect_right(self._nodes, s) - 1, self._last)
+        tau = (s - self._nodes[index]) / self._h[index]
+        values = []
+        for row in self._rows[index][:4]:
+            value = row[5]
+            for coefficient in reversed(row[:5]):
+                value = value * tau + coefficient
+            values.append(value)
+        x, y, theta, kappa = values
+        return x, y, math.pi - (math.pi - theta) % (2.0 * math.pi), kappa
 
     def sample(self, spacing: float = 0.01) -> PathFrame:
         """The path at evenly spaced s over one length (end included), e.g. for interpolants."""
