@@ -1,0 +1,315 @@
+"""The agent: one robot's loop, joining localization, NMPC, the drives and the fleet network.
+
+Assembly (:meth:`Agent.build`) from the robot configuration; ``sim`` only changes which
+hardware objects are built: a virtual CAN bus with simulated EPOS drives, a robot plant moved
+by those drives, and the simulated camera rendering from the plant's true pose. The loop cannot
+tell.
+
+Each cycle, at the adaptive period δ_k (:mod:`robot_agent.timing`):
+wheel feedback → odometry → localization (with the newest frame, if a new one arrived) →
+supervisor → leader: NMPC, publish the plan / follower: reference from the newest plan, NMPC →
+wheel speeds (eq. 7) → CAN → telemetry. Camera frames arrive on their own thread; the network
+is never waited for.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from comms import topics
+from comms.clock import ClockServer, ClockSynchronizer, FleetClock, SkewedClock
+from comms.messages import SCHEMA_VERSION, Command, LeaderPlan, RobotState, encode
+from comms.receiver import Receiver
+from comms.session import open_session
+from drivers.camera import FrameSource, v4l2_camera
+from drivers.can_bus import open_bus
+from drivers.epos import EposBank
+from drivers.odometry import WheelOdometry
+from localization.camera import CameraModel
+from localization.field import Field
+from localization.localizer import Localizer
+from robot_agent.config import RobotConfig
+from robot_agent.control import FollowerMPC, LeaderMPC
+from robot_agent.geometry import LEADER, follower_reference
+from robot_agent.reference import ReferenceEstimator
+from robot_agent.sdnotify import Notifier
+from robot_agent.supervisor import Inputs, State, Supervisor
+from robot_agent.timing import SamplingPeriod
+
+log = logging.getLogger("omni-agent")
+
+MIN_CONFIDENCE = 0.2
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    """How the agent runs (from the command line)."""
+
+    role: str  # "leader" or "follower"
+    robot_id: int
+    sim: bool = False
+    log_dir: FilePath | None = None
+    duration: float | None = None  # stop cleanly after this many seconds
+    start_pose: tuple[float, float, float] | None = None
+    clock_offset: float = 0.0  # sim: injected offset of this robot's local clock [s]
+    camera_device: str = "/dev/video0"
+
+
+class Agent:
+    """One robot; ``run(stop)`` until ``stop`` is set or ``duration`` passes; returns an exit code."""
+
+    def __init__(self, config: RobotConfig, options: AgentOptions) -> None:
+        self.config, self.options = config, options
+        self.leader = options.role == "leader"
+        self.fleet = config.fleet
+        self.kinematics = config.drive.kinematics
+        self._closers: list = []
+        self._simulated = None
+        self.plant = None
+        start = options.start_pose or self._default_start()
+        drives = config.drives
+        if options.sim:
+            from drivers.sim import MotorSettings, SimulatedDrives
+            from drivers.sim.camera import SimulatedCamera
+            from drivers.sim.plant import SimulatedRobot
+
+            spec = f"virtual:omni-{options.robot_id}-{uuid.uuid4().hex}"
+            drive_bus = open_bus(spec)
+            self._closers.append(drive_bus.shutdown)
+            self._simulated = SimulatedDrives(
+                drive_bus, drives.node_ids, motor=MotorSettings(config.drive.gearing.encoder_counts_per_turn)
+            ).start()
+            self._closers.insert(0, self._simulated.close)
+            self.plant = SimulatedRobot(self._simulated, self.kinematics, config.drive.gearing, start)
+            renderer = SimulatedCamera(Field(), CameraModel(), seed=options.robot_id)
+            plant = self.plant
+            self.camera: FrameSource = FrameSource(lambda: renderer.render(plant.pose), name="sim camera")
+        else:
+            spec = drives.can
+            self.camera = v4l2_camera(options.camera_device)
+        self.bus = open_bus(spec)
+        self._closers.append(self.bus.shutdown)
+        self.bank = EposBank(
+            self.bus, drives.node_ids, gearing=config.drive.gearing, max_wheel_speed=config.drive.max_wheel_speed
+        )
+        self.odometry = WheelOdometry(self.kinematics, start)
+        self.localizer = Localizer(Field(), CameraModel(), seed=options.robot_id)
+        self.localizer.initialize(start, (0.02, 0.02, 0.02))
+        self.sampling = SamplingPeriod()
+        self.supervisor = Supervisor(is_follower=not self.leader)
+        self.notifier = Notifier()
+        if self.leader:
+            self.controller = LeaderMPC(self.fleet.path, config.control)
+            self.controller.reset(start, s_guess=0.0)
+        else:
+            self.controller = FollowerMPC(config.control)
+            self.estimator = ReferenceEstimator(self.fleet.path, self.fleet.formation, options.robot_id)
+        local = SkewedClock(offset=options.clock_offset) if options.sim else None
+        self.clock = FleetClock(local)
+        self.session = open_session(config.comms)
+        self._closers.insert(0, self.session.close)
+        self._seq = 0
+        self._log_file = None
+        self._command: str | None = None
+
+    def _default_start(self) -> tuple[float, float, float]:
+        """On the path at s = 0 for the leader, at the follower's formation place otherwise."""
+        robot = LEADER if self.leader else self.options.robot_id
+        reference = follower_reference(self.fleet.path, self.fleet.formation, robot, 0.0, 0.0)
+        return (reference.x, reference.y, reference.theta)
+
+    # -- network --------------------------------------------------------------------------------
+    def _connect(self, stop: threading.Event) -> bool:
+        fleet, me = self.fleet.name, self.options.robot_id
+        if self.leader:
+            self._clock_server = ClockServer(self.session, fleet, me, self.clock)
+            self._plans = self.session.declare_publisher(topics.leader_plan(fleet))
+        else:
+            sync = ClockSynchronizer(self.session, fleet, me, self.clock)
+            deadline = time.monotonic() + 10.0
+            while not stop.is_set():
+                try:
+                    sync.synchronize(exchanges=8, timeout=1.0)
+                    break
+                except Exception:
+                    if time.monotonic() > deadline:
+                        log.error("fleet clock: no time master answered within 10 s")
+                        return False
+            sync.start(period=1.0)
+            self._closers.insert(0, sync.close)
+            self._plan_receiver = Receiver(
+                self.session, topics.leader_plan(fleet), LeaderPlan, fleet, on_message=self.estimator.update
+            )
+        self._states = self.session.declare_publisher(topics.robot_state(fleet, me))
+        self._commands = Receiver(self.session, topics.command(fleet), Command, fleet, on_message=self._on_command)
+        return True
+
+    def _on_command(self, command: Command) -> None:
+        if command.target in (-1, self.options.robot_id):
+            self._command = command.action
+            log.warning("command %s from %d", command.action, command.sender)
+
+    # -- the loop -------------------------------------------------------------------------------
+    def run(self, stop: threading.Event) -> int:
+        """The control loop; 0 after a clean stop, 1 after a fault that stopped the robot."""
+        if self.options.log_dir is not None:
+            self.options.log_dir.mkdir(parents=True, exist_ok=True)
+            self._log_file = open(self.options.log_dir / f"robot{self.options.robot_id}.jsonl", "w")  # noqa: SIM115
+        started = time.monotonic()
+        try:
+            self.bank.start()
+            self.camera.start()
+            self._closers.insert(0, self.camera.close)
+            if not self._connect(stop):
+                return 1
+            self.odometry.reset(self.odometry.pose, self.bank.read().angles)
+            exit_code = self._loop(stop, started)
+        finally:
+            self._shutdown()
+        return exit_code
+
+    def _loop(self, stop: threading.Event, started: float) -> int:
+        last_frame = 0.0
+        overruns = 0
+        ready = False
+        while True:
+            cycle = time.monotonic()
+            dt = self.sampling.period
+            if self.plant is not None:
+                self.plant.step()
+            feedback = self.bank.read()
+            step = self.odometry.update(feedback.angles)
+            self.localizer.predict(step.displacement)
+            newest = self.camera.latest()
+            if newest is not None and newest[1] > last_frame:
+                last_frame = newest[1]
+                self.localizer.correct(newest[0])
+            estimate = self.localizer.estimate()
+            now = self.clock.time()
+            timed_out = self.options.duration is not None and cycle - started >= self.options.duration
+            command, self._command = self._command, None
+            inputs = Inputs(
+                clock_synchronized=self.clock.synchronized or self.leader,
+                leader_plan_fresh=self.leader or not self.estimator.leader_lost(now),
+                localization_confident=estimate.confidence >= MIN_CONFIDENCE,
+                drive_fault="; ".join(f.message for f in feedback.faults) or None,
+                nmpc_unable=False,
+                overrun_streak=overruns,
+                shutdown_requested=stop.is_set() or timed_out,
+                command=command,
+            )
+            decision = self.supervisor.update(inputs)
+            if decision.transition is not None:
+                log.info(
+                    "state %s -> %s (%s)", decision.transition.previous.value, decision.state.value, decision.reason
+                )
+                self.notifier.notify(STATUS=decision.state.value)
+            if decision.state in (State.STOPPING, State.FAULT):
+                self.bank.quick_stop()
+                return 1 if decision.state is State.FAULT else 0
+            wheels = np.zeros(3)
+            solution = None
+            if decision.may_move:
+                if not ready:
+                    self.notifier.notify(READY="1")
+                    ready = True
+                solution = self._control(estimate.pose, dt, now)
+                if solution is not None:
+                    wheels = self.kinematics.wheel_speeds(*solution.command)
+                self.notifier.notify(WATCHDOG="1")
+            self.bank.set_wheel_speeds(wheels)
+            self._telemetry(now, estimate, decision, solution, time.monotonic() - cycle)
+            duration = time.monotonic() - cycle
+            overruns = overruns + 1 if duration > dt else 0
+            self.sampling.record(duration)
+            time.sleep(max(0.0, cycle + self.sampling.period - time.monotonic()))
+
+    def _control(self, pose, dt: float, now: float):
+        if self.leader:
+            solution = self.controller.solve(pose, dt)
+            self._seq += 1
+            plan = LeaderPlan(
+                SCHEMA_VERSION,
+                self.fleet.name,
+                self.options.robot_id,
+                self._seq,
+                now,
+                solution.s,
+                [float(v) for v in solution.s_dot],
+                dt,
+                tuple(float(v) for v in pose),
+                self.fleet.formation.version,
+            )
+            self._plans.put(encode(plan))
+            return solution
+        reference = self.estimator.reference(now, dt, self.controller.settings.horizon)
+        self._reference = (float(reference.x[0]), float(reference.y[0]), float(reference.theta[0]))
+        return self.controller.solve(pose, reference, dt)
+
+    def _telemetry(self, now, estimate, decision, solution, cycle_s: float) -> None:
+        reference = getattr(self, "_reference", (math.nan,) * 3)
+        errors = tuple(float(v) for v in solution.errors[0]) if solution is not None else (0.0, 0.0, 0.0)
+        solve_ms = solution.stats.solve_time_s * 1e3 if solution is not None else 0.0
+        self._seq_state = getattr(self, "_seq_state", 0) + 1
+        reference_pose = reference if all(math.isfinite(v) for v in reference) else estimate.pose
+        state = RobotState(
+            SCHEMA_VERSION,
+            self.fleet.name,
+            self.options.robot_id,
+            self._seq_state,
+            now,
+            self.options.role,
+            estimate.pose,
+            reference_pose,
+            errors,
+            float(min(max(estimate.confidence, 0.0), 1.0)),
+            cycle_s * 1e3,
+            solve_ms,
+            solution.stats.status if solution is not None else "idle",
+            solution.stats.fallbacks if solution is not None else 0,
+            decision.state.value,
+        )
+        self._states.put(encode(state))
+        if self._log_file is not None:
+            row = {
+                "t": now,
+                "state": decision.state.value,
+                "estimate": list(estimate.pose),
+                "confidence": estimate.confidence,
+                "true": list(self.plant.pose) if self.plant is not None else None,
+                "cycle_ms": cycle_s * 1e3,
+                "solve_ms": solve_ms,
+                "dt": self.sampling.period,
+            }
+            if self.leader and solution is not None:
+                row["s"] = solution.s
+            if not self.leader and solution is not None:
+                row["reference"] = list(reference)
+            self._log_file.write(json.dumps(row) + "\n")
+
+    def _shutdown(self) -> None:
+        """Drives quick-stopped and disabled, then camera, network, buses closed; never raises."""
+        try:
+            self.bank.close()
+        except Exception:
+            log.exception("closing the drives")
+        log.info("drives quick-stopped and disabled")
+        for close in self._closers:
+            try:
+                close()
+            except Exception:
+                log.exception("closing %s", close)
+        if self._log_file is not None:
+            self._log_file.close()
+        self.supervisor.finish()
+        self.notifier.notify(STATUS="stopped")
+        self.notifier.close()

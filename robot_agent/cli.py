@@ -1,0 +1,111 @@
+"""``omni-agent``: the process that runs on each robot (one per robot, started by systemd).
+
+    omni-agent --role leader|follower --id N --config ROBOT.toml [--sim] [--log-dir DIR]
+               [--duration S] [--start-pose X,Y,THETA] [--clock-offset S] [--camera /dev/videoN]
+
+Exit codes: 0 after a clean stop (SIGTERM/SIGINT, or --duration), 2 for bad arguments or
+configuration (one line naming the file and key), 1 for a fault that stopped the robot (one
+line saying which). Logs go to stdout, one line per event (journald picks them up).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+import threading
+from pathlib import Path as FilePath
+
+from robot_agent.toml_reader import ConfigError
+
+
+def _pose(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (m, m, rad), got {text!r}")
+    return values  # type: ignore[return-value]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="omni-agent", description="Formation control agent of one omnidirectional robot."
+    )
+    parser.add_argument("--role", choices=("leader", "follower"), required=True, help="this robot's role")
+    parser.add_argument(
+        "--id", type=int, required=True, help="robot id: 0 the leader, 1.. the followers' formation slots"
+    )
+    parser.add_argument("--config", type=FilePath, required=True, help="robot TOML file")
+    parser.add_argument("--sim", action="store_true", help="simulated drives, robot and camera in this process")
+    parser.add_argument("--log-dir", type=FilePath, help="write a run log (JSON lines) here")
+    parser.add_argument("--duration", type=float, help="stop cleanly after this many seconds")
+    parser.add_argument("--start-pose", type=_pose, help="X,Y,THETA start pose (default: the formation place)")
+    parser.add_argument("--clock-offset", type=float, default=0.0, help="(--sim) offset of the local clock [s]")
+    parser.add_argument("--camera", default="/dev/video0", help="camera device (default /dev/video0)")
+    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse: --help is 0, bad arguments are 2
+        return int(exc.code or 0)
+    logging.basicConfig(
+        level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stdout
+    )
+    for noisy in ("canopen", "can"):  # their INFO lines are one per SDO transfer
+        logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
+    from robot_agent.agent import Agent, AgentOptions
+    from robot_agent.config import load_robot_config
+
+    try:
+        config = load_robot_config(args.config)
+    except ConfigError as exc:
+        print(f"omni-agent: {exc}", file=sys.stderr)
+        return 2
+    if args.role == "follower" and args.id not in config.fleet.formation.followers:
+        print(
+            f"omni-agent: --id {args.id}: the formation has followers {config.fleet.formation.followers}",
+            file=sys.stderr,
+        )
+        return 2
+    if args.role == "leader" and args.id != 0:
+        print("omni-agent: --id: the leader is robot 0 (the formation's reference point)", file=sys.stderr)
+        return 2
+    options = AgentOptions(
+        role=args.role,
+        robot_id=args.id,
+        sim=args.sim,
+        log_dir=args.log_dir,
+        duration=args.duration,
+        start_pose=args.start_pose,
+        clock_offset=args.clock_offset,
+        camera_device=args.camera,
+    )
+    try:
+        agent = Agent(config, options)
+    except Exception as exc:
+        print(f"omni-agent: cannot start: {exc}", file=sys.stderr)
+        return 1
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(signum, lambda *_: stop.set())
+    try:
+        code = agent.run(stop)
+    except Exception as exc:
+        logging.getLogger("omni-agent").exception("fault")
+        print(f"omni-agent: fault: {exc}", file=sys.stderr)
+        return 1
+    if code:
+        print("omni-agent: stopped by a fault (see the log)", file=sys.stderr)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

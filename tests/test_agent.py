@@ -1,0 +1,149 @@
+"""omni-agent end to end on simulated hardware, as separate processes on loopback Zenoh."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path as FilePath
+
+import numpy as np
+import pytest
+from zenoh_helpers import free_port
+
+from robot_agent import cli
+from robot_agent.geometry import Path
+
+EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
+
+
+def configs(folder: FilePath) -> tuple[FilePath, FilePath]:
+    """A leader file listening on a free loopback port, and a follower file connecting to it."""
+    port = free_port()
+    shutil.copy(EXAMPLES / "fleet.toml", folder / "fleet.toml")
+    text = (EXAMPLES / "robot.toml").read_text()
+    leader = text.replace('listen = ["tcp/127.0.0.1:7448"]', f'listen = ["tcp/127.0.0.1:{port}"]').replace(
+        'connect = ["tcp/127.0.0.1:7447"]', "connect = []"
+    )
+    follower = text.replace('listen = ["tcp/127.0.0.1:7448"]', "listen = []").replace(
+        'connect = ["tcp/127.0.0.1:7447"]', f'connect = ["tcp/127.0.0.1:{port}"]'
+    )
+    (folder / "leader.toml").write_text(leader)
+    (folder / "follower.toml").write_text(follower)
+    return folder / "leader.toml", folder / "follower.toml"
+
+
+def start(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "robot_agent.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def finish(process: subprocess.Popen, timeout: float = 30.0) -> tuple[int, str]:
+    try:
+        output, _ = process.communicate(timeout=timeout)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(5)
+    return process.returncode, output
+
+
+def rows(log_dir: FilePath, robot: int) -> list[dict]:
+    return [json.loads(line) for line in (log_dir / f"robot{robot}.jsonl").read_text().splitlines()]
+
+
+def test_a_leader_alone_follows_the_path(tmp_path):
+    leader, _ = configs(tmp_path)
+    code, output = finish(
+        start(
+            "--role",
+            "leader",
+            "--id",
+            "0",
+            "--config",
+            str(leader),
+            "--sim",
+            "--duration",
+            "6",
+            "--log-dir",
+            str(tmp_path),
+        )
+    )
+    assert code == 0, output
+    assert "drives quick-stopped and disabled" in output
+    log = rows(tmp_path, 0)
+    path, s, lateral = Path.lemniscate(), 0.0, []
+    start_time = log[0]["t"]
+    for row in log:
+        projection = path.project(row["true"][:2], s, 0.5)
+        s = projection.s
+        if row["t"] - start_time > 2.0:
+            lateral.append(abs(projection.lateral))
+    assert max(lateral) < 0.02
+    assert s == pytest.approx(0.4 * (log[-1]["t"] - start_time), rel=0.15)  # about 0.4 m/s
+
+
+def test_sigterm_during_motion_stops_the_wheels_and_exits_0_within_2_s(tmp_path):
+    leader, _ = configs(tmp_path)
+    process = start("--role", "leader", "--id", "0", "--config", str(leader), "--sim")
+    try:
+        deadline = time.monotonic() + 20.0
+        for line in process.stdout:
+            if "-> running" in line or time.monotonic() > deadline:
+                break
+        time.sleep(1.0)
+        sent = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        process.wait(timeout=5.0)
+        assert time.monotonic() - sent < 2.0
+        output = process.stdout.read()
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(5)
+    assert process.returncode == 0
+    assert "running -> stopping (shutdown requested)" in output and "drives quick-stopped and disabled" in output
+
+
+def test_a_follower_tracks_and_stops_when_its_leader_disappears(tmp_path):
+    leader, follower = configs(tmp_path)
+    lead = start(
+        "--role", "leader", "--id", "0", "--config", str(leader), "--sim", "--duration", "7", "--log-dir", str(tmp_path)
+    )
+    time.sleep(1.0)
+    follow = start("--role", "follower", "--id", "1", "--config", str(follower), "--sim", "--duration", "12",
+                   "--log-dir", str(tmp_path), "--clock-offset", "0.3")  # fmt: skip
+    lead_code, lead_output = finish(lead)
+    follow_code, follow_output = finish(follow)
+    assert lead_code == 0, lead_output
+    assert follow_code == 0, follow_output
+    log = rows(tmp_path, 1)
+    running = [row for row in log if row["state"] == "running" and "reference" in row]
+    errors = np.array([np.hypot(r["true"][0] - r["reference"][0], r["true"][1] - r["reference"][1]) for r in running])
+    assert len(running) > 100 and np.sqrt(np.mean(errors[len(errors) // 3 :] ** 2)) < 0.05
+    # After the leader's last plan the follower holds within the plan timeout (0.5 s) and a cycle.
+    last_running = max(row["t"] for row in running)
+    holding = [row["t"] for row in log if row["state"] == "holding" and row["t"] > last_running]
+    assert holding and holding[0] - last_running < 0.6
+    assert "no fresh leader plan" in follow_output
+
+
+def test_help_and_bad_input_exit_codes(tmp_path, capsys):
+    assert cli.main(["--help"]) == 0
+    assert cli.main(["--role", "boss", "--id", "0", "--config", "x.toml"]) == 2
+    broken = tmp_path / "robot.toml"
+    broken.write_text("[robot]\nid = 1\n")
+    assert cli.main(["--role", "leader", "--id", "0", "--config", str(broken)]) == 2
+    assert "fleet: missing" in capsys.readouterr().err
+    leader, _ = configs(tmp_path)
+    assert cli.main(["--role", "follower", "--id", "7", "--config", str(leader), "--sim"]) == 2
+    assert "followers [1, 2]" in capsys.readouterr().err
