@@ -62,6 +62,8 @@ class AgentOptions:
     start_pose: tuple[float, float, float] | None = None
     clock_offset: float = 0.0  # sim: injected offset of this robot's local clock [s]
     camera_device: str = "/dev/video0"
+    sim_faults: tuple[tuple[float, str, int], ...] = ()  # sim: (after seconds, "overcurrent"|"silence", node)
+    sync_timeout: float = 10.0  # followers: how long to wait for the time master (the leader) [s]
 
 
 class Agent:
@@ -135,14 +137,14 @@ class Agent:
             self._plans = self.session.declare_publisher(topics.leader_plan(fleet))
         else:
             sync = ClockSynchronizer(self.session, fleet, me, self.clock)
-            deadline = time.monotonic() + 10.0
+            deadline = time.monotonic() + self.options.sync_timeout
             while not stop.is_set():
                 try:
                     sync.synchronize(exchanges=8, timeout=1.0)
                     break
                 except Exception:
                     if time.monotonic() > deadline:
-                        log.error("fleet clock: no time master answered within 10 s")
+                        log.error("fleet clock: no time master answered within %g s", self.options.sync_timeout)
                         return False
             sync.start(period=1.0)
             self._closers.insert(0, sync.close)
@@ -181,19 +183,29 @@ class Agent:
         last_frame = 0.0
         overruns = 0
         ready = False
+        unable = False
+        faults = list(self.options.sim_faults)
+        comms = 0.0  # telemetry time of the previous cycle (this cycle's is measured after its row)
         while True:
             cycle = time.monotonic()
+            phases = {"comms": comms}
+            if faults and cycle - started >= faults[0][0]:
+                self._inject(*faults.pop(0)[1:])
             dt = self.sampling.period
             if self.plant is not None:
                 self.plant.step()
+            mark = time.monotonic()
             feedback = self.bank.read()
             step = self.odometry.update(feedback.angles)
             self.localizer.predict(step.displacement)
+            phases["odometry"] = time.monotonic() - mark
+            mark = time.monotonic()
             newest = self.camera.latest()
             if newest is not None and newest[1] > last_frame:
                 last_frame = newest[1]
                 self.localizer.correct(newest[0])
             estimate = self.localizer.estimate()
+            phases["localization"] = time.monotonic() - mark
             now = self.clock.time()
             timed_out = self.options.duration is not None and cycle - started >= self.options.duration
             command, self._command = self._command, None
@@ -202,7 +214,7 @@ class Agent:
                 leader_plan_fresh=self.leader or not self.estimator.leader_lost(now),
                 localization_confident=estimate.confidence >= MIN_CONFIDENCE,
                 drive_fault="; ".join(f.message for f in feedback.faults) or None,
-                nmpc_unable=False,
+                nmpc_unable=unable,
                 overrun_streak=overruns,
                 shutdown_requested=stop.is_set() or timed_out,
                 command=command,
@@ -218,16 +230,26 @@ class Agent:
                 return 1 if decision.state is State.FAULT else 0
             wheels = np.zeros(3)
             solution = None
-            if decision.may_move:
-                if not ready:
+            # Holding because the NMPC could not control: keep solving (applying nothing) until
+            # it can again, or the hold would never end.
+            retrying = decision.state is State.HOLDING and unable
+            if decision.may_move or retrying:
+                if decision.may_move and not ready:
                     self.notifier.notify(READY="1")
                     ready = True
+                mark = time.monotonic()
                 solution = self._control(estimate.pose, dt, now)
-                if solution is not None:
+                phases["nmpc"] = time.monotonic() - mark
+                unable = solution.unable_to_control
+                if decision.may_move and not unable:
                     wheels = self.kinematics.wheel_speeds(*solution.command)
-                self.notifier.notify(WATCHDOG="1")
+                    self.notifier.notify(WATCHDOG="1")
+            mark = time.monotonic()
             self.bank.set_wheel_speeds(wheels)
-            self._telemetry(now, estimate, decision, solution, time.monotonic() - cycle)
+            phases["can"] = time.monotonic() - mark
+            mark = time.monotonic()
+            self._telemetry(now, estimate, decision, solution, time.monotonic() - cycle, phases)
+            comms = time.monotonic() - mark
             duration = time.monotonic() - cycle
             overruns = overruns + 1 if duration > dt else 0
             self.sampling.record(duration)
@@ -255,7 +277,17 @@ class Agent:
         self._reference = (float(reference.x[0]), float(reference.y[0]), float(reference.theta[0]))
         return self.controller.solve(pose, reference, dt)
 
-    def _telemetry(self, now, estimate, decision, solution, cycle_s: float) -> None:
+    def _inject(self, kind: str, node: int) -> None:
+        """A simulated fault (``--sim-fault``)."""
+        if self._simulated is None:
+            return
+        log.warning("simulation: injecting %s on node %d", kind, node)
+        if kind == "overcurrent":
+            self._simulated.inject_overcurrent(node, persistent=True)
+        elif kind == "silence":
+            self._simulated.silence(node)
+
+    def _telemetry(self, now, estimate, decision, solution, cycle_s: float, phases: dict) -> None:
         reference = getattr(self, "_reference", (math.nan,) * 3)
         errors = tuple(float(v) for v in solution.errors[0]) if solution is not None else (0.0, 0.0, 0.0)
         solve_ms = solution.stats.solve_time_s * 1e3 if solution is not None else 0.0
@@ -289,6 +321,7 @@ class Agent:
                 "cycle_ms": cycle_s * 1e3,
                 "solve_ms": solve_ms,
                 "dt": self.sampling.period,
+                "phases_ms": {name: value * 1e3 for name, value in phases.items()},
             }
             if self.leader and solution is not None:
                 row["s"] = solution.s

@@ -31,6 +31,19 @@ def _pose(text: str) -> tuple[float, float, float]:
     return values  # type: ignore[return-value]
 
 
+def _fault(text: str) -> tuple[float, str, int]:
+    try:
+        kind, rest = text.split("@")
+        seconds, node = rest.split(":")
+        if kind not in ("overcurrent", "silence"):
+            raise ValueError
+        return float(seconds), kind, int(node)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected overcurrent@SECONDS:NODE or silence@SECONDS:NODE, got {text!r}"
+        ) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="omni-agent", description="Formation control agent of one omnidirectional robot."
@@ -46,6 +59,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--start-pose", type=_pose, help="X,Y,THETA start pose (default: the formation place)")
     parser.add_argument("--clock-offset", type=float, default=0.0, help="(--sim) offset of the local clock [s]")
     parser.add_argument("--camera", default="/dev/video0", help="camera device (default /dev/video0)")
+    parser.add_argument(
+        "--sim-fault",
+        type=_fault,
+        action="append",
+        default=[],
+        metavar="KIND@SECONDS:NODE",
+        help="(--sim) inject a drive fault, e.g. overcurrent@3:2 or silence@5:1 (repeatable)",
+    )
+    parser.add_argument("--sync-timeout", type=float, default=10.0, help="followers: wait for the leader's clock [s]")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return parser
 
@@ -86,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
         start_pose=args.start_pose,
         clock_offset=args.clock_offset,
         camera_device=args.camera,
+        sim_faults=tuple(sorted(args.sim_fault)),
+        sync_timeout=args.sync_timeout,
     )
     try:
         agent = Agent(config, options)

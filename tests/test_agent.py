@@ -147,3 +147,128 @@ def test_help_and_bad_input_exit_codes(tmp_path, capsys):
     leader, _ = configs(tmp_path)
     assert cli.main(["--role", "follower", "--id", "7", "--config", str(leader), "--sim"]) == 2
     assert "followers [1, 2]" in capsys.readouterr().err
+
+
+def test_a_drive_fault_stops_the_robot_and_exits_1(tmp_path):
+    leader, _ = configs(tmp_path)
+    code, output = finish(
+        start(
+            "--role",
+            "leader",
+            "--id",
+            "0",
+            "--config",
+            str(leader),
+            "--sim",
+            "--duration",
+            "10",
+            "--sim-fault",
+            "overcurrent@3:2",
+        )
+    )
+    assert code == 1, output
+    assert "running -> fault (drive fault: node 2: EMCY 0x2310 overcurrent" in output
+    assert "drives quick-stopped and disabled" in output and "omni-agent: stopped by a fault" in output
+
+
+def test_an_emergency_stop_holds_until_resumed(tmp_path):
+    from comms import topics
+    from comms.messages import SCHEMA_VERSION, Command, encode
+    from comms.session import SessionSettings, open_session
+
+    leader, _ = configs(tmp_path)
+    port = leader.read_text().split('listen = ["tcp/127.0.0.1:')[1].split('"')[0]
+    process = start(
+        "--role", "leader", "--id", "0", "--config", str(leader), "--sim", "--duration", "9", "--log-dir", str(tmp_path)
+    )
+    operator = None
+    try:
+        for line in process.stdout:
+            if "-> running" in line:
+                break
+        operator = open_session(SessionSettings(connect=(f"tcp/127.0.0.1:{port}",)))
+        publisher = operator.declare_publisher(topics.command("lab"))
+        time.sleep(1.0)
+        publisher.put(encode(Command(SCHEMA_VERSION, "lab", 200, 1, 0.0, "emergency_stop", -1)))
+        time.sleep(2.0)
+        publisher.put(encode(Command(SCHEMA_VERSION, "lab", 200, 2, 0.0, "resume", 0)))
+        code, output = finish(process)
+    finally:
+        if operator is not None:
+            operator.close()
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(5)
+    assert code == 0, output
+    states = [row["state"] for row in rows(tmp_path, 0)]
+    stopped = [i for i, state in enumerate(states) if state == "stopped_by_command"]
+    assert len(stopped) > 20  # about 2 s of cycles, stopped although every check passed
+    assert states[stopped[-1] + 1] == "running"  # and running again only after the resume
+
+
+def test_without_hardware_the_real_paths_fail_in_one_line(tmp_path, capsys):
+    """No CAN interface and no camera on this machine: the real assembly says so and moves nothing."""
+    leader, _ = configs(tmp_path)
+    assert cli.main(["--role", "leader", "--id", "0", "--config", str(leader)]) == 1
+    error = capsys.readouterr().err.strip()
+    assert error.startswith("omni-agent: cannot start:") and len(error.splitlines()) == 1
+    assert "socketcan:can0" in error or "camera /dev/video0" in error
+
+
+def test_a_leader_that_never_appears_and_a_port_in_use_are_one_line_each(tmp_path):
+    leader, follower = configs(tmp_path)
+    code, output = finish(
+        start("--role", "follower", "--id", "1", "--config", str(follower), "--sim", "--sync-timeout", "1")
+    )
+    assert code == 1 and "fleet clock: no time master answered within 1 s" in output
+    first = start("--role", "leader", "--id", "0", "--config", str(leader), "--sim", "--duration", "6")
+    try:
+        for line in first.stdout:
+            if "-> running" in line:
+                break
+        code, output = finish(
+            start("--role", "leader", "--id", "0", "--config", str(leader), "--sim", "--duration", "2")
+        )
+        assert code == 1 and "omni-agent: cannot start: zenoh session (listen tcp/127.0.0.1:" in output
+        assert "Address already in use" in output
+    finally:
+        finish(first)
+
+
+def test_systemd_is_told_ready_watchdog_and_status(tmp_path):
+    import socket
+
+    leader, _ = configs(tmp_path)
+    address = str(tmp_path / "notify.sock")
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    listener.bind(address)
+    listener.settimeout(10.0)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "robot_agent.cli",
+            "--role",
+            "leader",
+            "--id",
+            "0",
+            "--config",
+            str(leader),
+            "--sim",
+            "--duration",
+            "3",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+        env={**os.environ, "NOTIFY_SOCKET": address},
+    )
+    messages = []
+    try:
+        while not any("STATUS=stopped" in m for m in messages):
+            messages.append(listener.recv(4096).decode())
+    finally:
+        listener.close()
+        finish(process)
+    assert "READY=1" in messages and "WATCHDOG=1" in messages and "STATUS=running" in messages
