@@ -61,6 +61,7 @@ class AgentOptions:
     duration: float | None = None  # stop cleanly after this many seconds
     start_pose: tuple[float, float, float] | None = None
     clock_offset: float = 0.0  # sim: injected offset of this robot's local clock [s]
+    clock_drift: float = 0.0  # sim: injected drift of this robot's local clock (1e-4 = 100 ppm)
     camera_device: str = "/dev/video0"
     sim_faults: tuple[tuple[float, str, int], ...] = ()  # sim: (after seconds, "overcurrent"|"silence", node)
     sync_timeout: float = 10.0  # followers: how long to wait for the time master (the leader) [s]
@@ -101,7 +102,12 @@ class Agent:
         self.bus = open_bus(spec)
         self._closers.append(self.bus.shutdown)
         self.bank = EposBank(
-            self.bus, drives.node_ids, gearing=config.drive.gearing, max_wheel_speed=config.drive.max_wheel_speed
+            self.bus,
+            drives.node_ids,
+            gearing=config.drive.gearing,
+            max_wheel_speed=config.drive.max_wheel_speed,
+            consumer_timeout_ms=drives.heartbeat_timeout_ms,
+            drive_timeout=drives.heartbeat_timeout_ms / 1000.0,
         )
         self.odometry = WheelOdometry(self.kinematics, start)
         self.localizer = Localizer(Field(), CameraModel(), seed=options.robot_id)
@@ -115,7 +121,8 @@ class Agent:
         else:
             self.controller = FollowerMPC(config.control)
             self.estimator = ReferenceEstimator(self.fleet.path, self.fleet.formation, options.robot_id)
-        local = SkewedClock(offset=options.clock_offset) if options.sim else None
+        skewed = options.sim and (options.clock_offset or options.clock_drift)
+        local = SkewedClock(offset=options.clock_offset, drift=options.clock_drift) if skewed else None
         self.clock = FleetClock(local)
         self.session = open_session(config.comms)
         self._closers.insert(0, self.session.close)
@@ -165,7 +172,9 @@ class Agent:
         """The control loop; 0 after a clean stop, 1 after a fault that stopped the robot."""
         if self.options.log_dir is not None:
             self.options.log_dir.mkdir(parents=True, exist_ok=True)
-            self._log_file = open(self.options.log_dir / f"robot{self.options.robot_id}.jsonl", "w")  # noqa: SIM115
+            self._log_file = open(  # noqa: SIM115
+                self.options.log_dir / f"robot{self.options.robot_id}.jsonl", "w", buffering=1
+            )  # line-buffered: a run log survives a crash up to its last cycle
         started = time.monotonic()
         try:
             self.bank.start()
@@ -272,9 +281,12 @@ class Agent:
                 self.fleet.formation.version,
             )
             self._plans.put(encode(plan))
+            kappa = float(self.fleet.path.curvature(solution.s))
+            self._reference_velocity = (float(solution.s_dot[0]), kappa * float(solution.s_dot[0]))
             return solution
         reference = self.estimator.reference(now, dt, self.controller.settings.horizon)
         self._reference = (float(reference.x[0]), float(reference.y[0]), float(reference.theta[0]))
+        self._reference_velocity = (float(reference.u[0]), float(reference.omega[0]))
         return self.controller.solve(pose, reference, dt)
 
     def _inject(self, kind: str, node: int) -> None:
@@ -323,10 +335,21 @@ class Agent:
                 "dt": self.sampling.period,
                 "phases_ms": {name: value * 1e3 for name, value in phases.items()},
             }
+            if solution is not None:
+                row["command"] = [float(v) for v in solution.command]
+                row["errors"] = list(errors)
+                row["reference_velocity"] = list(getattr(self, "_reference_velocity", (0.0, 0.0)))
             if self.leader and solution is not None:
                 row["s"] = solution.s
-            if not self.leader and solution is not None:
-                row["reference"] = list(reference)
+                row["plans"] = self._seq
+            if not self.leader:
+                row["plans"] = self.estimator.plans
+                if solution is not None:
+                    row["reference"] = list(reference)
+            if self.options.sim:
+                # All simulated robots share this machine's monotonic clock: with an unskewed time
+                # master (omni-sim's leader), fleet time minus it is the synchronization error.
+                row["clock_error_ms"] = (self.clock.time() - time.monotonic()) * 1e3
             self._log_file.write(json.dumps(row) + "\n")
 
     def _shutdown(self) -> None:

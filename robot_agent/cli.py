@@ -1,7 +1,8 @@
 """``omni-agent``: the process that runs on each robot (one per robot, started by systemd).
 
     omni-agent --role leader|follower --id N --config ROBOT.toml [--sim] [--log-dir DIR]
-               [--duration S] [--start-pose X,Y,THETA] [--clock-offset S] [--camera /dev/videoN]
+               [--duration S] [--start-pose X,Y,THETA] [--clock-offset S] [--clock-drift FRACTION]
+               [--sim-fault KIND@S:NODE] [--sync-timeout S] [--camera /dev/videoN]
 
 Exit codes: 0 after a clean stop (SIGTERM/SIGINT, or --duration), 2 for bad arguments or
 configuration (one line naming the file and key), 1 for a fault that stopped the robot (one
@@ -13,12 +14,19 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import signal
 import sys
 import threading
 from pathlib import Path as FilePath
 
 from robot_agent.toml_reader import ConfigError
+
+# The agent's matrices are small, and a multi-threaded BLAS only adds threads that spin between
+# calls (OpenBLAS busy-waits: about one whole core per agent, measured). This must happen before
+# numpy is first imported, which is why it sits here, in the entry point, and nowhere else.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
 
 
 def _pose(text: str) -> tuple[float, float, float]:
@@ -58,6 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--duration", type=float, help="stop cleanly after this many seconds")
     parser.add_argument("--start-pose", type=_pose, help="X,Y,THETA start pose (default: the formation place)")
     parser.add_argument("--clock-offset", type=float, default=0.0, help="(--sim) offset of the local clock [s]")
+    parser.add_argument("--clock-drift", type=float, default=0.0, help="(--sim) local clock drift (1e-4: 100 ppm)")
     parser.add_argument("--camera", default="/dev/video0", help="camera device (default /dev/video0)")
     parser.add_argument(
         "--sim-fault",
@@ -107,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         duration=args.duration,
         start_pose=args.start_pose,
         clock_offset=args.clock_offset,
+        clock_drift=args.clock_drift,
         camera_device=args.camera,
         sim_faults=tuple(sorted(args.sim_fault)),
         sync_timeout=args.sync_timeout,

@@ -84,11 +84,17 @@ class DriveTrainConfig:
 
 @dataclass(frozen=True)
 class DrivesConfig:
-    """The wheel drives: CAN bus spec, CANopen node ids of wheels 1-3, expected serial numbers."""
+    """The wheel drives: CAN bus spec, CANopen node ids of wheels 1-3, expected serial numbers.
+
+    ``heartbeat_timeout_ms`` bounds both directions of the CANopen heartbeat watch: a drive that
+    misses the host's heartbeat that long quick-stops by itself (0x1016), and the host faults a
+    drive whose heartbeat is missing that long.
+    """
 
     can: str = "socketcan:can0"
     node_ids: tuple[int, int, int] = (1, 2, 3)
     serial_numbers: tuple[int, int, int] | None = None
+    heartbeat_timeout_ms: int = 250
 
 
 @dataclass(frozen=True)
@@ -173,7 +179,8 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
 
 
 def drives_from_table(table: Table) -> DrivesConfig:
-    """``[drives]``: ``can`` (bus spec), ``node_ids`` (wheels 1-3), optional ``serial_numbers``."""
+    """``[drives]``: ``can`` (bus spec), ``node_ids`` (wheels 1-3), optional ``serial_numbers``
+    and ``heartbeat_timeout_ms`` (100..5000, default 250)."""
     can = table.string("can", "socketcan:can0")
     interface, _, channel = can.partition(":")
     if interface not in ("socketcan", "virtual") or not channel:
@@ -187,8 +194,14 @@ def drives_from_table(table: Table) -> DrivesConfig:
         if any(v < 0 or v != int(v) for v in values):
             raise table.error("serial_numbers", "serial numbers are non-negative integers")
         serials = (int(values[0]), int(values[1]), int(values[2]))
+    timeout = table.number("heartbeat_timeout_ms", 250, minimum=100, maximum=5000)
     table.finish()
-    return DrivesConfig(can=can, node_ids=(int(ids[0]), int(ids[1]), int(ids[2])), serial_numbers=serials)
+    return DrivesConfig(
+        can=can,
+        node_ids=(int(ids[0]), int(ids[1]), int(ids[2])),
+        serial_numbers=serials,
+        heartbeat_timeout_ms=int(timeout),
+    )
 
 
 def comms_from_table(table: Table) -> SessionSettings:

@@ -25,7 +25,9 @@ def configs(folder: FilePath) -> tuple[FilePath, FilePath]:
     """A leader file listening on a free loopback port, and a follower file connecting to it."""
     port = free_port()
     shutil.copy(EXAMPLES / "fleet.toml", folder / "fleet.toml")
-    text = (EXAMPLES / "robot.toml").read_text()
+    # Tests share the CPU with each other: a host heartbeat may be late by more than the 250 ms
+    # a robot uses, so the simulated drives here wait 1 s before stopping on a lost heartbeat.
+    text = (EXAMPLES / "robot.toml").read_text().replace("heartbeat_timeout_ms = 250", "heartbeat_timeout_ms = 1000")
     leader = text.replace('listen = ["tcp/127.0.0.1:7448"]', f'listen = ["tcp/127.0.0.1:{port}"]').replace(
         'connect = ["tcp/127.0.0.1:7447"]', "connect = []"
     )

@@ -30,6 +30,7 @@ def test_examples_load():
     assert robot.fleet.path.length == pytest.approx(12.061, abs=5e-4)
     assert robot.fleet.formation.followers == [1, 2]
     assert robot.fleet.limits.robot_radius == 0.25
+    assert robot.drives.heartbeat_timeout_ms == 250 and robot.drives.node_ids == (1, 2, 3)
 
 
 def replace(file: FilePath, old: str, new: str) -> None:
@@ -49,6 +50,13 @@ def replace(file: FilePath, old: str, new: str) -> None:
         ("robot.toml", "wheel_signs = [1, 1, 1]", "wheel_signs = [1, 2, 1]", "kinematics.wheel_signs", "1 or -1"),
         ("robot.toml", "gear_ratio = 12.0", "gear_ratoi = 12.0", "kinematics.gear_ratio", "missing"),
         ("robot.toml", "[robot]", "[robot]\ncolour = 'red'", "robot.colour", "unknown key"),
+        (
+            "robot.toml",
+            "heartbeat_timeout_ms = 250",
+            "heartbeat_timeout_ms = 20",
+            "drives.heartbeat_timeout_ms",
+            "must be >= 100",
+        ),
         ("fleet.toml", 'name = "lab"', 'name = "my lab!"', "name", "letters, digits"),
         ("fleet.toml", 'builtin = "paper"', 'builtin = "diamond"', "formation.builtin", "unknown value"),
         ("fleet.toml", 'builtin = "lemniscate"', 'builtin = "spiral"', "path.builtin", "unknown value"),
