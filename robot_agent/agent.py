@@ -257,7 +257,7 @@ class Agent:
             self.bank.set_wheel_speeds(wheels)
             phases["can"] = time.monotonic() - mark
             mark = time.monotonic()
-            self._telemetry(now, estimate, decision, solution, time.monotonic() - cycle, phases)
+            self._telemetry(now, estimate, decision, solution, time.monotonic() - cycle, phases, wheels, command)
             comms = time.monotonic() - mark
             duration = time.monotonic() - cycle
             overruns = overruns + 1 if duration > dt else 0
@@ -299,7 +299,11 @@ class Agent:
         elif kind == "silence":
             self._simulated.silence(node)
 
-    def _telemetry(self, now, estimate, decision, solution, cycle_s: float, phases: dict) -> None:
+    def _telemetry(
+        self, now, estimate, decision, solution, cycle_s: float, phases: dict, wheels, operator_command
+    ) -> None:
+        """Publish the robot state; with --log-dir, one run-log row (wheels: the setpoints sent
+        this cycle [rad/s]; operator_command: the command acted on this cycle, if any)."""
         reference = getattr(self, "_reference", (math.nan,) * 3)
         errors = tuple(float(v) for v in solution.errors[0]) if solution is not None else (0.0, 0.0, 0.0)
         solve_ms = solution.stats.solve_time_s * 1e3 if solution is not None else 0.0
@@ -334,7 +338,10 @@ class Agent:
                 "solve_ms": solve_ms,
                 "dt": self.sampling.period,
                 "phases_ms": {name: value * 1e3 for name, value in phases.items()},
+                "wheel_setpoints": [float(v) for v in wheels],
             }
+            if operator_command is not None:
+                row["operator_command"] = operator_command
             if solution is not None:
                 row["command"] = [float(v) for v in solution.command]
                 row["errors"] = list(errors)

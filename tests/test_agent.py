@@ -202,7 +202,14 @@ def test_an_emergency_stop_holds_until_resumed(tmp_path):
             os.killpg(process.pid, signal.SIGKILL)
             process.wait(5)
     assert code == 0, output
-    states = [row["state"] for row in rows(tmp_path, 0)]
+    log = rows(tmp_path, 0)
+    states = [row["state"] for row in log]
+    # A command arriving during cycle k is acted on in cycle k + 1: that cycle already sends zero
+    # wheel speeds (within 2 cycles of its arrival), and the cycle before was still moving.
+    acted = [i for i, row in enumerate(log) if row.get("operator_command") == "emergency_stop"]
+    assert len(acted) == 1
+    assert states[acted[0]] == "stopped_by_command" and log[acted[0]]["wheel_setpoints"] == [0.0, 0.0, 0.0]
+    assert states[acted[0] - 1] == "running" and any(log[acted[0] - 1]["wheel_setpoints"])
     stopped = [i for i, state in enumerate(states) if state == "stopped_by_command"]
     assert len(stopped) > 20  # about 2 s of cycles, stopped although every check passed
     assert states[stopped[-1] + 1] == "running"  # and running again only after the resume
