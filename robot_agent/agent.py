@@ -40,6 +40,7 @@ from localization.localizer import Localizer
 from robot_agent.config import RobotConfig
 from robot_agent.control import FollowerMPC, LeaderMPC
 from robot_agent.geometry import LEADER, follower_reference
+from robot_agent.impaired_link import ImpairedLink
 from robot_agent.reference import ReferenceEstimator
 from robot_agent.sdnotify import Notifier
 from robot_agent.supervisor import Inputs, State, Supervisor
@@ -65,6 +66,8 @@ class AgentOptions:
     camera_device: str = "/dev/video0"
     sim_faults: tuple[tuple[float, str, int], ...] = ()  # sim: (after seconds, "overcurrent"|"silence", node)
     sync_timeout: float = 10.0  # followers: how long to wait for the time master (the leader) [s]
+    plan_loss: float = 0.0  # sim followers: probability that a leader plan is dropped
+    plan_latency: float = 0.0  # sim followers: extra delay of every leader plan [s]
 
 
 class Agent:
@@ -77,6 +80,7 @@ class Agent:
         self.kinematics = config.drive.kinematics
         self._closers: list = []
         self._simulated = None
+        self._link: ImpairedLink | None = None
         self.plant = None
         start = options.start_pose or self._default_start()
         drives = config.drives
@@ -155,8 +159,14 @@ class Agent:
                         return False
             sync.start(period=1.0)
             self._closers.insert(0, sync.close)
+            consumer = self.estimator.update
+            if self.options.sim and (self.options.plan_loss or self.options.plan_latency):
+                self._link = ImpairedLink(
+                    self.estimator.update, self.options.plan_loss, self.options.plan_latency, seed=me
+                )
+                consumer = self._link.offer
             self._plan_receiver = Receiver(
-                self.session, topics.leader_plan(fleet), LeaderPlan, fleet, on_message=self.estimator.update
+                self.session, topics.leader_plan(fleet), LeaderPlan, fleet, on_message=consumer
             )
         self._states = self.session.declare_publisher(topics.robot_state(fleet, me))
         self._commands = Receiver(self.session, topics.command(fleet), Command, fleet, on_message=self._on_command)
@@ -215,6 +225,8 @@ class Agent:
                 self.localizer.correct(newest[0])
             estimate = self.localizer.estimate()
             phases["localization"] = time.monotonic() - mark
+            if self._link is not None:
+                self._link.deliver()
             now = self.clock.time()
             timed_out = self.options.duration is not None and cycle - started >= self.options.duration
             command, self._command = self._command, None

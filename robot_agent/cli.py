@@ -2,7 +2,8 @@
 
     omni-agent --role leader|follower --id N --config ROBOT.toml [--sim] [--log-dir DIR]
                [--duration S] [--start-pose X,Y,THETA] [--clock-offset S] [--clock-drift FRACTION]
-               [--sim-fault KIND@S:NODE] [--sync-timeout S] [--camera /dev/videoN]
+               [--sim-fault KIND@S:NODE] [--plan-loss P] [--plan-latency MS] [--sync-timeout S]
+               [--camera /dev/videoN]
 
 Exit codes: 0 after a clean stop (SIGTERM/SIGINT, or --duration), 2 for bad arguments or
 configuration (one line naming the file and key), 1 for a fault that stopped the robot (one
@@ -67,6 +68,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--start-pose", type=_pose, help="X,Y,THETA start pose (default: the formation place)")
     parser.add_argument("--clock-offset", type=float, default=0.0, help="(--sim) offset of the local clock [s]")
     parser.add_argument("--clock-drift", type=float, default=0.0, help="(--sim) local clock drift (1e-4: 100 ppm)")
+    parser.add_argument(
+        "--plan-loss",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="(--sim, follower) drop leader plans with probability P",
+    )
+    parser.add_argument(
+        "--plan-latency", type=float, default=0.0, metavar="MS", help="(--sim, follower) delay leader plans by MS ms"
+    )
     parser.add_argument("--camera", default="/dev/video0", help="camera device (default /dev/video0)")
     parser.add_argument(
         "--sim-fault",
@@ -108,6 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.role == "leader" and args.id != 0:
         print("omni-agent: --id: the leader is robot 0 (the formation's reference point)", file=sys.stderr)
         return 2
+    if (args.plan_loss or args.plan_latency) and not args.sim:
+        print("omni-agent: --plan-loss and --plan-latency simulate a bad link; they need --sim", file=sys.stderr)
+        return 2
+    if not 0.0 <= args.plan_loss < 1.0 or not 0.0 <= args.plan_latency <= 5000.0:
+        print("omni-agent: --plan-loss is in [0, 1) and --plan-latency in [0, 5000] ms", file=sys.stderr)
+        return 2
     options = AgentOptions(
         role=args.role,
         robot_id=args.id,
@@ -120,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         camera_device=args.camera,
         sim_faults=tuple(sorted(args.sim_fault)),
         sync_timeout=args.sync_timeout,
+        plan_loss=args.plan_loss,
+        plan_latency=args.plan_latency / 1000.0,
     )
     try:
         agent = Agent(config, options)

@@ -149,6 +149,8 @@ def test_help_and_bad_input_exit_codes(tmp_path, capsys):
     leader, _ = configs(tmp_path)
     assert cli.main(["--role", "follower", "--id", "7", "--config", str(leader), "--sim"]) == 2
     assert "followers [1, 2]" in capsys.readouterr().err
+    assert cli.main(["--role", "leader", "--id", "0", "--config", str(leader), "--plan-loss", "0.2"]) == 2
+    assert "they need --sim" in capsys.readouterr().err
 
 
 def test_a_drive_fault_stops_the_robot_and_exits_1(tmp_path):

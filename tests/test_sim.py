@@ -39,12 +39,18 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
 
 
 def test_a_killed_leader_makes_the_followers_hold_and_omni_sim_fail(tmp_path, capsys):
+    """Over a bad link (20 % plan loss, 50 ms latency) the leader is killed after 6 s."""
     out = tmp_path / "run"
-    assert sim.main(["--duration", "10", "--kill-leader-at", "6", "--out", str(out)]) == 1
+    argv = ["--duration", "10", "--kill-leader-at", "6", "--loss", "0.2", "--latency", "50", "--out", str(out)]
+    assert sim.main(argv) == 1
     err = capsys.readouterr().err
     assert "killed the leader" in err and "agents [0] did not stop cleanly" in err
-    codes = {robot["id"]: robot["exit_code"] for robot in summary_of(out)["robots"]}
+    summary = summary_of(out)
+    codes = {robot["id"]: robot["exit_code"] for robot in summary["robots"]}
     assert codes[0] != 0 and codes[1] == 0 and codes[2] == 0
+    for robot in summary["robots"][1:]:
+        lost = robot["plans_lost"] / (robot["plans_lost"] + robot["plans_received"])
+        assert 0.1 < lost < 0.3, robot  # about the injected 20 %
     for follower in (1, 2):
         log = rows(out, follower)
         received = max(row["plans"] for row in log)
@@ -55,7 +61,15 @@ def test_a_killed_leader_makes_the_followers_hold_and_omni_sim_fail(tmp_path, ca
         assert all(row["state"] != "running" for row in log if row["t"] > holding[0])
 
 
-@pytest.mark.parametrize("argv", [["--duration", "0"], ["--duration", "-3"]])
-def test_bad_arguments_exit_2_with_one_line(argv, capsys):
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--duration", "0"], "--duration must be > 0 s"),
+        (["--duration", "-3"], "--duration must be > 0 s"),
+        (["--loss", "1.5"], "--loss is in [0, 1)"),
+        (["--latency", "-5"], "--latency in [0, 5000] ms"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert sim.main(argv) == 2
-    assert "omni-sim: --duration must be > 0 s" in capsys.readouterr().err
+    assert message in capsys.readouterr().err

@@ -117,6 +117,8 @@ def run_agents(args, out: FilePath) -> dict[int, int]:
                     "--clock-drift",
                     str(100e-6 * (1 if index % 2 else -1)),
                 ]
+                if args.loss or args.latency:
+                    command += ["--plan-loss", str(args.loss), "--plan-latency", str(args.latency)]
             outputs[robot] = open(logs / f"robot{robot}.log", "w")  # noqa: SIM115
             processes[robot] = subprocess.Popen(
                 command, stdout=outputs[robot], stderr=subprocess.STDOUT, start_new_session=True
@@ -382,12 +384,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=FilePath, help="results folder (default runs/<timestamp>)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the start poses")
     parser.add_argument("--clock-offset", type=float, default=0.3, help="followers' injected clock offsets ±S [s]")
+    parser.add_argument("--loss", type=float, default=0.0, metavar="P", help="followers drop leader plans with prob. P")
+    parser.add_argument("--latency", type=float, default=0.0, metavar="MS", help="leader plans arrive MS ms late")
     parser.add_argument(
         "--kill-leader-at", type=float, metavar="S", help="fault injection: SIGKILL the leader after S seconds"
     )
     args = parser.parse_args(argv)
     if not args.duration > 0:
         print("omni-sim: --duration must be > 0 s", file=sys.stderr)
+        return 2
+    if not 0.0 <= args.loss < 1.0 or not 0.0 <= args.latency <= 5000.0:
+        print("omni-sim: --loss is in [0, 1) and --latency in [0, 5000] ms", file=sys.stderr)
         return 2
     out = args.out or FilePath("runs") / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
