@@ -49,6 +49,11 @@ def start(*args: str) -> subprocess.Popen:
     )
 
 
+def sim_agent(role: str, robot: int, config: FilePath, *extra: str) -> subprocess.Popen:
+    """``omni-agent --sim`` with a role, an id and a robot file, plus ``extra`` options."""
+    return start("--role", role, "--id", str(robot), "--config", str(config), "--sim", *extra)
+
+
 def finish(process: subprocess.Popen, timeout: float = 30.0) -> tuple[int, str]:
     try:
         output, _ = process.communicate(timeout=timeout)
@@ -65,21 +70,7 @@ def rows(log_dir: FilePath, robot: int) -> list[dict]:
 
 def test_a_leader_alone_follows_the_path(tmp_path):
     leader, _ = configs(tmp_path)
-    code, output = finish(
-        start(
-            "--role",
-            "leader",
-            "--id",
-            "0",
-            "--config",
-            str(leader),
-            "--sim",
-            "--duration",
-            "6",
-            "--log-dir",
-            str(tmp_path),
-        )
-    )
+    code, output = finish(sim_agent("leader", 0, leader, "--duration", "6", "--log-dir", str(tmp_path)))
     assert code == 0, output
     assert "drives quick-stopped and disabled" in output
     log = rows(tmp_path, 0)
@@ -96,7 +87,7 @@ def test_a_leader_alone_follows_the_path(tmp_path):
 
 def test_sigterm_during_motion_stops_the_wheels_and_exits_0_within_2_s(tmp_path):
     leader, _ = configs(tmp_path)
-    process = start("--role", "leader", "--id", "0", "--config", str(leader), "--sim")
+    process = sim_agent("leader", 0, leader)
     try:
         deadline = time.monotonic() + 20.0
         for line in process.stdout:
@@ -118,12 +109,10 @@ def test_sigterm_during_motion_stops_the_wheels_and_exits_0_within_2_s(tmp_path)
 
 def test_a_follower_tracks_and_stops_when_its_leader_disappears(tmp_path):
     leader, follower = configs(tmp_path)
-    lead = start(
-        "--role", "leader", "--id", "0", "--config", str(leader), "--sim", "--duration", "7", "--log-dir", str(tmp_path)
-    )
+    lead = sim_agent("leader", 0, leader, "--duration", "7", "--log-dir", str(tmp_path))
     time.sleep(1.0)
-    follow = start("--role", "follower", "--id", "1", "--config", str(follower), "--sim", "--duration", "12",
-                   "--log-dir", str(tmp_path), "--clock-offset", "0.3")  # fmt: skip
+    extra = ("--duration", "12", "--log-dir", str(tmp_path), "--clock-offset", "0.3")
+    follow = sim_agent("follower", 1, follower, *extra)
     lead_code, lead_output = finish(lead)
     follow_code, follow_output = finish(follow)
     assert lead_code == 0, lead_output
@@ -155,21 +144,7 @@ def test_help_and_bad_input_exit_codes(tmp_path, capsys):
 
 def test_a_drive_fault_stops_the_robot_and_exits_1(tmp_path):
     leader, _ = configs(tmp_path)
-    code, output = finish(
-        start(
-            "--role",
-            "leader",
-            "--id",
-            "0",
-            "--config",
-            str(leader),
-            "--sim",
-            "--duration",
-            "10",
-            "--sim-fault",
-            "overcurrent@3:2",
-        )
-    )
+    code, output = finish(sim_agent("leader", 0, leader, "--duration", "10", "--sim-fault", "overcurrent@3:2"))
     assert code == 1, output
     assert "running -> fault (drive fault: node 2: EMCY 0x2310 overcurrent" in output
     assert "drives quick-stopped and disabled" in output and "omni-agent: stopped by a fault" in output
@@ -182,9 +157,7 @@ def test_an_emergency_stop_holds_until_resumed(tmp_path):
 
     leader, _ = configs(tmp_path)
     port = leader.read_text().split('listen = ["tcp/127.0.0.1:')[1].split('"')[0]
-    process = start(
-        "--role", "leader", "--id", "0", "--config", str(leader), "--sim", "--duration", "9", "--log-dir", str(tmp_path)
-    )
+    process = sim_agent("leader", 0, leader, "--duration", "9", "--log-dir", str(tmp_path))
     operator = None
     try:
         for line in process.stdout:
@@ -228,18 +201,14 @@ def test_without_hardware_the_real_paths_fail_in_one_line(tmp_path, capsys):
 
 def test_a_leader_that_never_appears_and_a_port_in_use_are_one_line_each(tmp_path):
     leader, follower = configs(tmp_path)
-    code, output = finish(
-        start("--role", "follower", "--id", "1", "--config", str(follower), "--sim", "--sync-timeout", "1")
-    )
+    code, output = finish(sim_agent("follower", 1, follower, "--sync-timeout", "1"))
     assert code == 1 and "fleet clock: no time master answered within 1 s" in output
-    first = start("--role", "leader", "--id", "0", "--config", str(leader), "--sim", "--duration", "6")
+    first = sim_agent("leader", 0, leader, "--duration", "6")
     try:
         for line in first.stdout:
             if "-> running" in line:
                 break
-        code, output = finish(
-            start("--role", "leader", "--id", "0", "--config", str(leader), "--sim", "--duration", "2")
-        )
+        code, output = finish(sim_agent("leader", 0, leader, "--duration", "2"))
         assert code == 1 and "omni-agent: cannot start: zenoh session (listen tcp/127.0.0.1:" in output
         assert "Address already in use" in output
     finally:
