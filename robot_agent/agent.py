@@ -130,7 +130,12 @@ class Agent:
         self.clock = FleetClock(local)
         self.session = open_session(config.comms)
         self._closers.insert(0, self.session.close)
-        self._seq = 0
+        self._seq = 0  # leader plans published
+        self._seq_state = 0  # robot states published
+        # The current reference pose (x, y, θ) [m, m, rad] and velocity (u, ω) [m/s, rad/s], for
+        # telemetry; NaN / zero until the first solve.
+        self._reference: tuple[float, float, float] = (math.nan,) * 3
+        self._reference_velocity: tuple[float, float] = (0.0, 0.0)
         self._log_file = None
         self._command: str | None = None
 
@@ -316,10 +321,10 @@ class Agent:
     ) -> None:
         """Publish the robot state; with --log-dir, one run-log row (wheels: the setpoints sent
         this cycle [rad/s]; operator_command: the command acted on this cycle, if any)."""
-        reference = getattr(self, "_reference", (math.nan,) * 3)
+        reference = self._reference
         errors = tuple(float(v) for v in solution.errors[0]) if solution is not None else (0.0, 0.0, 0.0)
         solve_ms = solution.stats.solve_time_s * 1e3 if solution is not None else 0.0
-        self._seq_state = getattr(self, "_seq_state", 0) + 1
+        self._seq_state += 1
         reference_pose = reference if all(math.isfinite(v) for v in reference) else estimate.pose
         state = RobotState(
             SCHEMA_VERSION,
@@ -357,7 +362,7 @@ class Agent:
             if solution is not None:
                 row["command"] = [float(v) for v in solution.command]
                 row["errors"] = list(errors)
-                row["reference_velocity"] = list(getattr(self, "_reference_velocity", (0.0, 0.0)))
+                row["reference_velocity"] = list(self._reference_velocity)
             if self.leader and solution is not None:
                 row["s"] = solution.s
                 row["plans"] = self._seq
