@@ -16,26 +16,19 @@ import pytest
 from zenoh_helpers import free_port
 
 from robot_agent import cli
-from robot_agent.geometry import Path
+from robot_agent.geometry import LEADER, Path
+from tools.sim import robot_file_text
 
 EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
 
 
 def configs(folder: FilePath) -> tuple[FilePath, FilePath]:
-    """A leader file listening on a free loopback port, and a follower file connecting to it."""
+    """A leader file listening on a free loopback port, and a follower file connecting to it
+    (omni-sim's files: 1 s heartbeat timeout, since tests share the CPU with each other)."""
     port = free_port()
     shutil.copy(EXAMPLES / "fleet.toml", folder / "fleet.toml")
-    # Tests share the CPU with each other: a host heartbeat may be late by more than the 250 ms
-    # a robot uses, so the simulated drives here wait 1 s before stopping on a lost heartbeat.
-    text = (EXAMPLES / "robot.toml").read_text().replace("heartbeat_timeout_ms = 250", "heartbeat_timeout_ms = 1000")
-    leader = text.replace('listen = ["tcp/127.0.0.1:7448"]', f'listen = ["tcp/127.0.0.1:{port}"]').replace(
-        'connect = ["tcp/127.0.0.1:7447"]', "connect = []"
-    )
-    follower = text.replace('listen = ["tcp/127.0.0.1:7448"]', "listen = []").replace(
-        'connect = ["tcp/127.0.0.1:7447"]', f'connect = ["tcp/127.0.0.1:{port}"]'
-    )
-    (folder / "leader.toml").write_text(leader)
-    (folder / "follower.toml").write_text(follower)
+    (folder / "leader.toml").write_text(robot_file_text(LEADER, port))
+    (folder / "follower.toml").write_text(robot_file_text(1, port))
     return folder / "leader.toml", folder / "follower.toml"
 
 

@@ -18,6 +18,7 @@ from localization.camera import CameraModel
 from localization.field import Field
 from robot_agent.geometry import Path
 from tools import calibrate
+from tools.sim import robot_file_text
 
 EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
 POSES = ["1,0.5,0.3", "-2,1.5,2", "3.5,-2,-1", "-5.5,-3,0.7", "6.5,2,-2.5", "0.3,-4,1.2"]
@@ -114,13 +115,8 @@ def test_wrong_encoder_counts_are_detected(capsys):
 
 def test_clock_offset_and_round_trip_to_the_master(tmp_path, capsys):
     port = free_port()
-    for name in ("robot.toml", "fleet.toml"):
-        shutil.copy(EXAMPLES / name, tmp_path / name)
-    text = (tmp_path / "robot.toml").read_text()
-    text = text.replace('listen = ["tcp/127.0.0.1:7448"]', "listen = []").replace(
-        "tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}"
-    )
-    (tmp_path / "robot.toml").write_text(text)
+    shutil.copy(EXAMPLES / "fleet.toml", tmp_path / "fleet.toml")
+    (tmp_path / "robot.toml").write_text(robot_file_text(1, port))  # a follower connecting to port
     assert calibrate.main(["clock", "--config", str(tmp_path / "robot.toml"), "--exchanges", "3"]) == 1  # no master yet
     master = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
     try:

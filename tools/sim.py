@@ -59,25 +59,33 @@ def edit(text: str, old: str, new: str) -> str:
     return text.replace(old, new, 1)
 
 
+def robot_file_text(robot: int, port: int) -> str:
+    """``examples/robot.toml`` made into robot ``robot``'s file for a fleet on this one machine.
+
+    The leader (robot 0) listens on ``tcp/127.0.0.1:port`` and a follower connects to it
+    (loopback only, multicast stays off); Table I weights by role; the simulated drives wait
+    ``SIM_HEARTBEAT_TIMEOUT_MS`` for the host's heartbeat. The fleet file beside it is the example's.
+    """
+    table_i = "leader" if robot == LEADER else f"follower{robot}"
+    listen = [f"tcp/127.0.0.1:{port}"] if robot == LEADER else []
+    connect = [] if robot == LEADER else [f"tcp/127.0.0.1:{port}"]
+    text = edit((EXAMPLES / "robot.toml").read_text(), "id = 1", f"id = {robot}")
+    text = edit(text, 'name = "omni-1"', f'name = "omni-{robot}"')
+    text = edit(text, 'table_i = "follower1"', f'table_i = "{table_i}"')
+    text = edit(text, "heartbeat_timeout_ms = 250", f"heartbeat_timeout_ms = {SIM_HEARTBEAT_TIMEOUT_MS}")
+    text = edit(text, 'listen = ["tcp/127.0.0.1:7448"]', f"listen = {json.dumps(listen)}")
+    return edit(text, 'connect = ["tcp/127.0.0.1:7447"]', f"connect = {json.dumps(connect)}")
+
+
 def write_configs(folder: FilePath, followers: list[int]) -> dict[int, FilePath]:
     """A fleet file and one robot file per robot: the leader listens on a free loopback port."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "fleet.toml").write_text((EXAMPLES / "fleet.toml").read_text())
-    template = (EXAMPLES / "robot.toml").read_text()
     port = free_port()
     files = {}
     for robot in [LEADER, *followers]:
-        table_i = "leader" if robot == LEADER else f"follower{robot}"
-        text = edit(template, "id = 1", f"id = {robot}")
-        text = edit(text, 'name = "omni-1"', f'name = "omni-{robot}"')
-        text = edit(text, 'table_i = "follower1"', f'table_i = "{table_i}"')
-        text = edit(text, "heartbeat_timeout_ms = 250", f"heartbeat_timeout_ms = {SIM_HEARTBEAT_TIMEOUT_MS}")
-        listen = [f"tcp/127.0.0.1:{port}"] if robot == LEADER else []
-        connect = [] if robot == LEADER else [f"tcp/127.0.0.1:{port}"]
-        text = edit(text, 'listen = ["tcp/127.0.0.1:7448"]', f"listen = {json.dumps(listen)}")
-        text = edit(text, 'connect = ["tcp/127.0.0.1:7447"]', f"connect = {json.dumps(connect)}")
         files[robot] = folder / f"robot{robot}.toml"
-        files[robot].write_text(text)
+        files[robot].write_text(robot_file_text(robot, port))
     return files
 
 
