@@ -21,7 +21,8 @@ from pathlib import Path
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 import numpy as np
-from test_agent import configs
+
+from tools.sim import write_configs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as folder:
-        leader, _ = configs(Path(folder))
+        leader = write_configs(Path(folder), followers=[])[0]  # the loopback leader file omni-sim uses
         command = [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--id", "0", "--config", str(leader),
                    "--sim", "--duration", str(args.seconds), "--log-dir", folder, "--log-level", "WARNING"]  # fmt: skip
         subprocess.run(command, check=True, timeout=args.seconds + 60)
