@@ -22,6 +22,10 @@ A robot file names the fleet file it belongs to (shared by every robot of the fl
     wheel_signs = [1, 1, 1]
     max_wheel_speed_rad_s = 25.0
 
+    [camera]                       # optional
+    device = "/dev/video0"
+    model = "camera.toml"          # from `omni-calibrate camera` (default: the nominal model)
+
     # fleet.toml
     name = "lab"
     speed_m_s = 0.4                # u_o, the leader's desired speed along the path
@@ -37,6 +41,9 @@ A robot file names the fleet file it belongs to (shared by every robot of the fl
     robot_radius_m = 0.25
     clearance_m = 0.1
 
+    [field]                        # optional: the field whose lines the cameras see
+    file = "field.toml"            # (default: a RoboCup MSL field)
+
 Loading checks everything, the formation included (collisions, curvature, progress, on the
 actual path), and raises a one-line :class:`ConfigError` naming the file and key of the first
 problem. Programs print it and exit with code 2, before any motor moves.
@@ -50,6 +57,8 @@ from pathlib import Path as FilePath
 
 from comms.session import SessionSettings, TlsSettings
 from drivers.kinematics import OmniKinematics, WheelGearing
+from localization.camera import CameraModel
+from localization.field import Field
 from robot_agent.control.settings import TABLE_I, ControlLimitSettings, MPCSettings, TerminalGains, Weights
 from robot_agent.geometry import Formation, FormationError, Path, SafetyLimits
 from robot_agent.geometry.formation import BUILTIN_FORMATIONS
@@ -70,7 +79,29 @@ class FleetConfig:
     formation: Formation
     limits: SafetyLimits
     speed: float = 0.4
+    field: Field | None = None
     file: FilePath | None = None
+
+    @property
+    def field_map(self) -> Field:
+        """The field whose lines the cameras see (``[field]``; a RoboCup MSL field by default)."""
+        return self.field if self.field is not None else Field()
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The omnidirectional camera: its V4L2 device and its model (from ``omni-calibrate camera``).
+
+    ``model_file`` is None when the robot uses the nominal model (an uncalibrated camera).
+    """
+
+    device: str = "/dev/video0"
+    model: CameraModel | None = None
+    model_file: FilePath | None = None
+
+    @property
+    def camera_model(self) -> CameraModel:
+        return self.model if self.model is not None else CameraModel()
 
 
 @dataclass(frozen=True)
@@ -108,6 +139,7 @@ class RobotConfig:
     comms: SessionSettings
     fleet: FleetConfig
     drives: DrivesConfig = DrivesConfig()
+    camera: CameraConfig = CameraConfig()
     file: FilePath | None = None
 
 
@@ -129,6 +161,7 @@ def fleet_from_table(table: Table) -> FleetConfig:
         min_progress=safety.number("min_progress", 0.05, minimum=0.0, maximum=0.9),
     )
     safety.finish()
+    field = field_from_table(table.table("field", optional=True))
     path = _path(table.table("path"))
     formation_table = table.table("formation")
     formation = _formation(formation_table)
@@ -137,7 +170,45 @@ def fleet_from_table(table: Table) -> FleetConfig:
     except FormationError as exc:
         raise formation_table.error(None, f"formation {formation.name!r} on path {path.name}: {exc}") from None
     table.finish()
-    return FleetConfig(name=name, path=path, formation=formation, limits=limits, speed=speed, file=table.file)
+    return FleetConfig(
+        name=name, path=path, formation=formation, limits=limits, speed=speed, field=field, file=table.file
+    )
+
+
+def field_from_table(table: Table) -> Field | None:
+    """``[field]``: ``file`` names a field TOML (``localization.field``); absent: RoboCup MSL."""
+    if not table.has("file"):
+        table.finish()
+        return None
+    file = table.file_path("file")
+    table.finish()
+    try:
+        return Field.load(file)
+    except (OSError, ValueError, TypeError) as exc:  # tomllib.TOMLDecodeError is a ValueError
+        raise table.error("file", _one_line(exc)) from None
+
+
+def camera_from_table(table: Table) -> CameraConfig:
+    """``[camera]``: ``device`` (default /dev/video0) and ``model``, the camera TOML written by
+    ``omni-calibrate camera`` (relative to the robot file; absent: the nominal model)."""
+    device = table.string("device", "/dev/video0")
+    if not device:
+        raise table.error("device", "expected a device such as /dev/video0")
+    model = model_file = None
+    if table.has("model"):
+        model_file = table.file_path("model")
+        try:
+            model = CameraModel.load(model_file)
+        except (OSError, ValueError, TypeError) as exc:
+            raise table.error("model", _one_line(exc)) from None
+    table.finish()
+    return CameraConfig(device=device, model=model, model_file=model_file)
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"cannot read {exc.filename}: {exc.strerror}"
+    return " ".join(str(exc).split())
 
 
 def _path(table: Table) -> Path:
@@ -172,9 +243,18 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
     control = control_from_table(table.table("control", optional=True), drive, fleet.speed)
     comms = comms_from_table(table.table("comms", optional=True))
     drives = drives_from_table(table.table("drives", optional=True))
+    camera = camera_from_table(table.table("camera", optional=True))
     table.finish()
     return RobotConfig(
-        id=robot_id, name=name, drive=drive, control=control, comms=comms, fleet=fleet, drives=drives, file=table.file
+        id=robot_id,
+        name=name,
+        drive=drive,
+        control=control,
+        comms=comms,
+        fleet=fleet,
+        drives=drives,
+        camera=camera,
+        file=table.file,
     )
 
 
@@ -320,14 +400,17 @@ def drive_train_from_table(table: Table) -> DriveTrainConfig:
 
 __all__ = [
     "BUILTIN_PATHS",
+    "CameraConfig",
     "ConfigError",
     "DriveTrainConfig",
     "DrivesConfig",
     "FleetConfig",
     "RobotConfig",
+    "camera_from_table",
     "comms_from_table",
     "control_from_table",
     "drive_train_from_table",
+    "field_from_table",
     "fleet_from_table",
     "load_fleet_config",
     "load_robot_config",

@@ -33,6 +33,30 @@ def test_examples_load():
     assert robot.drives.heartbeat_timeout_ms == 250 and robot.drives.node_ids == (1, 2, 3)
 
 
+def test_the_camera_model_and_the_field_come_from_their_files(config_dir):
+    from localization.camera import CameraModel
+    from localization.field import FieldDimensions
+
+    model = CameraModel(center_px=(241.5, 238.0))
+    (config_dir / "camera.toml").write_text(model.to_toml())
+    (config_dir / "field.toml").write_text("[field]\nlength = 12.0\nwidth = 8.0\n")
+    replace(config_dir / "robot.toml", "[drives]", '[camera]\ndevice = "/dev/video2"\nmodel = "camera.toml"\n[drives]')
+    replace(config_dir / "fleet.toml", "[safety]", '[field]\nfile = "field.toml"\n[safety]')
+    robot = load_robot_config(config_dir / "robot.toml")
+    assert robot.camera.device == "/dev/video2" and robot.camera.model_file == config_dir / "camera.toml"
+    assert robot.camera.camera_model.center_px == (241.5, 238.0)
+    assert robot.fleet.field_map.dimensions == FieldDimensions(length=12.0, width=8.0)
+
+
+def test_without_camera_and_field_tables_the_nominal_ones_are_used():
+    from localization.camera import CameraModel
+
+    robot = load_robot_config(EXAMPLES / "robot.toml")
+    assert robot.camera.device == "/dev/video0" and robot.camera.model_file is None
+    assert robot.camera.camera_model == CameraModel()
+    assert robot.fleet.field is None and robot.fleet.field_map.dimensions.length == 18.0
+
+
 def replace(file: FilePath, old: str, new: str) -> None:
     text = file.read_text()
     assert old in text, old
@@ -57,6 +81,11 @@ def replace(file: FilePath, old: str, new: str) -> None:
             "drives.heartbeat_timeout_ms",
             "must be >= 100",
         ),
+        ("robot.toml", "[drives]", '[camera]\nmodel = "camera.toml"\n[drives]', "camera.model", "cannot read"),
+        ("robot.toml", "[drives]", '[camera]\nmodel = "robot.toml"\n[drives]', "camera.model", "incomplete"),
+        ("robot.toml", "[drives]", '[camera]\ndevice = ""\n[drives]', "camera.device", "expected a device"),
+        ("fleet.toml", "[safety]", '[field]\nfile = "field.toml"\n[safety]', "field.file", "cannot read"),
+        ("fleet.toml", "[safety]", '[field]\nfile = "fleet.toml"\n[safety]', "field.file", "unknown field keys"),
         ("fleet.toml", 'name = "lab"', 'name = "my lab!"', "name", "letters, digits"),
         ("fleet.toml", 'builtin = "paper"', 'builtin = "diamond"', "formation.builtin", "unknown value"),
         ("fleet.toml", 'builtin = "lemniscate"', 'builtin = "spiral"', "path.builtin", "unknown value"),
