@@ -34,8 +34,6 @@ from drivers.camera import FrameSource, v4l2_camera
 from drivers.can_bus import open_bus
 from drivers.epos import EposBank
 from drivers.odometry import WheelOdometry
-from localization.camera import CameraModel
-from localization.field import Field
 from localization.localizer import Localizer
 from robot_agent.config import RobotConfig
 from robot_agent.control import FollowerMPC, LeaderMPC
@@ -63,7 +61,7 @@ class AgentOptions:
     start_pose: tuple[float, float, float] | None = None
     clock_offset: float = 0.0  # sim: injected offset of this robot's local clock [s]
     clock_drift: float = 0.0  # sim: injected drift of this robot's local clock (1e-4 = 100 ppm)
-    camera_device: str = "/dev/video0"
+    camera_device: str | None = None  # None: the robot file's [camera] device
     sim_faults: tuple[tuple[float, str, int], ...] = ()  # sim: (after seconds, "overcurrent"|"silence", node)
     sync_timeout: float = 10.0  # followers: how long to wait for the time master (the leader) [s]
     plan_loss: float = 0.0  # sim followers: probability that a leader plan is dropped
@@ -84,6 +82,8 @@ class Agent:
         self.plant = None
         start = options.start_pose or self._default_start()
         drives = config.drives
+        field = self.fleet.field_map
+        camera_model = config.camera.camera_model
         if options.sim:
             from drivers.sim import MotorSettings, SimulatedDrives
             from drivers.sim.camera import SimulatedCamera
@@ -97,12 +97,12 @@ class Agent:
             ).start()
             self._closers.insert(0, self._simulated.close)
             self.plant = SimulatedRobot(self._simulated, self.kinematics, config.drive.gearing, start)
-            renderer = SimulatedCamera(Field(), CameraModel(), seed=options.robot_id)
+            renderer = SimulatedCamera(field, camera_model, seed=options.robot_id)
             plant = self.plant
             self.camera: FrameSource = FrameSource(lambda: renderer.render(plant.pose), name="sim camera")
         else:
             spec = drives.can
-            self.camera = v4l2_camera(options.camera_device)
+            self.camera = v4l2_camera(options.camera_device or config.camera.device)
         self.bus = open_bus(spec)
         self._closers.append(self.bus.shutdown)
         self.bank = EposBank(
@@ -114,7 +114,7 @@ class Agent:
             drive_timeout=drives.heartbeat_timeout_ms / 1000.0,
         )
         self.odometry = WheelOdometry(self.kinematics, start)
-        self.localizer = Localizer(Field(), CameraModel(), seed=options.robot_id)
+        self.localizer = Localizer(field, camera_model, seed=options.robot_id)
         self.localizer.initialize(start, (0.02, 0.02, 0.02))
         self.sampling = SamplingPeriod()
         self.supervisor = Supervisor(is_follower=not self.leader)
@@ -187,9 +187,11 @@ class Agent:
         """The control loop; 0 after a clean stop, 1 after a fault that stopped the robot."""
         if self.options.log_dir is not None:
             self.options.log_dir.mkdir(parents=True, exist_ok=True)
-            self._log_file = open(  # noqa: SIM115
-                self.options.log_dir / f"robot{self.options.robot_id}.jsonl", "w", buffering=1
-            )  # line-buffered: a run log survives a crash up to its last cycle
+            log_path = self.options.log_dir / f"robot{self.options.robot_id}.jsonl"
+            if log_path.exists():  # the run before this one (a crash, say) is kept, once
+                log_path.replace(log_path.with_suffix(".previous.jsonl"))
+            self._log_file = open(log_path, "w", buffering=1)  # noqa: SIM115
+            # line-buffered: a run log survives a crash up to its last cycle
         started = time.monotonic()
         try:
             self.bank.start()
@@ -260,22 +262,24 @@ class Agent:
             # it can again, or the hold would never end.
             retrying = decision.state is State.HOLDING and unable
             if decision.may_move or retrying:
-                if decision.may_move and not ready:
-                    self.notifier.notify(READY="1")
-                    ready = True
                 mark = time.monotonic()
                 solution = self._control(estimate.pose, dt, now)
                 phases["nmpc"] = time.monotonic() - mark
                 unable = solution.unable_to_control
                 if decision.may_move and not unable:
                     wheels = self.kinematics.wheel_speeds(*solution.command)
-                    self.notifier.notify(WATCHDOG="1")
             mark = time.monotonic()
             self.bank.set_wheel_speeds(wheels)
             phases["can"] = time.monotonic() - mark
             mark = time.monotonic()
             self._telemetry(now, estimate, decision, solution, time.monotonic() - cycle, phases, wheels, command)
             comms = time.monotonic() - mark
+            # systemd: READY once the loop runs (drives enabled, network up, clock synchronized;
+            # a follower may still be waiting for its leader: STATUS says so), then WATCHDOG
+            # after every completed cycle, whatever the state: holding is healthy, a hung loop
+            # (a blocked bus, a solver that never returns) is not.
+            self.notifier.notify(WATCHDOG="1", **({} if ready else {"READY": "1"}))
+            ready = True
             duration = time.monotonic() - cycle
             overruns = overruns + 1 if duration > dt else 0
             self.sampling.record(duration)

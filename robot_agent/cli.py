@@ -3,7 +3,10 @@
     omni-agent --role leader|follower --id N --config ROBOT.toml [--sim] [--log-dir DIR]
                [--duration S] [--start-pose X,Y,THETA] [--clock-offset S] [--clock-drift FRACTION]
                [--sim-fault KIND@S:NODE] [--plan-loss P] [--plan-latency MS] [--sync-timeout S]
-               [--camera /dev/videoN]
+               [--camera /dev/videoN] [--lock-memory] [--check]
+
+``--check`` validates the arguments and the configuration, prints what would run and exits
+without touching hardware or network (the systemd unit runs it as ExecStartPre).
 
 Exit codes: 0 after a clean stop (SIGTERM/SIGINT, or --duration), 2 for bad arguments or
 configuration (one line naming the file and key), 1 for a fault that stopped the robot (one
@@ -78,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--plan-latency", type=float, default=0.0, metavar="MS", help="(--sim, follower) delay leader plans by MS ms"
     )
-    parser.add_argument("--camera", default="/dev/video0", help="camera device (default /dev/video0)")
+    parser.add_argument("--camera", help="camera device (default: the robot file's [camera] device)")
     parser.add_argument(
         "--sim-fault",
         type=_fault,
@@ -89,7 +92,42 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--sync-timeout", type=float, default=10.0, help="followers: wait for the leader's clock [s]")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="validate the arguments and configuration, print what would run, and exit (0 when good, 2 when not);"
+        " touches no hardware and no network",
+    )
+    parser.add_argument(
+        "--lock-memory",
+        action="store_true",
+        help="lock the process in RAM (mlockall) so page faults cannot stall a cycle; a warning if not permitted",
+    )
     return parser
+
+
+def describe(config, args) -> str:
+    """What ``--check`` prints: the robot, its role, and every device and endpoint it would use."""
+    drives = config.drives
+    comms = config.comms
+    camera = "simulated" if args.sim else (args.camera or config.camera.device)
+    model = config.camera.model_file or "nominal model (not calibrated)"
+    lines = [
+        f"{config.file}: OK",
+        f"  robot {config.name} (robot id {config.id}) as {args.role} in formation slot {args.id},"
+        f" fleet {config.fleet.name!r}",
+        f"  path {config.fleet.path.name} ({config.fleet.path.length:.2f} m),"
+        f" formation {config.fleet.formation.name!r}, speed {config.fleet.speed:g} m/s",
+        f"  drives {'simulated' if args.sim else drives.can}, node ids {list(drives.node_ids)},"
+        f" heartbeat {drives.heartbeat_timeout_ms} ms",
+        f"  camera {camera}, {model}",
+        f"  zenoh {comms.mode}, listen {list(comms.listen)}, connect {list(comms.connect)},"
+        f" TLS {'mutual' if comms.tls and comms.tls.mutual else 'on' if comms.tls else 'off'},"
+        f" multicast scouting {'on' if comms.multicast_scouting else 'off'}",
+        f"  NMPC horizon {config.control.horizon}, Q {list(config.control.weights.q)},"
+        f" R {list(config.control.weights.r)}",
+    ]
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -125,6 +163,15 @@ def main(argv: list[str] | None = None) -> int:
     if not 0.0 <= args.plan_loss < 1.0 or not 0.0 <= args.plan_latency <= 5000.0:
         print("omni-agent: --plan-loss is in [0, 1) and --plan-latency in [0, 5000] ms", file=sys.stderr)
         return 2
+    if args.check:
+        print(describe(config, args))
+        return 0
+    if args.lock_memory:
+        from robot_agent.memory_lock import lock_memory
+
+        problem = lock_memory()
+        if problem:
+            logging.getLogger("omni-agent").warning("memory not locked: %s", problem)
     options = AgentOptions(
         role=args.role,
         robot_id=args.id,

@@ -2,63 +2,18 @@
 
 from __future__ import annotations
 
-import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
-from zenoh_helpers import free_port
+from agent_helpers import configs, finish, rows, sim_agent
 
 from robot_agent import cli
-from robot_agent.geometry import LEADER, Path
-from tools.sim import robot_file_text
-
-EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
-
-
-def configs(folder: FilePath) -> tuple[FilePath, FilePath]:
-    """A leader file listening on a free loopback port, and a follower file connecting to it
-    (omni-sim's files: 1 s heartbeat timeout, since tests share the CPU with each other)."""
-    port = free_port()
-    shutil.copy(EXAMPLES / "fleet.toml", folder / "fleet.toml")
-    (folder / "leader.toml").write_text(robot_file_text(LEADER, port))
-    (folder / "follower.toml").write_text(robot_file_text(1, port))
-    return folder / "leader.toml", folder / "follower.toml"
-
-
-def start(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "robot_agent.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
-
-
-def sim_agent(role: str, robot: int, config: FilePath, *extra: str) -> subprocess.Popen:
-    """``omni-agent --sim`` with a role, an id and a robot file, plus ``extra`` options."""
-    return start("--role", role, "--id", str(robot), "--config", str(config), "--sim", *extra)
-
-
-def finish(process: subprocess.Popen, timeout: float = 30.0) -> tuple[int, str]:
-    try:
-        output, _ = process.communicate(timeout=timeout)
-    finally:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(5)
-    return process.returncode, output
-
-
-def rows(log_dir: FilePath, robot: int) -> list[dict]:
-    return [json.loads(line) for line in (log_dir / f"robot{robot}.jsonl").read_text().splitlines()]
+from robot_agent.geometry import Path
 
 
 def test_a_leader_alone_follows_the_path(tmp_path):
@@ -212,6 +167,7 @@ def test_systemd_is_told_ready_watchdog_and_status(tmp_path):
     import socket
 
     leader, _ = configs(tmp_path)
+    (tmp_path / "robot0.jsonl").write_text("an earlier run\n")
     address = str(tmp_path / "notify.sock")
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     listener.bind(address)
@@ -230,6 +186,9 @@ def test_systemd_is_told_ready_watchdog_and_status(tmp_path):
             "--sim",
             "--duration",
             "3",
+            "--lock-memory",
+            "--log-dir",
+            str(tmp_path),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -244,4 +203,28 @@ def test_systemd_is_told_ready_watchdog_and_status(tmp_path):
     finally:
         listener.close()
         finish(process)
-    assert "READY=1" in messages and "WATCHDOG=1" in messages and "STATUS=running" in messages
+    assert "STATUS=running" in messages
+    # READY once, with the first watchdog ping (the loop runs); then a ping every cycle.
+    ready = [i for i, m in enumerate(messages) if "READY=1" in m]
+    pings = [i for i, m in enumerate(messages) if "WATCHDOG=1" in m]
+    assert len(ready) == 1 and ready[0] == pings[0] and len(pings) > 20
+    # The run before this one is kept once, as the previous run log.
+    assert (tmp_path / "robot0.previous.jsonl").read_text() == "an earlier run\n"
+    assert (tmp_path / "robot0.jsonl").read_text().startswith("{")
+
+
+def test_lock_memory_locks_or_says_why():
+    """mlockall either succeeds (the process then has locked memory) or returns one line."""
+    script = (
+        "from robot_agent.memory_lock import lock_memory\n"
+        "problem = lock_memory()\n"
+        "locked = [l for l in open('/proc/self/status') if l.startswith('VmLck')][0].split()[1]\n"
+        "print(repr(problem), locked)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    problem, locked = result.stdout.rsplit(" ", 1)
+    if problem == "None":
+        assert int(locked) > 0
+    else:
+        assert problem.startswith("'mlockall: ") and int(locked) == 0
