@@ -121,6 +121,11 @@ class Receiver:
                 return None
             return max(self._newest.values(), key=lambda item: item[1])
 
+    def senders(self) -> list[int]:
+        """The ids of every sender heard from so far, sorted."""
+        with self._lock:
+            return sorted(self._newest)
+
     def close(self) -> None:
         if self._subscriber is not None:
             self._subscriber.undeclare()

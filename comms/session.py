@@ -65,6 +65,22 @@ class SessionSettings:
                 if not Path(getattr(self.tls, name)).is_file():
                     raise ValueError(f"zenoh TLS {name} file not found: {getattr(self.tls, name)}")
 
+    def observer(self) -> SessionSettings:
+        """Settings for a tool run beside this robot's agent (status, commands, clock check):
+        it listens on nothing (the agent holds those ports) and connects to every endpoint the
+        agent connects to, and to the agent itself."""
+        own = tuple(re.sub(r"^(\w+)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", e) for e in self.listen)
+        connect = tuple(dict.fromkeys((*self.connect, *own)))
+        return SessionSettings(
+            mode=self.mode,
+            listen=(),
+            connect=connect,
+            multicast_scouting=self.multicast_scouting,
+            tls=self.tls,
+            config_file=self.config_file,
+            extra=self.extra,
+        )
+
 
 def zenoh_config(settings: SessionSettings) -> zenoh.Config:
     """The ``zenoh.Config`` for ``settings``."""

@@ -307,7 +307,7 @@ def clock_command(args) -> int:
 
     robot = load_robot_config(args.config)
     try:
-        session = open_session(robot.comms)
+        session = open_session(robot.comms.observer())  # also beside a running agent
     except SessionError as exc:
         print(f"omni-calibrate clock: {exc}", file=sys.stderr)
         return 1

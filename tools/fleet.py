@@ -1,0 +1,189 @@
+"""``omni-fleet``: watch the fleet and command it (stop, resume, emergency stop) over Zenoh.
+
+    omni-fleet --config FILE status [--once] [--wait S]
+    omni-fleet --config FILE stop|resume|estop [--robot ID] [--wait S]
+
+FILE is a robot file (on a robot: the tool joins the fleet beside the running agent, listening
+on nothing and connecting to the agent and to the robots it connects to) or a station file
+(``fleet = "fleet.toml"`` and a ``[comms]`` table, for the base station).
+
+``status`` prints one line per robot each second from the robots' state messages (``--once``:
+one table after ``--wait`` seconds). A command goes to one robot (``--robot``; the leader is 0)
+or to all, and the tool waits until each addressed robot reports that it acted on it: exit 0 when
+every one confirmed, 1 when a robot did not within ``--wait`` seconds or none was seen, 2 for bad
+arguments or configuration. ``estop`` stops the wheels in the cycle that receives it and holds
+them until ``resume``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+
+from comms import topics
+from comms.messages import ALL_ROBOTS, SCHEMA_VERSION, Command, RobotState, encode
+from comms.receiver import Receiver
+from comms.session import SessionError, SessionSettings, open_session
+from robot_agent.config import comms_from_table, load_fleet_config, load_robot_config
+from robot_agent.toml_reader import ConfigError, load_toml
+
+OPERATOR_ID = 200  # the sender id of commands from this tool (robots are 0..)
+ACTIONS = {"stop": "stop", "resume": "resume", "estop": "emergency_stop"}
+STOPPED = "stopped_by_command"
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """What the tool needs: the fleet's name and how to join its network."""
+
+    fleet: str
+    comms: SessionSettings
+
+
+def load_station_config(file: FilePath) -> StationConfig:
+    """A robot file (its session turned into an observer's) or a station file."""
+    table = load_toml(file)
+    if table.has("robot"):
+        robot = load_robot_config(file)
+        return StationConfig(robot.fleet.name, robot.comms.observer())
+    fleet = load_fleet_config(table.file_path("fleet"))
+    comms = comms_from_table(table.table("comms", optional=True))
+    table.finish()
+    return StationConfig(fleet.name, comms)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="omni-fleet", description="Watch and command the fleet over Zenoh.")
+    parser.add_argument("--config", type=FilePath, required=True, help="a robot file or a station file")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    status = commands.add_parser("status", help="each robot's state, pose, errors and timings")
+    status.add_argument("--once", action="store_true", help="print one table and exit")
+    status.add_argument("--wait", type=float, default=2.0, help="with --once: listen this long first [s]")
+    for name, action in ACTIONS.items():
+        command = commands.add_parser(name, help=f"send {action} and wait for the robots to confirm")
+        command.add_argument("--robot", type=int, default=ALL_ROBOTS, help="one robot's id (default: all)")
+        command.add_argument("--wait", type=float, default=3.0, help="wait this long for confirmations [s]")
+    return parser
+
+
+def format_state(state: RobotState, age: float) -> str:
+    x, y, theta = state.pose
+    ex, ey, etheta = state.errors
+    return (
+        f"robot {state.sender}  {state.role:8s} {state.safety_state:18s} "
+        f"pose ({x:+6.2f}, {y:+6.2f}, {theta:+5.2f})  error ({ex * 100:+5.1f} cm, {ey * 100:+5.1f} cm, "
+        f"{etheta:+5.2f} rad)  confidence {state.confidence:.2f}  solve {state.solve_ms:4.1f} ms  "
+        f"cycle {state.cycle_ms:4.1f} ms  {state.solver_status}  seen {age:.1f} s ago"
+    )
+
+
+def _table(states: Receiver) -> list[str]:
+    now = time.monotonic()
+    rows = []
+    for robot in states.senders():
+        state, received = states.latest(robot)
+        rows.append(format_state(state, now - received))
+    return rows
+
+
+def status_command(session, station: StationConfig, args) -> int:
+    states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
+    try:
+        if args.once:
+            time.sleep(max(0.0, args.wait))
+            rows = _table(states)
+            print("\n".join(rows) if rows else f"no robot of fleet {station.fleet!r} seen in {args.wait:g} s")
+            return 0 if rows else 1
+        while True:  # until Ctrl-C
+            time.sleep(1.0)
+            rows = _table(states)
+            print("\n".join(rows) if rows else f"no robot of fleet {station.fleet!r} seen yet", flush=True)
+            print(flush=True)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        states.close()
+
+
+def confirmed(action: str, state: RobotState) -> bool:
+    """Whether a robot's state shows that it acted on ``action``."""
+    if action == "resume":
+        return state.safety_state != STOPPED
+    return state.safety_state == STOPPED
+
+
+def command_command(session, station: StationConfig, args) -> int:
+    action = ACTIONS[args.command]
+    states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
+    publisher = session.declare_publisher(topics.command(station.fleet))
+    try:
+        # The robots that are there: listen a moment before sending, so the link is up and the
+        # answer can be checked against who was addressed.
+        deadline = time.monotonic() + max(args.wait, 0.5)
+        while time.monotonic() < deadline and not _seen(states, args.robot):
+            time.sleep(0.05)
+        addressed = _seen(states, args.robot)
+        if not addressed:
+            who = f"robot {args.robot}" if args.robot != ALL_ROBOTS else "any robot"
+            print(f"omni-fleet: {who} of fleet {station.fleet!r} not seen; {action} not sent", file=sys.stderr)
+            return 1
+        # ms since the epoch: larger than any earlier invocation's, so robots never drop it as old
+        seq = time.time_ns() // 1_000_000
+        message = encode(Command(SCHEMA_VERSION, station.fleet, OPERATOR_ID, seq, 0.0, action, args.robot))
+        sent = time.monotonic()
+        for _ in range(3):  # the same seq: a robot acts once; the repeats only cover a lost sample
+            publisher.put(message)
+            time.sleep(0.02)
+        waiting = set(addressed)
+        deadline = time.monotonic() + args.wait
+        while waiting and time.monotonic() < deadline:
+            for robot in list(waiting):
+                state, received = states.latest(robot)
+                if received > sent and confirmed(action, state):
+                    print(f"robot {robot}: {state.safety_state} after {(received - sent) * 1e3:.0f} ms")
+                    waiting.discard(robot)
+            time.sleep(0.01)
+        for robot in sorted(waiting):
+            print(f"omni-fleet: robot {robot} did not confirm {action} within {args.wait:g} s", file=sys.stderr)
+        return 1 if waiting else 0
+    finally:
+        publisher.undeclare()
+        states.close()
+
+
+def _seen(states: Receiver, robot: int) -> set[int]:
+    senders = set(states.senders())
+    return senders if robot == ALL_ROBOTS else senders & {robot}
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    if args.wait < 0 or args.wait > 600:
+        print("omni-fleet: --wait is in [0, 600] s", file=sys.stderr)
+        return 2
+    try:
+        station = load_station_config(args.config)
+    except ConfigError as exc:
+        print(f"omni-fleet: {exc}", file=sys.stderr)
+        return 2
+    try:
+        session = open_session(station.comms)
+    except SessionError as exc:
+        print(f"omni-fleet: {exc}", file=sys.stderr)
+        return 1
+    try:
+        if args.command == "status":
+            return status_command(session, station, args)
+        return command_command(session, station, args)
+    finally:
+        session.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
