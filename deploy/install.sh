@@ -1,0 +1,182 @@
+#!/usr/bin/env bash
+# Install omniformation on a robot: the virtual environment under /opt/omniformation, the
+# package, the systemd units, the system user, and configuration skeletons under
+# /etc/omniformation (existing configuration is never overwritten).
+#
+#   sudo deploy/install.sh --robot leader|follower1|follower2   # first install on a robot
+#   sudo deploy/install.sh                                      # update: package and units only
+#   deploy/install.sh --prefix /tmp/stage --robot leader        # staging: everything under DIR
+#   deploy/install.sh --dry-run ...                             # print what it would do
+#
+# Idempotent: a second run with the same source changes nothing (the package is reinstalled only
+# when its source changed). Under --prefix no user is created and systemctl is not called.
+set -euo pipefail
+
+usage() {
+    sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'
+    echo
+    echo "options: --robot NAME   leader, follower1 or follower2 (deploy/robots/NAME.toml)"
+    echo "         --prefix DIR   install under DIR instead of /"
+    echo "         --python PY    the Python (>= 3.11) that creates the environment (default python3)"
+    echo "         --dry-run      print what would change, change nothing"
+}
+
+prefix="" robot="" python="python3" dry=0
+while [[ $# -gt 0 ]]; do
+    case "$1" in
+        --prefix) prefix="${2:?--prefix needs a directory}"; shift 2 ;;
+        --robot) robot="${2:?--robot needs leader, follower1 or follower2}"; shift 2 ;;
+        --python) python="${2:?--python needs an interpreter}"; shift 2 ;;
+        --dry-run) dry=1; shift ;;
+        -h|--help) usage; exit 0 ;;
+        *) echo "install.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
+    esac
+done
+
+source_dir="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+deploy="$source_dir/deploy"
+root="${prefix%/}"
+if [[ -n "$root" ]]; then
+    root="$(realpath -m "$root")"
+fi
+opt="$root/opt/omniformation"
+etc="$root/etc/omniformation"
+units="$root/etc/systemd/system"
+network="$root/etc/systemd/network"
+user="omni"
+changes=0
+
+say() { echo "install.sh: $*"; }
+fail() { echo "install.sh: $*" >&2; exit 1; }
+# Run a command that changes the system, or print it under --dry-run.
+act() {
+    changes=$((changes + 1))
+    if (( dry )); then say "would run: $*"; else "$@"; fi
+}
+
+if [[ -n "$robot" && ! -f "$deploy/robots/$robot.toml" ]]; then
+    echo "install.sh: --robot $robot: expected leader, follower1 or follower2" >&2
+    exit 2
+fi
+if [[ -z "$root" && $EUID -ne 0 && $dry -eq 0 ]]; then
+    fail "installing into / needs root (sudo $0 ...), or stage it with --prefix DIR"
+fi
+
+# The file's text, with the installed locations put into units and configuration (they differ
+# only under --prefix); scripts and documentation are copied as they are.
+render() {
+    case "$1" in
+        *.sh|*.md) cat "$1" ;;
+        *) sed -e "s#/opt/omniformation#$opt#g" -e "s#/etc/omniformation#$etc#g" "$1" ;;
+    esac
+}
+
+# Install a file whose content we own (units, scripts): replaced when it differs.
+put() {  # SOURCE DESTINATION MODE
+    local text
+    text="$(render "$1")"
+    if [[ -f "$2" ]] && [[ "$(cat "$2")" == "$text" ]] && [[ "$(stat -c %a "$2")" == "$3" ]]; then
+        return
+    fi
+    changes=$((changes + 1))
+    if (( dry )); then say "would install $2"; return; fi
+    say "install $2"
+    mkdir -p "$(dirname "$2")"
+    printf '%s\n' "$text" > "$2"
+    chmod "$3" "$2"
+}
+
+# Install a configuration file only when there is none (the lab's edits are never overwritten).
+put_once() {  # SOURCE DESTINATION MODE
+    if [[ -e "$2" ]]; then
+        say "kept $2"
+        return
+    fi
+    put "$1" "$2" "$3"
+}
+
+# 1. The virtual environment and the package.
+if [[ ! -x "$opt/bin/python" ]]; then
+    command -v "$python" >/dev/null || fail "$python not found (install Python 3.11 or newer, or pass --python)"
+    "$python" -c 'import sys; sys.exit(sys.version_info < (3, 11))' \
+        || fail "$python is older than Python 3.11"
+    say "create the virtual environment $opt"
+    act "$python" -m venv "$opt"
+fi
+stamp="$(cd "$source_dir" && find pyproject.toml robot_agent drivers localization comms tools \
+    -type f ! -path '*/__pycache__/*' ! -name '*.pyc' -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-64)"
+if [[ "$(cat "$opt/.source-sha256" 2>/dev/null)" != "$stamp" ]]; then
+    say "install the package from $source_dir into $opt"
+    act "$opt/bin/python" -m pip install --quiet --disable-pip-version-check "$source_dir"
+    if (( ! dry )); then echo "$stamp" > "$opt/.source-sha256"; fi
+else
+    say "package up to date ($opt)"
+fi
+# The deployment files, beside the package (the unit's Documentation= points here).
+for path in "$deploy"/README.md "$deploy"/*.sh "$deploy"/systemd/* "$deploy"/robots/*; do
+    mode=644; [[ "$path" == *.sh ]] && mode=755
+    put "$path" "$opt/share/deploy/${path#"$deploy"/}" "$mode"
+done
+
+# 2. The systemd units and the CAN interface.
+put "$deploy/systemd/omni-agent.service" "$units/omni-agent.service" 644
+put "$deploy/systemd/omni-can@.service" "$units/omni-can@.service" 644
+put "$deploy/systemd/80-can0.network" "$network/80-can0.network" 644
+put "$deploy/systemd/80-can.link" "$network/80-can.link" 644
+
+# 3. The system user, in the group that owns the camera.
+if [[ -n "$root" ]]; then
+    say "skipped under --prefix: the system user '$user' (made by an install into /)"
+elif ! getent passwd "$user" >/dev/null; then
+    say "create the system user $user"
+    act useradd --system --user-group --home-dir /var/lib/omniformation --no-create-home \
+        --shell /usr/sbin/nologin "$user"
+fi
+if [[ -z "$root" ]] && getent group video >/dev/null && ! id -nG "$user" 2>/dev/null | grep -qw video; then
+    say "add $user to the group video (the camera)"
+    act usermod -aG video "$user"
+fi
+
+# 4. Configuration skeletons, never overwritten.
+if [[ ! -e "$etc/robot.toml" && -z "$robot" ]]; then
+    echo "install.sh: first install: say which robot this is: --robot leader|follower1|follower2" >&2
+    exit 2
+fi
+if [[ -n "$robot" ]]; then
+    case "$robot" in
+        leader) role=leader id=0 ;;
+        follower1) role=follower id=1 ;;
+        follower2) role=follower id=2 ;;
+    esac
+    env_text="# This robot's part in the formation, read by omni-agent.service.
+# ROLE: leader or follower; ID: 0 for the leader, 1 and 2 for the followers' formation slots.
+ROLE=$role
+ID=$id"
+    put_once <(echo "$env_text") "$etc/agent.env" 644
+    put_once "$deploy/robots/$robot.toml" "$etc/robot.toml" 644
+    put_once "$deploy/robots/fleet.toml" "$etc/fleet.toml" 644
+    put_once "$deploy/robots/zenoh-router.json5" "$etc/zenoh-router.json5" 644
+fi
+if [[ ! -d "$etc/tls" ]]; then
+    say "create $etc/tls (put fleet-ca.pem and this robot's certificate and key there)"
+    act mkdir -p -m 750 "$etc/tls"
+    if [[ -z "$root" ]]; then act chgrp "$user" "$etc/tls"; fi
+fi
+
+# 5. systemd: load the units, start at boot (the operator starts the agent: deploy/README.md).
+if [[ -z "$root" ]] && [[ -d /run/systemd/system ]]; then
+    if (( changes )); then act systemctl daemon-reload; fi
+    systemctl is-enabled --quiet omni-agent.service 2>/dev/null || act systemctl enable omni-agent.service
+    systemctl is-enabled --quiet systemd-networkd.service 2>/dev/null || act systemctl enable systemd-networkd.service
+elif [[ -z "$root" ]]; then
+    say "systemd is not running here: enable omni-agent.service and systemd-networkd on the robot"
+fi
+
+if (( changes == 0 )); then
+    say "nothing to change"
+elif (( dry )); then
+    say "dry run: $changes change(s) not made"
+else
+    say "done: check the configuration with"
+    say "  $opt/bin/omni-agent --role <ROLE> --id <ID> --config $etc/robot.toml --check"
+fi

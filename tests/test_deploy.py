@@ -1,0 +1,329 @@
+"""deploy/: the systemd units, the install script, the example robot configurations, CAN bring-up.
+
+The install tests stage a whole installation under a temporary prefix. They never download:
+the staged virtual environment sees this test environment's packages through a .pth file
+(so pip finds every dependency installed and the build backend present), and pip runs with
+PIP_NO_INDEX (the network rule: no traffic off loopback).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shlex
+import shutil
+import site
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from zenoh_helpers import free_port
+
+from comms.session import SessionSettings, TlsSettings, open_session
+from localization.camera import CameraModel
+from robot_agent.config import load_robot_config
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPLOY = ROOT / "deploy"
+ROBOTS = {
+    "leader": ("leader", 0, "omni-1"),
+    "follower1": ("follower", 1, "omni-2"),
+    "follower2": ("follower", 2, "omni-3"),
+}
+ADDRESSES = {"omni-1": "192.168.50.11", "omni-2": "192.168.50.12", "omni-3": "192.168.50.13"}
+needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not installed")
+
+
+def run(command: list[str], **kwargs) -> subprocess.CompletedProcess:
+    kwargs.setdefault("timeout", 240)
+    return subprocess.run(command, capture_output=True, text=True, start_new_session=True, **kwargs)
+
+
+def copy_source(destination: Path) -> Path:
+    """The repository's files (what a checkout on a robot has), without ignored build leftovers."""
+    files = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        check=True,
+    ).stdout
+    for name in files.decode().split("\0"):
+        if name and (ROOT / name).is_file():
+            target = destination / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, target)
+    return destination
+
+
+def install(source: Path, prefix: Path, *arguments: str) -> subprocess.CompletedProcess:
+    environment = {**os.environ, "PIP_NO_INDEX": "1", "PIP_NO_BUILD_ISOLATION": "0"}
+    return run(["bash", str(source / "deploy/install.sh"), "--prefix", str(prefix), *arguments], env=environment)
+
+
+def seed_environment(prefix: Path) -> None:
+    """A staged venv that sees this test environment's packages (no download, see the docstring)."""
+    venv = prefix / "opt/omniformation"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=60)
+    (site_packages,) = venv.glob("lib/python*/site-packages")
+    (site_packages / "test-environment.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+
+
+def snapshot(folder: Path) -> dict[str, tuple[str, int]]:
+    """Every file under ``folder`` (compiled bytecode aside): its SHA-256 and mode."""
+    return {
+        str(path.relative_to(folder)): (hashlib.sha256(path.read_bytes()).hexdigest(), path.stat().st_mode)
+        for path in sorted(folder.rglob("*"))
+        if path.is_file() and "__pycache__" not in path.parts
+    }
+
+
+def make_certificates(folder: Path, *members: str) -> None:
+    result = run(["bash", str(DEPLOY / "fleet-certificates.sh"), str(folder), *members], timeout=60)
+    assert result.returncode == 0, result.stderr
+
+
+def provide_robot_files(etc: Path, name: str) -> None:
+    """What the bring-up checklist adds before the first start: certificates and the camera model."""
+    make_certificates(etc / "tls", f"{name}={ADDRESSES[name]}")
+    (etc / "camera.toml").write_text(CameraModel().to_toml())
+
+
+@pytest.fixture(scope="module")
+def staged(tmp_path_factory):
+    """(source, prefix, output of the first run) of an installation of follower1 under a prefix."""
+    base = tmp_path_factory.mktemp("deploy")
+    source = copy_source(base / "source")
+    prefix = base / "stage"
+    seed_environment(prefix)
+    result = install(source, prefix, "--robot", "follower1")
+    assert result.returncode == 0, result.stdout + result.stderr
+    return source, prefix, result.stdout
+
+
+def unit_command(unit: Path, key: str, environment: dict[str, str]) -> list[str]:
+    """A unit's ExecStart=/ExecStartPre= command line, with ${VAR} expanded as systemd does."""
+    (line,) = [line for line in unit.read_text().splitlines() if line.startswith(f"{key}=")]
+    words = shlex.split(line.split("=", 1)[1])
+    return [environment.get(word[2:-1], word) if word.startswith("${") else word for word in words]
+
+
+def read_env_file(file: Path) -> dict[str, str]:
+    pairs = [line.split("=", 1) for line in file.read_text().splitlines() if line and not line.startswith("#")]
+    return {key: value for key, value in pairs}
+
+
+# -- install.sh ---------------------------------------------------------------------------------
+def test_install_creates_the_environment_units_and_configuration(staged):
+    _, prefix, output = staged
+    assert (prefix / "opt/omniformation/bin/omni-agent").is_file()
+    for unit in ("system/omni-agent.service", "system/omni-can@.service", "network/80-can0.network"):
+        assert (prefix / "etc/systemd" / unit).is_file(), unit
+    etc = prefix / "etc/omniformation"
+    assert read_env_file(etc / "agent.env") == {"ROLE": "follower", "ID": "1"}
+    example = (DEPLOY / "robots/follower1.toml").read_text()
+    staged_paths = example.replace("/etc/omniformation", str(etc)).replace("/opt/", f"{prefix}/opt/")
+    assert (etc / "robot.toml").read_text() == staged_paths
+    assert (etc / "tls").is_dir()
+    # The staged unit points into the prefix, not at the real /opt and /etc.
+    unit = (prefix / "etc/systemd/system/omni-agent.service").read_text()
+    assert f"{prefix}/opt/omniformation/bin/omni-agent" in unit and " /etc/omniformation" not in unit
+    assert "skipped under --prefix: the system user" in output
+
+
+def test_a_second_install_changes_nothing(staged):
+    source, prefix, _ = staged
+    before = snapshot(prefix)
+    result = install(source, prefix)  # no --robot: an update keeps the configuration
+    assert result.returncode == 0, result.stderr
+    assert "nothing to change" in result.stdout
+    assert snapshot(prefix) == before
+
+
+def test_the_configuration_of_the_lab_is_never_overwritten(staged):
+    source, prefix, _ = staged
+    robot = prefix / "etc/omniformation/robot.toml"
+    edited = robot.read_text() + "# edited by the lab\n"
+    robot.write_text(edited)
+    result = install(source, prefix, "--robot", "leader")
+    assert result.returncode == 0, result.stderr
+    assert robot.read_text() == edited
+    assert read_env_file(prefix / "etc/omniformation/agent.env")["ROLE"] == "follower"
+    assert f"kept {robot}" in result.stdout
+
+
+def test_a_dry_run_changes_nothing(tmp_path):
+    prefix = tmp_path / "stage"
+    result = install(ROOT, prefix, "--robot", "leader", "--dry-run")
+    assert result.returncode == 0, result.stderr
+    assert "would run:" in result.stdout and "would install" in result.stdout
+    assert not prefix.exists()
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["--robot", "follower7"], "--robot follower7: expected leader, follower1 or follower2"),
+        (["--frobnicate"], "unknown argument '--frobnicate'"),
+        ([], "first install: say which robot this is"),
+    ],
+)
+def test_install_rejects_bad_arguments_in_one_line(tmp_path, arguments, message):
+    result = install(ROOT, tmp_path / "stage", *arguments, *([] if arguments else ["--dry-run"]))
+    assert result.returncode == 2
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+# -- the units ----------------------------------------------------------------------------------
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze is not installed")
+def test_systemd_accepts_every_unit(staged, tmp_path):
+    _, prefix, _ = staged
+    units = prefix / "etc/systemd/system"
+    instance = tmp_path / "omni-can@can0.service"  # a template is verified through an instance
+    shutil.copy(units / "omni-can@.service", instance)
+    for unit in (units / "omni-agent.service", instance):
+        result = run(["systemd-analyze", "verify", str(unit)], timeout=60)
+        assert result.returncode == 0, f"{unit.name}: {result.stdout}{result.stderr}"
+        assert not result.stderr.strip(), result.stderr
+
+
+def test_the_unit_asks_for_what_the_agent_does():
+    unit = (DEPLOY / "systemd/omni-agent.service").read_text()
+    settings = dict(line.split("=", 1) for line in unit.splitlines() if "=" in line and not line.startswith("#"))
+    assert settings["Type"] == "notify" and settings["WatchdogSec"] == "2s"
+    assert settings["Restart"] == "on-failure" and settings["RestartPreventExitStatus"] == "2"
+    assert settings["KillSignal"] == "SIGTERM" and settings["EnvironmentFile"] == "/etc/omniformation/agent.env"
+    assert "AF_CAN" in settings["RestrictAddressFamilies"] and "char-video4linux" in settings["DeviceAllow"]
+    assert "--lock-memory" in settings["ExecStart"] and settings["LimitMEMLOCK"] == "infinity"
+    assert "--check" in settings["ExecStartPre"]
+
+
+@needs_openssl
+def test_the_installed_unit_command_lines_are_accepted_by_the_agent(staged):
+    _, prefix, _ = staged
+    etc = prefix / "etc/omniformation"
+    provide_robot_files(etc, "omni-2")
+    unit = prefix / "etc/systemd/system/omni-agent.service"
+    environment = read_env_file(etc / "agent.env")
+    check = unit_command(unit, "ExecStartPre", environment)
+    start = unit_command(unit, "ExecStart", environment)
+    assert check[0] == start[0] == str(prefix / "opt/omniformation/bin/omni-agent")
+    for command in (check, [*start, "--check"]):
+        result = run(command, timeout=120)
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert "omni-2 (robot id 2) as follower in formation slot 1" in result.stdout
+        assert "socketcan:can0" in result.stdout and "TLS mutual" in result.stdout
+
+
+@needs_openssl
+def test_the_agent_refuses_to_start_without_its_camera_calibration(staged, tmp_path):
+    _, prefix, _ = staged
+    folder = tmp_path / "etc"
+    shutil.copytree(DEPLOY / "robots", folder)
+    make_certificates(folder / "tls", "omni-2=192.168.50.12")  # everything but camera.toml
+    result = run(
+        [
+            *(str(prefix / "opt/omniformation/bin/omni-agent"), "--role", "follower", "--id", "1"),
+            *("--config", str(folder / "follower1.toml"), "--check"),
+        ],
+        timeout=120,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        f"omni-agent: {folder / 'follower1.toml'}: camera.model: cannot read {folder / 'camera.toml'}: "
+        "No such file or directory"
+    )
+
+
+def test_the_can_network_files_set_the_bitrate_and_the_restart():
+    network = (DEPLOY / "systemd/80-can0.network").read_text()
+    assert "Name=can0" in network and "BitRate=1000000" in network and "RestartSec=100ms" in network
+    assert "RequiredForOnline=no" in network
+    assert "TransmitQueueLength=1000" in (DEPLOY / "systemd/80-can.link").read_text()
+    oneshot = (DEPLOY / "systemd/omni-can@.service").read_text()
+    assert "bitrate 1000000 restart-ms 100" in oneshot and "txqueuelen 1000" in oneshot
+
+
+# -- the example robots -------------------------------------------------------------------------
+@needs_openssl
+@pytest.mark.parametrize("robot", sorted(ROBOTS))
+def test_every_example_robot_configuration_loads_and_validates(tmp_path, robot):
+    folder = tmp_path / "etc"
+    shutil.copytree(DEPLOY / "robots", folder)
+    role, slot, name = ROBOTS[robot]
+    provide_robot_files(folder, name)
+    config = load_robot_config(folder / f"{robot}.toml")
+    assert config.name == name and config.fleet.formation.name == "paper"
+    assert config.comms.tls is not None and config.comms.tls.mutual and not config.comms.multicast_scouting
+    assert config.comms.listen == (f"tls/{ADDRESSES[name]}:7447",)
+    others = {f"tls/{address}:7447" for other, address in ADDRESSES.items() if other != name}
+    assert set(config.comms.connect) == others
+    assert config.drives.can == "socketcan:can0" and config.drives.node_ids == (1, 2, 3)
+    table_i = {"leader": ((1.0,) * 3, (0.1,) * 3), "follower1": ((1.0,) * 3, (0.2,) * 3)}
+    table_i["follower2"] = ((0.5,) * 3, (0.1,) * 3)
+    assert (config.control.weights.q, config.control.weights.r) == table_i[robot]
+    assert config.camera.model_file == folder / "camera.toml"
+    assert (slot == 0) == (role == "leader")
+
+
+@needs_openssl
+def test_the_station_file_joins_every_robot(tmp_path):
+    from tools.fleet import load_station_config
+
+    folder = tmp_path / "etc"
+    shutil.copytree(DEPLOY / "robots", folder)
+    make_certificates(folder / "tls", "base=192.168.50.1")
+    station = load_station_config(folder / "station.toml")
+    assert station.fleet == "lab" and station.comms.listen == ()
+    assert set(station.comms.connect) == {f"tls/{address}:7447" for address in ADDRESSES.values()}
+
+
+def test_the_zenoh_router_file_is_a_valid_zenoh_configuration():
+    import zenoh
+
+    config = zenoh.Config.from_file(str(DEPLOY / "robots/zenoh-router.json5"))
+    assert config.get_json("mode") == '"router"'
+    assert config.get_json("scouting/multicast/enabled") == "false"
+    assert config.get_json("transport/link/tls/enable_mtls") == "true"
+
+
+@needs_openssl
+def test_fleet_certificates_connect_two_members_over_mutual_tls(tmp_path):
+    make_certificates(tmp_path, "omni-1=127.0.0.1", "omni-2=127.0.0.1")
+    again = run(["bash", str(DEPLOY / "fleet-certificates.sh"), str(tmp_path), "omni-1=127.0.0.1"], timeout=60)
+    assert again.returncode == 0 and "kept" in again.stdout
+    port = free_port()
+    tls = {
+        name: TlsSettings(tmp_path / "fleet-ca.pem", tmp_path / f"{name}.pem", tmp_path / f"{name}.key")
+        for name in ("omni-1", "omni-2")
+    }
+    first = open_session(SessionSettings(listen=(f"tls/127.0.0.1:{port}",), tls=tls["omni-1"]))
+    try:
+        second = open_session(SessionSettings(connect=(f"tls/127.0.0.1:{port}",), tls=tls["omni-2"]))
+        try:
+            received = []
+            first.declare_subscriber("omni/lab/test", lambda sample: received.append(sample.payload.to_bytes()))
+            publisher = second.declare_publisher("omni/lab/test")
+            for _ in range(100):  # up to 5 s for the link to come up
+                publisher.put(b"hello")
+                if received:
+                    break
+                time.sleep(0.05)
+            assert received and received[0] == b"hello"
+        finally:
+            second.close()
+    finally:
+        first.close()
+
+
+# -- vcan.sh ------------------------------------------------------------------------------------
+def test_vcan_script_creates_vcan0_or_says_why_it_cannot():
+    result = run(["bash", str(DEPLOY / "vcan.sh")], timeout=60)
+    if Path("/sys/class/net/vcan0").exists():
+        assert result.returncode == 0 and "vcan0 is up" in result.stdout
+    else:
+        assert result.returncode == 1
+        message = result.stderr.strip()
+        assert "no CAN support" in message or "needs root" in message
+        assert len(message.splitlines()) == 1
