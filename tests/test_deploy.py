@@ -280,12 +280,13 @@ def test_the_station_file_joins_every_robot(tmp_path):
 
 
 def test_the_zenoh_router_file_is_a_valid_zenoh_configuration():
-    import zenoh
+    from comms.session import zenoh_config
 
-    config = zenoh.Config.from_file(str(DEPLOY / "robots/zenoh-router.json5"))
-    assert config.get_json("mode") == '"router"'
-    assert config.get_json("scouting/multicast/enabled") == "false"
+    # Read through the agent's own loader (which then sets peer mode and the endpoints itself).
+    config = zenoh_config(SessionSettings(config_file=DEPLOY / "robots/zenoh-router.json5"))
     assert config.get_json("transport/link/tls/enable_mtls") == "true"
+    assert config.get_json("transport/link/tls/root_ca_certificate") == '"/etc/omniformation/tls/fleet-ca.pem"'
+    assert config.get_json("scouting/multicast/enabled") == "false"
 
 
 @needs_openssl
