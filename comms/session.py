@@ -56,7 +56,7 @@ class SessionSettings:
         if self.mode not in ("peer", "client"):
             raise ValueError(f"zenoh mode must be 'peer' or 'client', got {self.mode!r}")
         for endpoint in (*self.listen, *self.connect):
-            if not _ENDPOINT.match(endpoint):
+            if not _ENDPOINT.fullmatch(endpoint):
                 raise ValueError(f"zenoh endpoint {endpoint!r}: expected PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447")
         if self.mode == "client" and not self.connect:
             raise ValueError("zenoh client mode needs at least one connect endpoint (the router)")

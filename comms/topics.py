@@ -14,7 +14,7 @@ _FLEET = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
 def _fleet(fleet: str) -> str:
-    if not _FLEET.match(fleet):
+    if not _FLEET.fullmatch(fleet):
         raise ValueError(f"fleet name {fleet!r}: use 1-64 letters, digits, '-' or '_'")
     return fleet
 
