@@ -52,7 +52,7 @@ problem. Programs print it and exit with code 2, before any motor moves.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 
 from comms.session import SessionSettings, TlsSettings
@@ -64,6 +64,7 @@ from robot_agent.geometry import Formation, FormationError, Path, SafetyLimits
 from robot_agent.geometry.formation import BUILTIN_FORMATIONS
 from robot_agent.geometry.formation_file import formation_from_table, read_formation_file
 from robot_agent.geometry.path_file import path_from_table, read_path_file
+from robot_agent.timing import SamplingSettings
 from robot_agent.toml_reader import ConfigError, Table, load_toml
 
 BUILTIN_PATHS = {"lemniscate": FilePath(__file__).resolve().parent / "data" / "paths" / "lemniscate.toml"}
@@ -140,6 +141,7 @@ class RobotConfig:
     fleet: FleetConfig
     drives: DrivesConfig = DrivesConfig()
     camera: CameraConfig = CameraConfig()
+    sampling: SamplingSettings = field(default_factory=SamplingSettings)
     file: FilePath | None = None
 
 
@@ -240,7 +242,9 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
     name = robot.string("name", f"omni-{robot_id}")
     robot.finish()
     drive = drive_train_from_table(table.table("kinematics"))
-    control = control_from_table(table.table("control", optional=True), drive, fleet.speed)
+    control_table = table.table("control", optional=True)
+    sampling = sampling_from_table(control_table)
+    control = control_from_table(control_table, drive, fleet.speed)
     comms = comms_from_table(table.table("comms", optional=True))
     drives = drives_from_table(table.table("drives", optional=True))
     camera = camera_from_table(table.table("camera", optional=True))
@@ -254,6 +258,7 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
         fleet=fleet,
         drives=drives,
         camera=camera,
+        sampling=sampling,
         file=table.file,
     )
 
@@ -323,6 +328,21 @@ def _strings(table: Table, key: str) -> list[str]:
     if not isinstance(values, list) or not all(isinstance(value, str) for value in values):
         raise table.error(key, "expected an array of strings")
     return values
+
+
+def sampling_from_table(table: Table) -> SamplingSettings:
+    """The adaptive sampling period's bounds from ``[control]``: ``min_period_s`` (default 0.02),
+    ``max_period_s`` (0.1), ``period_margin`` (0.25) and ``period_window`` (20 cycles)."""
+    defaults = SamplingSettings()
+    minimum = table.number("min_period_s", defaults.minimum, minimum=0.005, maximum=1.0)
+    maximum = table.number("max_period_s", max(defaults.maximum, minimum), minimum=minimum, maximum=1.0)
+    return SamplingSettings(
+        window=table.integer("period_window", defaults.window, minimum=1, maximum=1000),
+        margin=table.number("period_margin", defaults.margin, minimum=0.0, maximum=5.0),
+        minimum=minimum,
+        maximum=maximum,
+        initial=min(max(defaults.initial, minimum), maximum),
+    )
 
 
 def control_from_table(table: Table, drive: DriveTrainConfig, desired_speed: float) -> MPCSettings:
@@ -414,4 +434,5 @@ __all__ = [
     "fleet_from_table",
     "load_fleet_config",
     "load_robot_config",
+    "sampling_from_table",
 ]

@@ -31,6 +31,7 @@ def test_examples_load():
     assert robot.fleet.formation.followers == [1, 2]
     assert robot.fleet.limits.robot_radius == 0.25
     assert robot.drives.heartbeat_timeout_ms == 250 and robot.drives.node_ids == (1, 2, 3)
+    assert (robot.sampling.minimum, robot.sampling.maximum) == (0.02, 0.1)
 
 
 def test_the_camera_model_and_the_field_come_from_their_files(config_dir):
@@ -86,6 +87,8 @@ def replace(file: FilePath, old: str, new: str) -> None:
         ("robot.toml", "[drives]", '[camera]\ndevice = ""\n[drives]', "camera.device", "expected a device"),
         ("fleet.toml", "[safety]", '[field]\nfile = "field.toml"\n[safety]', "field.file", "cannot read"),
         ("fleet.toml", "[safety]", '[field]\nfile = "fleet.toml"\n[safety]', "field.file", "unknown field keys"),
+        ("robot.toml", "min_period_s = 0.02", "min_period_s = 0.001", "control.min_period_s", "must be >= 0.005"),
+        ("robot.toml", "max_period_s = 0.1", "max_period_s = 0.01", "control.max_period_s", "must be >= 0.02"),
         ("fleet.toml", 'name = "lab"', 'name = "my lab!"', "name", "letters, digits"),
         ("fleet.toml", 'builtin = "paper"', 'builtin = "diamond"', "formation.builtin", "unknown value"),
         ("fleet.toml", 'builtin = "lemniscate"', 'builtin = "spiral"', "path.builtin", "unknown value"),
