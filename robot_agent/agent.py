@@ -62,10 +62,12 @@ class AgentOptions:
     clock_offset: float = 0.0  # sim: injected offset of this robot's local clock [s]
     clock_drift: float = 0.0  # sim: injected drift of this robot's local clock (1e-4 = 100 ppm)
     camera_device: str | None = None  # None: the robot file's [camera] device
-    sim_faults: tuple[tuple[float, str, int], ...] = ()  # sim: (after seconds, "overcurrent"|"silence", node)
+    # sim: (seconds after the robot first runs, "overcurrent"|"silence", node)
+    sim_faults: tuple[tuple[float, str, int], ...] = ()
     sync_timeout: float = 10.0  # followers: how long to wait for the time master (the leader) [s]
     plan_loss: float = 0.0  # sim followers: probability that a leader plan is dropped
     plan_latency: float = 0.0  # sim followers: extra delay of every leader plan [s]
+    start_stopped: bool = False  # hold still until a resume command
 
 
 class Agent:
@@ -116,8 +118,8 @@ class Agent:
         self.odometry = WheelOdometry(self.kinematics, start)
         self.localizer = Localizer(field, camera_model, seed=options.robot_id)
         self.localizer.initialize(start, (0.02, 0.02, 0.02))
-        self.sampling = SamplingPeriod()
-        self.supervisor = Supervisor(is_follower=not self.leader)
+        self.sampling = SamplingPeriod(config.sampling)
+        self.supervisor = Supervisor(is_follower=not self.leader, start_stopped=options.start_stopped)
         self.notifier = Notifier()
         if self.leader:
             self.controller = LeaderMPC(self.fleet.path, config.control)
@@ -211,11 +213,12 @@ class Agent:
         ready = False
         unable = False
         faults = list(self.options.sim_faults)
+        moving_since = None  # when the robot first ran: injected faults count from there
         comms = 0.0  # telemetry time of the previous cycle (this cycle's is measured after its row)
         while True:
             cycle = time.monotonic()
             phases = {"comms": comms}
-            if faults and cycle - started >= faults[0][0]:
+            if faults and moving_since is not None and cycle - moving_since >= faults[0][0]:
                 self._inject(*faults.pop(0)[1:])
             dt = self.sampling.period
             if self.plant is not None:
@@ -256,6 +259,8 @@ class Agent:
             if decision.state in (State.STOPPING, State.FAULT):
                 self.bank.quick_stop()
                 return 1 if decision.state is State.FAULT else 0
+            if decision.may_move and moving_since is None:
+                moving_since = cycle
             wheels = np.zeros(3)
             solution = None
             # Holding because the NMPC could not control: keep solving (applying nothing) until

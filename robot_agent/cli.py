@@ -3,7 +3,7 @@
     omni-agent --role leader|follower --id N --config ROBOT.toml [--sim] [--log-dir DIR]
                [--duration S] [--start-pose X,Y,THETA] [--clock-offset S] [--clock-drift FRACTION]
                [--sim-fault KIND@S:NODE] [--plan-loss P] [--plan-latency MS] [--sync-timeout S]
-               [--camera /dev/videoN] [--lock-memory] [--check]
+               [--camera /dev/videoN] [--start-stopped] [--lock-memory] [--check]
 
 ``--check`` validates the arguments and the configuration, prints what would run and exits
 without touching hardware or network (the systemd unit runs it as ExecStartPre).
@@ -88,10 +88,16 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KIND@SECONDS:NODE",
-        help="(--sim) inject a drive fault, e.g. overcurrent@3:2 or silence@5:1 (repeatable)",
+        help="(--sim) inject a drive fault SECONDS after the robot first runs, e.g. overcurrent@3:2 or silence@5:1"
+        " (repeatable)",
     )
     parser.add_argument("--sync-timeout", type=float, default=10.0, help="followers: wait for the leader's clock [s]")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    parser.add_argument(
+        "--start-stopped",
+        action="store_true",
+        help="hold still until a resume command (omni-fleet resume), so that a fleet starts together",
+    )
     parser.add_argument(
         "--check",
         action="store_true",
@@ -186,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         sync_timeout=args.sync_timeout,
         plan_loss=args.plan_loss,
         plan_latency=args.plan_latency / 1000.0,
+        start_stopped=args.start_stopped,
     )
     try:
         agent = Agent(config, options)

@@ -67,11 +67,13 @@ class Decision:
 class Supervisor:
     """Decides, every cycle, whether the robot may move (see the module docstring)."""
 
-    def __init__(self, is_follower: bool, max_overrun_streak: int = 10) -> None:
+    def __init__(self, is_follower: bool, max_overrun_streak: int = 10, start_stopped: bool = False) -> None:
+        """``start_stopped``: begin as if a stop command had come, so that the robot moves only
+        after a ``resume`` (a fleet started on one command, as ``omni-sim`` does)."""
         self.is_follower = is_follower
         self.max_overrun_streak = max_overrun_streak
         self.state = State.STARTING
-        self._commanded_stop: str | None = None
+        self._commanded_stop: str | None = "waiting for the start command" if start_stopped else None
 
     def _go(self, state: State, reason: str) -> Transition | None:
         if state is self.state:

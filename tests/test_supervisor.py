@@ -40,6 +40,15 @@ def test_an_emergency_stop_holds_until_resume():
     assert supervisor.update(Inputs(command="resume")).may_move
 
 
+def test_a_robot_started_stopped_moves_only_after_resume():
+    supervisor = Supervisor(is_follower=False, start_stopped=True)
+    for _ in range(3):
+        decision = supervisor.update(Inputs())
+        assert decision.state is State.STOPPED_BY_COMMAND and not decision.may_move
+        assert decision.reason == "waiting for the start command"
+    assert supervisor.update(Inputs(command="resume")).may_move
+
+
 def test_a_drive_fault_is_final():
     supervisor = Supervisor(is_follower=False)
     supervisor.update(Inputs())
