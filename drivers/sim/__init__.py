@@ -31,7 +31,9 @@ class SimulatedDrives:
         bus: the python-can bus the drives sit on (not closed by :meth:`close`: the caller owns it).
         node_ids: CANopen node ids.
         motor: encoder resolution and motor lag.
-        step_period: period of the motor simulation [s].
+        step_period: period of the motor simulation [s]. 4 ms: the motor lag is discretized
+            exactly, the ramps are exact too, and a finer step only costs CPU (at 1 ms it was 5 %
+            of a core per robot, which a six-robot simulation on two cores could not afford).
         seed: seed of the random faults (dropped frames, encoder noise).
     """
 
@@ -41,7 +43,7 @@ class SimulatedDrives:
         node_ids: Sequence[int] = (1, 2, 3),
         *,
         motor: MotorSettings | None = None,
-        step_period: float = 0.001,
+        step_period: float = 0.004,
         seed: int = 0,
         dcf: Path = DEFAULT_DCF,
     ) -> None:
