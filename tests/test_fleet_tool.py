@@ -13,7 +13,11 @@ from zenoh_helpers import free_port
 
 from comms.session import SessionSettings
 from tools import fleet
-from tools.sim import edit
+
+
+def edit(text: str, old: str, new: str) -> str:
+    assert old in text, old
+    return text.replace(old, new, 1)
 
 
 def omni_fleet(config, *arguments: str) -> subprocess.CompletedProcess:

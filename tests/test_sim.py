@@ -5,9 +5,24 @@ from __future__ import annotations
 import json
 from pathlib import Path as FilePath
 
+import numpy as np
 import pytest
 
 from tools import sim
+
+
+def mcap_topics(file: FilePath) -> dict[str, tuple[str, int]]:
+    """(schema name, message count) by topic of an MCAP file."""
+    from mcap.reader import make_reader
+
+    with open(file, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        counts = summary.statistics.channel_message_counts
+        return {
+            channel.topic: (summary.schemas[channel.schema_id].name, counts[channel.id])
+            for channel in summary.channels.values()
+        }
 
 
 def summary_of(out: FilePath) -> dict:
@@ -36,6 +51,21 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
     for figure in ("fig6_snapshots.png", "fig7_pose_errors.png", "fig8_velocities.png"):
         assert (out / figure).stat().st_size > 10_000
     assert "formation error RMS" in capsys.readouterr().out
+    # All robots start together at t = 0 (the start command): until then, nobody moved.
+    logs = {robot: rows(out, robot) for robot in (0, 1, 2)}
+    t0 = next(row["t"] for row in logs[0] if row["state"] == "running")
+    for robot, log in logs.items():
+        before = [row for row in log if row["t"] < t0]
+        assert before, f"robot {robot} was not running before the start"
+        moved = np.hypot(*(np.array(before[-1]["true"][:2]) - np.array(before[0]["true"][:2])))
+        assert moved < 0.01, robot
+    assert [row["state"] for row in logs[1] if row["t"] < t0][-1] == "waiting_for_leader"
+    # The run log for Foxglove: every robot's poses and telemetry, and the path.
+    topics = mcap_topics(out / "run.mcap")
+    assert topics["/path"] == ("foxglove.PosesInFrame", 1)
+    for robot in (0, 1, 2):
+        assert topics[f"/robot{robot}/true"][0] == "foxglove.PoseInFrame"
+        assert topics[f"/robot{robot}/telemetry"][1] > 500
 
 
 def test_a_killed_leader_makes_the_followers_hold_and_omni_sim_fail(tmp_path, capsys):
@@ -44,7 +74,7 @@ def test_a_killed_leader_makes_the_followers_hold_and_omni_sim_fail(tmp_path, ca
     argv = ["--duration", "10", "--kill-leader-at", "6", "--loss", "0.2", "--latency", "50", "--out", str(out)]
     assert sim.main(argv) == 1
     err = capsys.readouterr().err
-    assert "killed the leader" in err and "agents [0] did not stop cleanly" in err
+    assert "killed agent 0 at 6" in err and "agents [0] did not stop cleanly" in err
     summary = summary_of(out)
     codes = {robot["id"]: robot["exit_code"] for robot in summary["robots"]}
     assert codes[0] != 0 and codes[1] == 0 and codes[2] == 0
@@ -61,13 +91,90 @@ def test_a_killed_leader_makes_the_followers_hold_and_omni_sim_fail(tmp_path, ca
         assert all(row["state"] != "running" for row in log if row["t"] > holding[0])
 
 
+SCENARIO = """
+name = "two"
+duration_s = 8.0
+clock_offset_s = 0.1
+
+[fleet]
+name = "lab"
+speed_m_s = 0.3
+[fleet.path]
+builtin = "lemniscate"
+[fleet.formation]
+builtin = "paper"
+
+[robots]
+count = 2
+[[robots.start]]
+id = 1
+pose = [1.7, -0.6, 1.2]
+
+[[faults]]
+robot = 1
+at_s = 4.0
+kind = "overcurrent"
+node = 3
+"""
+
+
+def test_a_scenario_file_sets_robots_start_poses_and_faults(tmp_path, capsys):
+    (tmp_path / "two.toml").write_text(SCENARIO)
+    out = tmp_path / "run"
+    assert sim.main(["--scenario", str(tmp_path / "two.toml"), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "agents [1] did not stop cleanly (exit codes [1])" in err
+    summary = summary_of(out)
+    assert summary["scenario"] == "two" and [robot["id"] for robot in summary["robots"]] == [0, 1]
+    assert summary["robots"][0]["exit_code"] == 0
+    follower = rows(out, 1)
+    assert np.allclose(follower[0]["true"], [1.7, -0.6, 1.2], atol=1e-3)
+    assert any("EMCY 0x2310" in line for line in (out / "logs/robot1.log").read_text().splitlines())
+    assert abs(summary["leader_speed_mean_mps"] - 0.3) < 0.03
+
+
+@pytest.mark.parametrize(
+    "text, argv, message",
+    [
+        (SCENARIO.replace("count = 2", "count = 4"), [], "robots.count: 4 robots need followers 1..3"),
+        (SCENARIO.replace('kind = "overcurrent"', 'kind = "meltdown"'), [], "faults[0].kind"),
+        (SCENARIO.replace("duration_s = 8.0", "duration_s = 8.0\ncolour = 1"), [], "colour: unknown key"),
+        (SCENARIO, ["--robots", "6"], "robots.count: 6 robots need followers 1..5"),
+        (SCENARIO.replace("at_s = 4.0", "at_s = 9.0"), [], "after the end"),
+    ],
+)
+def test_bad_scenarios_exit_2_with_one_line(tmp_path, capsys, text, argv, message):
+    (tmp_path / "bad.toml").write_text(text)
+    assert sim.main(["--scenario", str(tmp_path / "bad.toml"), *argv, "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_built_in_scenarios_and_a_formation_for_six():
+    from robot_agent.geometry.formation import BUILTIN_FORMATIONS
+    from tools.scenario import load_scenario
+
+    paper, six = load_scenario("paper"), load_scenario("six")
+    assert paper.robots == (0, 1, 2) and paper.fleet.formation.name == "paper" and paper.duration == 45.0
+    assert (paper.clock_offset, paper.clock_drift, paper.fleet.speed) == (0.3, 1e-4, 0.4)
+    assert six.robots == tuple(range(6)) and six.fleet.formation.followers == [1, 2, 3, 4, 5]
+    assert six.min_period_s == 0.05
+    args = sim.build_parser().parse_args(["--robots", "4", "--formation", str(BUILTIN_FORMATIONS["six"])])
+    four = sim.scenario_from_arguments(args)
+    assert four.robots == (0, 1, 2, 3) and four.fleet.formation.name == "six"
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--duration", "0"], "--duration must be > 0 s"),
-        (["--duration", "-3"], "--duration must be > 0 s"),
+        (["--duration", "0"], "--duration: must be > 0 s"),
+        (["--duration", "-3"], "--duration: must be > 0 s"),
         (["--loss", "1.5"], "--loss is in [0, 1)"),
         (["--latency", "-5"], "--latency in [0, 5000] ms"),
+        (["--scenario", "marathon"], "expected a built-in scenario (paper, six) or a .toml file"),
+        (["--scenario", "missing.toml"], "missing.toml: file not found"),
+        (["--robots", "0"], "--robots: from 1 to 32 robots"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):

@@ -108,6 +108,13 @@ def status_command(session, station: StationConfig, args) -> int:
         states.close()
 
 
+def command_message(fleet: str, action: str, target: int = ALL_ROBOTS) -> bytes:
+    """An encoded operator command for ``target`` (a robot id, or all robots)."""
+    # seq: ms since the epoch, larger than any earlier invocation's, so robots never drop it as old
+    seq = time.time_ns() // 1_000_000
+    return encode(Command(SCHEMA_VERSION, fleet, OPERATOR_ID, seq, 0.0, action, target))
+
+
 def confirmed(action: str, state: RobotState) -> bool:
     """Whether a robot's state shows that it acted on ``action``."""
     if action == "resume":
@@ -130,9 +137,7 @@ def command_command(session, station: StationConfig, args) -> int:
             who = f"robot {args.robot}" if args.robot != ALL_ROBOTS else "any robot"
             print(f"omni-fleet: {who} of fleet {station.fleet!r} not seen; {action} not sent", file=sys.stderr)
             return 1
-        # ms since the epoch: larger than any earlier invocation's, so robots never drop it as old
-        seq = time.time_ns() // 1_000_000
-        message = encode(Command(SCHEMA_VERSION, station.fleet, OPERATOR_ID, seq, 0.0, action, args.robot))
+        message = command_message(station.fleet, action, args.robot)
         sent = time.monotonic()
         for _ in range(3):  # the same seq: a robot acts once; the repeats only cover a lost sample
             publisher.put(message)

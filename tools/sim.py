@@ -1,26 +1,35 @@
-"""``omni-sim``: the paper's three-robot experiment on simulated hardware, with figures and a summary.
+"""``omni-sim``: the paper's experiment (or another scenario) on simulated hardware, with figures
+and a summary.
 
-    omni-sim [--duration 45] [--out DIR] [--seed N] [--clock-offset S]
+    omni-sim [--scenario paper|six|FILE.toml] [--robots N] [--formation FILE.toml]
+             [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--loss P] [--latency MS]
+             [--kill-leader-at S]
 
-Starts one ``omni-agent --sim`` process per robot (the leader first, as the fleet's time
-master) on a free loopback port with multicast off, each with its own process group; the
-followers' clocks get offsets and drift injected. It waits for them, shows a progress bar,
-stops them all at the end or on Ctrl-C (nothing is left running, even when an agent crashes),
-and writes into ``--out`` (default ``runs/<timestamp>/``):
+Starts one ``omni-agent --sim`` process per robot, each in its own process group, on free
+loopback ports with multicast off: the leader first (the fleet's time master) and held still
+(``--start-stopped``), then the followers with their clocks offset and drifting. When every agent
+runs (the leader stopped, each follower synchronized and waiting for plans) it sends the start
+command (``resume``) to the leader, so all robots start together at t = 0, lets them run for the
+duration with a progress bar, injects the scenario's faults, and stops them all (SIGTERM; SIGKILL
+for what is left) at the end, on Ctrl-C or when an agent hangs. It writes into ``--out`` (default
+``runs/<timestamp>/``):
 
 * ``fig6_snapshots.png``: the path, the true trajectories and the formation at t = 0, 15.4,
   23.1 and 39.5 s (the paper's Fig. 6);
 * ``fig7_pose_errors.png``: each robot's x_e, y_e, θ_e over time (Fig. 7);
 * ``fig8_velocities.png``: each robot's commanded u, v, ω against its reference (Fig. 8);
+* ``run.mcap``: the whole run for Foxglove (see ``tools/mcap_log.py``);
 * ``logs/``: each agent's log and JSON-lines run log; ``config/``: the files they ran with;
 * ``summary.json`` (keys documented in the README).
 
-Exit code 0 when every agent stopped cleanly (exit 0), 1 naming the agents that did not.
+Exit code 0 when every agent stopped cleanly (exit 0), 1 naming the agents that did not, 2 for
+bad arguments or a bad scenario (one line).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -33,12 +42,16 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from robot_agent.geometry import LEADER, Formation, Path, follower_reference
+from robot_agent.geometry import LEADER, follower_reference
+from robot_agent.toml_reader import ConfigError
+from tools.mcap_log import json_safe, write_run
+from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
+from tools.toml_text import dumps
 
-EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
 SNAPSHOTS_S = (0.0, 15.4, 23.1, 39.5)
 SETTLE_S = 5.0  # errors are taken after this
-SPEED = 0.4
+READY_TIMEOUT_S = 60.0  # for every agent to start (the first run compiles the NMPC code)
+BACKSTOP_S = 120.0  # agents stop by themselves this long after the planned end, if omni-sim died
 
 
 def free_port() -> int:
@@ -51,123 +64,260 @@ def free_port() -> int:
 # few hundred milliseconds late without anything being wrong, so the simulated drives wait 1 s.
 SIM_HEARTBEAT_TIMEOUT_MS = 1000
 
+# The simulated robot: the geometry and drive train of examples/robot.toml.
+SIM_KINEMATICS = {
+    "wheel_angle_deg": 30.0,
+    "wheel_distance_m": 0.185,
+    "wheel_radius_m": 0.04,
+    "gear_ratio": 12.0,
+    "encoder_counts_per_turn": 2000,
+    "wheel_signs": [1, 1, 1],
+    "max_wheel_speed_rad_s": 40.0,
+}
 
-def edit(text: str, old: str, new: str) -> str:
-    """``text`` with ``old`` replaced once; an error if the example file no longer has ``old``."""
-    if old not in text:
-        raise RuntimeError(f"examples/robot.toml no longer contains {old!r}; update tools/sim.py")
-    return text.replace(old, new, 1)
+
+def table_i_column(robot: int) -> str:
+    """The Table I weights of a robot: the leader's, follower 1's, follower 2's (and, beyond the
+    paper's three robots, follower 1's and 2's alternately)."""
+    if robot == LEADER:
+        return "leader"
+    return "follower1" if robot % 2 else "follower2"
 
 
-def robot_file_text(robot: int, port: int) -> str:
-    """``examples/robot.toml`` made into robot ``robot``'s file for a fleet on this one machine.
+def robot_table(
+    robot: int,
+    port: int,
+    fleet_file: str = "fleet.toml",
+    watch_port: int | None = None,
+    min_period: float | None = None,
+) -> dict:
+    """Robot ``robot``'s file for a fleet on this one machine, as a table.
 
     The leader (robot 0) listens on ``tcp/127.0.0.1:port`` and a follower connects to it
-    (loopback only, multicast stays off); Table I weights by role; the simulated drives wait
-    ``SIM_HEARTBEAT_TIMEOUT_MS`` for the host's heartbeat. The fleet file beside it is the example's.
+    (loopback only, multicast stays off); every robot also connects to ``watch_port`` when given
+    (omni-sim's own session: Zenoh peers do not relay for each other, so it must hear each robot
+    directly). Table I weights by role; ``min_period`` bounds δ_k from below [s]; the simulated
+    drives wait ``SIM_HEARTBEAT_TIMEOUT_MS`` for the host's heartbeat.
     """
-    table_i = "leader" if robot == LEADER else f"follower{robot}"
-    listen = [f"tcp/127.0.0.1:{port}"] if robot == LEADER else []
-    connect = [] if robot == LEADER else [f"tcp/127.0.0.1:{port}"]
-    text = edit((EXAMPLES / "robot.toml").read_text(), "id = 1", f"id = {robot}")
-    text = edit(text, 'name = "omni-1"', f'name = "omni-{robot}"')
-    text = edit(text, 'table_i = "follower1"', f'table_i = "{table_i}"')
-    text = edit(text, "heartbeat_timeout_ms = 250", f"heartbeat_timeout_ms = {SIM_HEARTBEAT_TIMEOUT_MS}")
-    text = edit(text, 'listen = ["tcp/127.0.0.1:7448"]', f"listen = {json.dumps(listen)}")
-    return edit(text, 'connect = ["tcp/127.0.0.1:7447"]', f"connect = {json.dumps(connect)}")
+    watch = [f"tcp/127.0.0.1:{watch_port}"] if watch_port is not None else []
+    return {
+        "fleet": fleet_file,
+        "robot": {"id": robot, "name": f"omni-{robot}"},
+        "kinematics": dict(SIM_KINEMATICS),
+        "control": {
+            "table_i": table_i_column(robot),
+            "horizon": 20,
+            **({"min_period_s": min_period} if min_period is not None else {}),
+        },
+        "comms": {
+            "mode": "peer",
+            "listen": [f"tcp/127.0.0.1:{port}"] if robot == LEADER else [],
+            "connect": ([] if robot == LEADER else [f"tcp/127.0.0.1:{port}"]) + watch,
+            "multicast_scouting": False,
+        },
+        "drives": {"node_ids": [1, 2, 3], "heartbeat_timeout_ms": SIM_HEARTBEAT_TIMEOUT_MS},
+    }
 
 
-def write_configs(folder: FilePath, followers: list[int]) -> dict[int, FilePath]:
-    """A fleet file and one robot file per robot: the leader listens on a free loopback port."""
+def robot_file_text(robot: int, port: int, fleet_file: str = "fleet.toml", **options) -> str:
+    """:func:`robot_table` as TOML text."""
+    return dumps(robot_table(robot, port, fleet_file, **options))
+
+
+def write_configs(
+    folder: FilePath,
+    robots: list[int],
+    fleet_table: dict,
+    watch_port: int | None = None,
+    min_period: float | None = None,
+) -> dict[int, FilePath]:
+    """A fleet file and one robot file per robot (the leader on a free loopback port)."""
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "fleet.toml").write_text((EXAMPLES / "fleet.toml").read_text())
+    (folder / "fleet.toml").write_text(dumps(fleet_table))
     port = free_port()
     files = {}
-    for robot in [LEADER, *followers]:
+    for robot in robots:
         files[robot] = folder / f"robot{robot}.toml"
-        files[robot].write_text(robot_file_text(robot, port))
+        files[robot].write_text(robot_file_text(robot, port, watch_port=watch_port, min_period=min_period))
     return files
 
 
-def start_pose(path: Path, formation: Formation, robot: int, rng: np.random.Generator) -> str:
-    """Near the robot's formation place at s_c = 0, but off it (as in the paper)."""
-    reference = follower_reference(path, formation, robot, 0.0, 0.0)
-    dx, dy = rng.uniform(-0.12, 0.12, 2)
-    dtheta = rng.uniform(-0.25, 0.25)
-    return f"{reference.x + dx:.4f},{reference.y + dy:.4f},{reference.theta + dtheta:.4f}"
+def start_pose(scenario: Scenario, robot: int, rng: np.random.Generator) -> tuple[float, float, float]:
+    """The scenario's start pose of ``robot``, or near its formation place at s_c = 0 but off it
+    (uniformly within the scenario's spread, as in the paper)."""
+    if robot in scenario.start_poses:
+        return scenario.start_poses[robot]
+    reference = follower_reference(scenario.fleet.path, scenario.fleet.formation, robot, 0.0, 0.0)
+    dx, dy = rng.uniform(-scenario.start_spread_m, scenario.start_spread_m, 2)
+    dtheta = rng.uniform(-scenario.start_spread_rad, scenario.start_spread_rad)
+    return (float(reference.x + dx), float(reference.y + dy), float(reference.theta + dtheta))
 
 
-def run_agents(args, out: FilePath) -> dict[int, int]:
-    """Start, watch and stop the agents; their exit codes by robot id."""
-    path, formation = Path.lemniscate(), Formation.paper()
-    followers = formation.followers
-    files = write_configs(out / "config", followers)
+def agent_command(scenario: Scenario, robot: int, index: int, file: FilePath, logs: FilePath, pose) -> list[str]:
+    """The ``omni-agent --sim`` command line of one robot of the scenario."""
+    role = "leader" if robot == LEADER else "follower"
+    command = [sys.executable, "-m", "robot_agent.cli", "--role", role, "--id", str(robot),
+               "--config", str(file), "--sim", "--log-dir", str(logs), "--log-level", "INFO",
+               "--start-pose", ",".join(f"{value:.4f}" for value in pose),
+               "--duration", str(scenario.duration + READY_TIMEOUT_S + BACKSTOP_S)]  # fmt: skip
+    if robot == LEADER:
+        command.append("--start-stopped")
+    else:
+        sign = 1 if index % 2 else -1
+        command += [
+            "--clock-offset",
+            str(sign * scenario.clock_offset),
+            "--clock-drift",
+            str(sign * scenario.clock_drift),
+        ]
+        if scenario.plan_loss or scenario.plan_latency_ms:
+            command += ["--plan-loss", str(scenario.plan_loss), "--plan-latency", str(scenario.plan_latency_ms)]
+    for fault in scenario.faults:
+        if fault.robot == robot and fault.kind != "kill":
+            command += ["--sim-fault", f"{fault.kind}@{fault.at:g}:{fault.node}"]
+    return command
+
+
+class FleetWatch:
+    """omni-sim's own view of the fleet over Zenoh: the robots' states, and the start command."""
+
+    def __init__(self, fleet: str, port: int) -> None:
+        """Listens on ``tcp/127.0.0.1:port``; every robot connects to it."""
+        from comms import topics
+        from comms.messages import RobotState
+        from comms.receiver import Receiver
+        from comms.session import SessionSettings, open_session
+
+        self.fleet = fleet
+        self.session = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
+        self.states = Receiver(self.session, topics.robot_state(fleet), RobotState, fleet)
+        self.commands = self.session.declare_publisher(topics.command(fleet))
+
+    def state_of(self, robot: int) -> str | None:
+        latest = self.states.latest(robot)
+        return latest[0].safety_state if latest is not None else None
+
+    def start(self) -> None:
+        """The start command: the leader, held still until now, starts; the followers follow."""
+        from tools.fleet import command_message
+
+        message = command_message(self.fleet, "resume", LEADER)
+        for _ in range(3):  # one seq: the leader acts once; repeats only cover a lost sample
+            self.commands.put(message)
+            time.sleep(0.02)
+
+    def close(self) -> None:
+        self.states.close()
+        self.commands.undeclare()
+        self.session.close()
+
+
+def _ready(watch: FleetWatch, robots: tuple[int, ...]) -> list[int]:
+    """The robots not ready yet: the leader runs its loop held still, each follower waits for plans."""
+    wanted = {robot: ("stopped_by_command" if robot == LEADER else "waiting_for_leader") for robot in robots}
+    return [robot for robot, state in wanted.items() if watch.state_of(robot) != state]
+
+
+@dataclasses.dataclass(frozen=True)
+class RunResult:
+    """The agents' exit codes by robot, and the wall-clock time of the start command [s since
+    the epoch] (None when the run never started: an agent was not ready)."""
+
+    codes: dict[int, int]
+    started_wall: float | None
+
+
+def run_agents(scenario: Scenario, out: FilePath, show_progress: bool = True) -> RunResult:
+    """Start, synchronize, start together, watch and stop the agents."""
+    watch_port = free_port()
+    files = write_configs(
+        out / "config", list(scenario.robots), scenario.fleet_table, watch_port, scenario.min_period_s
+    )
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(scenario.seed)
     processes: dict[int, subprocess.Popen] = {}
     outputs = {}
+    watch = None
+    started = None
     try:
-        for index, robot in enumerate([LEADER, *followers]):
-            role = "leader" if robot == LEADER else "follower"
-            command = [sys.executable, "-m", "robot_agent.cli", "--role", role, "--id", str(robot),
-                       "--config", str(files[robot]), "--sim", "--log-dir", str(logs),
-                       "--start-pose", start_pose(path, formation, robot, rng)]  # fmt: skip
-            if robot == LEADER:
-                command += ["--duration", str(args.duration + 3.0)]
-            else:
-                offset = args.clock_offset * (1 if index % 2 else -1)
-                command += [
-                    "--duration",
-                    str(args.duration),
-                    "--clock-offset",
-                    str(offset),
-                    "--clock-drift",
-                    str(100e-6 * (1 if index % 2 else -1)),
-                ]
-                if args.loss or args.latency:
-                    command += ["--plan-loss", str(args.loss), "--plan-latency", str(args.latency)]
+        watch = FleetWatch(scenario.fleet.name, watch_port)
+        for index, robot in enumerate(scenario.robots):
+            command = agent_command(scenario, robot, index, files[robot], logs, start_pose(scenario, robot, rng))
             outputs[robot] = open(logs / f"robot{robot}.log", "w")  # noqa: SIM115
             processes[robot] = subprocess.Popen(
                 command, stdout=outputs[robot], stderr=subprocess.STDOUT, start_new_session=True
             )
-            if robot == LEADER:
-                time.sleep(1.5)  # the time master first
-        started = time.monotonic()
-        total = args.duration + 3.0
-        shown = -math.inf
-        while any(process.poll() is None for process in processes.values()):
-            elapsed = time.monotonic() - started
-            if args.kill_leader_at is not None and elapsed >= args.kill_leader_at and processes[LEADER].poll() is None:
-                os.killpg(processes[LEADER].pid, signal.SIGKILL)  # fault injection: the leader dies
-                print(f"\nomni-sim: killed the leader at {elapsed:.1f} s (--kill-leader-at)", file=sys.stderr)
-            if sys.stdout.isatty():
-                bar = "#" * int(40 * min(1.0, elapsed / total))
-                sys.stdout.write(f"\romni-sim [{bar:<40s}] {elapsed:5.1f} / {total:.0f} s")
-                sys.stdout.flush()
-            elif elapsed - shown >= 10.0:
-                shown = elapsed
-                print(f"omni-sim: {elapsed:5.1f} / {total:.0f} s", flush=True)
-            if elapsed > total + 30.0:
-                print("\nomni-sim: agents did not stop in time; stopping them", file=sys.stderr)
-                break
-            time.sleep(0.5)
-        print()
+        if _wait_until_ready(watch, scenario, processes):
+            started = time.time()
+            watch.start()
+            _run(scenario, processes, show_progress)
     except KeyboardInterrupt:
         print("\nomni-sim: interrupted; stopping the agents", file=sys.stderr)
     finally:
-        for process in processes.values():
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGTERM)
-        deadline = time.monotonic() + 10.0
-        for process in processes.values():
-            try:
-                process.wait(max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
-                process.wait(5)
-        for stream in outputs.values():
-            stream.close()
+        codes = _stop(processes, outputs, watch)
+    return RunResult(codes, started)
+
+
+def _wait_until_ready(watch: FleetWatch, scenario: Scenario, processes: dict[int, subprocess.Popen]) -> bool:
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while time.monotonic() < deadline:
+        exited = [robot for robot, process in processes.items() if process.poll() is not None]
+        if exited:
+            print(f"omni-sim: agents {exited} exited before the start; see their logs", file=sys.stderr)
+            return False
+        if not _ready(watch, scenario.robots):
+            return True
+        time.sleep(0.1)
+    waiting = {robot: watch.state_of(robot) or "not heard from" for robot in _ready(watch, scenario.robots)}
+    print(f"omni-sim: agents not ready after {READY_TIMEOUT_S:g} s: {waiting}", file=sys.stderr)
+    return False
+
+
+def _run(scenario: Scenario, processes: dict[int, subprocess.Popen], show_progress: bool) -> None:
+    """From the start command to the end: progress, kill faults, and a watch for early exits."""
+    started = time.monotonic()
+    kills: list[Fault] = [fault for fault in scenario.faults if fault.kind == "kill"]
+    shown = -math.inf
+    while True:
+        elapsed = time.monotonic() - started
+        if elapsed >= scenario.duration:
+            break
+        while kills and elapsed >= kills[0].at:
+            fault = kills.pop(0)
+            if processes[fault.robot].poll() is None:
+                os.killpg(processes[fault.robot].pid, signal.SIGKILL)
+                print(f"\nomni-sim: killed agent {fault.robot} at {elapsed:.1f} s (fault injection)", file=sys.stderr)
+        if all(process.poll() is not None for process in processes.values()):
+            break
+        if show_progress and sys.stdout.isatty():
+            bar = "#" * int(40 * min(1.0, elapsed / scenario.duration))
+            sys.stdout.write(f"\romni-sim [{bar:<40s}] {elapsed:5.1f} / {scenario.duration:.0f} s")
+            sys.stdout.flush()
+        elif show_progress and elapsed - shown >= 10.0:
+            shown = elapsed
+            print(f"omni-sim: {elapsed:5.1f} / {scenario.duration:.0f} s", flush=True)
+        time.sleep(0.1)
+    if show_progress:
+        print()
+
+
+def _stop(processes: dict[int, subprocess.Popen], outputs: dict, watch: FleetWatch | None) -> dict[int, int]:
+    """SIGTERM to every agent still running (SIGKILL after 10 s); their exit codes."""
+    for process in processes.values():
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGTERM)
+    deadline = time.monotonic() + 10.0
+    for process in processes.values():
+        try:
+            process.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(5)
+    for stream in outputs.values():
+        stream.close()
+    if watch is not None:
+        watch.close()
     return {robot: process.returncode for robot, process in processes.items()}
 
 
@@ -204,14 +354,42 @@ def plan_counts(rows: list[dict], leader: list[dict]) -> tuple[int, int]:
     return int(received), int(max(0, expected - received))
 
 
-def analyse(out: FilePath, codes: dict[int, int], duration: float, wall: float) -> dict:
-    path, formation = Path.lemniscate(), Formation.paper()
+def rms(values) -> float:
+    """Root mean square of the finite values; NaN when there are none."""
+    values = np.asarray(values, float)
+    values = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(values**2))) if values.size else math.nan
+
+
+def largest(values) -> float:
+    """The largest finite value; NaN when there is none."""
+    values = np.asarray(values, float)
+    values = values[np.isfinite(values)]
+    return float(values.max()) if values.size else math.nan
+
+
+def start_time(leader: list[dict]) -> float:
+    """t = 0 of a run: the leader's first running cycle (the start command), on the fleet clock."""
+    return next((row["t"] for row in leader if row["state"] == "running"), leader[0]["t"])
+
+
+def analyse(out: FilePath, codes: dict[int, int], scenario: Scenario, wall: float) -> dict:
+    path, formation, speed_o = scenario.fleet.path, scenario.fleet.formation, scenario.fleet.speed
+    duration = scenario.duration
     logs = out / "logs"
     data = {robot: load(logs, robot) for robot in codes}
     leader = data[LEADER]
     if not leader:
-        return {"scenario": "paper", "duration_s": duration, "wall_s": wall, "error": "no leader log", "robots": []}
-    t0 = leader[0]["t"]
+        return {
+            "scenario": scenario.name,
+            "duration_s": duration,
+            "wall_s": wall,
+            "error": "no leader log",
+            "robots": [],
+        }
+    t0 = start_time(leader)
+    data = {robot: [row for row in rows if row["t"] >= t0] for robot, rows in data.items()}  # from the start
+    leader = data[LEADER]
     # The leader's true arc length over time (local projection, continuous over laps).
     s_true, s = [], 0.0
     for row in leader:
@@ -240,7 +418,7 @@ def analyse(out: FilePath, codes: dict[int, int], duration: float, wall: float) 
             heading = np.abs(wrap(true[:, 2] - frame.theta))
         else:
             s_c = np.interp(t, leader_t, s_true)
-            reference = follower_reference(path, formation, robot, s_c, SPEED)
+            reference = follower_reference(path, formation, robot, s_c, speed_o)
             formation_error = np.hypot(true[:, 0] - reference.x, true[:, 1] - reference.y)
             formation_errors.append(formation_error[settled])
             planned = np.array([row.get("reference", [np.nan] * 3) for row in rows])
@@ -252,17 +430,13 @@ def analyse(out: FilePath, codes: dict[int, int], duration: float, wall: float) 
         plans, lost = plan_counts(rows, leader)
         clock = np.array([abs(row.get("clock_error_ms", 0.0)) for row in rows])
 
-        def rms(values):
-            values = values[np.isfinite(values)]
-            return float(np.sqrt(np.mean(values**2))) if values.size else math.nan
-
         summary_robots.append(
             {
                 "id": robot,
                 "role": "leader" if robot == LEADER else "follower",
                 "exit_code": codes[robot],
                 "tracking_error_rms_m": rms(tracking[settled]),
-                "tracking_error_max_m": float(np.nanmax(tracking[settled])) if settled.any() else math.nan,
+                "tracking_error_max_m": largest(tracking[settled]),
                 "heading_error_rms_rad": rms(heading[settled]),
                 "localization_error_rms_m": rms(localization[settled]),
                 "localization_heading_error_rms_rad": rms(heading_loc[settled]),
@@ -297,31 +471,52 @@ def analyse(out: FilePath, codes: dict[int, int], duration: float, wall: float) 
         else math.nan
     )
     return {
-        "scenario": "paper",
+        "scenario": scenario.name,
         "duration_s": duration,
         "wall_s": wall,
-        "formation_error_rms_m": float(np.sqrt(np.nanmean(errors**2))),
-        "formation_error_max_m": float(np.nanmax(errors)),
+        "formation_error_rms_m": rms(errors),
+        "formation_error_max_m": largest(errors),
         "min_robot_distance_m": closest,
         "leader_speed_mean_mps": speed,
         "robots": summary_robots,
     }
 
 
-def figures(out: FilePath) -> None:
+def convex_hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The convex hull of ``points``, counter-clockwise (Andrew's monotone chain)."""
+    ordered = sorted(set(points))
+    if len(ordered) <= 2:
+        return ordered
+
+    def half(sequence):
+        chain: list[tuple[float, float]] = []
+        for p in sequence:
+            while len(chain) >= 2:
+                (ax, ay), (bx, by) = chain[-2], chain[-1]
+                if (bx - ax) * (p[1] - ay) - (by - ay) * (p[0] - ax) > 0:
+                    break
+                chain.pop()
+            chain.append(p)
+        return chain[:-1]
+
+    return half(ordered) + half(reversed(ordered))
+
+
+def figures(out: FilePath, scenario: Scenario) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    path, formation = Path.lemniscate(), Formation.paper()
+    path = scenario.fleet.path
     logs = out / "logs"
-    robots = [LEADER, *formation.followers]
+    robots = list(scenario.robots)
     data = {robot: load(logs, robot) for robot in robots}
     if not data[LEADER]:
         return
-    t0 = data[LEADER][0]["t"]
-    names = {LEADER: "L", **{f: f"F{f}" for f in formation.followers}}
+    t0 = start_time(data[LEADER])
+    data = {robot: [row for row in rows if row["t"] >= t0 - 0.05] for robot, rows in data.items()}
+    names = {LEADER: "L", **{f: f"F{f}" for f in scenario.followers}}
     # Fig. 6
     fig, ax = plt.subplots(figsize=(9, 5.5), layout="constrained")
     ring = path.sample(0.01)
@@ -343,9 +538,11 @@ def figures(out: FilePath) -> None:
                     true = np.array([row["true"] for row in rows])
                     corners.append((np.interp(moment, t, true[:, 0]), np.interp(moment, t, true[:, 1])))
         if len(corners) >= 2:
-            xs, ys = zip(*[*corners, corners[0]], strict=True)
+            outline = convex_hull(corners)  # the formation's outline; every robot gets a dot
+            xs, ys = zip(*[*outline, outline[0]], strict=True)
             ax.plot(xs, ys, "k-", lw=2.0 if number % 2 else 0.8)
-            ax.annotate(f"{moment:g} s", corners[0], textcoords="offset points", xytext=(5, 5), fontsize=8)
+            ax.plot(*zip(*corners, strict=True), "k.", ms=6)
+            ax.annotate(f"{moment:g} s", outline[0], textcoords="offset points", xytext=(5, 5), fontsize=8)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -358,7 +555,9 @@ def figures(out: FilePath) -> None:
         ("fig7_pose_errors.png", "errors", ("x_e [m]", "y_e [m]", "θ_e [rad]"), "Fig. 7: pose errors"),
         ("fig8_velocities.png", "command", ("u [m/s]", "v [m/s]", "ω [rad/s]"), "Fig. 8: velocities and references"),
     ):
-        fig, axes = plt.subplots(3, len(robots), figsize=(12, 7), sharex=True, layout="constrained", squeeze=False)
+        fig, axes = plt.subplots(
+            3, len(robots), figsize=(3 + 3 * len(robots), 7), sharex=True, layout="constrained", squeeze=False
+        )
         for column, robot in enumerate(robots):
             rows = [row for row in data[robot] if keys in row]
             if not rows:
@@ -384,36 +583,94 @@ def figures(out: FilePath) -> None:
         plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
+def write_mcap(out: FilePath, scenario: Scenario, started_wall: float) -> None:
+    """``run.mcap`` from the agents' JSON-lines logs (see tools/mcap_log.py)."""
+    data = {robot: load(out / "logs", robot) for robot in scenario.robots}
+    if not data[LEADER]:
+        return
+    samples = scenario.fleet.path.sample(0.05)
+    path_poses = list(zip(samples.x.tolist(), samples.y.tolist(), samples.theta.tolist(), strict=True))
+    write_run(out / "run.mcap", data, path_poses, start_time(data[LEADER]), started_wall)
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="omni-sim", description="The paper's three-robot experiment on simulated hardware."
+        prog="omni-sim", description="The paper's formation experiment (or another scenario) on simulated hardware."
     )
-    parser.add_argument("--duration", type=float, default=45.0, help="simulated (= real) seconds (default 45)")
+    parser.add_argument("--scenario", default="paper", help="paper (default), six, or a scenario FILE.toml")
+    parser.add_argument("--robots", type=int, help="how many robots (the formation must define that many)")
+    parser.add_argument("--formation", type=FilePath, help="a formation file instead of the scenario's")
+    parser.add_argument("--duration", type=float, help="simulated (= real) seconds after the start (paper: 45)")
     parser.add_argument("--out", type=FilePath, help="results folder (default runs/<timestamp>)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the start poses")
-    parser.add_argument("--clock-offset", type=float, default=0.3, help="followers' injected clock offsets ±S [s]")
-    parser.add_argument("--loss", type=float, default=0.0, metavar="P", help="followers drop leader plans with prob. P")
-    parser.add_argument("--latency", type=float, default=0.0, metavar="MS", help="leader plans arrive MS ms late")
+    parser.add_argument("--seed", type=int, help="seed of the start poses")
+    parser.add_argument("--clock-offset", type=float, help="followers' injected clock offsets ±S [s] (paper: 0.3)")
+    parser.add_argument("--loss", type=float, metavar="P", help="followers drop leader plans with probability P")
+    parser.add_argument("--latency", type=float, metavar="MS", help="leader plans arrive MS ms late")
     parser.add_argument(
-        "--kill-leader-at", type=float, metavar="S", help="fault injection: SIGKILL the leader after S seconds"
+        "--kill-leader-at",
+        type=float,
+        metavar="S",
+        help="fault injection: SIGKILL the leader S seconds after the start",
     )
-    args = parser.parse_args(argv)
-    if not args.duration > 0:
-        print("omni-sim: --duration must be > 0 s", file=sys.stderr)
-        return 2
-    if not 0.0 <= args.loss < 1.0 or not 0.0 <= args.latency <= 5000.0:
-        print("omni-sim: --loss is in [0, 1) and --latency in [0, 5000] ms", file=sys.stderr)
+    return parser
+
+
+def scenario_from_arguments(args) -> Scenario:
+    """The scenario, with the command line's values in place of the file's; ConfigError if bad."""
+    scenario = load_scenario(args.scenario)
+    if args.formation is not None:
+        scenario = with_formation(scenario, args.formation)
+    changes = {}
+    for name, field in (("duration", "duration"), ("seed", "seed"), ("clock_offset", "clock_offset")):
+        if getattr(args, name) is not None:
+            changes[field] = getattr(args, name)
+    if args.loss is not None:
+        changes["plan_loss"] = args.loss
+    if args.latency is not None:
+        changes["plan_latency_ms"] = args.latency
+    if args.robots is not None:
+        changes["robots"] = tuple(range(args.robots))
+    if args.kill_leader_at is not None:
+        changes["faults"] = tuple(
+            sorted((*scenario.faults, Fault(LEADER, args.kill_leader_at, "kill")), key=lambda f: f.at)
+        )
+    scenario = dataclasses.replace(scenario, **changes)
+    if not scenario.duration > 0:
+        raise ConfigError(None, "--duration", "must be > 0 s")
+    if not 0.0 <= scenario.plan_loss < 1.0 or not 0.0 <= scenario.plan_latency_ms <= 5000.0:
+        raise ConfigError(None, None, "--loss is in [0, 1) and --latency in [0, 5000] ms")
+    if not 1 <= len(scenario.robots) <= 32:
+        raise ConfigError(None, "--robots", "from 1 to 32 robots")
+    return check(scenario)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    try:
+        scenario = scenario_from_arguments(args)
+    except ConfigError as exc:
+        print(f"omni-sim: {exc}", file=sys.stderr)
         return 2
     out = args.out or FilePath("runs") / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
+    print(
+        f"omni-sim: scenario {scenario.name!r}: {len(scenario.robots)} robots, formation "
+        f"{scenario.fleet.formation.name!r} on {scenario.fleet.path.name}, {scenario.duration:g} s"
+    )
     started = time.monotonic()
-    codes = run_agents(args, out)
+    result = run_agents(scenario, out)
+    codes = result.codes
     wall = time.monotonic() - started
-    summary = analyse(out, codes, args.duration, wall)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    figures(out)
+    summary = analyse(out, codes, scenario, wall)
+    (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2))  # NaN (no data) is null
+    figures(out, scenario)
+    write_mcap(out, scenario, result.started_wall or time.time())
     failed = [robot for robot, code in codes.items() if code != 0]
-    print(f"results in {out}/ (summary.json, fig6_snapshots.png, fig7_pose_errors.png, fig8_velocities.png, logs/)")
+    print(f"results in {out}/ (summary.json, fig6_snapshots.png, fig7_pose_errors.png, fig8_velocities.png,")
+    print("  run.mcap, logs/, config/)")
     if "formation_error_rms_m" in summary:
         rms, worst = summary["formation_error_rms_m"] * 100, summary["formation_error_max_m"] * 100
         print(
@@ -426,6 +683,9 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"omni-sim: agents {failed} did not stop cleanly (exit codes {exits}); see {out / 'logs'}", file=sys.stderr
         )
+        return 1
+    if result.started_wall is None:
+        print(f"omni-sim: the run did not start; see {out / 'logs'}", file=sys.stderr)
         return 1
     return 0
 
