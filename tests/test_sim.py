@@ -180,3 +180,26 @@ def test_the_built_in_scenarios_and_a_formation_for_six():
 def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert sim.main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_scenario_with_a_waypoint_track_beside_it(tmp_path):
+    """Files named in the scenario's [fleet] are relative to the scenario, wherever the agents run."""
+    import math
+
+    from robot_agent.config import load_fleet_config
+    from tools.scenario import load_scenario
+
+    folder = tmp_path / "scenarios"
+    folder.mkdir()
+    corners = [(3.0 * math.cos(a), 2.0 * math.sin(a)) for a in [2 * math.pi * k / 24 for k in range(25)]]
+    (folder / "track.csv").write_text("x,y\n" + "\n".join(f"{x:.4f},{y:.4f}" for x, y in corners) + "\n")
+    text = SCENARIO.replace('builtin = "lemniscate"', 'file = "track.csv"').replace("[[faults]]", "[[unused]]")
+    text = text.split("[[unused]]")[0]
+    (folder / "oval.toml").write_text(text)
+    scenario = load_scenario(folder / "oval.toml")
+    assert scenario.fleet_table["path"] == {"file": str(folder / "track.csv")}
+    assert scenario.fleet.path.length == pytest.approx(15.87, abs=0.05)  # the 3 m x 2 m ellipse
+    # The fleet file the agents get (elsewhere) loads the same path.
+    files = sim.write_configs(tmp_path / "config", [0, 1], scenario.fleet_table)
+    fleet = load_fleet_config(files[0].parent / "fleet.toml")
+    assert fleet.path.length == pytest.approx(scenario.fleet.path.length)
