@@ -83,7 +83,7 @@ class LeaderMPC(ModelPredictiveController):
         # k(s) on a 1 mm table: linear interpolation is within 1e-6 1/m and costs microseconds.
         margin = 0.0 if path.closed else 10.0
         self._table_s = np.arange(-margin, path.length + margin + 1e-3, 1e-3)
-        self._table_k = path.curvature(self._table_s)
+        self._table_k = np.ascontiguousarray(path.curvature(self._table_s))  # np.interp copies anything else
 
         def kappa(sigma, q):
             """k at arc length s_k + σ from the Chebyshev coefficients in q."""

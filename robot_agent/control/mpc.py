@@ -157,11 +157,7 @@ class ModelPredictiveController:
                 self.settings.max_iterations if shifted is not None else self.settings.cold_start_iterations,
                 self.settings.tolerance,
             )
-        if (
-            result is not None
-            and result.ok
-            and self.constraints.violation(result.z, lower, upper) <= _FEASIBILITY_TOLERANCE
-        ):
+        if result is not None and result.ok and result.violation <= _FEASIBILITY_TOLERANCE:
             plan, states, cost, iterations = result.z, result.states, result.cost, result.iterations
             status = OPTIMAL if result.converged else ITERATION_LIMIT
             self.consecutive_failures = 0

@@ -35,6 +35,7 @@ import casadi
 import numpy as np
 import quadprog
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv as _dposv
 
 from robot_agent.control.compiled import native
 
@@ -42,26 +43,6 @@ _REGULARIZATION = 1e-9
 _MIN_STEP = 1.0 / 32.0
 _NEAR_ACTIVE = 1e-3  # rows within this slack of their bound at the current point join the QP
 _ROW_TOLERANCE = 1e-9
-
-
-def _jacobian_gather(n: int, nr: int, nu: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-    """Index arrays (source row, source column, target row, target column) placing the packed
-    per-step Jacobian rows into J, (N n_r + n_rt) × (N n_u).
-
-    Column k of the packed output holds r_k, then vec() (column-major) of the rows of r_k in
-    relative order: block d is the column block of c_{k-d}. Doing this re-layout in the generated
-    C instead, as N² slice copies, was slower than one numpy gather.
-    """
-    src_row, src_col, dst_row, dst_col = [], [], [], []
-    for k in range(n):
-        for d in range(k + 1):
-            for i in range(nr):
-                for m in range(nu):
-                    src_row.append(nr + (d * nu + m) * nr + i)
-                    src_col.append(k)
-                    dst_row.append(k * nr + i)
-                    dst_col.append((k - d) * nu + m)
-    return np.array(src_row), np.array(src_col), np.array(dst_row), np.array(dst_col)
 
 
 class QPFailure(RuntimeError):
@@ -79,6 +60,7 @@ class SQPResult:
         iterations: SQP iterations done.
         converged: the last step was below the tolerance.
         ok: every QP succeeded and z, the states and the cost are finite.
+        violation: the largest constraint violation at z (0 when feasible).
     """
 
     z: NDArray
@@ -87,6 +69,7 @@ class SQPResult:
     iterations: int
     converged: bool
     ok: bool
+    violation: float = 0.0
 
 
 class CondensedSQP:
@@ -123,17 +106,20 @@ class CondensedSQP:
         x_next = step(x, c, q)
         r = stage_residual(x, c, q)
         self.n_r = nr = r.size1()
-        # Sensitivities ride along with the state. T_k (n_x × N n_u) holds dx_k/dc_{k-1-d} in its
-        # block d: the newest block first, so the update is the same every step (mapaccum):
-        #   T_{k+1} = [B_k, A_k T_k without its last block],   A_k = ∂x_{k+1}/∂x_k, B_k = ∂x_{k+1}/∂c_k,
-        # and the Jacobian rows of r_k in the same relative order are [∂r_k/∂c_k, ∂r_k/∂x_k T_k ...].
+        # Sensitivities ride along with the state. T_k (n_x × N n_u) holds dx_k/dc_{k-N+j} in its
+        # block j, right-aligned (block N-1 is the newest control), so the update is the same every
+        # step (mapaccum) and the blocks end in absolute order at k = N:
+        #   T_{k+1} = [A_k T_k without its first block, B_k],   A_k = ∂x_{k+1}/∂x_k, B_k = ∂x_{k+1}/∂c_k.
+        # The Jacobian rows of r_k come in the same alignment, block j for c_{k+1-N+j}: followed
+        # by N-1 zero blocks, row block k of J in absolute order is the window of N blocks starting
+        # at block N-1-k, so one strided view of the padded rows is the whole J (no gather).
         sensitivity = casadi.SX.sym("T", nx, n_z)
-        kept = sensitivity[:, : n_z - nu]
+        kept = sensitivity[:, nu:]
         a_k, b_k = casadi.jacobian(x_next, x), casadi.jacobian(x_next, c)
         rx_k, rc_k = casadi.jacobian(r, x), casadi.jacobian(r, c)
         augmented = casadi.vertcat(x, casadi.vec(sensitivity))
-        augmented_next = casadi.vertcat(x_next, casadi.vec(casadi.horzcat(b_k, casadi.mtimes(a_k, kept))))
-        rows = casadi.horzcat(rc_k, casadi.mtimes(rx_k, kept))
+        augmented_next = casadi.vertcat(x_next, casadi.vec(casadi.horzcat(casadi.mtimes(a_k, kept), b_k)))
+        rows = casadi.horzcat(casadi.mtimes(rx_k, kept), rc_k)
         linear_step = casadi.Function(
             f"{name}_step", [augmented, c, q], [augmented_next, casadi.vertcat(r, casadi.vec(rows))]
         )
@@ -159,11 +145,8 @@ class CondensedSQP:
         self._linearize = native(
             casadi.Function(f"{name}_linearize", [x0, controls, params], [casadi.densify(o) for o in outputs])
         )
-        self._gather = _jacobian_gather(n, nr, nu)
-        # The terminal rows come in relative order too: block d is c_{N-1-d}.
-        self._terminal_columns = np.concatenate([np.arange((n - 1 - d) * nu, (n - d) * nu) for d in range(n)])
         self._jacobian = np.zeros((n * nr + self.n_rt, n_z))
-        self._diagonal = np.diag_indices(n_z)
+        self._padded = np.zeros((n, nr, 2 * n_z - nu))  # each step's rows, then N-1 zero blocks
         states, costs = cost_step.mapaccum(n)(x0, controls, params)
         r_t_cost, _ = terminal(states[:, -1])
         total = casadi.sum2(costs) + casadi.sumsqr(r_t_cost)
@@ -186,21 +169,38 @@ class CondensedSQP:
         """(H, g, states, cost) of the Gauss-Newton QP at z."""
         n, nr = self.horizon, self.n_r
         states, packed, r_terminal, jac_terminal = self._linearize(x0, np.reshape(z, (n, self.nu)).T, q)
-        jac = self._jacobian  # the zeros above the block diagonal never change
-        src_row, src_col, dst_row, dst_col = self._gather
-        jac[dst_row, dst_col] = packed[src_row, src_col]
-        jac[n * nr :, self._terminal_columns] = jac_terminal
+        jac = self._jacobian
+        jac[: n * nr].reshape(n, nr, self.n_z)[...] = self._stage_rows(packed)
+        jac[n * nr :] = jac_terminal
         r = np.concatenate([packed[:nr].T.ravel(), r_terminal.ravel()])
         h = 2.0 * (jac.T @ jac)
-        h[self._diagonal] += _REGULARIZATION * (1.0 + np.trace(h) / self.n_z)
+        h.flat[:: self.n_z + 1] += _REGULARIZATION * (1.0 + np.trace(h) / self.n_z)
         g = 2.0 * (jac.T @ r)
         return h, g, np.column_stack([x0, states]).T, float(r @ r)
+
+    def _stage_rows(self, packed: NDArray) -> NDArray:
+        """The stage rows of J in absolute order, shape (N, n_r, N n_u): a strided view of the
+        padded rows (see the constructor) after one copy of the packed output into them."""
+        n, nr, nu, n_z = self.horizon, self.n_r, self.nu, self.n_z
+        padded = self._padded
+        # packed is column-major: step k's rows are vec(rows_k), i.e. rows_k transposed in C order
+        padded[:, :, :n_z] = packed[nr:].T.reshape(n, n_z, nr).transpose(0, 2, 1)
+        _, row, item = padded.strides
+        return np.lib.stride_tricks.as_strided(
+            padded.ravel()[(n - 1) * nu :],
+            shape=(n, nr, n_z),
+            strides=(nr * row - nu * item, row, item),
+            writeable=False,
+        )
 
     # -- the QP -------------------------------------------------------------------------------
     def solve_qp(self, h: NDArray, g: NDArray, rows: NDArray, bounds: NDArray) -> NDArray:
         """min ½ Δ'HΔ + g'Δ subject to rows @ Δ ≥ bounds. The single call into the QP solver."""
-        if len(bounds) == 0:
-            return -np.linalg.solve(h, g)
+        if len(bounds) == 0:  # no row near its bound: the Newton step, by Cholesky (H is SPD)
+            factor_and_step, info = _dposv(h.T, g, lower=0)[1:]  # h.T: the same matrix, column-major
+            if info != 0:
+                raise QPFailure(f"Cholesky of the Gauss-Newton Hessian failed (LAPACK info {info})")
+            return -factor_and_step
         try:
             return quadprog.solve_qp(h, -g, np.ascontiguousarray(rows.T), bounds)[0]
         except ValueError as exc:  # quadprog's word for infeasible or not positive definite
@@ -237,9 +237,9 @@ class CondensedSQP:
     ) -> SQPResult:
         """Gauss-Newton SQP from the controls ``z0`` (need not be feasible); q has shape (n_q, N)."""
         z = np.array(z0, dtype=float)
-        a = self._rows[: len(lower)]
         bounds = np.concatenate([lower, -upper, lbx, -ubx])
         finite = np.isfinite(bounds)
+        infinite = ~finite
         inside = False
         states = np.full((self.horizon + 1, self.nx), np.nan)
         cost = float("nan")
@@ -247,9 +247,9 @@ class CondensedSQP:
         iterations = 0
         for iterations in range(1, max_iterations + 1):
             h, g, states, cost = self._gauss_newton(x0, z, q)
-            slack = np.concatenate([a @ z, -(a @ z), z, -z]) - bounds
-            slack[~finite] = np.inf
-            inside = bool(np.all(slack[finite] >= -_ROW_TOLERANCE))
+            slack = self._rows @ z - bounds  # rows [A; -A; I; -I]: every one-sided row at z
+            slack[infinite] = np.inf
+            inside = bool(slack.min() >= -_ROW_TOLERANCE)
             try:
                 step = self._solve_screened(h, g, slack, finite)
             except QPFailure:
@@ -272,4 +272,5 @@ class CondensedSQP:
                 converged = True
                 break
         ok = bool(np.all(np.isfinite(z)) and np.all(np.isfinite(states)) and np.isfinite(cost))
-        return SQPResult(z, states, cost, iterations, converged, ok)
+        violation = max(0.0, -float(np.min(self._rows @ z - bounds)))  # -inf bounds give +inf slack
+        return SQPResult(z, states, cost, iterations, converged, ok, violation)
