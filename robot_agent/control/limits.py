@@ -63,7 +63,6 @@ class ControlConstraints:
         self._static_upper = static_upper
         per_step_upper = np.concatenate([static_upper, np.zeros(3)])
         self._upper_template = np.tile(per_step_upper, horizon)
-        self._accel_rows = np.tile(np.r_[np.zeros(len(static_upper)), np.ones(3)], horizon).astype(bool)
         upper = [limits.max_speed, limits.max_speed, limits.max_yaw_rate]
         lower = [-limits.max_speed, -limits.max_speed, -limits.max_yaw_rate]
         if m == 4:
@@ -74,9 +73,8 @@ class ControlConstraints:
 
     def bounds(self, dt: float, last_control: NDArray) -> tuple[NDArray, NDArray]:
         """(lba, uba) for step length ``dt`` [s] after applying ``last_control`` (u, v, ω)."""
-        accel = self.limits.max_wheel_acceleration * dt
         upper = self._upper_template.copy()
-        upper[self._accel_rows] = accel
+        upper.reshape(-1, self.rows_per_step)[:, -3:] = self.limits.max_wheel_acceleration * dt  # the wheel steps
         lower = -upper
         first_accel = slice(self.rows_per_step - 3, self.rows_per_step)
         last_wheels = self.wheel @ np.asarray(last_control, dtype=float)[:3]

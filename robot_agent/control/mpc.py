@@ -145,7 +145,7 @@ class ModelPredictiveController:
         guess = shifted if shifted is not None else np.tile(terminal_command(), n)
         lower, upper = self.constraints.bounds(dt, self.last_control)
         result = None
-        if np.all(np.isfinite(x0)) and np.all(np.isfinite(parameters)) and np.all(np.isfinite(guess)):
+        if np.isfinite(x0).all() and np.isfinite(parameters).all() and np.isfinite(guess).all():
             result = self.sqp.solve(
                 x0,
                 parameters,
@@ -166,7 +166,7 @@ class ModelPredictiveController:
             self.consecutive_failures += 1
             iterations = 0 if result is None else result.iterations
             cost = float("nan")
-            usable = shifted is not None and np.all(np.isfinite(shifted)) and self.consecutive_failures < n
+            usable = shifted is not None and np.isfinite(shifted).all() and self.consecutive_failures < n
             if usable:
                 plan, status = shifted.copy(), FALLBACK_SHIFTED
             else:
@@ -176,7 +176,7 @@ class ModelPredictiveController:
                 status = UNABLE_TO_CONTROL
             states = (
                 self.sqp.rollout(x0, plan, parameters)[0]
-                if np.all(np.isfinite(x0)) and np.all(np.isfinite(parameters))
+                if np.isfinite(x0).all() and np.isfinite(parameters).all()
                 else np.full((n + 1, len(x0)), np.nan)
             )
         self._plan = plan

@@ -158,6 +158,7 @@ class CondensedSQP:
         # One-sided rows C Δ ≥ b for quadprog: A, -A, I, -I (infinite bounds are dropped per solve).
         self._rows = np.vstack([a, -a, np.eye(n_z), -np.eye(n_z)])
         self._working = np.zeros(len(self._rows), dtype=bool)  # rows active in the last QP
+        self._after_step = np.zeros(len(self._rows))  # the rows' slack after the last QP step
 
     # -- evaluation ---------------------------------------------------------------------------
     def rollout(self, x0: NDArray, z: NDArray, q: NDArray) -> tuple[NDArray, float]:
@@ -166,7 +167,7 @@ class CondensedSQP:
         return np.column_stack([x0, states]).T, float(cost[0, 0])
 
     def _gauss_newton(self, x0: NDArray, z: NDArray, q: NDArray) -> tuple[NDArray, NDArray, NDArray, float]:
-        """(H, g, states, cost) of the Gauss-Newton QP at z."""
+        """(H, g, states x_1 … x_N as columns (n_x × N, reused by the next call), cost) at z."""
         n, nr = self.horizon, self.n_r
         states, packed, r_terminal, jac_terminal = self._linearize(x0, np.reshape(z, (n, self.nu)).T, q)
         jac = self._jacobian
@@ -174,9 +175,9 @@ class CondensedSQP:
         jac[n * nr :] = jac_terminal
         r = np.concatenate([packed[:nr].T.ravel(), r_terminal.ravel()])
         h = 2.0 * (jac.T @ jac)
-        h.flat[:: self.n_z + 1] += _REGULARIZATION * (1.0 + np.trace(h) / self.n_z)
+        h.flat[:: self.n_z + 1] += _REGULARIZATION * (1.0 + h.trace() / self.n_z)
         g = 2.0 * (jac.T @ r)
-        return h, g, np.column_stack([x0, states]).T, float(r @ r)
+        return h, g, states, float(r @ r)
 
     def _stage_rows(self, packed: NDArray) -> NDArray:
         """The stage rows of J in absolute order, shape (N, n_r, N n_u): a strided view of the
@@ -208,19 +209,23 @@ class CondensedSQP:
 
     def _solve_screened(self, h: NDArray, g: NDArray, slack: NDArray, finite: NDArray) -> NDArray:
         """The full QP, solved on the active and nearly active rows plus whatever the answer violates."""
-        # Rows C Δ ≥ b with b = -slack at Δ = 0 (slack ≥ 0 means the row holds now).
-        working = finite & (self._working | (slack < _NEAR_ACTIVE))
+        # Rows C Δ ≥ b with b = -slack at Δ = 0 (slack ≥ 0 means the row holds now). Rows with
+        # an infinite bound have an infinite slack, so they never join and are never violated.
+        working = self._working | (slack < _NEAR_ACTIVE)
         for _ in range(8):
             chosen = np.flatnonzero(working)
             step = self.solve_qp(h, g, self._rows[chosen], -slack[chosen])
-            values = self._rows @ step + slack
-            violated = finite & ~working & (values < -_ROW_TOLERANCE)
+            values = self._rows @ step + slack  # the rows' slack after the full step
+            violated = (values < -_ROW_TOLERANCE) & ~working
             if not violated.any():
                 self._working = working & (values < _ROW_TOLERANCE)
+                self._after_step = values
                 return step
             working |= violated
         chosen = np.flatnonzero(finite)
-        return self.solve_qp(h, g, self._rows[chosen], -slack[chosen])
+        step = self.solve_qp(h, g, self._rows[chosen], -slack[chosen])
+        self._after_step = self._rows @ step + slack
+        return step
 
     # -- the solve ----------------------------------------------------------------------------
     def solve(
@@ -239,23 +244,24 @@ class CondensedSQP:
         z = np.array(z0, dtype=float)
         bounds = np.concatenate([lower, -upper, lbx, -ubx])
         finite = np.isfinite(bounds)
-        infinite = ~finite
         inside = False
         states = np.full((self.horizon + 1, self.nx), np.nan)
         cost = float("nan")
         converged = False
         iterations = 0
+        after = None  # the rows' slack at z, when known from the last full step
         for iterations in range(1, max_iterations + 1):
-            h, g, states, cost = self._gauss_newton(x0, z, q)
-            slack = self._rows @ z - bounds  # rows [A; -A; I; -I]: every one-sided row at z
-            slack[infinite] = np.inf
+            h, g, path, cost = self._gauss_newton(x0, z, q)
+            # rows [A; -A; I; -I] at z: every one-sided row's slack (+inf where the bound is)
+            slack = self._rows @ z - bounds if after is None else after
             inside = bool(slack.min() >= -_ROW_TOLERANCE)
             try:
                 step = self._solve_screened(h, g, slack, finite)
             except QPFailure:
-                return SQPResult(z, states, cost, iterations, False, False)
-            if not np.all(np.isfinite(step)):
-                return SQPResult(z, states, cost, iterations, False, False)
+                return SQPResult(z, np.column_stack([x0, path]).T, cost, iterations, False, False)
+            if not np.isfinite(step).all():
+                return SQPResult(z, np.column_stack([x0, path]).T, cost, iterations, False, False)
+            after = self._after_step
             alpha = 1.0
             trial = z + step
             trial_states, trial_cost = self.rollout(x0, trial, q)
@@ -264,13 +270,17 @@ class CondensedSQP:
                     alpha *= 0.5
                     trial = z + alpha * step
                     trial_states, trial_cost = self.rollout(x0, trial, q)
+                    after = None
                 if trial_cost > cost:  # no descent along the Gauss-Newton direction: stationary
                     converged = True
+                    after = slack  # z stays where it was
                     break
             z, states, cost = trial, trial_states, trial_cost
             if float(np.max(np.abs(alpha * step))) < tolerance:
                 converged = True
                 break
-        ok = bool(np.all(np.isfinite(z)) and np.all(np.isfinite(states)) and np.isfinite(cost))
-        violation = max(0.0, -float(np.min(self._rows @ z - bounds)))  # -inf bounds give +inf slack
+        ok = bool(np.isfinite(z).all() and np.isfinite(states).all() and np.isfinite(cost))
+        if after is None:  # a shortened step: the rows at z are not known yet
+            after = self._rows @ z - bounds
+        violation = max(0.0, -float(after.min()))
         return SQPResult(z, states, cost, iterations, converged, ok, violation)
