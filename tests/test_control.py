@@ -197,3 +197,24 @@ def test_changing_delta_never_rebuilds_or_recompiles(lemniscate, monkeypatch):
     monkeypatch.setattr(casadi.CodeGenerator, "generate", forbidden)
     for dt in (0.02, 0.08, 0.035, 0.05):
         assert mpc.solve(pose, dt).stats.status in (OPTIMAL, "iteration_limit")
+
+
+def test_without_compiled_code_the_plans_are_the_same(lemniscate, monkeypatch):
+    """CasADi's own evaluation (no C compiler) behind the same interface: the same plans."""
+    from drivers.kinematics import integrate_body_velocity
+
+    compiled = LeaderMPC(lemniscate, settings(horizon=10))
+    monkeypatch.setenv("OMNIFORMATION_NO_CODEGEN", "1")
+    evaluated = LeaderMPC(lemniscate, settings(horizon=10))
+    assert compiled.sqp._linearize.compiled and not evaluated.sqp._linearize.compiled
+    plans = []
+    for mpc in (compiled, evaluated):
+        pose = (lemniscate.frame(0.0).x + 0.2, lemniscate.frame(0.0).y - 0.1, 1.2)
+        mpc.reset(pose, 0.0)
+        commands = []
+        for _ in range(5):  # several solves: buffers and views reused from one call to the next
+            solution = mpc.solve(pose, 0.05)
+            commands.append(solution.controls)
+            pose = integrate_body_velocity(pose, *solution.command, 0.05)
+        plans.append(np.array(commands))
+    assert np.allclose(plans[0], plans[1], atol=1e-9)

@@ -146,7 +146,20 @@ class CondensedSQP:
             casadi.Function(f"{name}_linearize", [x0, controls, params], [casadi.densify(o) for o in outputs])
         )
         self._jacobian = np.zeros((n * nr + self.n_rt, n_z))
-        self._padded = np.zeros((n, nr, 2 * n_z - nu))  # each step's rows, then N-1 zero blocks
+        self._residuals = np.zeros(n * nr + self.n_rt)
+        self._jacobian_stage = self._jacobian[: n * nr].reshape(n, nr, n_z)
+        self._residual_stage = self._residuals[: n * nr].reshape(n, nr)
+        # Each step's rows, then N-1 zero blocks; row block k of J in absolute order is the
+        # window of N blocks from block N-1-k: one strided view of this buffer, made once.
+        self._padded = np.zeros((n, nr, 2 * n_z - nu))
+        _, row, item = self._padded.strides
+        self._stage_view = np.lib.stride_tricks.as_strided(
+            self._padded.ravel()[(n - 1) * nu :],
+            shape=(n, nr, n_z),
+            strides=(nr * row - nu * item, row, item),
+            writeable=False,
+        )
+        self._viewed = None  # the linearization's output buffer the views below are of
         states, costs = cost_step.mapaccum(n)(x0, controls, params)
         r_t_cost, _ = terminal(states[:, -1])
         total = casadi.sum2(costs) + casadi.sumsqr(r_t_cost)
@@ -170,29 +183,24 @@ class CondensedSQP:
         """(H, g, states x_1 … x_N as columns (n_x × N, reused by the next call), cost) at z."""
         n, nr = self.horizon, self.n_r
         states, packed, r_terminal, jac_terminal = self._linearize(x0, np.reshape(z, (n, self.nu)).T, q)
-        jac = self._jacobian
-        jac[: n * nr].reshape(n, nr, self.n_z)[...] = self._stage_rows(packed)
+        if packed is not self._viewed:  # the compiled function reuses its output buffers: views last
+            # packed is column-major: step k's column is r_k, then vec(rows_k), rows_k transposed
+            self._packed_rows = packed[nr:].T.reshape(n, self.n_z, nr).transpose(0, 2, 1)
+            self._packed_r = packed[:nr].T
+            # Views only; where reshaping had to copy (CasADi's own evaluation, new arrays each
+            # call), nothing is kept for the next call.
+            views = np.shares_memory(self._packed_rows, packed) and np.shares_memory(self._packed_r, packed)
+            self._viewed = packed if views else None
+        self._padded[:, :, : self.n_z] = self._packed_rows
+        jac, r = self._jacobian, self._residuals
+        self._jacobian_stage[...] = self._stage_view
         jac[n * nr :] = jac_terminal
-        r = np.concatenate([packed[:nr].T.ravel(), r_terminal.ravel()])
+        self._residual_stage[...] = self._packed_r
+        r[n * nr :] = r_terminal.ravel()
         h = 2.0 * (jac.T @ jac)
         h.flat[:: self.n_z + 1] += _REGULARIZATION * (1.0 + h.trace() / self.n_z)
         g = 2.0 * (jac.T @ r)
         return h, g, states, float(r @ r)
-
-    def _stage_rows(self, packed: NDArray) -> NDArray:
-        """The stage rows of J in absolute order, shape (N, n_r, N n_u): a strided view of the
-        padded rows (see the constructor) after one copy of the packed output into them."""
-        n, nr, nu, n_z = self.horizon, self.n_r, self.nu, self.n_z
-        padded = self._padded
-        # packed is column-major: step k's rows are vec(rows_k), i.e. rows_k transposed in C order
-        padded[:, :, :n_z] = packed[nr:].T.reshape(n, n_z, nr).transpose(0, 2, 1)
-        _, row, item = padded.strides
-        return np.lib.stride_tricks.as_strided(
-            padded.ravel()[(n - 1) * nu :],
-            shape=(n, nr, n_z),
-            strides=(nr * row - nu * item, row, item),
-            writeable=False,
-        )
 
     # -- the QP -------------------------------------------------------------------------------
     def solve_qp(self, h: NDArray, g: NDArray, rows: NDArray, bounds: NDArray) -> NDArray:
