@@ -13,9 +13,10 @@ One iteration:
    the model over the horizon and propagates the sensitivities dx_k/dz alongside (condensing),
    returning the residuals r and their Jacobian J;
 2. numpy forms the Gauss-Newton QP with H = 2 J'J (positive definite) and g = 2 J'r;
-3. the QP is solved by the Goldfarb-Idnani dual active-set method (``quadprog``), on the
-   constraint rows that are active or nearly so; rows that the answer violates are added and it
-   is solved again, so the result is the exact solution of the full QP;
+3. the QP is solved on the constraint rows that are active or nearly so: with none, the step is
+   the Newton step of H, by Cholesky (LAPACK ``dposv``); otherwise by the Goldfarb-Idnani dual
+   active-set method (``quadprog``). Rows that the answer violates are added and it is solved
+   again, so the result is the exact solution of the full QP;
 4. the largest step of 1, ½, ¼, … that lowers the cost is taken (the constraints are linear,
    so every iterate inside them stays inside: the cost alone is the merit function).
 
