@@ -68,6 +68,17 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
         assert topics[f"/robot{robot}/telemetry"][1] > 500
 
 
+def test_six_robots_start_together_and_keep_their_formation(tmp_path):
+    """The built-in six-robot scenario, shortened: six agents on this machine, all exit 0."""
+    out = tmp_path / "run"
+    assert sim.main(["--scenario", "six", "--duration", "12", "--out", str(out)]) == 0
+    summary = summary_of(out)
+    assert [robot["exit_code"] for robot in summary["robots"]] == [0] * 6
+    assert summary["formation_error_rms_m"] <= 0.05 and summary["min_robot_distance_m"] >= 0.5
+    for robot in summary["robots"][1:]:
+        assert robot["plans_received"] > 100 and robot["localization_error_rms_m"] <= 0.05
+
+
 def test_a_killed_leader_makes_the_followers_hold_and_omni_sim_fail(tmp_path, capsys):
     """Over a bad link (20 % plan loss, 50 ms latency) the leader is killed after 6 s."""
     out = tmp_path / "run"
