@@ -74,14 +74,14 @@ def test_status_commands_and_confirmations(fleet_running):
 
     absent = omni_fleet(leader, "stop", "--robot", "7", "--wait", "1")
     assert absent.returncode == 1
-    assert absent.stderr.strip() == "omni-fleet: robot 7 of fleet 'lab' not seen; stop not sent"
+    assert absent.stderr.strip() == "omni-fleet: robot 7 did not confirm stop within 1 s"
 
 
 def test_nobody_there_and_bad_input_are_one_line(tmp_path):
     leader, _ = configs(tmp_path)
     alone = omni_fleet(leader, "estop", "--wait", "0.5")
     assert alone.returncode == 1 and alone.stderr.strip() == (
-        "omni-fleet: any robot of fleet 'lab' not seen; emergency_stop not sent"
+        "omni-fleet: emergency_stop sent, but no robot of fleet 'lab' was heard within 0.5 s"
     )
     (tmp_path / "broken.toml").write_text("fleet = 'fleet.toml'\n[comms]\nmode = 'router'\n")
     broken = omni_fleet(tmp_path / "broken.toml", "status", "--once")

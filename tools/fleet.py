@@ -123,37 +123,47 @@ def confirmed(action: str, state: RobotState) -> bool:
 
 
 def command_command(session, station: StationConfig, args) -> int:
+    """Send the command, then wait for each addressed robot's state to show it acted.
+
+    The command is always sent (an emergency stop must not wait for a confirmation channel):
+    first up to 1 s for the link to show any robot, then at once. For all robots, every robot
+    heard while waiting counts as addressed.
+    """
     action = ACTIONS[args.command]
     states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
     publisher = session.declare_publisher(topics.command(station.fleet))
     try:
-        # The robots that are there: listen a moment before sending, so the link is up and the
-        # answer can be checked against who was addressed.
-        deadline = time.monotonic() + max(args.wait, 0.5)
-        while time.monotonic() < deadline and not _seen(states, args.robot):
-            time.sleep(0.05)
-        addressed = _seen(states, args.robot)
-        if not addressed:
-            who = f"robot {args.robot}" if args.robot != ALL_ROBOTS else "any robot"
-            print(f"omni-fleet: {who} of fleet {station.fleet!r} not seen; {action} not sent", file=sys.stderr)
-            return 1
+        link = time.monotonic() + min(args.wait, 1.0)
+        while time.monotonic() < link and not _seen(states, args.robot):
+            time.sleep(0.02)
         message = command_message(station.fleet, action, args.robot)
         sent = time.monotonic()
         for _ in range(3):  # the same seq: a robot acts once; the repeats only cover a lost sample
             publisher.put(message)
             time.sleep(0.02)
-        waiting = set(addressed)
-        deadline = time.monotonic() + args.wait
-        while waiting and time.monotonic() < deadline:
-            for robot in list(waiting):
-                state, received = states.latest(robot)
-                if received > sent and confirmed(action, state):
-                    print(f"robot {robot}: {state.safety_state} after {(received - sent) * 1e3:.0f} ms")
-                    waiting.discard(robot)
+        done: set[int] = set()
+        expected: set[int] = set()
+        deadline = sent + args.wait
+        while time.monotonic() < deadline:
+            expected = {args.robot} if args.robot != ALL_ROBOTS else set(states.senders())
+            for robot in sorted(expected - done):
+                latest = states.latest(robot)
+                if latest is not None and latest[1] > sent and confirmed(action, latest[0]):
+                    print(f"robot {robot}: {latest[0].safety_state} after {(latest[1] - sent) * 1e3:.0f} ms")
+                    done.add(robot)
+            # all robots: a moment for the last to be heard, as they publish every cycle
+            if expected and expected <= done and (args.robot != ALL_ROBOTS or time.monotonic() - sent > 0.3):
+                break
             time.sleep(0.01)
-        for robot in sorted(waiting):
+        if not expected:
+            print(
+                f"omni-fleet: {action} sent, but no robot of fleet {station.fleet!r} was heard within {args.wait:g} s",
+                file=sys.stderr,
+            )
+            return 1
+        for robot in sorted(expected - done):
             print(f"omni-fleet: robot {robot} did not confirm {action} within {args.wait:g} s", file=sys.stderr)
-        return 1 if waiting else 0
+        return 1 if expected - done else 0
     finally:
         publisher.undeclare()
         states.close()
