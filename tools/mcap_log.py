@@ -15,7 +15,9 @@ topic                      schema                  content
 =========================  ======================  ===========================================
 
 All poses are in the frame ``field`` (x, y [m], heading θ [rad] about z). Log times are the
-wall-clock time of the start command plus the fleet time elapsed since it.
+wall-clock time of the start command plus the fleet time elapsed since it. omni-sim writes the
+file after each run; ``python -m tools.mcap_log LOGDIR [--fleet fleet.toml]`` converts the run
+logs of a robot (``/var/log/omniformation``) the same way.
 """
 
 from __future__ import annotations
@@ -110,8 +112,9 @@ def write_run(
             writer.add_message(channel(topic, schema), nanoseconds, json.dumps(message).encode(), nanoseconds, count)
             count += 1
 
-        path_message = {"timestamp": stamp(wall0), "frame_id": FRAME, "poses": [pose(*p) for p in path_poses]}
-        put("/path", "foxglove.PosesInFrame", wall0, path_message)
+        if path_poses:
+            path_message = {"timestamp": stamp(wall0), "frame_id": FRAME, "poses": [pose(*p) for p in path_poses]}
+            put("/path", "foxglove.PosesInFrame", wall0, path_message)
         rows = sorted(
             (
                 (row["t"], robot, row)
@@ -143,3 +146,53 @@ def json_safe(value):
     if isinstance(value, dict):
         return {key: json_safe(item) for key, item in value.items()}
     return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tools.mcap_log LOGDIR [--out run.mcap] [--fleet fleet.toml]``: the run logs
+    (``robotN.jsonl``) of a robot or a simulation as one MCAP file, e.g. after a field run."""
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m tools.mcap_log", description=main.__doc__.split("\n\n")[0])
+    parser.add_argument("logs", type=FilePath, help="a folder with robotN.jsonl run logs")
+    parser.add_argument("--out", type=FilePath, help="the MCAP file (default LOGDIR/run.mcap)")
+    parser.add_argument("--fleet", type=FilePath, help="a fleet file, to draw its path as /path")
+    args = parser.parse_args(argv)
+    rows_by_robot = {}
+    for file in sorted(args.logs.glob("robot*.jsonl")):
+        name = file.name.removeprefix("robot").removesuffix(".jsonl")
+        if not name.isdigit():
+            continue  # robotN.previous.jsonl: an earlier run
+        try:
+            rows = [json.loads(line) for line in file.read_text().splitlines() if line.strip()]
+        except (OSError, ValueError) as exc:
+            print(f"mcap_log: {file}: {exc}", file=sys.stderr)
+            return 2
+        if rows:
+            rows_by_robot[int(name)] = rows
+    if not rows_by_robot:
+        print(f"mcap_log: no robotN.jsonl run logs in {args.logs}", file=sys.stderr)
+        return 2
+    path_poses = []
+    if args.fleet is not None:
+        from robot_agent.config import load_fleet_config
+        from robot_agent.toml_reader import ConfigError
+
+        try:
+            samples = load_fleet_config(args.fleet).path.sample(0.05)
+        except ConfigError as exc:
+            print(f"mcap_log: {exc}", file=sys.stderr)
+            return 2
+        path_poses = list(zip(samples.x.tolist(), samples.y.tolist(), samples.theta.tolist(), strict=True))
+    t0 = min(rows[0]["t"] for rows in rows_by_robot.values())
+    t1 = max(rows[-1]["t"] for rows in rows_by_robot.values())
+    newest = max((args.logs / f"robot{robot}.jsonl").stat().st_mtime for robot in rows_by_robot)
+    out = args.out or args.logs / "run.mcap"
+    count = write_run(out, rows_by_robot, path_poses, t0, newest - (t1 - t0))  # the last line was written last
+    print(f"{out}: {count} messages from robots {sorted(rows_by_robot)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
