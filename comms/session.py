@@ -69,8 +69,7 @@ class SessionSettings:
         """Settings for a tool run beside this robot's agent (status, commands, clock check):
         it listens on nothing (the agent holds those ports) and connects to every endpoint the
         agent connects to, and to the agent itself."""
-        own = tuple(re.sub(r"^(\w+)/(0\.0\.0\.0|\[::\])", r"\1/127.0.0.1", e) for e in self.listen)
-        connect = tuple(dict.fromkeys((*self.connect, *own)))
+        connect = tuple(dict.fromkeys((*self.connect, *self.listen)))
         return SessionSettings(
             mode=self.mode,
             listen=(),

@@ -92,7 +92,7 @@ def test_nobody_there_and_bad_input_are_one_line(tmp_path):
 
 
 def test_a_station_file_and_the_observer_session():
-    settings = SessionSettings(listen=("tcp/0.0.0.0:7448",), connect=("tcp/127.0.0.1:7447",))
+    settings = SessionSettings(listen=("tcp/127.0.0.1:7448",), connect=("tcp/127.0.0.1:7447",))
     observer = settings.observer()
     assert observer.listen == () and observer.connect == ("tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448")
 
