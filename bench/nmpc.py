@@ -63,7 +63,7 @@ class IpoptBaseline:
             defects.append(x_next - states[:, k + 1])
         r_terminal, _ = terminal(states[:, n])
         cost += casadi.sumsqr(r_terminal)
-        self.a = np.asarray(controller.constraints.matrix)
+        self.constraints = controller.constraints
         a = casadi.DM(controller.constraints.matrix)
         g = casadi.vertcat(casadi.mtimes(a, z), *defects)
         self.n_a = a.size1()
@@ -105,14 +105,7 @@ class IpoptBaseline:
         states, cost = self.sqp.rollout(x0, z, q)
         ok = bool(self.solver.stats()["success"])
         iterations = int(self.solver.stats().get("iter_count", 0))
-        rows = self.a @ z  # the same feasibility check the controller applies to its own solver
-        violation = max(
-            0.0,
-            float(np.max(lower - rows)),
-            float(np.max(rows - upper)),
-            float(np.max(lbx - z)),
-            float(np.max(z - ubx)),
-        )
+        violation = self.constraints.violation(z, lower, upper)  # the controller's check of its own SQP
         return SQPResult(z, states, cost, iterations, ok, ok, violation)
 
 
