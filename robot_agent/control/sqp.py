@@ -172,7 +172,6 @@ class CondensedSQP:
         # One-sided rows C Δ ≥ b for quadprog: A, -A, I, -I (infinite bounds are dropped per solve).
         self._rows = np.vstack([a, -a, np.eye(n_z), -np.eye(n_z)])
         self._working = np.zeros(len(self._rows), dtype=bool)  # rows active in the last QP
-        self._after_step = np.zeros(len(self._rows))  # the rows' slack after the last QP step
 
     # -- evaluation ---------------------------------------------------------------------------
     def rollout(self, x0: NDArray, z: NDArray, q: NDArray) -> tuple[NDArray, float]:
@@ -216,8 +215,11 @@ class CondensedSQP:
         except ValueError as exc:  # quadprog's word for infeasible or not positive definite
             raise QPFailure(str(exc)) from None
 
-    def _solve_screened(self, h: NDArray, g: NDArray, slack: NDArray, finite: NDArray) -> NDArray:
-        """The full QP, solved on the active and nearly active rows plus whatever the answer violates."""
+    def _solve_screened(
+        self, h: NDArray, g: NDArray, slack: NDArray, finite: NDArray
+    ) -> tuple[NDArray, NDArray]:
+        """(step, every row's slack after the full step) of the full QP, solved on the active and
+        nearly active rows plus whatever the answer violates."""
         # Rows C Δ ≥ b with b = -slack at Δ = 0 (slack ≥ 0 means the row holds now). Rows with
         # an infinite bound have an infinite slack, so they never join and are never violated.
         working = self._working | (slack < _NEAR_ACTIVE)
@@ -228,13 +230,11 @@ class CondensedSQP:
             violated = (values < -_ROW_TOLERANCE) & ~working
             if not violated.any():
                 self._working = working & (values < _ROW_TOLERANCE)
-                self._after_step = values
-                return step
+                return step, values
             working |= violated
         chosen = np.flatnonzero(finite)
         step = self.solve_qp(h, g, self._rows[chosen], -slack[chosen])
-        self._after_step = self._rows @ step + slack
-        return step
+        return step, self._rows @ step + slack
 
     # -- the solve ----------------------------------------------------------------------------
     def solve(
@@ -265,12 +265,11 @@ class CondensedSQP:
             slack = self._rows @ z - bounds if after is None else after
             inside = bool(slack.min() >= -_ROW_TOLERANCE)
             try:
-                step = self._solve_screened(h, g, slack, finite)
+                step, after = self._solve_screened(h, g, slack, finite)
             except QPFailure:
+                step = None
+            if step is None or not np.isfinite(step).all():
                 return SQPResult(z, np.column_stack([x0, path]).T, cost, iterations, False, False)
-            if not np.isfinite(step).all():
-                return SQPResult(z, np.column_stack([x0, path]).T, cost, iterations, False, False)
-            after = self._after_step
             alpha = 1.0
             trial = z + step
             trial_states, trial_cost = self.rollout(x0, trial, q)
