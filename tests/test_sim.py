@@ -214,3 +214,13 @@ def test_a_scenario_with_a_waypoint_track_beside_it(tmp_path):
     files = sim.write_configs(tmp_path / "config", [0, 1], scenario.fleet_table)
     fleet = load_fleet_config(files[0].parent / "fleet.toml")
     assert fleet.path.length == pytest.approx(scenario.fleet.path.length)
+
+
+def test_the_simulated_robot_is_the_example_robot():
+    """omni-sim writes its robot files from tables (it must work without the checkout's examples/),
+    so this is what keeps its geometry and drive train those of examples/robot.toml."""
+    import tomllib
+
+    example = tomllib.loads((FilePath(__file__).resolve().parent.parent / "examples/robot.toml").read_text())
+    assert example["kinematics"] == sim.SIM_KINEMATICS
+    assert sim.robot_table(1, 7447)["drives"]["node_ids"] == example["drives"]["node_ids"]

@@ -108,11 +108,18 @@ def status_command(session, station: StationConfig, args) -> int:
         states.close()
 
 
-def command_message(fleet: str, action: str, target: int = ALL_ROBOTS) -> bytes:
-    """An encoded operator command for ``target`` (a robot id, or all robots)."""
-    # seq: ms since the epoch, larger than any earlier invocation's, so robots never drop it as old
+def send_command(publisher, fleet: str, action: str, target: int = ALL_ROBOTS) -> None:
+    """Publish an operator command for ``target`` (a robot id, or all robots).
+
+    The same message goes out three times, 20 ms apart: robots act on a seq once, so the
+    repeats only cover a lost sample. seq is ms since the epoch, larger than any earlier
+    invocation's, so robots never drop it as old.
+    """
     seq = time.time_ns() // 1_000_000
-    return encode(Command(SCHEMA_VERSION, fleet, OPERATOR_ID, seq, 0.0, action, target))
+    message = encode(Command(SCHEMA_VERSION, fleet, OPERATOR_ID, seq, 0.0, action, target))
+    for _ in range(3):
+        publisher.put(message)
+        time.sleep(0.02)
 
 
 def confirmed(action: str, state: RobotState) -> bool:
@@ -136,11 +143,8 @@ def command_command(session, station: StationConfig, args) -> int:
         link = time.monotonic() + min(args.wait, 1.0)
         while time.monotonic() < link and not _seen(states, args.robot):
             time.sleep(0.02)
-        message = command_message(station.fleet, action, args.robot)
         sent = time.monotonic()
-        for _ in range(3):  # the same seq: a robot acts once; the repeats only cover a lost sample
-            publisher.put(message)
-            time.sleep(0.02)
+        send_command(publisher, station.fleet, action, args.robot)
         done: set[int] = set()
         expected: set[int] = set()
         deadline = sent + args.wait

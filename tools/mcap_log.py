@@ -81,10 +81,16 @@ def _finite(values) -> bool:
     return isinstance(values, list | tuple) and len(values) == 3 and all(math.isfinite(v) for v in values)
 
 
+def path_poses(path, spacing: float = 0.05) -> list[tuple[float, float, float]]:
+    """(x, y, θ) of ``path`` every ``spacing`` metres, for ``/path``."""
+    samples = path.sample(spacing)
+    return list(zip(samples.x.tolist(), samples.y.tolist(), samples.theta.tolist(), strict=True))
+
+
 def write_run(
     file: FilePath,
     rows_by_robot: dict[int, list[dict]],
-    path_poses: list[tuple[float, float, float]],
+    path_samples: list[tuple[float, float, float]],
     t0: float,
     wall0: float,
 ) -> int:
@@ -112,8 +118,8 @@ def write_run(
             writer.add_message(channel(topic, schema), nanoseconds, json.dumps(message).encode(), nanoseconds, count)
             count += 1
 
-        if path_poses:
-            path_message = {"timestamp": stamp(wall0), "frame_id": FRAME, "poses": [pose(*p) for p in path_poses]}
+        if path_samples:
+            path_message = {"timestamp": stamp(wall0), "frame_id": FRAME, "poses": [pose(*p) for p in path_samples]}
             put("/path", "foxglove.PosesInFrame", wall0, path_message)
         rows = sorted(
             (
@@ -174,22 +180,21 @@ def main(argv: list[str] | None = None) -> int:
     if not rows_by_robot:
         print(f"mcap_log: no robotN.jsonl run logs in {args.logs}", file=sys.stderr)
         return 2
-    path_poses = []
+    poses = []
     if args.fleet is not None:
         from robot_agent.config import load_fleet_config
         from robot_agent.toml_reader import ConfigError
 
         try:
-            samples = load_fleet_config(args.fleet).path.sample(0.05)
+            poses = path_poses(load_fleet_config(args.fleet).path)
         except ConfigError as exc:
             print(f"mcap_log: {exc}", file=sys.stderr)
             return 2
-        path_poses = list(zip(samples.x.tolist(), samples.y.tolist(), samples.theta.tolist(), strict=True))
     t0 = min(rows[0]["t"] for rows in rows_by_robot.values())
     t1 = max(rows[-1]["t"] for rows in rows_by_robot.values())
     newest = max((args.logs / f"robot{robot}.jsonl").stat().st_mtime for robot in rows_by_robot)
     out = args.out or args.logs / "run.mcap"
-    count = write_run(out, rows_by_robot, path_poses, t0, newest - (t1 - t0))  # the last line was written last
+    count = write_run(out, rows_by_robot, poses, t0, newest - (t1 - t0))  # the last line was written last
     print(f"{out}: {count} messages from robots {sorted(rows_by_robot)}")
     return 0
 

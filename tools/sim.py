@@ -44,7 +44,7 @@ import numpy as np
 
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.toml_reader import ConfigError
-from tools.mcap_log import json_safe, write_run
+from tools.mcap_log import json_safe, path_poses, write_run
 from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
 from tools.sim_analysis import analyse, load, start_time
 from tools.sim_figures import figures
@@ -157,7 +157,7 @@ def agent_command(scenario: Scenario, robot: int, index: int, file: FilePath, lo
     """The ``omni-agent --sim`` command line of one robot of the scenario."""
     role = "leader" if robot == LEADER else "follower"
     command = [sys.executable, "-m", "robot_agent.cli", "--role", role, "--id", str(robot),
-               "--config", str(file), "--sim", "--log-dir", str(logs), "--log-level", "INFO",
+               "--config", str(file), "--sim", "--log-dir", str(logs),
                "--start-pose", ",".join(f"{value:.4f}" for value in pose),
                "--duration", str(scenario.duration + READY_TIMEOUT_S + BACKSTOP_S)]  # fmt: skip
     if robot == LEADER:
@@ -199,12 +199,9 @@ class FleetWatch:
 
     def start(self) -> None:
         """The start command: the leader, held still until now, starts; the followers follow."""
-        from tools.fleet import command_message
+        from tools.fleet import send_command
 
-        message = command_message(self.fleet, "resume", LEADER)
-        for _ in range(3):  # one seq: the leader acts once; repeats only cover a lost sample
-            self.commands.put(message)
-            time.sleep(0.02)
+        send_command(self.commands, self.fleet, "resume", LEADER)
 
     def close(self) -> None:
         self.states.close()
@@ -326,9 +323,7 @@ def write_mcap(out: FilePath, scenario: Scenario, started_wall: float) -> None:
     data = {robot: load(out / "logs", robot) for robot in scenario.robots}
     if not data[LEADER]:
         return
-    samples = scenario.fleet.path.sample(0.05)
-    path_poses = list(zip(samples.x.tolist(), samples.y.tolist(), samples.theta.tolist(), strict=True))
-    write_run(out / "run.mcap", data, path_poses, start_time(data[LEADER]), started_wall)
+    write_run(out / "run.mcap", data, path_poses(scenario.fleet.path), start_time(data[LEADER]), started_wall)
 
 
 def build_parser() -> argparse.ArgumentParser:

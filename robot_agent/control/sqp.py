@@ -215,9 +215,7 @@ class CondensedSQP:
         except ValueError as exc:  # quadprog's word for infeasible or not positive definite
             raise QPFailure(str(exc)) from None
 
-    def _solve_screened(
-        self, h: NDArray, g: NDArray, slack: NDArray, finite: NDArray
-    ) -> tuple[NDArray, NDArray]:
+    def _solve_screened(self, h: NDArray, g: NDArray, slack: NDArray, finite: NDArray) -> tuple[NDArray, NDArray]:
         """(step, every row's slack after the full step) of the full QP, solved on the active and
         nearly active rows plus whatever the answer violates."""
         # Rows C Δ ≥ b with b = -slack at Δ = 0 (slack ≥ 0 means the row holds now). Rows with
