@@ -29,13 +29,7 @@ import numpy as np
 from comms import topics
 from comms.clock import ClockServer, ClockSynchronizer, FleetClock, SkewedClock
 from comms.messages import SCHEMA_VERSION, LeaderPlan, decode, encode
-from comms.session import SessionSettings, open_session
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
+from comms.session import SessionSettings, free_loopback_port, open_session
 
 
 def sample_plan(seq: int, stamp: float) -> LeaderPlan:
@@ -53,7 +47,7 @@ def summary(name: str, values_s, **extra) -> dict:
 
 
 def zenoh_latency(samples: int) -> dict:
-    port = free_port()
+    port = free_loopback_port()
     publisher_session = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
     subscriber_session = open_session(SessionSettings(connect=(f"tcp/127.0.0.1:{port}",)))
     latencies: list[float] = []
@@ -110,7 +104,7 @@ def codec() -> list[dict]:
 
 
 def clock_sync() -> dict:
-    port = free_port()
+    port = free_loopback_port()
     master_session = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
     follower_session = open_session(SessionSettings(connect=(f"tcp/127.0.0.1:{port}",)))
     master = FleetClock(SkewedClock(offset=0.1, drift=-30e-6))

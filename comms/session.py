@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,6 +80,15 @@ class SessionSettings:
             config_file=self.config_file,
             extra=self.extra,
         )
+
+
+def free_loopback_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on now (for loopback fleets: tests,
+    benchmarks, the simulation). Another process may take it before it is used; callers that
+    start several sessions ask for one port each."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
 
 
 def zenoh_config(settings: SessionSettings) -> zenoh.Config:

@@ -3,15 +3,10 @@
 from __future__ import annotations
 
 import contextlib
-import socket
 
-from comms.session import SessionSettings, open_session
+from comms.session import SessionSettings, free_loopback_port, open_session
 
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
+free_port = free_loopback_port  # the tests' short name
 
 
 @contextlib.contextmanager

@@ -34,7 +34,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -42,6 +41,7 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
+from comms.session import free_loopback_port
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.toml_reader import ConfigError
 from tools.mcap_log import json_safe, path_poses, write_run
@@ -52,12 +52,6 @@ from tools.toml_text import dumps
 
 READY_TIMEOUT_S = 60.0  # for every agent to start (the first run compiles the NMPC code)
 BACKSTOP_S = 120.0  # agents stop by themselves this long after the planned end, if omni-sim died
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 # Several robots share this machine's CPU, which real robots do not: a host heartbeat can be a
@@ -134,7 +128,7 @@ def write_configs(
     """A fleet file and one robot file per robot (the leader on a free loopback port)."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "fleet.toml").write_text(dumps(fleet_table))
-    port = free_port()
+    port = free_loopback_port()
     files = {}
     for robot in robots:
         files[robot] = folder / f"robot{robot}.toml"
@@ -226,7 +220,7 @@ class RunResult:
 
 def run_agents(scenario: Scenario, out: FilePath, show_progress: bool = True) -> RunResult:
     """Start, synchronize, start together, watch and stop the agents."""
-    watch_port = free_port()
+    watch_port = free_loopback_port()
     files = write_configs(
         out / "config", list(scenario.robots), scenario.fleet_table, watch_port, scenario.min_period_s
     )
