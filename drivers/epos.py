@@ -67,6 +67,7 @@ from drivers.cia402 import State, state_of
 from drivers.emcy import Emergency
 from drivers.faults import DriveFault
 from drivers.kinematics import WheelGearing
+from drivers.object_dictionary import load_dictionary
 
 log = logging.getLogger(__name__)
 
@@ -733,7 +734,7 @@ class EposBank:
         self._drives = {node_id: _DriveState() for node_id in self.node_ids}
         self.nodes = {}
         for node_id in self.node_ids:
-            node = self.network.add_node(node_id, canopen.import_od(str(self.options.dcf), node_id=node_id))
+            node = self.network.add_node(node_id, load_dictionary(self.options.dcf, node_id))
             node.sdo.RESPONSE_TIMEOUT = self.options.sdo_timeout
             node.nmt.add_heartbeat_callback(functools.partial(self._on_heartbeat, node_id))
             node.emcy.add_callback(functools.partial(self._on_emcy, node_id))

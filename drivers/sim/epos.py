@@ -55,6 +55,7 @@ import numpy as np
 from drivers import cia402, epos4_errors
 from drivers.cia402 import State
 from drivers.emcy import encode_emergency
+from drivers.object_dictionary import load_dictionary
 from drivers.sim.dictionary import StrictLocalNode
 
 log = logging.getLogger(__name__)
@@ -115,7 +116,7 @@ class SimulatedEpos:
         self.motor = motor
         self._rng = rng
         self._lock = threading.RLock()
-        self.node = StrictLocalNode(node_id, canopen.import_od(str(dcf), node_id=node_id))
+        self.node = StrictLocalNode(node_id, load_dictionary(dcf, node_id))
         network.add_node(self.node)
         network.unsubscribe(cia402.NMT_COB_ID, self.node.nmt.on_command)  # we handle NMT (boot-up)
         network.subscribe(cia402.NMT_COB_ID, self._on_nmt)
