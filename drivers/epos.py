@@ -6,6 +6,8 @@ now** — not after a restart, not during a hang, not after a drive left OPERATI
 Bring-up (``start()``, and ``fault_reset()`` after any fault), in the order CiA 301/402 and the
 EPOS4 firmware want:
 
+0. (``start()`` only) Every frame the bus received before is dropped: old boot-ups and someone
+   else's SDO responses would otherwise be taken for the answers to this start's requests.
 1. NMT reset communication to each drive, then its boot-up message (a drive that does not answer
    within ``boot_timeout`` is named). Reset communication restores the communication objects
    (PDOs, heartbeats) but not the application: a drive left turning by a crashed host keeps
@@ -279,6 +281,9 @@ class EposBank:
         """Reset, check, configure and enable the drives (see the module docstring); raises DriveError."""
         if self._started:
             return
+        stale = self._discard_pending()
+        if stale:
+            log.info("CAN: dropped %d frames received before start", stale)
         self.network.connect()
         notifier = self.network.notifier
         if notifier is None:  # canopen makes one in connect(); without it no frame would arrive
@@ -290,6 +295,19 @@ class EposBank:
         self._started = True
         self._bring_up()
         log.info("EPOS nodes %s enabled", ", ".join(str(n) for n in self.node_ids))
+
+    def _discard_pending(self, limit_s: float = 0.5) -> int:
+        """Drop what the bus received before start() (at most ``limit_s`` of reading): the bus may
+        have been open for seconds, and old boot-ups or someone else's SDO responses must not be
+        taken for the answers to this start's own NMT reset and SDO requests. Returns the count."""
+        dropped = 0
+        deadline = time.monotonic() + limit_s
+        try:
+            while time.monotonic() < deadline and self.bus.recv(timeout=0) is not None:
+                dropped += 1
+        except (can.CanError, OSError) as exc:
+            raise DriveError(f"CAN: reading the bus failed before start: {exc}") from None
+        return dropped
 
     def _bring_up(self) -> None:
         self._commanding, self._stopped = False, True
@@ -628,6 +646,13 @@ class EposBank:
                 self._record(DriveFault(node_id, "fault", f"{name}: drive in {power.name}"))
             elif power is not State.OPERATION_ENABLED:
                 self._record(DriveFault(node_id, "state", f"{name}: left OPERATION_ENABLED, now {power.name}"))
+
+    def motor_positions(self) -> NDArray:
+        """Each motor's position [increments], cumulative, from the drives' newest TxPDOs (node
+        order). Checks nothing and sends nothing: for a simulated robot body moved by real drives
+        (``omni-agent --hil``), not for control."""
+        with self._lock:
+            return np.array([self._drives[n].counts for n in self.node_ids], dtype=float)
 
     def read(self) -> WheelFeedback:
         """The latest feedback (never blocks); a drive found unfit here stops all wheels."""

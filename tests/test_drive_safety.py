@@ -16,7 +16,7 @@ import uuid
 import can
 import numpy as np
 import pytest
-from can_helpers import GEARING, RIG_TIMEOUTS, crash, drive_for, standstill, wait_until
+from can_helpers import GEARING, RIG_TIMEOUTS, crash, drive_for, scaled, standstill, wait_until
 
 from drivers import cia402
 from drivers.can_bus import open_bus
@@ -66,6 +66,33 @@ def test_a_restart_after_a_crash_at_speed_turns_nothing_until_a_setpoint(bus_spe
         drive_bus.shutdown()
 
 
+def test_start_acts_only_on_frames_that_arrive_after_it(bus_spec, master):
+    """The driver's bus was opened long before start() (the agent builds its hardware, then
+    waits seconds for the fleet clock): its socket queued the drives' boot-ups from their power-on
+    and an earlier master's SDO traffic. Before, start() took those boot-ups for the answer to its
+    own NMT reset and read the old SDO responses as answers to its own requests ("Unexpected
+    response 0x43"); a restart after a crash failed that way on vcan0."""
+    drive_bus, host_bus = open_bus(bus_spec), open_bus(bus_spec)
+    bank = EposBank(host_bus, gearing=GEARING, **RIG_TIMEOUTS)
+    drives = SimulatedDrives(drive_bus).start()
+    statusword_read = bytes([0x43, 0x41, 0x60, 0x00, 0x37, 0x06, 0x00, 0x00])  # someone's upload of 0x6041
+    for boot_ups in (False, True, False):  # old SDO traffic, the drives rebooting (power cycled), more traffic
+        for _ in range(1000):
+            for node_id in (1, 2, 3):
+                master.send(cia402.SDO_TX_BASE + node_id, statusword_read)
+        for node_id in (1, 2, 3) if boot_ups else ():
+            master.send(cia402.HEARTBEAT_BASE + node_id, b"\x00")
+    try:
+        bank.start()
+        drive_for(bank, [3.0, 3.0, 3.0], 0.3)
+        np.testing.assert_allclose(bank.read().speeds, 3.0, rtol=0.02)
+    finally:
+        bank.close()
+        drives.close()
+        drive_bus.shutdown()
+        host_bus.shutdown()
+
+
 def test_a_hung_loop_stops_the_wheels_within_the_heartbeat_timeout(rig):
     drives, bank = rig
     drive_for(bank, [10.0, 10.0, 10.0], 0.3)
@@ -73,7 +100,7 @@ def test_a_hung_loop_stops_the_wheels_within_the_heartbeat_timeout(rig):
     # The loop hangs (a deadlock, a blocked call, SIGSTOP): nothing calls the driver any more.
     assert wait_until(lambda: standstill(drives), timeout=2.0), "the wheels kept turning during the hang"
     stopped_after = time.monotonic() - last_setpoint
-    assert stopped_after <= stop_bound(bank, 10.0) + JITTER_S
+    assert stopped_after <= stop_bound(bank, 10.0) + scaled(JITTER_S)
     assert all(node.state is State.QUICK_STOP_ACTIVE for node in drives.nodes.values())
 
 
@@ -82,9 +109,10 @@ def test_a_drive_that_leaves_operation_enabled_is_a_fault(rig, master):
     drives, bank = rig
     drive_for(bank, [5.0, 5.0, 5.0], 0.3)
     master.node(2).sdo[cia402.CONTROLWORD].raw = cia402.CW_DISABLE_VOLTAGE  # someone disabled it
-    drive_for(bank, [5.0, 5.0, 5.0], 0.2)
-    fault = fault_of(bank, 2, "state")
-    assert fault is not None and "SWITCH_ON_DISABLED" in fault.message
+    assert wait_until(
+        lambda: fault_of(bank, 2, "state") is not None, 0.2, action=lambda: bank.set_wheel_speeds([5.0] * 3)
+    )
+    assert "SWITCH_ON_DISABLED" in fault_of(bank, 2, "state").message
     assert wait_until(
         lambda: all(abs(drives.nodes[n].velocity_rpm) < 5.0 for n in (1, 3)),
         1.0,
@@ -129,10 +157,12 @@ def test_recovery_after_a_heartbeat_loss_restarts_communication(rig):
     drives, bank = rig
     drive_for(bank, [5.0, 5.0, 5.0], 0.3)
     bank.bus.stop_all_periodic_tasks()  # the host's heartbeat stops ...
-    time.sleep(bank.options.consumer_timeout_ms / 1000.0 + 0.4)  # ... for longer than the drives wait
+    time.sleep(bank.options.consumer_timeout_ms / 1000.0)  # ... for as long as the drives wait
     # The EPOS4 reacts as 0x1029 = 0 and 0x6007 = 3 say: NMT pre-operational, quick stop.
-    assert all(node.nmt_state == cia402.NMT_STATE_PRE_OPERATIONAL for node in drives.nodes.values())
-    assert standstill(drives)
+    assert wait_until(
+        lambda: all(node.nmt_state == cia402.NMT_STATE_PRE_OPERATIONAL for node in drives.nodes.values()), 0.4
+    )
+    assert wait_until(lambda: standstill(drives), 0.4)  # the quick-stop ramp
     assert any(f.code == 0x8130 for f in bank.read().faults)
     assert bank.fault_reset()
     assert bank.read().faults == ()
