@@ -1,11 +1,19 @@
 """Helpers for the CAN tests: polling, a cyclic 'control loop', a host that dies, a foreign master.
 
 The tests run on python-can's ``virtual`` interface (a fresh channel per test) and again on
-SocketCAN ``vcan0`` where the machine has it (``ip link add vcan0 type vcan``).
+SocketCAN ``vcan0`` where the machine has it (``ip link add vcan0 type vcan``): in CI, inside a
+QEMU guest (``tests/vm/``, ``tests/test_guest.py``), since the CI machines' kernel has no CAN.
+
+Time bounds: the guest runs Python about 15 times slower than its host (``tests/vm/slowness.py``
+measures it in the same run and sets ``OMNI_SLOWNESS``). Every timeout of the rigs and every
+bound of :func:`wait_until` is multiplied by :data:`SLOWNESS`, so a bound means the same amount
+of work on every computer; it is 1 where nothing sets it.
 """
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -15,20 +23,36 @@ import canopen
 import numpy as np
 import pytest
 
+from drivers import cia402
 from drivers.can_bus import open_bus
 from drivers.epos import DEFAULT_DCF, EposBank
 from drivers.kinematics import WheelGearing
 
 VCAN = Path("/sys/class/net/vcan0").exists()
+SLOWNESS = max(1.0, float(os.environ.get("OMNI_SLOWNESS", "1")))
 GEARING = WheelGearing(gear_ratio=12.0, encoder_counts_per_turn=2000)
 NO_VCAN = pytest.mark.skipif(
-    not VCAN, reason="needs SocketCAN vcan0 (ip link add vcan0 type vcan); this kernel has none"
+    not VCAN, reason="needs SocketCAN vcan0: runs in the QEMU guest of tests/test_guest.py (this kernel has no CAN)"
 )
-BUS_KINDS = ["virtual", pytest.param("vcan0", marks=NO_VCAN)]
+BUS_KINDS = ["virtual", pytest.param("vcan0", marks=[pytest.mark.vcan, NO_VCAN])]
+
+
+def scaled(seconds: float) -> float:
+    """A time bound for this computer: ``seconds`` on the host, times :data:`SLOWNESS`."""
+    return seconds * SLOWNESS
+
+
 # The drives' and the driver's heartbeat and feedback bounds in the rigs: 500 ms instead of the
 # robot's 250 ms, because drives, driver and test share one Python process (and its GIL) with the
 # rest of the suite on two cores; a stall of 250 ms there was seen under the full suite's load.
-RIG_TIMEOUTS = dict(consumer_timeout_ms=500, drive_timeout=0.5, feedback_timeout=0.5)
+# The SDO and boot timeouts are the driver's defaults; all of them times SLOWNESS.
+RIG_TIMEOUTS = dict(
+    consumer_timeout_ms=round(500 * SLOWNESS),
+    drive_timeout=scaled(0.5),
+    feedback_timeout=scaled(0.5),
+    sdo_timeout=scaled(0.5),
+    boot_timeout=scaled(2.0),
+)
 
 
 def new_spec(kind: str) -> str:
@@ -36,8 +60,9 @@ def new_spec(kind: str) -> str:
 
 
 def wait_until(condition, timeout: float = 2.0, period: float = 0.01, action=None) -> bool:
-    """Poll ``condition`` (calling ``action`` each period) until it holds or ``timeout`` passes."""
-    deadline = time.monotonic() + timeout
+    """Poll ``condition`` (calling ``action`` each period) until it holds or ``timeout`` passes
+    (times :data:`SLOWNESS`)."""
+    deadline = time.monotonic() + scaled(timeout)
     while time.monotonic() < deadline:
         if action is not None:
             action()
@@ -81,8 +106,30 @@ class ForeignMaster:
 
     def node(self, node_id: int) -> canopen.RemoteNode:
         if node_id not in self._nodes:
-            self._nodes[node_id] = self.network.add_node(node_id, str(DEFAULT_DCF))
+            node = self.network.add_node(node_id, str(DEFAULT_DCF))
+            node.sdo.RESPONSE_TIMEOUT = scaled(0.5)  # canopen's default: 0.3 s
+            self._nodes[node_id] = node
         return self._nodes[node_id]
+
+    def reset_communication(self, node_id: int, timeout: float = 1.0) -> None:
+        """NMT reset communication of ``node_id`` and wait for its boot-up message. Listening
+        starts before the command goes out (canopen's ``wait_for_bootup`` after the command
+        misses a boot-up that comes first, as on a loaded computer)."""
+        booted = threading.Event()
+
+        def on_heartbeat(_can_id: int, data: bytes, _timestamp: float) -> None:
+            if data[:1] == b"\x00":
+                booted.set()
+
+        self.network.subscribe(cia402.HEARTBEAT_BASE + node_id, on_heartbeat)
+        try:
+            self.node(node_id).nmt.send_command(cia402.NMT_RESET_COMMUNICATION)
+            if not booted.wait(scaled(timeout)):
+                raise AssertionError(
+                    f"node {node_id}: no boot-up within {scaled(timeout):.1f} s of NMT reset communication"
+                )
+        finally:
+            self.network.unsubscribe(cia402.HEARTBEAT_BASE + node_id, on_heartbeat)
 
     def send(self, can_id: int, data: bytes = b"", **flags) -> None:
         self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False, **flags))

@@ -43,14 +43,13 @@ def abort_code(write) -> int:
 
 
 def test_reset_communication_restores_the_communication_objects(drive):
-    simulated, node, _ = drive
+    simulated, node, master = drive
     node.sdo[cia402.PRODUCER_HEARTBEAT].raw = 20
     node.sdo[cia402.CONSUMER_HEARTBEAT][1].raw = (0x64 << 16) | 250
     node.sdo[cia402.TPDO_PARAMETERS][1].raw = 0xC0000181
     node.sdo[cia402.TPDO_MAPPING][0].raw = 0
     node.sdo[cia402.PROFILE_ACCELERATION].raw = 1234  # an application object: kept
-    node.nmt.send_command(cia402.NMT_RESET_COMMUNICATION)
-    node.nmt.wait_for_bootup(1.0)
+    master.reset_communication(1)
     assert node.sdo[cia402.PRODUCER_HEARTBEAT].raw == 0
     assert node.sdo[cia402.CONSUMER_HEARTBEAT][1].raw == 0
     dcf = node.object_dictionary  # the values maxon's DCF stores (ParameterValue)
@@ -62,12 +61,11 @@ def test_reset_communication_restores_the_communication_objects(drive):
 
 def test_reset_communication_keeps_a_running_motor_running(drive):
     # The hazard of a restart: NMT reset communication does not touch 0x60FF or the CiA 402 state.
-    simulated, node, _ = drive
+    simulated, node, master = drive
     enable(node)
     node.sdo[cia402.TARGET_VELOCITY].raw = 800
     assert wait_until(lambda: abs(simulated.velocity_rpm - 800) < 10, 1.0)
-    node.nmt.send_command(cia402.NMT_RESET_COMMUNICATION)
-    node.nmt.wait_for_bootup(1.0)
+    master.reset_communication(1)
     time.sleep(0.1)
     assert simulated.state is State.OPERATION_ENABLED and abs(simulated.velocity_rpm - 800) < 10
     assert node.sdo[cia402.TARGET_VELOCITY].raw == 800
