@@ -1,0 +1,252 @@
+"""The fleet on a LAN of network namespaces, with the deployment's own files (issue 20, part 3).
+
+Each robot and the base station is a host of its own (``tests/netns_helpers.py``), at the address
+the deployment gives it (``deploy/robots/``: 192.168.50.11-13, the station at .1), and every
+agent runs with the deployment's robot file, unchanged: mutual TLS with certificates made by
+``deploy/fleet-certificates.sh``, the peer mesh of those files, 250 ms drive heartbeat. Only the
+hardware is swapped (``--sim``: simulated drives and camera), and the camera model file the robot
+file names is written as the nominal model (``omni-calibrate camera`` would write it on a robot).
+
+Checks: the formation runs across the LAN; cutting the leader's cable holds the followers within
+the plan timeout and restoring it resumes the fleet; the station's ``omni-fleet estop`` stops
+every robot; and behind the base station's router (``zenoh-router.json5``, robots as clients)
+a dead router holds the followers, as the deployment's README says.
+
+Needs root (``ip netns``); CI runs as root. Traffic stays inside the namespaces the test made.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from agent_helpers import finish, read_until, rows
+from netns_helpers import Lan, LanUnavailable, check_available
+
+from localization.camera import CameraModel
+
+DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
+HOSTS = {"omni-1": "192.168.50.11", "omni-2": "192.168.50.12", "omni-3": "192.168.50.13", "base": "192.168.50.1"}
+# (host, role, formation slot, robot file)
+AGENTS = (
+    ("omni-1", "leader", 0, "leader.toml"),
+    ("omni-2", "follower", 1, "follower1.toml"),
+    ("omni-3", "follower", 2, "follower2.toml"),
+)
+ROUTER = "tls/192.168.50.1:7447"
+
+pytestmark = [pytest.mark.netns, pytest.mark.timeout(240)]
+
+
+@pytest.fixture
+def lan():
+    try:
+        check_available()
+    except LanUnavailable as exc:
+        pytest.skip(str(exc))
+    with Lan(HOSTS) as made:
+        yield made
+
+
+def deployment(folder: Path, router: bool = False) -> Path:
+    """The deployment's files in ``folder``: robot, station and fleet files as shipped, the fleet's
+    certificates, and the nominal camera model. With ``router`` the robots and the station are
+    switched to client mode against the base station's router, as the files' comments say."""
+    for file in (DEPLOY / "robots").iterdir():
+        shutil.copy(file, folder / file.name)
+    subprocess.run(
+        [
+            "bash",
+            str(DEPLOY / "fleet-certificates.sh"),
+            str(folder / "tls"),
+            *(f"{name}={address}" for name, address in HOSTS.items()),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=60,
+    )
+    (folder / "camera.toml").write_text(CameraModel().to_toml())
+    if router:
+        for name in ("leader.toml", "follower1.toml", "follower2.toml", "station.toml"):
+            path = folder / name
+            text = path.read_text()
+            start = text.index("[comms]")
+            end = text.index("[comms.tls]")
+            client = f'[comms]\nmode = "client"\nconnect = ["{ROUTER}"]\nmulticast_scouting = false\n\n'
+            path.write_text(text[:start] + client + text[end:])
+        router_file = folder / "zenoh-router.json5"
+        router_file.write_text(router_file.read_text().replace("/etc/omniformation/tls", str(folder / "tls")))
+    return folder
+
+
+def start_agent(lan: Lan, folder: Path, host: str, role: str, slot: int, file: str, *extra: str) -> subprocess.Popen:
+    argv = [
+        sys.executable,
+        "-m",
+        "robot_agent.cli",
+        "--role",
+        role,
+        "--id",
+        str(slot),
+        "--config",
+        str(folder / file),
+        "--sim",
+        "--log-dir",
+        str(folder / "logs"),
+        *extra,
+    ]
+    return subprocess.Popen(
+        lan.command(host, argv), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
+
+
+def start_fleet(lan: Lan, folder: Path, duration: float) -> dict[int, subprocess.Popen]:
+    return {
+        slot: start_agent(lan, folder, host, role, slot, file, "--duration", str(duration))
+        for host, role, slot, file in AGENTS
+    }
+
+
+def stop_all(processes) -> None:
+    for process in processes:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(10)
+
+
+def station(lan: Lan, folder: Path, *command: str) -> subprocess.CompletedProcess:
+    argv = [sys.executable, "-m", "tools.fleet", "--config", str(folder / "station.toml"), *command]
+    return subprocess.run(lan.command("base", argv), capture_output=True, text=True, timeout=60)
+
+
+def running_rows(log: list[dict], after: float = -1e9, before: float = 1e9) -> list[dict]:
+    return [row for row in log if row["state"] == "running" and after < row["t"] < before]
+
+
+def wait_running(processes: dict[int, subprocess.Popen], seen: dict[int, list[str]]) -> None:
+    for slot in (1, 2):
+        read_until(processes[slot], "-> running", seen[slot])
+
+
+def test_the_deployed_fleet_runs_its_formation_across_the_lan(lan, tmp_path):
+    folder = deployment(tmp_path)
+    processes = start_fleet(lan, folder, 25.0)
+    try:
+        results = {slot: finish(process, timeout=120) for slot, process in processes.items()}
+    finally:
+        stop_all(processes.values())
+    for slot, (code, output) in results.items():
+        assert code == 0, f"robot {slot}:\n{output}"
+    leader = rows(folder / "logs", 0)
+    assert max(row.get("s", 0.0) for row in leader) > 4.0  # about 0.4 m/s for most of 25 s
+    for slot in (1, 2):
+        log = running_rows(rows(folder / "logs", slot))
+        assert len(log) > 300, f"robot {slot} ran {len(log)} cycles"
+        settled = log[len(log) // 3 :]
+        errors = sorted(math.hypot(*row["errors"][:2]) for row in settled)
+        assert errors[len(errors) // 2] < 0.03, f"robot {slot}: median tracking error {errors[len(errors) // 2]:.3f} m"
+
+
+def test_cutting_the_leaders_link_holds_the_followers_and_restoring_it_resumes_the_fleet(lan, tmp_path):
+    folder = deployment(tmp_path)
+    processes = start_fleet(lan, folder, 40.0)
+    seen: dict[int, list[str]] = {1: [], 2: []}
+    try:
+        wait_running(processes, seen)
+        time.sleep(6.0)
+        lan.cut("omni-1")
+        time.sleep(4.0)
+        lan.restore("omni-1")
+        results = {slot: finish(process, timeout=120) for slot, process in processes.items()}
+    finally:
+        stop_all(processes.values())
+    for slot, (code, output) in results.items():
+        assert code == 0, f"robot {slot}:\n{output}"
+    for slot in (1, 2):
+        log = rows(folder / "logs", slot)
+        waiting = [row for row in log if row["state"] == "waiting_for_leader" and row["t"] > log[0]["t"] + 5.0]
+        assert waiting, f"robot {slot} never held for its leader"
+        first_wait = waiting[0]["t"]
+        # Within the plan timeout (0.5 s) of the last plan it had, plus a cycle.
+        last_fresh = [row for row in log if row["t"] < first_wait and row["state"] == "running"][-1]
+        assert first_wait - last_fresh["t"] < 0.5 + 0.1
+        # Held: its commanded speed is zero while it waits, past the braking.
+        held = [row for row in waiting if row["t"] > first_wait + 0.5]
+        assert held and all(not any(row["wheel_setpoints"]) for row in held)
+        resumed = running_rows(log, after=waiting[-1]["t"])
+        assert len(resumed) > 100, f"robot {slot} ran {len(resumed)} cycles after the link came back"
+    leader = rows(folder / "logs", 0)
+    assert leader[-1]["desired_speed"] > 0.3  # the leader goes on at its speed with them
+
+
+def test_the_stations_emergency_stop_stops_every_robot_across_the_lan(lan, tmp_path):
+    folder = deployment(tmp_path)
+    processes = start_fleet(lan, folder, 60.0)
+    seen: dict[int, list[str]] = {1: [], 2: []}
+    try:
+        wait_running(processes, seen)
+        time.sleep(3.0)
+        stop = station(lan, folder, "estop")
+        time.sleep(3.0)
+        status = station(lan, folder, "status", "--once", "--wait", "2")
+        for process in processes.values():
+            process.send_signal(signal.SIGTERM)
+        results = {slot: finish(process, timeout=60) for slot, process in processes.items()}
+    finally:
+        stop_all(processes.values())
+    assert stop.returncode == 0, stop.stdout + stop.stderr
+    for slot, (code, output) in results.items():
+        assert code == 0, f"robot {slot}:\n{output}"
+        assert "emergency stop" in output.lower(), f"robot {slot}:\n{output}"
+        log = rows(folder / "logs", slot)
+        stopped = [row for row in log if row["state"] == "stopped_by_command"]
+        assert stopped and stopped[-1] is log[-1] and not any(log[-1]["wheel_setpoints"]), log[-1]
+    assert status.returncode == 0 and status.stdout.count("stopped_by_command") >= 3, status.stdout + status.stderr
+
+
+def test_behind_the_router_a_dead_router_holds_the_followers(lan, tmp_path):
+    folder = deployment(tmp_path, router=True)
+    router = subprocess.Popen(
+        lan.command("base", [sys.executable, "-c", ROUTER_SCRIPT, str(folder / "zenoh-router.json5")]),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    processes = start_fleet(lan, folder, 40.0)
+    seen: dict[int, list[str]] = {1: [], 2: []}
+    try:
+        assert router.stdout is not None and "router up" in router.stdout.readline()
+        wait_running(processes, seen)
+        time.sleep(4.0)
+        os.killpg(router.pid, signal.SIGKILL)
+        router.wait(10)
+        results = {slot: finish(process, timeout=120) for slot, process in processes.items()}
+    finally:
+        stop_all([*processes.values(), router])
+    for slot, (code, output) in results.items():
+        assert code == 0, f"robot {slot}:\n{output}"
+    for slot in (1, 2):
+        log = rows(folder / "logs", slot)
+        assert len(running_rows(log)) > 100
+        assert log[-1]["state"] == "waiting_for_leader", json.dumps(log[-1])
+    leader = rows(folder / "logs", 0)
+    assert leader[-1]["desired_speed"] == 0.0  # the leader waits for followers it no longer hears
+
+
+# A stand-in for zenohd: a Zenoh session in router mode from the deployment's router file.
+ROUTER_SCRIPT = """
+import sys, time, zenoh
+session = zenoh.open(zenoh.Config.from_file(sys.argv[1]))
+print("router up", flush=True)
+while True:
+    time.sleep(1)
+"""
