@@ -150,8 +150,10 @@ if [[ -n "$robot" ]]; then
     esac
     env_text="# This robot's part in the formation, read by omni-agent.service.
 # ROLE: leader or follower; ID: 0 for the leader, 1 and 2 for the followers' formation slots.
+# OPTIONS: more omni-agent options, split at spaces (e.g. --camera /dev/video2 --start-stopped).
 ROLE=$role
-ID=$id"
+ID=$id
+OPTIONS="
     put_once <(echo "$env_text") "$etc/agent.env" 644
     put_once "$deploy/robots/$robot.toml" "$etc/robot.toml" 644
     put_once "$deploy/robots/fleet.toml" "$etc/fleet.toml" 644

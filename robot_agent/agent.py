@@ -36,7 +36,7 @@ from localization.localizer import Localizer
 from robot_agent.commands import EMERGENCY_STOP, CommandLatch, CommandPolicy
 from robot_agent.config import RobotConfig
 from robot_agent.geometry import LEADER, follower_reference
-from robot_agent.hardware import Fault, SimulatedHardware, real_hardware
+from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
 from robot_agent.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
 from robot_agent.roles import FollowerRole, LeaderRole, Role
 from robot_agent.run_log import RunLog
@@ -54,6 +54,7 @@ class AgentOptions:
     role: str  # "leader" or "follower"
     robot_id: int
     sim: bool = False
+    hil: bool = False  # the robot file's CAN and drives, a simulated body and camera (robot_agent.hardware)
     log_dir: FilePath | None = None
     duration: float | None = None  # stop cleanly after this many seconds
     start_pose: tuple[float, float, float] | None = None
@@ -77,11 +78,12 @@ class Agent:
         self.fleet = config.fleet
         self.kinematics = config.drive.kinematics
         start = options.start_pose or self._default_start()
-        self.hardware = (
-            SimulatedHardware(config, options.robot_id, start, options.sim_faults)
-            if options.sim
-            else real_hardware(config, options.camera_device)
-        )
+        if options.sim:
+            self.hardware: Hardware = SimulatedHardware(config, options.robot_id, start, options.sim_faults)
+        elif options.hil:
+            self.hardware = HilHardware(config, options.robot_id, start)
+        else:
+            self.hardware = real_hardware(config, options.camera_device)
         self._closers: list[Callable[[], object]] = list(self.hardware.closers)
         self.bank, self.camera = self.hardware.bank, self.hardware.camera
         field = self.fleet.field_map

@@ -73,7 +73,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--id", type=int, required=True, help="robot id: 0 the leader, 1.. the followers' formation slots"
     )
     parser.add_argument("--config", type=FilePath, required=True, help="robot TOML file")
-    parser.add_argument("--sim", action="store_true", help="simulated drives, robot and camera in this process")
+    hardware = parser.add_mutually_exclusive_group()
+    hardware.add_argument("--sim", action="store_true", help="simulated drives, robot and camera in this process")
+    hardware.add_argument(
+        "--hil",
+        action="store_true",
+        help="hardware in the loop: the robot file's CAN interface and the drives on it (real, or"
+        " `python -m drivers.sim --can ...` in another process), a simulated body moved by their encoders,"
+        " and the simulated camera",
+    )
     parser.add_argument("--log-dir", type=FilePath, help="write a run log (JSON lines) here")
     parser.add_argument("--duration", type=float, help="stop cleanly after this many seconds")
     parser.add_argument("--start-pose", type=_pose, help="X,Y,THETA start pose (default: the formation place)")
@@ -131,16 +139,16 @@ def describe(config, args) -> str:
     """What ``--check`` prints: the robot, its role, and every device and endpoint it would use."""
     drives = config.drives
     comms = config.comms
-    camera = "simulated" if args.sim else (args.camera or config.camera.device)
+    camera = "simulated" if args.sim or args.hil else (args.camera or config.camera.device)
     model = config.camera.model_file or "nominal model (not calibrated)"
+    where = "simulated" if args.sim else f"{drives.can} (hardware in the loop)" if args.hil else drives.can
     lines = [
         f"{config.file}: OK",
         f"  robot {config.name} (robot id {config.id}) as {args.role} in formation slot {args.id},"
         f" fleet {config.fleet.name!r}",
         f"  path {config.fleet.path.name} ({config.fleet.path.length:.2f} m),"
         f" formation {config.fleet.formation.name!r}, speed {config.fleet.speed:g} m/s",
-        f"  drives {'simulated' if args.sim else drives.can}, node ids {list(drives.node_ids)},"
-        f" heartbeat {drives.heartbeat_timeout_ms} ms",
+        f"  drives {where}, node ids {list(drives.node_ids)}, heartbeat {drives.heartbeat_timeout_ms} ms",
         f"  camera {camera}, {model}",
         f"  zenoh {comms.mode}, listen {list(comms.listen)}, connect {list(comms.connect)},"
         f" TLS {'mutual' if comms.tls and comms.tls.mutual else 'on' if comms.tls else 'off'},"
@@ -199,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         role=args.role,
         robot_id=args.id,
         sim=args.sim,
+        hil=args.hil,
         log_dir=args.log_dir,
         duration=args.duration,
         start_pose=args.start_pose,

@@ -7,7 +7,10 @@ Simulated hardware (:class:`SimulatedHardware`): a python-can virtual bus with s
 EPOS4 drives (:mod:`drivers.sim`), a rigid-body robot moved by those drives, and the simulated
 omnidirectional camera rendering from its true pose; ``tick`` steps the robot and fires the
 world's own scheduled faults (``--sim-fault``), counted from the first cycle the robot may move.
-The agent's code is the same for both: it cannot move the simulated robot except through CAN.
+Hardware in the loop (:class:`HilHardware`, ``--hil``): the robot file's CAN interface and the
+drives on it (real drives on a bench, or ``python -m drivers.sim`` in a process of its own), with
+a simulated body moved by what the drives' encoders report and the simulated camera.
+The agent's code is the same for all three: it cannot move the simulated robot except through CAN.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import can
 from drivers.camera import FrameSource, v4l2_camera
 from drivers.can_bus import open_bus
 from drivers.epos import EposBank
+from drivers.sim.plant import SimulatedRobot
 from robot_agent.config import RobotConfig
 
 log = logging.getLogger("omni-agent")
@@ -68,6 +72,17 @@ def real_hardware(config: RobotConfig, camera_device: str | None = None) -> Hard
     return Hardware(bus, _bank(bus, config), camera, [bus.shutdown])
 
 
+def _simulated_camera(
+    config: RobotConfig, robot_id: int, pose: Callable[[], tuple[float, float, float]], dead: threading.Event
+) -> FrameSource:
+    """The simulated omnidirectional camera, rendering the field from ``pose()``; no frames while
+    ``dead`` is set."""
+    from drivers.sim.camera import SimulatedCamera
+
+    renderer = SimulatedCamera(config.fleet.field_map, config.camera.camera_model, seed=robot_id)
+    return FrameSource(lambda: None if dead.is_set() else renderer.render(pose()), name="sim camera")
+
+
 class SimulatedHardware(Hardware):
     """Simulated drives, robot and camera (see the module docstring)."""
 
@@ -75,7 +90,6 @@ class SimulatedHardware(Hardware):
         self, config: RobotConfig, robot_id: int, start: tuple[float, float, float], faults: tuple[Fault, ...] = ()
     ) -> None:
         from drivers.sim import MotorSettings, SimulatedDrives
-        from drivers.sim.camera import SimulatedCamera
         from drivers.sim.plant import SimulatedRobot
 
         spec = f"virtual:omni-{robot_id}-{uuid.uuid4().hex}"
@@ -84,10 +98,9 @@ class SimulatedHardware(Hardware):
             drive_bus, config.drives.node_ids, motor=MotorSettings(config.drive.gearing.encoder_counts_per_turn)
         ).start()
         self.plant = SimulatedRobot(self.drives, config.drive.kinematics, config.drive.gearing, start)
-        renderer = SimulatedCamera(config.fleet.field_map, config.camera.camera_model, seed=robot_id)
         self.camera_dead = threading.Event()
-        plant, dead = self.plant, self.camera_dead
-        camera = FrameSource(lambda: None if dead.is_set() else renderer.render(plant.pose), name="sim camera")
+        plant = self.plant
+        camera = _simulated_camera(config, robot_id, lambda: plant.pose, self.camera_dead)
         bus = open_bus(spec)
         super().__init__(bus, _bank(bus, config), camera, [self.drives.close, drive_bus.shutdown, bus.shutdown])
         self.faults = sorted(faults)
@@ -115,3 +128,27 @@ class SimulatedHardware(Hardware):
                 back = threading.Timer(value, self.camera_dead.clear)
                 back.daemon = True
                 back.start()
+
+
+class HilHardware(Hardware):
+    """Hardware in the loop (see the module docstring). The body starts at ``start`` and moves,
+    from the first cycle on, by the wheel turns the drives report (their TxPDO positions), so the
+    robot goes where the drives really turned it, not where it was told to go."""
+
+    def __init__(self, config: RobotConfig, robot_id: int, start: tuple[float, float, float]) -> None:
+        bus = open_bus(config.drives.can)
+        bank = _bank(bus, config)
+        self._config, self._start = config, start
+        self.plant: SimulatedRobot | None = None
+        camera = _simulated_camera(config, robot_id, self.true_pose, threading.Event())
+        super().__init__(bus, bank, camera, [bus.shutdown])
+
+    def tick(self, now: float, may_move: bool) -> None:
+        if self.plant is None:  # the drives' positions are known once the bank has started
+            self.plant = SimulatedRobot(
+                self.bank, self._config.drive.kinematics, self._config.drive.gearing, self._start
+            )
+        self.plant.step()
+
+    def true_pose(self) -> tuple[float, float, float]:
+        return self.plant.pose if self.plant is not None else self._start

@@ -103,10 +103,18 @@ def staged(tmp_path_factory):
 
 
 def unit_command(unit: Path, key: str, environment: dict[str, str]) -> list[str]:
-    """A unit's ExecStart=/ExecStartPre= command line, with ${VAR} expanded as systemd does."""
+    """A unit's ExecStart=/ExecStartPre= command line, with ${VAR} and $VAR expanded as systemd does."""
     (line,) = [line for line in unit.read_text().splitlines() if line.startswith(f"{key}=")]
     words = shlex.split(line.split("=", 1)[1])
-    return [environment.get(word[2:-1], word) if word.startswith("${") else word for word in words]
+    expanded = []
+    for word in words:
+        if word.startswith("${"):  # one word, as it is
+            expanded.append(environment.get(word[2:-1], ""))
+        elif word.startswith("$"):  # split at whitespace: zero or more words
+            expanded.extend(environment.get(word[1:], "").split())
+        else:
+            expanded.append(word)
+    return expanded
 
 
 def read_env_file(file: Path) -> dict[str, str]:
@@ -121,7 +129,7 @@ def test_install_creates_the_environment_units_and_configuration(staged):
     for unit in ("system/omni-agent.service", "system/omni-can@.service", "network/80-can0.network"):
         assert (prefix / "etc/systemd" / unit).is_file(), unit
     etc = prefix / "etc/omniformation"
-    assert read_env_file(etc / "agent.env") == {"ROLE": "follower", "ID": "1"}
+    assert read_env_file(etc / "agent.env") == {"ROLE": "follower", "ID": "1", "OPTIONS": ""}
     example = (DEPLOY / "robots/follower1.toml").read_text()
     staged_paths = example.replace("/etc/omniformation", str(etc)).replace("/opt/", f"{prefix}/opt/")
     assert (etc / "robot.toml").read_text() == staged_paths

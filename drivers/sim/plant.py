@@ -5,17 +5,26 @@ angles through the gearing, the turned angles become a body displacement through
 of eq. 7, and the true pose moves along it, integrated exactly (eq. 6). Optional wheel slip
 scales each wheel's ground contact by a random factor. This is the world the simulated camera
 renders; the agent never reads it (it only sees encoders and frames), so in simulation the
-localization is really exercised.
+localization is really exercised. With real drives (``omni-agent --hil``) the positions are
+the drives' own reports instead.
 """
 
 from __future__ import annotations
 
 import threading
+from typing import Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from drivers.kinematics import OmniKinematics, WheelGearing, integrate_body_velocity
-from drivers.sim import SimulatedDrives
+
+
+class MotorEncoders(Protocol):
+    """What moves the body: the motors' cumulative positions [increments], in wheel order (the
+    simulated drives themselves, or a driver's view of real ones: ``EposBank.motor_positions``)."""
+
+    def motor_positions(self) -> NDArray: ...
 
 
 class SimulatedRobot:
@@ -23,7 +32,7 @@ class SimulatedRobot:
 
     def __init__(
         self,
-        drives: SimulatedDrives,
+        drives: MotorEncoders,
         kinematics: OmniKinematics,
         gearing: WheelGearing,
         pose: tuple[float, float, float],
