@@ -1,12 +1,15 @@
 """CAN traffic and driver cost of the cyclic wheel control, against the simulated EPOS4 drives.
 
-    python bench/can.py [--seconds 3] [--json]
+    python bench/can.py [--seconds 3] [--json] [--can socketcan:vcan0]
 
 For control rates of 50 and 100 Hz, the driver runs ``set_wheel_speeds`` + ``read()`` every
 period while a third bus on the same virtual channel counts every frame. Bus load is given in %
 of 1 Mbit/s with the worst-case bit count of a CAN 2.0A frame (44 + 8n bits plus worst-case bit
 stuffing, plus 3 bits of interframe space). The time per ``set_wheel_speeds`` + ``read()`` is
-measured from Python (median, p95).
+measured from Python (median, p95). With ``--can`` the three buses are opened on that channel
+instead (a real SocketCAN socket: ``socketcan:vcan0``, e.g. in the test guest of ``tests/vm/``:
+``python tests/vm/guest.py -- python bench/can.py --can socketcan:vcan0``); nothing else may be
+on it then, since the monitor counts every frame.
 """
 
 from __future__ import annotations
@@ -34,13 +37,9 @@ def frame_bits(data_length: int) -> int:
     return 44 + 8 * data_length + (stuffed - 1) // 4 + 3
 
 
-def run(rate_hz: float, seconds: float) -> dict:
-    channel = f"bench-{uuid.uuid4().hex}"
-    drive_bus, host_bus, monitor = (
-        open_bus(f"virtual:{channel}"),
-        open_bus(f"virtual:{channel}"),
-        open_bus(f"virtual:{channel}"),
-    )
+def run(rate_hz: float, seconds: float, spec: str | None = None) -> dict:
+    spec = spec or f"virtual:bench-{uuid.uuid4().hex}"
+    drive_bus, host_bus, monitor = open_bus(spec), open_bus(spec), open_bus(spec)
     drives = SimulatedDrives(drive_bus).start()
     bank = EposBank(host_bus)
     bank.start()
@@ -91,9 +90,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="measurement time per rate [s]")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    parser.add_argument("--can", help="a bus spec to measure on (default: a fresh python-can virtual channel)")
     args = parser.parse_args(argv)
     for rate in (50.0, 100.0):
-        row = run(rate, args.seconds)
+        row = run(rate, args.seconds, args.can)
         if args.json:
             print(json.dumps(row), flush=True)
         else:

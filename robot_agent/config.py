@@ -188,13 +188,15 @@ class DrivesConfig:
 
     ``heartbeat_timeout_ms`` bounds both directions of the CANopen heartbeat watch: a drive that
     misses the host's heartbeat that long quick-stops by itself (0x1016), and the host faults a
-    drive whose heartbeat is missing that long.
+    drive whose heartbeat is missing that long. ``sdo_timeout_ms``: how long the host waits for a
+    drive's SDO answer (an EPOS4 answers within a millisecond; a slow host's own threads may not).
     """
 
     can: str = "socketcan:can0"
     node_ids: tuple[int, int, int] = (1, 2, 3)
     serial_numbers: tuple[int, int, int] | None = None
     heartbeat_timeout_ms: int = 250
+    sdo_timeout_ms: int = 500
 
 
 @dataclass(frozen=True)
@@ -422,7 +424,7 @@ def _check_against_fleet(table: Table, control: MPCSettings, sampling: SamplingS
 
 def drives_from_table(table: Table) -> DrivesConfig:
     """``[drives]``: ``can`` (bus spec), ``node_ids`` (wheels 1-3), optional ``serial_numbers``
-    and ``heartbeat_timeout_ms`` (100..5000, default 250)."""
+    ``heartbeat_timeout_ms`` (100..5000, default 250) and ``sdo_timeout_ms`` (50..10000, default 500)."""
     can = table.string("can", "socketcan:can0")
     interface, _, channel = can.partition(":")
     if interface not in ("socketcan", "virtual") or not channel:
@@ -437,12 +439,14 @@ def drives_from_table(table: Table) -> DrivesConfig:
             raise table.error("serial_numbers", "serial numbers are non-negative integers")
         serials = (int(values[0]), int(values[1]), int(values[2]))
     timeout = table.number("heartbeat_timeout_ms", 250, minimum=100, maximum=5000)
+    sdo_timeout = table.number("sdo_timeout_ms", 500, minimum=50, maximum=10000)
     table.finish()
     return DrivesConfig(
         can=can,
         node_ids=(int(ids[0]), int(ids[1]), int(ids[2])),
         serial_numbers=serials,
         heartbeat_timeout_ms=int(timeout),
+        sdo_timeout_ms=int(sdo_timeout),
     )
 
 

@@ -61,6 +61,7 @@ def _bank(bus: can.BusABC, config: RobotConfig) -> EposBank:
         consumer_timeout_ms=drives.heartbeat_timeout_ms,
         drive_timeout=drives.heartbeat_timeout_ms / 1000.0,
         feedback_timeout=drives.heartbeat_timeout_ms / 1000.0,
+        sdo_timeout=drives.sdo_timeout_ms / 1000.0,
         serial_numbers=drives.serial_numbers,
     )
 

@@ -32,6 +32,7 @@ def test_examples_load():
     assert robot.fleet.formation.followers == [1, 2]
     assert robot.fleet.limits.robot_radius == 0.25
     assert robot.drives.heartbeat_timeout_ms == 250 and robot.drives.node_ids == (1, 2, 3)
+    assert robot.drives.sdo_timeout_ms == 500
     assert (robot.sampling.minimum, robot.sampling.maximum) == (0.02, 0.1)
 
 
@@ -82,6 +83,13 @@ def replace(file: FilePath, old: str, new: str) -> None:
             "heartbeat_timeout_ms = 20",
             "drives.heartbeat_timeout_ms",
             "must be >= 100",
+        ),
+        (
+            "robot.toml",
+            "heartbeat_timeout_ms = 250",
+            "heartbeat_timeout_ms = 250\nsdo_timeout_ms = 20000",
+            "drives.sdo_timeout_ms",
+            "must be <= 10000",
         ),
         ("robot.toml", "[drives]", '[camera]\nmodel = "camera.toml"\n[drives]', "camera.model", "cannot read"),
         ("robot.toml", "[drives]", '[camera]\nmodel = "robot.toml"\n[drives]', "camera.model", "incomplete"),
