@@ -84,8 +84,12 @@ def test_start_acts_only_on_frames_that_arrive_after_it(bus_spec, master):
             master.send(cia402.HEARTBEAT_BASE + node_id, b"\x00")
     try:
         bank.start()
-        drive_for(bank, [3.0, 3.0, 3.0], 0.3)
-        np.testing.assert_allclose(bank.read().speeds, 3.0, rtol=0.02)
+        # The drives, too, had all that traffic to read first: wait for the ramp, do not time it.
+        assert wait_until(
+            lambda: np.allclose(bank.read().speeds, 3.0, rtol=0.02),
+            1.0,
+            action=lambda: bank.set_wheel_speeds([3.0] * 3),
+        )
     finally:
         bank.close()
         drives.close()

@@ -1,0 +1,190 @@
+"""The files that turn the test guest into a robot under Debian's systemd (``tests/test_guest.py``).
+
+:func:`files` returns the scratch files of a ``guest.run(mode="systemd")``: ``prepare-root.sh``,
+which runs in the guest's root (a tmpfs, with a writable copy of the host's ``/etc``) before
+``switch_root`` into systemd, and what it installs:
+
+* the project's ``deploy/systemd/omni-agent.service``, unchanged, plus a drop-in with what the
+  guest must change: ``User=root`` and ``ProtectHome=no`` (the test's Python lives under /root,
+  which an ``omni`` user cannot read and ProtectHome hides), and ``TimeoutStartSec`` (start-up
+  is about 35 times slower than on the host); the watchdog, the stop timeout and the hardening
+  are the robot's;
+* ``/opt/omniformation/bin``: the running virtual environment's (where ``install.sh`` puts it);
+* ``/etc/omniformation``: a leader's robot file on ``socketcan:can0`` (a vcan interface named as
+  on the robot, so the unit's ``BindsTo=`` its device works unchanged), Zenoh on loopback, alone
+  (``wait_for_followers = false``), and ``agent.env`` with ``OPTIONS=--hil``;
+* ``omni-drives.service``: the simulated EPOS4 drives on can0 (``python -m drivers.sim``), their
+  status lines in ``/run/omni-drives.log``;
+* ``omni-guest-checks.service``: ``tests/vm/systemd_checks.py`` after boot, then poweroff;
+* ``/var/cache/omniformation``: the leader's NMPC code, compiled on the host (:func:`prebuild`).
+  The agent's first start compiles it (about 2 s on a robot's computer); under emulation that
+  took longer than the unit's TimeoutStartSec (60 s), and systemd killed the compiler.
+
+The host's units that a robot would not run in a test (timers, getty, postgresql, ...) are left out
+of the copy's ``*.wants`` so the guest boots quickly.
+
+By hand (about 13 minutes under emulation; prints what the checks saw, as JSON)::
+
+    python tests/vm/systemd_guest.py [--keep]
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from tools.sim import robot_table
+from tools.toml_text import dumps
+
+HERE = Path(__file__).resolve().parent
+PROJECT = HERE.parent.parent
+HEARTBEAT_TIMEOUT_MS = 5000  # the most a robot file may say: the guest's loop is about 15 times slower
+SDO_TIMEOUT_MS = 5000  # the drives' process and the agent share the guest's slow CPU: 500 ms timed out
+
+DROP_IN = """\
+# The test guest: its Python is under /root (not readable by an omni user, hidden by ProtectHome),
+# and it starts Python programs about 35 times slower than its host (imports over 9p, under TCG):
+# --check alone takes 35 s there against 1 s on the host, so the unit's 60 s to READY cannot hold.
+[Service]
+User=root
+Group=root
+ProtectHome=no
+TimeoutStartSec=900
+"""
+
+DRIVES_UNIT = """\
+[Unit]
+Description=simulated EPOS4 drives on can0 (the test guest's bench)
+BindsTo=sys-subsystem-net-devices-can0.device
+After=sys-subsystem-net-devices-can0.device
+Before=omni-agent.service
+
+[Service]
+ExecStart={python} -m drivers.sim --can socketcan:can0 --status 0.05
+WorkingDirectory={project}
+StandardOutput=file:/run/omni-drives.log
+Environment=PYTHONUNBUFFERED=1
+
+[Install]
+WantedBy=multi-user.target
+"""
+
+CHECKS_UNIT = """\
+[Unit]
+Description=the omni-agent unit's checks (tests/vm/systemd_checks.py)
+After=multi-user.target omni-drives.service
+
+[Service]
+Type=oneshot
+ExecStart={python} {project}/tests/vm/systemd_checks.py
+ExecStopPost=/usr/bin/systemctl --no-block poweroff
+WorkingDirectory={project}
+TimeoutStartSec=1500
+StandardOutput=journal+console
+
+[Install]
+WantedBy=multi-user.target
+"""
+
+
+def robot_file() -> str:
+    table = robot_table(0, 7447)
+    table["comms"] = {"mode": "peer", "listen": ["tcp/127.0.0.1:7447"], "connect": [], "multicast_scouting": False}
+    table["drives"] = {
+        "can": "socketcan:can0",
+        "node_ids": [1, 2, 3],
+        "heartbeat_timeout_ms": HEARTBEAT_TIMEOUT_MS,
+        "sdo_timeout_ms": SDO_TIMEOUT_MS,
+    }
+    table["supervisor"] = {"wait_for_followers": False}
+    return dumps(table)
+
+
+PREBUILD = """
+import sys
+from robot_agent.config import load_robot_config, with_role_weights
+from robot_agent.control import LeaderMPC
+config = with_role_weights(load_robot_config(sys.argv[1]), 0)
+LeaderMPC(config.fleet.path, config.control)
+"""
+
+
+def prebuild(folder: Path) -> Path:
+    """Compile the guest leader's NMPC code into ``folder/cache`` (its CasADi cache) on this host."""
+    (folder / "prebuild").mkdir(exist_ok=True)
+    (folder / "prebuild/robot.toml").write_text(robot_file())
+    shutil.copy(PROJECT / "examples/fleet.toml", folder / "prebuild/fleet.toml")
+    cache = folder / "cache"
+    subprocess.run([sys.executable, "-c", PREBUILD, str(folder / "prebuild/robot.toml")],
+                   env={**os.environ, "OMNIFORMATION_CACHE": str(cache)}, check=True, timeout=300)  # fmt: skip
+    return cache
+
+
+def prepare_root() -> str:
+    python = shlex.quote(sys.executable)
+    venv_bin = shlex.quote(str(Path(sys.executable).parent))
+    unit = shlex.quote(str(PROJECT / "deploy/systemd/omni-agent.service"))
+    fleet = shlex.quote(str(PROJECT / "examples/fleet.toml"))
+    return f"""set -eu
+systemd=/etc/systemd/system
+rm -f $systemd/*.wants/* $systemd/dbus-org.freedesktop.timesync1.service
+mkdir -p $systemd/multi-user.target.wants $systemd/omni-agent.service.d /etc/omniformation /opt/omniformation
+mkdir -p /var/log /var/lib /var/cache /var/tmp
+cp -a /scratch/cache /var/cache/omniformation
+ln -sfn {venv_bin} /opt/omniformation/bin
+cp {unit} $systemd/omni-agent.service
+cp /scratch/guest.conf $systemd/omni-agent.service.d/guest.conf
+cp /scratch/omni-drives.service /scratch/omni-guest-checks.service $systemd/
+ln -s $systemd/omni-drives.service $systemd/multi-user.target.wants/
+ln -s $systemd/omni-guest-checks.service $systemd/multi-user.target.wants/
+cp /scratch/robot.toml /etc/omniformation/robot.toml
+cp {fleet} /etc/omniformation/fleet.toml
+printf 'ROLE=leader\\nID=0\\nOPTIONS=--hil\\n' > /etc/omniformation/agent.env
+: > /etc/machine-id
+ln -sf /lib/systemd/system/multi-user.target $systemd/default.target
+test -x {python}
+"""
+
+
+def files() -> dict[str, str]:
+    """The scratch files (name → text); :func:`prebuild` must have filled ``cache`` beside them."""
+    values = {"python": sys.executable, "project": PROJECT}
+    return {
+        "prepare-root.sh": prepare_root(),
+        "guest.conf": DROP_IN,
+        "omni-drives.service": DRIVES_UNIT.format(**values),
+        "omni-guest-checks.service": CHECKS_UNIT.format(**values),
+        "robot.toml": robot_file(),
+    }
+
+
+def main() -> int:
+    import argparse
+    import json
+    import tempfile
+
+    sys.path.insert(0, str(HERE))
+    import guest  # tests/vm/guest.py, beside this file
+
+    parser = argparse.ArgumentParser(description="the agent's unit under systemd in the test guest")
+    parser.add_argument("--keep", action="store_true", help="keep the scratch directory and print its path")
+    args = parser.parse_args()
+    scratch = Path(tempfile.mkdtemp(prefix="omni-systemd-guest-"))
+    prebuild(scratch)
+    result = guest.run("", guest=guest.Guest(copies=(Path("/etc"),)), mode="systemd", files=files(),
+                       scratch=scratch, timeout=1800, echo=True)  # fmt: skip
+    report = scratch / "systemd-checks.json"
+    print(report.read_text() if report.exists() else f"no checks after {result.wall_s:.0f} s")
+    print(f"guest: {result.wall_s:.0f} s; scratch {scratch}" if args.keep else f"guest: {result.wall_s:.0f} s")
+    if not args.keep:
+        shutil.rmtree(scratch, ignore_errors=True)
+    checks = json.loads(report.read_text()) if report.exists() else {}
+    return 0 if checks.get("done") and "error" not in checks else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
