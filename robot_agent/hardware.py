@@ -20,14 +20,17 @@ import threading
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import can
 
 from drivers.camera import FrameSource, v4l2_camera
 from drivers.can_bus import open_bus
 from drivers.epos import EposBank
-from drivers.sim.plant import SimulatedRobot
 from robot_agent.config import RobotConfig
+
+if TYPE_CHECKING:  # the simulation is imported only where it is built: a robot never loads it
+    from drivers.sim.plant import SimulatedRobot
 
 log = logging.getLogger("omni-agent")
 
@@ -146,6 +149,8 @@ class HilHardware(Hardware):
 
     def tick(self, now: float, may_move: bool) -> None:
         if self.plant is None:  # the drives' positions are known once the bank has started
+            from drivers.sim.plant import SimulatedRobot
+
             self.plant = SimulatedRobot(
                 self.bank, self._config.drive.kinematics, self._config.drive.gearing, self._start
             )
