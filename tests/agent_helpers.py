@@ -14,7 +14,8 @@ from pathlib import Path as FilePath
 from zenoh_helpers import free_port
 
 from robot_agent.geometry import LEADER
-from tools.sim import robot_file_text
+from tools.sim import robot_file_text, robot_table
+from tools.toml_text import dumps
 
 EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
 
@@ -29,16 +30,34 @@ def configs(folder: FilePath) -> tuple[FilePath, FilePath]:
     return folder / "leader.toml", folder / "follower.toml"
 
 
-def start(*args: str, file_size_limit: int | None = None) -> subprocess.Popen:
+def bench_leader_text(
+    can: str, heartbeat_timeout_ms: int, sdo_timeout_ms: int = 500, listen: tuple[str, ...] = ()
+) -> str:
+    """A leader's robot file for a bench: alone (it waits for no follower), on the CAN interface
+    ``can`` with these drive timeouts, Zenoh only on ``listen`` (omni-sim's robot file otherwise)."""
+    table = robot_table(LEADER, 7447)
+    table["comms"] = {"mode": "peer", "listen": list(listen), "connect": [], "multicast_scouting": False}
+    table["drives"] = {
+        "can": can,
+        "node_ids": [1, 2, 3],
+        "heartbeat_timeout_ms": heartbeat_timeout_ms,
+        "sdo_timeout_ms": sdo_timeout_ms,
+    }
+    table["supervisor"] = {"wait_for_followers": False}
+    return dumps(table)
+
+
+def start(*args: str, file_size_limit: int | None = None, wrapper: tuple[str, ...] = ()) -> subprocess.Popen:
     """``omni-agent ARGS`` in a process group of its own; ``file_size_limit``: RLIMIT_FSIZE [bytes]
-    (a full disk, as far as the run log can tell)."""
+    (a full disk, as far as the run log can tell); ``wrapper``: a command it runs under (e.g.
+    ``ip netns exec NAME``)."""
 
     def limit() -> None:
         if file_size_limit is not None:
             resource.setrlimit(resource.RLIMIT_FSIZE, (file_size_limit, file_size_limit))
 
     return subprocess.Popen(
-        [sys.executable, "-m", "robot_agent.cli", *args],
+        [*wrapper, sys.executable, "-m", "robot_agent.cli", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -64,6 +83,14 @@ def finish(process: subprocess.Popen, timeout: float = 30.0) -> tuple[int, str]:
             os.killpg(process.pid, signal.SIGKILL)
             process.wait(5)
     return process.returncode, output
+
+
+def kill_all(processes) -> None:
+    """SIGKILL the process group of each process still running (a test's clean-up)."""
+    for process in processes:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(10)
 
 
 def rows(log_dir: FilePath, robot: int) -> list[dict]:

@@ -8,7 +8,7 @@ import os
 import signal
 import time
 
-from agent_helpers import configs, finish, listen_port, operator_command, read_until, rows, sim_agent
+from agent_helpers import configs, finish, kill_all, listen_port, operator_command, read_until, rows, sim_agent
 
 from robot_agent.run_log import RunLog
 
@@ -128,13 +128,6 @@ def leader_and_follower(tmp_path, duration: float, follower_faults: tuple[str, .
     return lead, follow
 
 
-def stop_both(*processes) -> None:
-    for process in processes:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(10)
-
-
 def test_the_leader_stops_when_a_follower_dies(tmp_path):
     """A follower is SIGKILLed in mid-run: before, the leader drove on along the path alone (the
     formation gone, the dead robot standing in the path). Now the leader's s stops advancing
@@ -149,7 +142,7 @@ def test_the_leader_stops_when_a_follower_dies(tmp_path):
         follow.wait(10)
         code, output = finish(lead, timeout=40)
     finally:
-        stop_both(lead, follow)
+        kill_all((lead, follow))
     assert code == 0, output
     assert "waiting for follower 1 silent" in output, output
     log = rows(tmp_path, 0)
@@ -169,7 +162,7 @@ def test_a_held_follower_makes_the_leader_wait_and_the_fleet_resumes_together(tm
         code, output = finish(lead, timeout=60)
         follower_code, follower_output = finish(follow, timeout=30)
     finally:
-        stop_both(lead, follow)
+        kill_all((lead, follow))
     assert code == 0 and follower_code == 0, output + follower_output
     assert "waiting for follower 1 holding" in output, output
     follower_log = rows(tmp_path, 1)

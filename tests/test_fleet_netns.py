@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 import pytest
-from agent_helpers import finish, read_until, rows
+from agent_helpers import finish, kill_all, read_until, rows, start
 from netns_helpers import Lan, LanUnavailable, check_available
 
 from localization.camera import CameraModel
@@ -88,24 +88,9 @@ def deployment(folder: Path, router: bool = False) -> Path:
 
 
 def start_agent(lan: Lan, folder: Path, host: str, role: str, slot: int, file: str, *extra: str) -> subprocess.Popen:
-    argv = [
-        sys.executable,
-        "-m",
-        "robot_agent.cli",
-        "--role",
-        role,
-        "--id",
-        str(slot),
-        "--config",
-        str(folder / file),
-        "--sim",
-        "--log-dir",
-        str(folder / "logs"),
-        *extra,
-    ]
-    return subprocess.Popen(
-        lan.command(host, argv), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
-    )
+    """``omni-agent --sim`` with a deployment's robot file, inside ``host``'s namespace."""
+    config = ("--config", str(folder / file), "--sim", "--log-dir", str(folder / "logs"))
+    return start("--role", role, "--id", str(slot), *config, *extra, wrapper=tuple(lan.command(host, [])))
 
 
 def start_fleet(lan: Lan, folder: Path, duration: float) -> dict[int, subprocess.Popen]:
@@ -115,11 +100,12 @@ def start_fleet(lan: Lan, folder: Path, duration: float) -> dict[int, subprocess
     }
 
 
-def stop_all(processes) -> None:
-    for process in processes:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(10)
+def finish_fleet(processes: dict[int, subprocess.Popen], timeout: float) -> dict[int, str]:
+    """Wait for every agent's end, require exit 0 of each; their outputs by slot."""
+    results = {slot: finish(process, timeout=timeout) for slot, process in processes.items()}
+    for slot, (code, output) in results.items():
+        assert code == 0, f"robot {slot}:\n{output}"
+    return {slot: output for slot, (_, output) in results.items()}
 
 
 def station(lan: Lan, folder: Path, *command: str) -> subprocess.CompletedProcess:
@@ -140,11 +126,9 @@ def test_the_deployed_fleet_runs_its_formation_across_the_lan(lan, tmp_path):
     folder = deployment(tmp_path)
     processes = start_fleet(lan, folder, 25.0)
     try:
-        results = {slot: finish(process, timeout=120) for slot, process in processes.items()}
+        finish_fleet(processes, timeout=120)
     finally:
-        stop_all(processes.values())
-    for slot, (code, output) in results.items():
-        assert code == 0, f"robot {slot}:\n{output}"
+        kill_all(processes.values())
     leader = rows(folder / "logs", 0)
     assert max(row.get("s", 0.0) for row in leader) > 4.0  # about 0.4 m/s for most of 25 s
     for slot in (1, 2):
@@ -165,11 +149,9 @@ def test_cutting_the_leaders_link_holds_the_followers_and_restoring_it_resumes_t
         lan.cut("omni-1")
         time.sleep(4.0)
         lan.restore("omni-1")
-        results = {slot: finish(process, timeout=120) for slot, process in processes.items()}
+        finish_fleet(processes, timeout=120)
     finally:
-        stop_all(processes.values())
-    for slot, (code, output) in results.items():
-        assert code == 0, f"robot {slot}:\n{output}"
+        kill_all(processes.values())
     for slot in (1, 2):
         log = rows(folder / "logs", slot)
         waiting = [row for row in log if row["state"] == "waiting_for_leader" and row["t"] > log[0]["t"] + 5.0]
@@ -199,12 +181,11 @@ def test_the_stations_emergency_stop_stops_every_robot_across_the_lan(lan, tmp_p
         status = station(lan, folder, "status", "--once", "--wait", "2")
         for process in processes.values():
             process.send_signal(signal.SIGTERM)
-        results = {slot: finish(process, timeout=60) for slot, process in processes.items()}
+        outputs = finish_fleet(processes, timeout=60)
     finally:
-        stop_all(processes.values())
+        kill_all(processes.values())
     assert stop.returncode == 0, stop.stdout + stop.stderr
-    for slot, (code, output) in results.items():
-        assert code == 0, f"robot {slot}:\n{output}"
+    for slot, output in outputs.items():
         assert "emergency stop" in output.lower(), f"robot {slot}:\n{output}"
         log = rows(folder / "logs", slot)
         stopped = [row for row in log if row["state"] == "stopped_by_command"]
@@ -229,11 +210,9 @@ def test_behind_the_router_a_dead_router_holds_the_followers(lan, tmp_path):
         time.sleep(4.0)
         os.killpg(router.pid, signal.SIGKILL)
         router.wait(10)
-        results = {slot: finish(process, timeout=120) for slot, process in processes.items()}
+        finish_fleet(processes, timeout=120)
     finally:
-        stop_all([*processes.values(), router])
-    for slot, (code, output) in results.items():
-        assert code == 0, f"robot {slot}:\n{output}"
+        kill_all([*processes.values(), router])
     for slot in (1, 2):
         log = rows(folder / "logs", slot)
         assert len(running_rows(log)) > 100
