@@ -23,12 +23,8 @@ import time
 from pathlib import Path
 
 import pytest
-from agent_helpers import EXAMPLES
+from agent_helpers import EXAMPLES, bench_leader_text
 from can_helpers import NO_VCAN, SLOWNESS, scaled
-
-from robot_agent.geometry import LEADER
-from tools.sim import robot_table
-from tools.toml_text import dumps
 
 pytestmark = [pytest.mark.vcan, NO_VCAN, pytest.mark.timeout(600)]
 
@@ -96,12 +92,8 @@ def standstill(nodes) -> bool:
 
 
 def leader_file(folder: Path) -> Path:
-    table = robot_table(LEADER, 7447)
-    table["comms"] = {"mode": "peer", "listen": [], "connect": [], "multicast_scouting": False}
-    table["drives"] = {"can": "socketcan:vcan0", "node_ids": [1, 2, 3], "heartbeat_timeout_ms": HEARTBEAT_TIMEOUT_MS}
-    table["supervisor"] = {"wait_for_followers": False}  # a leader alone on the bench
     (folder / "fleet.toml").write_text((EXAMPLES / "fleet.toml").read_text())
-    (folder / "leader.toml").write_text(dumps(table))
+    (folder / "leader.toml").write_text(bench_leader_text("socketcan:vcan0", HEARTBEAT_TIMEOUT_MS))
     return folder / "leader.toml"
 
 

@@ -37,10 +37,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tools.sim import robot_table
-from tools.toml_text import dumps
-
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))  # the tests' helpers, when run as a script
+from agent_helpers import bench_leader_text  # noqa: E402
+
 PROJECT = HERE.parent.parent
 HEARTBEAT_TIMEOUT_MS = 5000  # the most a robot file may say: the guest's loop is about 15 times slower
 SDO_TIMEOUT_MS = 5000  # the drives' process and the agent share the guest's slow CPU: 500 ms timed out
@@ -92,16 +92,7 @@ WantedBy=multi-user.target
 
 
 def robot_file() -> str:
-    table = robot_table(0, 7447)
-    table["comms"] = {"mode": "peer", "listen": ["tcp/127.0.0.1:7447"], "connect": [], "multicast_scouting": False}
-    table["drives"] = {
-        "can": "socketcan:can0",
-        "node_ids": [1, 2, 3],
-        "heartbeat_timeout_ms": HEARTBEAT_TIMEOUT_MS,
-        "sdo_timeout_ms": SDO_TIMEOUT_MS,
-    }
-    table["supervisor"] = {"wait_for_followers": False}
-    return dumps(table)
+    return bench_leader_text("socketcan:can0", HEARTBEAT_TIMEOUT_MS, SDO_TIMEOUT_MS, listen=("tcp/127.0.0.1:7447",))
 
 
 PREBUILD = """
@@ -167,8 +158,7 @@ def main() -> int:
     import json
     import tempfile
 
-    sys.path.insert(0, str(HERE))
-    import guest  # tests/vm/guest.py, beside this file
+    from vm import guest
 
     parser = argparse.ArgumentParser(description="the agent's unit under systemd in the test guest")
     parser.add_argument("--keep", action="store_true", help="keep the scratch directory and print its path")
