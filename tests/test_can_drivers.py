@@ -28,14 +28,20 @@ def test_start_enables_and_commanded_speeds_are_reached_within_the_ramp(rig):
     drives, bank = rig
     assert bank.read().enabled
     target = np.array([6.0, -4.0, 2.5])  # rad/s at the wheels
-    # 100 rad/s² ramps 6 rad/s in 0.06 s; the motor lags 10 ms; 0.4 s is ample.
-    drive_for(bank, target, 0.4)
+    # 100 rad/s² ramps 6 rad/s in 0.06 s; the motor lags 10 ms; 0.4 s is ample (times SLOWNESS:
+    # in the emulated guest a fixed window once ended with a wheel still at 3 rpm).
+    assert wait_until(
+        lambda: np.allclose(bank.read().speeds, target, rtol=0.01, atol=0.02),
+        0.4,
+        action=lambda: bank.set_wheel_speeds(target),
+    )
     feedback = bank.read()
     np.testing.assert_allclose(feedback.speeds, target, rtol=0.01, atol=0.02)
     assert feedback.faults == ()
     np.testing.assert_allclose(drives.motor_velocities(), GEARING.motor_rpm(target), rtol=0.01)
-    drive_for(bank, np.zeros(3), 0.3)
-    np.testing.assert_allclose(bank.read().speeds, 0.0, atol=0.02)
+    assert wait_until(
+        lambda: np.allclose(bank.read().speeds, 0.0, atol=0.02), 0.3, action=lambda: bank.set_wheel_speeds(np.zeros(3))
+    )
 
 
 def test_wheel_angles_follow_the_motors(rig):
