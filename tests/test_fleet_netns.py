@@ -2,10 +2,17 @@
 
 Each robot and the base station is a host of its own (``tests/netns_helpers.py``), at the address
 the deployment gives it (``deploy/robots/``: 192.168.50.11-13, the station at .1), and every
-agent runs with the deployment's robot file, unchanged: mutual TLS with certificates made by
-``deploy/fleet-certificates.sh``, the peer mesh of those files, 250 ms drive heartbeat. Only the
-hardware is swapped (``--sim``: simulated drives and camera), and the camera model file the robot
-file names is written as the nominal model (``omni-calibrate camera`` would write it on a robot).
+agent runs with the deployment's robot file: mutual TLS with certificates made by
+``deploy/fleet-certificates.sh`` and the peer mesh of those files. The hardware is swapped
+(``--sim``: simulated drives and camera), the camera model file the robot file names is written
+as the nominal model (``omni-calibrate camera`` would write it on a robot), and the drives'
+host-heartbeat timeout is raised from the files' 250 ms to :data:`HEARTBEAT_TIMEOUT_MS`: here three
+robots and their simulated hardware share one two-core computer at normal priority, where each
+robot has a computer of its own and the unit's SCHED_FIFO. In CI a stall of the whole machine
+longer than 250 ms once quick-stopped a follower's drives (EMCY 0x8130), as it should on a robot;
+a 130 ms stall of all three agents at the same instant was seen on this machine too. These tests
+are about the network; the heartbeat's own tests are in ``test_agent_safety.py`` and, across
+processes on SocketCAN, ``test_hil_vcan.py``.
 
 Checks: the formation runs across the LAN; cutting the leader's cable holds the followers within
 the plan timeout and restoring it resumes the fleet; the station's ``omni-fleet estop`` stops
@@ -42,6 +49,8 @@ AGENTS = (
     ("omni-3", "follower", 2, "follower2.toml"),
 )
 ROUTER = "tls/192.168.50.1:7447"
+DEPLOYED_HEARTBEAT = "heartbeat_timeout_ms = 250"
+HEARTBEAT_TIMEOUT_MS = 1000
 
 pytestmark = [pytest.mark.netns, pytest.mark.timeout(240)]
 
@@ -57,11 +66,17 @@ def lan():
 
 
 def deployment(folder: Path, router: bool = False) -> Path:
-    """The deployment's files in ``folder``: robot, station and fleet files as shipped, the fleet's
+    """The deployment's files in ``folder``: robot, station and fleet files as shipped (the drives'
+    heartbeat timeout raised, see above), the fleet's
     certificates, and the nominal camera model. With ``router`` the robots and the station are
     switched to client mode against the base station's router, as the files' comments say."""
     for file in (DEPLOY / "robots").iterdir():
         shutil.copy(file, folder / file.name)
+    for name in ("leader.toml", "follower1.toml", "follower2.toml"):
+        path = folder / name
+        text = path.read_text()
+        assert DEPLOYED_HEARTBEAT in text, f"{name} no longer says {DEPLOYED_HEARTBEAT!r}"
+        path.write_text(text.replace(DEPLOYED_HEARTBEAT, f"heartbeat_timeout_ms = {HEARTBEAT_TIMEOUT_MS}"))
     subprocess.run(
         [
             "bash",
