@@ -18,12 +18,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import casadi
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import CubicSpline
+
+if TYPE_CHECKING:
+    from scipy.interpolate import CubicSpline
 
 
 class Curve(Protocol):
@@ -168,6 +170,10 @@ class SplineCurve:
             raise ValueError(f"waypoints {index} and {index + 1} coincide")
         knots = np.concatenate([[0.0], np.cumsum(chords)])
         boundary = "periodic" if self.closed else "natural"
+        # Imported here, not at the top: scipy.interpolate takes 0.4 s to import, half of the
+        # agent's start-up imports, and the paper's path (a lemniscate) needs no spline.
+        from scipy.interpolate import CubicSpline
+
         self.points = points
         self._knots = knots
         self._spline = CubicSpline(knots, loop, axis=0, bc_type=boundary)
