@@ -87,6 +87,23 @@ def at_speed(nodes) -> bool:
     return any(abs(rpm) > 300 for _, _, rpm in nodes.values())
 
 
+STEADY_REPORTS = 5  # the agent drove the wheels for this many status reports in a row
+
+
+def wait_steady(drives: DriveProcess, timeout: float, alive) -> float | None:
+    """When the wheels were at speed in :data:`STEADY_REPORTS` reports in a row (arrival time of
+    the last), None after ``timeout`` [s] or once ``alive()`` is false. One report is not enough:
+    in the guest the slow agent goes in and out of holding (commanding zero), and a blow struck
+    just as it held would find the wheels stopping already, by the agent's own command."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and alive() and drives.process.poll() is None:
+        recent = drives.lines[-STEADY_REPORTS:]
+        if len(recent) == STEADY_REPORTS and all(at_speed(nodes) for _, nodes in recent):
+            return recent[-1][0]
+        time.sleep(0.005)
+    return None
+
+
 def standstill(nodes) -> bool:
     return all(abs(rpm) < 5 for _, _, rpm in nodes.values())
 
@@ -128,7 +145,7 @@ def stop_bound_s() -> float:
 def test_the_drives_stop_by_themselves_when_the_agent_dies_or_hangs_at_speed(bench, signum):
     drives, agent, log = bench
     # Start-up (imports, the NMPC's code, the first localization) takes about 30 s in the guest.
-    moving = drives.wait(at_speed, min(scaled(30.0), 180.0), alive=lambda: agent.poll() is None)
+    moving = wait_steady(drives, min(scaled(30.0), 180.0), alive=lambda: agent.poll() is None)
     assert moving is not None, "the agent never drove the wheels:\n" + log.read_text()[-3000:]
     os.killpg(agent.pid, signum)
     struck = time.monotonic()
