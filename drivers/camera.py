@@ -7,6 +7,7 @@ never waits for the camera.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -37,6 +38,7 @@ class FrameSource:
         return self
 
     def _run(self) -> None:
+        _below_real_time()
         next_frame = time.monotonic()
         while not self._stop.is_set():
             try:
@@ -49,8 +51,10 @@ class FrameSource:
                 with self._lock:
                     self._newest = (frame, time.monotonic())
                 self.frames += 1
-            next_frame += self._period
-            self._stop.wait(max(0.0, next_frame - time.monotonic()))
+            # Behind (a grab slower than the period, a stall): the next frame one period from
+            # now, not the missed ones back-to-back.
+            next_frame = max(next_frame + self._period, time.monotonic() + self._period)
+            self._stop.wait(next_frame - time.monotonic())
 
     def latest(self) -> tuple[np.ndarray, float] | None:
         with self._lock:
@@ -60,6 +64,21 @@ class FrameSource:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(2.0)
+
+
+def _below_real_time() -> None:
+    """Run the calling thread at normal priority (SCHED_OTHER) if it inherited a real-time one.
+
+    The agent's unit runs it at SCHED_FIFO and every thread inherits that, but FIFO does not
+    share a CPU between equal priorities: a camera thread that cannot keep up never sleeps and
+    kept the control loop off its CPU (in the emulated systemd guest the agent stopped for
+    minutes in the middle of its start-up). Below the loop, a slow camera costs frames, which
+    the supervisor notices, instead of cycles. Lowering one's own priority needs no privilege.
+    """
+    if not hasattr(os, "sched_getscheduler"):
+        return
+    if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def v4l2_camera(device: str, rate: float = 30.0) -> FrameSource:

@@ -1,0 +1,102 @@
+"""The camera's frame thread (``drivers/camera.py``) under the agent unit's real-time scheduling.
+
+The unit runs the agent at SCHED_FIFO, and every thread inherits it. FIFO does not share a CPU
+between threads of equal priority: one that never sleeps keeps it. A camera whose frames take
+longer than its period (a slow computer, the simulated camera's render under emulation) then
+starved the control loop on its CPU: in the systemd test guest the agent stopped for minutes
+between two SDO transfers of its start-up. The frame thread must leave the CPU to the loop.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.camera import FrameSource
+
+PROJECT = Path(__file__).resolve().parent.parent
+
+# A "control loop" (the main thread: 20 short sleeps) beside a camera whose grab takes 50 ms of
+# pure Python (holding the GIL) at a 30 Hz rate, so it is always behind.
+STARVED_LOOP = """
+import time
+import numpy as np
+from drivers.camera import FrameSource
+
+def grab():
+    end = time.monotonic() + 0.05
+    while time.monotonic() < end:
+        pass
+    return np.zeros((2, 2, 3), np.uint8)
+
+source = FrameSource(grab, rate=30.0).start()
+for _ in range(20):
+    time.sleep(0.01)
+source.close()
+print("loop done, frames", source.frames)
+"""
+
+
+def fifo_on_one_cpu(argv: list[str]) -> list[str]:
+    """``argv`` at SCHED_FIFO priority 10, on CPU 0 only (as the unit's agent on a one-core computer)."""
+    return ["chrt", "--fifo", "10", "taskset", "--cpu-list", "0", *argv]
+
+
+def can_run_real_time() -> str | None:
+    """Why this machine cannot run a SCHED_FIFO process, or None."""
+    if not (shutil.which("chrt") and shutil.which("taskset")):
+        return "needs chrt and taskset (util-linux)"
+    probe = subprocess.run(fifo_on_one_cpu(["true"]), capture_output=True, text=True, timeout=10)
+    return None if probe.returncode == 0 else f"cannot run at SCHED_FIFO here: {probe.stderr.strip()}"
+
+
+def test_a_camera_that_cannot_keep_up_leaves_the_cpu_to_the_control_loop_under_sched_fifo():
+    reason = can_run_real_time()
+    if reason:
+        pytest.skip(reason)
+    process = subprocess.Popen(
+        fifo_on_one_cpu([sys.executable, "-c", STARVED_LOOP]),
+        cwd=PROJECT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        # The loop needs about 0.3 s; a starved one never ends. This bounds the test's run time.
+        output, _ = process.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, 9)
+        output, _ = process.communicate()
+        pytest.fail("the control loop never got the CPU back from the camera thread (SCHED_FIFO, one CPU)")
+    assert process.returncode == 0 and "loop done" in output, output
+
+
+def test_a_camera_behind_its_rate_does_not_burst_to_catch_up():
+    """Frames come at most at the rate: after a stall the thread does not grab back-to-back to
+    make up the frames it missed (that burst is the CPU the control loop needs)."""
+    stamps: list[float] = []
+
+    def grab():
+        stamps.append(time.monotonic())
+        if len(stamps) == 2:
+            time.sleep(0.3)  # a stall of nine frame periods
+        return np.zeros((2, 2, 3), np.uint8)
+
+    source = FrameSource(grab, rate=30.0).start()
+    try:
+        deadline = time.monotonic() + 30.0
+        while len(stamps) < 8 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        source.close()
+    assert len(stamps) >= 8, stamps
+    gaps = np.diff(stamps[2:8])
+    assert np.all(gaps > 0.5 / 30.0), gaps  # a burst would show gaps near zero
