@@ -46,6 +46,12 @@ from robot_agent.timing import SamplingPeriod
 
 log = logging.getLogger("omni-agent")
 
+# The least the loop sleeps per cycle, even when it overran [s]. Under the unit's SCHED_FIFO a
+# loop that never sleeps keeps its CPU from every thread of equal priority (the CAN notifier that
+# receives the drives' PDOs and SDO answers, Zenoh's): on a computer with fewer cores than busy
+# threads that starves them. 1 ms is 5 % of the default 20 ms period.
+MIN_IDLE_S = 0.001
+
 
 @dataclass(frozen=True)
 class AgentOptions:
@@ -284,7 +290,7 @@ class Agent:
             duration = time.monotonic() - cycle
             overruns = overruns + 1 if duration > dt else 0
             self.sampling.record(duration)
-            time.sleep(max(0.0, cycle + self.sampling.period - time.monotonic()))
+            time.sleep(max(MIN_IDLE_S, cycle + self.sampling.period - time.monotonic()))
 
     def _telemetry(
         self, now, estimate, decision, solution, cycle_s: float, phases: dict, wheels, operator_command
