@@ -103,7 +103,7 @@ def staged(tmp_path_factory):
 
 
 def unit_command(unit: Path, key: str, environment: dict[str, str]) -> list[str]:
-    """A unit's ExecStart=/ExecStartPre= command line, with ${VAR} and $VAR expanded as systemd does."""
+    """A unit's ExecStart= command line, with ${VAR} and $VAR expanded as systemd does."""
     (line,) = [line for line in unit.read_text().splitlines() if line.startswith(f"{key}=")]
     words = shlex.split(line.split("=", 1)[1])
     expanded = []
@@ -204,7 +204,10 @@ def test_the_unit_asks_for_what_the_agent_does():
     assert settings["KillSignal"] == "SIGTERM" and settings["EnvironmentFile"] == "/etc/omniformation/agent.env"
     assert "AF_CAN" in settings["RestrictAddressFamilies"] and "char-video4linux" in settings["DeviceAllow"]
     assert "--lock-memory" in settings["ExecStart"] and settings["LimitMEMLOCK"] == "infinity"
-    assert "--check" in settings["ExecStartPre"]
+    # The agent checks its configuration itself and exits 2, which RestartPreventExitStatus=2
+    # does not retry. A failing ExecStartPre= would be retried: systemd applies that setting to
+    # the main process only (the guest's systemd test saw it restart every RestartSec).
+    assert "ExecStartPre" not in settings
 
 
 @needs_openssl
@@ -214,14 +217,12 @@ def test_the_installed_unit_command_lines_are_accepted_by_the_agent(staged):
     provide_robot_files(etc, "omni-2")
     unit = prefix / "etc/systemd/system/omni-agent.service"
     environment = read_env_file(etc / "agent.env")
-    check = unit_command(unit, "ExecStartPre", environment)
     start = unit_command(unit, "ExecStart", environment)
-    assert check[0] == start[0] == str(prefix / "opt/omniformation/bin/omni-agent")
-    for command in (check, [*start, "--check"]):
-        result = run(command, timeout=120)
-        assert result.returncode == 0, result.stdout + result.stderr
-        assert "omni-2 (robot id 2) as follower in formation slot 1" in result.stdout
-        assert "socketcan:can0" in result.stdout and "TLS mutual" in result.stdout
+    assert start[0] == str(prefix / "opt/omniformation/bin/omni-agent")
+    result = run([*start, "--check"], timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "omni-2 (robot id 2) as follower in formation slot 1" in result.stdout
+    assert "socketcan:can0" in result.stdout and "TLS mutual" in result.stdout
 
 
 @needs_openssl
