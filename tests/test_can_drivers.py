@@ -15,7 +15,7 @@ import can
 import canopen
 import numpy as np
 import pytest
-from can_helpers import GEARING, VCAN, drive_for, wait_until
+from can_helpers import GEARING, VCAN, drive_for, standstill, wait_until
 
 from drivers.can_bus import BusError, open_bus, open_logged_bus, parse_spec
 from drivers.epos import DEFAULT_DCF, DriveError, EposBank
@@ -44,10 +44,23 @@ def test_start_enables_and_commanded_speeds_are_reached_within_the_ramp(rig):
     )
 
 
+def stop_and_settle(drives, bank) -> None:
+    """Command zero until the motors stand still and the drives' last position reports came in
+    (a fixed wait was too short in the emulated guest beside another guest)."""
+
+    def settled() -> bool:
+        bank.set_wheel_speeds(np.zeros(3))
+        return standstill(drives, 0.5) and np.allclose(
+            bank.read().angles, GEARING.wheel_angles(drives.motor_positions()), atol=2e-3
+        )
+
+    assert wait_until(settled, 2.0), "the wheels did not settle after the zero command"
+
+
 def test_wheel_angles_follow_the_motors(rig):
     drives, bank = rig
     drive_for(bank, [3.0, 3.0, 3.0], 0.5)
-    drive_for(bank, [0.0, 0.0, 0.0], 0.2)
+    stop_and_settle(drives, bank)
     angles = bank.read().angles
     true = GEARING.wheel_angles(drives.motor_positions())
     np.testing.assert_allclose(angles, true, atol=0.01)
@@ -144,13 +157,15 @@ def test_odometry_from_the_drives_matches_the_commanded_motion(rig):
     odometry.update(bank.read().angles)
     body = np.array([0.3, 0.1, 0.5])  # u, v, ω
     drive_for(bank, kinematics.wheel_speeds(*body), 1.0)
-    drive_for(bank, np.zeros(3), 0.2)
+    stop_and_settle(drives, bank)
     step = odometry.update(bank.read().angles)
     true_turned = GEARING.wheel_angles(drives.motor_positions())
     expected = WheelOdometry(kinematics)
     expected.update(np.zeros(3))
     np.testing.assert_allclose(step.pose, expected.update(true_turned).pose, atol=0.01)
-    assert step.pose[2] == pytest.approx(0.5, rel=0.1)  # about 1 s at 0.5 rad/s
+    # About 1 s at 0.5 rad/s, plus the ramps and the zero command's way to the drives (which
+    # takes longer in the emulated guest): a plausibility check; the exact one is above.
+    assert step.pose[2] == pytest.approx(0.5, rel=0.25)
 
 
 def test_odometry_is_exact_for_constant_body_velocity():
