@@ -4,9 +4,10 @@ Every ``vcan`` test (SocketCAN on a real vcan0: the CAN rigs of ``test_can_drive
 ``test_drive_safety.py``, ``test_sim_epos.py``, and the cross-process HIL of ``test_hil_vcan.py``)
 runs with pytest inside the guest; none may skip there.
 
-The agent's unit under Debian's systemd in the same guest is a probe run by hand for now
-(``python tests/vm/systemd_guest.py``): under emulation one run takes about 13 minutes (each start
-of the agent about 3), more than CI's budget (issue 20).
+The agent's unit under Debian's systemd boots in the same kind of guest
+(``tests/vm/systemd_guest.py`` sets it up, ``tests/vm/systemd_checks.py`` drives ``systemctl`` in
+it): READY and the watchdog, a clean stop at speed, a hung agent killed by the watchdog and
+restarted, a killed one restarted, a bad configuration not retried.
 
 They need ``qemu-system-x86``, ``linux-image-amd64`` and ``busybox-static`` (Debian;
 ``tests/vm/install-packages.sh``, which ``.ci/run`` runs). Without them these tests skip and say
@@ -15,11 +16,13 @@ so; on a lab machine with vcan0 the vcan tests also run directly: ``pytest -m vc
 
 from __future__ import annotations
 
+import json
 import shlex
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import pytest
-from vm import guest
+from vm import guest, systemd_guest
 
 pytestmark = [pytest.mark.guest, pytest.mark.timeout(1200)]
 
@@ -62,3 +65,57 @@ def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_p
     print(f"guest: {counts} in {result.wall_s:.0f} s", result.tail(12), sep="\n")
     assert counts["skipped"] == 0, result.tail(60)
     assert counts["tests"] >= 48 and counts["failures"] == counts["errors"] == 0, counts
+
+
+def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
+    # One guest at a time: beside the vcan guest both took longer than one after the other
+    # (576 s against 525 s), and the vcan rigs' timing suffered (slowness 43 instead of 12-17).
+    systemd_guest.prebuild(tmp_path)
+    result = guest.run(
+        "",
+        guest=guest.Guest(kernel=kernel, copies=(Path("/etc"),)),
+        mode="systemd",
+        files=systemd_guest.files(),
+        scratch=tmp_path,
+        timeout=900,
+    )
+    report = tmp_path / "systemd-checks.json"
+    assert report.exists(), f"no checks after {result.wall_s:.0f} s:\n{result.tail(80)}"
+    checks = json.loads(report.read_text())
+    said = systemd_guest.systemd_messages(result.console)
+    context = "\n".join(said) + "\n" + checks.get("journal_tail", "")[-4000:]
+    print(f"systemd guest: {result.wall_s:.0f} s", json.dumps({k: v for k, v in checks.items() if k != "journal_tail"}))
+    assert checks.get("done") and "error" not in checks, checks.get("error", "the guest stopped early") + context
+
+    # READY once the loop runs; under emulation the slow loop goes in and out of holding.
+    start = checks["start"]
+    assert start["returncode"] == 0 and start["ActiveState"] == "active", start
+    assert start["StatusText"] in ("running", "holding"), start
+    assert checks["watchdog"]["watchdog_moved"] and checks["watchdog"]["NRestarts"] == "0", checks["watchdog"]
+
+    # systemctl stop while the wheels turn: the agent quick-stops, disables the drives and exits 0
+    # within TimeoutStopSec (else systemd would have killed it: Result timeout, not success).
+    stop = checks["stop"]
+    assert stop["moving_before"], stop
+    assert (stop["returncode"], stop["Result"], stop["ExecMainStatus"]) == (0, "success", "0"), (stop, context)
+    assert stop["drive_states"], f"drives not operational, SWITCH_ON_DISABLED and still: {stop}"
+    restart = checks["restart"]  # a clean stop holds nothing over (a crash would: stopped_by_command)
+    assert restart["returncode"] == 0 and restart["StatusText"] in ("running", "holding"), restart
+
+    # SIGSTOP at speed: the drives stop by themselves, the watchdog kills the agent, a restart.
+    hung = checks["sigstop"]
+    assert hung["moving_before"], hung
+    assert hung["drive_states"], f"drives not pre-operational, QUICK_STOP_ACTIVE and still: {hung}"
+    assert hung["restart_scheduled"], (hung, context)
+    assert any("Watchdog timeout" in line for line in said), context
+    assert any("Failed with result 'watchdog'" in line for line in said), context
+
+    # SIGKILL of the restarted agent: restarted again.
+    killed = checks["sigkill"]
+    assert killed["restart_scheduled"], (killed, context)
+    assert any("Failed with result 'signal'" in line for line in said), context
+
+    # A bad robot file: exit 2, not retried.
+    bad = checks["bad_config"]
+    assert bad["returncode"] != 0 and (bad["ActiveState"], bad["ExecMainStatus"]) == ("failed", "2"), (bad, context)
+    assert bad["NRestarts"] == "0", (bad, context)

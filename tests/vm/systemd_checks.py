@@ -3,15 +3,24 @@
 The guest boots Debian's systemd with the project's ``deploy/systemd/omni-agent.service``
 (``tests/vm/systemd_guest.py`` installs it) and the simulated drives in a unit of their own on
 ``can0`` (a vcan interface). This script runs as a oneshot unit after boot, drives ``systemctl``
-as an operator would and writes what it saw to ``/scratch/systemd-checks.json``; the host test
-makes the asserts. Then it powers the guest off. Steps:
+as an operator would and writes what it saw to ``/scratch/systemd-checks.json`` (after every
+step, so a guest that dies early still tells how far it got); the host test makes the asserts.
+Then it powers the guest off.
 
-1. start: READY (``systemctl start`` of a Type=notify unit returns after it), the status text,
-   the watchdog pinged (its timestamp moves) for 10 s without a restart;
-2. SIGKILL of the agent: the drives stop by themselves; systemd restarts the agent;
-3. SIGSTOP of the agent: the watchdog fires, systemd kills and restarts it; the drives stop;
-4. stop: within TimeoutStopSec, exit status 0, the drives disabled;
-5. a broken robot file: ``--check`` in ExecStartPre exits 2 and the unit is not restarted.
+Each start of the agent takes about two minutes under emulation, so the steps are ordered to
+need two full starts:
+
+1. ``start``: READY (``systemctl start`` of a Type=notify unit returns after it), the status
+   text, and the watchdog pinged (its timestamp moves) without a restart;
+2. ``stop`` while the wheels turn: the unit stops within TimeoutStopSec with exit status 0
+   (``Result=success``: systemd did not have to kill it) and the drives disabled;
+3. ``restart``: started again, READY again; a clean stop leaves no hold behind, so it drives;
+4. ``sigstop`` while the wheels turn: the watchdog fires and systemd kills the hung agent and
+   schedules a restart; the drives stop by themselves (pre-operational, quick stop);
+5. ``sigkill`` of that restarted agent once its main process runs: systemd restarts it again;
+   then the unit is stopped;
+6. ``bad_config``: a broken robot file: the agent exits 2 before it touches anything, and the
+   unit is not restarted.
 """
 
 from __future__ import annotations
@@ -25,10 +34,12 @@ import traceback
 from pathlib import Path
 
 UNIT = "omni-agent.service"
-DRIVES_LOG = Path("/run/omni-drives.log")
+DRIVES_LOG = Path("/scratch/omni-drives.log")
 RESULTS = Path("/scratch/systemd-checks.json")
 ROBOT_FILE = Path("/etc/omniformation/robot.toml")
 STATUS = re.compile(r"node (\d+): (\S+) (\S+) (-?\d+) rpm")
+START_TIMEOUT_S = 600.0  # a start under emulation takes about 2 minutes
+MOVING_TIMEOUT_S = 150.0  # from READY to wheels at speed
 
 
 def show(*properties: str) -> dict[str, str]:
@@ -39,7 +50,7 @@ def show(*properties: str) -> dict[str, str]:
     return dict(line.split("=", 1) for line in output.splitlines() if "=" in line)
 
 
-def systemctl(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+def systemctl(*args: str, timeout: float = START_TIMEOUT_S) -> subprocess.CompletedProcess:
     return subprocess.run(["systemctl", *args], capture_output=True, text=True, timeout=timeout)
 
 
@@ -62,11 +73,25 @@ class DriveWatch:
                     self.lines.append((time.monotonic(), nodes))
             self.offset = file.tell()
 
-    def moving(self) -> bool:
-        return bool(self.lines) and any(abs(rpm) > 300 for _, _, rpm in self.lines[-1][1])
+    def moving(self, reports: int = 5) -> bool:
+        """The wheels were at speed in the last ``reports`` status lines (one is not enough: the
+        slow agent goes in and out of holding, and a blow struck as it held finds them stopping)."""
+        recent = self.lines[-reports:]
+        return len(recent) == reports and all(any(abs(rpm) > 300 for _, _, rpm in nodes) for _, nodes in recent)
 
-    def still(self) -> bool:
-        return bool(self.lines) and all(abs(rpm) < 5 for _, _, rpm in self.lines[-1][1])
+    def settled(self, nmt: str, state: str):
+        """A condition: every wheel still, every drive in NMT state ``nmt`` and CiA 402 ``state``."""
+
+        def check():
+            if not self.lines:
+                return None
+            nodes = self.lines[-1][1]
+            return nodes if all(n == nmt and s == state and abs(rpm) < 5 for n, s, rpm in nodes) else None
+
+        return check
+
+    def last(self) -> list | None:
+        return self.lines[-1][1] if self.lines else None
 
 
 def wait_for(condition, timeout: float, drives: DriveWatch, period: float = 0.05):
@@ -80,90 +105,120 @@ def wait_for(condition, timeout: float, drives: DriveWatch, period: float = 0.05
     return None
 
 
-def active_again(restarts: int):
-    def check():
-        state = show("ActiveState", "NRestarts", "MainPID")
-        return state if state["ActiveState"] == "active" and int(state["NRestarts"]) >= restarts else None
-
-    return check
-
-
-def blow(signal_name: str, restarts: int, drives: DriveWatch) -> dict:
-    """Wait until the wheels turn, hit the agent's main process with ``signal_name``, then time
-    the drives' standstill and the unit's restart."""
-    observed: dict = {"moving_before": wait_for(drives.moving, 150.0, drives) is not None}
-    pid = int(show("MainPID")["MainPID"])
-    if pid <= 1:  # not running (kill 0 would hit this script's own process group)
-        raise RuntimeError(f"{UNIT} has no main process to {signal_name}: {show('ActiveState', 'SubState')}")
-    struck = time.monotonic()
-    subprocess.run(["kill", f"-{signal_name}", str(pid)], check=True)
-    if wait_for(drives.still, 60.0, drives):
-        observed["wheels_still_after_s"] = round(drives.lines[-1][0] - struck, 2)
-        observed["drive_states"] = drives.lines[-1][1]
-    back = wait_for(active_again(restarts), 300.0, drives, period=0.5)
-    observed["restarted"] = back is not None
-    observed["restart_after_s"] = round(time.monotonic() - struck, 1)
-    observed["result_before_restart"] = journal_result()
-    observed["new_pid"] = back["MainPID"] if back else None
-    return observed
-
-
 def journal(lines: int) -> str:
-    """The unit's last ``lines`` journal lines."""
+    """The unit's last ``lines`` journal lines: the agent's own output. systemd's messages about
+    the unit go to the guest's console (its log target there), where the host test reads them."""
     command = ["journalctl", "-u", UNIT, "-o", "short-monotonic", "--no-pager", "-n", str(lines)]
     return subprocess.run(command, capture_output=True, text=True).stdout
 
 
-def journal_result() -> str:
-    """How the last run of the unit ended, in systemd's words (from its journal)."""
-    lines = journal(60).splitlines()
-    reasons = [line for line in lines if "Failed with result" in line or "Watchdog timeout" in line]
-    return reasons[-1] if reasons else ""
+def start_unit() -> dict:
+    started = time.monotonic()
+    result = systemctl("start", UNIT)
+    observed = {
+        "returncode": result.returncode,
+        "stderr": result.stderr[-2000:],
+        "ready_after_s": round(time.monotonic() - started, 1),
+        **show("ActiveState", "StatusText", "NRestarts"),
+    }
+    if result.returncode != 0:
+        raise RuntimeError(f"systemctl start {UNIT} failed: {result.stderr.strip()}")
+    return observed
+
+
+def main_pid() -> int:
+    pid = int(show("MainPID")["MainPID"])
+    if pid <= 1:  # not running (kill 0 would hit this script's own process group)
+        raise RuntimeError(f"{UNIT} has no main process: {show('ActiveState', 'SubState')}")
+    return pid
+
+
+def watchdog(seconds: float) -> dict:
+    first = show("WatchdogTimestampMonotonic")["WatchdogTimestampMonotonic"]
+    time.sleep(seconds)
+    later = show("ActiveState", "NRestarts", "WatchdogTimestampMonotonic", "StatusText")
+    return {**later, "watchdog_moved": later["WatchdogTimestampMonotonic"] != first}
+
+
+def stop_at_speed(drives: DriveWatch) -> dict:
+    observed: dict = {"moving_before": wait_for(drives.moving, MOVING_TIMEOUT_S, drives) is not None}
+    stopping = time.monotonic()
+    result = systemctl("stop", UNIT, timeout=120.0)
+    observed.update(
+        returncode=result.returncode,
+        stop_s=round(time.monotonic() - stopping, 2),
+        **show("ExecMainStatus", "Result", "ActiveState"),
+    )
+    observed["drive_states"] = wait_for(drives.settled("operational", "SWITCH_ON_DISABLED"), 30.0, drives)
+    observed["last_drive_states"] = drives.last()
+    return observed
+
+
+def hang_at_speed(drives: DriveWatch) -> dict:
+    """SIGSTOP the agent while the wheels turn; the watchdog must end it and systemd restart it."""
+    observed: dict = {"moving_before": wait_for(drives.moving, MOVING_TIMEOUT_S, drives) is not None}
+    restarts = int(show("NRestarts")["NRestarts"])
+    pid = main_pid()
+    struck = time.monotonic()
+    subprocess.run(["kill", "-STOP", str(pid)], check=True)
+    # The drives' own reaction to the lost host heartbeat (0x1029 = 0, 0x6007 = 3):
+    stopped = wait_for(drives.settled("pre-operational", "QUICK_STOP_ACTIVE"), 60.0, drives)
+    observed["drive_states"] = stopped
+    observed["last_drive_states"] = drives.last()
+    observed["drives_stopped_after_s"] = round(drives.lines[-1][0] - struck, 2) if stopped else None
+    observed["restart_scheduled"] = wait_for(lambda: int(show("NRestarts")["NRestarts"]) > restarts, 120.0, drives)
+    observed["restart_after_s"] = round(time.monotonic() - struck, 1)
+    return observed
+
+
+def kill_restarted(drives: DriveWatch, old_pid: int) -> dict:
+    """SIGKILL the restarted agent as soon as its main process runs: systemd must restart it."""
+    restarts = int(show("NRestarts")["NRestarts"])
+
+    def new_main_pid():
+        pid = int(show("MainPID")["MainPID"])
+        return pid if pid > 1 and pid != old_pid else None
+
+    pid = wait_for(new_main_pid, 180.0, drives, period=0.2)
+    if pid is None:
+        raise RuntimeError(f"no restarted main process of {UNIT}: {show('ActiveState', 'SubState')}")
+    subprocess.run(["kill", "-KILL", str(pid)], check=True)
+    again = wait_for(lambda: int(show("NRestarts")["NRestarts"]) > restarts, 60.0, drives, period=0.2)
+    return {"killed_pid": pid, "restart_scheduled": again}
+
+
+def bad_config() -> dict:
+    text = ROBOT_FILE.read_text()
+    assert "horizon = 20" in text, text
+    ROBOT_FILE.write_text(text.replace("horizon = 20", "horizon = -1"))
+    restarts_before = show("NRestarts")["NRestarts"]
+    broken = systemctl("start", UNIT)
+    time.sleep(8.0)  # RestartSec is 3 s: a restart would have come by now
+    return {
+        "returncode": broken.returncode,
+        "restarts_before": restarts_before,
+        **show("ActiveState", "Result", "NRestarts", "ExecMainStatus"),
+        "journal": journal(8),
+    }
 
 
 def main() -> int:
     results: dict = {}
     drives = DriveWatch(DRIVES_LOG)
+    steps = (
+        ("start", start_unit),
+        ("watchdog", lambda: watchdog(5.0)),
+        ("stop", lambda: stop_at_speed(drives)),
+        ("restart", start_unit),
+        ("sigstop", lambda: {"pid": main_pid(), **hang_at_speed(drives)}),
+        ("sigkill", lambda: kill_restarted(drives, results["sigstop"]["pid"])),
+        ("stopped", lambda: {"returncode": systemctl("stop", UNIT, timeout=120.0).returncode}),
+        ("bad_config", bad_config),
+    )
     try:
-        start = time.monotonic()
-        started = systemctl("start", UNIT)
-        results["start"] = {
-            "returncode": started.returncode,
-            "stderr": started.stderr[-2000:],
-            "ready_after_s": round(time.monotonic() - start, 1),
-            **show("ActiveState", "StatusText", "NRestarts"),
-        }
-        if started.returncode != 0:
-            raise RuntimeError(f"systemctl start {UNIT} failed: {started.stderr.strip()}")
-        first = show("WatchdogTimestampMonotonic")["WatchdogTimestampMonotonic"]
-        time.sleep(10.0)
-        later = show("ActiveState", "NRestarts", "WatchdogTimestampMonotonic", "StatusText")
-        results["running"] = {**later, "watchdog_moved": later["WatchdogTimestampMonotonic"] != first}
-        save(results)
-        results["sigkill"] = blow("KILL", 1, drives)
-        save(results)
-        results["sigstop"] = blow("STOP", 2, drives)
-        save(results)
-        wait_for(drives.moving, 240.0, drives)
-        stop = time.monotonic()
-        stopped = systemctl("stop", UNIT)
-        results["stop"] = {
-            "returncode": stopped.returncode,
-            "stop_s": round(time.monotonic() - stop, 2),
-            **show("ExecMainStatus", "Result", "ActiveState"),
-        }
-        wait_for(drives.still, 30.0, drives)
-        results["stop"]["drive_states"] = drives.lines[-1][1] if drives.lines else None
-        ROBOT_FILE.write_text(ROBOT_FILE.read_text() + "\n[control]\nhorizon = -1\n")
-        restarts_before = show("NRestarts")["NRestarts"]
-        broken = systemctl("start", UNIT)
-        time.sleep(8.0)  # RestartSec is 3 s: a restart would have come by now
-        results["bad_config"] = {
-            "returncode": broken.returncode,
-            "restarts_before": restarts_before,
-            **show("ActiveState", "Result", "NRestarts", "ExecMainStatus"),
-            "journal": journal(5),
-        }
+        for name, step in steps:
+            results[name] = step()
+            save(results)
     except Exception:
         results["error"] = traceback.format_exc()
     results["journal_tail"] = journal(150)
@@ -173,7 +228,6 @@ def main() -> int:
 
 
 def save(results: dict) -> None:
-    """What was seen so far (so a guest that dies early still tells how far it got)."""
     RESULTS.write_text(json.dumps(results, indent=2))
 
 

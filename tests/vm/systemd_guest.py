@@ -6,15 +6,17 @@ which runs in the guest's root (a tmpfs, with a writable copy of the host's ``/e
 
 * the project's ``deploy/systemd/omni-agent.service``, unchanged, plus a drop-in with what the
   guest must change: ``User=root`` and ``ProtectHome=no`` (the test's Python lives under /root,
-  which an ``omni`` user cannot read and ProtectHome hides), and ``TimeoutStartSec`` (start-up
-  is about 35 times slower than on the host); the watchdog, the stop timeout and the hardening
-  are the robot's;
+  which an ``omni`` user cannot read and ProtectHome hides), ``TimeoutStartSec`` (start-up
+  is about 27 times slower than on the host) and ``CPUAffinity=0`` (its real-time loop, which
+  never sleeps under emulation, starved everything else on both CPUs); the watchdog, the stop
+  timeout, the scheduling policy and the hardening are the robot's;
 * ``/opt/omniformation/bin``: the running virtual environment's (where ``install.sh`` puts it);
 * ``/etc/omniformation``: a leader's robot file on ``socketcan:can0`` (a vcan interface named as
   on the robot, so the unit's ``BindsTo=`` its device works unchanged), Zenoh on loopback, alone
   (``wait_for_followers = false``), and ``agent.env`` with ``OPTIONS=--hil``;
 * ``omni-drives.service``: the simulated EPOS4 drives on can0 (``python -m drivers.sim``), their
-  status lines in ``/run/omni-drives.log``;
+  status lines (and their log) in ``/scratch/omni-drives.log``, on the second CPU (the agent
+  has the first);
 * ``omni-guest-checks.service``: ``tests/vm/systemd_checks.py`` after boot, then poweroff;
 * ``/var/cache/omniformation``: the leader's NMPC code, compiled on the host (:func:`prebuild`).
   The agent's first start compiles it (about 2 s on a robot's computer); under emulation that
@@ -23,7 +25,7 @@ which runs in the guest's root (a tmpfs, with a writable copy of the host's ``/e
 The host's units that a robot would not run in a test (timers, getty, postgresql, ...) are left out
 of the copy's ``*.wants`` so the guest boots quickly.
 
-By hand (about 13 minutes under emulation; prints what the checks saw, as JSON)::
+By hand (about 3 minutes under emulation; prints what the checks saw, as JSON)::
 
     python tests/vm/systemd_guest.py [--keep]
 """
@@ -31,6 +33,7 @@ By hand (about 13 minutes under emulation; prints what the checks saw, as JSON):
 from __future__ import annotations
 
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -47,13 +50,17 @@ SDO_TIMEOUT_MS = 5000  # the drives' process and the agent share the guest's slo
 
 DROP_IN = """\
 # The test guest: its Python is under /root (not readable by an omni user, hidden by ProtectHome),
-# and it starts Python programs about 35 times slower than its host (imports over 9p, under TCG):
-# --check alone takes 35 s there against 1 s on the host, so the unit's 60 s to READY cannot hold.
+# and it starts Python programs about 27 times slower than its host (under TCG): READY comes
+# 40 s after the start there, 90 s when the host is busy: past the unit's 60 s.
+# The agent keeps the unit's SCHED_FIFO, on the first CPU only: under emulation its loop never
+# sleeps, and at real-time priority on both CPUs it starved the simulated drives (which on a robot
+# are hardware of their own), systemd and this test's checks.
 [Service]
 User=root
 Group=root
 ProtectHome=no
 TimeoutStartSec=900
+CPUAffinity=0
 """
 
 DRIVES_UNIT = """\
@@ -64,9 +71,10 @@ After=sys-subsystem-net-devices-can0.device
 Before=omni-agent.service
 
 [Service]
-ExecStart={python} -m drivers.sim --can socketcan:can0 --status 0.05
+ExecStart={python} -m drivers.sim --can socketcan:can0 --status 0.05 --log-level INFO
+CPUAffinity=1
 WorkingDirectory={project}
-StandardOutput=file:/run/omni-drives.log
+StandardOutput=file:/scratch/omni-drives.log
 Environment=PYTHONUNBUFFERED=1
 
 [Install]
@@ -80,6 +88,7 @@ After=multi-user.target omni-drives.service
 
 [Service]
 Type=oneshot
+CPUAffinity=1
 ExecStart={python} {project}/tests/vm/systemd_checks.py
 ExecStopPost=/usr/bin/systemctl --no-block poweroff
 WorkingDirectory={project}
@@ -151,6 +160,16 @@ def files() -> dict[str, str]:
         "omni-guest-checks.service": CHECKS_UNIT.format(**values),
         "robot.toml": robot_file(),
     }
+
+
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+
+
+def systemd_messages(console: str, unit: str = "omni-agent.service") -> list[str]:
+    """What systemd itself said about ``unit`` on the guest's console (its log target there),
+    oldest first: "Watchdog timeout", "Failed with result ...", "Scheduled restart job", ..."""
+    lines = (ANSI.sub("", line).strip() for line in console.splitlines())
+    return [line for line in lines if line.startswith(f"{unit}: ")]
 
 
 def main() -> int:
