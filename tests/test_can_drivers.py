@@ -86,8 +86,11 @@ def test_fault_reset_recovers_and_a_persistent_fault_is_bounded(rig):
     assert wait_until(lambda: bank.read().faults != (), 1.0)
     assert bank.fault_reset()
     assert bank.read().faults == ()
-    drive_for(bank, [4.0, 4.0, 4.0], 0.3)
-    np.testing.assert_allclose(bank.read().speeds, 4.0, rtol=0.02)
+    # Every wheel back at speed (polled: in the emulated guest at slowness 29 a fixed 0.3 s was
+    # not enough for the third drive).
+    assert wait_until(
+        lambda: np.allclose(bank.read().speeds, 4.0, rtol=0.02), 0.5, action=lambda: bank.set_wheel_speeds([4.0] * 3)
+    ), bank.read().speeds
     drives.inject_overcurrent(3, persistent=True)
     assert wait_until(lambda: bank.read().faults != (), 1.0)
     assert not bank.fault_reset()
