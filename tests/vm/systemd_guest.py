@@ -150,12 +150,24 @@ test -x {python}
 """
 
 
+def drop_in() -> str:
+    """:data:`DROP_IN`, plus the project and Python directories that lie under /tmp (a CI
+    checkout, say) bound into the agent's mount namespace: the unit's PrivateTmp gives it a /tmp
+    of its own, where they would be missing (the start failed with status 203/EXEC)."""
+    wanted = {PROJECT, Path(sys.prefix).resolve(), Path(sys.base_prefix).resolve()}
+    under_tmp = sorted(path for path in wanted if path.is_relative_to("/tmp"))
+    outermost = [path for path in under_tmp if not any(path != o and path.is_relative_to(o) for o in under_tmp)]
+    if not outermost:
+        return DROP_IN
+    return DROP_IN + "BindReadOnlyPaths=" + " ".join(str(path) for path in outermost) + "\n"
+
+
 def files() -> dict[str, str]:
     """The scratch files (name → text); :func:`prebuild` must have filled ``cache`` beside them."""
     values = {"python": sys.executable, "project": PROJECT}
     return {
         "prepare-root.sh": prepare_root(),
-        "guest.conf": DROP_IN,
+        "guest.conf": drop_in(),
         "omni-drives.service": DRIVES_UNIT.format(**values),
         "omni-guest-checks.service": CHECKS_UNIT.format(**values),
         "robot.toml": robot_file(),
