@@ -126,7 +126,7 @@ class LeaderRole:
             log.info("%s", pace.reason or "followers all running: on at full speed")
             self.pace_reason = pace.reason
         desired = self.speed.toward(self.config.control.desired_speed * pace.scale, dt)
-        solution = self.controller.solve(pose, dt, desired_speed=desired)
+        solution = self.controller.solve(pose, dt, desired_speed=desired, now=now)
         self._plans.put(
             stamp=now,  # the fleet time at which s holds: this cycle's
             s=solution.s,

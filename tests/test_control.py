@@ -17,6 +17,7 @@ from robot_agent.control import (
     FollowerMPC,
     LeaderMPC,
 )
+from robot_agent.control.leader import MAX_GAP_STEPS
 from robot_agent.control.sqp import QPFailure
 from robot_agent.geometry import follower_reference
 
@@ -218,3 +219,26 @@ def test_without_compiled_code_the_plans_are_the_same(lemniscate, monkeypatch):
             pose = integrate_body_velocity(pose, *solution.command, 0.05)
         plans.append(np.array(commands))
     assert np.allclose(plans[0], plans[1], atol=1e-9)
+
+
+def test_the_virtual_vehicle_moves_with_the_clock_the_plans_are_stamped_with(lemniscate):
+    """Issue 18, item 7: s at a solve is the last solve's s plus its ṡ times the time since, as a
+    follower extrapolates the plan; an overrun (75 ms for a 50 ms step) then moves s by 75 ms of
+    ṡ, not 50. A gap longer than MAX_GAP_STEPS steps (a hold, a stall) moves it by that bound."""
+    mpc = LeaderMPC(lemniscate, settings())
+    pose = (2.3, 0.0, math.pi / 2)
+    mpc.reset(pose, s_guess=0.0)
+    first = mpc.solve(pose, 0.05, now=100.0)
+    assert first.s_dot[0] > 0.1
+    overrun = mpc.solve(pose, 0.05, now=100.075)
+    assert overrun.s == pytest.approx(first.s + first.s_dot[0] * 0.075, abs=1e-12)
+    stalled = mpc.solve(pose, 0.05, now=160.0)
+    assert stalled.s == pytest.approx(overrun.s + overrun.s_dot[0] * MAX_GAP_STEPS * 0.05, abs=1e-12)
+    early = mpc.solve(pose, 0.05, now=150.0)  # a clock that stepped back never moves s back
+    assert early.s == pytest.approx(stalled.s, abs=1e-12)
+    with pytest.raises(ValueError, match="finite"):
+        mpc.solve(pose, 0.05, now=math.nan)
+    # Without times (benches and the tests above), one step of δ per solve, as before.
+    mpc.reset(pose, s_guess=0.0)
+    untimed = mpc.solve(pose, 0.05)
+    assert mpc.solve(pose, 0.05).s == pytest.approx(untimed.s + untimed.s_dot[0] * 0.05, abs=1e-12)

@@ -17,8 +17,15 @@ recurrence, plain arithmetic). On the lemniscate this is exact to 1e-8 1/m (degr
 is, over any 1.6 m); a B-spline interpolant call inside the model cost 4× more per solve.
 
 The controller owns the virtual vehicle: ``reset(pose)`` puts s at the pose's projection, and
-each ``solve`` advances s by the applied ṡ times δ. The solution carries what the leader
-broadcasts: s_k, the optimal sequence ṡ_k|k … ṡ_k+N-1|k and δ_k.
+s moves at the applied ṡ. Given the time of each solve (``now``, the fleet clock the plans are
+stamped with), s at a solve is the last solve's s plus its ṡ_k|k times the time since, which is
+exactly what a follower extrapolates from the last plan; the gap counts up to
+:data:`MAX_GAP_STEPS` of the last δ (a longer one is a hold or a stall, not motion at ṡ).
+Without ``now`` (tests, benches), s advances by ṡ_k|k δ_k per solve: the loop then runs slower
+than its clock whenever a cycle overruns or δ changes between the solve and the sleep, which in
+a 10-minute run cost the leader 2.5 % of its speed and put a saw-tooth into the followers' s_c.
+The solution carries what the leader broadcasts: s_k, the optimal sequence
+ṡ_k|k … ṡ_k+N-1|k and δ_k.
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ from robot_agent.geometry import Path
 from robot_agent.geometry.angles import wrap_angle
 
 _CURVATURE_DEGREE = 12
+MAX_GAP_STEPS = 3.0  # the most time between two solves that moves s, in steps δ of the last solve
 # Layout of the parameter vector.
 _DT, _SPEED, _REACH, _COEFFICIENTS = 0, 1, 2, 3
 
@@ -105,6 +113,7 @@ class LeaderMPC(ModelPredictiveController):
         n_parameters = _COEFFICIENTS + degree + 1
         super().__init__(settings, 4, 4, n_parameters, step, stage_residual, terminal_residual, "leader")
         self._s: float | None = None
+        self._last: tuple[float, float, float, float] | None = None  # the last solve's (time, s, ṡ_k|k, δ)
 
     def _path_parameters(self, pose: tuple[float, float, float], s_now: float, dt: float):
         """(errors x_e, y_e, θ_e at s_now, reachable arc [m], Chebyshev coefficients of k over it).
@@ -133,24 +142,43 @@ class LeaderMPC(ModelPredictiveController):
     def reset(self, pose: tuple[float, float, float], s_guess: float | None = None, window: float = 1.0) -> float:
         """Put the virtual vehicle at the projection of ``pose`` (near ``s_guess`` if given)."""
         self._s = self.path.project(pose[:2], s_guess, window).s
+        self._last = None
         self.forget_plan()
         return self._s
+
+    def _s_at(self, now: float | None) -> float:
+        """s at a solve at ``now``: the last solve's s moved on at its ṡ for the time since (at
+        most :data:`MAX_GAP_STEPS` of its δ, never backwards), or one step on without times."""
+        s = self.s
+        if now is None or self._last is None:
+            return s
+        stamp, s_last, rate, step = self._last
+        return s_last + rate * min(max(now - stamp, 0.0), MAX_GAP_STEPS * step)
 
     def errors(self, pose: tuple[float, float, float]) -> NDArray:
         """(x_e, y_e, θ_e) of ``pose`` in the path frame at the virtual vehicle [m, m, rad]."""
         return self._path_parameters(pose, self.s, 0.05)[0]
 
     # -- the cycle ----------------------------------------------------------------------------
-    def solve(self, pose: tuple[float, float, float], dt: float, desired_speed: float | None = None) -> LeaderSolution:
+    def solve(
+        self,
+        pose: tuple[float, float, float],
+        dt: float,
+        desired_speed: float | None = None,
+        now: float | None = None,
+    ) -> LeaderSolution:
         """One NMPC step from the robot ``pose`` (x, y, θ) [m, m, rad], world frame.
 
         ``dt`` is this cycle's step length δ_k [s]; ``desired_speed`` overrides u_o (e.g. 0 to
-        bring the virtual vehicle to rest). Advances the virtual vehicle by ṡ_k|k δ_k.
+        bring the virtual vehicle to rest); ``now`` [s] is the time of this solve on the clock
+        the plans are stamped with (see the module docstring for how s moves with and without).
         """
         u_o = self.settings.desired_speed if desired_speed is None else float(desired_speed)
         if not 0.0 <= u_o <= self.settings.limits.max_path_rate:
             raise ValueError(f"desired speed {u_o} m/s outside [0, {self.settings.limits.max_path_rate}]")
-        s_now = self.s
+        if now is not None and not math.isfinite(now):
+            raise ValueError(f"the time of the solve must be a finite number of seconds, got {now}")
+        s_now = self._s_at(now)
         error, reach, coefficients, kappa_now = self._path_parameters(pose, s_now, dt)
         parameters = np.concatenate([[dt, u_o, reach], coefficients])
         x0 = np.array([*error, 0.0])
@@ -163,7 +191,8 @@ class LeaderMPC(ModelPredictiveController):
         # vehicle that is ṡ = -1e-10, which would make s run backwards and the plan invalid.
         s_dot = np.clip(plan[:, 3], 0.0, self.settings.limits.max_path_rate)
         path_s = s_now + states[:, 3]
-        self._s = s_now + float(s_dot[0]) * dt
+        self._s = s_now + float(s_dot[0]) * dt  # where s is one step on (used without ``now``)
+        self._last = None if now is None else (now, s_now, float(s_dot[0]), dt)
         return LeaderSolution(
             command=plan[0, :3].copy(),
             controls=plan,
