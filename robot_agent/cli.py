@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
     from drivers.epos import DriveError
     from robot_agent.agent import Agent, AgentOptions
-    from robot_agent.config import load_robot_config, with_role_weights
+    from robot_agent.config import check_condition_12, load_robot_config, with_role_weights
 
     try:
         config = load_robot_config(args.config)
@@ -194,6 +194,11 @@ def main(argv: list[str] | None = None) -> int:
         print("omni-agent: --plan-loss is in [0, 1) and --plan-latency in [0, 5000] ms", file=sys.stderr)
         return 2
     config = with_role_weights(config, 0 if args.role == "leader" else args.id)
+    try:
+        check_condition_12(config, args.role)
+    except ConfigError as exc:
+        print(f"omni-agent: {exc}", file=sys.stderr)
+        return 2
     if args.check:
         print(describe(config, args))
         return 0

@@ -64,6 +64,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 
+import numpy as np
+
 from comms.access_control import fleet_access_control
 from comms.clock import ClockSynchronizer, FleetClock
 from comms.publisher import Identity
@@ -395,6 +397,40 @@ def with_role_weights(config: RobotConfig, slot: int) -> RobotConfig:
     return dataclasses.replace(config, control=control, weights_given=True)
 
 
+STABILITY_STEPS = 6  # δ values checked for condition (12), from min_period_s to max_period_s
+
+
+def check_condition_12(config: RobotConfig, role: str) -> None:
+    """Condition (12) for this robot's weights, terminal gains and every δ it may run at, in the
+    controller's own discrete time (:func:`robot_agent.control.terminal.discrete_condition_12_margin`);
+    a ConfigError naming the margin and the δ where it fails.
+
+    The references checked are every one the robot could drive: for the leader the path's
+    curvature from -max to +max with ṡ from 0 to ṡ_max, for a follower reference speeds from 0 to
+    the robot's speed limit and yaw rates across its yaw-rate limit. Call it with the role's
+    weights (after :func:`with_role_weights`)."""
+    from robot_agent.control.terminal import discrete_condition_12_margin
+
+    control, sampling, limits = config.control, config.sampling, config.control.limits
+    if role == "leader":
+        samples = config.fleet.path.curvature(np.linspace(0.0, config.fleet.path.length, 2001))
+        kappa = float(np.max(np.abs(samples)))
+        references = [(k, s) for k in (-kappa, 0.0, kappa) for s in (0.0, limits.max_path_rate)]
+    else:
+        references = [(u, w) for u in (0.0, limits.max_speed) for w in (-limits.max_yaw_rate, 0.0, limits.max_yaw_rate)]
+    for dt in np.linspace(sampling.minimum, sampling.maximum, STABILITY_STEPS):
+        margin = discrete_condition_12_margin(control.weights, control.terminal, float(dt), role, references)
+        if margin > 0.0:
+            w, g = control.weights, control.terminal
+            raise ConfigError(
+                config.file,
+                "control",
+                f"condition (12) fails at δ = {dt:.3g} s for Q {list(w.q)}, R {list(w.r)} and terminal gains "
+                f"{list(g.vector)} ({role}): V(x+) - V(x) + δ F = {margin:+.2g} ‖x‖² near x_e = 0; "
+                "lower max_period_s or change the weights or the gains",
+            )
+
+
 def with_access_control(comms: SessionSettings, fleet: FleetConfig) -> SessionSettings:
     """``comms`` with the fleet's access control when it applies: mutual TLS, a peer (in the mesh,
     each link's certificate is the sender's; behind a router, the router enforces it), and the
@@ -515,7 +551,7 @@ def supervisor_from_table(table: Table) -> SupervisorSettings:
 
 def sampling_from_table(table: Table) -> SamplingSettings:
     """The adaptive sampling period's bounds from ``[control]``: ``min_period_s`` (default 0.02),
-    ``max_period_s`` (0.1), ``period_margin`` (0.25) and ``period_window`` (20 cycles)."""
+    ``max_period_s`` (0.075), ``period_margin`` (0.25) and ``period_window`` (20 cycles)."""
     defaults = SamplingSettings()
     minimum = table.number("min_period_s", defaults.minimum, minimum=0.005, maximum=1.0)
     maximum = table.number("max_period_s", max(defaults.maximum, minimum), minimum=minimum, maximum=1.0)

@@ -32,7 +32,7 @@ class SamplingSettings:
     window: int = 20
     margin: float = 0.25
     minimum: float = 0.02
-    maximum: float = 0.1
+    maximum: float = 0.075  # the paper's δ; above it Table I's follower 1 fails (12) in discrete time
     initial: float = 0.05
 
     def __post_init__(self) -> None:

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 import shutil
+import subprocess
+import sys
 from pathlib import Path as FilePath
 
 import pytest
 
-from robot_agent.config import load_fleet_config, load_robot_config, with_role_weights
+from robot_agent.config import check_condition_12, load_fleet_config, load_robot_config, with_role_weights
 from robot_agent.control.settings import TABLE_I
 from robot_agent.toml_reader import ConfigError
 
@@ -33,7 +35,7 @@ def test_examples_load():
     assert robot.fleet.limits.robot_radius == 0.25
     assert robot.drives.heartbeat_timeout_ms == 250 and robot.drives.node_ids == (1, 2, 3)
     assert robot.drives.sdo_timeout_ms == 500
-    assert (robot.sampling.minimum, robot.sampling.maximum) == (0.02, 0.1)
+    assert (robot.sampling.minimum, robot.sampling.maximum) == (0.02, 0.075)
 
 
 def test_the_camera_model_and_the_field_come_from_their_files(config_dir):
@@ -97,7 +99,7 @@ def replace(file: FilePath, old: str, new: str) -> None:
         ("fleet.toml", "[safety]", '[field]\nfile = "field.toml"\n[safety]', "field.file", "cannot read"),
         ("fleet.toml", "[safety]", '[field]\nfile = "fleet.toml"\n[safety]', "field.file", "unknown field keys"),
         ("robot.toml", "min_period_s = 0.02", "min_period_s = 0.001", "control.min_period_s", "must be >= 0.005"),
-        ("robot.toml", "max_period_s = 0.1", "max_period_s = 0.01", "control.max_period_s", "must be >= 0.02"),
+        ("robot.toml", "max_period_s = 0.075", "max_period_s = 0.01", "control.max_period_s", "must be >= 0.02"),
         ("fleet.toml", 'name = "lab"', 'name = "my lab!"', "name", "letters, digits"),
         ("fleet.toml", 'builtin = "paper"', 'builtin = "diamond"', "formation.builtin", "unknown value"),
         ("fleet.toml", 'builtin = "lemniscate"', 'builtin = "spiral"', "path.builtin", "unknown value"),
@@ -218,3 +220,37 @@ def test_bad_comms_values(config_dir, old, new, key, message):
         load_robot_config(config_dir / "robot.toml")
     assert info.value.key == key, str(info.value)
     assert message in str(info.value)
+
+
+# -- condition (12) at load, in discrete time (issue 18, item 2) -----------------------------------
+
+
+@pytest.mark.parametrize("slot, role", [(0, "leader"), (1, "follower"), (2, "follower")])
+def test_table_i_meets_condition_12_at_every_period_the_defaults_allow(config_dir, slot, role):
+    replace(config_dir / "robot.toml", 'table_i = "follower1"', "")
+    config = with_role_weights(load_robot_config(config_dir / "robot.toml"), slot)
+    check_condition_12(config, role)
+
+
+def test_follower_1_at_the_former_upper_bound_of_delta_is_refused_with_its_margin(config_dir):
+    """Table I's follower 1 with δ up to 0.1 s (the default before): (12) fails in discrete time."""
+    replace(config_dir / "robot.toml", "max_period_s = 0.075", "max_period_s = 0.1")
+    config = load_robot_config(config_dir / "robot.toml")
+    with pytest.raises(ConfigError) as caught:
+        check_condition_12(config, "follower")
+    message = str(caught.value)
+    assert message.startswith(f"{config_dir / 'robot.toml'}: control: condition (12) fails at δ = 0.084 s")
+    assert "Q [1.0, 1.0, 1.0], R [0.2, 0.2, 0.2]" in message and "lower max_period_s" in message
+    assert "\n" not in message
+
+
+def test_the_agent_refuses_weights_that_break_condition_12_in_one_line(config_dir):
+    replace(config_dir / "robot.toml", 'table_i = "follower1"', "q = [1.0, 1.0, 1.0]\nr = [1.0, 1.0, 1.0]")
+    command = ["--role", "follower", "--id", "1", "--config", str(config_dir / "robot.toml"), "--check"]
+    result = subprocess.run(
+        [sys.executable, "-m", "robot_agent.cli", *command], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 2, result.stdout + result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert "control: condition (12) fails at δ = 0.02 s for Q [1.0, 1.0, 1.0], R [1.0, 1.0, 1.0]" in line
+    assert "V(x+) - V(x) + δ F = +" in line

@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from robot_agent.control import TABLE_I, TerminalGains
-from robot_agent.control.terminal import condition_12_margins, follower_terminal_control, leader_terminal_control
+from robot_agent.control.terminal import (
+    condition_12_margins,
+    discrete_condition_12_margin,
+    follower_terminal_control,
+    leader_terminal_control,
+)
 from robot_agent.timing import SamplingPeriod, SamplingSettings
 
 
@@ -93,3 +98,55 @@ def test_sampling_period_follows_the_mean_cycle_with_margin_and_bounds():
 def test_bad_sampling_settings(kwargs):
     with pytest.raises(ValueError):
         SamplingSettings(**kwargs)
+
+
+# -- condition (12) in the controller's discrete time (issue 18, item 2) --------------------------
+
+
+def rk4_numpy(rate, x, dt):
+    k1 = rate(x)
+    k2 = rate(x + 0.5 * dt * k1)
+    k3 = rate(x + 0.5 * dt * k2)
+    k4 = rate(x + dt * k3)
+    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def decrease_per_norm(agent: str, x: np.ndarray, dt: float, reference: tuple[float, float]) -> float:
+    """(V(x+) - V(x) + δ F(x, u)) / ‖x‖² for one step of the numpy models with eq. 14 held."""
+    weights, gains = TABLE_I[agent], TerminalGains()
+    if agent == "leader":
+        kappa, s_dot = reference
+        command = leader_terminal_control(x, kappa, gains, s_dot)
+        step = rk4_numpy(lambda e: leader_rate(e, command, kappa)[0], x, dt)
+        u_e = leader_rate(x, command, kappa)[1]
+    else:
+        u_r, omega_r = reference
+        command = follower_terminal_control(x, u_r, omega_r, gains)
+        step = rk4_numpy(lambda e: follower_rate(e, command, u_r, omega_r)[0], x, dt)
+        u_e = follower_rate(x, command, u_r, omega_r)[1]
+    stage = x @ (np.array(weights.q) * x) + u_e @ (np.array(weights.r) * u_e)
+    return float((0.5 * step @ step - 0.5 * x @ x + dt * stage) / (x @ x))
+
+
+@pytest.mark.parametrize(
+    "agent, reference", [("leader", (1.3, 0.4)), ("follower1", (1.2, 3.0)), ("follower2", (0.4, -0.5))]
+)
+@pytest.mark.parametrize("dt", [0.02, 0.075, 0.1])
+def test_the_discrete_margin_bounds_one_step_of_the_models_and_is_reached(agent, reference, dt):
+    """Against independent numpy models: no small state decreases V by less than the margin
+    says, and the worst of many directions comes within 1 % of it."""
+    role = "leader" if agent == "leader" else "follower"
+    margin = discrete_condition_12_margin(TABLE_I[agent], TerminalGains(), dt, role, [reference])
+    directions = np.random.default_rng(7).normal(size=(400, 3))
+    observed = [decrease_per_norm(agent, 1e-4 * d / np.linalg.norm(d), dt, reference) for d in directions]
+    assert max(observed) <= margin + 1e-6
+    assert max(observed) >= margin - 0.01 * abs(margin) - 2e-5  # 400 directions, not the eigenvector
+
+
+def test_the_discrete_margin_tends_to_the_continuous_one_as_the_step_shrinks():
+    dt = 1e-4
+    for agent in ("leader", "follower1", "follower2"):
+        role = "leader" if agent == "leader" else "follower"
+        discrete = discrete_condition_12_margin(TABLE_I[agent], TerminalGains(), dt, role, [(0.0, 0.0)])
+        continuous = float(np.max(condition_12_margins(TABLE_I[agent], TerminalGains())))
+        assert discrete / dt == pytest.approx(continuous, abs=1e-3)

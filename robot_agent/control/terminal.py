@@ -15,10 +15,13 @@ checks it numerically with the nonlinear error models.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
+import casadi
 import numpy as np
 from numpy.typing import NDArray
 
+from robot_agent.control.models import path_following, rk4, trajectory_tracking
 from robot_agent.control.settings import TerminalGains, Weights
 
 
@@ -26,6 +29,57 @@ def condition_12_margins(weights: Weights, gains: TerminalGains) -> NDArray:
     """q_i + r_i g_i² - g_i per error coordinate; condition (12) holds iff all are ≤ 0."""
     q, r, g = np.array(weights.q), np.array(weights.r), np.array(gains.vector)
     return q + r * g * g - g
+
+
+def discrete_condition_12_margin(
+    weights: Weights,
+    gains: TerminalGains,
+    dt: float,
+    role: str,
+    references: Sequence[tuple[float, float]],
+) -> float:
+    """Condition (12) for the controller's own step: the largest eigenvalue of
+
+        S = ½ (Mᵀ M - I) + δ (Q + K R K),
+
+    where M is the step x_k ↦ x_k+1 (the model's RK4 over ``dt``, with eq. 14's command computed
+    at x_k and held, as the NMPC's piecewise-constant controls are) linearized at x_e = 0. Near
+    the origin V(x_k+1) - V(x_k) + δ F(x_k, u_k) = x_kᵀ S x_k, so (12) holds there for every
+    state exactly when the result is ≤ 0; it is that excess per ‖x‖² when positive.
+
+    ``role`` is "leader" (eq. 13; ``references`` are (path curvature κ [1/m], ṡ [m/s]) pairs)
+    or "follower" (eq. 15; (reference speed u_r [m/s], yaw rate ω_r [rad/s]) pairs). The worst
+    reference counts. In continuous time the skew-symmetric A drops out; over a step it does not.
+    """
+    if role not in ("leader", "follower"):
+        raise ValueError(f"role must be leader or follower, got {role!r}")
+    k = np.array(gains.vector)
+    stage = dt * np.diag(np.array(weights.q) + np.array(weights.r) * k * k)
+    worst = -math.inf
+    for first, second in references:
+        if role == "leader":
+
+            def rate(x, c, kappa=first):
+                return path_following(x, c, kappa)[0]
+
+            def command(x, kappa=first, s_dot=second):
+                return leader_terminal_control(x, kappa, gains, s_dot)
+        else:
+
+            def rate(x, c, speed=first, yaw_rate=second):
+                return trajectory_tracking(x, c, speed, yaw_rate)[0]
+
+            def command(x, speed=first, yaw_rate=second):
+                return follower_terminal_control(x, speed, yaw_rate, gains)
+
+        def step(x):
+            c = command(x)
+            return np.array(rk4(lambda state: rate(state, c), casadi.DM(x), dt)).ravel()
+
+        h = 1e-6
+        m = np.column_stack([(step(h * e) - step(-h * e)) / (2 * h) for e in np.eye(3)])
+        worst = max(worst, float(np.linalg.eigvalsh(0.5 * (m.T @ m - np.eye(3)) + stage)[-1]))
+    return worst
 
 
 def leader_terminal_control(error: NDArray, kappa: float, gains: TerminalGains, desired_speed: float) -> NDArray:
