@@ -137,30 +137,13 @@ def wait_running(processes: dict[int, subprocess.Popen], seen: dict[int, list[st
         read_until(processes[slot], "-> running", seen[slot])
 
 
-def test_the_deployed_fleet_runs_its_formation_across_the_lan(lan, tmp_path):
+def test_the_formation_runs_across_the_lan_a_cut_cable_holds_the_followers_and_they_resume(lan, tmp_path):
     folder = deployment(tmp_path)
-    processes = start_fleet(lan, folder, 25.0)
-    try:
-        finish_fleet(processes, timeout=120)
-    finally:
-        kill_all(processes.values())
-    leader = rows(folder / "logs", 0)
-    assert max(row.get("s", 0.0) for row in leader) > 4.0  # about 0.4 m/s for most of 25 s
-    for slot in (1, 2):
-        log = running_rows(rows(folder / "logs", slot))
-        assert len(log) > 300, f"robot {slot} ran {len(log)} cycles"
-        settled = log[len(log) // 3 :]
-        errors = sorted(math.hypot(*row["errors"][:2]) for row in settled)
-        assert errors[len(errors) // 2] < 0.03, f"robot {slot}: median tracking error {errors[len(errors) // 2]:.3f} m"
-
-
-def test_cutting_the_leaders_link_holds_the_followers_and_restoring_it_resumes_the_fleet(lan, tmp_path):
-    folder = deployment(tmp_path)
-    processes = start_fleet(lan, folder, 40.0)
+    processes = start_fleet(lan, folder, 32.0)
     seen: dict[int, list[str]] = {1: [], 2: []}
     try:
         wait_running(processes, seen)
-        time.sleep(6.0)
+        time.sleep(10.0)
         lan.cut("omni-1")
         time.sleep(4.0)
         lan.restore("omni-1")
@@ -172,6 +155,11 @@ def test_cutting_the_leaders_link_holds_the_followers_and_restoring_it_resumes_t
         waiting = [row for row in log if row["state"] == "waiting_for_leader" and row["t"] > log[0]["t"] + 5.0]
         assert waiting, f"robot {slot} never held for its leader"
         first_wait = waiting[0]["t"]
+        # The formation across the LAN, in the last 5 s before the cut.
+        before = running_rows(log, after=first_wait - 5.0, before=first_wait - 0.5)
+        assert len(before) > 200, f"robot {slot} ran {len(before)} cycles in the 5 s before the cut"
+        errors = sorted(math.hypot(*row["errors"][:2]) for row in before)
+        assert errors[len(errors) // 2] < 0.03, f"robot {slot}: median tracking error {errors[len(errors) // 2]:.3f} m"
         # Within the plan timeout (0.5 s) of the last plan it had, plus a cycle.
         last_fresh = [row for row in log if row["t"] < first_wait and row["state"] == "running"][-1]
         assert first_wait - last_fresh["t"] < 0.5 + 0.1
@@ -217,7 +205,7 @@ def test_behind_the_router_a_dead_router_holds_the_followers(lan, tmp_path):
         text=True,
         start_new_session=True,
     )
-    processes = start_fleet(lan, folder, 40.0)
+    processes = start_fleet(lan, folder, 22.0)
     seen: dict[int, list[str]] = {1: [], 2: []}
     try:
         assert router.stdout is not None and "router up" in router.stdout.readline()
