@@ -3,9 +3,10 @@
 As on a robot: the drives in a process of their own (``python -m drivers.sim --can
 socketcan:vcan0``, strict simulated EPOS4), the agent in another (``omni-agent --hil``: the robot
 file's CAN interface, a simulated body moved by the drives' encoders, the simulated camera). When
-the agent dies at speed (SIGKILL) or hangs (SIGSTOP), the drives see nothing but the host
-heartbeat stop, and must stop the wheels by themselves within the heartbeat timeout plus the
-quick-stop ramp. The drives' process prints every node's state every 20 ms; the test reads it.
+the agent dies at speed (SIGKILL), the drives see nothing but the host heartbeat stop, and must
+stop the wheels by themselves within the heartbeat timeout plus the quick-stop ramp (a hung
+agent, SIGSTOP, is checked at speed under systemd in ``tests/test_guest.py``).
+The drives' process prints every node's state every 20 ms; the test reads it.
 
 Needs vcan0 (``ip link add vcan0 type vcan``): in CI these run in the QEMU guest of
 ``tests/test_guest.py``. Bounds are times ``SLOWNESS`` (``tests/can_helpers.py``).
@@ -141,9 +142,11 @@ def stop_bound_s() -> float:
     return HEARTBEAT_TIMEOUT_MS / 1000.0 + 1500 / QUICK_STOP_RPM_S + scaled(0.25)
 
 
-@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGSTOP], ids=["SIGKILL", "SIGSTOP"])
-def test_the_drives_stop_by_themselves_when_the_agent_dies_or_hangs_at_speed(bench, signum):
+def test_the_drives_stop_by_themselves_when_the_agent_dies_at_speed(bench):
+    """SIGKILL at speed. A hung agent (SIGSTOP at speed) is the systemd guest's test
+    (``tests/vm/systemd_checks.py``): the same drives' reaction, and the watchdog's."""
     drives, agent, log = bench
+    signum = signal.SIGKILL
     # Start-up (imports, the NMPC's code, the first localization) takes about 30 s in the guest.
     moving = wait_steady(drives, min(scaled(30.0), 180.0), alive=lambda: agent.poll() is None)
     assert moving is not None, "the agent never drove the wheels:\n" + log.read_text()[-3000:]

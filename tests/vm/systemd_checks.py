@@ -193,7 +193,7 @@ def bad_config() -> dict:
     ROBOT_FILE.write_text(text.replace("horizon = 20", "horizon = -1"))
     restarts_before = show("NRestarts")["NRestarts"]
     broken = systemctl("start", UNIT)
-    time.sleep(8.0)  # RestartSec is 3 s: a restart would have come by now
+    time.sleep(6.0)  # RestartSec is 3 s: a restart would have come by now
     return {
         "returncode": broken.returncode,
         "restarts_before": restarts_before,
@@ -207,7 +207,7 @@ def main() -> int:
     drives = DriveWatch(DRIVES_LOG)
     steps = (
         ("start", start_unit),
-        ("watchdog", lambda: watchdog(5.0)),
+        ("watchdog", lambda: watchdog(3.0)),
         ("stop", lambda: stop_at_speed(drives)),
         ("restart", start_unit),
         ("sigstop", lambda: {"pid": main_pid(), **hang_at_speed(drives)}),
