@@ -15,7 +15,7 @@ checks it numerically with the nonlinear error models.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import casadi
 import numpy as np
@@ -57,29 +57,35 @@ def discrete_condition_12_margin(
     stage = dt * np.diag(np.array(weights.q) + np.array(weights.r) * k * k)
     worst = -math.inf
     for first, second in references:
-        if role == "leader":
-
-            def rate(x, c, kappa=first):
-                return path_following(x, c, kappa)[0]
-
-            def command(x, kappa=first, s_dot=second):
-                return leader_terminal_control(x, kappa, gains, s_dot)
-        else:
-
-            def rate(x, c, speed=first, yaw_rate=second):
-                return trajectory_tracking(x, c, speed, yaw_rate)[0]
-
-            def command(x, speed=first, yaw_rate=second):
-                return follower_terminal_control(x, speed, yaw_rate, gains)
-
-        def step(x):
-            c = command(x)
-            return np.array(rk4(lambda state: rate(state, c), casadi.DM(x), dt)).ravel()
-
+        step = _leader_step(gains, first, second, dt) if role == "leader" else _follower_step(gains, first, second, dt)
         h = 1e-6
         m = np.column_stack([(step(h * e) - step(-h * e)) / (2 * h) for e in np.eye(3)])
         worst = max(worst, float(np.linalg.eigvalsh(0.5 * (m.T @ m - np.eye(3)) + stage)[-1]))
     return worst
+
+
+def _leader_step(gains: TerminalGains, kappa: float, s_dot: float, dt: float) -> Callable[[NDArray], NDArray]:
+    """x_k ↦ x_k+1 of eq. 13 under eq. 14's command held over ``dt`` (RK4, as the NMPC)."""
+
+    def step(x: NDArray) -> NDArray:
+        command = leader_terminal_control(x, kappa, gains, s_dot)
+        return np.array(rk4(lambda state: path_following(state, command, kappa)[0], casadi.DM(x), dt)).ravel()
+
+    return step
+
+
+def _follower_step(gains: TerminalGains, speed: float, yaw_rate: float, dt: float) -> Callable[[NDArray], NDArray]:
+    """x_k ↦ x_k+1 of eq. 15 under eq. 14's command held over ``dt`` (RK4, as the NMPC)."""
+
+    def step(x: NDArray) -> NDArray:
+        command = follower_terminal_control(x, speed, yaw_rate, gains)
+
+        def rate(state):
+            return trajectory_tracking(state, command, speed, yaw_rate)[0]
+
+        return np.array(rk4(rate, casadi.DM(x), dt)).ravel()
+
+    return step
 
 
 def leader_terminal_control(error: NDArray, kappa: float, gains: TerminalGains, desired_speed: float) -> NDArray:
