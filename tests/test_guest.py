@@ -7,7 +7,9 @@ runs with pytest inside the guest; none may skip there.
 The agent's unit under Debian's systemd boots in the same kind of guest
 (``tests/vm/systemd_guest.py`` sets it up, ``tests/vm/systemd_checks.py`` drives ``systemctl`` in
 it): READY and the watchdog, a clean stop at speed, a hung agent killed by the watchdog and
-restarted, a killed one restarted, a bad configuration not retried.
+restarted, a killed one restarted, a bad configuration not retried. It is marked ``systemd`` and
+left out of the default run (about 4 minutes emulated; ``.ci/run`` would take 21 minutes with it):
+``pytest -m systemd tests/test_guest.py``.
 
 They need ``qemu-system-x86``, ``linux-image-amd64`` and ``busybox-static`` (Debian;
 ``tests/vm/install-packages.sh``, which ``.ci/run`` runs). Without them these tests skip and say
@@ -70,6 +72,7 @@ def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_p
     assert counts["tests"] >= expected and counts["failures"] == counts["errors"] == 0, (counts, expected)
 
 
+@pytest.mark.systemd
 def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
     # One guest at a time: beside the vcan guest both took longer than one after the other
     # (576 s against 525 s), and the vcan rigs' timing suffered (slowness 43 instead of 12-17).
