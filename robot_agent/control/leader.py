@@ -112,8 +112,9 @@ class LeaderMPC(ModelPredictiveController):
 
         n_parameters = _COEFFICIENTS + degree + 1
         super().__init__(settings, 4, 4, n_parameters, step, stage_residual, terminal_residual, "leader")
-        self._s: float | None = None
-        self._last: tuple[float, float, float, float] | None = None  # the last solve's (time, s, ṡ_k|k, δ)
+        # The virtual vehicle: s at the last solve (or reset), the ṡ_k|k and δ_k it applied, and
+        # the solve's time (None: untimed, or a reset); s itself is derived from these.
+        self._vehicle: tuple[float, float, float, float | None] | None = None  # (s, ṡ, δ, time)
 
     def _path_parameters(self, pose: tuple[float, float, float], s_now: float, dt: float):
         """(errors x_e, y_e, θ_e at s_now, reachable arc [m], Chebyshev coefficients of k over it).
@@ -134,25 +135,27 @@ class LeaderMPC(ModelPredictiveController):
     # -- virtual vehicle ----------------------------------------------------------------------
     @property
     def s(self) -> float:
-        """The virtual vehicle's cumulative arc length [m]."""
-        if self._s is None:
+        """The virtual vehicle's cumulative arc length one step after the last solve [m]."""
+        if self._vehicle is None:
             raise RuntimeError("LeaderMPC: call reset(pose) before using the virtual vehicle")
-        return self._s
+        s, rate, step, _ = self._vehicle
+        return s + rate * step
 
     def reset(self, pose: tuple[float, float, float], s_guess: float | None = None, window: float = 1.0) -> float:
         """Put the virtual vehicle at the projection of ``pose`` (near ``s_guess`` if given)."""
-        self._s = self.path.project(pose[:2], s_guess, window).s
-        self._last = None
+        s = self.path.project(pose[:2], s_guess, window).s
+        self._vehicle = (s, 0.0, 0.0, None)
         self.forget_plan()
-        return self._s
+        return s
 
     def _s_at(self, now: float | None) -> float:
         """s at a solve at ``now``: the last solve's s moved on at its ṡ for the time since (at
         most :data:`MAX_GAP_STEPS` of its δ, never backwards), or one step on without times."""
-        s = self.s
-        if now is None or self._last is None:
+        s = self.s  # raises before a reset
+        assert self._vehicle is not None
+        s_last, rate, step, stamp = self._vehicle
+        if now is None or stamp is None:
             return s
-        stamp, s_last, rate, step = self._last
         return s_last + rate * min(max(now - stamp, 0.0), MAX_GAP_STEPS * step)
 
     def errors(self, pose: tuple[float, float, float]) -> NDArray:
@@ -191,8 +194,7 @@ class LeaderMPC(ModelPredictiveController):
         # vehicle that is ṡ = -1e-10, which would make s run backwards and the plan invalid.
         s_dot = np.clip(plan[:, 3], 0.0, self.settings.limits.max_path_rate)
         path_s = s_now + states[:, 3]
-        self._s = s_now + float(s_dot[0]) * dt  # where s is one step on (used without ``now``)
-        self._last = None if now is None else (now, s_now, float(s_dot[0]), dt)
+        self._vehicle = (s_now, float(s_dot[0]), dt, now)
         return LeaderSolution(
             command=plan[0, :3].copy(),
             controls=plan,

@@ -69,7 +69,11 @@ def _leader_step(gains: TerminalGains, kappa: float, s_dot: float, dt: float) ->
 
     def step(x: NDArray) -> NDArray:
         command = leader_terminal_control(x, kappa, gains, s_dot)
-        return np.array(rk4(lambda state: path_following(state, command, kappa)[0], casadi.DM(x), dt)).ravel()
+
+        def rate(state):
+            return path_following(state, command, kappa)[0]
+
+        return np.array(rk4(rate, casadi.DM(x), dt)).ravel()
 
     return step
 
