@@ -16,6 +16,26 @@ Eq. 7 maps body velocity to rim speeds::
 with δ the wheel orientation in the body frame and L_w the distance of each wheel from the
 robot's centre. Its determinant is 2 L_w cos δ (1 + sin δ), so the matrix is invertible for
 L_w > 0, cos δ ≠ 0 and sin δ ≠ -1.
+
+Where the wheels are
+--------------------
+Row i of eq. 7 is q̇_i = n_i · (u, v) + L_w ω: wheel i rolls along the unit vector n_i (its
+rolling direction: the way a positive wheel speed drives the robot at that wheel), and its ω term is
++L_w, so n_i is the tangent of a counter-clockwise turn at the wheel's mounting position, which
+therefore lies 90° clockwise of n_i. For δ = 30° (:meth:`OmniKinematics.wheel_mounts`):
+
+=====  =========================  ======================================
+wheel  mounted at (body frame)    rolls towards, for a positive speed
+=====  =========================  ======================================
+1      -60° (front right)         +30° = δ (forward, a little left)
+2      +60° (front left)          +150° = 180° - δ (back, a little left)
+3      180° (rear)                -90° (to the right)
+=====  =========================  ======================================
+
+The body x axis X_m is the robot's front and the camera's 0°; y is to its left. A robot built
+with wheel 1 *at* +30° has its drive frame turned by 90° and drives sideways when told to go
+forward: ``docs/wheel-geometry.md`` has the drawing, and ``omni-calibrate wheels --ground``
+measures the turn with the camera.
 """
 
 from __future__ import annotations
@@ -69,6 +89,27 @@ def integrate_body_velocity(
 
 
 @dataclass(frozen=True)
+class WheelMount:
+    """Where one wheel sits and which way it rolls, in the body frame (see the module docstring).
+
+    Attributes:
+        wheel: 1, 2 or 3 (the row of eq. 7).
+        position_deg: direction of the wheel's contact point from the robot centre [deg, (-180, 180]].
+        rolling_deg: direction a positive wheel speed drives the robot at that wheel [deg, (-180, 180]].
+    """
+
+    wheel: int
+    position_deg: float
+    rolling_deg: float
+
+
+def _degrees(angle: float) -> float:
+    """``angle`` [rad] as degrees in (-180, 180], rounded to 1e-9 so 180 stays 180."""
+    degrees = round(math.degrees(math.atan2(math.sin(angle), math.cos(angle))), 9)
+    return 180.0 if degrees == -180.0 else degrees + 0.0
+
+
+@dataclass(frozen=True)
 class OmniKinematics:
     """Eq. 7 and its inverse for one robot.
 
@@ -103,6 +144,16 @@ class OmniKinematics:
         """Eq. 7's matrix: rim speeds [m/s] = matrix @ (u, v, ω)."""
         c, s, lw = math.cos(self.delta), math.sin(self.delta), self.wheel_distance
         return np.array([[c, s, lw], [-c, s, lw], [0.0, -1.0, lw]])
+
+    def wheel_mounts(self) -> tuple[WheelMount, WheelMount, WheelMount]:
+        """Each wheel's mounting direction and rolling direction, read off eq. 7's rows: the
+        rolling direction is the row's (u, v) part, the mount 90° clockwise of it (the ω term is
+        +L_w for every wheel, so a positive speed turns the robot counter-clockwise)."""
+        mounts = []
+        for wheel, (cu, cv, _) in enumerate(self.rim_matrix, start=1):
+            rolling = math.atan2(cv, cu)
+            mounts.append(WheelMount(wheel, _degrees(rolling - math.pi / 2), _degrees(rolling)))
+        return (mounts[0], mounts[1], mounts[2])
 
     @property
     def wheel_matrix(self) -> NDArray:

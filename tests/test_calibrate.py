@@ -81,10 +81,13 @@ def test_bad_camera_inputs_give_one_line_and_a_non_zero_exit(tmp_path, capsys):
     assert "off the field" in lines[1] and "cannot read image" in lines[2]
 
 
-def test_wheels_pass_on_correct_wiring(capsys):
-    assert calibrate.main(["wheels", "--config", str(EXAMPLES / "robot.toml"), "--sim", "--yes"]) == 0
+def test_wheels_pass_on_correct_wiring_lifted_and_on_the_ground(capsys):
+    argv = ["wheels", "--config", str(EXAMPLES / "robot.toml"), "--sim", "--yes", "--ground", "1,0.5,0.3"]
+    assert calibrate.main(argv) == 0
     output = capsys.readouterr().out
     assert "spinning wheel 1" in output and "match the configuration" in output
+    assert "driving +x" in output and "driving +y" in output and "driving +ω" in output
+    assert "geometry: +x, +y and +ω move the robot as eq. 7 says" in output
 
 
 def test_a_wrong_sign_and_a_swapped_pair_are_detected(capsys):
@@ -114,6 +117,43 @@ def test_wrong_encoder_counts_are_detected(capsys):
     assert measured == pytest.approx(4000, rel=0.02)  # from 1 s of spinning: ramps and timing
     # The drive says so too (0x3000:05): the agent would have refused to start with this file.
     assert "wheel 3: the drive's 0x3000:05 main sensor resolution is 4000 increments per turn" in output
+
+
+def test_a_robot_built_90_degrees_off_is_caught_on_the_ground_and_only_there(capsys):
+    """Issue 18, item 1: wheel 1 mounted at +30° (δ read as a mounting angle) turns the drive
+    frame by +90°. Lifted, every wheel turns the right way; on the floor, +x goes left."""
+    argv = ["wheels", "--config", str(EXAMPLES / "robot.toml"), "--sim", "--yes"]
+    assert calibrate.main([*argv, "--ground", "-2,1,0.3", "--inject-turned-drives", "90"]) == 1
+    output = capsys.readouterr().out
+    lifted, ground = output.split("on the floor:")
+    assert "problems" not in lifted and "backwards" not in lifted
+    assert "commanded +x" in ground and "commanded +y" in ground and "commanded +ω" not in ground
+    turn = float(ground.split("the drive frame is turned by ")[1].split("°")[0])
+    assert turn == pytest.approx(90.0, abs=5.0)
+    assert "mount wheel 1 at -60°, wheel 2 at +60°, wheel 3 at +180°" in ground
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--inject-turned-drives", "90"], "--inject-turned-drives shows only on the floor"),
+        (["--ground", "1,0.5,0.3", "--inject-turned-drives", "-90", "--no-sim"], "--inject-turned-drives needs --sim"),
+        (["--ground", "1,x,0.3"], "expected X,Y,THETA"),
+        (["--ground", "30,0,0"], "--ground 30,0: off the 18 × 12 m field"),
+        # The real camera's path, as far as this machine allows (it has no /dev/video9).
+        (["--ground", "1,0.5,0.3", "--camera", "/dev/video9", "--no-sim"], "camera /dev/video9: cannot open"),
+    ],
+)
+def test_bad_ground_arguments_are_one_line(extra, message, capsys):
+    sim = [] if "--no-sim" in extra else ["--sim"]
+    argv = ["wheels", "--config", str(EXAMPLES / "robot.toml"), *sim, "--yes", *(a for a in extra if a != "--no-sim")]
+    try:
+        code = calibrate.main(argv)
+    except SystemExit as exit:  # argparse's own one-line usage error
+        code = exit.code
+    assert code == 2
+    error = capsys.readouterr().err
+    assert message in error and "Traceback" not in error
 
 
 def test_clock_offset_and_round_trip_to_the_master(tmp_path, capsys):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -118,3 +119,34 @@ def test_gearing_round_trips_and_signs():
 def test_bad_gearing_is_rejected(kwargs):
     with pytest.raises(ValueError):
         WheelGearing(**kwargs)
+
+
+def test_wheel_mounts_are_90_degrees_clockwise_of_the_rolling_directions():
+    """Issue 18, item 1: δ = 30° is wheel 1's rolling direction; it is mounted at -60°."""
+    mounts = KIN.wheel_mounts()
+    assert [(m.wheel, m.position_deg, m.rolling_deg) for m in mounts] == [
+        (1, -60.0, 30.0),
+        (2, 60.0, 150.0),
+        (3, 180.0, -90.0),
+    ]
+    for mount, row in zip(mounts, KIN.rim_matrix, strict=True):
+        at = KIN.wheel_distance * np.array(
+            [math.cos(math.radians(mount.position_deg)), math.sin(math.radians(mount.position_deg))]
+        )
+        rolling = np.array([math.cos(math.radians(mount.rolling_deg)), math.sin(math.radians(mount.rolling_deg))])
+        # Eq. 7's row is the velocity of the robot at the wheel's contact point along its rolling
+        # direction: for a turn ω about the centre, that velocity is ω × at = ω (-at_y, at_x).
+        np.testing.assert_allclose(row[:2], rolling, atol=1e-12)
+        assert rolling @ np.array([-at[1], at[0]]) == pytest.approx(row[2], rel=1e-12)
+
+
+def test_the_wheel_geometry_page_agrees_with_eq_7():
+    """docs/wheel-geometry.md's table is what wheel_mounts() reads off eq. 7."""
+    page = (Path(__file__).resolve().parent.parent / "docs" / "wheel-geometry.md").read_text()
+    rows = [line for line in page.splitlines() if line.startswith("| ") and line[2].isdigit()]
+    assert len(rows) == 3
+    for row, mount in zip(rows, KIN.wheel_mounts(), strict=True):
+        cells = [cell.strip() for cell in row.strip("|").split("|")]
+        assert int(cells[0]) == mount.wheel
+        assert cells[2].startswith(f"{mount.position_deg:+.0f}°".replace("+180", "180"))
+        assert cells[3].startswith(f"{mount.rolling_deg:+.0f}°")

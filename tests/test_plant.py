@@ -13,7 +13,7 @@ from drivers.can_bus import open_bus
 from drivers.epos import EposBank
 from drivers.kinematics import OmniKinematics, WheelGearing
 from drivers.sim import SimulatedDrives
-from drivers.sim.plant import SimulatedRobot
+from drivers.sim.plant import SimulatedRobot, TurnedDriveFrame
 
 
 def test_the_true_pose_follows_the_commanded_body_velocity():
@@ -43,3 +43,21 @@ def test_the_true_pose_follows_the_commanded_body_velocity():
         drives.close()
         drive_bus.shutdown()
         host_bus.shutdown()
+
+
+def test_a_turned_drive_frame_is_a_robot_with_its_wheels_mounted_turned():
+    """TurnedDriveFrame against a rim matrix built from wheels physically turned by ψ: each
+    rolling direction turned by ψ, the ω term unchanged (eq. 7's rows, see drivers.kinematics)."""
+    kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
+    for psi in (math.pi / 2, -0.3, math.pi):
+        c, s = math.cos(psi), math.sin(psi)
+        turned = kinematics.rim_matrix.copy()
+        turned[:, :2] = kinematics.rim_matrix[:, :2] @ np.array([[c, s], [-s, c]])  # rows n_i → R(ψ) n_i
+        frame = TurnedDriveFrame(kinematics, psi)
+        for body in np.random.default_rng(3).uniform(-1, 1, (10, 3)):
+            wheels = kinematics.wheel_speeds(*body)  # what the robot file's eq. 7 commands
+            truth = np.linalg.solve(turned / kinematics.wheel_radius, wheels)
+            np.testing.assert_allclose(frame.body_velocity(wheels), truth, atol=1e-12)
+    # Built 90° off, told to go forward, it goes left.
+    forward = TurnedDriveFrame(kinematics, math.pi / 2).body_velocity(kinematics.wheel_speeds(0.2, 0.0, 0.0))
+    np.testing.assert_allclose(forward, [0.0, 0.2, 0.0], atol=1e-12)

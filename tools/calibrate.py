@@ -3,13 +3,22 @@
     omni-calibrate camera --from FILE.png|/dev/videoN|sim --pose X,Y,THETA [--pose ...]
                           [--field FIELD.toml] [--initial camera.toml] [--sim-camera TRUE.toml]
                           --out camera.toml [--overlay overlay.png]
-    omni-calibrate wheels --config ROBOT.toml [--can SPEC] [--sim] [--yes]
-                          [--inject-wrong-sign N] [--inject-swap A,B] [--inject-counts N:COUNTS]
+    omni-calibrate wheels --config ROBOT.toml [--can SPEC] [--sim] [--yes] [--ground X,Y,THETA]
+                          [--camera DEVICE] [--inject-wrong-sign N] [--inject-swap A,B]
+                          [--inject-counts N:COUNTS] [--inject-turned-drives DEG]
     omni-calibrate clock --config ROBOT.toml [--exchanges 20]
 
 Each prints a short report and exits 0 when the calibration is good, 1 when it failed or is
 poor, 2 for bad arguments or configuration (one line, no traceback). ``wheels`` never moves a
 wheel without saying so first, and asks for confirmation unless ``--yes`` is given.
+
+``wheels`` checks the drive train in two stages. Lifted, it spins one wheel at a time: drive
+identities, encoder signs and counts. With ``--ground X,Y,THETA`` it then asks for the robot on
+the floor at that field pose, with half a metre clear around it, drives it +x, +y and +ω, and
+compares each move as the encoders report it through eq. 7 with what the camera's localization
+saw (:mod:`drivers.drive_geometry`): a robot whose wheels are mounted turned (wheel 1 at +30°
+instead of -60°, the drawing in ``docs/wheel-geometry.md``) or mirrored is caught there, and
+only there: lifted, every wheel turns the right way.
 """
 
 from __future__ import annotations
@@ -20,11 +29,16 @@ import sys
 import time
 import uuid
 from pathlib import Path as FilePath
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from drivers.drive_geometry import DIRECTION_TOLERANCE_DEG
 from robot_agent.config import load_robot_config
 from robot_agent.toml_reader import ConfigError
+
+if TYPE_CHECKING:  # the simulation is imported only with --sim
+    from drivers.sim.plant import SimulatedRobot
 
 POOR_RESIDUAL_M = 0.05  # RMS residual in any band from 0.5 m to 4 m above this: a poor calibration
 
@@ -56,9 +70,19 @@ def build_parser() -> argparse.ArgumentParser:
     wheels.add_argument("--sim", action="store_true", help="against simulated drives on a virtual bus")
     wheels.add_argument("--yes", action="store_true", help="do not ask before moving the wheels")
     wheels.add_argument("--speed", type=float, default=1.0, help="wheel speed of the test spin [rad/s]")
+    wheels.add_argument(
+        "--ground", type=_pose, metavar="X,Y,THETA", help="then drive +x, +y, +ω on the floor from this field pose"
+    )
+    wheels.add_argument("--camera", help="with --ground: the camera device (default: the robot file's)")
     wheels.add_argument("--inject-wrong-sign", type=int, metavar="WHEEL", help="(--sim) reverse one encoder")
     wheels.add_argument("--inject-swap", metavar="A,B", help="(--sim) swap the drives of two wheels")
     wheels.add_argument("--inject-counts", metavar="WHEEL:COUNTS", help="(--sim) another encoder resolution")
+    wheels.add_argument(
+        "--inject-turned-drives",
+        type=float,
+        metavar="DEG",
+        help="(--sim) wheels mounted turned by DEG about the centre",
+    )
     clock = commands.add_parser("clock", help="offset and round trip to the fleet's time master")
     clock.add_argument("--config", type=FilePath, required=True, help="robot TOML")
     clock.add_argument("--exchanges", type=int, default=20, help="number of exchanges (default 20)")
@@ -66,11 +90,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _join_negative_poses(argv: list[str]) -> list[str]:
-    """``--pose -2,1,0`` as ``--pose=-2,1,0``: argparse takes a leading '-' for an option."""
+    """``--pose -2,1,0`` as ``--pose=-2,1,0`` (and ``--ground``, ``--inject-turned-drives``):
+    argparse takes a leading '-' for an option."""
     joined, index = [], 0
     while index < len(argv):
-        if argv[index] == "--pose" and index + 1 < len(argv) and argv[index + 1][:2].lstrip("-")[:1].isdigit():
-            joined.append(f"--pose={argv[index + 1]}")
+        if (
+            argv[index] in ("--pose", "--ground", "--inject-turned-drives")
+            and index + 1 < len(argv)
+            and argv[index + 1][:2].lstrip("-")[:1].isdigit()
+        ):
+            joined.append(f"{argv[index]}={argv[index + 1]}")
             index += 2
         else:
             joined.append(argv[index])
@@ -183,11 +212,23 @@ def wheels_command(args) -> int:
     import canopen
 
     from drivers import cia402
+    from drivers.camera import CameraError
     from drivers.can_bus import open_bus
     from drivers.epos import DriveError, EposBank
 
     robot = load_robot_config(args.config)
     gearing, drives = robot.drive.gearing, robot.drives
+    injected = [name for name in ("wrong_sign", "swap", "counts", "turned_drives") if getattr(args, f"inject_{name}")]
+    if injected and not args.sim:
+        raise ValueError(f"--inject-{injected[0].replace('_', '-')} needs --sim")
+    if args.inject_turned_drives is not None and args.ground is None:
+        raise ValueError("--inject-turned-drives shows only on the floor: add --ground X,Y,THETA")
+    if args.ground is not None:
+        size = robot.fleet.field_map.dimensions
+        if abs(args.ground[0]) > size.length / 2 or abs(args.ground[1]) > size.width / 2:
+            raise ValueError(
+                f"--ground {args.ground[0]:g},{args.ground[1]:g}: off the {size.length:g} × {size.width:g} m field"
+            )
     spec = args.can or drives.can
     simulated = None
     if args.sim:
@@ -222,11 +263,23 @@ def wheels_command(args) -> int:
                 simulated.close()
                 simulated.bus.shutdown()
             return 1
+    try:
+        camera = _GroundCamera(args, robot, simulated) if args.ground is not None else None
+    except CameraError as exc:
+        if simulated is not None:
+            simulated.close()
+            simulated.bus.shutdown()
+        print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
+        return 2
     bus = open_bus(spec)
-    # The drive's settings are read and reported here (a wrong resolution is a finding, not a refusal).
-    bank = EposBank(
-        bus, drives.node_ids, gearing=gearing, max_wheel_speed=robot.drive.max_wheel_speed, check_settings=False
-    )
+
+    def new_bank() -> EposBank:
+        # The drive's settings are read and reported here (a wrong resolution is a finding, not a refusal).
+        return EposBank(
+            bus, drives.node_ids, gearing=gearing, max_wheel_speed=robot.drive.max_wheel_speed, check_settings=False
+        )
+
+    bank = new_bank()
     problems = []
     try:
         bank.start()
@@ -262,6 +315,7 @@ def wheels_command(args) -> int:
                         node_ids[wheel - 1] = owner[0]
         signs, counts = list(gearing.signs), gearing.encoder_counts_per_turn
         measured_counts = []
+        turn = 0.0
         for wheel, node_id in enumerate(drives.node_ids, start=1):
             print(f"spinning wheel {wheel} (node {node_id}) forward at {args.speed:g} rad/s for 1 s")
             before = int(bank.nodes[node_id].sdo[cia402.POSITION_ACTUAL].raw)
@@ -286,7 +340,18 @@ def wheels_command(args) -> int:
                 measured_counts.append((wheel, round(counts * abs(ratio))))
                 problems.append(f"wheel {wheel}: {abs(ratio):.2f} × the expected encoder counts")
             print(f"  moved {after - before:+d} increments ({ratio:+.2f} × expected)")
-    except DriveError as exc:
+        if args.ground is not None and problems:
+            print("not driving on the floor: the wheels' problems below come first")
+        elif camera is not None:
+            bank.close()  # disabled while the robot is put down
+            if not _confirm_ground(args):
+                return 1
+            bank = new_bank()
+            bank.start()
+            report = _ground_check(args, robot, bank, camera)
+            problems.extend(report.problems)
+            turn = report.drive_frame_turn_deg
+    except (DriveError, GroundCheckError) as exc:
         print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
         return 1
     except (canopen.SdoCommunicationError, canopen.SdoAbortedError) as exc:
@@ -295,23 +360,176 @@ def wheels_command(args) -> int:
     finally:
         bank.close()
         bus.shutdown()
+        if camera is not None:
+            camera.close()
         if simulated is not None:
             simulated.close()
             simulated.bus.shutdown()
     if not problems:
         print("wheels: identities, signs and encoder counts match the configuration")
+        if args.ground is not None:
+            print("geometry: +x, +y and +ω move the robot as eq. 7 says (docs/wheel-geometry.md)")
         return 0
     print("problems found:")
     for problem in problems:
         print(f"  {problem}")
-    print("corrected configuration lines:")
+    if abs(turn) > DIRECTION_TOLERANCE_DEG:
+        mounts = ", ".join(f"wheel {m.wheel} at {m.position_deg:+.0f}°" for m in robot.drive.kinematics.wheel_mounts())
+        print(
+            f"  the drive frame is turned by {turn:+.0f}° against the camera's: mount {mounts} from the robot's "
+            "front, counter-clockwise (docs/wheel-geometry.md), or turn the camera by that much on its mount"
+        )
+    corrections = []
     if node_ids != list(drives.node_ids):
-        print(f"  [drives] node_ids = {node_ids}")
+        corrections.append(f"  [drives] node_ids = {node_ids}")
     if signs != list(gearing.signs):
-        print(f"  [kinematics] wheel_signs = {signs}")
+        corrections.append(f"  [kinematics] wheel_signs = {signs}")
     for wheel, value in measured_counts:
-        print(f"  [kinematics] encoder_counts_per_turn = {value}   # measured on wheel {wheel}")
+        corrections.append(f"  [kinematics] encoder_counts_per_turn = {value}   # measured on wheel {wheel}")
+    if corrections:
+        print("corrected configuration lines:", *corrections, sep="\n")
     return 1
+
+
+# Moves of the ground check: commanded body velocity (u [m/s], v [m/s], ω [rad/s]) for MOVE_S.
+GROUND_MOVES = (("+x", (0.2, 0.0, 0.0)), ("+y", (0.0, 0.2, 0.0)), ("+ω", (0.0, 0.0, 0.5)))
+MOVE_S = 1.5  # s at speed: 0.3 m or 43°, plenty against the localization's centimetres
+SETTLE_S = 0.5  # s of zero setpoints after a move, before the camera looks
+FRAMES_AT_REST = 60  # frames the localization takes at each stop
+REST_SPREAD = (0.3, 0.3, 0.6)  # m, m, rad: where it looks around the last stop (a move may go anywhere)
+
+
+class GroundCheckError(RuntimeError):
+    """The floor check could not measure (the camera does not see the robot where it should be)."""
+
+
+class _GroundCamera:
+    """Frames and localization for the ground check: the robot's camera, or in ``--sim`` the
+    simulated camera rendering a simulated body that the simulated drives move (turned, with
+    ``--inject-turned-drives``).
+
+    Built before the drives are enabled (the camera and its tables take longer to set up than
+    the drives wait for the host's heartbeat); :meth:`place` puts the simulated body on the floor.
+    """
+
+    def __init__(self, args, robot, simulated) -> None:
+        from localization.localizer import Localizer
+
+        self._args, self._robot, self._simulated = args, robot, simulated
+        self._plant: SimulatedRobot | None = None
+        self.localizer = Localizer(robot.fleet.field_map, robot.camera.camera_model, seed=robot.id)
+        if simulated is not None:
+            from drivers.sim.camera import SimulatedCamera
+
+            self._renderer = SimulatedCamera(robot.fleet.field_map, robot.camera.camera_model, seed=1)
+        else:
+            from drivers.camera import v4l2_camera
+
+            self._source = v4l2_camera(args.camera or robot.camera.device).start()
+            self._last = 0.0
+
+    def place(self) -> None:
+        """The robot is on the floor at ``--ground`` from now on (simulation: from here the
+        wheels move the body; before, they spun in the air)."""
+        if self._simulated is not None:
+            from drivers.sim.plant import SimulatedRobot, TurnedDriveFrame
+
+            kinematics = self._robot.drive.kinematics
+            if self._args.inject_turned_drives:
+                kinematics = TurnedDriveFrame(kinematics, math.radians(self._args.inject_turned_drives))
+            self._plant = SimulatedRobot(self._simulated, kinematics, self._robot.drive.gearing, self._args.ground)
+
+    def tick(self) -> None:
+        """Once per control step: the simulated body follows its wheels."""
+        if self._plant is not None:
+            self._plant.step()
+
+    def frame(self):
+        """A frame newer than the last one (None if the camera gave none within a second)."""
+        if self._simulated is not None:
+            assert self._plant is not None, "place() the robot first"
+            return self._renderer.render(self._plant.step())
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            newest = self._source.latest()
+            if newest is not None and newest[1] > self._last:
+                self._last = newest[1]
+                return newest[0]
+            time.sleep(0.005)
+        return None
+
+    def close(self) -> None:
+        if self._simulated is None:
+            self._source.close()
+
+
+def _localize_at_rest(bank, camera: _GroundCamera, around, min_confidence: float):
+    """The pose (x, y, θ) the camera sees, the robot standing still near ``around``; the drives
+    get zero setpoints meanwhile (they hold only while setpoints keep coming). No odometry goes
+    in: the check is whether odometry is right."""
+    localizer = camera.localizer
+    localizer.initialize(around, REST_SPREAD)
+    for _ in range(FRAMES_AT_REST):
+        bank.set_wheel_speeds(np.zeros(3))
+        localizer.predict(np.zeros(3))  # standing still, with the filter's least noise
+        localizer.correct(camera.frame())
+    estimate = localizer.estimate()
+    if estimate.confidence < min_confidence:
+        raise GroundCheckError(
+            f"the camera cannot localize the robot near {around[0]:.2f}, {around[1]:.2f}, {around[2]:.2f} "
+            f"(confidence {estimate.confidence:.2f}): is it on the field at the --ground pose?"
+        )
+    return estimate.pose
+
+
+def _confirm_ground(args) -> bool:
+    """Asked with the drives disabled (they hold only while setpoints keep coming)."""
+    if args.yes:
+        return True
+    x, y, theta = args.ground
+    answer = input(
+        f"The robot will drive 0.3 m forward, 0.3 m left and turn 45° on the spot. Is it on the floor at "
+        f"{x:g}, {y:g}, {theta:g} with 0.5 m clear around it? [y/N] "
+    )
+    if answer.strip().lower() in ("y", "yes"):
+        return True
+    print("not driving on the floor", file=sys.stderr)
+    return False
+
+
+def _ground_check(args, robot, bank, camera: _GroundCamera):
+    """Drive the moves of GROUND_MOVES on the floor (``bank`` started) and compare odometry with
+    the camera: the :class:`GeometryReport`."""
+    from drivers.drive_geometry import Move, body_displacement, check_moves
+    from drivers.odometry import WheelOdometry
+
+    kinematics = robot.drive.kinematics
+    min_confidence = robot.supervisor.min_confidence
+    moves = []
+    camera.place()
+    pose = _localize_at_rest(bank, camera, args.ground, min_confidence)
+    print(f"on the floor: the camera sees the robot at {pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f}")
+    for name, body in GROUND_MOVES:
+        print(f"driving {name} at (u, v, ω) = {body}")
+        odometry = WheelOdometry(kinematics)
+        odometry.update(bank.read().angles)
+        wheels = kinematics.wheel_speeds(*body)
+        started = time.monotonic()
+        while time.monotonic() - started < MOVE_S + SETTLE_S:
+            moving = time.monotonic() - started < MOVE_S
+            bank.set_wheel_speeds(wheels if moving else np.zeros(3))
+            camera.tick()
+            odometry.update(bank.read().angles)
+            time.sleep(0.01)
+        end = _localize_at_rest(bank, camera, pose, min_confidence)
+        moves.append(Move(name, odometry.pose, body_displacement(pose, end)))
+        wheels_said, seen = moves[-1].odometry, moves[-1].seen
+        print(
+            f"  wheels: {wheels_said[0]:+.3f} m, {wheels_said[1]:+.3f} m, {math.degrees(wheels_said[2]):+.1f}°; "
+            f"camera: {seen[0]:+.3f} m, {seen[1]:+.3f} m, {math.degrees(seen[2]):+.1f}°"
+        )
+        pose = end
+    return check_moves(moves)
 
 
 # -- clock ------------------------------------------------------------------------------------

@@ -11,11 +11,13 @@ the drives' own reports instead.
 
 from __future__ import annotations
 
+import math
 import threading
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from drivers.kinematics import OmniKinematics, WheelGearing, integrate_body_velocity
 
@@ -27,13 +29,37 @@ class MotorEncoders(Protocol):
     def motor_positions(self) -> NDArray: ...
 
 
+class BodyKinematics(Protocol):
+    """How the body really moves for given wheel turns: eq. 7 inverted (:class:`OmniKinematics`),
+    or a robot built otherwise (:class:`TurnedDriveFrame`)."""
+
+    def body_velocity(self, wheel_speeds: ArrayLike) -> NDArray: ...
+
+
+@dataclass(frozen=True)
+class TurnedDriveFrame:
+    """A robot built with its wheels turned by ``angle`` [rad] (counter-clockwise, about the
+    centre) from where ``kinematics`` (the robot file's eq. 7) puts them, for instance wheel 1
+    mounted at +30° instead of -60°: the wheels' motion, read through eq. 7, is turned by
+    ``angle`` in the true body frame (the camera's). ω is unchanged: a turn on the spot looks the
+    same from any wheel layout."""
+
+    kinematics: OmniKinematics
+    angle: float
+
+    def body_velocity(self, wheel_speeds: ArrayLike) -> NDArray:
+        u, v, omega = self.kinematics.body_velocity(wheel_speeds)
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        return np.array([c * u - s * v, s * u + c * v, omega])
+
+
 class SimulatedRobot:
     """True pose (x, y, θ) [m, m, rad] of a robot driven by ``drives``."""
 
     def __init__(
         self,
         drives: MotorEncoders,
-        kinematics: OmniKinematics,
+        kinematics: BodyKinematics,
         gearing: WheelGearing,
         pose: tuple[float, float, float],
         slip: float = 0.0,
@@ -52,13 +78,14 @@ class SimulatedRobot:
             return self._pose
 
     def step(self) -> tuple[float, float, float]:
-        """Move the true pose by the wheels' motion since the last step; returns the new pose."""
-        angles = self.gearing.wheel_angles(self.drives.motor_positions())
-        turned = angles - self._angles
-        self._angles = angles
-        if self.slip:
-            turned = turned * (1.0 - self.slip * self._rng.random(3))
-        u, v, omega = self.kinematics.body_velocity(turned)  # a displacement: dt = 1
+        """Move the true pose by the wheels' motion since the last step; returns the new pose.
+        Safe from any thread (each turn is counted once)."""
         with self._lock:
+            angles = self.gearing.wheel_angles(self.drives.motor_positions())
+            turned = angles - self._angles
+            self._angles = angles
+            if self.slip:
+                turned = turned * (1.0 - self.slip * self._rng.random(3))
+            u, v, omega = self.kinematics.body_velocity(turned)  # a displacement: dt = 1
             self._pose = integrate_body_velocity(self._pose, u, v, omega, 1.0)
             return self._pose
