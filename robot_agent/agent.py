@@ -232,6 +232,9 @@ class Agent:
             estimate = self.localizer.estimate()
             phases["localization"] = time.monotonic() - mark
             self.role.deliver()
+            # The simulation's true pose at `now`: the run log pairs them, and a stall between
+            # the two (the machine's, or this process's) would show as a formation error.
+            true_pose = self.hardware.true_pose()
             now = self.clock.time()
             timed_out = self.options.duration is not None and cycle - started >= self.options.duration
             received = self._take_commands()
@@ -279,7 +282,9 @@ class Agent:
             self.bank.set_wheel_speeds(wheels)
             phases["can"] = time.monotonic() - mark
             mark = time.monotonic()
-            self._telemetry(now, estimate, decision, solution, time.monotonic() - cycle, phases, wheels, command)
+            self._telemetry(
+                now, true_pose, estimate, decision, solution, time.monotonic() - cycle, phases, wheels, command
+            )
             comms = time.monotonic() - mark
             # systemd: READY once the loop runs (drives enabled, network up, clock synchronized;
             # a follower may still be waiting for its leader: STATUS says so), then WATCHDOG
@@ -293,10 +298,11 @@ class Agent:
             time.sleep(max(MIN_IDLE_S, cycle + self.sampling.period - time.monotonic()))
 
     def _telemetry(
-        self, now, estimate, decision, solution, cycle_s: float, phases: dict, wheels, operator_command
+        self, now, true_pose, estimate, decision, solution, cycle_s: float, phases: dict, wheels, operator_command
     ) -> None:
-        """Publish the robot state; with --log-dir, one run-log row (wheels: the setpoints sent
-        this cycle [rad/s]; operator_command: the command acted on this cycle, if any)."""
+        """Publish the robot state; with --log-dir, one run-log row (true_pose: the simulation's
+        at ``now``, or None; wheels: the setpoints sent this cycle [rad/s]; operator_command: the
+        command acted on this cycle, if any)."""
         reference = self.role.reference
         errors = tuple(float(v) for v in solution.errors[0]) if solution is not None else (0.0, 0.0, 0.0)
         solve_ms = solution.stats.solve_time_s * 1e3 if solution is not None else 0.0
@@ -320,7 +326,7 @@ class Agent:
                 "state": decision.state.value,
                 "estimate": list(estimate.pose),
                 "confidence": estimate.confidence,
-                "true": list(pose) if (pose := self.hardware.true_pose()) is not None else None,
+                "true": list(true_pose) if true_pose is not None else None,
                 "cycle_ms": cycle_s * 1e3,
                 "solve_ms": solve_ms,
                 "dt": self.sampling.period,

@@ -5,8 +5,9 @@ camera, and :meth:`Hardware.tick`, called once per cycle. Real hardware (:func:`
 SocketCAN (the robot file's ``[drives] can``) and the V4L2 camera; ``tick`` does nothing.
 Simulated hardware (:class:`SimulatedHardware`): a python-can virtual bus with strict simulated
 EPOS4 drives (:mod:`drivers.sim`), a rigid-body robot moved by those drives, and the simulated
-omnidirectional camera rendering from its true pose; ``tick`` steps the robot and fires the
-world's own scheduled faults (``--sim-fault``), counted from the first cycle the robot may move.
+omnidirectional camera rendering from its true pose; ``true_pose`` steps the robot (once per
+cycle, at the instant the run log stamps), and ``tick`` fires the world's own scheduled faults
+(``--sim-fault``), counted from the first cycle the robot may move.
 Hardware in the loop (:class:`HilHardware`, ``--hil``): the robot file's CAN interface and the
 drives on it (real drives on a bench, or ``python -m drivers.sim`` in a process of its own), with
 a simulated body moved by what the drives' encoders report and the simulated camera.
@@ -50,7 +51,8 @@ class Hardware:
         """Once per cycle, before the drives are read (monotonic ``now`` [s])."""
 
     def true_pose(self) -> tuple[float, float, float] | None:
-        """The robot's true pose, where the hardware knows it (simulation), for the run log."""
+        """The robot's true pose now, where the hardware knows it (simulation), for the run log:
+        the simulated body is moved up to this instant by its wheels' turns so far."""
         return None
 
 
@@ -115,10 +117,9 @@ class SimulatedHardware(Hardware):
             self._moving_since = now
         while self.faults and self._moving_since is not None and now - self._moving_since >= self.faults[0][0]:
             self._inject(*self.faults.pop(0)[1:])
-        self.plant.step()
 
     def true_pose(self) -> tuple[float, float, float]:
-        return self.plant.pose
+        return self.plant.step()
 
     def _inject(self, kind: str, value: float) -> None:
         log.warning("simulation: injecting %s (%g)", kind, value)
@@ -144,7 +145,7 @@ class HilHardware(Hardware):
         bank = _bank(bus, config)
         self._config, self._start = config, start
         self.plant: SimulatedRobot | None = None
-        camera = _simulated_camera(config, robot_id, self.true_pose, threading.Event())
+        camera = _simulated_camera(config, robot_id, self._last_pose, threading.Event())
         super().__init__(bus, bank, camera, [bus.shutdown])
 
     def tick(self, now: float, may_move: bool) -> None:
@@ -154,7 +155,10 @@ class HilHardware(Hardware):
             self.plant = SimulatedRobot(
                 self.bank, self._config.drive.kinematics, self._config.drive.gearing, self._start
             )
-        self.plant.step()
 
     def true_pose(self) -> tuple[float, float, float]:
+        return self.plant.step() if self.plant is not None else self._start
+
+    def _last_pose(self) -> tuple[float, float, float]:
+        """What the camera renders: the body as the loop last moved it."""
         return self.plant.pose if self.plant is not None else self._start

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 import uuid
+from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
@@ -14,6 +15,10 @@ from drivers.epos import EposBank
 from drivers.kinematics import OmniKinematics, WheelGearing
 from drivers.sim import SimulatedDrives
 from drivers.sim.plant import SimulatedRobot, TurnedDriveFrame
+from robot_agent.config import load_robot_config
+from robot_agent.hardware import SimulatedHardware
+
+EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
 
 
 def test_the_true_pose_follows_the_commanded_body_velocity():
@@ -61,3 +66,30 @@ def test_a_turned_drive_frame_is_a_robot_with_its_wheels_mounted_turned():
     # Built 90° off, told to go forward, it goes left.
     forward = TurnedDriveFrame(kinematics, math.pi / 2).body_velocity(kinematics.wheel_speeds(0.2, 0.0, 0.0))
     np.testing.assert_allclose(forward, [0.0, 0.2, 0.0], atol=1e-12)
+
+
+def test_the_logged_true_pose_is_the_pose_when_it_is_read_not_at_the_cycle_start():
+    """A 10-minute omni-sim run showed a 5.7 cm formation "error" for one row: a stall of the
+    whole machine between a cycle's start (where the body was stepped) and the row's timestamp.
+    The body kept moving meanwhile; the row paired the old pose with the late time."""
+    config = load_robot_config(EXAMPLES / "robot.toml")
+    hardware = SimulatedHardware(config, 1, (0.0, 0.0, 0.0))
+    try:
+        hardware.bank.start()
+        wheels = config.drive.kinematics.wheel_speeds(0.3, 0.0, 0.0)
+        started = time.monotonic()
+        while time.monotonic() - started < 0.8:  # up to speed
+            hardware.tick(time.monotonic(), True)
+            hardware.bank.set_wheel_speeds(wheels)
+            hardware.true_pose()
+            time.sleep(0.01)
+        hardware.tick(time.monotonic(), True)
+        hardware.bank.set_wheel_speeds(wheels)
+        before = hardware.true_pose()
+        time.sleep(0.1)  # the stall: nothing of the loop runs, the wheels keep turning
+        after = hardware.true_pose()
+        assert after[0] - before[0] >= 0.3 * 0.1 * 0.5  # it moved during the stall, and it shows
+    finally:
+        hardware.bank.close()
+        for close in hardware.closers:
+            close()
