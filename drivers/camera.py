@@ -2,7 +2,11 @@
 
 A source is started, grabs frames at its own rate on its own thread, and hands the newest one
 out with ``latest()`` — (frame BGR uint8, monotonic stamp [s]) or None — so the control loop
-never waits for the camera.
+never waits for the camera. The stamp is the frame's capture time as well as the source knows
+it: when ``grab`` returned, for a V4L2 camera (its ``read`` waits for the next exposure to
+end), or when it was called, for one that renders the scene as it is at the call (the
+simulated camera: ``captured_at_call=True``). The localizer uses it to carry the frame's line
+points to the present.
 """
 
 from __future__ import annotations
@@ -23,8 +27,15 @@ class CameraError(RuntimeError):
 class FrameSource:
     """Runs ``grab`` at ``rate`` Hz on a thread and keeps the newest frame."""
 
-    def __init__(self, grab: Callable[[], np.ndarray | None], rate: float = 30.0, name: str = "camera") -> None:
+    def __init__(
+        self,
+        grab: Callable[[], np.ndarray | None],
+        rate: float = 30.0,
+        name: str = "camera",
+        captured_at_call: bool = False,
+    ) -> None:
         self._grab, self._period, self.name = grab, 1.0 / rate, name
+        self._captured_at_call = captured_at_call
         self._lock = threading.Lock()
         self._newest: tuple[np.ndarray, float] | None = None
         self._stop = threading.Event()
@@ -41,6 +52,7 @@ class FrameSource:
         _below_real_time()
         next_frame = time.monotonic()
         while not self._stop.is_set():
+            called = time.monotonic()
             try:
                 frame = self._grab()
             except Exception:  # a camera glitch is a missing frame, never a dead thread
@@ -48,8 +60,9 @@ class FrameSource:
             if frame is None:
                 self.failures += 1
             else:
+                captured = called if self._captured_at_call else time.monotonic()
                 with self._lock:
-                    self._newest = (frame, time.monotonic())
+                    self._newest = (frame, captured)
                 self.frames += 1
             # Behind (a grab slower than the period, a stall): the next frame one period from
             # now, not the missed ones back-to-back.

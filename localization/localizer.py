@@ -1,6 +1,12 @@
 """Self-localization as the agent uses it: odometry in, frames in, a pose with a confidence out.
 
-``Localizer`` joins the line extractor and the particle filter. Bad input never raises into
+``Localizer`` joins the line extractor and the particle filter. Given the time of each
+odometry step and of each frame's capture (monotonic seconds, the same clock), a frame used
+some milliseconds after it was taken is first carried to the present: its line points are
+moved into the body frame of the last odometry step by the odometry since the capture (a
+short chain of stamped dead-reckoned poses, interpolated at the capture time). Without that,
+the filter compares what the camera saw then with where odometry has already moved the
+particles, and the estimate trails a moving robot by speed × age. Bad input never raises into
 the caller: a missing frame, a frame of the wrong size or type, a black or saturated frame, or
 one with too few line points is skipped; the filter keeps predicting from odometry, the
 confidence decays with every skipped frame, and the event is logged (at most once per kind per
@@ -9,9 +15,10 @@ confidence decays with every skipped frame, and the event is logged (at most onc
 
 from __future__ import annotations
 
+import bisect
 import logging
 import time
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -20,11 +27,13 @@ from localization.camera import CameraModel
 from localization.field import Field
 from localization.lines import BadFrame, ColorClasses, LineExtractor
 from localization.mcl import MCLSettings, MonteCarloLocalization, PoseEstimate
+from localization.se2 import Pose, between, compose, into_later_frame
 
 log = logging.getLogger(__name__)
 
 MIN_POINTS = 8
 CONFIDENCE_DECAY = 0.85  # per skipped frame
+ODOMETRY_CHAIN = 64  # stamped odometry steps kept for carrying frames to the present (1.3 s at 50 Hz)
 
 
 class Localizer:
@@ -46,6 +55,8 @@ class Localizer:
         self._penalty = 1.0
         self._log_period = log_period
         self._logged: dict[str, float] = {}
+        # (stamp [s], dead-reckoned pose in the odometry's own frame), oldest first.
+        self._chain: deque[tuple[float, Pose]] = deque(maxlen=ODOMETRY_CHAIN)
 
     def initialize(self, pose: tuple[float, float, float], std=(0.1, 0.1, 0.1)) -> None:
         self.filter.initialize(pose, std)
@@ -53,16 +64,39 @@ class Localizer:
     def initialize_global(self, half: float | None = None) -> None:
         self.filter.initialize_global(half)
 
-    def predict(self, displacement: ArrayLike) -> None:
-        """Odometry since the last call: (Δx, Δy, Δθ) in the body frame [m, m, rad]."""
+    def predict(self, displacement: ArrayLike, stamp: float | None = None) -> None:
+        """Odometry since the last call: (Δx, Δy, Δθ) in the body frame [m, m, rad], measured
+        up to ``stamp`` (monotonic [s]; give it to let frames be carried to the present)."""
         displacement = np.asarray(displacement, dtype=float)
         if displacement.shape == (3,) and np.all(np.isfinite(displacement)):
             self.filter.predict(displacement)
+            if stamp is not None:
+                last = self._chain[-1][1] if self._chain else (0.0, 0.0, 0.0)
+                self._chain.append((stamp, compose(last, displacement)))
         else:
             self._skip("bad odometry", f"odometry step {displacement!r} ignored")
 
-    def correct(self, frame: NDArray | None) -> bool:
-        """Use a camera frame; False (and nothing raised) when it could not be used."""
+    def _motion_since(self, stamp: float) -> Pose:
+        """Odometry's motion from ``stamp`` to the last step, in the body frame at ``stamp``
+        (poses interpolated between steps; before the oldest step kept, from the oldest)."""
+        if not self._chain:
+            return (0.0, 0.0, 0.0)
+        stamps = [entry[0] for entry in self._chain]
+        index = bisect.bisect_left(stamps, stamp)
+        if index == 0:
+            then = self._chain[0][1]
+        elif index >= len(stamps):
+            then = self._chain[-1][1]
+        else:
+            (t0, p0), (t1, p1) = self._chain[index - 1], self._chain[index]
+            w = (stamp - t0) / (t1 - t0) if t1 > t0 else 1.0
+            then = (p0[0] + w * (p1[0] - p0[0]), p0[1] + w * (p1[1] - p0[1]), p0[2] + w * (p1[2] - p0[2]))
+        return between(then, self._chain[-1][1])
+
+    def correct(self, frame: NDArray | None, stamp: float | None = None) -> bool:
+        """Use a camera frame captured at ``stamp`` (monotonic [s], the clock of
+        :meth:`predict`'s stamps; None: now); False (and nothing raised) when it could not be
+        used."""
         if frame is None:
             self._skip("bad frame", "no frame")
             return False
@@ -78,6 +112,8 @@ class Localizer:
         if len(points) < MIN_POINTS:
             self._skip("too few line points", f"{len(points)} points")
             return False
+        if stamp is not None:
+            points = into_later_frame(points, self._motion_since(stamp))
         self.filter.update(points)
         self.frames += 1
         self._penalty = 1.0

@@ -221,13 +221,13 @@ class Agent:
             mark = time.monotonic()
             feedback = self.bank.read()
             step = self.odometry.update(feedback.angles)
-            self.localizer.predict(step.displacement)
+            self.localizer.predict(step.displacement, stamp=time.monotonic())
             phases["odometry"] = time.monotonic() - mark
             mark = time.monotonic()
             newest = self.camera.latest()
             if newest is not None and newest[1] > last_frame:
                 last_frame = newest[1]
-                self.localizer.correct(newest[0])
+                self.localizer.correct(newest[0], stamp=newest[1])  # carried to the present by odometry
             camera_silent = time.monotonic() - last_frame if last_frame > 0.0 else math.inf
             estimate = self.localizer.estimate()
             phases["localization"] = time.monotonic() - mark

@@ -86,7 +86,9 @@ def _simulated_camera(
     from drivers.sim.camera import SimulatedCamera
 
     renderer = SimulatedCamera(config.fleet.field_map, config.camera.camera_model, seed=robot_id)
-    return FrameSource(lambda: None if dead.is_set() else renderer.render(pose()), name="sim camera")
+    return FrameSource(
+        lambda: None if dead.is_set() else renderer.render(pose()), name="sim camera", captured_at_call=True
+    )
 
 
 class SimulatedHardware(Hardware):
@@ -105,8 +107,8 @@ class SimulatedHardware(Hardware):
         ).start()
         self.plant = SimulatedRobot(self.drives, config.drive.kinematics, config.drive.gearing, start)
         self.camera_dead = threading.Event()
-        plant = self.plant
-        camera = _simulated_camera(config, robot_id, lambda: plant.pose, self.camera_dead)
+        # The camera sees the body where its wheels have brought it by the time of the frame.
+        camera = _simulated_camera(config, robot_id, self.plant.step, self.camera_dead)
         bus = open_bus(spec)
         super().__init__(bus, _bank(bus, config), camera, [self.drives.close, drive_bus.shutdown, bus.shutdown])
         self.faults = sorted(faults)
@@ -145,7 +147,7 @@ class HilHardware(Hardware):
         bank = _bank(bus, config)
         self._config, self._start = config, start
         self.plant: SimulatedRobot | None = None
-        camera = _simulated_camera(config, robot_id, self._last_pose, threading.Event())
+        camera = _simulated_camera(config, robot_id, self.true_pose, threading.Event())
         super().__init__(bus, bank, camera, [bus.shutdown])
 
     def tick(self, now: float, may_move: bool) -> None:
@@ -158,7 +160,3 @@ class HilHardware(Hardware):
 
     def true_pose(self) -> tuple[float, float, float]:
         return self.plant.step() if self.plant is not None else self._start
-
-    def _last_pose(self) -> tuple[float, float, float]:
-        """What the camera renders: the body as the loop last moved it."""
-        return self.plant.pose if self.plant is not None else self._start

@@ -210,3 +210,42 @@ def test_mcl_is_deterministic_for_a_seed(field):
         mcl.update(np.array([[1.0, 0.0], [0.0, 1.5]]))
         results.append(mcl.estimate().pose)
     assert results[0] == results[1]
+
+
+def test_a_frame_used_after_the_robot_moved_on_does_not_pull_the_estimate_back(field, path):
+    """The agent's loop (50 Hz) uses the newest camera frame (30 Hz) some tens of milliseconds
+    after it was taken. Compared with particles that odometry has moved on since, what the
+    camera saw then pulls the estimate back by speed × age: in a 10-minute omni-sim run the
+    estimate trailed the robot by 1 to 2 cm along the path, and it showed in the formation
+    error at every lobe of the lemniscate. With the frame's capture time, the line points are
+    moved into the body frame of now by the odometry since then."""
+
+    def along_track_bias(stamped: bool) -> float:
+        camera = SimulatedCamera(field, CameraModel(), seed=5)
+        localizer = Localizer(field, CameraModel(), MCLSettings(particles=1000), seed=6)
+        period, latency = 0.02, 0.015  # the control loop's; from a frame's capture to its use [s]
+        previous = pose_on(path, 0.0)
+        localizer.initialize(previous, (0.01, 0.01, 0.01))
+        pending: list[tuple[float, float, np.ndarray]] = []  # (usable from, captured at, frame)
+        next_capture, along = 0.0, []
+        for k in range(1, 600):  # 12 s
+            t = k * period
+            while next_capture <= t:
+                frame = camera.render(pose_on(path, SPEED * next_capture))
+                pending.append((next_capture + latency, next_capture, frame))
+                next_capture += 1.0 / FPS
+            current = pose_on(path, SPEED * t)
+            localizer.predict(body_displacement(previous, current), **({"stamp": t} if stamped else {}))
+            ready = [entry for entry in pending if entry[0] <= t]
+            if ready:
+                pending = [entry for entry in pending if entry[0] > t]
+                localizer.correct(ready[-1][2], **({"stamp": ready[-1][1]} if stamped else {}))
+            previous = current
+            estimate = localizer.estimate()
+            if t > 2.0:
+                c, s = math.cos(current[2]), math.sin(current[2])
+                along.append(c * (estimate.x - current[0]) + s * (estimate.y - current[1]))
+        return float(np.mean(along))
+
+    assert along_track_bias(stamped=False) < -0.006  # the hazard, as the long run showed it
+    assert abs(along_track_bias(stamped=True)) < 0.002
