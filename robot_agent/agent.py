@@ -38,6 +38,7 @@ from robot_agent.config import RobotConfig
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
 from robot_agent.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
+from robot_agent.memory_lock import freeze_start_up_objects
 from robot_agent.roles import FollowerRole, LeaderRole, Role
 from robot_agent.run_log import RunLog
 from robot_agent.sdnotify import Notifier
@@ -187,6 +188,12 @@ class Agent:
             if not self._connect(stop):
                 self._leave_hold(self._carried)  # nothing moved: as the last run left it
                 return 1
+            frozen, full_collection = freeze_start_up_objects()
+            log.info(
+                "garbage collector: %d start-up objects frozen (a full collection of them took %.0f ms)",
+                frozen,
+                full_collection * 1e3,
+            )
             # The drives last, right before the loop: from here on only the loop's own heartbeat
             # keeps them enabled (a follower may wait seconds above for the fleet clock).
             self.bank.start()

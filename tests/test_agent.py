@@ -237,6 +237,31 @@ def test_lock_memory_locks_or_says_why():
         assert problem.startswith("'mlockall: ") and int(locked) == 0
 
 
+def test_start_up_objects_are_frozen_and_the_loops_garbage_is_still_collected():
+    """A full collection walked every start-up object (CasADi, Zenoh, numpy: about 60,000 in an
+    agent, 80-130 ms) and held a leader's loop for 150 ms in every omni-sim run. After
+    freeze_start_up_objects, a collection walks only what came later."""
+    script = (
+        "import gc, weakref\n"
+        "import robot_agent.agent\n"
+        "from robot_agent.memory_lock import freeze_start_up_objects\n"
+        "class Node: pass\n"
+        "def cycle():\n"
+        "    a, b = Node(), Node(); a.b, b.a = b, a\n"
+        "    return weakref.ref(a)\n"
+        "before = cycle()\n"
+        "frozen, seconds = freeze_start_up_objects()\n"
+        "after = cycle()\n"
+        "gc.collect()\n"
+        "print(frozen, seconds, before() is None, after() is None, gc.get_freeze_count() == frozen)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    frozen, seconds, before_freed, after_freed, unchanged = result.stdout.split()
+    assert int(frozen) > 10_000 and float(seconds) > 0.0
+    assert before_freed == after_freed == unchanged == "True"
+
+
 def test_a_swapped_drive_refuses_the_start_in_one_line_and_nothing_moves(tmp_path):
     leader, _ = configs(tmp_path)
     # The simulated drives answer 0x29001301..03 at nodes 1..3; this robot file has 1 and 3 swapped.

@@ -51,6 +51,8 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
     for figure in ("fig6_snapshots.png", "fig7_pose_errors.png", "fig8_velocities.png"):
         assert (out / figure).stat().st_size > 10_000
     assert "formation error RMS" in capsys.readouterr().out
+    for robot in (0, 1, 2):  # a full collection would walk them all in the loop: 150 ms
+        assert "start-up objects frozen" in (out / "logs" / f"robot{robot}.log").read_text()
     # All robots start together at t = 0 (the start command): until then, nobody moved.
     logs = {robot: rows(out, robot) for robot in (0, 1, 2)}
     t0 = next(row["t"] for row in logs[0] if row["state"] == "running")
