@@ -285,6 +285,8 @@ class Agent:
                 unable = solution is not None and solution.unable_to_control
                 if decision.may_move and solution is not None and not unable:
                     wheels = self.kinematics.wheel_speeds(*solution.command)
+            if not decision.may_move:
+                self.role.idle(now)
             mark = time.monotonic()
             self.bank.set_wheel_speeds(wheels)
             phases["can"] = time.monotonic() - mark

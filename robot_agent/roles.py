@@ -70,6 +70,10 @@ class Role(Protocol):
 
     def control(self, pose: tuple[float, float, float], dt: float, now: float) -> Solution | None: ...
 
+    def idle(self, now: float) -> None:
+        """A cycle in which the robot may not move (its wheels are told zero), at fleet time ``now``."""
+        ...
+
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None: ...
 
 
@@ -82,7 +86,8 @@ class LeaderRole:
     def __init__(self, config: RobotConfig, identity: Identity, clock: FleetClock, start) -> None:
         self.config, self.identity, self.clock = config, identity, clock
         self.fleet = config.fleet
-        self.controller = LeaderMPC(self.fleet.path, config.control)
+        # s moves through a stall as far as the followers extrapolate its plans.
+        self.controller = LeaderMPC(self.fleet.path, config.control, max_gap_s=self.fleet.network.plan_timeout)
         self.controller.reset(start, s_guess=0.0)
         self.followers = FollowerWatch(self.fleet.formation.followers, config.supervisor)
         self.speed = SpeedRamp(config.control.desired_speed, config.supervisor.brake_m_s2)
@@ -138,6 +143,11 @@ class LeaderRole:
         kappa = float(self.fleet.path.curvature(solution.s))
         self.reference_velocity = (float(solution.s_dot[0]), kappa * float(solution.s_dot[0]))
         return solution
+
+    def idle(self, now: float) -> None:
+        """Holding or stopped: the virtual vehicle stops where it is (a long gap between solves
+        is then a hold, not a stall of the loop during which the wheels kept turning)."""
+        self.controller.pause(now)
 
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None:
         row["desired_speed"] = self.speed.speed
@@ -227,6 +237,9 @@ class FollowerRole:
         self.reference = reference.pose(0)
         self.reference_velocity = reference.velocity(0)
         return self.controller.solve(pose, reference, dt)
+
+    def idle(self, now: float) -> None:
+        """Nothing to do: the reference comes from the leader's plans."""
 
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None:
         row["plans"] = self.estimator.plans

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from control_helpers import U_O, check_constraints, run_follower, run_leader, settings
 
+from comms.messages import LeaderPlan
 from robot_agent.control import (
     FALLBACK_SHIFTED,
     FALLBACK_TERMINAL,
@@ -17,9 +18,9 @@ from robot_agent.control import (
     FollowerMPC,
     LeaderMPC,
 )
-from robot_agent.control.leader import MAX_GAP_STEPS
 from robot_agent.control.sqp import QPFailure
 from robot_agent.geometry import follower_reference
+from robot_agent.reference import arc_at
 
 
 def constant(dt):
@@ -221,21 +222,42 @@ def test_without_compiled_code_the_plans_are_the_same(lemniscate, monkeypatch):
     assert np.allclose(plans[0], plans[1], atol=1e-9)
 
 
+def plan_of(solution, stamp: float) -> LeaderPlan:
+    """What the leader broadcasts for ``solution`` (the fields a follower's arc_at reads)."""
+    return LeaderPlan(
+        version=1, fleet="lab", sender=0, incarnation=1, seq=1, stamp=stamp, s=solution.s,
+        s_dot=[float(v) for v in solution.s_dot], dt=solution.dt, pose=(0.0, 0.0, 0.0), formation_version=1,
+    )  # fmt: skip
+
+
 def test_the_virtual_vehicle_moves_with_the_clock_the_plans_are_stamped_with(lemniscate):
-    """Issue 18, item 7: s at a solve is the last solve's s plus its ṡ times the time since, as a
-    follower extrapolates the plan; an overrun (75 ms for a 50 ms step) then moves s by 75 ms of
-    ṡ, not 50. A gap longer than MAX_GAP_STEPS steps (a hold, a stall) moves it by that bound."""
-    mpc = LeaderMPC(lemniscate, settings())
+    """Issue 18, item 7: s at a solve is the last solve's s moved on along its plan for the
+    time since, exactly as a follower extrapolates that plan (arc_at); an overrun (75 ms for a
+    50 ms step) then moves s by 75 ms of ṡ, not 50. A stall of the leader's process (150 ms,
+    as a whole-machine pause did in a 10-minute omni-sim run) moves it as far as the followers
+    went meanwhile: it used to stop at three steps, and the followers' references jumped back
+    by 3 cm when its plans resumed. A gap longer than max_gap_s (the plan timeout: the
+    followers hold) moves s by that bound."""
+    mpc = LeaderMPC(lemniscate, settings(), max_gap_s=0.5)
     pose = (2.3, 0.0, math.pi / 2)
     mpc.reset(pose, s_guess=0.0)
     first = mpc.solve(pose, 0.05, now=100.0)
     assert first.s_dot[0] > 0.1
     overrun = mpc.solve(pose, 0.05, now=100.075)
-    assert overrun.s == pytest.approx(first.s + first.s_dot[0] * 0.075, abs=1e-12)
+    assert overrun.s == pytest.approx(arc_at(plan_of(first, 100.0), 100.075), abs=1e-12)
+    paused = mpc.solve(pose, 0.05, now=100.225)
+    assert paused.s == pytest.approx(arc_at(plan_of(overrun, 100.075), 100.225), abs=1e-12)
     stalled = mpc.solve(pose, 0.05, now=160.0)
-    assert stalled.s == pytest.approx(overrun.s + overrun.s_dot[0] * MAX_GAP_STEPS * 0.05, abs=1e-12)
+    assert stalled.s == pytest.approx(arc_at(plan_of(paused, 100.225), 100.725), abs=1e-12)
     early = mpc.solve(pose, 0.05, now=150.0)  # a clock that stepped back never moves s back
     assert early.s == pytest.approx(stalled.s, abs=1e-12)
+    with pytest.raises(ValueError, match="max_gap_s"):
+        LeaderMPC(lemniscate, settings(), max_gap_s=0.0)
+    # A hold is not a stall: paused 20 ms after a solve, s waits there however long it lasts.
+    moving = mpc.solve(pose, 0.05, now=200.0)
+    mpc.pause(200.02)
+    resumed = mpc.solve(pose, 0.05, now=230.0)
+    assert resumed.s == pytest.approx(moving.s + moving.s_dot[0] * 0.02, abs=1e-12)
     with pytest.raises(ValueError, match="finite"):
         mpc.solve(pose, 0.05, now=math.nan)
     # Without times (benches and the tests above), one step of δ per solve, as before.

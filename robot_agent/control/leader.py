@@ -18,9 +18,15 @@ is, over any 1.6 m); a B-spline interpolant call inside the model cost 4× more 
 
 The controller owns the virtual vehicle: ``reset(pose)`` puts s at the pose's projection, and
 s moves at the applied ṡ. Given the time of each solve (``now``, the fleet clock the plans are
-stamped with), s at a solve is the last solve's s plus its ṡ_k|k times the time since, which is
-exactly what a follower extrapolates from the last plan; the gap counts up to
-:data:`MAX_GAP_STEPS` of the last δ (a longer one is a hold or a stall, not motion at ṡ).
+stamped with), s at a solve is the last solve's s moved on along its planned ṡ sequence for the
+time since (ṡ piecewise constant on its δ grid, the last one held beyond the horizon): exactly
+what a follower extrapolates from the last plan (``robot_agent.reference.arc_at``), for gaps up
+to ``max_gap_s``, the followers' plan timeout. A stall of the leader's loop (a 150 ms pause of
+its process, of the whole machine) then leaves its s where its followers already put theirs;
+s used to move by at most three steps, so after such a pause the followers' references jumped
+back by centimetres when its plans resumed. A longer gap is a lost leader for the followers,
+and moves s by ``max_gap_s`` only. A hold is not a stall: ``pause(now)`` (the loop's cycles in
+which the robot may not move) stops s where it is, and the next solve starts from there.
 Without ``now`` (tests, benches), s advances by ṡ_k|k δ_k per solve: the loop then runs slower
 than its clock whenever a cycle overruns or δ changes between the solve and the sleep, which in
 a 10-minute run cost the leader 2.5 % of its speed and put a saw-tooth into the followers' s_c.
@@ -45,7 +51,7 @@ from robot_agent.geometry import Path
 from robot_agent.geometry.angles import wrap_angle
 
 _CURVATURE_DEGREE = 12
-MAX_GAP_STEPS = 3.0  # the most time between two solves that moves s, in steps δ of the last solve
+MAX_GAP_S = 0.5  # default of the most time between two solves that moves s [s]: the plan timeout
 # Layout of the parameter vector.
 _DT, _SPEED, _REACH, _COEFFICIENTS = 0, 1, 2, 3
 
@@ -76,8 +82,12 @@ class LeaderSolution(Solution):
 class LeaderMPC(ModelPredictiveController):
     """Path-following NMPC of the leader; build once, ``reset`` once, then ``solve`` each cycle."""
 
-    def __init__(self, path: Path, settings: MPCSettings) -> None:
-        self.path = path
+    def __init__(self, path: Path, settings: MPCSettings, max_gap_s: float = MAX_GAP_S) -> None:
+        """``max_gap_s``: the most time between two solves that moves s [s]; give the fleet's
+        plan timeout, the longest a follower extrapolates a plan."""
+        if not (math.isfinite(max_gap_s) and max_gap_s > 0.0):
+            raise ValueError(f"max_gap_s must be > 0 s, got {max_gap_s!r}")
+        self.path, self.max_gap_s = path, max_gap_s
         sqrt_q = np.sqrt(settings.weights.q)
         sqrt_r = np.sqrt(settings.weights.r)
         sqrt_w = math.sqrt(settings.path_rate_weight)
@@ -112,9 +122,10 @@ class LeaderMPC(ModelPredictiveController):
 
         n_parameters = _COEFFICIENTS + degree + 1
         super().__init__(settings, 4, 4, n_parameters, step, stage_residual, terminal_residual, "leader")
-        # The virtual vehicle: s at the last solve (or reset), the ṡ_k|k and δ_k it applied, and
-        # the solve's time (None: untimed, or a reset); s itself is derived from these.
-        self._vehicle: tuple[float, float, float, float | None] | None = None  # (s, ṡ, δ, time)
+        # The virtual vehicle: s at the last solve (or reset), the ṡ sequence it planned (ṡ_k|k
+        # first, the one applied), its δ_k, and the solve's time (None: untimed, or a reset); s
+        # itself is derived from these.
+        self._vehicle: tuple[float, tuple[float, ...], float, float | None] | None = None
 
     def _path_parameters(self, pose: tuple[float, float, float], s_now: float, dt: float):
         """(errors x_e, y_e, θ_e at s_now, reachable arc [m], Chebyshev coefficients of k over it).
@@ -138,25 +149,35 @@ class LeaderMPC(ModelPredictiveController):
         """The virtual vehicle's cumulative arc length one step after the last solve [m]."""
         if self._vehicle is None:
             raise RuntimeError("LeaderMPC: call reset(pose) before using the virtual vehicle")
-        s, rate, step, _ = self._vehicle
-        return s + rate * step
+        s, rates, step, _ = self._vehicle
+        return s + rates[0] * step
 
     def reset(self, pose: tuple[float, float, float], s_guess: float | None = None, window: float = 1.0) -> float:
         """Put the virtual vehicle at the projection of ``pose`` (near ``s_guess`` if given)."""
         s = self.path.project(pose[:2], s_guess, window).s
-        self._vehicle = (s, 0.0, 0.0, None)
+        self._vehicle = (s, (0.0,), 0.0, None)
         self.forget_plan()
         return s
 
+    def pause(self, now: float | None) -> None:
+        """The robot stands still from ``now`` (fleet time [s]; the loop holds, its wheels get
+        zero): s stops where the last plan had taken it by then, and the next solve starts from
+        there however long the hold lasts."""
+        if self._vehicle is None:
+            return
+        self._vehicle = (self._s_at(now), (0.0,), 0.0, None)
+
     def _s_at(self, now: float | None) -> float:
-        """s at a solve at ``now``: the last solve's s moved on at its ṡ for the time since (at
-        most :data:`MAX_GAP_STEPS` of its δ, never backwards), or one step on without times."""
+        """s at a solve at ``now``: the last solve's s moved on along its planned ṡ for the time
+        since (at most ``max_gap_s``, never backwards), or one step on without times."""
         s = self.s  # raises before a reset
         assert self._vehicle is not None
-        s_last, rate, step, stamp = self._vehicle
+        s_last, rates, step, stamp = self._vehicle
         if now is None or stamp is None:
             return s
-        return s_last + rate * min(max(now - stamp, 0.0), MAX_GAP_STEPS * step)
+        elapsed = min(max(now - stamp, 0.0), self.max_gap_s)
+        whole = min(int(elapsed / step + 1e-9), len(rates) - 1)  # as reference.arc_at
+        return s_last + sum(rates[:whole]) * step + rates[whole] * (elapsed - whole * step)
 
     def errors(self, pose: tuple[float, float, float]) -> NDArray:
         """(x_e, y_e, θ_e) of ``pose`` in the path frame at the virtual vehicle [m, m, rad]."""
@@ -194,7 +215,7 @@ class LeaderMPC(ModelPredictiveController):
         # vehicle that is ṡ = -1e-10, which would make s run backwards and the plan invalid.
         s_dot = np.clip(plan[:, 3], 0.0, self.settings.limits.max_path_rate)
         path_s = s_now + states[:, 3]
-        self._vehicle = (s_now, float(s_dot[0]), dt, now)
+        self._vehicle = (s_now, tuple(float(v) for v in s_dot), dt, now)
         return LeaderSolution(
             command=plan[0, :3].copy(),
             controls=plan,
