@@ -26,6 +26,8 @@ from pathlib import Path
 import pytest
 from vm import guest, systemd_guest
 
+from robot_agent.control.compiled import cache_dir
+
 pytestmark = [pytest.mark.guest, pytest.mark.timeout(1200)]
 
 
@@ -55,10 +57,15 @@ def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_p
     selection = vcan_selection(request.session)
     # Every test this session selected ran there; the whole suite has 47 (a run of this file alone).
     expected = 47 if selection == ["tests"] else len(selection)
+    # The agents of the HIL test find their NMPC code compiled: this host's CasADi cache, copied
+    # to the same path in the guest (HOME is /root there too). A miss only compiles, as before.
+    cache = cache_dir()
+    copied = (cache,) if cache.is_dir() else ()
     result = guest.run(
+        f"export OMNIFORMATION_CACHE={shlex.quote(str(cache))}\n"
         "pytest -m vcan -p no:cacheprovider --basetemp=/tmp/pytest -o junit_family=xunit2"
         " --junitxml=/scratch/vcan.xml -q -rfEs --durations=5 " + shlex.join(selection),
-        guest=guest.Guest(kernel=kernel),
+        guest=guest.Guest(kernel=kernel, exports=[*guest.default_exports(), *copied], copies=copied),
         scratch=tmp_path,
         timeout=1000,
     )
