@@ -393,9 +393,9 @@ def wheels_command(args) -> int:
 
 # Moves of the ground check: commanded body velocity (u [m/s], v [m/s], ω [rad/s]) for MOVE_S.
 GROUND_MOVES = (("+x", (0.2, 0.0, 0.0)), ("+y", (0.0, 0.2, 0.0)), ("+ω", (0.0, 0.0, 0.5)))
-MOVE_S = 1.5  # s at speed: 0.3 m or 43°, plenty against the localization's centimetres
-SETTLE_S = 0.5  # s of zero setpoints after a move, before the camera looks
-FRAMES_AT_REST = 60  # frames the localization takes at each stop
+MOVE_S = 1.25  # s at speed: 0.25 m or 36°, plenty against the localization's centimetres
+SETTLE_S = 0.4  # s of zero setpoints after a move, before the camera looks
+FRAMES_AT_REST = 40  # frames the localization takes at each stop
 REST_SPREAD = (0.3, 0.3, 0.6)  # m, m, rad: where it looks around the last stop (a move may go anywhere)
 
 
@@ -488,7 +488,7 @@ def _confirm_ground(args) -> bool:
         return True
     x, y, theta = args.ground
     answer = input(
-        f"The robot will drive 0.3 m forward, 0.3 m left and turn 45° on the spot. Is it on the floor at "
+        f"The robot will drive 0.25 m forward, 0.25 m left and turn 36° on the spot. Is it on the floor at "
         f"{x:g}, {y:g}, {theta:g} with 0.5 m clear around it? [y/N] "
     )
     if answer.strip().lower() in ("y", "yes"):
