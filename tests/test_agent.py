@@ -220,6 +220,14 @@ def test_systemd_is_told_ready_watchdog_and_status(tmp_path):
     assert (tmp_path / "robot0.jsonl").read_text().startswith("{")
 
 
+def fresh_python(script: str) -> str:
+    """What ``script`` prints, run in a Python process of its own (its memory and collector
+    untouched by this test session)."""
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    return result.stdout
+
+
 def test_lock_memory_locks_or_says_why():
     """mlockall either succeeds (the process then has locked memory) or returns one line."""
     script = (
@@ -228,9 +236,7 @@ def test_lock_memory_locks_or_says_why():
         "locked = [l for l in open('/proc/self/status') if l.startswith('VmLck')][0].split()[1]\n"
         "print(repr(problem), locked)\n"
     )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
-    assert result.returncode == 0, result.stderr
-    problem, locked = result.stdout.rsplit(" ", 1)
+    problem, locked = fresh_python(script).rsplit(" ", 1)
     if problem == "None":
         assert int(locked) > 0
     else:
@@ -255,9 +261,7 @@ def test_start_up_objects_are_frozen_and_the_loops_garbage_is_still_collected():
         "gc.collect()\n"
         "print(frozen, seconds, before() is None, after() is None, gc.get_freeze_count() == frozen)\n"
     )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
-    assert result.returncode == 0, result.stderr
-    frozen, seconds, before_freed, after_freed, unchanged = result.stdout.split()
+    frozen, seconds, before_freed, after_freed, unchanged = fresh_python(script).split()
     assert int(frozen) > 10_000 and float(seconds) > 0.0
     assert before_freed == after_freed == unchanged == "True"
 
