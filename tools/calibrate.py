@@ -395,8 +395,11 @@ def wheels_command(args) -> int:
 GROUND_MOVES = (("+x", (0.2, 0.0, 0.0)), ("+y", (0.0, 0.2, 0.0)), ("+ω", (0.0, 0.0, 0.5)))
 MOVE_S = 1.25  # s at speed: 0.25 m or 36°, plenty against the localization's centimetres
 SETTLE_S = 0.4  # s of zero setpoints after a move, before the camera looks
-FRAMES_AT_REST = 40  # frames the localization takes at each stop
-REST_SPREAD = (0.3, 0.3, 0.6)  # m, m, rad: where it looks around the last stop (a move may go anywhere)
+FRAMES_AT_REST = 40  # frames the localization takes at each stop, to find the robot ...
+REST_SPREAD = (0.3, 0.3, 0.6)  # m, m, rad: ... around the last stop (a move may go anywhere)
+FRAMES_TO_REFINE = 20  # frames it then takes around what it found ...
+REFINE_SPREAD = (0.02, 0.02, 0.02)  # m, m, rad: ... with this spread
+GROUND_PARTICLES = 3000  # three times the agent's: the wide look must not settle on a near miss
 
 
 class GroundCheckError(RuntimeError):
@@ -414,10 +417,13 @@ class _GroundCamera:
 
     def __init__(self, args, robot, simulated) -> None:
         from localization.localizer import Localizer
+        from localization.mcl import MCLSettings
 
         self._args, self._robot, self._simulated = args, robot, simulated
         self._plant: SimulatedRobot | None = None
-        self.localizer = Localizer(robot.fleet.field_map, robot.camera.camera_model, seed=robot.id)
+        self.localizer = Localizer(
+            robot.fleet.field_map, robot.camera.camera_model, MCLSettings(particles=GROUND_PARTICLES), seed=robot.id
+        )
         if simulated is not None:
             from drivers.sim.camera import SimulatedCamera
 
@@ -468,11 +474,12 @@ def _localize_at_rest(bank, camera: _GroundCamera, around, min_confidence: float
     get zero setpoints meanwhile (they hold only while setpoints keep coming). No odometry goes
     in: the check is whether odometry is right."""
     localizer = camera.localizer
-    localizer.initialize(around, REST_SPREAD)
-    for _ in range(FRAMES_AT_REST):
-        bank.set_wheel_speeds(np.zeros(3))
-        localizer.predict(np.zeros(3))  # standing still, with the filter's least noise
-        localizer.correct(camera.frame())
+    for guess, spread, frames in ((around, REST_SPREAD, FRAMES_AT_REST), (None, REFINE_SPREAD, FRAMES_TO_REFINE)):
+        localizer.initialize(guess or localizer.estimate().pose, spread)
+        for _ in range(frames):
+            bank.set_wheel_speeds(np.zeros(3))
+            localizer.predict(np.zeros(3))  # standing still, with the filter's least noise
+            localizer.correct(camera.frame())
     estimate = localizer.estimate()
     if estimate.confidence < min_confidence:
         raise GroundCheckError(
