@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from comms.messages import LeaderPlan
 from robot_agent.config import FleetNetwork
+from robot_agent.control.leader import planned_arc
 from robot_agent.geometry import FollowerReference, Formation, Path, follower_reference
 
 log = logging.getLogger(__name__)
@@ -51,11 +52,9 @@ class LeaderMotion:
 
 def arc_at(plan: LeaderPlan, t: float) -> float:
     """C's arc length [m] at one fleet time ``t`` [s]: :func:`leader_motion` for a scalar, in plain
-    Python (a plan check on the network thread costs microseconds, not numpy's tens)."""
-    elapsed = max(t - plan.stamp, 0.0)
-    rates, dt = plan.s_dot, plan.dt
-    whole = min(int(elapsed / dt + 1e-9), len(rates) - 1)
-    return plan.s + sum(rates[:whole]) * dt + rates[whole] * (elapsed - whole * dt)
+    Python (a plan check on the network thread costs microseconds, not numpy's tens), by the
+    rule the leader's own virtual vehicle follows (:func:`planned_arc`)."""
+    return planned_arc(plan.s, plan.s_dot, plan.dt, max(t - plan.stamp, 0.0))
 
 
 def leader_motion(plan: LeaderPlan, t: ArrayLike) -> LeaderMotion:

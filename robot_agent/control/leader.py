@@ -20,7 +20,8 @@ The controller owns the virtual vehicle: ``reset(pose)`` puts s at the pose's pr
 s moves at the applied ṡ. Given the time of each solve (``now``, the fleet clock the plans are
 stamped with), s at a solve is the last solve's s moved on along its planned ṡ sequence for the
 time since (ṡ piecewise constant on its δ grid, the last one held beyond the horizon): exactly
-what a follower extrapolates from the last plan (``robot_agent.reference.arc_at``), for gaps up
+what a follower extrapolates from the last plan (:func:`planned_arc`, which
+``robot_agent.reference.arc_at`` calls too), for gaps up
 to ``max_gap_s``, the followers' plan timeout. A stall of the leader's loop (a 150 ms pause of
 its process, of the whole machine) then leaves its s where its followers already put theirs;
 s used to move by at most three steps, so after such a pause the followers' references jumped
@@ -62,6 +63,15 @@ def _clenshaw(t, coefficients):
     for c in reversed(coefficients[1:]):
         b1, b2 = 2.0 * t * b1 - b2 + c, b1
     return t * b1 - b2 + coefficients[0]
+
+
+def planned_arc(s: float, rates, dt: float, elapsed: float) -> float:
+    """Arc length [m] ``elapsed`` [s] after a plan's s: ``rates`` (ṡ [m/s]) piecewise constant on
+    steps of ``dt`` [s], the last one held beyond the horizon. The one rule by which both the
+    leader's virtual vehicle and a follower's reconstruction (``reference.arc_at``) move, so the
+    two agree; plain Python, so a plan check on the network thread costs microseconds."""
+    whole = min(int(elapsed / dt + 1e-9), len(rates) - 1)
+    return s + sum(rates[:whole]) * dt + rates[whole] * (elapsed - whole * dt)
 
 
 @dataclass(frozen=True)
@@ -155,17 +165,20 @@ class LeaderMPC(ModelPredictiveController):
     def reset(self, pose: tuple[float, float, float], s_guess: float | None = None, window: float = 1.0) -> float:
         """Put the virtual vehicle at the projection of ``pose`` (near ``s_guess`` if given)."""
         s = self.path.project(pose[:2], s_guess, window).s
-        self._vehicle = (s, (0.0,), 0.0, None)
+        self._stand_at(s)
         self.forget_plan()
         return s
+
+    def _stand_at(self, s: float) -> None:
+        """The virtual vehicle at rest at ``s``, untimed: the next solve starts there."""
+        self._vehicle = (s, (0.0,), 0.0, None)
 
     def pause(self, now: float | None) -> None:
         """The robot stands still from ``now`` (fleet time [s]; the loop holds, its wheels get
         zero): s stops where the last plan had taken it by then, and the next solve starts from
         there however long the hold lasts."""
-        if self._vehicle is None:
-            return
-        self._vehicle = (self._s_at(now), (0.0,), 0.0, None)
+        if self._vehicle is not None:
+            self._stand_at(self._s_at(now))
 
     def _s_at(self, now: float | None) -> float:
         """s at a solve at ``now``: the last solve's s moved on along its planned ṡ for the time
@@ -175,9 +188,7 @@ class LeaderMPC(ModelPredictiveController):
         s_last, rates, step, stamp = self._vehicle
         if now is None or stamp is None:
             return s
-        elapsed = min(max(now - stamp, 0.0), self.max_gap_s)
-        whole = min(int(elapsed / step + 1e-9), len(rates) - 1)  # as reference.arc_at
-        return s_last + sum(rates[:whole]) * step + rates[whole] * (elapsed - whole * step)
+        return planned_arc(s_last, rates, step, min(max(now - stamp, 0.0), self.max_gap_s))
 
     def errors(self, pose: tuple[float, float, float]) -> NDArray:
         """(x_e, y_e, θ_e) of ``pose`` in the path frame at the virtual vehicle [m, m, rad]."""
