@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from drivers.kinematics import world_to_body
+
 DIRECTION_TOLERANCE_DEG = 15.0  # a translation seen this far off the odometry's direction is wrong
 LENGTH_TOLERANCE = 0.25  # |seen / odometry - 1| above this: radius, distance or slip is wrong
 SPURIOUS_TURN_RAD = 0.15  # a translation that also turned the robot this much is wrong
@@ -55,9 +57,8 @@ class GeometryReport:
 def body_displacement(start: tuple[float, float, float], end: tuple[float, float, float]) -> tuple[float, float, float]:
     """World poses (x, y, θ) [m, m, rad] → the motion from ``start`` to ``end`` in ``start``'s
     body frame (Δx, Δy along the body axes [m], Δθ wrapped to (-π, π] [rad])."""
-    dx, dy = end[0] - start[0], end[1] - start[1]
-    c, s = math.cos(start[2]), math.sin(start[2])
-    return (c * dx + s * dy, -s * dx + c * dy, _wrap(end[2] - start[2]))
+    dx, dy = world_to_body(start[2], end[0] - start[0], end[1] - start[1])
+    return (float(dx), float(dy), _wrap(end[2] - start[2]))
 
 
 def _wrap(angle: float) -> float:

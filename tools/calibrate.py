@@ -474,13 +474,17 @@ def _localize_at_rest(bank, camera: _GroundCamera, around, min_confidence: float
     get zero setpoints meanwhile (they hold only while setpoints keep coming). No odometry goes
     in: the check is whether odometry is right."""
     localizer = camera.localizer
-    for guess, spread, frames in ((around, REST_SPREAD, FRAMES_AT_REST), (None, REFINE_SPREAD, FRAMES_TO_REFINE)):
-        localizer.initialize(guess or localizer.estimate().pose, spread)
+
+    def look(guess, spread, frames: int):
+        localizer.initialize(guess, spread)
         for _ in range(frames):
             bank.set_wheel_speeds(np.zeros(3))
             localizer.predict(np.zeros(3))  # standing still, with the filter's least noise
             localizer.correct(camera.frame())
-    estimate = localizer.estimate()
+        return localizer.estimate()
+
+    found = look(around, REST_SPREAD, FRAMES_AT_REST)  # wide: a move may have gone anywhere
+    estimate = look(found.pose, REFINE_SPREAD, FRAMES_TO_REFINE)  # then narrow, around what it found
     if estimate.confidence < min_confidence:
         raise GroundCheckError(
             f"the camera cannot localize the robot near {around[0]:.2f}, {around[1]:.2f}, {around[2]:.2f} "
