@@ -224,3 +224,28 @@ def test_a_foreign_master_drives_it_with_canopens_own_pdo_configuration(drive):
     assert node.sdo[cia402.QUICK_STOP_OPTION].raw == 6  # maxon's default: stay in QUICK STOP ACTIVE
     assert simulated.state is State.QUICK_STOP_ACTIVE
     assert node.sdo[cia402.IDENTITY][1].raw == 0xFB  # maxon's vendor id, from the real dictionary
+
+
+@pytest.mark.parametrize("bus_spec", ["virtual"], indirect=True)  # the simulation's clock, not the bus
+def test_a_stall_of_the_simulation_does_not_stop_the_motor(drive):
+    """A whole-machine stall (50-150 ms here, seen every two minutes) delays the simulation's
+    thread, not a real motor: after it, the encoder has counted the whole time at speed. (It used
+    to cap a step at 50 ms, and omni-calibrate measured 5 % too few counts after a stall.)"""
+    simulated, node, _ = drive
+    enable(node)
+    node.sdo[cia402.TARGET_VELOCITY].raw = 600
+    assert wait_until(lambda: abs(simulated.velocity_rpm - 600) < 5, 2.0)
+    step, stalled = simulated.step, []
+
+    def stalling_step(dt: float, now: float) -> None:
+        if not stalled:
+            stalled.append(dt)
+            time.sleep(0.3)  # the thread does not run, as in a stall of the whole machine
+        step(dt, now)
+
+    simulated.step = stalling_step
+    start, before = time.monotonic(), simulated.position
+    assert wait_until(lambda: len(stalled) == 1 and time.monotonic() - start > 0.8, 3.0)
+    elapsed, counted = time.monotonic() - start, simulated.position - before
+    expected = 600 / 60 * simulated.motor.encoder_counts_per_turn * elapsed
+    assert counted == pytest.approx(expected, rel=0.03)

@@ -24,6 +24,9 @@ log = logging.getLogger(__name__)
 __all__ = ["DEFAULT_DCF", "MotorSettings", "SimulatedDrives", "SimulatedEpos"]
 
 
+MAX_STEP_S = 1.0  # longest motor step [s]: longer gaps are a stopped simulation, not a slow one
+
+
 class SimulatedDrives:
     """Three (or any number of) simulated EPOS4 drives on ``bus``.
 
@@ -77,7 +80,9 @@ class SimulatedDrives:
         last = time.monotonic()
         while not self._stop.wait(self.step_period):
             now = time.monotonic()
-            dt = min(now - last, 0.05)
+            # A late wake-up (a stall of the whole machine) is time the motors ran through; only
+            # a stop of the process itself (SIGSTOP, a debugger) is cut to MAX_STEP_S.
+            dt = min(now - last, MAX_STEP_S)
             last = now
             for node in self.nodes.values():
                 try:
