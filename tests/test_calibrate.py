@@ -114,7 +114,7 @@ def test_wrong_encoder_counts_are_detected(capsys):
     assert calibrate.main(argv) == 1
     output = capsys.readouterr().out
     measured = int(output.split("encoder_counts_per_turn = ")[1].split()[0])
-    assert measured == pytest.approx(4000, rel=0.02)  # from 1 s of spinning: ramps and timing
+    assert measured == pytest.approx(4000, rel=0.02)  # from 1 s at steady speed
     # The drive says so too (0x3000:05): the agent would have refused to start with this file.
     assert "wheel 3: the drive's 0x3000:05 main sensor resolution is 4000 increments per turn" in output
 

@@ -38,6 +38,7 @@ from robot_agent.config import load_robot_config
 from robot_agent.toml_reader import ConfigError
 
 if TYPE_CHECKING:  # the simulation is imported only with --sim
+    from drivers.epos import EposBank
     from drivers.sim.plant import SimulatedRobot
 
 POOR_RESIDUAL_M = 0.05  # RMS residual in any band from 0.5 m to 4 m above this: a poor calibration
@@ -317,19 +318,8 @@ def wheels_command(args) -> int:
         measured_counts = []
         turn = 0.0
         for wheel, node_id in enumerate(drives.node_ids, start=1):
-            print(f"spinning wheel {wheel} (node {node_id}) forward at {args.speed:g} rad/s for 1 s")
-            before = int(bank.nodes[node_id].sdo[cia402.POSITION_ACTUAL].raw)
-            command = np.zeros(3)
-            command[wheel - 1] = args.speed
-            started = time.monotonic()
-            while time.monotonic() - started < 1.0:
-                bank.set_wheel_speeds(command)
-                time.sleep(0.01)
-            elapsed = time.monotonic() - started
-            for _ in range(30):
-                bank.set_wheel_speeds(np.zeros(3))
-                time.sleep(0.01)
-            after = int(bank.nodes[node_id].sdo[cia402.POSITION_ACTUAL].raw)
+            print(f"spinning wheel {wheel} (node {node_id}) forward at {args.speed:g} rad/s for {SPIN_S:g} s")
+            before, after, elapsed = _spin(bank, node_id, wheel, args.speed)
             turned = (after - before) * gearing.signs[wheel - 1]  # as the configuration expects
             expected = args.speed * elapsed / (2 * math.pi) * gearing.gear_ratio * counts
             ratio = turned / expected if expected else 0.0
@@ -339,7 +329,7 @@ def wheels_command(args) -> int:
             if not 0.9 <= abs(ratio) <= 1.1:
                 measured_counts.append((wheel, round(counts * abs(ratio))))
                 problems.append(f"wheel {wheel}: {abs(ratio):.2f} × the expected encoder counts")
-            print(f"  moved {after - before:+d} increments ({ratio:+.2f} × expected)")
+            print(f"  moved {after - before:+d} increments in {elapsed:.2f} s at speed ({ratio:+.2f} × expected)")
         if args.ground is not None and problems:
             print("not driving on the floor: the wheels' problems below come first")
         elif camera is not None:
@@ -389,6 +379,40 @@ def wheels_command(args) -> int:
     if corrections:
         print("corrected configuration lines:", *corrections, sep="\n")
     return 1
+
+
+SPIN_S = 1.3  # s of a lifted wheel's test spin ...
+RAMP_S = 0.3  # ... the first of which it gets up to speed in (not counted)
+
+
+def _spin(bank: EposBank, node_id: int, wheel: int, speed: float) -> tuple[int, int, float]:
+    """Spin ``wheel`` alone at ``speed`` [rad/s] for :data:`SPIN_S`, then stop it. Returns its
+    encoder position [increments] at the end of the ramp and at the end of the spin, and the time
+    between the two readings [s]: at steady speed, so the ramps (the drive's profile acceleration
+    and deceleration) and the setpoints' latency do not count, only the wheel at ``speed``. Each
+    reading is stamped halfway through its SDO round trip."""
+    from drivers import cia402
+
+    command = np.zeros(3)
+    command[wheel - 1] = speed
+    readings: list[tuple[int, float]] = []
+
+    def read() -> None:
+        sent = time.monotonic()
+        position = int(bank.nodes[node_id].sdo[cia402.POSITION_ACTUAL].raw)
+        readings.append((position, (sent + time.monotonic()) / 2))
+
+    started = time.monotonic()
+    for at in (RAMP_S, SPIN_S):
+        while time.monotonic() - started < at:
+            bank.set_wheel_speeds(command)
+            time.sleep(0.01)
+        read()
+    for _ in range(30):
+        bank.set_wheel_speeds(np.zeros(3))
+        time.sleep(0.01)
+    (before, before_at), (after, after_at) = readings
+    return before, after, after_at - before_at
 
 
 # Moves of the ground check: commanded body velocity (u [m/s], v [m/s], ω [rad/s]) for MOVE_S.
