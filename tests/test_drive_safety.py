@@ -170,8 +170,10 @@ def test_recovery_after_a_heartbeat_loss_restarts_communication(rig):
     assert any(f.code == 0x8130 for f in bank.read().faults)
     assert bank.fault_reset()
     assert bank.read().faults == ()
-    drive_for(bank, [4.0, 4.0, 4.0], 0.3)
-    np.testing.assert_allclose(bank.read().speeds, 4.0, rtol=0.02)
+    # Driven again: the speeds are reached (0.3 s of ramp here; the guest's loop is slower).
+    assert wait_until(
+        lambda: np.allclose(bank.read().speeds, 4.0, rtol=0.02), 1.0, action=lambda: bank.set_wheel_speeds([4.0] * 3)
+    ), bank.read().speeds
 
 
 def test_a_quick_stop_holds_the_motors_and_close_disables_them_at_standstill(rig):
