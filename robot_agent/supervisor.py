@@ -101,12 +101,17 @@ class Supervisor:
         self.is_follower = is_follower
         self.settings = settings or SupervisorSettings()
         self.state = State.STARTING
+        self._cause = ""
 
-    def _go(self, state: State, reason: str) -> Transition | None:
-        if state is self.state:
+    def _go(self, state: State, reason: str, cause: str | None = None) -> Transition | None:
+        """A transition when the state changes, or the cause within it (a hold for the camera
+        that becomes a hold for overruns); ``cause`` is the reason without the figures that
+        change from cycle to cycle (the reason itself when it has none)."""
+        cause = cause or reason
+        if state is self.state and cause == self._cause:
             return None
         transition = Transition(self.state, state, reason)
-        self.state = state
+        self.state, self._cause = state, cause
         return transition
 
     def update(self, inputs: Inputs) -> Decision:
@@ -123,20 +128,23 @@ class Supervisor:
         if self.is_follower and not inputs.leader_plan_fresh:
             # Waiting, at the start or after running: the leader tells this state from a hold
             # (robot_agent.followers), and does not wait for a follower that waits for it.
-            return self._decide(State.WAITING_FOR_LEADER, inputs.leader_problem or "no fresh leader plan")
+            problem = inputs.leader_problem or "no fresh leader plan"
+            # The kind of problem (its text before ":") is the cause: a hostile peer's stamps
+            # change from plan to plan, and must not write a line each.
+            return self._decide(State.WAITING_FOR_LEADER, problem, problem.split(":")[0])
         if inputs.camera_silent_s > self.settings.camera_timeout_s:
             silent = "none yet" if math.isinf(inputs.camera_silent_s) else f"{inputs.camera_silent_s:.2f} s"
-            return self._decide(State.HOLDING, f"not localized: no new camera frame ({silent})")
+            return self._decide(State.HOLDING, f"not localized: no new camera frame ({silent})", "camera")
         if not inputs.localization_confident:
             return self._decide(State.HOLDING, "localization confidence lost")
         if inputs.nmpc_unable:
             return self._decide(State.HOLDING, "NMPC unable to control")
         if inputs.overrun_streak >= self.settings.max_overrun_streak:
-            return self._decide(State.HOLDING, f"{inputs.overrun_streak} cycle overruns in a row")
+            return self._decide(State.HOLDING, f"{inputs.overrun_streak} cycle overruns in a row", "overruns")
         return self._decide(State.RUNNING, "all checks pass")
 
-    def _decide(self, state: State, reason: str) -> Decision:
-        transition = self._go(state, reason)
+    def _decide(self, state: State, reason: str, cause: str | None = None) -> Decision:
+        transition = self._go(state, reason, cause)
         return Decision(self.state, self.state is State.RUNNING, reason, transition)
 
     def finish(self) -> Transition | None:

@@ -75,3 +75,27 @@ def test_a_shutdown_stops_cleanly_and_is_final():
     assert supervisor.update(Inputs(shutdown_requested=True)).state is State.STOPPING
     assert supervisor.finish().state is State.STOPPED
     assert not supervisor.update(Inputs()).may_move
+
+
+def test_a_hold_whose_cause_changes_says_so_once():
+    """A robot that held for a late camera frame and now holds for overruns must not look, in its
+    log, as if it still waited for the camera (in a slow guest one did, for three minutes)."""
+    supervisor = Supervisor(is_follower=False, settings=SupervisorSettings(max_overrun_streak=3))
+    supervisor.update(Inputs())
+    first = supervisor.update(Inputs(camera_silent_s=0.5))
+    assert first.transition is not None and first.transition.previous is State.RUNNING
+    assert supervisor.update(Inputs(camera_silent_s=0.6)).transition is None  # the same cause
+    changed = supervisor.update(Inputs(overrun_streak=3))
+    assert changed.state is State.HOLDING and changed.transition is not None
+    assert (changed.transition.previous, changed.transition.reason) == (State.HOLDING, "3 cycle overruns in a row")
+    assert supervisor.update(Inputs(overrun_streak=4)).transition is None  # the streak grows: no news
+    assert supervisor.update(Inputs()).transition.state is State.RUNNING
+
+
+def test_a_refused_plan_of_the_same_kind_is_one_transition_whatever_its_figures():
+    supervisor = Supervisor(is_follower=True)
+    supervisor.update(Inputs())
+    problems = [f"from the future: stamped +{ahead:.3f} s ahead of this robot's fleet clock" for ahead in (1, 2, 3)]
+    decisions = [supervisor.update(Inputs(leader_plan_fresh=False, leader_problem=p)) for p in problems]
+    assert [d.transition is not None for d in decisions] == [True, False, False]
+    assert decisions[-1].reason == problems[-1]  # the robot state still shows the newest figures
