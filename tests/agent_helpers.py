@@ -31,10 +31,17 @@ def configs(folder: FilePath) -> tuple[FilePath, FilePath]:
 
 
 def bench_leader_text(
-    can: str, heartbeat_timeout_ms: int, sdo_timeout_ms: int = 500, listen: tuple[str, ...] = ()
+    can: str,
+    heartbeat_timeout_ms: int,
+    sdo_timeout_ms: int = 500,
+    listen: tuple[str, ...] = (),
+    slowness: float = 1.0,
 ) -> str:
     """A leader's robot file for a bench: alone (it waits for no follower), on the CAN interface
-    ``can`` with these drive timeouts, Zenoh only on ``listen`` (omni-sim's robot file otherwise)."""
+    ``can`` with these drive timeouts, Zenoh only on ``listen`` (omni-sim's robot file otherwise).
+    On a computer ``slowness`` times slower than this one (the QEMU guest) the supervisor's time
+    thresholds are that much longer: the camera's frame age and the overrun streak, which a loop
+    15-35 times slower exceeds all the time (it held from its first cycle to the test's end)."""
     table = robot_table(LEADER, 7447)
     table["comms"] = {"mode": "peer", "listen": list(listen), "connect": [], "multicast_scouting": False}
     table["drives"] = {
@@ -43,7 +50,11 @@ def bench_leader_text(
         "heartbeat_timeout_ms": heartbeat_timeout_ms,
         "sdo_timeout_ms": sdo_timeout_ms,
     }
-    table["supervisor"] = {"wait_for_followers": False}
+    table["supervisor"] = {
+        "wait_for_followers": False,
+        "camera_timeout_s": min(5.0, round(0.3 * slowness, 2)),  # the robot file's bounds
+        "max_overrun_streak": min(1000, round(10 * slowness)),
+    }
     return dumps(table)
 
 

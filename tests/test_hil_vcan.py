@@ -111,7 +111,7 @@ def standstill(nodes) -> bool:
 
 def leader_file(folder: Path) -> Path:
     (folder / "fleet.toml").write_text((EXAMPLES / "fleet.toml").read_text())
-    (folder / "leader.toml").write_text(bench_leader_text("socketcan:vcan0", HEARTBEAT_TIMEOUT_MS))
+    (folder / "leader.toml").write_text(bench_leader_text("socketcan:vcan0", HEARTBEAT_TIMEOUT_MS, slowness=SLOWNESS))
     return folder / "leader.toml"
 
 

@@ -47,6 +47,7 @@ from agent_helpers import bench_leader_text  # noqa: E402
 PROJECT = HERE.parent.parent
 HEARTBEAT_TIMEOUT_MS = 5000  # the most a robot file may say: the guest's loop is about 15 times slower
 SDO_TIMEOUT_MS = 5000  # the drives' process and the agent share the guest's slow CPU: 500 ms timed out
+GUEST_SLOWNESS = 30.0  # the file is written before the guest boots and measures itself: 15-35 seen
 
 DROP_IN = """\
 # The test guest: its Python is under /root (not readable by an omni user, hidden by ProtectHome),
@@ -101,7 +102,9 @@ WantedBy=multi-user.target
 
 
 def robot_file() -> str:
-    return bench_leader_text("socketcan:can0", HEARTBEAT_TIMEOUT_MS, SDO_TIMEOUT_MS, listen=("tcp/127.0.0.1:7447",))
+    return bench_leader_text(
+        "socketcan:can0", HEARTBEAT_TIMEOUT_MS, SDO_TIMEOUT_MS, listen=("tcp/127.0.0.1:7447",), slowness=GUEST_SLOWNESS
+    )
 
 
 PREBUILD = """
