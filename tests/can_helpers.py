@@ -81,6 +81,16 @@ def drive_for(bank: EposBank, speeds, seconds: float, period: float = 0.01) -> N
         time.sleep(period)
 
 
+def reaches(bank: EposBank, speeds, timeout: float = 1.0) -> bool:
+    """Drive at ``speeds`` [rad/s] until the feedback is within 2 % of them (True), for at most
+    ``timeout`` (times :data:`SLOWNESS`): a fixed time at speed would depend on the loop's pace."""
+
+    def reached() -> bool:
+        return bool(np.allclose(bank.read().speeds, speeds, rtol=0.02))
+
+    return wait_until(reached, timeout, action=lambda: bank.set_wheel_speeds(speeds))
+
+
 def standstill(drives, threshold_rpm: float = 5.0) -> bool:
     return bool(np.all(np.abs(drives.motor_velocities()) < threshold_rpm))
 

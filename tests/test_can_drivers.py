@@ -15,7 +15,7 @@ import can
 import canopen
 import numpy as np
 import pytest
-from can_helpers import GEARING, VCAN, drive_for, standstill, wait_until
+from can_helpers import GEARING, VCAN, drive_for, reaches, standstill, wait_until
 
 from drivers.can_bus import BusError, open_bus, open_logged_bus, parse_spec
 from drivers.epos import DEFAULT_DCF, DriveError, EposBank
@@ -269,8 +269,7 @@ def test_a_bus_error_stops_the_wheels_and_recover_reopens_with_backoff():
 
         assert bank.recover(reopen, first_delay=0.01)
         assert bank.read().faults == ()
-        drive_for(bank, [3.0, 3.0, 3.0], 0.3)
-        np.testing.assert_allclose(bank.read().speeds, 3.0, rtol=0.02)
+        assert reaches(bank, [3.0] * 3), bank.read().speeds
     finally:
         bank.close()
         drives.close()
@@ -287,3 +286,5 @@ def test_dropped_frames_and_encoder_noise_do_not_raise_false_faults(rig):
     feedback = bank.read()
     assert feedback.faults == ()
     np.testing.assert_allclose(feedback.speeds, [5.0, -5.0, 5.0], rtol=0.02)
+    for node_id in (1, 2, 3):  # healed before the rig closes: close() through 20 % lost answers is
+        drives.drop_frames(node_id, 0.0)  # SDO retries, 15-50 s in the guest, and not what this tests

@@ -16,7 +16,7 @@ import uuid
 import can
 import numpy as np
 import pytest
-from can_helpers import GEARING, RIG_TIMEOUTS, crash, drive_for, scaled, standstill, wait_until
+from can_helpers import GEARING, RIG_TIMEOUTS, crash, drive_for, reaches, scaled, standstill, wait_until
 
 from drivers import cia402
 from drivers.can_bus import open_bus
@@ -171,9 +171,7 @@ def test_recovery_after_a_heartbeat_loss_restarts_communication(rig):
     assert bank.fault_reset()
     assert bank.read().faults == ()
     # Driven again: the speeds are reached (0.3 s of ramp here; the guest's loop is slower).
-    assert wait_until(
-        lambda: np.allclose(bank.read().speeds, 4.0, rtol=0.02), 1.0, action=lambda: bank.set_wheel_speeds([4.0] * 3)
-    ), bank.read().speeds
+    assert reaches(bank, [4.0] * 3), bank.read().speeds
 
 
 def test_a_quick_stop_holds_the_motors_and_close_disables_them_at_standstill(rig):
