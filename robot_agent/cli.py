@@ -24,6 +24,7 @@ import sys
 import threading
 from pathlib import Path as FilePath
 
+from robot_agent.negative_values import join_negative_values
 from robot_agent.toml_reader import ConfigError
 
 # The agent's matrices are small, and a multi-threaded BLAS only adds threads that spin between
@@ -62,6 +63,9 @@ def _state_directory() -> FilePath | None:
     """systemd's StateDirectory= (the first, if it names several)."""
     value = os.environ.get("STATE_DIRECTORY", "").split(":")[0]
     return FilePath(value) if value else None
+
+
+NEGATIVE_VALUED = ("--start-pose", "--clock-offset", "--clock-drift")  # options whose value may start with "-"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -161,7 +165,8 @@ def describe(config, args) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)
+        given = sys.argv[1:] if argv is None else list(argv)
+        args = build_parser().parse_args(join_negative_values(given, NEGATIVE_VALUED))
     except SystemExit as exc:  # argparse: --help is 0, bad arguments are 2
         return int(exc.code or 0)
     logging.basicConfig(

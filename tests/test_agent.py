@@ -281,3 +281,17 @@ def test_a_swapped_drive_refuses_the_start_in_one_line_and_nothing_moves(tmp_pat
         "expect 687870723 at this node (a swapped cable, a wrong node id or a replaced drive?); refusing to start"
     ]
     assert "Traceback" not in output and "state starting -> running" not in output
+
+
+def test_a_start_pose_at_negative_x_is_a_pose_not_an_option():
+    """``omni-agent --start-pose -1.2,0.5,0`` as typed: argparse alone takes "-1.2,0.5,0" for an
+    unknown option and refuses the command line."""
+    from robot_agent.cli import NEGATIVE_VALUED, build_parser
+    from robot_agent.negative_values import join_negative_values
+
+    argv = ["--role", "leader", "--id", "0", "--config", "robot.toml", "--start-pose", "-1.2,0.5,-3"]
+    argv += ["--clock-drift", "-1e-05", "--sim"]
+    args = build_parser().parse_args(join_negative_values(argv, NEGATIVE_VALUED))
+    assert args.start_pose == pytest.approx((-1.2, 0.5, -3.0)) and args.clock_drift == pytest.approx(-1e-5)
+    assert join_negative_values(["--start-pose", "--sim"], ("--start-pose",)) == ["--start-pose", "--sim"]
+    assert join_negative_values(["--start-pose", "-.5,0,0"], ("--start-pose",)) == ["--start-pose=-.5,0,0"]

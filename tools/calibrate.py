@@ -35,12 +35,14 @@ import numpy as np
 
 from drivers.drive_geometry import DIRECTION_TOLERANCE_DEG
 from robot_agent.config import load_robot_config
+from robot_agent.negative_values import join_negative_values
 from robot_agent.toml_reader import ConfigError
 
 if TYPE_CHECKING:  # the simulation is imported only with --sim
     from drivers.epos import EposBank
     from drivers.sim.plant import SimulatedRobot
 
+POSE_OPTIONS = ("--pose", "--ground", "--inject-turned-drives")  # values that may start with "-"
 POOR_RESIDUAL_M = 0.05  # RMS residual in any band from 0.5 m to 4 m above this: a poor calibration
 
 
@@ -90,26 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _join_negative_poses(argv: list[str]) -> list[str]:
-    """``--pose -2,1,0`` as ``--pose=-2,1,0`` (and ``--ground``, ``--inject-turned-drives``):
-    argparse takes a leading '-' for an option."""
-    joined, index = [], 0
-    while index < len(argv):
-        if (
-            argv[index] in ("--pose", "--ground", "--inject-turned-drives")
-            and index + 1 < len(argv)
-            and argv[index + 1][:2].lstrip("-")[:1].isdigit()
-        ):
-            joined.append(f"{argv[index]}={argv[index + 1]}")
-            index += 2
-        else:
-            joined.append(argv[index])
-            index += 1
-    return joined
-
-
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(_join_negative_poses(sys.argv[1:] if argv is None else list(argv)))
+    args = build_parser().parse_args(join_negative_values(sys.argv[1:] if argv is None else list(argv), POSE_OPTIONS))
     try:
         if args.command == "camera":
             return camera_command(args)

@@ -141,27 +141,31 @@ def start_pose(scenario: Scenario, robot: int, rng: np.random.Generator) -> tupl
 
 
 def agent_command(scenario: Scenario, robot: int, index: int, file: FilePath, logs: FilePath, pose) -> list[str]:
-    """The ``omni-agent --sim`` command line of one robot of the scenario."""
+    """The ``omni-agent --sim`` command line of one robot of the scenario. Every value is joined
+    to its option (``--start-pose=-1.2,0,0``): a value that starts with "-" and is not a plain
+    number would otherwise be taken for an option, and the agent would refuse its command line."""
     role = "leader" if robot == LEADER else "follower"
-    command = [sys.executable, "-m", "robot_agent.cli", "--role", role, "--id", str(robot),
-               "--config", str(file), "--sim", "--log-dir", str(logs),
-               "--start-pose", ",".join(f"{value:.4f}" for value in pose),
-               "--duration", str(scenario.duration + READY_TIMEOUT_S + BACKSTOP_S)]  # fmt: skip
+    options: dict[str, object] = {
+        "role": role,
+        "id": robot,
+        "config": file,
+        "log-dir": logs,
+        "start-pose": ",".join(f"{value:.4f}" for value in pose),
+        "duration": scenario.duration + READY_TIMEOUT_S + BACKSTOP_S,
+    }
+    if robot != LEADER:
+        sign = 1 if index % 2 else -1
+        options["clock-offset"] = sign * scenario.clock_offset
+        options["clock-drift"] = sign * scenario.clock_drift
+        if scenario.plan_loss or scenario.plan_latency_ms:
+            options["plan-loss"], options["plan-latency"] = scenario.plan_loss, scenario.plan_latency_ms
+    command = [sys.executable, "-m", "robot_agent.cli", "--sim"]
+    command += [f"--{name}={value}" for name, value in options.items()]
     if robot == LEADER:
         command.append("--start-stopped")
-    else:
-        sign = 1 if index % 2 else -1
-        command += [
-            "--clock-offset",
-            str(sign * scenario.clock_offset),
-            "--clock-drift",
-            str(sign * scenario.clock_drift),
-        ]
-        if scenario.plan_loss or scenario.plan_latency_ms:
-            command += ["--plan-loss", str(scenario.plan_loss), "--plan-latency", str(scenario.plan_latency_ms)]
     for fault in scenario.faults:
         if fault.robot == robot and fault.kind != "kill":
-            command += ["--sim-fault", f"{fault.kind}@{fault.at:g}:{fault.node}"]
+            command.append(f"--sim-fault={fault.kind}@{fault.at:g}:{fault.node}")
     return command
 
 
