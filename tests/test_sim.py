@@ -229,3 +229,63 @@ def test_the_simulated_robot_is_the_example_robot():
     example = tomllib.loads((FilePath(__file__).resolve().parent.parent / "examples/robot.toml").read_text())
     assert example["kinematics"] == sim.SIM_KINEMATICS
     assert sim.robot_table(1, 7447)["drives"]["node_ids"] == example["drives"]["node_ids"]
+
+
+def test_the_agents_accept_the_command_lines_omni_sim_gives_them_negative_numbers_included(tmp_path):
+    """A scenario on one's own part of the field: start poses and clock drifts that are negative
+    (or written with an exponent) must reach the agents as numbers, not as unknown options
+    (``--start-pose -1.2,...`` is an option to argparse; ``--start-pose=-1.2,...`` is not)."""
+    from robot_agent import cli
+    from tools.scenario import load_scenario
+
+    text = SCENARIO.replace("clock_offset_s = 0.1", "clock_offset_s = 0.1\nclock_drift = 0.00001")
+    text = text.replace("pose = [1.7, -0.6, 1.2]", "pose = [-1.7, -0.6, -1.2]")
+    (tmp_path / "mine.toml").write_text(text)
+    scenario = load_scenario(tmp_path / "mine.toml")
+    for index, robot in enumerate(scenario.robots):
+        pose = (-1.7, -0.6, -1.2) if robot == 1 else (-2.3, 0.0, -0.5)
+        command = sim.agent_command(scenario, robot, index, tmp_path / "robot.toml", tmp_path, pose)
+        args = cli.build_parser().parse_args(command[3:])  # after "python -m robot_agent.cli"
+        assert args.start_pose == pytest.approx(pose)
+        if robot != 0:
+            assert abs(args.clock_drift) == pytest.approx(1e-5) and abs(args.clock_offset) == pytest.approx(0.1)
+
+
+OWN_SCENARIO = """
+name = "mine"
+duration_s = 9.0
+clock_offset_s = 0.2
+clock_drift = 5e-5
+
+[fleet]
+name = "lab"
+speed_m_s = 0.3
+[fleet.path]
+file = "track.csv"
+[fleet.formation]
+file = "abreast.toml"
+
+[robots]
+count = 2
+[[robots.start]]
+id = 1
+pose = [-0.3, -0.3, 1.5708]   # its place at s = 0: left of the leader, at negative x
+"""
+
+
+def test_omni_sim_runs_a_scenario_on_ones_own_track_and_formation(tmp_path, capsys):
+    """As a new user would: a waypoint file, a formation file and a scenario next to them, a
+    follower starting at negative x (its command line used to be refused: exit 1 at the start)."""
+    from tools.scenario import load_scenario
+
+    for name in ("track.csv", "abreast.toml"):
+        (tmp_path / name).write_text((FilePath(__file__).parent / "data" / "own_track" / name).read_text())
+    (tmp_path / "mine.toml").write_text(OWN_SCENARIO)
+    out = tmp_path / "run"
+    assert sim.main(["--scenario", str(tmp_path / "mine.toml"), "--out", str(out)]) == 0, capsys.readouterr().err
+    summary = summary_of(out)
+    assert summary["scenario"] == "mine" and all(robot["exit_code"] == 0 for robot in summary["robots"])
+    assert np.allclose(rows(out, 1)[0]["true"], [-0.3, -0.3, 1.5708], atol=1e-3)
+    assert summary["formation_error_rms_m"] < 0.03
+    # Fig. 6 at t = 0 and where the change from abreast to behind begins and ends (0.2, 2.5 m of s_c).
+    assert load_scenario(tmp_path / "mine.toml").snapshot_times == (0.0, 0.67, 8.33)

@@ -10,6 +10,8 @@ A scenario file (``omni-sim --scenario FILE.toml``; the built-in ``paper`` is
     clock_drift = 1e-4           # followers' injected clock drift, alternately + and -
     plan_loss = 0.0              # followers drop each leader plan with this probability
     plan_latency_ms = 0.0        # leader plans reach the followers this late
+    snapshots_s = [0, 15.4, 23.1, 39.5]  # optional: Fig. 6's moments; by default t = 0 and the
+                                 # start and end of each formation change (s_c / speed)
 
     [fleet]                      # what a fleet file holds (examples/fleet.toml): name, speed_m_s,
     name = "lab"                 # [fleet.path], [fleet.formation], [fleet.safety], [fleet.field];
@@ -89,6 +91,21 @@ class Scenario:
     min_period_s: float | None = None  # every robot's lower bound of δ_k; None: the robot default
     faults: tuple[Fault, ...] = ()
     file: FilePath | None = None
+    snapshots_s: tuple[float, ...] | None = None  # Fig. 6's moments [s]; None: from the formation
+
+    @property
+    def snapshot_times(self) -> tuple[float, ...]:
+        """Fig. 6's moments [s after the start]: ``snapshots_s`` if the file gives them, else
+        t = 0 and where each formation change begins and ends, at the fleet's speed (s_c / u_o),
+        those within the run."""
+        if self.snapshots_s is not None:
+            return self.snapshots_s
+        times = [0.0]
+        if self.fleet.speed > 0.0:
+            for entry in self.fleet.formation.schedule[1:]:
+                if entry.window is not None:
+                    times += [edge / self.fleet.speed for edge in entry.window]
+        return tuple(sorted({round(t, 2) for t in times if t <= self.duration}))
 
     @property
     def followers(self) -> tuple[int, ...]:
@@ -132,7 +149,9 @@ def scenario_from_table(table: Table) -> Scenario:
             )
         )
         fault.finish()
+    snapshots = table.numbers("snapshots_s") if table.has("snapshots_s") else None
     scenario = Scenario(
+        snapshots_s=tuple(snapshots) if snapshots is not None else None,
         name=table.string("name"),
         duration=table.number("duration_s", 45.0, positive=True),
         seed=table.integer("seed", 0),
@@ -176,6 +195,9 @@ def check(scenario: Scenario, table: Table | None = None) -> Scenario:
             raise error("faults", f"robot {fault.robot} does not run (robots 0..{len(scenario.robots) - 1})")
         if fault.at >= scenario.duration:
             raise error("faults", f"a fault at {fault.at:g} s is after the end ({scenario.duration:g} s)")
+    for moment in scenario.snapshots_s or ():
+        if not 0.0 <= moment <= scenario.duration:
+            raise error("snapshots_s", f"{moment:g} s is outside the run (0 to {scenario.duration:g} s)")
     return scenario
 
 

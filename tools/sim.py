@@ -14,8 +14,9 @@ duration with a progress bar, injects the scenario's faults, and stops them all 
 for what is left) at the end, on Ctrl-C or when an agent hangs. It writes into ``--out`` (default
 ``runs/<timestamp>/``):
 
-* ``fig6_snapshots.png``: the path, the true trajectories and the formation at t = 0, 15.4,
-  23.1 and 39.5 s (the paper's Fig. 6);
+* ``fig6_snapshots.png``: the path, the true trajectories and the formation at the scenario's
+  ``snapshots_s`` (the paper scenario: t = 0, 15.4, 23.1 and 39.5 s, the paper's Fig. 6), or by
+  default at t = 0 and where each formation change begins and ends;
 * ``fig7_pose_errors.png``: each robot's x_e, y_e, θ_e over time (Fig. 7);
 * ``fig8_velocities.png``: each robot's commanded u, v, ω against its reference (Fig. 8);
 * ``run.mcap``: the whole run for Foxglove (see ``tools/mcap_log.py``);

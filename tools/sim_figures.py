@@ -10,8 +10,6 @@ from robot_agent.geometry import LEADER
 from tools.scenario import Scenario
 from tools.sim_analysis import load, start_time
 
-SNAPSHOTS_S = (0.0, 15.4, 23.1, 39.5)  # the paper's Fig. 6 (with t = 0)
-
 
 def convex_hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
     """The convex hull of ``points``, counter-clockwise (Andrew's monotone chain)."""
@@ -59,7 +57,7 @@ def figures(out: FilePath, scenario: Scenario) -> None:
         true = np.array([row["true"] for row in rows])
         ax.plot(true[:, 0], true[:, 1], color=f"C{index}", lw=1, label=f"{names[robot]} (true)")
         ax.plot(true[0, 0], true[0, 1], "x", color=f"C{index}", ms=8)
-    for number, moment in enumerate(SNAPSHOTS_S):
+    for number, moment in enumerate(scenario.snapshot_times):
         corners = []
         for robot in robots:
             rows = data[robot]
