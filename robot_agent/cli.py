@@ -24,6 +24,7 @@ import sys
 import threading
 from pathlib import Path as FilePath
 
+from robot_agent.log_setup import configure_logging
 from robot_agent.negative_values import join_negative_values
 from robot_agent.toml_reader import ConfigError
 
@@ -169,9 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(join_negative_values(given, NEGATIVE_VALUED))
     except SystemExit as exc:  # argparse: --help is 0, bad arguments are 2
         return int(exc.code or 0)
-    logging.basicConfig(
-        level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stdout
-    )
+    configure_logging(args.log_level, sys.stdout, os.environ)
     for noisy in ("canopen", "can"):  # their INFO lines are one per SDO transfer
         logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
     from drivers.epos import DriveError
