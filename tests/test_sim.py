@@ -134,9 +134,10 @@ node = 3
 def test_a_scenario_file_sets_robots_start_poses_and_faults(tmp_path, capsys):
     (tmp_path / "two.toml").write_text(SCENARIO)
     out = tmp_path / "run"
-    assert sim.main(["--scenario", str(tmp_path / "two.toml"), "--out", str(out)]) == 1
+    # The injected overcurrent must bring follower 1 down, and only it: then the run passes.
+    assert sim.main(["--scenario", str(tmp_path / "two.toml"), "--out", str(out), "--expect-failure", "1"]) == 0
     err = capsys.readouterr().err
-    assert "agents [1] did not stop cleanly (exit codes [1])" in err
+    assert "agents [1] failed, as expected (exit codes [1])" in err
     summary = summary_of(out)
     assert summary["scenario"] == "two" and [robot["id"] for robot in summary["robots"]] == [0, 1]
     assert summary["robots"][0]["exit_code"] == 0
@@ -289,3 +290,18 @@ def test_omni_sim_runs_a_scenario_on_ones_own_track_and_formation(tmp_path, caps
     assert summary["formation_error_rms_m"] < 0.03
     # Fig. 6 at t = 0 and where the change from abreast to behind begins and ends (0.2, 2.5 m of s_c).
     assert load_scenario(tmp_path / "mine.toml").snapshot_times == (0.0, 0.67, 8.33)
+
+
+def test_the_verdict_of_a_run_with_and_without_expected_failures():
+    assert sim.verdict({0: 0, 1: 0}, [], True) == (0, None)
+    assert sim.verdict({0: 0, 1: 1}, [], True) == (1, "agents [1] did not stop cleanly (exit codes [1])")
+    assert sim.verdict({0: -9, 1: 1}, [0, 1], True) == (0, "agents [0, 1] failed, as expected (exit codes [-9, 1])")
+    assert sim.verdict({0: -9, 1: 1}, [0], True) == (1, "agents [1] did not stop cleanly (exit codes [1])")
+    expected_but_clean = "agents [1] were expected to fail (--expect-failure) and stopped cleanly"
+    assert sim.verdict({0: 0, 1: 0}, [1], True) == (1, expected_but_clean)
+    assert sim.verdict({0: 0, 1: 0}, [], False) == (1, "the run did not start")
+
+
+def test_an_expected_failure_of_a_robot_that_does_not_run_is_a_bad_argument(capsys):
+    assert sim.main(["--expect-failure", "7", "--out", "/nonexistent/never"]) == 2
+    assert "--expect-failure: robot 7 does not run (robots [0, 1, 2])" in capsys.readouterr().err

@@ -3,7 +3,7 @@ and a summary.
 
     omni-sim [--scenario paper|six|FILE.toml] [--robots N] [--formation FILE.toml]
              [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--loss P] [--latency MS]
-             [--kill-leader-at S]
+             [--kill-leader-at S] [--expect-failure ROBOT ...]
 
 Starts one ``omni-agent --sim`` process per robot, each in its own process group, on free
 loopback ports with multicast off: the leader first (the fleet's time master) and held still
@@ -24,7 +24,9 @@ for what is left) at the end, on Ctrl-C or when an agent hangs. It writes into `
 * ``summary.json`` (keys documented in the README).
 
 Exit code 0 when every agent stopped cleanly (exit 0), 1 naming the agents that did not, 2 for
-bad arguments or a bad scenario (one line).
+bad arguments or a bad scenario (one line). A fault-injection run names the agents its faults
+must bring down (``--expect-failure ROBOT``, repeated): it exits 0 when exactly those failed and
+every other agent stopped cleanly, 1 otherwise (an expected failure that did not happen too).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path as FilePath
 
 import numpy as np
@@ -344,7 +347,34 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="fault injection: SIGKILL the leader S seconds after the start",
     )
+    parser.add_argument(
+        "--expect-failure",
+        type=int,
+        action="append",
+        default=[],
+        metavar="ROBOT",
+        help="the run passes (exit 0) only if exactly these agents fail (repeat for several), as an "
+        "injected fault should make them; every other agent must still stop cleanly",
+    )
     return parser
+
+
+def verdict(codes: dict[int, int], expected: Sequence[int], started: bool) -> tuple[int, str | None]:
+    """omni-sim's exit code from the agents' (robot → exit code) and the robots expected to fail
+    (``--expect-failure``), with the line that says why (None: a plain success)."""
+    failed = sorted(robot for robot, code in codes.items() if code != 0)
+    if not started:
+        return 1, "the run did not start"
+    if failed == sorted(set(expected)):
+        if not failed:
+            return 0, None
+        return 0, f"agents {failed} failed, as expected (exit codes {[codes[robot] for robot in failed]})"
+    unexpected = [robot for robot in failed if robot not in expected]
+    if unexpected:
+        exits = [codes[robot] for robot in unexpected]
+        return 1, f"agents {unexpected} did not stop cleanly (exit codes {exits})"
+    clean = sorted(robot for robot in set(expected) if codes.get(robot) == 0)
+    return 1, f"agents {clean} were expected to fail (--expect-failure) and stopped cleanly"
 
 
 def scenario_from_arguments(args) -> Scenario:
@@ -373,6 +403,9 @@ def scenario_from_arguments(args) -> Scenario:
         raise ConfigError(None, None, "--loss is in [0, 1) and --latency in [0, 5000] ms")
     if not 1 <= len(scenario.robots) <= 32:
         raise ConfigError(None, "--robots", "from 1 to 32 robots")
+    for robot in args.expect_failure:
+        if robot not in scenario.robots:
+            raise ConfigError(None, "--expect-failure", f"robot {robot} does not run (robots {list(scenario.robots)})")
     return check(scenario)
 
 
@@ -400,7 +433,6 @@ def main(argv: list[str] | None = None) -> int:
     (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2))  # NaN (no data) is null
     figures(out, scenario)
     write_mcap(out, scenario, result.started_wall or time.time())
-    failed = [robot for robot, code in codes.items() if code != 0]
     print(f"results in {out}/ (summary.json, fig6_snapshots.png, fig7_pose_errors.png, fig8_velocities.png,")
     print("  run.mcap, logs/, config/)")
     if "formation_error_rms_m" in summary:
@@ -410,16 +442,10 @@ def main(argv: list[str] | None = None) -> int:
             f"closest robots {summary['min_robot_distance_m']:.2f} m, "
             f"leader speed {summary['leader_speed_mean_mps']:.3f} m/s"
         )
-    if failed:
-        exits = [codes[robot] for robot in failed]
-        print(
-            f"omni-sim: agents {failed} did not stop cleanly (exit codes {exits}); see {out / 'logs'}", file=sys.stderr
-        )
-        return 1
-    if result.started_wall is None:
-        print(f"omni-sim: the run did not start; see {out / 'logs'}", file=sys.stderr)
-        return 1
-    return 0
+    code, why = verdict(codes, args.expect_failure, result.started_wall is not None)
+    if why is not None:
+        print(f"omni-sim: {why}; see {out / 'logs'}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":
