@@ -135,8 +135,10 @@ def test_a_scenario_file_sets_robots_start_poses_and_faults(tmp_path, capsys):
     (tmp_path / "two.toml").write_text(SCENARIO)
     out = tmp_path / "run"
     # The injected overcurrent must bring follower 1 down, and only it: then the run passes.
-    assert sim.main(["--scenario", str(tmp_path / "two.toml"), "--out", str(out), "--expect-failure", "1"]) == 0
+    argv = ["--scenario", str(tmp_path / "two.toml"), "--out", str(out), "--expect-failure", "1", "--quiet"]
+    assert sim.main(argv) == 0
     err = capsys.readouterr().err
+    assert "/ 8 s" not in err  # --quiet: no progress
     assert "agents [1] failed, as expected (exit codes [1])" in err
     summary = summary_of(out)
     assert summary["scenario"] == "two" and [robot["id"] for robot in summary["robots"]] == [0, 1]
@@ -284,6 +286,9 @@ def test_omni_sim_runs_a_scenario_on_ones_own_track_and_formation(tmp_path, caps
     (tmp_path / "mine.toml").write_text(OWN_SCENARIO)
     out = tmp_path / "run"
     assert sim.main(["--scenario", str(tmp_path / "mine.toml"), "--out", str(out)]) == 0, capsys.readouterr().err
+    printed = capsys.readouterr()
+    assert "omni-sim:   0.0 / 9 s" in printed.err and "/ 9 s" not in printed.out  # progress: stderr
+    assert "formation error RMS" in printed.out
     summary = summary_of(out)
     assert summary["scenario"] == "mine" and all(robot["exit_code"] == 0 for robot in summary["robots"])
     assert np.allclose(rows(out, 1)[0]["true"], [-0.3, -0.3, 1.5708], atol=1e-3)

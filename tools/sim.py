@@ -3,16 +3,16 @@ and a summary.
 
     omni-sim [--scenario paper|six|FILE.toml] [--robots N] [--formation FILE.toml]
              [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--loss P] [--latency MS]
-             [--kill-leader-at S] [--expect-failure ROBOT ...]
+             [--kill-leader-at S] [--expect-failure ROBOT ...] [--quiet]
 
 Starts one ``omni-agent --sim`` process per robot, each in its own process group, on free
 loopback ports with multicast off: the leader first (the fleet's time master) and held still
 (``--start-stopped``), then the followers with their clocks offset and drifting. When every agent
 runs (the leader stopped, each follower synchronized and waiting for plans) it sends the start
 command (``resume``) to the leader, so all robots start together at t = 0, lets them run for the
-duration with a progress bar, injects the scenario's faults, and stops them all (SIGTERM; SIGKILL
-for what is left) at the end, on Ctrl-C or when an agent hangs. It writes into ``--out`` (default
-``runs/<timestamp>/``):
+duration with a progress bar on stderr (``--quiet``: none), injects the scenario's faults, and
+stops them all (SIGTERM; SIGKILL for what is left) at the end, on Ctrl-C or when an agent hangs.
+It writes into ``--out`` (default ``runs/<timestamp>/``):
 
 * ``fig6_snapshots.png``: the path, the true trajectories and the formation at the scenario's
   ``snapshots_s`` (the paper scenario: t = 0, 15.4, 23.1 and 39.5 s, the paper's Fig. 6), or by
@@ -289,16 +289,16 @@ def _run(scenario: Scenario, processes: dict[int, subprocess.Popen], show_progre
                 print(f"\nomni-sim: killed agent {fault.robot} at {elapsed:.1f} s (fault injection)", file=sys.stderr)
         if all(process.poll() is not None for process in processes.values()):
             break
-        if show_progress and sys.stdout.isatty():
+        if show_progress and sys.stderr.isatty():
             bar = "#" * int(40 * min(1.0, elapsed / scenario.duration))
-            sys.stdout.write(f"\romni-sim [{bar:<40s}] {elapsed:5.1f} / {scenario.duration:.0f} s")
-            sys.stdout.flush()
+            sys.stderr.write(f"\romni-sim [{bar:<40s}] {elapsed:5.1f} / {scenario.duration:.0f} s")
+            sys.stderr.flush()
         elif show_progress and elapsed - shown >= 10.0:
             shown = elapsed
-            print(f"omni-sim: {elapsed:5.1f} / {scenario.duration:.0f} s", flush=True)
+            print(f"omni-sim: {elapsed:5.1f} / {scenario.duration:.0f} s", file=sys.stderr, flush=True)
         time.sleep(0.1)
-    if show_progress:
-        print()
+    if show_progress and sys.stderr.isatty():
+        print(file=sys.stderr)
 
 
 def _stop(processes: dict[int, subprocess.Popen], outputs: dict, watch: FleetWatch | None) -> dict[int, int]:
@@ -347,6 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="fault injection: SIGKILL the leader S seconds after the start",
     )
+    parser.add_argument("--quiet", action="store_true", help="no progress (it goes to stderr) while the run lasts")
     parser.add_argument(
         "--expect-failure",
         type=int,
@@ -426,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{scenario.fleet.formation.name!r} on {scenario.fleet.path.name}, {scenario.duration:g} s"
     )
     started = time.monotonic()
-    result = run_agents(scenario, out)
+    result = run_agents(scenario, out, show_progress=not args.quiet)
     codes = result.codes
     wall = time.monotonic() - started
     summary = analyse(out, codes, scenario, wall)
