@@ -285,7 +285,8 @@ def test_omni_sim_runs_a_scenario_on_ones_own_track_and_formation(tmp_path, caps
         (tmp_path / name).write_text((FilePath(__file__).parent / "data" / "own_track" / name).read_text())
     (tmp_path / "mine.toml").write_text(OWN_SCENARIO)
     out = tmp_path / "run"
-    assert sim.main(["--scenario", str(tmp_path / "mine.toml"), "--out", str(out)]) == 0, capsys.readouterr().err
+    argv = ["--scenario", str(tmp_path / "mine.toml"), "--out", str(out), "--format", "png,svg"]
+    assert sim.main(argv) == 0, capsys.readouterr().err
     printed = capsys.readouterr()
     assert "omni-sim:   0.0 / 9 s" in printed.err and "/ 9 s" not in printed.out  # progress: stderr
     assert "formation error RMS" in printed.out
@@ -294,7 +295,13 @@ def test_omni_sim_runs_a_scenario_on_ones_own_track_and_formation(tmp_path, caps
     assert np.allclose(rows(out, 1)[0]["true"], [-0.3, -0.3, 1.5708], atol=1e-3)
     assert summary["formation_error_rms_m"] < 0.03
     # Fig. 6 at t = 0 and where the change from abreast to behind begins and ends (0.2, 2.5 m of s_c).
-    assert load_scenario(tmp_path / "mine.toml").snapshot_times == (0.0, 0.67, 8.33)
+    scenario = load_scenario(tmp_path / "mine.toml")
+    assert scenario.snapshot_times == (0.0, 0.67, 8.33)
+    (change,) = scenario.formation_changes_s  # shaded in Figs. 7 and 8
+    assert change == pytest.approx((0.2 / 0.3, 2.5 / 0.3))
+    for name in ("fig6_snapshots", "fig7_pose_errors", "fig8_velocities"):
+        assert (out / f"{name}.png").stat().st_size > 0 and (out / f"{name}.svg").read_text().startswith("<?xml")
+    assert "fig7_pose_errors.{png,svg}" in printed.out
 
 
 def test_the_verdict_of_a_run_with_and_without_expected_failures():
@@ -310,3 +317,9 @@ def test_the_verdict_of_a_run_with_and_without_expected_failures():
 def test_an_expected_failure_of_a_robot_that_does_not_run_is_a_bad_argument(capsys):
     assert sim.main(["--expect-failure", "7", "--out", "/nonexistent/never"]) == 2
     assert "--expect-failure: robot 7 does not run (robots [0, 1, 2])" in capsys.readouterr().err
+
+
+def test_an_unknown_figure_format_is_refused_before_anything_runs(tmp_path, capsys):
+    assert sim.main(["--format", "png,gif", "--out", str(tmp_path / "run")]) == 2
+    assert capsys.readouterr().err.splitlines()[-1].endswith("--format: expected some of png, svg, pdf, got 'png,gif'")
+    assert not (tmp_path / "run").exists()

@@ -98,14 +98,19 @@ class Scenario:
         """Fig. 6's moments [s after the start]: ``snapshots_s`` if the file gives them, else
         t = 0 and where each formation change begins and ends, at the fleet's speed (s_c / u_o),
         those within the run."""
-        if self.snapshots_s is not None:
-            return self.snapshots_s
-        times = [0.0]
-        if self.fleet.speed > 0.0:
-            for entry in self.fleet.formation.schedule[1:]:
-                if entry.window is not None:
-                    times += [edge / self.fleet.speed for edge in entry.window]
+        if self.snapshots_s is not None:  # those after the end of a shortened run are not drawn
+            return tuple(t for t in self.snapshots_s if t <= self.duration)
+        times = [0.0, *(edge for window in self.formation_changes_s for edge in window)]
         return tuple(sorted({round(t, 2) for t in times if t <= self.duration}))
+
+    @property
+    def formation_changes_s(self) -> tuple[tuple[float, float], ...]:
+        """When the formation changes shape, (begin, end) [s after the start] of each schedule
+        window at the fleet's speed (s_c / u_o); none at speed 0."""
+        if self.fleet.speed <= 0.0:
+            return ()
+        windows = [entry.window for entry in self.fleet.formation.schedule[1:] if entry.window is not None]
+        return tuple((begin / self.fleet.speed, end / self.fleet.speed) for begin, end in windows)
 
     @property
     def followers(self) -> tuple[int, ...]:
@@ -196,8 +201,8 @@ def check(scenario: Scenario, table: Table | None = None) -> Scenario:
         if fault.at >= scenario.duration:
             raise error("faults", f"a fault at {fault.at:g} s is after the end ({scenario.duration:g} s)")
     for moment in scenario.snapshots_s or ():
-        if not 0.0 <= moment <= scenario.duration:
-            raise error("snapshots_s", f"{moment:g} s is outside the run (0 to {scenario.duration:g} s)")
+        if moment < 0.0:
+            raise error("snapshots_s", f"{moment:g} s is before the start")
     return scenario
 
 

@@ -3,7 +3,8 @@ and a summary.
 
     omni-sim [--scenario paper|six|FILE.toml] [--robots N] [--formation FILE.toml]
              [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--loss P] [--latency MS]
-             [--kill-leader-at S] [--expect-failure ROBOT ...] [--quiet]
+             [--kill-leader-at S] [--expect-failure ROBOT ...]
+             [--format png,svg,pdf] [--quiet]
 
 Starts one ``omni-agent --sim`` process per robot, each in its own process group, on free
 loopback ports with multicast off: the leader first (the fleet's time master) and held still
@@ -18,7 +19,9 @@ It writes into ``--out`` (default ``runs/<timestamp>/``):
   ``snapshots_s`` (the paper scenario: t = 0, 15.4, 23.1 and 39.5 s, the paper's Fig. 6), or by
   default at t = 0 and where each formation change begins and ends;
 * ``fig7_pose_errors.png``: each robot's x_e, y_e, θ_e over time (Fig. 7);
-* ``fig8_velocities.png``: each robot's commanded u, v, ω against its reference (Fig. 8);
+* ``fig8_velocities.png``: each robot's commanded u, v, ω against its reference (Fig. 8); in
+  both, one y-scale per row across the robots and the formation changes shaded; every figure
+  also as SVG or PDF with ``--format png,svg,pdf``;
 * ``run.mcap``: the whole run for Foxglove (see ``tools/mcap_log.py``);
 * ``logs/``: each agent's log and JSON-lines run log; ``config/``: the files they ran with;
 * ``summary.json`` (keys documented in the README).
@@ -52,7 +55,7 @@ from robot_agent.toml_reader import ConfigError
 from tools.mcap_log import json_safe, path_poses, write_run
 from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
 from tools.sim_analysis import analyse, load, start_time
-from tools.sim_figures import figures
+from tools.sim_figures import FORMATS, figures
 from tools.toml_text import dumps
 
 READY_TIMEOUT_S = 60.0  # for every agent to start (the first run compiles the NMPC code)
@@ -328,6 +331,14 @@ def write_mcap(out: FilePath, scenario: Scenario, started_wall: float) -> None:
     write_run(out / "run.mcap", data, path_poses(scenario.fleet.path), start_time(data[LEADER]), started_wall)
 
 
+def _formats(text: str) -> tuple[str, ...]:
+    formats = tuple(dict.fromkeys(part.strip().lower() for part in text.split(",") if part.strip()))
+    unknown = [name for name in formats if name not in FORMATS]
+    if unknown or not formats:
+        raise argparse.ArgumentTypeError(f"expected some of {', '.join(FORMATS)}, got {text!r}")
+    return formats
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="omni-sim", description="The paper's formation experiment (or another scenario) on simulated hardware."
@@ -346,6 +357,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         metavar="S",
         help="fault injection: SIGKILL the leader S seconds after the start",
+    )
+    parser.add_argument(
+        "--format",
+        type=_formats,
+        default=("png",),
+        metavar="png,svg,pdf",
+        help="the figures' file formats, comma-separated (default png)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress (it goes to stderr) while the run lasts")
     parser.add_argument(
@@ -432,9 +450,11 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.monotonic() - started
     summary = analyse(out, codes, scenario, wall)
     (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2))  # NaN (no data) is null
-    figures(out, scenario)
+    figures(out, scenario, args.format)
     write_mcap(out, scenario, result.started_wall or time.time())
-    print(f"results in {out}/ (summary.json, fig6_snapshots.png, fig7_pose_errors.png, fig8_velocities.png,")
+    kinds = args.format[0] if len(args.format) == 1 else "{" + ",".join(args.format) + "}"
+    shown = ", ".join(f"{name}.{kinds}" for name in ("fig6_snapshots", "fig7_pose_errors", "fig8_velocities"))
+    print(f"results in {out}/ (summary.json, {shown},")
     print("  run.mcap, logs/, config/)")
     if "formation_error_rms_m" in summary:
         rms, worst = summary["formation_error_rms_m"] * 100, summary["formation_error_max_m"] * 100

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path as FilePath
 
 import numpy as np
@@ -31,7 +32,12 @@ def convex_hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
     return half(ordered) + half(reversed(ordered))
 
 
-def figures(out: FilePath, scenario: Scenario) -> None:
+FORMATS = ("png", "svg", "pdf")  # what --format may ask for
+
+
+def figures(out: FilePath, scenario: Scenario, formats: Sequence[str] = ("png",)) -> None:
+    """Figs. 6, 7 and 8 into ``out``, each in every one of ``formats`` (of :data:`FORMATS`).
+    Figs. 7 and 8 have one y-scale per row, across the robots, and the formation changes shaded."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -77,16 +83,25 @@ def figures(out: FilePath, scenario: Scenario) -> None:
     ax.set_ylabel("y [m]")
     ax.set_title("Fig. 6: formation snapshots (true poses)")
     ax.legend(fontsize=8, loc="upper right")
-    fig.savefig(out / "fig6_snapshots.png", dpi=100)
+    _save(fig, out / "fig6_snapshots", formats)
     plt.close(fig)
     # Figs. 7 and 8
     for name, keys, labels, title in (
-        ("fig7_pose_errors.png", "errors", ("x_e [m]", "y_e [m]", "θ_e [rad]"), "Fig. 7: pose errors"),
-        ("fig8_velocities.png", "command", ("u [m/s]", "v [m/s]", "ω [rad/s]"), "Fig. 8: velocities and references"),
+        ("fig7_pose_errors", "errors", ("x_e [m]", "y_e [m]", "θ_e [rad]"), "Fig. 7: pose errors"),
+        ("fig8_velocities", "command", ("u [m/s]", "v [m/s]", "ω [rad/s]"), "Fig. 8: velocities and references"),
     ):
         fig, axes = plt.subplots(
-            3, len(robots), figsize=(3 + 3 * len(robots), 7), sharex=True, layout="constrained", squeeze=False
+            3,
+            len(robots),
+            figsize=(3 + 3 * len(robots), 7),
+            sharex=True,
+            sharey="row",
+            layout="constrained",
+            squeeze=False,
         )
+        for axis in axes.flat:
+            for begin, end in scenario.formation_changes_s:
+                axis.axvspan(begin, end, color="0.92", zorder=0)
         for column, robot in enumerate(robots):
             rows = [row for row in data[robot] if keys in row]
             if not rows:
@@ -107,6 +122,11 @@ def figures(out: FilePath, scenario: Scenario) -> None:
                 axis.grid(alpha=0.3)
             axes[0][column].set_title(names[robot])
             axes[-1][column].set_xlabel("t [s]")
-        fig.suptitle(title)
-        fig.savefig(out / name, dpi=100)
+        fig.suptitle(title + (" (shaded: formation changes)" if scenario.formation_changes_s else ""))
+        _save(fig, out / name, formats)
         plt.close(fig)
+
+
+def _save(fig, stem: FilePath, formats: Sequence[str]) -> None:
+    for suffix in formats:
+        fig.savefig(stem.with_suffix("." + suffix), dpi=100)
