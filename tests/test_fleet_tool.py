@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -20,13 +21,16 @@ def edit(text: str, old: str, new: str) -> str:
     return text.replace(old, new, 1)
 
 
-def omni_fleet(config, *arguments: str) -> subprocess.CompletedProcess:
+def omni_fleet(config, *arguments: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``omni-fleet --config CONFIG ARGUMENTS`` (``config`` None: no --config)."""
+    given = ["--config", str(config)] if config is not None else []
     return subprocess.run(
-        [sys.executable, "-m", "tools.fleet", "--config", str(config), *arguments],
+        [sys.executable, "-m", "tools.fleet", *given, *arguments],
         capture_output=True,
         text=True,
         timeout=60,
         start_new_session=True,
+        env={**os.environ, **(env or {})},
     )
 
 
@@ -63,6 +67,16 @@ def test_status_commands_and_confirmations(fleet_running):
     lines = status.stdout.splitlines()
     assert any(line.startswith("robot 0  leader") for line in lines), status.stdout
     assert any(line.startswith("robot 1  follower") for line in lines), status.stdout
+    # For scripts: one JSON document; --config after the command, or from $OMNIFORMATION_CONFIG.
+    for config, arguments, env in (
+        (None, ("status", "--json", "--wait", "2", "--config", str(follower)), None),
+        (None, ("status", "--json", "--wait", "2"), {"OMNIFORMATION_CONFIG": str(follower)}),
+    ):
+        document = omni_fleet(config, *arguments, env=env)
+        assert document.returncode == 0, document.stderr
+        robots = {robot["id"]: robot for robot in json.loads(document.stdout)["robots"]}
+        assert robots[0]["state"]["role"] == "leader" and robots[1]["state"]["role"] == "follower"
+        assert not robots[0]["gone"] and len(robots[0]["state"]["pose"]) == 3
 
     stop = omni_fleet(leader, "estop", "--wait", "5")
     assert stop.returncode == 0, stop.stdout + stop.stderr
@@ -104,6 +118,11 @@ def test_nobody_there_and_bad_input_are_one_line(tmp_path):
     assert broken.stderr.startswith(f"omni-fleet: {tmp_path / 'broken.toml'}: comms.mode")
     assert len(broken.stderr.strip().splitlines()) == 1
     assert omni_fleet(leader, "status", "--wait", "-1").returncode == 2
+    nowhere = omni_fleet(None, "status", "--once", env={"OMNIFORMATION_CONFIG": ""})
+    expected = "omni-fleet: no configuration: give --config FILE, set $OMNIFORMATION_CONFIG, or install"
+    assert nowhere.returncode == 2 and nowhere.stderr.startswith(expected) and len(nowhere.stderr.splitlines()) == 1
+    missing = omni_fleet(None, "status", "--once", env={"OMNIFORMATION_CONFIG": str(tmp_path / "none.toml")})
+    assert missing.returncode == 2 and str(tmp_path / "none.toml") in missing.stderr
 
 
 def test_a_station_file_and_the_observer_session():

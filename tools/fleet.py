@@ -1,15 +1,19 @@
 """``omni-fleet``: watch the fleet and command it (stop, resume, emergency stop) over Zenoh.
 
-    omni-fleet --config FILE status [--once] [--wait S]
-    omni-fleet --config FILE stop|resume|estop [--robot ID] [--wait S]
-    omni-fleet --config FILE access-control
+    omni-fleet [--config FILE] status [--once] [--json] [--wait S]
+    omni-fleet [--config FILE] stop|resume|estop [--robot ID] [--wait S]
+    omni-fleet [--config FILE] access-control
 
-FILE is a robot file (on a robot: the tool joins the fleet beside the running agent, listening
-on nothing and connecting to the agent and to the robots it connects to) or a station file
-(``fleet = "fleet.toml"`` and a ``[comms]`` table, for the base station).
+Options go anywhere on the line (``omni-fleet status --config FILE`` works too). Without
+``--config``: ``$OMNIFORMATION_CONFIG``, else ``/etc/omniformation/robot.toml`` (where
+``deploy/install.sh`` puts a robot's file). FILE is a robot file (on a robot: the tool joins
+the fleet beside the running agent, listening on nothing and connecting to the agent and to the
+robots it connects to) or a station file (``fleet = "fleet.toml"`` and a ``[comms]`` table, for
+the base station).
 
-``status`` prints one line per robot each second from the robots' state messages (``--once``:
-one table after ``--wait`` seconds), and a robot whose agent's liveliness token vanished as gone
+``status`` prints one line per robot each second from the robots' state messages (on a terminal
+the table is redrawn in place; ``--once``: one table after ``--wait`` seconds; ``--json``: one
+JSON document after ``--wait`` seconds, for scripts), and a robot whose agent's liveliness token vanished as gone
 at once. Everything printed from the network is stripped of control characters. A command goes
 to one robot (``--robot``; the leader is 0) or to all, and the tool waits until each addressed
 robot reports that it acted on it: exit 0 when every one confirmed, 1 when a robot did not within
@@ -26,8 +30,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 
@@ -48,6 +54,8 @@ from robot_agent.config import (
 )
 from robot_agent.toml_reader import ConfigError, load_toml
 
+DEFAULT_CONFIG = FilePath("/etc/omniformation/robot.toml")
+CONFIG_VARIABLE = "OMNIFORMATION_CONFIG"
 OPERATOR_ID = 200  # a station's sender id unless its file says otherwise (robots are 0..)
 ACTIONS = {"stop": "stop", "resume": "resume", "estop": "emergency_stop"}
 STOPPED = "stopped_by_command"
@@ -97,18 +105,30 @@ def command_publisher(session, identity: Identity, action: str, stamp) -> Publis
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="omni-fleet", description="Watch and command the fleet over Zenoh.")
-    parser.add_argument("--config", type=FilePath, required=True, help="a robot file or a station file")
+    # --config before or after the command: the same option on both parsers, each leaving the
+    # other's value alone unless given (SUPPRESS), so the last one given counts.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--config",
+        type=FilePath,
+        default=argparse.SUPPRESS,
+        help=f"a robot file or a station file (default: ${CONFIG_VARIABLE}, else {DEFAULT_CONFIG})",
+    )
+    parser = argparse.ArgumentParser(
+        prog="omni-fleet", description="Watch and command the fleet over Zenoh.", parents=[common]
+    )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    status = commands.add_parser("status", help="each robot's state, pose, errors and timings")
+    status = commands.add_parser("status", help="each robot's state, pose, errors and timings", parents=[common])
     status.add_argument("--once", action="store_true", help="print one table and exit")
-    status.add_argument("--wait", type=float, default=2.0, help="with --once: listen this long first [s]")
+    status.add_argument("--json", action="store_true", help="print one JSON document (after --wait) and exit")
+    status.add_argument("--wait", type=float, default=2.0, help="with --once or --json: listen this long first [s]")
     commands.add_parser(
         "access-control",
         help="print the fleet's Zenoh access_control table (JSON) for a router's json5 file, from [network.members]",
+        parents=[common],
     )
     for name, action in ACTIONS.items():
-        command = commands.add_parser(name, help=f"send {action} and wait for the robots to confirm")
+        command = commands.add_parser(name, help=f"send {action} and wait for the robots to confirm", parents=[common])
         command.add_argument("--robot", type=int, default=ALL_ROBOTS, help="one robot's id (default: all)")
         command.add_argument("--wait", type=float, default=3.0, help="wait this long for confirmations [s]")
     return parser
@@ -140,20 +160,50 @@ def _table(states: Receiver, presence: Presence | None = None) -> list[str]:
     return rows
 
 
+STATE_FIELDS: tuple[str, ...] = ("role", "safety_state", "pose", "reference", "errors", "confidence")
+STATE_FIELDS += ("cycle_ms", "solve_ms", "solver_status", "fallbacks", "stamp")  # a robot's entry in status --json
+
+
+def status_document(fleet: str, states: Receiver, presence: Presence | None = None) -> dict:
+    """``status --json``: every robot seen, with its newest state (None before the first) and
+    whether its agent's liveliness token vanished (``gone``)."""
+    now = time.monotonic()
+    alive = presence.alive() if presence is not None else {}
+    robots = []
+    for robot in sorted(set(states.senders()) | set(alive)):
+        latest = states.latest(robot)
+        entry: dict = {"id": robot, "gone": alive.get(robot) is False, "seen_s_ago": None, "state": None}
+        if latest is not None:
+            state, arrived = latest
+            entry["seen_s_ago"] = round(now - arrived, 3)
+            entry["state"] = {name: getattr(state, name) for name in STATE_FIELDS}
+        robots.append(entry)
+    return {"fleet": fleet, "robots": robots}
+
+
 def status_command(session, station: StationConfig, args) -> int:
     states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
     presence = Presence(session, station.fleet)
     try:
+        if args.json:
+            time.sleep(max(0.0, args.wait))
+            document = status_document(station.fleet, states, presence)
+            print(json.dumps(document, indent=2))
+            return 0 if document["robots"] else 1
         if args.once:
             time.sleep(max(0.0, args.wait))
             rows = _table(states, presence)
             print("\n".join(rows) if rows else f"no robot of fleet {station.fleet!r} seen in {args.wait:g} s")
             return 0 if rows else 1
+        terminal = sys.stdout.isatty()
         while True:  # until Ctrl-C
             time.sleep(1.0)
             rows = _table(states, presence)
+            if terminal:  # redrawn in place: cursor home, clear to the end of the screen
+                sys.stdout.write("\x1b[H\x1b[J")
             print("\n".join(rows) if rows else f"no robot of fleet {station.fleet!r} seen yet", flush=True)
-            print(flush=True)
+            if not terminal:
+                print(flush=True)
     except KeyboardInterrupt:
         return 0
     finally:
@@ -258,6 +308,14 @@ def print_access_control(file: FilePath) -> int:
     return 0
 
 
+def default_config(environ: Mapping[str, str]) -> FilePath | None:
+    """The configuration without --config: ``$OMNIFORMATION_CONFIG`` (whether it exists or not:
+    the error then names it), else the installed robot file if there is one."""
+    if environ.get(CONFIG_VARIABLE):
+        return FilePath(environ[CONFIG_VARIABLE])
+    return DEFAULT_CONFIG if DEFAULT_CONFIG.exists() else None
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -266,10 +324,17 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "wait", 0.0) < 0 or getattr(args, "wait", 0.0) > 600:
         print("omni-fleet: --wait is in [0, 600] s", file=sys.stderr)
         return 2
+    config = getattr(args, "config", None) or default_config(os.environ)
+    if config is None:
+        print(
+            f"omni-fleet: no configuration: give --config FILE, set ${CONFIG_VARIABLE}, or install {DEFAULT_CONFIG}",
+            file=sys.stderr,
+        )
+        return 2
     if args.command == "access-control":
-        return print_access_control(args.config)
+        return print_access_control(config)
     try:
-        station = load_station_config(args.config)
+        station = load_station_config(config)
     except ConfigError as exc:
         print(f"omni-fleet: {exc}", file=sys.stderr)
         return 2
