@@ -254,36 +254,13 @@ def test_the_agents_accept_the_command_lines_omni_sim_gives_them_negative_number
             assert abs(args.clock_drift) == pytest.approx(1e-5) and abs(args.clock_offset) == pytest.approx(0.1)
 
 
-OWN_SCENARIO = """
-name = "mine"
-duration_s = 9.0
-clock_offset_s = 0.2
-clock_drift = 5e-5
-
-[fleet]
-name = "lab"
-speed_m_s = 0.3
-[fleet.path]
-file = "track.csv"
-[fleet.formation]
-file = "abreast.toml"
-
-[robots]
-count = 2
-[[robots.start]]
-id = 1
-pose = [-0.3, -0.3, 1.5708]   # its place at s = 0: left of the leader, at negative x
-"""
-
-
 def test_omni_sim_runs_a_scenario_on_ones_own_track_and_formation(tmp_path, capsys):
     """As a new user would: a waypoint file, a formation file and a scenario next to them, a
     follower starting at negative x (its command line used to be refused: exit 1 at the start)."""
     from tools.scenario import load_scenario
 
-    for name in ("track.csv", "abreast.toml"):
+    for name in ("mine.toml", "track.csv", "abreast.toml"):
         (tmp_path / name).write_text((FilePath(__file__).parent / "data" / "own_track" / name).read_text())
-    (tmp_path / "mine.toml").write_text(OWN_SCENARIO)
     out = tmp_path / "run"
     argv = ["--scenario", str(tmp_path / "mine.toml"), "--out", str(out), "--format", "png,svg"]
     assert sim.main(argv) == 0, capsys.readouterr().err
