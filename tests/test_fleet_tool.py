@@ -85,7 +85,11 @@ def test_status_commands_and_confirmations(fleet_running):
     # A robot is no operator: its resume is refused (only the fleet's operator ids resume) ...
     refused = omni_fleet(follower, "resume", "--robot", "0", "--wait", "2")
     assert refused.returncode == 1
-    assert refused.stderr.strip() == "omni-fleet: robot 0 did not confirm resume within 2 s"
+    assert refused.stderr.strip().splitlines() == [
+        "omni-fleet: sender id 1 is not among the fleet's [network] operators [200]: "
+        "the robots will refuse this resume",
+        "omni-fleet: robot 0 did not confirm resume within 2 s",
+    ]
     # ... a station's is taken.
     station = leader.parent / "station.toml"
     connect = leader.read_text().split("listen = ")[1].split("\n")[0]

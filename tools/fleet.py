@@ -250,6 +250,13 @@ def command_command(session, station: StationConfig, args) -> int:
             return 1
     states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
     publisher = command_publisher(session, identity, action, clock.time)
+    if action != "emergency_stop" and station.operator_id not in station.network.operators:
+        # Sent all the same: the robots' check is the one that counts, and this says why it fails.
+        print(
+            f"omni-fleet: sender id {station.operator_id} is not among the fleet's [network] operators "
+            f"{list(station.network.operators)}: the robots will refuse this {action}",
+            file=sys.stderr,
+        )
     try:
         if action == "emergency_stop":
             send_command(publisher, action, args.robot)  # at once, and again once the link shows robots
