@@ -124,17 +124,22 @@ put "$deploy/systemd/omni-can@.service" "$units/omni-can@.service" 644
 put "$deploy/systemd/80-can0.network" "$network/80-can0.network" 644
 put "$deploy/systemd/80-can.link" "$network/80-can.link" 644
 
-# 3. The system user, in the group that owns the camera.
+# 3. The system user, in the group that owns the camera: declared in a sysusers.d file, which
+# systemd-sysusers applies now and systemd at every boot (useradd where there is no systemd).
+sysusers="$root/etc/sysusers.d/omniformation.conf"
+put "$deploy/systemd/omniformation-sysusers.conf" "$sysusers" 644
 if [[ -n "$root" ]]; then
     say "skipped under --prefix: the system user '$user' (made by an install into /)"
-elif ! getent passwd "$user" >/dev/null; then
-    say "create the system user $user"
-    act useradd --system --user-group --home-dir /var/lib/omniformation --no-create-home \
-        --shell /usr/sbin/nologin "$user"
-fi
-if [[ -z "$root" ]] && getent group video >/dev/null && ! id -nG "$user" 2>/dev/null | grep -qw video; then
-    say "add $user to the group video (the camera)"
-    act usermod -aG video "$user"
+elif ! getent passwd "$user" >/dev/null || ! id -nG "$user" 2>/dev/null | grep -qw video; then
+    if command -v systemd-sysusers >/dev/null; then
+        say "create the system user $user in the group video ($sysusers)"
+        act systemd-sysusers "$sysusers"
+    else
+        say "create the system user $user in the group video (useradd: no systemd-sysusers here)"
+        getent passwd "$user" >/dev/null || act useradd --system --user-group --home-dir /var/lib/omniformation \
+            --no-create-home --shell /usr/sbin/nologin "$user"
+        getent group video >/dev/null && act usermod -aG video "$user"
+    fi
 fi
 
 # 4. Configuration skeletons, never overwritten.

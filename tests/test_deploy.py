@@ -138,6 +138,27 @@ def test_install_creates_the_environment_units_and_configuration(staged):
     unit = (prefix / "etc/systemd/system/omni-agent.service").read_text()
     assert f"{prefix}/opt/omniformation/bin/omni-agent" in unit and " /etc/omniformation" not in unit
     assert "skipped under --prefix: the system user" in output
+    installed = prefix / "etc/sysusers.d/omniformation.conf"
+    assert installed.read_text() == (DEPLOY / "systemd/omniformation-sysusers.conf").read_text()
+
+
+def test_the_sysusers_file_makes_the_agents_user_in_the_camera_group(tmp_path):
+    """What ``systemd-sysusers`` makes of it, in a root of the test's own (its /etc/passwd and
+    /etc/group; nothing of this machine's)."""
+    (tmp_path / "etc").mkdir()
+    result = run(["systemd-sysusers", f"--root={tmp_path}", str(DEPLOY / "systemd/omniformation-sysusers.conf")])
+    assert result.returncode == 0, result.stdout + result.stderr
+
+    def entry(file: str, name: str) -> list[str]:
+        (line,) = [line for line in (tmp_path / "etc" / file).read_text().splitlines() if line.startswith(name + ":")]
+        return line.split(":")
+
+    user = entry("passwd", "omni")
+    assert (user[5], user[6]) == ("/var/lib/omniformation", "/usr/sbin/nologin")
+    assert int(user[2]) < 1000  # a system user
+    assert "omni" in entry("group", "video")[3].split(",")
+    unit = (DEPLOY / "systemd/omni-agent.service").read_text()
+    assert "User=omni" in unit and "Group=omni" in unit  # the user the unit runs as
 
 
 def test_a_second_install_changes_nothing(staged):
