@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drivers.drive_geometry import DIRECTION_TOLERANCE_DEG
+from robot_agent.completion import offer_completions
 from robot_agent.config import load_robot_config
 from robot_agent.negative_values import join_negative_values
 from robot_agent.toml_reader import ConfigError
@@ -93,7 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(join_negative_values(sys.argv[1:] if argv is None else list(argv), POSE_OPTIONS))
+    parser = build_parser()
+    offer_completions(parser)
+    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else list(argv), POSE_OPTIONS))
     try:
         if args.command == "camera":
             return camera_command(args)

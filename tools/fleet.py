@@ -45,6 +45,7 @@ from comms.presence import Presence
 from comms.publisher import COMMAND_QOS, Identity, Publisher
 from comms.receiver import Receiver
 from comms.session import SessionError, SessionSettings, open_session
+from robot_agent.completion import offer_completions
 from robot_agent.config import (
     FleetNetwork,
     comms_from_table,
@@ -325,7 +326,9 @@ def default_config(environ: Mapping[str, str]) -> FilePath | None:
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)
+        parser = build_parser()
+        offer_completions(parser)
+        args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
     if getattr(args, "wait", 0.0) < 0 or getattr(args, "wait", 0.0) > 600:

@@ -49,6 +49,7 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from comms.session import free_loopback_port
+from robot_agent.completion import offer_completions
 from robot_agent.control.settings import table_i_column
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.toml_reader import ConfigError
@@ -430,7 +431,9 @@ def scenario_from_arguments(args) -> Scenario:
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)
+        parser = build_parser()
+        offer_completions(parser)
+        args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
     try:
