@@ -13,8 +13,8 @@ the base station).
 
 ``status`` prints one line per robot each second from the robots' state messages (on a terminal
 the table is redrawn in place; ``--once``: one table after ``--wait`` seconds; ``--json``: one
-JSON document after ``--wait`` seconds, for scripts), and a robot whose agent's liveliness token vanished as gone
-at once. Everything printed from the network is stripped of control characters. A command goes
+JSON document after ``--wait`` seconds, for scripts), and a robot whose agent's liveliness
+token vanished as gone at once. Everything printed from the network is stripped of control characters. A command goes
 to one robot (``--robot``; the leader is 0) or to all, and the tool waits until each addressed
 robot reports that it acted on it: exit 0 when every one confirmed, 1 when a robot did not within
 ``--wait`` seconds or none was seen, 2 for bad arguments or configuration.
@@ -146,13 +146,19 @@ def format_state(state: RobotState, age: float) -> str:
     )
 
 
+def _robots_seen(states: Receiver, presence: Presence | None):
+    """Every robot heard or present, in id order: (id, gone, its newest (state, arrival) or None).
+    ``gone``: its agent's liveliness token vanished."""
+    alive = presence.alive() if presence is not None else {}
+    for robot in sorted(set(states.senders()) | set(alive)):
+        yield robot, alive.get(robot) is False, states.latest(robot)
+
+
 def _table(states: Receiver, presence: Presence | None = None) -> list[str]:
     now = time.monotonic()
     rows = []
-    alive = presence.alive() if presence is not None else {}
-    for robot in sorted(set(states.senders()) | set(alive)):
-        latest = states.latest(robot)
-        if alive.get(robot) is False:
+    for robot, gone, latest in _robots_seen(states, presence):
+        if gone:
             rows.append(f"robot {robot}  gone: its agent's liveliness token vanished")
         elif latest is None:
             rows.append(f"robot {robot}  alive, no state yet")
@@ -161,19 +167,17 @@ def _table(states: Receiver, presence: Presence | None = None) -> list[str]:
     return rows
 
 
-STATE_FIELDS: tuple[str, ...] = ("role", "safety_state", "pose", "reference", "errors", "confidence")
-STATE_FIELDS += ("cycle_ms", "solve_ms", "solver_status", "fallbacks", "stamp")  # a robot's entry in status --json
+HEADER_FIELDS = ("version", "fleet", "sender", "incarnation", "seq")  # every message's; "id" says the sender
+STATE_FIELDS = tuple(name for name in RobotState.__struct_fields__ if name not in HEADER_FIELDS)
 
 
 def status_document(fleet: str, states: Receiver, presence: Presence | None = None) -> dict:
-    """``status --json``: every robot seen, with its newest state (None before the first) and
-    whether its agent's liveliness token vanished (``gone``)."""
+    """``status --json``: every robot seen, with its newest state's fields (None before the
+    first) and whether its agent's liveliness token vanished (``gone``)."""
     now = time.monotonic()
-    alive = presence.alive() if presence is not None else {}
     robots = []
-    for robot in sorted(set(states.senders()) | set(alive)):
-        latest = states.latest(robot)
-        entry: dict = {"id": robot, "gone": alive.get(robot) is False, "seen_s_ago": None, "state": None}
+    for robot, gone, latest in _robots_seen(states, presence):
+        entry: dict = {"id": robot, "gone": gone, "seen_s_ago": None, "state": None}
         if latest is not None:
             state, arrived = latest
             entry["seen_s_ago"] = round(now - arrived, 3)
