@@ -56,7 +56,7 @@ from robot_agent.toml_reader import ConfigError
 from tools.mcap_log import json_safe, path_poses, write_run
 from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
 from tools.sim_analysis import analyse, load, start_time
-from tools.sim_figures import FORMATS, figures
+from tools.sim_figures import FIGURES, FORMATS, figures
 from tools.toml_text import dumps
 
 READY_TIMEOUT_S = 60.0  # for every agent to start (the first run compiles the NMPC code)
@@ -456,7 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     figures(out, scenario, args.format)
     write_mcap(out, scenario, result.started_wall or time.time())
     kinds = args.format[0] if len(args.format) == 1 else "{" + ",".join(args.format) + "}"
-    shown = ", ".join(f"{name}.{kinds}" for name in ("fig6_snapshots", "fig7_pose_errors", "fig8_velocities"))
+    shown = ", ".join(f"{name}.{kinds}" for name in FIGURES)
     print(f"results in {out}/ (summary.json, {shown},")
     print("  run.mcap, logs/, config/)")
     if "formation_error_rms_m" in summary:

@@ -33,6 +33,7 @@ def convex_hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
 
 FORMATS = ("png", "svg", "pdf")  # what --format may ask for
+FIGURES = ("fig6_snapshots", "fig7_pose_errors", "fig8_velocities")  # the files' names, without suffix
 
 
 def figures(out: FilePath, scenario: Scenario, formats: Sequence[str] = ("png",)) -> None:
@@ -83,12 +84,12 @@ def figures(out: FilePath, scenario: Scenario, formats: Sequence[str] = ("png",)
     ax.set_ylabel("y [m]")
     ax.set_title("Fig. 6: formation snapshots (true poses)")
     ax.legend(fontsize=8, loc="upper right")
-    _save(fig, out / "fig6_snapshots", formats)
+    _save(fig, out / FIGURES[0], formats)
     plt.close(fig)
     # Figs. 7 and 8
     for name, keys, labels, title in (
-        ("fig7_pose_errors", "errors", ("x_e [m]", "y_e [m]", "θ_e [rad]"), "Fig. 7: pose errors"),
-        ("fig8_velocities", "command", ("u [m/s]", "v [m/s]", "ω [rad/s]"), "Fig. 8: velocities and references"),
+        (FIGURES[1], "errors", ("x_e [m]", "y_e [m]", "θ_e [rad]"), "Fig. 7: pose errors"),
+        (FIGURES[2], "command", ("u [m/s]", "v [m/s]", "ω [rad/s]"), "Fig. 8: velocities and references"),
     ):
         fig, axes = plt.subplots(
             3,
