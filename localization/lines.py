@@ -66,6 +66,7 @@ class LineExtractor:
         self._frames = 0
         self.center = model.center_px
         self.colors = colors or ColorClasses()
+        self.brightness = 0.0  # mean of the last frame's ray samples, all channels (0-255)
         self.max_points = max_points
         self.max_run_px = max_run_px
         self.gap_px = gap_px
@@ -88,7 +89,12 @@ class LineExtractor:
 
     def _place_rays(self, center: tuple[float, float]) -> None:
         self.center = center
-        self._flat = self._pixels(center, self.radii)
+        width = self.model.image_size[1]
+        v, u = np.divmod(self._pixels(center, self.radii), width)
+        # The ray samples' pixels as one map for cv2.remap (nearest neighbour, integer pixels):
+        # it reads only those pixels of the interleaved frame. Splitting the frame into planes
+        # first copied all of it (0.7 ms for 480 × 480, 1.2 ms in the agent's loop).
+        self._map = cv2.convertMaps(u.astype(np.float32), v.astype(np.float32), cv2.CV_16SC2)[0]
 
     def _track_center(self, frame: NDArray) -> None:
         """Re-centre the rays on the body's edge circle (:func:`localization.mirror.body_circle`)."""
@@ -126,28 +132,32 @@ class LineExtractor:
         if self.track_center and self._frames % self.center_interval == 0:
             self._track_center(frame)  # a mirror does not move between frames: every Nth is enough
         self._frames += 1
-        # Gather the ray samples from each colour plane (cv2.split gives contiguous planes; one
-        # fancy index on the interleaved image cost four times as much).
-        b, g, r = (plane.ravel()[self._flat].astype(np.int16) for plane in cv2.split(frame))
+        pixels = cv2.remap(frame, self._map, None, cv2.INTER_NEAREST)  # (rays, samples, 3) BGR
+        self.brightness = sum(cv2.mean(pixels)[:3]) / 3.0
+        b, g, r = (pixels[:, :, channel].astype(np.int16) for channel in range(3))
         low = np.minimum(np.minimum(b, g), r)
         high = np.maximum(np.maximum(b, g), r)
         c = self.colors
         white = (low >= c.white_min) & (high - low <= c.white_max_spread)
         green = (g >= c.green_min) & (g - np.maximum(b, r) >= c.green_margin)
         # White runs, all rays at once: pad each ray with False at both ends, so that in row-major
-        # order every run start (rising edge) pairs with the next run end (falling edge).
+        # order the edges alternate: a run's start (rising edge), then one past its end (falling).
         rays, samples = white.shape
         padded = np.zeros((rays, samples + 2), dtype=np.int8)
         padded[:, 1:-1] = white
-        edges = np.diff(padded, axis=1)  # (rays, samples + 1): +1 at a run's first sample, -1 after its last
-        ray_start, start = np.nonzero(edges == 1)
-        _, stop = np.nonzero(edges == -1)  # one past the run's last sample
+        edges = np.flatnonzero(np.diff(padded, axis=1))  # flat indices into (rays, samples + 1)
+        ray_start, start = np.divmod(edges[0::2], samples + 1)
+        stop = edges[1::2] - ray_start * (samples + 1)
         length = stop - start
-        # Green within gap_px before the start and after the end, by prefix sums over green.
-        counts = np.zeros((rays, samples + 1), dtype=np.int32)
-        np.cumsum(green, axis=1, out=counts[:, 1:])
+        # Green within gap_px before the start and after the end (the green samples padded
+        # with gap_px non-green ones at both ends of each ray, so no index leaves the ray).
         gap = self.gap_px
-        before = counts[ray_start, start] - counts[ray_start, np.maximum(start - gap, 0)]
-        after = counts[ray_start, np.minimum(stop + gap, samples)] - counts[ray_start, stop]
-        keep = (length <= self._max_run[np.minimum(start, samples - 1)]) & (before > 0) & (after > 0)
+        greens = np.zeros((rays, samples + 2 * gap), dtype=bool)
+        greens[:, gap : gap + samples] = green
+        before = np.zeros(len(start), dtype=bool)
+        after = np.zeros(len(start), dtype=bool)
+        for k in range(gap):
+            before |= greens[ray_start, start + k]  # sample start - gap + k
+            after |= greens[ray_start, stop + gap + k]  # sample stop + k
+        keep = (length <= self._max_run[np.minimum(start, samples - 1)]) & before & after
         return ray_start[keep], 0.5 * (start[keep] + stop[keep] - 1)

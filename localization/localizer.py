@@ -105,7 +105,7 @@ class Localizer:
         except BadFrame as exc:
             self._skip("bad frame", str(exc))
             return False
-        mean = float(frame.mean())
+        mean = self.extractor.brightness  # over the ring the lines are read from, not the whole frame
         if mean < 15.0 or mean > 240.0:
             self._skip("black or saturated frame", f"mean brightness {mean:.0f}")
             return False

@@ -14,11 +14,13 @@ Robotics, ch. 8; the omni motion model and augmented MCL as in nav2_amcl).
 * Low-variance resampling when the effective sample size drops below a fraction of N.
 * Recovery (augmented MCL): short- and long-term averages of the per-point likelihood; when the
   short one falls below the long one, random particles are injected (a kidnapped robot
-  relocalizes), with headings near the current estimate: a robot that was carried away keeps
+  relocalizes), with headings near the heaviest particle's: a robot that was carried away keeps
   its heading, which resolves the field's 180° symmetry. Global initialization is uniform over
   the field; there the symmetry is resolved by a hint (which half of the field the robot is in).
 * Estimate: the weighted mean of the best cluster (circular mean for θ), its covariance, and a
-  confidence in [0, 1] for the safety supervisor.
+  confidence in [0, 1] for the safety supervisor; computed after a measurement update and
+  carried by each odometry step until the next one (the particles move by that step, so their
+  mean does too; recomputing it over every particle each control cycle cost 0.2 ms).
 """
 
 from __future__ import annotations
@@ -26,10 +28,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from localization.field import Field
+from localization.se2 import compose
 
 
 @dataclass(frozen=True)
@@ -91,26 +95,25 @@ class MonteCarloLocalization:
         self._w_fast = 0.0
         self._hint: float | None = None
         self.last_likelihood = 0.0
+        self._estimate: PoseEstimate | None = None  # the last one, carried by odometry since
         # Log-likelihood rasters, one per range band (σ grows with range), computed once: the
         # measurement update is then one lookup per point and particle, no exp/log per element.
         s = self.settings
         self._band_edges = np.array([1.5, 3.0])  # m
         band_ranges = (0.75, 2.25, 0.5 * (3.0 + s.max_range))
         distance = field.distance.astype(np.float32)
-        log_likelihood = np.concatenate(
+        log_likelihood = np.stack(
             [
-                np.log(
-                    s.z_hit * np.exp(-0.5 * (distance / (s.sigma_hit + s.sigma_per_metre * r)) ** 2) + s.z_rand
-                ).ravel()
+                np.log(s.z_hit * np.exp(-0.5 * (distance / (s.sigma_hit + s.sigma_per_metre * r)) ** 2) + s.z_rand)
                 for r in band_ranges
             ]
-        )  # the bands one after the other: band b's cell i is at b * cells + i
+        )  # (bands, rows, cols)
         # Quantized to 8 bits over [log z_rand, log(z_hit + z_rand)] (steps of 0.009): three bands
         # of a 20 m × 14 m field fit in 2 MB, where float32 took 25 MB and the lookups missed cache.
         self._log_floor = math.log(s.z_rand)
         self._log_step = (math.log(s.z_hit + s.z_rand) - self._log_floor) / 255.0
-        self._rasters = np.rint((log_likelihood - self._log_floor) / self._log_step).clip(0, 255).astype(np.uint8)
-        self._cells = distance.size
+        quantized = np.rint((log_likelihood - self._log_floor) / self._log_step).clip(0, 255).astype(np.uint8)
+        self._rasters = list(quantized.reshape(len(band_ranges), *distance.shape))
 
     # -- initialization -----------------------------------------------------------------------
     def initialize(self, pose: tuple[float, float, float], std: tuple[float, float, float] = (0.1, 0.1, 0.1)) -> None:
@@ -120,6 +123,7 @@ class MonteCarloLocalization:
         self.particles[:, 2] = _wrap(self.particles[:, 2])
         self.weights = np.full(n, 1.0 / n)
         self._w_slow = self._w_fast = 0.0
+        self._estimate = None
 
     def initialize_global(self, half: float | None = None) -> None:
         """Uniform over the carpet; ``half`` = +1 or -1 keeps x on that side (the symmetry hint)."""
@@ -127,6 +131,7 @@ class MonteCarloLocalization:
         self.particles = self._random_particles(self.settings.particles)
         self.weights = np.full(self.settings.particles, 1.0 / self.settings.particles)
         self._w_slow = self._w_fast = 0.0
+        self._estimate = None
 
     def _random_particles(self, count: int, heading: float | None = None) -> NDArray:
         """Uniform over the field; headings uniform, or near ``heading`` (which resolves the
@@ -152,15 +157,19 @@ class MonteCarloLocalization:
         sigma_rot = math.sqrt(s.alpha1 * rotation**2 + s.alpha2 * translation**2) + s.min_noise
         sigma_trans = math.sqrt(s.alpha3 * translation**2 + s.alpha4 * rotation**2) + s.min_noise
         sigma_strafe = math.sqrt(s.alpha4 * rotation**2 + s.alpha5 * translation**2) + s.min_noise
-        rng = self._rng
-        ndx = dx + rng.normal(0.0, sigma_trans, n)
-        ndy = dy + rng.normal(0.0, sigma_strafe, n)
-        ndtheta = dtheta + rng.normal(0.0, sigma_rot, n)
+        noise = self._rng.standard_normal((3, n))  # one draw for the three, scaled per row
+        ndx = dx + sigma_trans * noise[0]
+        ndy = dy + sigma_strafe * noise[1]
+        ndtheta = dtheta + sigma_rot * noise[2]
         theta = self.particles[:, 2]
         c, sn = np.cos(theta), np.sin(theta)
         self.particles[:, 0] += c * ndx - sn * ndy
         self.particles[:, 1] += sn * ndx + c * ndy
         self.particles[:, 2] = _wrap(theta + ndtheta)
+        if self._estimate is not None:
+            e = self._estimate
+            x, y, heading = compose(e.pose, (dx, dy, dtheta))
+            self._estimate = PoseEstimate(x, y, math.remainder(heading, 2.0 * math.pi), e.covariance, e.confidence)
 
     # -- measurement ---------------------------------------------------------------------------
     def update(self, points: ArrayLike) -> None:
@@ -176,22 +185,31 @@ class MonteCarloLocalization:
             pts, ranges = pts[chosen], ranges[chosen]
         field = self.field
         inverse = 1.0 / field.resolution
+        # The points grouped by range band (each band has its own raster), then every point
+        # seen from every particle, in raster cells: one (M, 2) @ (2, 2n) product gives the
+        # columns (first n) and rows (last n) of all M × n lookups.
+        band = np.searchsorted(self._band_edges, ranges)
+        order = np.argsort(band, kind="stable")
+        bounds = np.searchsorted(band[order], np.arange(len(self._rasters) + 1))
+        n = len(self.particles)
         theta = self.particles[:, 2]
         c, sn = np.cos(theta), np.sin(theta)
-        local = (pts * inverse).astype(np.float32).T  # (2, M) in raster cells
-        # Rotations of all pts by all particles as two small matrix products (BLAS).
-        col = np.column_stack([c, -sn]).astype(np.float32) @ local
-        row = np.column_stack([sn, c]).astype(np.float32) @ local
-        col += ((self.particles[:, 0] - field.x0) * inverse + 0.5).astype(np.float32)[:, None]
-        row += ((self.particles[:, 1] - field.y0) * inverse + 0.5).astype(np.float32)[:, None]
-        rows, cols = field.shape
-        np.clip(col, 0, cols - 1, out=col)
-        np.clip(row, 0, rows - 1, out=row)
-        cells = row.astype(np.int32)
-        cells *= cols
-        cells += col.astype(np.int32)
-        cells += (np.searchsorted(self._band_edges, ranges) * self._cells).astype(np.int32)
-        quantized = self._rasters[cells].sum(axis=1, dtype=np.int32)
+        rotation = np.empty((2, 2 * n), dtype=np.float32)
+        rotation[0, :n], rotation[1, :n], rotation[0, n:], rotation[1, n:] = c, -sn, sn, c
+        cells = (pts[order] * inverse).astype(np.float32) @ rotation  # (M, 2n)
+        shift = np.empty(2 * n, dtype=np.float32)
+        shift[:n] = (self.particles[:, 0] - field.x0) * inverse
+        shift[n:] = (self.particles[:, 1] - field.y0) * inverse
+        cells += shift
+        # cv2.remap looks the cells up (nearest cell; off the raster, its edge), band by band.
+        quantized = np.zeros(n, dtype=np.int32)
+        for raster, low, high in zip(self._rasters, bounds[:-1], bounds[1:], strict=True):
+            if high > low:
+                looked = cv2.remap(
+                    raster, cells[low:high, :n], cells[low:high, n:], cv2.INTER_NEAREST,
+                    borderMode=cv2.BORDER_REPLICATE,
+                )  # fmt: skip
+                quantized += looked.sum(axis=0, dtype=np.int32)
         log_weight = len(pts) * self._log_floor + self._log_step * quantized.astype(np.float64)
         # Per-point geometric mean likelihood: comparable across frames with different M.
         per_point = np.exp(log_weight / len(pts))
@@ -207,13 +225,14 @@ class MonteCarloLocalization:
         inject = max(0.0, 1.0 - self._w_fast / self._w_slow) if self._w_slow > 0 else 0.0
         if inject > 0.05 or 1.0 / np.sum(self.weights**2) < s.resample_ratio * len(self.weights):
             self._resample(inject)
+        self._estimate = None
 
     def _resample(self, inject: float) -> None:
         """Low-variance resampling; with probability ``inject`` (at most 50 %) a particle is
         replaced by a random one (augmented MCL), every frame until the likelihood recovers."""
         n = len(self.particles)
         random_count = int(self._rng.binomial(n, min(inject, _INJECT_CAP)))
-        heading = self.estimate().theta if random_count else None
+        heading = float(self.particles[int(np.argmax(self.weights)), 2]) if random_count else None
         kept = n - random_count
         positions = (self._rng.random() + np.arange(kept)) / kept
         indices = np.minimum(np.searchsorted(np.cumsum(self.weights), positions), n - 1)
@@ -225,7 +244,13 @@ class MonteCarloLocalization:
 
     # -- estimate -------------------------------------------------------------------------------
     def estimate(self) -> PoseEstimate:
-        """Weighted mean of the cluster around the heaviest particle (circular mean for θ)."""
+        """Weighted mean of the cluster around the heaviest particle (circular mean for θ), as of
+        the last measurement update and carried by odometry since."""
+        if self._estimate is None:
+            self._estimate = self._cluster_estimate()
+        return self._estimate
+
+    def _cluster_estimate(self) -> PoseEstimate:
         best = self.particles[int(np.argmax(self.weights))]
         offset = self.particles[:, :2] - best[:2]
         close = np.einsum("ij,ij->i", offset, offset) < self.settings.cluster_radius**2

@@ -249,3 +249,40 @@ def test_a_frame_used_after_the_robot_moved_on_does_not_pull_the_estimate_back(f
 
     assert along_track_bias(stamped=False) < -0.006  # the hazard, as the long run showed it
     assert abs(along_track_bias(stamped=True)) < 0.002
+
+
+def test_between_frames_the_estimate_is_carried_by_odometry(field):
+    """The estimate is computed over the particles after a measurement update, then moved by
+    each odometry step (recomputing it every control cycle cost 0.2 ms); a new update
+    recomputes it from the particles."""
+    mcl = MonteCarloLocalization(field, MCLSettings(particles=500), seed=3)
+    mcl.initialize((1.0, 0.5, 3.1), (0.02, 0.02, 0.02))
+    mcl.update(np.array([[1.0, 0.0], [0.0, 1.5], [-2.0, 0.3]]))
+    before = mcl.estimate()
+    steps = [(0.01, 0.002, 0.05)] * 3
+    for step in steps:
+        mcl.predict(step)
+    carried = mcl.estimate()
+    expected = before.pose
+    for dx, dy, dtheta in steps:
+        c, s = math.cos(expected[2]), math.sin(expected[2])
+        expected = (expected[0] + c * dx - s * dy, expected[1] + s * dx + c * dy, expected[2] + dtheta)
+    assert carried.pose[:2] == pytest.approx(expected[:2], abs=1e-12)
+    assert carried.theta == pytest.approx(math.remainder(expected[2], 2 * math.pi), abs=1e-12)
+    assert -math.pi <= carried.theta <= math.pi  # wrapped (3.1 + 0.15 is past π)
+    assert carried.confidence == before.confidence
+    # The particles moved with noise; their own cluster mean is close to the carried estimate.
+    recomputed = mcl._cluster_estimate()
+    assert math.dist(recomputed.pose[:2], carried.pose[:2]) < 0.01
+    mcl.update(np.array([[1.0, 0.0], [0.0, 1.5], [-2.0, 0.3]]))
+    assert mcl.estimate().pose == mcl._cluster_estimate().pose
+
+
+def test_the_lookups_off_the_raster_use_its_edge(field):
+    """Points seen beyond the field's raster are looked up at its nearest edge cell, as before
+    the lookups went through cv2.remap: a particle far off the field is weighted, not lost."""
+    mcl = MonteCarloLocalization(field, MCLSettings(particles=2), seed=1)
+    mcl.particles = np.array([[0.0, 0.0, 0.0], [50.0, 50.0, 0.0]])
+    mcl.weights = np.full(2, 0.5)
+    mcl.update(np.array([[0.5, 0.0], [2.0, 1.0], [4.0, -1.0]]))
+    assert np.all(np.isfinite(mcl.weights)) and mcl.weights.sum() == pytest.approx(1.0)
