@@ -1,13 +1,21 @@
-"""Cycle time of a real ``omni-agent --sim`` run, phase by phase.
+"""Cycle time and CPU of a real ``omni-agent --sim`` run, phase by phase, with a baseline.
 
-    python bench/agent.py [--seconds 10] [--json]
+    python bench/agent.py [--seconds 20] [--json]
 
 Runs a leader (alone) for ``--seconds`` on simulated hardware and reports, from its run log,
 the median and p95 of each phase of the cycle: odometry (drive feedback and odometry),
-localization (the newest frame's line extraction and MCL update, when a frame arrived), NMPC,
-CAN (wheel speed commands and SYNC), comms (telemetry), and the whole cycle, plus the sampling
-period δ the agent chose. The simulated camera renders on its own thread; its cost (about
-1.6 ms a frame, see bench/localization.py) is not in the cycle and costs nothing on a robot.
+localization (the newest frame's line extraction and MCL update, when a frame arrived), NMPC
+(with the plan's publication), CAN (wheel speed commands and SYNC), comms (telemetry), and the
+whole cycle (``leader cycle``, with the agent's CPU: its threads' CPU time over the loop's wall
+time, in % of one core), plus the sampling period δ the agent chose. The simulated hardware
+(drives, their heartbeats, the camera's rendering: about 1.3 ms a frame) runs on threads of the
+same process; its CPU is on a line of its own and costs nothing on a robot.
+
+Baseline, measured in the same run before the agent starts: a fixed piece of work (200 small
+numpy operations) timed right after a sleep of one period, the way the loop wakes up every cycle,
+and the same work back to back. On this machine a sleep costs the next cycle a cold start (caches
+and branch predictors of a core that idled): the gap between the two is the part of every phase's
+figure that is the machine's, not the code's.
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ import json
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
@@ -26,50 +35,72 @@ from tools.scenario import load_scenario
 from tools.sim import write_configs
 
 
+def _work(a: np.ndarray) -> float:
+    total = 0.0
+    for _ in range(50):
+        total += float(np.sum(a * 2.0 + 1.0))
+    return total
+
+
+def baseline(period_s: float, repeats: int = 200) -> list[dict]:
+    """The fixed work's time back to back and right after sleeping ``period_s`` [s]."""
+    a = np.ones(64)
+    rows = []
+    cases = (("baseline: fixed work, back to back", 0.0), ("baseline: fixed work after a sleep of δ", period_s))
+    for name, sleep in cases:
+        times = []
+        for _ in range(repeats):
+            if sleep:
+                time.sleep(sleep)
+            start = time.perf_counter()
+            _work(a)
+            times.append(time.perf_counter() - start)
+        rows.append(_figures(name, np.array(times) * 1e3))
+    return rows
+
+
+def _figures(name: str, values_ms: np.ndarray, **extra) -> dict:
+    return {
+        "measure": name,
+        "median_ms": round(float(np.median(values_ms)), 4),
+        "p95_ms": round(float(np.percentile(values_ms, 95)), 4),
+        **extra,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    results = baseline(0.02)
     with tempfile.TemporaryDirectory() as folder:
         leader = write_configs(Path(folder), [0], load_scenario("paper").fleet_table)[0]  # omni-sim's leader file
         command = [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--id", "0", "--config", str(leader),
                    "--sim", "--duration", str(args.seconds), "--log-dir", folder, "--log-level", "WARNING"]  # fmt: skip
         subprocess.run(command, check=True, timeout=args.seconds + 60)
         rows = [json.loads(line) for line in (Path(folder) / "robot0.jsonl").read_text().splitlines()]
+        cpu = json.loads((Path(folder) / "robot0.cpu.json").read_text())
     rows = [row for row in rows if row["state"] == "running"]
-    phases = ["odometry", "localization", "nmpc", "can", "comms"]
-    results = []
-    for phase in phases:
-        values = np.array([row["phases_ms"].get(phase, 0.0) for row in rows])
-        results.append(
-            {
-                "phase": phase,
-                "median_ms": round(float(np.median(values)), 4),
-                "p95_ms": round(float(np.percentile(values, 95)), 4),
-            }
+    for phase in ["odometry", "localization", "nmpc", "can", "comms"]:
+        results.append(_figures(f"phase {phase}", np.array([row["phases_ms"].get(phase, 0.0) for row in rows])))
+    percent = 100.0 / cpu["wall_s"]
+    results.append(
+        _figures(
+            "leader cycle",
+            np.array([row["cycle_ms"] for row in rows]),
+            cpu_percent=round(cpu["agent_s"] * percent, 2),
+            loop_cpu_percent=round(cpu["loop_s"] * percent, 2),
         )
-    cycle = np.array([row["cycle_ms"] for row in rows])
-    results.append(
-        {
-            "phase": "total cycle",
-            "median_ms": round(float(np.median(cycle)), 4),
-            "p95_ms": round(float(np.percentile(cycle, 95)), 4),
-        }
     )
-    period = np.array([row["dt"] for row in rows]) * 1e3
-    results.append(
-        {
-            "phase": "sampling period δ",
-            "median_ms": round(float(np.median(period)), 4),
-            "p95_ms": round(float(np.percentile(period, 95)), 4),
-        }
-    )
+    results.append({"measure": "simulated hardware", "cpu_percent": round(cpu["simulation_s"] * percent, 2)})
+    results.append(_figures("sampling period δ", np.array([row["dt"] for row in rows]) * 1e3))
     for row in results:
         if args.json:
             print(json.dumps(row))
         else:
-            print(f"{row['phase']:20s} median {row['median_ms']:8.3f} ms   p95 {row['p95_ms']:8.3f} ms")
+            figures = "   ".join(f"{key} {value}" for key, value in row.items() if key != "measure")
+            print(f"{row['measure']:42s} {figures}")
     return 0
 
 

@@ -14,6 +14,7 @@ is never waited for.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import threading
@@ -35,6 +36,7 @@ from drivers.odometry import WheelOdometry
 from localization.localizer import Localizer
 from robot_agent.commands import EMERGENCY_STOP, CommandLatch, CommandPolicy
 from robot_agent.config import RobotConfig
+from robot_agent.cpu_usage import CpuMeter, CpuUsage
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
 from robot_agent.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
@@ -198,12 +200,24 @@ class Agent:
             # keeps them enabled (a follower may wait seconds above for the fleet clock).
             self.bank.start()
             self.odometry.reset(self.odometry.pose, self.bank.read().angles)
+            meter = CpuMeter(self.hardware.is_simulation)
             exit_code = self._loop(stop, started)
+            self._report_cpu(meter.usage())
             # A clean stop with no stop in force is the only exit after which the next start runs.
             self._leave_hold(f"fault: {self._exit_reason}" if exit_code else self.commands.reason)
         finally:
             self._shutdown()
         return exit_code
+
+    def _report_cpu(self, usage: CpuUsage) -> None:
+        """The loop's CPU time: logged, and with --log-dir kept in ``robot<N>.cpu.json``."""
+        log.info("%s", usage.summary())
+        if self.options.log_dir is not None:
+            path = self.options.log_dir / f"robot{self.options.robot_id}.cpu.json"
+            try:
+                path.write_text(json.dumps(usage.as_dict(), indent=1) + "\n")
+            except OSError as exc:
+                log.warning("CPU figures not written: %s", exc)
 
     def _leave_hold(self, reason: str | None) -> None:
         if self.hold is None:

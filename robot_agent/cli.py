@@ -215,6 +215,11 @@ def main(argv: list[str] | None = None) -> int:
         problem = lock_memory()
         if problem:
             logging.getLogger("omni-agent").warning("memory not locked: %s", problem)
+    # OpenCV's worker pool: the localization's lookups are too small to split, and the pool's
+    # workers spinning between them cost 3-4 % of a core (bench/agent.py); one thread, this process.
+    import cv2
+
+    cv2.setNumThreads(1)
     options = AgentOptions(
         role=args.role,
         robot_id=args.id,

@@ -35,6 +35,8 @@ if TYPE_CHECKING:  # the simulation is imported only where it is built: a robot 
 
 log = logging.getLogger("omni-agent")
 
+SIMULATED_CAMERA_THREAD = "sim camera"
+
 Fault = tuple[float, str, float]  # (seconds after the robot first may move, kind, node or camera outage [s])
 
 
@@ -54,6 +56,10 @@ class Hardware:
         """The robot's true pose now, where the hardware knows it (simulation), for the run log:
         the simulated body is moved up to this instant by its wheels' turns so far."""
         return None
+
+    def is_simulation(self, thread: threading.Thread) -> bool:
+        """Whether ``thread`` is the simulated hardware's (its CPU time is not the agent's)."""
+        return thread.name == SIMULATED_CAMERA_THREAD
 
 
 def _bank(bus: can.BusABC, config: RobotConfig) -> EposBank:
@@ -87,7 +93,7 @@ def _simulated_camera(
 
     renderer = SimulatedCamera(config.fleet.field_map, config.camera.camera_model, seed=robot_id)
     return FrameSource(
-        lambda: None if dead.is_set() else renderer.render(pose()), name="sim camera", captured_at_call=True
+        lambda: None if dead.is_set() else renderer.render(pose()), name=SIMULATED_CAMERA_THREAD, captured_at_call=True
     )
 
 
@@ -102,9 +108,14 @@ class SimulatedHardware(Hardware):
 
         spec = f"virtual:omni-{robot_id}-{uuid.uuid4().hex}"
         drive_bus = open_bus(spec)
+        before = set(threading.enumerate())
         self.drives = SimulatedDrives(
             drive_bus, config.drives.node_ids, motor=MotorSettings(config.drive.gearing.encoder_counts_per_turn)
         ).start()
+        # The simulation's threads: those its start made (the motors' clock, its bus notifier),
+        # and the drives' heartbeat producers, which start once the host configures them.
+        self._simulation_threads = set(threading.enumerate()) - before
+        self._heartbeat_threads = {f"Cyclic send task for 0x{0x700 + node:X}" for node in config.drives.node_ids}
         self.plant = SimulatedRobot(self.drives, config.drive.kinematics, config.drive.gearing, start)
         self.camera_dead = threading.Event()
         # The camera sees the body where its wheels have brought it by the time of the frame.
@@ -122,6 +133,10 @@ class SimulatedHardware(Hardware):
 
     def true_pose(self) -> tuple[float, float, float]:
         return self.plant.step()
+
+    def is_simulation(self, thread: threading.Thread) -> bool:
+        simulated = thread in self._simulation_threads or thread.name in self._heartbeat_threads
+        return simulated or super().is_simulation(thread)
 
     def _inject(self, kind: str, value: float) -> None:
         log.warning("simulation: injecting %s (%g)", kind, value)

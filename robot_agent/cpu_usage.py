@@ -1,0 +1,87 @@
+"""CPU time of the agent's threads over its control loop, apart from the simulated hardware's.
+
+On a robot every thread of the process is the agent's (the loop, the CAN notifier, the camera
+capture, Zenoh's own threads). Under ``--sim`` the simulated drives, their heartbeats and the
+simulated camera run in the same process; :class:`CpuUsage` keeps their share apart, so the
+agent's own figure means what it would on a robot. Per-thread times come from each thread's
+CPU clock (``pthread_getcpuclockid``), the process's from ``time.process_time`` (which also
+counts threads Python did not start: Zenoh's).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+def _thread_seconds() -> dict[threading.Thread, float]:
+    """CPU seconds of every live Python thread (a thread that ends meanwhile is left out)."""
+    seconds = {}
+    for thread in threading.enumerate():
+        if thread.ident is None:
+            continue
+        try:
+            seconds[thread] = time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
+        except (OSError, ProcessLookupError):
+            continue
+    return seconds
+
+
+@dataclass(frozen=True)
+class CpuUsage:
+    """CPU seconds over ``wall_s`` seconds of wall time."""
+
+    wall_s: float
+    process_s: float  # every thread of the process
+    loop_s: float  # the control loop's thread
+    simulation_s: float  # the simulated hardware's threads (0 on a robot)
+    threads: dict[str, float]  # "name (native id)" → seconds, every Python thread
+
+    @property
+    def agent_s(self) -> float:
+        """The agent's own threads: the process without the simulated hardware."""
+        return self.process_s - self.simulation_s
+
+    def percent(self, seconds: float) -> float:
+        """``seconds`` as a percentage of one core over the wall time."""
+        return 100.0 * seconds / self.wall_s if self.wall_s > 0 else 0.0
+
+    def summary(self) -> str:
+        return (
+            f"CPU over {self.wall_s:.1f} s: agent {self.percent(self.agent_s):.1f} % of a core "
+            f"(loop {self.percent(self.loop_s):.1f} %), simulated hardware {self.percent(self.simulation_s):.1f} %"
+        )
+
+    def as_dict(self) -> dict:
+        return {
+            "wall_s": self.wall_s,
+            "process_s": self.process_s,
+            "agent_s": self.agent_s,
+            "loop_s": self.loop_s,
+            "simulation_s": self.simulation_s,
+            "threads": self.threads,
+        }
+
+
+class CpuMeter:
+    """Started at the loop's start; :meth:`usage` measures from there (threads started later
+    count from zero). ``is_simulation(thread)`` says which threads are the simulated hardware's."""
+
+    def __init__(self, is_simulation: Callable[[threading.Thread], bool]) -> None:
+        self._is_simulation = is_simulation
+        self._wall = time.monotonic()
+        self._process = time.process_time()
+        self._threads = _thread_seconds()
+        self._loop = threading.current_thread()
+
+    def usage(self) -> CpuUsage:
+        threads = {t: s - self._threads.get(t, 0.0) for t, s in _thread_seconds().items()}
+        return CpuUsage(
+            wall_s=time.monotonic() - self._wall,
+            process_s=time.process_time() - self._process,
+            loop_s=threads.get(self._loop, 0.0),
+            simulation_s=sum(s for t, s in threads.items() if self._is_simulation(t)),
+            threads={f"{t.name} ({t.native_id})": round(s, 4) for t, s in threads.items()},
+        )

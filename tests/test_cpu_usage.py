@@ -1,0 +1,43 @@
+"""CPU accounting of the agent's loop (robot_agent.cpu_usage): the simulated hardware's threads
+are counted apart from the agent's."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from robot_agent.cpu_usage import CpuMeter
+
+
+def _spin_then_wait(done: threading.Event, release: threading.Event) -> None:
+    total = 0
+    for i in range(300_000):
+        total += i * i
+    done.set()
+    release.wait(30.0)
+
+
+def test_the_simulation_threads_are_counted_apart_from_the_agent():
+    meter = CpuMeter(lambda thread: thread.name == "sim camera")
+    release = threading.Event()
+    threads, done = [], []
+    for name in ("sim camera", "agent notifier"):
+        finished = threading.Event()
+        threads.append(threading.Thread(target=_spin_then_wait, args=(finished, release), name=name))
+        done.append(finished)
+        threads[-1].start()
+    try:
+        assert all(finished.wait(30.0) for finished in done)
+        usage = meter.usage()  # both threads alive (waiting), their CPU clocks readable
+    finally:
+        release.set()
+        for thread in threads:
+            thread.join(30.0)
+    by_name = {name.rsplit(" (", 1)[0]: seconds for name, seconds in usage.threads.items()}
+    assert by_name["sim camera"] > 0.0 and by_name["agent notifier"] > 0.0
+    assert usage.simulation_s == pytest.approx(by_name["sim camera"], abs=1e-4)  # only the simulation's thread
+    assert usage.agent_s == usage.process_s - usage.simulation_s  # the agent: all the rest
+    assert usage.loop_s == pytest.approx(by_name["MainThread"], abs=1e-4)
+    assert "agent" in usage.summary() and "simulated hardware" in usage.summary()
+    assert set(usage.as_dict()) >= {"wall_s", "process_s", "agent_s", "loop_s", "simulation_s", "threads"}
