@@ -9,6 +9,7 @@ named here once; nothing else in ``drivers/`` writes a magic number. The state m
 from __future__ import annotations
 
 import enum
+import functools
 
 # -- COB-ID bases (CiA 301 predefined connection set) ------------------------------------------
 NMT_COB_ID = 0x000
@@ -101,8 +102,10 @@ class State(enum.Enum):
         return self.value[1]
 
 
+@functools.lru_cache(maxsize=256)
 def state_of(statusword: int) -> State:
-    """The CiA 402 state a statusword reports."""
+    """The CiA 402 state a statusword reports (memoized: the loop asks for every drive, twice a
+    cycle, and a drive's statusword rarely changes)."""
     for state in State:
         mask, value = state.value
         if statusword & mask == value:

@@ -603,9 +603,11 @@ class EposBank:
         if not self._started:
             raise DriveError("EposBank.start() must succeed before commanding wheel speeds")
         self._check_drives()
-        wheels = np.nan_to_num(np.asarray(speeds, dtype=float).reshape(3), nan=0.0, posinf=0.0, neginf=0.0)
-        wheels = np.clip(wheels, -self.options.max_wheel_speed, self.options.max_wheel_speed)
-        self._send_setpoints(np.round(self.options.gearing.motor_rpm(wheels)).astype(int))
+        limit = self.options.max_wheel_speed
+        wheels = [min(max(v, -limit), limit) if math.isfinite(v) else 0.0 for v in np.asarray(speeds, float).ravel()]
+        if len(wheels) != 3:
+            raise ValueError(f"expected three wheel speeds, got {len(wheels)}")
+        self._send_setpoints([round(float(rpm)) for rpm in self.options.gearing.motor_rpm(wheels)])
         self._send(cia402.SYNC_COB_ID, b"")
         self._send_host_heartbeat()
         if self._stopped:

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -103,6 +104,11 @@ class WheelMount:
     rolling_deg: float
 
 
+def _read_only(array: NDArray) -> NDArray:
+    array.setflags(write=False)
+    return array
+
+
 def _degrees(angle: float) -> float:
     """``angle`` [rad] as degrees in (-180, 180], rounded to 1e-9 so 180 stays 180."""
     degrees = round(math.degrees(math.atan2(math.sin(angle), math.cos(angle))), 9)
@@ -139,11 +145,11 @@ class OmniKinematics:
                 "the wheels cannot produce every body motion"
             )
 
-    @property
+    @cached_property
     def rim_matrix(self) -> NDArray:
-        """Eq. 7's matrix: rim speeds [m/s] = matrix @ (u, v, ω)."""
+        """Eq. 7's matrix: rim speeds [m/s] = matrix @ (u, v, ω) (read-only, built once)."""
         c, s, lw = math.cos(self.delta), math.sin(self.delta), self.wheel_distance
-        return np.array([[c, s, lw], [-c, s, lw], [0.0, -1.0, lw]])
+        return _read_only(np.array([[c, s, lw], [-c, s, lw], [0.0, -1.0, lw]]))
 
     def wheel_mounts(self) -> tuple[WheelMount, WheelMount, WheelMount]:
         """Each wheel's mounting direction and rolling direction, read off eq. 7's rows: the
@@ -155,10 +161,14 @@ class OmniKinematics:
             mounts.append(WheelMount(wheel, _degrees(rolling - math.pi / 2), _degrees(rolling)))
         return (mounts[0], mounts[1], mounts[2])
 
-    @property
+    @cached_property
     def wheel_matrix(self) -> NDArray:
         """Body velocity (u, v, ω) → wheel angular speeds [rad/s]: eq. 7 divided by the radius."""
-        return self.rim_matrix / self.wheel_radius
+        return _read_only(self.rim_matrix / self.wheel_radius)
+
+    @cached_property
+    def _inverse_wheel_matrix(self) -> NDArray:
+        return _read_only(np.linalg.inv(self.wheel_matrix))
 
     def wheel_speeds(self, u: float, v: float, omega: float) -> NDArray:
         """Eq. 7: body velocity (u, v [m/s], ω [rad/s]) → three wheel angular speeds [rad/s]."""
@@ -169,7 +179,7 @@ class OmniKinematics:
         speeds = np.asarray(wheel_speeds, dtype=float)
         if speeds.shape != (3,):
             raise ValueError(f"expected three wheel speeds, got shape {speeds.shape}")
-        return np.linalg.solve(self.wheel_matrix, speeds)
+        return self._inverse_wheel_matrix @ speeds  # the matrix is regular (checked at construction)
 
     def wheel_speed_constraints(self, max_wheel_speed: float) -> tuple[NDArray, NDArray]:
         """Wheel speed limit |wheel angular speed| ≤ ``max_wheel_speed`` [rad/s] as ``A x ≤ b``.

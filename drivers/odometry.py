@@ -9,6 +9,7 @@ the body displacement; a dead-reckoned pose is kept too.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,8 +48,9 @@ class WheelOdometry:
     def update(self, angles: ArrayLike) -> OdometryStep:
         """Wheel angles now [rad] → the motion since the previous call (zero on the first)."""
         angles = np.asarray(angles, dtype=float).reshape(3)
-        if self._angles is None or not np.all(np.isfinite(angles)):
-            if np.all(np.isfinite(angles)):
+        finite = all(math.isfinite(value) for value in angles.tolist())
+        if self._angles is None or not finite:
+            if finite:
                 self._angles = angles.copy()
             return OdometryStep(np.zeros(3), self.pose)
         turned = angles - self._angles
