@@ -252,17 +252,23 @@ class MonteCarloLocalization:
 
     def _cluster_estimate(self) -> PoseEstimate:
         best = self.particles[int(np.argmax(self.weights))]
-        offset = self.particles[:, :2] - best[:2]
-        close = np.einsum("ij,ij->i", offset, offset) < self.settings.cluster_radius**2
-        angle_close = np.abs(_wrap(self.particles[:, 2] - best[2])) < 0.5
-        member = close & angle_close
+        # Offsets from the heaviest particle, heading wrapped: the cluster is within
+        # cluster_radius and 0.5 rad of it, so its offsets need no more wrapping below.
+        offset = self.particles - best
+        offset[:, 2] = _wrap(offset[:, 2])
+        member = (np.einsum("ij,ij->i", offset[:, :2], offset[:, :2]) < self.settings.cluster_radius**2) & (
+            np.abs(offset[:, 2]) < 0.5
+        )
         weights = self.weights[member]
-        cluster = self.particles[member]
+        cluster = offset[member]
         total = float(weights.sum())
         w = weights / total
-        x, y = float(w @ cluster[:, 0]), float(w @ cluster[:, 1])
-        theta = math.atan2(float(w @ np.sin(cluster[:, 2])), float(w @ np.cos(cluster[:, 2])))
-        residual = np.column_stack([cluster[:, 0] - x, cluster[:, 1] - y, _wrap(cluster[:, 2] - theta)])
+        dx, dy = w @ cluster[:, :2]
+        # The circular mean of the headings, about the heaviest particle's (rotation-invariant).
+        dtheta = math.atan2(float(w @ np.sin(cluster[:, 2])), float(w @ np.cos(cluster[:, 2])))
+        x, y = float(best[0] + dx), float(best[1] + dy)
+        theta = math.remainder(float(best[2]) + dtheta, 2.0 * math.pi)
+        residual = cluster - (dx, dy, dtheta)
         covariance = (residual * w[:, None]).T @ residual
         spread = math.sqrt(max(covariance[0, 0] + covariance[1, 1], 0.0))
         confidence = total * self.last_likelihood * math.exp(-spread / 0.1)
