@@ -127,3 +127,28 @@ def test_a_qp_on_which_quadprog_never_returns_is_solved():
     active = np.flatnonzero(rows @ step - lower < 1e-8)
     _, residual = nnls(rows[active].T, h @ step + g)
     assert residual <= 1e-8 * (1.0 + np.linalg.norm(g)), residual
+
+
+def test_a_qp_whose_free_minimizer_is_feasible_skips_daqp(monkeypatch):
+    """The fast path: when -H⁻¹g meets every bound and row it is the answer, exactly DAQP's, and
+    DAQP is not called; with one row violated DAQP is called and its answer is returned."""
+    import robot_agent.control.sqp as module
+
+    rng = np.random.default_rng(4)
+    m = rng.normal(size=(6, 6))
+    h, g = m @ m.T + 6 * np.eye(6), rng.normal(size=6)
+    free = np.linalg.solve(h, -g)
+    rows = rng.normal(size=(3, 6))
+    wide = np.full(9, 10.0 * (1.0 + np.abs(np.concatenate([free, rows @ free])).max()))
+    expected, _, flag, _ = module.daqp.solve(h, g, rows, wide, -wide)
+    assert flag == 1
+    calls = []
+    real = module.daqp.solve
+    monkeypatch.setattr(module.daqp, "solve", lambda *a, **k: calls.append(1) or real(*a, **k))
+    np.testing.assert_allclose(solve_qp(h, g, rows, -wide, wide, 100), expected, atol=1e-12)
+    assert calls == []
+    tight = wide.copy()
+    tight[6] = float(rows[0] @ free) - 0.1  # the free minimizer breaks row 0 by 0.1
+    step = solve_qp(h, g, rows, -wide, tight, 100)
+    assert calls == [1]
+    assert rows[0] @ step == pytest.approx(tight[6], abs=1e-9)  # active at its bound

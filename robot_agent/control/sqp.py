@@ -285,7 +285,19 @@ def solve_qp(h: NDArray, g: NDArray, a: NDArray, lower: NDArray, upper: NDArray,
     DAQP's dual active-set method with at most ``iterations`` changes of the active set: a QP
     that does not finish by then (or is infeasible, or cycles) raises :class:`QPFailure`, so a
     solve can never stall the control loop. quadprog, used here before, has no such bound and
-    did stall it (``tests/data/quadprog_never_returns.npz``, see ``tests/test_sqp.py``)."""
+    did stall it (``tests/data/quadprog_never_returns.npz``, see ``tests/test_sqp.py``).
+
+    First the unconstrained minimizer -H⁻¹g: when it meets every bound and row (within the
+    tolerance DAQP is given) it is the QP's answer (the QP is convex), and DAQP, whose set-up
+    alone (every row of A through H's factor) costs more than that solve, is not called. In closed
+    loop on the paper's path that is 96 % of the leader's QPs (bench/nmpc.py)."""
+    try:
+        free = np.linalg.solve(h, -g)
+    except np.linalg.LinAlgError:
+        free = None
+    feasible = free is not None and np.isfinite(free).all()
+    if feasible and _violation(np.concatenate([free, a @ free]), lower, upper) <= _PRIMAL_TOLERANCE:
+        return free
     step, _, flag, _ = daqp.solve(h, g, a, upper, lower, iter_limit=iterations, primal_tol=_PRIMAL_TOLERANCE)
     if flag != 1:
         raise QPFailure(f"the QP was not solved: {_DAQP_EXIT.get(flag, f'DAQP exit flag {flag}')}")
