@@ -295,8 +295,11 @@ def solve_qp(h: NDArray, g: NDArray, a: NDArray, lower: NDArray, upper: NDArray,
         free = np.linalg.solve(h, -g)
     except np.linalg.LinAlgError:
         free = None
-    feasible = free is not None and np.isfinite(free).all()
-    if feasible and _violation(np.concatenate([free, a @ free]), lower, upper) <= _PRIMAL_TOLERANCE:
+    if (
+        free is not None
+        and np.isfinite(free).all()
+        and _violation(np.concatenate([free, a @ free]), lower, upper) <= _PRIMAL_TOLERANCE
+    ):
         return free
     step, _, flag, _ = daqp.solve(h, g, a, upper, lower, iter_limit=iterations, primal_tol=_PRIMAL_TOLERANCE)
     if flag != 1:
