@@ -68,8 +68,12 @@ class SimulatedCamera:
         extra[0, 1] = BODY
         self._picture = np.vstack([picture, extra]).astype(np.uint8)
         radius = np.hypot(u - self.model.center_px[0], v - self.model.center_px[1])
+        # The map of the pixels that see no ground (outside the mirror, the body): into the extra
+        # row, written over the moved maps each frame with cv2.copyTo (numpy's masked copy of the
+        # two maps took 3.5 times as long).
         self._special_x = np.where(radius <= self.model.inner_px, 1.0, 0.0).astype(np.float32)
-        self._special_y = np.float32(rows)
+        self._special_y = np.full((height, width), rows, np.float32)
+        self._no_ground = (~self._valid).astype(np.uint8)
         self._origin = (field.x0, field.y0)
         # Image noise: a few noise images drawn once (as saturating +/- parts), picked per frame.
         self._noise = []
@@ -90,8 +94,8 @@ class SimulatedCamera:
         row0 = (pose[1] - self._origin[1]) / resolution
         map_x = cv2.addWeighted(self._x, c, self._y, -s, col0)
         map_y = cv2.addWeighted(self._x, s, self._y, c, row0)
-        np.copyto(map_x, self._special_x, where=~self._valid)
-        np.copyto(map_y, self._special_y, where=~self._valid)
+        cv2.copyTo(self._special_x, self._no_ground, map_x)
+        cv2.copyTo(self._special_y, self._no_ground, map_y)
         frame = cv2.remap(self._picture, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
         for ox, oy in others:
             dx = map_x - (ox - self._origin[0]) / resolution
@@ -104,5 +108,7 @@ class SimulatedCamera:
         if brightness != 1.0:
             frame = cv2.convertScaleAbs(frame, alpha=brightness)
         if self.blur:
-            frame = cv2.GaussianBlur(frame, (3, 3), 0.8)
+            # σ = 0: OpenCV's own 3 × 3 kernel (σ 0.8, [1 2 1] / 4) on its fixed-point path,
+            # half the time of the same kernel asked for by σ (within 2 grey levels of it).
+            frame = cv2.GaussianBlur(frame, (3, 3), 0)
         return frame
