@@ -40,7 +40,7 @@ from robot_agent.cpu_usage import CpuMeter, CpuUsage
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
 from robot_agent.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
-from robot_agent.memory_lock import freeze_start_up_objects
+from robot_agent.memory_lock import IdleCollector, freeze_start_up_objects
 from robot_agent.roles import FollowerRole, LeaderRole, Role
 from robot_agent.run_log import RunLog
 from robot_agent.sdnotify import Notifier
@@ -201,7 +201,8 @@ class Agent:
             self.bank.start()
             self.odometry.reset(self.odometry.pose, self.bank.read().angles)
             meter = CpuMeter(self.hardware.is_simulation)
-            exit_code = self._loop(stop, started)
+            with IdleCollector() as collector:
+                exit_code = self._loop(stop, started, collector)
             self._report_cpu(meter.usage())
             # A clean stop with no stop in force is the only exit after which the next start runs.
             self._leave_hold(f"fault: {self._exit_reason}" if exit_code else self.commands.reason)
@@ -227,7 +228,7 @@ class Agent:
         else:
             self.hold.clear()
 
-    def _loop(self, stop: threading.Event, started: float) -> int:
+    def _loop(self, stop: threading.Event, started: float, collector: IdleCollector) -> int:
         last_frame = 0.0
         overruns = 0
         ready = False
@@ -318,6 +319,7 @@ class Agent:
             duration = time.monotonic() - cycle
             overruns = overruns + 1 if duration > dt else 0
             self.sampling.record(duration)
+            collector.collect()  # the loop's garbage, in the time it would sleep
             time.sleep(max(MIN_IDLE_S, cycle + self.sampling.period - time.monotonic()))
 
     def _telemetry(

@@ -9,7 +9,12 @@
   CasADi, Zenoh, numpy and the agent made, and the walk held a leader's loop for 150 ms about
   10 s into every omni-sim run (its followers' references jumped back when its plans resumed).
   Collected once and frozen (``gc.freeze``) before the loop, those objects are never walked
-  again; the loop's own garbage is collected as before.
+  again.
+* ``IdleCollector``: the loop's own garbage, collected at the end of each cycle (in the time the
+  loop would sleep) rather than wherever an allocation happens to cross the collector's
+  threshold: automatic collection is off while the loop runs. Left automatic, a young
+  collection (40-150 µs) landed in one cycle of four and a middle one (0.7-1.5 ms) in one of
+  fifty, inside the cycle, between sensing and acting.
 """
 
 from __future__ import annotations
@@ -46,3 +51,37 @@ def freeze_start_up_objects() -> tuple[int, float]:
     duration = time.perf_counter() - started
     gc.freeze()
     return gc.get_freeze_count(), duration
+
+
+class IdleCollector:
+    """Automatic collection off inside ``with``; :meth:`collect` once per cycle, after its work.
+
+    Every cycle the young generation, every ``middle_every`` cycles the middle one too, every
+    ``full_every`` cycles all three (what came after the freeze: a few milliseconds, within the
+    idle part of a cycle). The schedule keeps the collector's own ratios (10 young collections
+    per middle one, 10 middle per full one); on leaving, automatic collection is restored as it
+    was.
+    """
+
+    def __init__(self, middle_every: int = 10, full_every: int = 100) -> None:
+        if not 1 <= middle_every <= full_every:
+            raise ValueError("collections: 1 <= middle_every <= full_every")
+        self.middle_every, self.full_every = middle_every, full_every
+        self.cycles = 0
+        self._was_enabled = False
+
+    def __enter__(self) -> IdleCollector:
+        self._was_enabled = gc.isenabled()
+        gc.disable()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._was_enabled:
+            gc.enable()
+
+    def collect(self) -> int:
+        """One cycle's collection; returns the generation collected."""
+        self.cycles += 1
+        generation = 2 if self.cycles % self.full_every == 0 else 1 if self.cycles % self.middle_every == 0 else 0
+        gc.collect(generation)
+        return generation

@@ -266,6 +266,33 @@ def test_start_up_objects_are_frozen_and_the_loops_garbage_is_still_collected():
     assert before_freed == after_freed == unchanged == "True"
 
 
+def test_the_loops_garbage_is_collected_in_its_idle_time_on_a_schedule():
+    """Inside the loop automatic collection is off: nothing is collected where an allocation
+    crosses the threshold (between sensing and acting), the young generation at each cycle's
+    end, the middle one every 10th cycle, all every 100th; leaving restores automatic collection."""
+    script = (
+        "import gc, weakref\n"
+        "from robot_agent.memory_lock import IdleCollector\n"
+        "class Node: pass\n"
+        "def garbage():\n"
+        "    a, b = Node(), Node(); a.b, b.a = b, a\n"
+        "    return weakref.ref(a)\n"
+        "with IdleCollector() as collector:\n"
+        "    inside = gc.isenabled()\n"
+        "    ref = garbage()\n"
+        "    for _ in range(2000):\n"
+        "        [[] for _ in range(5)]  # allocations far past the young threshold\n"
+        "    kept = ref() is not None\n"
+        "    generations = [collector.collect() for _ in range(100)]\n"
+        "    freed = ref() is None\n"
+        "print(inside, kept, freed, generations.count(0), generations.count(1), generations[-1], gc.isenabled())\n"
+    )
+    inside, kept, freed, young, middle, last, after = fresh_python(script).split()
+    assert inside == "False" and kept == "True" and freed == "True"
+    assert (young, middle, last) == ("90", "9", "2")
+    assert after == "True"
+
+
 def test_a_swapped_drive_refuses_the_start_in_one_line_and_nothing_moves(tmp_path):
     leader, _ = configs(tmp_path)
     # The simulated drives answer 0x29001301..03 at nodes 1..3; this robot file has 1 and 3 swapped.
