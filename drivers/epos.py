@@ -592,9 +592,14 @@ class EposBank:
         except (can.CanError, OSError) as exc:
             log.info("quick stop by RxPDO failed: %s", exc)
 
-    def set_wheel_speeds(self, speeds: ArrayLike) -> None:
+    def set_wheel_speeds(self, speeds: ArrayLike, sync: bool = True) -> None:
         """Command three wheel angular speeds [rad/s]: one RxPDO per drive, a SYNC, and the host
         heartbeat (which proves to the drives that this loop runs).
+
+        ``sync=False`` leaves the SYNC to a later :meth:`sync` in the same cycle: the RxPDOs act
+        on arrival (transmission type 255), the SYNC only has the drives sample and send their
+        TxPDOs, so a loop that sends it after its other work has those answers (and the host's
+        handling of them) arrive while it sleeps, not while it works.
 
         After a fault the drives are held quick-stopped whatever is asked, until the next
         successful :meth:`fault_reset`; a drive that is not NMT operational is then stopped by
@@ -608,10 +613,15 @@ class EposBank:
         if len(wheels) != 3:
             raise ValueError(f"expected three wheel speeds, got {len(wheels)}")
         self._send_setpoints([round(float(rpm)) for rpm in self.options.gearing.motor_rpm(wheels)])
-        self._send(cia402.SYNC_COB_ID, b"")
+        if sync:
+            self.sync()
         self._send_host_heartbeat()
         if self._stopped:
             self._stop_unreachable_drives()
+
+    def sync(self) -> None:
+        """A SYNC: every drive samples and sends its TxPDOs (feedback for the next :meth:`read`)."""
+        self._send(cia402.SYNC_COB_ID, b"")
 
     def _stop_unreachable_drives(self) -> None:
         for node_id, drive in self._drives.items():

@@ -303,7 +303,7 @@ class Agent:
             if not decision.may_move:
                 self.role.idle(now)
             mark = time.monotonic()
-            self.bank.set_wheel_speeds(wheels)
+            self.bank.set_wheel_speeds(wheels, sync=False)
             phases["can"] = time.monotonic() - mark
             mark = time.monotonic()
             self._telemetry(
@@ -319,6 +319,9 @@ class Agent:
             duration = time.monotonic() - cycle
             overruns = overruns + 1 if duration > dt else 0
             self.sampling.record(duration)
+            # The SYNC after the cycle's work: the drives' TxPDOs, and this process's handling of
+            # them, come while the loop idles (the setpoints above acted on arrival).
+            self.bank.sync()
             collector.collect()  # the loop's garbage, in the time it would sleep
             time.sleep(max(MIN_IDLE_S, cycle + self.sampling.period - time.monotonic()))
 

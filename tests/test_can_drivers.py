@@ -288,3 +288,20 @@ def test_dropped_frames_and_encoder_noise_do_not_raise_false_faults(rig):
     np.testing.assert_allclose(feedback.speeds, [5.0, -5.0, 5.0], rtol=0.02)
     for node_id in (1, 2, 3):  # healed before the rig closes: close() through 20 % lost answers is
         drives.drop_frames(node_id, 0.0)  # SDO retries, 15-50 s in the guest, and not what this tests
+
+
+def test_the_sync_can_be_sent_after_the_setpoints(rig, monkeypatch):
+    """The agent sends the SYNC after its cycle's work: set_wheel_speeds(sync=False) sends the
+    RxPDOs (which act on arrival) and the host heartbeat but no SYNC, and sync() sends it; the
+    default sends both, as before."""
+    _, bank = rig
+    sent: list[int] = []
+    real = bank.network.send_message
+    monkeypatch.setattr(bank.network, "send_message", lambda can_id, data: (sent.append(can_id), real(can_id, data)))
+    bank.set_wheel_speeds(np.array([1.0, 0.0, -1.0]), sync=False)
+    assert sorted(sent[:3]) == [0x201, 0x202, 0x203] and 0x080 not in sent
+    bank.sync()
+    assert sent[-1] == 0x080
+    sent.clear()
+    bank.set_wheel_speeds(np.zeros(3))
+    assert 0x080 in sent and sent.index(0x080) > max(sent.index(i) for i in (0x201, 0x202, 0x203))
