@@ -36,6 +36,7 @@ import casadi
 import daqp
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from robot_agent.control.compiled import native
 
@@ -287,16 +288,13 @@ def solve_qp(h: NDArray, g: NDArray, a: NDArray, lower: NDArray, upper: NDArray,
     solve can never stall the control loop. quadprog, used here before, has no such bound and
     did stall it (``tests/data/quadprog_never_returns.npz``, see ``tests/test_sqp.py``).
 
-    First the unconstrained minimizer -H⁻¹g: when it meets every bound and row (within the
+    First the unconstrained minimizer -H⁻¹g (Cholesky): when it meets every bound and row (within the
     tolerance DAQP is given) it is the QP's answer (the QP is convex), and DAQP, whose set-up
     alone (every row of A through H's factor) costs more than that solve, is not called. In closed
     loop on the paper's path that is 96 % of the leader's QPs (bench/nmpc.py)."""
-    try:
-        free = np.linalg.solve(h, -g)
-    except np.linalg.LinAlgError:
-        free = None
+    _, free, info = lapack.dposv(h, -g)  # Cholesky (H is positive definite): LAPACK, no wrapper
     if (
-        free is not None
+        info == 0
         and np.isfinite(free).all()
         and _violation(np.concatenate([free, a @ free]), lower, upper) <= _PRIMAL_TOLERANCE
     ):
