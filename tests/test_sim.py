@@ -48,6 +48,10 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
     for robot in summary["robots"]:
         assert robot["localization_error_rms_m"] <= 0.03
         assert robot["plans_received"] > 100
+        assert 0 <= robot["overruns"] <= robot["cycles"] and robot["cycles"] > 100
+        # CPU over the loop, the agent's threads apart from the simulated hardware's (no bound:
+        # a figure, measured by bench/agent.py; here only that every agent reported it)
+        assert robot["agent_cpu_percent"] > 0.0 and robot["simulation_cpu_percent"] > 0.0
     for figure in ("fig6_snapshots.png", "fig7_pose_errors.png", "fig8_velocities.png"):
         assert (out / figure).stat().st_size > 10_000
     assert "formation error RMS" in capsys.readouterr().out

@@ -62,6 +62,20 @@ def largest(values) -> float:
     return float(values.max()) if values.size else math.nan
 
 
+def cpu_figures(logs: FilePath, robot: int) -> dict[str, float]:
+    """The agent's CPU over its loop (``robot<N>.cpu.json``, robot_agent.cpu_usage), in % of one
+    core: its own threads, and the simulated hardware's beside them; empty if the agent wrote none."""
+    try:
+        cpu = json.loads((logs / f"robot{robot}.cpu.json").read_text())
+        percent = 100.0 / cpu["wall_s"]
+        return {
+            "agent_cpu_percent": round(cpu["agent_s"] * percent, 2),
+            "simulation_cpu_percent": round(cpu["simulation_s"] * percent, 2),
+        }
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError):
+        return {}
+
+
 def start_time(leader: list[dict]) -> float:
     """t = 0 of a run: the leader's first running cycle (the start command), on the fleet clock."""
     return next((row["t"] for row in leader if row["state"] == "running"), leader[0]["t"])
@@ -139,7 +153,9 @@ def analyse(out: FilePath, codes: dict[int, int], scenario: Scenario, wall: floa
                 "solve_ms_p95": float(np.nanpercentile(solve, 95)),
                 "cycle_ms_median": float(np.median(cycle)),
                 "cycle_ms_p95": float(np.percentile(cycle, 95)),
+                "cycles": len(rows),
                 "overruns": overruns,
+                **cpu_figures(logs, robot),
                 "plans_received": plans,
                 "plans_lost": lost,
                 "clock_offset_error_ms": float(np.median(clock[settled])) if settled.any() else math.nan,
