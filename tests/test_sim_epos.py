@@ -249,3 +249,47 @@ def test_a_stall_of_the_simulation_does_not_stop_the_motor(drive):
     elapsed, counted = time.monotonic() - start, simulated.position - before
     expected = 600 / 60 * simulated.motor.encoder_counts_per_turn * elapsed
     assert counted == pytest.approx(expected, rel=0.03)
+
+
+def test_a_tpdo_reconfigured_in_operation_is_sent_as_configured_from_the_next_sync(drive):
+    """The simulation keeps its synchronous TPDOs in a table (reading 0x1800-0x1A03 on every SYNC
+    was half of its bus thread's time); every stored write of that configuration, and a reset,
+    must show at the next SYNC: a TPDO disabled falls silent, remapped it carries the new
+    objects, with transmission type 2 it comes every second SYNC, and after a reset it is the
+    dictionary's again."""
+    _, node, master = drive
+    frames: list[bytes] = []
+    master.network.subscribe(cia402.TPDO_BASES[0] + 1, lambda _id, data, _t: frames.append(bytes(data)))
+
+    def lengths_after(syncs: int) -> list[int]:
+        frames.clear()
+        for _ in range(syncs):
+            master.network.sync.transmit()
+        # An SDO answer comes after the TPDOs of every SYNC before it (one bus, one thread on
+        # each side, in order): the frames are all in once it is.
+        assert node.sdo[cia402.STATUSWORD].raw is not None
+        return [len(frame) for frame in frames]
+
+    def configure(objects: list[int], transmission: int) -> None:
+        node.tpdo[1].clear()
+        for index in objects:
+            node.tpdo[1].add_variable(index)
+        node.tpdo[1].trans_type = transmission
+        node.tpdo[1].enabled = True
+        node.tpdo[1].save()
+
+    node.tpdo.read()
+    configure([cia402.STATUSWORD], 1)
+    node.nmt.send_command(cia402.NMT_START)
+    assert lengths_after(3) == [2, 2, 2]
+    node.tpdo[1].enabled = False
+    node.tpdo[1].save()
+    assert lengths_after(3) == []
+    configure([cia402.STATUSWORD, cia402.VELOCITY_ACTUAL], 2)
+    assert lengths_after(4) == [6, 6]
+    master.reset_communication(1)  # the dictionary's TPDO 1 again
+    node.nmt.send_command(cia402.NMT_START)
+    count = node.sdo[cia402.TPDO_MAPPING][0].raw
+    mapped = [node.sdo[cia402.TPDO_MAPPING][sub].raw & 0xFF for sub in range(1, count + 1)]
+    assert node.sdo[cia402.TPDO_PARAMETERS][2].raw == 1
+    assert lengths_after(2) == [sum(mapped) // 8] * 2

@@ -19,6 +19,8 @@ for it; the driver never depends on which code it gets, only that the write was 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import canopen
 from canopen import objectdictionary
 from canopen.sdo import SdoAbortedError
@@ -47,7 +49,15 @@ def _pdo_kind(index: int) -> tuple[str, int, int] | None:
 
 
 class StrictLocalNode(canopen.LocalNode):
-    """``canopen.LocalNode`` with the DCF's limits and CiA 301's PDO rules enforced on writes."""
+    """``canopen.LocalNode`` with the DCF's limits and CiA 301's PDO rules enforced on writes.
+
+    ``stored_callbacks`` are called with (index, subindex) after a write is stored (canopen's
+    write callbacks run before): for what the simulation derives from the dictionary.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.stored_callbacks: list[Callable[[int, int], None]] = []
 
     def set_data(self, index: int, subindex: int, data: bytes, check_writable: bool = False) -> None:
         obj = self._find_object(index, subindex)
@@ -63,6 +73,8 @@ class StrictLocalNode(canopen.LocalNode):
             if pdo is not None:
                 self._check_pdo_write(pdo, subindex, value)
         super().set_data(index, subindex, data, check_writable)
+        for callback in self.stored_callbacks:
+            callback(index, subindex)
 
     def value(self, index: int, subindex: int = 0) -> int:
         """The stored (or default) value of an integer object."""

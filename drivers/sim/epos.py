@@ -124,6 +124,7 @@ class SimulatedEpos:
         self.network = network
         self.node.add_write_callback(self._on_write)
         self.node.add_read_callback(self._on_read)
+        self.node.stored_callbacks.append(self._on_stored)
         self.serial_number = 0x2900_1300 + node_id  # 0x1018:4, unique per simulated drive
         # Drive state.
         self.state = State.SWITCH_ON_DISABLED
@@ -140,6 +141,8 @@ class SimulatedEpos:
         self._sync_count = 0
         self._rpdo_ids: dict[int, int] = {}  # COB-ID -> RPDO number
         self._rpdos_dirty = False
+        self._tpdo_version = 0  # counts stored writes of the TPDO configuration (and resets)
+        self._tpdos: tuple[int, list[tuple[int, int, list[tuple[int, int, int]]]]] | None = None
         self._host_heartbeat: tuple[int, float] | None = None  # (host id, timeout s)
         self._host_seen: float | None = None
         # Injected faults.
@@ -168,6 +171,7 @@ class SimulatedEpos:
         data = variable.encode_raw(value)
         self._stored.setdefault(index, {})[subindex] = data
         self.node.data_store.setdefault(index, {})[subindex] = data
+        self._on_stored(index, subindex)
 
     @property
     def max_system_speed_rpm(self) -> int:
@@ -223,6 +227,7 @@ class SimulatedEpos:
 
     def _reset(self, application: bool) -> None:
         """NMT reset communication (0x1000-0x1FFF back to stored values) or reset node (all)."""
+        self._tpdo_version += 1  # the dictionary changes below without set_data
         for index in list(self.node.data_store):
             if application or index in COMMUNICATION_OBJECTS:
                 del self.node.data_store[index]
@@ -467,18 +472,35 @@ class SimulatedEpos:
             return
         with self._lock:
             self._sync_count += 1
+            for cob_id, transmission, mapping in self._synchronous_tpdos():
+                if self._sync_count % transmission:
+                    continue
+                payload = b"".join(self.node.get_data(index, sub)[: bits // 8] for index, sub, bits in mapping)
+                self.network.send_message(cob_id, payload)
+
+    def _synchronous_tpdos(self) -> list[tuple[int, int, list[tuple[int, int, int]]]]:
+        """(CAN id, transmission type, mapping) of each valid synchronous TPDO, as the dictionary
+        holds them now. Read again after any write to 0x1800-0x1803 or 0x1A00-0x1A03 (or a
+        reset): a write marks the table stale only once it is stored, so a table read while a
+        write is under way is read again at the next SYNC."""
+        version = self._tpdo_version
+        if self._tpdos is None or self._tpdos[0] != version:
+            table = []
             for number in range(4):
                 cob_id = self._read(cia402.TPDO_PARAMETERS + number, 1)
                 transmission = self._read(cia402.TPDO_PARAMETERS + number, 2)
                 if cob_id & cia402.PDO_DISABLED or not 1 <= transmission <= 240:
                     continue
-                if self._sync_count % transmission:
-                    continue
-                payload = b"".join(
-                    self.node.get_data(index, subindex)[: bits // 8]
-                    for index, subindex, bits in self._mapping(cia402.TPDO_MAPPING + number)
-                )
-                self.network.send_message(cob_id & 0x7FF, payload)
+                table.append((cob_id & 0x7FF, transmission, self._mapping(cia402.TPDO_MAPPING + number)))
+            self._tpdos = (version, table)
+        return self._tpdos[1]
+
+    def _on_stored(self, index: int, subindex: int) -> None:
+        """After a write is stored (StrictLocalNode): TPDO configuration changes mark the table."""
+        if cia402.TPDO_PARAMETERS <= index < cia402.TPDO_PARAMETERS + 4 or (
+            cia402.TPDO_MAPPING <= index < cia402.TPDO_MAPPING + 4
+        ):
+            self._tpdo_version += 1
 
     # -- physics ------------------------------------------------------------------------------
     def _target_rpm(self) -> float:
