@@ -27,8 +27,8 @@ import time
 import timeit
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
-import numpy as np
 
+from bench.figures import timing
 from comms import topics
 from comms.clock import ClockServer, ClockSynchronizer, FleetClock, SkewedClock
 from comms.messages import SCHEMA_VERSION, LeaderPlan, decode, encode
@@ -44,16 +44,6 @@ def sample_plan(seq: int, stamp: float) -> LeaderPlan:
     return LeaderPlan(
         version=SCHEMA_VERSION, fleet="bench", sender=0, incarnation=1, seq=seq, stamp=stamp, s=1.0, **PLAN_FIELDS
     )
-
-
-def summary(name: str, values_s, **extra) -> dict:
-    ms = np.asarray(values_s) * 1e3
-    return {
-        "measure": name,
-        "median_ms": round(float(np.median(ms)), 4),
-        "p95_ms": round(float(np.percentile(ms, 95)), 4),
-        **extra,
-    }
 
 
 def zenoh_latency(samples: int, checked: bool, qos: Qos | None = PLAN_QOS) -> dict:
@@ -105,7 +95,7 @@ def zenoh_latency(samples: int, checked: bool, qos: Qos | None = PLAN_QOS) -> di
     name = "plan latency, zenoh, decode only (baseline)"
     if checked:
         name = f"plan latency, zenoh, checks, {'real-time' if qos is PLAN_QOS else 'default QoS'}"
-    return summary(name, latencies[50:], samples=len(latencies))
+    return timing(name, latencies[50:], samples=len(latencies))
 
 
 def tcp_latency(samples: int) -> dict:
@@ -126,7 +116,7 @@ def tcp_latency(samples: int) -> dict:
         time.sleep(0.001)
     for sock in (client, connection, server):
         sock.close()
-    return summary("plan latency, plain TCP (baseline)", latencies[50:], samples=len(latencies) - 50)
+    return timing("plan latency, plain TCP (baseline)", latencies[50:], samples=len(latencies) - 50)
 
 
 def codec() -> list[dict]:
@@ -134,7 +124,7 @@ def codec() -> list[dict]:
     payload = encode(message)
     encode_s = [timeit.timeit(lambda: encode(message), number=100) / 100 for _ in range(200)]
     decode_s = [timeit.timeit(lambda: decode(payload), number=100) / 100 for _ in range(200)]
-    return [summary("encode LeaderPlan", encode_s, bytes=len(payload)), summary("decode LeaderPlan", decode_s)]
+    return [timing("encode LeaderPlan", encode_s, bytes=len(payload)), timing("decode LeaderPlan", decode_s)]
 
 
 def clock_sync() -> dict:
@@ -156,7 +146,7 @@ def clock_sync() -> dict:
     server.close()
     follower_session.close()
     master_session.close()
-    return summary("clock offset error", errors, injected_offset_s=-0.5, injected_drift_ppm=130)
+    return timing("clock offset error", errors, injected_offset_s=-0.5, injected_drift_ppm=130)
 
 
 def main(argv: list[str] | None = None) -> int:

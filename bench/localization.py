@@ -22,22 +22,13 @@ import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench
 import numpy as np
 from test_localization import run, settled_after
 
+from bench.figures import timing
 from drivers.sim.camera import SimulatedCamera
 from localization.camera import CameraModel
 from localization.field import Field
 from localization.lines import LineExtractor
 from localization.mcl import MCLSettings, MonteCarloLocalization
 from robot_agent.geometry import Path
-
-
-def timing(name: str, seconds: list[float], **extra) -> dict:
-    ms = np.asarray(seconds) * 1e3
-    return {
-        "measure": name,
-        "median_ms": round(float(np.median(ms)), 4),
-        "p95_ms": round(float(np.percentile(ms, 95)), 4),
-        **extra,
-    }
 
 
 def costs(field: Field, path: Path) -> list[dict]:
