@@ -31,6 +31,8 @@ from pathlib import Path
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 import numpy as np
 
+from bench.figures import timing
+from robot_agent.cpu_usage import CpuUsage
 from tools.scenario import load_scenario
 from tools.sim import write_configs
 
@@ -55,17 +57,8 @@ def baseline(period_s: float, repeats: int = 200) -> list[dict]:
             start = time.perf_counter()
             _work(a)
             times.append(time.perf_counter() - start)
-        rows.append(_figures(name, np.array(times) * 1e3))
+        rows.append(timing(name, times))
     return rows
-
-
-def _figures(name: str, values_ms: np.ndarray, **extra) -> dict:
-    return {
-        "measure": name,
-        "median_ms": round(float(np.median(values_ms)), 4),
-        "p95_ms": round(float(np.percentile(values_ms, 95)), 4),
-        **extra,
-    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,21 +73,20 @@ def main(argv: list[str] | None = None) -> int:
                    "--sim", "--duration", str(args.seconds), "--log-dir", folder, "--log-level", "WARNING"]  # fmt: skip
         subprocess.run(command, check=True, timeout=args.seconds + 60)
         rows = [json.loads(line) for line in (Path(folder) / "robot0.jsonl").read_text().splitlines()]
-        cpu = json.loads((Path(folder) / "robot0.cpu.json").read_text())
+        cpu = CpuUsage.read(Path(folder) / "robot0.cpu.json")
     rows = [row for row in rows if row["state"] == "running"]
     for phase in ["odometry", "localization", "nmpc", "can", "comms"]:
-        results.append(_figures(f"phase {phase}", np.array([row["phases_ms"].get(phase, 0.0) for row in rows])))
-    percent = 100.0 / cpu["wall_s"]
+        results.append(timing(f"phase {phase}", [row["phases_ms"].get(phase, 0.0) / 1e3 for row in rows]))
     results.append(
-        _figures(
+        timing(
             "leader cycle",
-            np.array([row["cycle_ms"] for row in rows]),
-            cpu_percent=round(cpu["agent_s"] * percent, 2),
-            loop_cpu_percent=round(cpu["loop_s"] * percent, 2),
+            [row["cycle_ms"] / 1e3 for row in rows],
+            cpu_percent=round(cpu.percent(cpu.agent_s), 2),
+            loop_cpu_percent=round(cpu.percent(cpu.loop_s), 2),
         )
     )
-    results.append({"measure": "simulated hardware", "cpu_percent": round(cpu["simulation_s"] * percent, 2)})
-    results.append(_figures("sampling period δ", np.array([row["dt"] for row in rows]) * 1e3))
+    results.append({"measure": "simulated hardware", "cpu_percent": round(cpu.percent(cpu.simulation_s), 2)})
+    results.append(timing("sampling period δ", [row["dt"] for row in rows]))
     for row in results:
         if args.json:
             print(json.dumps(row))

@@ -10,10 +10,13 @@ counts threads Python did not start: Zenoh's).
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 
 def _thread_seconds() -> dict[threading.Thread, float]:
@@ -55,14 +58,14 @@ class CpuUsage:
         )
 
     def as_dict(self) -> dict:
-        return {
-            "wall_s": self.wall_s,
-            "process_s": self.process_s,
-            "agent_s": self.agent_s,
-            "loop_s": self.loop_s,
-            "simulation_s": self.simulation_s,
-            "threads": self.threads,
-        }
+        """The fields, and ``agent_s`` for readers of the file (``robot<N>.cpu.json``)."""
+        return {**dataclasses.asdict(self), "agent_s": self.agent_s}
+
+    @classmethod
+    def read(cls, path: Path) -> CpuUsage:
+        """What :meth:`as_dict` wrote to ``path`` (OSError, ValueError, KeyError, TypeError if not)."""
+        data = json.loads(path.read_text())
+        return cls(**{field.name: data[field.name] for field in dataclasses.fields(cls)})
 
 
 class CpuMeter:

@@ -13,6 +13,7 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
+from robot_agent.cpu_usage import CpuUsage
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.geometry.angles import wrap_angles
 from tools.scenario import Scenario
@@ -66,14 +67,13 @@ def cpu_figures(logs: FilePath, robot: int) -> dict[str, float]:
     """The agent's CPU over its loop (``robot<N>.cpu.json``, robot_agent.cpu_usage), in % of one
     core: its own threads, and the simulated hardware's beside them; empty if the agent wrote none."""
     try:
-        cpu = json.loads((logs / f"robot{robot}.cpu.json").read_text())
-        percent = 100.0 / cpu["wall_s"]
-        return {
-            "agent_cpu_percent": round(cpu["agent_s"] * percent, 2),
-            "simulation_cpu_percent": round(cpu["simulation_s"] * percent, 2),
-        }
-    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError):
+        cpu = CpuUsage.read(logs / f"robot{robot}.cpu.json")
+    except (OSError, ValueError, KeyError, TypeError):
         return {}
+    return {
+        "agent_cpu_percent": round(cpu.percent(cpu.agent_s), 2),
+        "simulation_cpu_percent": round(cpu.percent(cpu.simulation_s), 2),
+    }
 
 
 def start_time(leader: list[dict]) -> float:
