@@ -23,6 +23,15 @@ MAX_MESSAGE_BYTES = 64 * 1024  # Zenoh's own limit on a (reassembled) message; i
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})$")
 
 
+def parse_endpoint(endpoint: str) -> tuple[str, str, int]:
+    """(protocol, host, port) of a Zenoh endpoint such as ``tls/192.168.10.11:7447`` (an IPv6
+    host without its brackets); ValueError for anything else."""
+    match = _ENDPOINT.fullmatch(endpoint)
+    if match is None:
+        raise ValueError(f"zenoh endpoint {endpoint!r}: expected PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+    return match[1], match[2].strip("[]"), int(match[3])
+
+
 class SessionError(RuntimeError):
     """A session that cannot be opened; one line with the endpoints and the reason."""
 
@@ -60,8 +69,7 @@ class SessionSettings:
         if self.mode not in ("peer", "client"):
             raise ValueError(f"zenoh mode must be 'peer' or 'client', got {self.mode!r}")
         for endpoint in (*self.listen, *self.connect):
-            if not _ENDPOINT.fullmatch(endpoint):
-                raise ValueError(f"zenoh endpoint {endpoint!r}: expected PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+            parse_endpoint(endpoint)
         if self.mode == "client" and not self.connect:
             raise ValueError("zenoh client mode needs at least one connect endpoint (the router)")
         if self.tls is not None:

@@ -15,9 +15,13 @@ import os
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+RATE_HZ = 30.0
+"""The rate at which a camera is read [Hz]."""
 
 
 class CameraError(RuntimeError):
@@ -30,7 +34,7 @@ class FrameSource:
     def __init__(
         self,
         grab: Callable[[], np.ndarray | None],
-        rate: float = 30.0,
+        rate: float = RATE_HZ,
         name: str = "camera",
         captured_at_call: bool = False,
     ) -> None:
@@ -94,7 +98,7 @@ def _below_real_time() -> None:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
-def v4l2_camera(device: str, rate: float = 30.0) -> FrameSource:
+def v4l2_camera(device: str, rate: float = RATE_HZ) -> FrameSource:
     """The robot's camera at ``device`` (e.g. /dev/video0); CameraError if it cannot be opened."""
     capture = cv2.VideoCapture(device)
     if not capture.isOpened():
@@ -105,3 +109,44 @@ def v4l2_camera(device: str, rate: float = 30.0) -> FrameSource:
         return frame if ok else None
 
     return FrameSource(grab, rate, name=f"camera {device}")
+
+
+@dataclass(frozen=True)
+class CameraProbe:
+    """What a camera delivered when opened at a requested size and rate (:func:`probe_camera`).
+
+    Attributes:
+        device: what was opened.
+        frames: frames read.
+        size: (height, width) of the last frame [px]; None when no frame came.
+        rate_hz: frames per second over the probe.
+    """
+
+    device: str
+    frames: int
+    size: tuple[int, int] | None
+    rate_hz: float
+
+
+def probe_camera(device: str, size: tuple[int, int], rate: float, seconds: float = 1.0) -> CameraProbe:
+    """Open ``device`` (a V4L2 device such as /dev/video0, or anything OpenCV opens) asking for
+    ``size`` (height, width) [px] and ``rate`` [Hz], and read frames for ``seconds`` (at least
+    three); CameraError if it cannot be opened. Nothing else uses the camera meanwhile."""
+    capture = cv2.VideoCapture(device)
+    if not capture.isOpened():
+        raise CameraError(f"camera {device}: cannot open")
+    try:
+        capture.set(cv2.CAP_PROP_FRAME_HEIGHT, size[0])
+        capture.set(cv2.CAP_PROP_FRAME_WIDTH, size[1])
+        capture.set(cv2.CAP_PROP_FPS, rate)
+        frames, shape = 0, None
+        started = time.monotonic()
+        while frames < 3 or time.monotonic() - started < seconds:
+            ok, frame = capture.read()
+            if not ok:
+                break
+            frames, shape = frames + 1, (int(frame.shape[0]), int(frame.shape[1]))
+        elapsed = time.monotonic() - started
+    finally:
+        capture.release()
+    return CameraProbe(device, frames, shape, frames / elapsed if elapsed > 0 else 0.0)

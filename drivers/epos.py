@@ -48,6 +48,7 @@ waits for standstill and then disables the drives.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -192,6 +193,45 @@ class WheelFeedback:
         return all(state is State.OPERATION_ENABLED for state in self.states)
 
 
+@dataclass(frozen=True)
+class DriveInspection:
+    """One drive as a preflight check found it (:meth:`EposBank.inspect`).
+
+    Attributes:
+        node_id: its CANopen node id.
+        booted: it answered NMT reset communication with its boot-up message.
+        identity: 0x1018:01-04 (vendor id, product code, revision number, serial number); None
+            when it did not boot or did not answer by SDO.
+        state: its CiA 402 state (statusword 0x6041), None likewise.
+        heartbeat_s: the mean period of its heartbeats at the configured 0x1017 [s]; None when
+            fewer than two came.
+        problem: what is wrong with it, in one line; None when nothing is.
+    """
+
+    node_id: int
+    booted: bool
+    identity: tuple[int, int, int, int] | None = None
+    state: State | None = None
+    heartbeat_s: float | None = None
+    problem: str | None = None
+
+
+def _with_heartbeat(report: DriveInspection, beats: list[float], period: float) -> DriveInspection:
+    """``report`` with the heartbeat's mean period from its arrival times ``beats`` [s]; a
+    missing or a heartbeat slower than twice its ``period`` [s] is its problem (unless it has one)."""
+    heartbeat = (beats[-1] - beats[0]) / (len(beats) - 1) if len(beats) >= 2 else None
+    problem = report.problem
+    if problem is None and heartbeat is None:
+        problem = f"no heartbeat at 0x1017 = {period * 1000:.0f} ms"
+    elif problem is None and heartbeat is not None and heartbeat > 2.0 * period:
+        problem = f"heartbeat every {heartbeat * 1000:.0f} ms at 0x1017 = {period * 1000:.0f} ms"
+    return dataclasses.replace(report, heartbeat_s=heartbeat, problem=problem)
+
+
+def _without_node(exc: DriveError, node_id: int) -> str:
+    return str(exc).removeprefix(f"EPOS node {node_id}: ")
+
+
 class _DriveState:
     """What the host knows of one drive (updated from the bus thread)."""
 
@@ -309,18 +349,30 @@ class EposBank:
             raise DriveError(f"CAN: reading the bus failed before start: {exc}") from None
         return dropped
 
-    def _bring_up(self) -> None:
-        self._commanding, self._stopped = False, True
+    def _reset_communication(self) -> list[int]:
+        """NMT reset communication to every drive; the node ids whose boot-up message did not
+        come within ``boot_timeout``."""
         for node_id, drive in self._drives.items():
             drive.booted.clear()
             self._send_nmt(cia402.NMT_RESET_COMMUNICATION, node_id)
         deadline = time.monotonic() + self.options.boot_timeout
-        for node_id, drive in self._drives.items():
-            if not drive.booted.wait(max(0.0, deadline - time.monotonic())):
-                raise DriveError(
-                    f"EPOS node {node_id} did not boot within {self.options.boot_timeout:g} s "
-                    "(no boot-up message after NMT reset communication): check power, wiring, node id and bitrate"
-                )
+        return [
+            node_id
+            for node_id, drive in self._drives.items()
+            if not drive.booted.wait(max(0.0, deadline - time.monotonic()))
+        ]
+
+    def _no_boot_up(self) -> str:
+        return (
+            f"did not boot within {self.options.boot_timeout:g} s (no boot-up message after NMT reset "
+            "communication): check power, wiring, node id and bitrate"
+        )
+
+    def _bring_up(self) -> None:
+        self._commanding, self._stopped = False, True
+        silent = self._reset_communication()
+        if silent:
+            raise DriveError(f"EPOS node {silent[0]} {self._no_boot_up()}")
         for node_id in self.node_ids:
             self._make_safe(node_id)
         writes = self.configuration()
@@ -373,6 +425,13 @@ class EposBank:
 
     def _check_settings(self, position: int, node_id: int, configuration: list[tuple[int, int, int]]) -> None:
         """The drive's own settings against the configuration (module docstring, step 2)."""
+        problem = self._settings_problem(position, node_id, configuration)
+        if problem is not None:
+            raise DriveError(f"EPOS node {node_id}: {problem}; refusing to start")
+
+    def _settings_problem(self, position: int, node_id: int, configuration: list[tuple[int, int, int]]) -> str | None:
+        """The first of the drive's own settings that does not fit the configuration, in one
+        line (None: all fit); raises DriveError when the drive does not answer."""
         o = self.options
         read = functools.partial(self._sdo_read, node_id)
         problem = None
@@ -422,8 +481,7 @@ class EposBank:
                     f"serial number {serial}, the robot file's serial_numbers expect {expected} at this node "
                     "(a swapped cable, a wrong node id or a replaced drive?)"
                 )
-        if problem is not None:
-            raise DriveError(f"EPOS node {node_id}: {problem}; refusing to start")
+        return problem
 
     def configuration(self) -> list[tuple[int, int, int]]:
         """(index, subindex, value) of every SDO write of the bring-up, in order.
@@ -517,6 +575,74 @@ class EposBank:
             raise DriveError(f"EPOS node {', '.join(missing)}: no TxPDO answered SYNC (PDO configuration not taken?)")
         late = [str(n) for n, d in self._drives.items() if d.nmt_state != cia402.NMT_STATE_OPERATIONAL]
         raise DriveError(f"EPOS node {', '.join(late)}: not NMT operational after NMT start (its heartbeat says so)")
+
+    # -- preflight ------------------------------------------------------------------------------
+    def inspect(self, heartbeats: int = 4) -> list[DriveInspection]:
+        """A preflight look at every drive, in node order, that enables none and moves nothing
+        (``omni-doctor``).
+
+        NMT reset communication and each drive's boot-up; its identity (0x1018) and CiA 402
+        state; its own settings as :meth:`start` checks them (module docstring, step 2), the
+        serial numbers included; its heartbeat at the configured 0x1017, timed over
+        ``heartbeats`` periods. Then NMT reset communication again, which leaves every drive
+        pre-operational with the communication objects it has at power-on. Only for a bus that
+        no other master drives (:func:`drivers.preflight.master_traffic`): a running agent's
+        drives would lose their PDOs and quick-stop.
+        """
+        if self._started:
+            raise DriveError("inspect() is for drives that this bank has not started")
+        self._discard_pending()
+        self.network.connect()
+        period = self.options.drive_heartbeat_ms / 1000.0
+        beats: dict[int, list[float]] = {node_id: [] for node_id in self.node_ids}
+
+        def on_heartbeat(node_id: int, _can_id: int, data: bytes, _timestamp: float) -> None:
+            if bytes(data[:1]) == bytes([cia402.NMT_STATE_PRE_OPERATIONAL]):
+                beats[node_id].append(time.monotonic())
+
+        listeners = {node_id: functools.partial(on_heartbeat, node_id) for node_id in self.node_ids}
+        for node_id, listener in listeners.items():
+            self.network.subscribe(cia402.HEARTBEAT_BASE + node_id, listener)
+        found: dict[int, DriveInspection] = {}
+        try:
+            silent = self._reset_communication()
+            writes = self.configuration()
+            for position, node_id in enumerate(self.node_ids):
+                if node_id in silent:
+                    found[node_id] = DriveInspection(node_id, booted=False, problem=self._no_boot_up())
+                    continue
+                try:
+                    found[node_id] = self._inspect_one(position, node_id, writes)
+                    beats[node_id].clear()
+                    self._sdo_write(
+                        node_id, cia402.PRODUCER_HEARTBEAT, 0, self.options.drive_heartbeat_ms, "producer heartbeat"
+                    )
+                except DriveError as exc:
+                    found[node_id] = DriveInspection(node_id, booted=True, problem=_without_node(exc, node_id))
+            time.sleep((heartbeats + 1.5) * period)
+            for node_id, report in found.items():
+                if report.identity is not None:
+                    found[node_id] = _with_heartbeat(report, beats[node_id], period)
+        finally:
+            for node_id, listener in listeners.items():
+                self.network.unsubscribe(cia402.HEARTBEAT_BASE + node_id, listener)
+            self._reset_communication()  # 0x1017 and every other communication object as at power-on
+            if self.network.notifier is not None:
+                self.network.notifier.stop(1.0)
+                self.network.notifier = None
+        return [found[node_id] for node_id in self.node_ids]
+
+    def _inspect_one(self, position: int, node_id: int, writes: list[tuple[int, int, int]]) -> DriveInspection:
+        vendor, product, revision, serial = (self._sdo_read(node_id, cia402.IDENTITY, sub) for sub in (1, 2, 3, 4))
+        state = state_of(self._statusword(node_id))
+        problem = self._settings_problem(position, node_id, writes)
+        if problem is None and state is State.FAULT:
+            problem = f"in FAULT, error code 0x{self._sdo_read(node_id, cia402.ERROR_CODE, 0):04X} (0x603F)"
+        elif problem is None and state in (State.OPERATION_ENABLED, State.FAULT_REACTION_ACTIVE):
+            problem = f"{state.name} while no master drives the bus (does it watch a host heartbeat, 0x1016?)"
+        return DriveInspection(
+            node_id, True, identity=(vendor, product, revision, serial), state=state, problem=problem
+        )
 
     # -- SDO helpers ----------------------------------------------------------------------------
     def _variable(self, node_id: int, index: int, subindex: int):
@@ -824,4 +950,13 @@ NMT_NAMES = {
     cia402.NMT_STATE_PRE_OPERATIONAL: "PRE-OPERATIONAL",
 }
 
-__all__ = ["DEFAULT_DCF", "DriveError", "DriveFault", "Emergency", "EposBank", "EposOptions", "WheelFeedback"]
+__all__ = [
+    "DEFAULT_DCF",
+    "DriveError",
+    "DriveFault",
+    "DriveInspection",
+    "Emergency",
+    "EposBank",
+    "EposOptions",
+    "WheelFeedback",
+]

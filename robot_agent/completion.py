@@ -2,7 +2,7 @@
 
 Once per shell (or in ~/.bashrc)::
 
-    eval "$(register-python-argcomplete omni-fleet)"    # and omni-sim, omni-agent, omni-calibrate
+    eval "$(register-python-argcomplete omni-fleet)"    # and omni-sim, omni-agent, omni-calibrate, omni-doctor
 
 argcomplete is imported only while the shell asks for completions (``_ARGCOMPLETE`` set), so a
 normal start pays nothing for it.

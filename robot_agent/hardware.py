@@ -62,11 +62,10 @@ class Hardware:
         return thread.name == SIMULATED_CAMERA_THREAD
 
 
-def _bank(bus: can.BusABC, config: RobotConfig) -> EposBank:
+def bank_options(config: RobotConfig) -> dict:
+    """The :class:`drivers.epos.EposOptions` of the robot file's drive train and ``[drives]``."""
     drives = config.drives
-    return EposBank(
-        bus,
-        drives.node_ids,
+    return dict(
         gearing=config.drive.gearing,
         max_wheel_speed=config.drive.max_wheel_speed,
         consumer_timeout_ms=drives.heartbeat_timeout_ms,
@@ -75,6 +74,10 @@ def _bank(bus: can.BusABC, config: RobotConfig) -> EposBank:
         sdo_timeout=drives.sdo_timeout_ms / 1000.0,
         serial_numbers=drives.serial_numbers,
     )
+
+
+def _bank(bus: can.BusABC, config: RobotConfig) -> EposBank:
+    return EposBank(bus, config.drives.node_ids, **bank_options(config))
 
 
 def real_hardware(config: RobotConfig, camera_device: str | None = None) -> Hardware:

@@ -16,6 +16,7 @@ import pytest
         ("tools.fleet", "omni-fleet status --j", {"--json"}),
         ("tools.sim", "omni-sim --expect", {"--expect-failure"}),
         ("tools.calibrate", "omni-calibrate w", {"wheels"}),
+        ("tools.doctor", "omni-doctor --skip c", {"can", "camera", "certificates", "clock"}),
         ("robot_agent.cli", "omni-agent --start-p", {"--start-pose"}),
     ],
 )

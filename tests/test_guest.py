@@ -55,8 +55,8 @@ def vcan_selection(session: pytest.Session) -> list[str]:
 
 def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_path, request):
     selection = vcan_selection(request.session)
-    # Every test this session selected ran there; the whole suite has 47 (a run of this file alone).
-    expected = 47 if selection == ["tests"] else len(selection)
+    # Every test this session selected ran there; the whole suite has 50 (a run of this file alone).
+    expected = 50 if selection == ["tests"] else len(selection)
     # The agents of the HIL test find their NMPC code compiled: this host's CasADi cache, copied
     # to the same path in the guest (HOME is /root there too). A miss only compiles, as before.
     cache = cache_dir()

@@ -22,8 +22,8 @@ def _write_key(key, path: Path) -> None:
     )
 
 
-def make_ca(folder: Path, name: str):
-    """(key, certificate, path of the PEM) of a new self-signed CA."""
+def make_ca(folder: Path, name: str, days: float = 1.0):
+    """(key, certificate, path of the PEM) of a new self-signed CA, valid for ``days``."""
     key = ec.generate_private_key(ec.SECP256R1())
     now = datetime.datetime.now(datetime.UTC)
     certificate = (
@@ -33,7 +33,7 @@ def make_ca(folder: Path, name: str):
         .public_key(key.public_key())
         .serial_number(x509.random_serial_number())
         .not_valid_before(now - datetime.timedelta(minutes=5))
-        .not_valid_after(now + datetime.timedelta(days=1))
+        .not_valid_after(now + datetime.timedelta(days=days))
         .add_extension(x509.BasicConstraints(ca=True, path_length=None), critical=True)
         .add_extension(x509.KeyUsage(True, False, False, False, False, True, True, False, False), critical=True)
         .sign(key, hashes.SHA256())
@@ -43,8 +43,9 @@ def make_ca(folder: Path, name: str):
     return key, certificate, path
 
 
-def make_certificate(folder: Path, ca, name: str) -> tuple[Path, Path]:
-    """(certificate, key) PEM paths of a certificate for localhost / 127.0.0.1 signed by ``ca``."""
+def make_certificate(folder: Path, ca, name: str, days: float = 1.0) -> tuple[Path, Path]:
+    """(certificate, key) PEM paths of a certificate for localhost / 127.0.0.1 signed by ``ca``,
+    valid for ``days``; the key readable by its owner only, as fleet-certificates.sh makes it."""
     ca_key, ca_certificate, _ = ca
     key = ec.generate_private_key(ec.SECP256R1())
     now = datetime.datetime.now(datetime.UTC)
@@ -55,7 +56,7 @@ def make_certificate(folder: Path, ca, name: str) -> tuple[Path, Path]:
         .public_key(key.public_key())
         .serial_number(x509.random_serial_number())
         .not_valid_before(now - datetime.timedelta(minutes=5))
-        .not_valid_after(now + datetime.timedelta(days=1))
+        .not_valid_after(now + datetime.timedelta(days=days))
         .add_extension(
             x509.SubjectAlternativeName([x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]),
             critical=False,
@@ -66,4 +67,5 @@ def make_certificate(folder: Path, ca, name: str) -> tuple[Path, Path]:
     certificate_path, key_path = folder / f"{name}.pem", folder / f"{name}.key"
     certificate_path.write_bytes(certificate.public_bytes(serialization.Encoding.PEM))
     _write_key(key, key_path)
+    key_path.chmod(0o600)
     return certificate_path, key_path

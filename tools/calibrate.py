@@ -555,22 +555,31 @@ def _ground_check(args, robot, bank, camera: _GroundCamera):
 
 
 # -- clock ------------------------------------------------------------------------------------
-def clock_command(args) -> int:
+def measure_clock(robot, exchanges: int) -> list:
+    """The answered ones of ``exchanges`` clock exchanges with the fleet's time master
+    (:class:`comms.clock.ClockSample`), from a session beside the robot's agent; SessionError
+    when no session can be opened."""
     from comms.clock import FleetClock
     from comms.publisher import Identity
-    from comms.session import SessionError, open_session
+    from comms.session import open_session
+
+    session = open_session(robot.comms.observer())  # also beside a running agent
+    try:
+        sync = robot.fleet.network.clock_synchronizer(session, Identity.new(robot.fleet.name, robot.id), FleetClock())
+        return [sample for _ in range(max(1, exchanges)) if (sample := sync.exchange(timeout=0.5)) is not None]
+    finally:
+        session.close()
+
+
+def clock_command(args) -> int:
+    from comms.session import SessionError
 
     robot = load_robot_config(args.config)
     try:
-        session = open_session(robot.comms.observer())  # also beside a running agent
+        samples = measure_clock(robot, args.exchanges)
     except SessionError as exc:
         print(f"omni-calibrate clock: {exc}", file=sys.stderr)
         return 1
-    try:
-        sync = robot.fleet.network.clock_synchronizer(session, Identity.new(robot.fleet.name, robot.id), FleetClock())
-        samples = [sample for _ in range(max(1, args.exchanges)) if (sample := sync.exchange(timeout=0.5)) is not None]
-    finally:
-        session.close()
     if not samples:
         print(f"omni-calibrate clock: no answer from the time master of fleet {robot.fleet.name!r}", file=sys.stderr)
         return 1
