@@ -140,8 +140,10 @@ class LeaderRole:
             pose=tuple(float(v) for v in pose),
             formation_version=self.fleet.formation.version,
         )
-        kappa = float(self.fleet.path.curvature(solution.s))
-        self.reference_velocity = (float(solution.s_dot[0]), kappa * float(solution.s_dot[0]))
+        # The virtual vehicle: the point p(s) with the path's heading, which eq. 2's errors are taken in.
+        frame = self.fleet.path.frame(solution.s)
+        self.reference = (float(frame.x), float(frame.y), float(frame.theta))
+        self.reference_velocity = (float(solution.s_dot[0]), float(frame.kappa) * float(solution.s_dot[0]))
         return solution
 
     def idle(self, now: float) -> None:
@@ -154,6 +156,7 @@ class LeaderRole:
         if self.pace_reason is not None:
             row["pace"] = self.pace_reason
         if isinstance(solution, LeaderSolution):
+            row["reference"] = list(self.reference)
             row["s"] = solution.s
             row["plans"] = self._plans.seq if self._plans is not None else 0
 

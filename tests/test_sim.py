@@ -7,6 +7,8 @@ from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
+from foxglove_helpers import BackgroundClient, robot_topics
+from zenoh_helpers import free_port
 
 from tools import sim
 
@@ -34,8 +36,19 @@ def rows(out: FilePath, robot: int) -> list[dict]:
 
 
 def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path, capsys):
+    """The main job, with its live view on (omni-sim --live): a Foxglove client watching it."""
     out = tmp_path / "run"
-    assert sim.main(["--duration", "15", "--out", str(out)]) == 0
+    port = free_port()
+    wanted = {"/path"} | robot_topics(0) | robot_topics(1) | robot_topics(2)
+    watcher = BackgroundClient(f"ws://127.0.0.1:{port}", wanted)
+    assert sim.main(["--duration", "15", "--out", str(out), "--live", "--live-port", str(port)]) == 0
+    watcher.join()
+    assert watcher.error is None, watcher.error
+    assert set(watcher.channels) == wanted  # every robot's channels, advertised at once
+    assert set(watcher.messages) == wanted, sorted(watcher.messages)
+    for robot in (0, 1, 2):
+        assert watcher.messages[f"/robot{robot}/true"][-1][1]["frame_id"] == "field"
+        assert "state" in watcher.messages[f"/robot{robot}/telemetry"][-1][1]
     summary = summary_of(out)
     assert [robot["exit_code"] for robot in summary["robots"]] == [0, 0, 0]
     assert [robot["role"] for robot in summary["robots"]] == ["leader", "follower", "follower"]
@@ -54,7 +67,8 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
         assert robot["agent_cpu_percent"] > 0.0 and robot["simulation_cpu_percent"] > 0.0
     for figure in ("fig6_snapshots.png", "fig7_pose_errors.png", "fig8_velocities.png"):
         assert (out / figure).stat().st_size > 10_000
-    assert "formation error RMS" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "formation error RMS" in printed and f"live view on ws://127.0.0.1:{port}" in printed
     for robot in (0, 1, 2):  # a full collection would walk them all in the loop: 150 ms
         assert "start-up objects frozen" in (out / "logs" / f"robot{robot}.log").read_text()
     # All robots start together at t = 0 (the start command): until then, nobody moved.

@@ -2,6 +2,7 @@
 
     omni-fleet [--config FILE] status [--once] [--json] [--wait S]
     omni-fleet [--config FILE] stop|resume|estop [--robot ID] [--wait S]
+    omni-fleet [--config FILE] live [--live-host ADDR] [--live-port N] [--duration S]
     omni-fleet [--config FILE] access-control
 
 Options go anywhere on the line (``omni-fleet status --config FILE`` works too). Without
@@ -19,6 +20,10 @@ to one robot (``--robot``; the leader is 0) or to all, and the tool waits until 
 robot reports that it acted on it: exit 0 when every one confirmed, 1 when a robot did not within
 ``--wait`` seconds or none was seen, 2 for bad arguments or configuration.
 
+``live`` serves the robots' state messages to Foxglove over its WebSocket protocol
+(``tools/live_view.py``: each robot's estimate, reference and telemetry, the topics of
+omni-sim's ``run.mcap``; ws://127.0.0.1:8765 unless ``--live-host``/``--live-port`` say otherwise).
+
 ``estop`` is sent at once, to the emergency-stop topic that every fleet member may use, and
 holds the robots until a resume. ``stop`` and ``resume`` come from the station's operator id
 (``operator_id`` in the station file; from a robot file, the robot's id, which the fleet's
@@ -30,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -47,12 +53,14 @@ from comms.receiver import Receiver
 from comms.session import SessionError, SessionSettings, open_session
 from robot_agent.completion import offer_completions
 from robot_agent.config import (
+    FleetConfig,
     FleetNetwork,
     comms_from_table,
     load_fleet_config,
     load_robot_config,
     with_access_control,
 )
+from robot_agent.geometry import LEADER
 from robot_agent.toml_reader import ConfigError, load_toml
 
 DEFAULT_CONFIG = FilePath("/etc/omniformation/robot.toml")
@@ -71,6 +79,7 @@ class StationConfig:
     comms: SessionSettings
     operator_id: int = OPERATOR_ID
     network: FleetNetwork = field(default_factory=FleetNetwork)
+    fleet_config: FleetConfig | None = None  # the path and formation, for the live view
 
 
 def load_station_config(file: FilePath) -> StationConfig:
@@ -78,12 +87,12 @@ def load_station_config(file: FilePath) -> StationConfig:
     table = load_toml(file)
     if table.has("robot"):
         robot = load_robot_config(file)
-        return StationConfig(robot.fleet.name, robot.comms.observer(), robot.id, robot.fleet.network)
+        return StationConfig(robot.fleet.name, robot.comms.observer(), robot.id, robot.fleet.network, robot.fleet)
     fleet = load_fleet_config(table.file_path("fleet"))
     operator = table.integer("operator_id", OPERATOR_ID, minimum=0, maximum=255)
     comms = with_access_control(comms_from_table(table.table("comms", optional=True)), fleet)
     table.finish()
-    return StationConfig(fleet.name, comms, operator, fleet.network)
+    return StationConfig(fleet.name, comms, operator, fleet.network, fleet)
 
 
 def printable(text: str) -> str:
@@ -123,6 +132,10 @@ def build_parser() -> argparse.ArgumentParser:
     status.add_argument("--once", action="store_true", help="print one table and exit")
     status.add_argument("--json", action="store_true", help="print one JSON document (after --wait) and exit")
     status.add_argument("--wait", type=float, default=2.0, help="with --once or --json: listen this long first [s]")
+    live = commands.add_parser("live", help="serve the fleet to Foxglove (WebSocket) until Ctrl-C", parents=[common])
+    live.add_argument("--live-host", default="127.0.0.1", help="the address to listen on (default 127.0.0.1)")
+    live.add_argument("--live-port", type=int, default=8765, help="the port (default 8765)")
+    live.add_argument("--duration", type=float, help="stop after this long [s] (default: until Ctrl-C)")
     commands.add_parser(
         "access-control",
         help="print the fleet's Zenoh access_control table (JSON) for a router's json5 file, from [network.members]",
@@ -214,6 +227,44 @@ def status_command(session, station: StationConfig, args) -> int:
     finally:
         presence.close()
         states.close()
+
+
+def live_command(session, station: StationConfig, args) -> int:
+    """``live``: the robots' state messages to Foxglove (tools/live_view.py), each robot's newest
+    one every 50 ms, until Ctrl-C or ``--duration``."""
+    from tools.live_view import LiveView, LiveViewError, state_row
+    from tools.mcap_log import path_poses
+
+    fleet = station.fleet_config
+    assert fleet is not None  # both kinds of file load their fleet
+    try:
+        robots = (LEADER, *fleet.formation.followers)
+        view = LiveView(robots, path_poses(fleet.path), args.live_host, args.live_port, true_pose=False)
+    except LiveViewError as exc:
+        print(f"omni-fleet: {exc}", file=sys.stderr)
+        return 1
+    states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
+    print(f"omni-fleet: live view of fleet {station.fleet!r} on {view.url} (Foxglove: Open connection)", flush=True)
+    shown: dict[int, tuple[int, int]] = {}
+    origin: tuple[float, float] | None = None  # (a state's fleet time, the wall clock when it came)
+    deadline = time.monotonic() + args.duration if args.duration is not None else math.inf
+    try:
+        while time.monotonic() < deadline:
+            for robot in states.senders():
+                latest = states.latest(robot)
+                if latest is None or shown.get(robot) == (latest[0].incarnation, latest[0].seq):
+                    continue
+                state = latest[0]
+                shown[robot] = (state.incarnation, state.seq)
+                origin = origin or (state.stamp, time.time())
+                view.log_row(robot, state_row(state), *origin)
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        states.close()
+        view.close()
+    return 0
 
 
 def send_command(publisher: Publisher, action: str, target: int = ALL_ROBOTS) -> Command:
@@ -360,6 +411,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "status":
             return status_command(session, station, args)
+        if args.command == "live":
+            return live_command(session, station, args)
         return command_command(session, station, args)
     finally:
         session.close()

@@ -61,6 +61,8 @@ SCHEMAS = {
     },
 }
 TELEMETRY_KEYS = tuple(SCHEMAS["omniformation.Telemetry"]["properties"])
+PATH_TOPIC = "/path"
+POSE_KINDS = ("true", "estimate", "reference")  # the run log's pose keys, each /robotN/<kind>
 
 
 def stamp(seconds: float) -> dict:
@@ -119,8 +121,7 @@ def write_run(
             count += 1
 
         if path_samples:
-            path_message = {"timestamp": stamp(wall0), "frame_id": FRAME, "poses": [pose(*p) for p in path_samples]}
-            put("/path", "foxglove.PosesInFrame", wall0, path_message)
+            put(PATH_TOPIC, "foxglove.PosesInFrame", wall0, path_message(path_samples, wall0))
         rows = sorted(
             (
                 (row["t"], robot, row)
@@ -130,17 +131,39 @@ def write_run(
             ),
             key=lambda item: (item[0], item[1]),
         )
-        for t, robot, row in rows:
-            seconds = wall0 + (t - t0)
-            for key, topic in (("true", "true"), ("estimate", "estimate"), ("reference", "reference")):
-                if _finite(row.get(key)):
-                    message = {"timestamp": stamp(seconds), "frame_id": FRAME, "pose": pose(*row[key])}
-                    put(f"/robot{robot}/{topic}", "foxglove.PoseInFrame", seconds, message)
-            telemetry = {key: row[key] for key in TELEMETRY_KEYS if key in row and key != "t"}
-            telemetry["t"] = t - t0
-            put(f"/robot{robot}/telemetry", "omniformation.Telemetry", seconds, json_safe(telemetry))
+        for _, robot, row in rows:
+            for message in row_messages(robot, row, t0, wall0):
+                put(*message)
         writer.finish()
     return count
+
+
+def robot_topics(robot: int, true_pose: bool = True) -> dict[str, str]:
+    """Robot ``robot``'s topics and their schemas (without ``true_pose``, no ``/robotN/true``)."""
+    kinds = POSE_KINDS if true_pose else tuple(kind for kind in POSE_KINDS if kind != "true")
+    topics = {f"/robot{robot}/{kind}": "foxglove.PoseInFrame" for kind in kinds}
+    topics[f"/robot{robot}/telemetry"] = "omniformation.Telemetry"
+    return topics
+
+
+def path_message(path_samples: list[tuple[float, float, float]], seconds: float) -> dict:
+    """The ``/path`` message (foxglove.PosesInFrame) at wall-clock ``seconds``."""
+    return {"timestamp": stamp(seconds), "frame_id": FRAME, "poses": [pose(*p) for p in path_samples]}
+
+
+def row_messages(robot: int, row: dict, t0: float, wall0: float) -> list[tuple[str, str, float, dict]]:
+    """(topic, schema, wall-clock seconds, message) of one run-log row of robot ``robot``: its
+    poses that are known, then its telemetry; ``t0`` and ``wall0`` as in :func:`write_run`."""
+    seconds = wall0 + (row["t"] - t0)
+    messages = []
+    for kind in POSE_KINDS:
+        if _finite(row.get(kind)):
+            message = {"timestamp": stamp(seconds), "frame_id": FRAME, "pose": pose(*row[kind])}
+            messages.append((f"/robot{robot}/{kind}", "foxglove.PoseInFrame", seconds, message))
+    telemetry = {key: row[key] for key in TELEMETRY_KEYS if key in row and key != "t"}
+    telemetry["t"] = row["t"] - t0
+    messages.append((f"/robot{robot}/telemetry", "omniformation.Telemetry", seconds, json_safe(telemetry)))
+    return messages
 
 
 def json_safe(value):

@@ -4,7 +4,7 @@ and a summary.
     omni-sim [--scenario paper|six|FILE.toml] [--robots N] [--formation FILE.toml]
              [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--loss P] [--latency MS]
              [--kill-leader-at S] [--expect-failure ROBOT ...]
-             [--format png,svg,pdf] [--quiet]
+             [--format png,svg,pdf] [--quiet] [--live [--live-host ADDR] [--live-port N]]
 
 Starts one ``omni-agent --sim`` process per robot, each in its own process group, on free
 loopback ports with multicast off: the leader first (the fleet's time master) and held still
@@ -25,6 +25,9 @@ It writes into ``--out`` (default ``runs/<timestamp>/``):
 * ``run.mcap``: the whole run for Foxglove (see ``tools/mcap_log.py``);
 * ``logs/``: each agent's log and JSON-lines run log; ``config/``: the files they ran with;
 * ``summary.json`` (keys documented in the README).
+
+With ``--live`` the run is also served to Foxglove while it lasts (``tools/live_view.py``: the
+topics of ``run.mcap``, on ws://127.0.0.1:8765 unless ``--live-host``/``--live-port`` say otherwise).
 
 Exit code 0 when every agent stopped cleanly (exit 0), 1 naming the agents that did not, 2 for
 bad arguments or a bad scenario (one line). A fault-injection run names the agents its faults
@@ -53,6 +56,7 @@ from robot_agent.completion import offer_completions
 from robot_agent.control.settings import table_i_column
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.toml_reader import ConfigError
+from tools.live_view import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError, RunLogFollower
 from tools.mcap_log import json_safe, path_poses, write_run
 from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
 from tools.sim_analysis import analyse, load, start_time
@@ -230,8 +234,11 @@ class RunResult:
     started_wall: float | None
 
 
-def run_agents(scenario: Scenario, out: FilePath, show_progress: bool = True) -> RunResult:
-    """Start, synchronize, start together, watch and stop the agents."""
+def run_agents(
+    scenario: Scenario, out: FilePath, show_progress: bool = True, live: LiveView | None = None
+) -> RunResult:
+    """Start, synchronize, start together, watch and stop the agents; with ``live``, their run
+    logs are shown there as they are written."""
     watch_port = free_loopback_port()
     files = write_configs(
         out / "config", list(scenario.robots), scenario.fleet_table, watch_port, scenario.min_period_s
@@ -243,6 +250,9 @@ def run_agents(scenario: Scenario, out: FilePath, show_progress: bool = True) ->
     outputs = {}
     watch = None
     started = None
+    follower = None
+    if live is not None:
+        follower = RunLogFollower({robot: logs / f"robot{robot}.jsonl" for robot in scenario.robots}, _live_feed(live))
     try:
         watch = FleetWatch(scenario.fleet.name, watch_port)
         for index, robot in enumerate(scenario.robots):
@@ -259,7 +269,22 @@ def run_agents(scenario: Scenario, out: FilePath, show_progress: bool = True) ->
         print("\nomni-sim: interrupted; stopping the agents", file=sys.stderr)
     finally:
         codes = _stop(processes, outputs, watch)
+        if follower is not None:
+            follower.close()
     return RunResult(codes, started)
+
+
+def _live_feed(live: LiveView):
+    """Run-log rows to the live view, on the wall clock: the first row's fleet time is now (the
+    robots' clocks are synchronized to one fleet clock, so one offset fits every robot)."""
+    origin: list[float] = []
+
+    def deliver(robot: int, row: dict) -> None:
+        if not origin:
+            origin.extend((row["t"], time.time()))
+        live.log_row(robot, row, origin[0], origin[1])
+
+    return deliver
 
 
 def _wait_until_ready(watch: FleetWatch, scenario: Scenario, processes: dict[int, subprocess.Popen]) -> bool:
@@ -368,6 +393,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--quiet", action="store_true", help="no progress (it goes to stderr) while the run lasts")
     parser.add_argument(
+        "--live", action="store_true", help="serve the run to Foxglove as it happens (docs/foxglove-layout.json)"
+    )
+    parser.add_argument("--live-host", default=DEFAULT_HOST, help=f"with --live: the address (default {DEFAULT_HOST})")
+    parser.add_argument(
+        "--live-port", type=int, default=DEFAULT_PORT, help=f"with --live: the port (default {DEFAULT_PORT})"
+    )
+    parser.add_argument(
         "--expect-failure",
         type=int,
         action="append",
@@ -447,8 +479,20 @@ def main(argv: list[str] | None = None) -> int:
         f"omni-sim: scenario {scenario.name!r}: {len(scenario.robots)} robots, formation "
         f"{scenario.fleet.formation.name!r} on {scenario.fleet.path.name}, {scenario.duration:g} s"
     )
+    live = None
+    if args.live:
+        try:
+            live = LiveView(scenario.robots, path_poses(scenario.fleet.path), args.live_host, args.live_port)
+        except LiveViewError as exc:
+            print(f"omni-sim: {exc}", file=sys.stderr)
+            return 2
+        print(f"omni-sim: live view on {live.url} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
     started = time.monotonic()
-    result = run_agents(scenario, out, show_progress=not args.quiet)
+    try:
+        result = run_agents(scenario, out, show_progress=not args.quiet, live=live)
+    finally:
+        if live is not None:
+            live.close()
     codes = result.codes
     wall = time.monotonic() - started
     summary = analyse(out, codes, scenario, wall)
