@@ -11,11 +11,11 @@ import subprocess
 import sys
 from pathlib import Path as FilePath
 
+from tomli_w import dumps
 from zenoh_helpers import free_port
 
 from robot_agent.geometry import LEADER
 from tools.sim import robot_file_text, robot_table
-from tools.toml_text import dumps
 
 EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
 

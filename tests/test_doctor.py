@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from can_helpers import NO_VCAN, SLOWNESS, scaled, wait_until
 from tls_helpers import make_ca, make_certificate
+from tomli_w import dumps
 from zenoh_helpers import free_port
 
 from comms.clock import ClockServer, FleetClock
@@ -30,7 +31,6 @@ from drivers.preflight import interface_status, parse_ip_link
 from drivers.sim import MotorSettings, SimulatedDrives
 from tools import doctor
 from tools.sim import robot_table
-from tools.toml_text import dumps
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 pytestmark = pytest.mark.timeout(120)

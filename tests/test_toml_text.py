@@ -1,46 +1,25 @@
-"""tools.toml_text: what it writes, tomllib reads back unchanged."""
+"""The configuration files the tools generate (tomli-w writes them): tomllib reads back what was
+written, and the agents' own loader takes them."""
 
 from __future__ import annotations
 
 import tomllib
 
-import pytest
-from hypothesis import given
-from hypothesis import strategies as st
+import tomli_w
 
-from tools.toml_text import dumps
-
-keys = st.text(min_size=1, max_size=8)
-scalars = st.one_of(
-    st.booleans(), st.integers(-(2**63), 2**63 - 1), st.floats(allow_nan=False, allow_infinity=False), st.text()
-)
-values = st.one_of(scalars, st.lists(scalars, max_size=4))
-tables = st.recursive(
-    st.dictionaries(keys, values, max_size=4),
-    lambda inner: st.dictionaries(keys, st.one_of(values, inner, st.lists(inner, min_size=1, max_size=2)), max_size=4),
-    max_leaves=12,
-)
+from tools.sim import robot_file_text, robot_table
 
 
-@given(tables)
-def test_round_trip(table):
-    assert tomllib.loads(dumps(table)) == table
-
-
-def test_a_robot_file_reads_as_written():
+def test_a_generated_robot_file_reads_as_written():
     table = {
         "fleet": "fleet.toml",
         "robot": {"id": 1, "name": "omni-1"},
         "comms": {"listen": [], "connect": ["tcp/127.0.0.1:7447"], "multicast_scouting": False},
         "schedule": [{"shape": "triangle"}, {"shape": "column", "windows": {"2.p": [6.2, 7.7]}}],
     }
-    text = dumps(table)
-    assert text.startswith('fleet = "fleet.toml"\n\n[robot]\nid = 1\n')
-    assert '"2.p" = [6.2, 7.7]' in text
-    assert tomllib.loads(text) == table
+    assert tomllib.loads(tomli_w.dumps(table)) == table
 
 
-@pytest.mark.parametrize("value", [float("nan"), float("inf"), object()])
-def test_values_toml_cannot_hold_are_refused(value):
-    with pytest.raises((ValueError, TypeError)):
-        dumps({"x": value})
+def test_omni_sims_robot_files_are_the_tables_they_were_made_from():
+    for robot in (0, 1, 2):
+        assert tomllib.loads(robot_file_text(robot, 7447)) == robot_table(robot, 7447)

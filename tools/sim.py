@@ -50,6 +50,7 @@ from collections.abc import Sequence
 from pathlib import Path as FilePath
 
 import numpy as np
+from tomli_w import dumps
 
 from comms.session import free_loopback_port
 from robot_agent.completion import offer_completions
@@ -61,7 +62,6 @@ from tools.mcap_log import json_safe, path_poses, write_run
 from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
 from tools.sim_analysis import analyse, load, start_time
 from tools.sim_figures import FIGURES, FORMATS, figures
-from tools.toml_text import dumps
 
 READY_TIMEOUT_S = 60.0  # for every agent to start (the first run compiles the NMPC code)
 BACKSTOP_S = 120.0  # agents stop by themselves this long after the planned end, if omni-sim died
