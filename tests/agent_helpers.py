@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tomllib
 from pathlib import Path as FilePath
 
 from tomli_w import dumps
@@ -110,7 +111,8 @@ def rows(log_dir: FilePath, robot: int) -> list[dict]:
 
 def listen_port(config: FilePath) -> int:
     """The loopback port a robot file listens on."""
-    return int(config.read_text().split('listen = ["tcp/127.0.0.1:')[1].split('"')[0])
+    (endpoint,) = tomllib.loads(config.read_text())["comms"]["listen"]
+    return int(endpoint.rsplit(":", 1)[1])
 
 
 def operator_command(ports: tuple[int, ...], action: str, target: int = -1) -> None:

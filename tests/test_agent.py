@@ -296,9 +296,7 @@ def test_the_loops_garbage_is_collected_in_its_idle_time_on_a_schedule():
 def test_a_swapped_drive_refuses_the_start_in_one_line_and_nothing_moves(tmp_path):
     leader, _ = configs(tmp_path)
     # The simulated drives answer 0x29001301..03 at nodes 1..3; this robot file has 1 and 3 swapped.
-    text = leader.read_text().replace(
-        "node_ids = [1, 2, 3]", "node_ids = [1, 2, 3]\nserial_numbers = [687870723, 687870722, 687870721]"
-    )
+    text = leader.read_text().replace("[drives]\n", "[drives]\nserial_numbers = [687870723, 687870722, 687870721]\n")
     leader.write_text(text)
     code, output = finish(sim_agent("leader", 0, leader, "--duration", "5"))
     assert code == 1, output

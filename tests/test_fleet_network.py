@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +54,8 @@ class Rig:
 
     def __init__(self, tmp_path: Path, duration: float, leader_args: tuple[str, ...] = ()) -> None:
         _, follower = configs(tmp_path)
-        self.leader_port = int(re.search(r'connect = \["tcp/127\.0\.0\.1:(\d+)"\]', follower.read_text()).group(1))
+        (leader,) = tomllib.loads(follower.read_text())["comms"]["connect"]
+        self.leader_port = int(leader.rsplit(":", 1)[1])
         self.follower_port = free_port()
         follower.write_text(
             follower.read_text().replace("listen = []", f'listen = ["tcp/127.0.0.1:{self.follower_port}"]')

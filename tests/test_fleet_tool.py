@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import tomllib
 
 import pytest
 from agent_helpers import EXAMPLES, configs, sim_agent
@@ -92,7 +93,7 @@ def test_status_commands_and_confirmations(fleet_running):
     ]
     # ... a station's is taken.
     station = leader.parent / "station.toml"
-    connect = leader.read_text().split("listen = ")[1].split("\n")[0]
+    connect = json.dumps(tomllib.loads(leader.read_text())["comms"]["listen"])  # TOML's arrays of strings are JSON's
     station.write_text(f'fleet = "fleet.toml"\noperator_id = 200\n[comms]\nconnect = {connect}\n')
     resume = omni_fleet(station, "resume", "--robot", "0", "--wait", "5")
     assert resume.returncode == 0, resume.stdout + resume.stderr
