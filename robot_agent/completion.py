@@ -20,3 +20,14 @@ def offer_completions(parser: argparse.ArgumentParser) -> None:
         import argcomplete
 
         argcomplete.autocomplete(parser)
+
+
+def parse_command_line(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace | int:
+    """The parsed arguments of ``argv`` (None: the process's), or the exit code argparse chose
+    after printing help (0) or a usage error (2); a shell's completion request is answered
+    first (and exits)."""
+    try:
+        offer_completions(parser)
+        return parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)

@@ -92,6 +92,9 @@ def run_doctor(capsys, *argv: str) -> tuple[int, dict[str, list[str]]]:
     return code, lines
 
 
+HARDWARE_OK = {name: ["ok"] for name in ("configuration", "can", "drive 1", "drive 2", "drive 3", "camera")}
+
+
 def statuses(lines: dict[str, list[str]]) -> dict[str, list[str]]:
     return {name: [line.split()[0] for line in found] for name, found in lines.items()}
 
@@ -122,17 +125,7 @@ def test_a_healthy_robot_passes_every_check(robot, capsys):
     robot.drives.start()
     code, lines = run_doctor(capsys, "--config", str(robot.file()))
     assert code == 0, lines
-    assert statuses(lines) == {
-        "configuration": ["ok"],
-        "can": ["ok"],
-        "drive 1": ["ok"],
-        "drive 2": ["ok"],
-        "drive 3": ["ok"],
-        "camera": ["ok"],
-        "certificates": ["ok"],
-        "zenoh": ["ok", "ok"],
-        "clock": ["ok"],
-    }, lines
+    assert statuses(lines) == {**HARDWARE_OK, "certificates": ["ok"], "zenoh": ["ok", "ok"], "clock": ["ok"]}, lines
     assert "heartbeat" in lines["drive 1"][0] and f"serial {robot.drives.nodes[1].serial_number}" in lines["drive 1"][0]
     assert "480×480 px" in lines["camera"][0] and "'omni-1' chains to fleet-ca.pem" in lines["certificates"][0]
     # It left the drives as the agent's start expects them: pre-operational, disabled, still.
@@ -272,15 +265,7 @@ def test_the_sim_flag_checks_simulated_drives_and_camera(capsys):
         capsys, "--config", str(EXAMPLES / "robot.toml"), "--sim", "--skip", "clock", "--skip", "zenoh"
     )
     assert code == 0, lines
-    assert statuses(lines) == {
-        "configuration": ["ok"],
-        "can": ["ok"],
-        "drive 1": ["ok"],
-        "drive 2": ["ok"],
-        "drive 3": ["ok"],
-        "camera": ["ok"],
-        "certificates": ["skip"],
-    }
+    assert statuses(lines) == {**HARDWARE_OK, "certificates": ["skip"]}
 
 
 # -- the CAN interface as the kernel reports it --------------------------------------------------

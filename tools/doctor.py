@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robot_agent.completion import offer_completions
+from robot_agent.completion import parse_command_line
 from robot_agent.config import RobotConfig, check_condition_12, load_robot_config, with_role_weights
 from robot_agent.toml_reader import ConfigError
 from tools.fleet import CONFIG_VARIABLE, DEFAULT_CONFIG, default_config
@@ -84,12 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        parser = build_parser()
-        offer_completions(parser)
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+    args = parse_command_line(build_parser(), argv)
+    if isinstance(args, int):
+        return args
     file = args.config or default_config(os.environ)
     if file is None:
         print(

@@ -51,7 +51,7 @@ from comms.presence import Presence
 from comms.publisher import COMMAND_QOS, Identity, Publisher
 from comms.receiver import Receiver
 from comms.session import SessionError, SessionSettings, open_session
-from robot_agent.completion import offer_completions
+from robot_agent.completion import parse_command_line
 from robot_agent.config import (
     FleetConfig,
     FleetNetwork,
@@ -380,12 +380,9 @@ def default_config(environ: Mapping[str, str]) -> FilePath | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        parser = build_parser()
-        offer_completions(parser)
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+    args = parse_command_line(build_parser(), argv)
+    if isinstance(args, int):
+        return args
     if getattr(args, "wait", 0.0) < 0 or getattr(args, "wait", 0.0) > 600:
         print("omni-fleet: --wait is in [0, 600] s", file=sys.stderr)
         return 2

@@ -53,7 +53,7 @@ import numpy as np
 from tomli_w import dumps
 
 from comms.session import free_loopback_port
-from robot_agent.completion import offer_completions
+from robot_agent.completion import parse_command_line
 from robot_agent.control.settings import table_i_column
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.toml_reader import ConfigError
@@ -462,12 +462,9 @@ def scenario_from_arguments(args) -> Scenario:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        parser = build_parser()
-        offer_completions(parser)
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
+    args = parse_command_line(build_parser(), argv)
+    if isinstance(args, int):
+        return args
     try:
         scenario = scenario_from_arguments(args)
     except ConfigError as exc:
