@@ -108,6 +108,15 @@ def certificate_problems(tls: TlsSettings, now: float | None = None) -> Certific
     return CertificateReport(_common_name(certificate), expires, days_left, tuple(problems))
 
 
+def certificate_subject(tls: TlsSettings) -> str:
+    """The common name of ``tls``'s certificate, as the fleet's peers see it (the handshake of
+    :func:`certificate_problems`); ValueError with the reason when the files do not make a link."""
+    report = certificate_problems(tls, now=0.0)  # the expiry is certificate_problems' business
+    if not report.subject:
+        raise ValueError("; ".join(report.problems) or f"{tls.certificate} has no common name")
+    return report.subject
+
+
 def endpoint_problems(settings: SessionSettings, timeout: float = 1.0) -> list[tuple[str, str | None]]:
     """(endpoint with its role, problem or None) for every listen and connect endpoint."""
     results: list[tuple[str, str | None]] = []

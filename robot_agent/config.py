@@ -101,7 +101,9 @@ class FleetNetwork:
     Robot 0 (the leader) alone sends plans and is the time master.
 
     Attributes:
-        operators: the sender ids that may stop and resume (each station has its own).
+        operators: the sender ids that may stop and resume (each station has its own). With
+            ``station_names``, the first ones are the stations', in their order: the station
+            whose certificate is ``station_names[k]`` sends as ``operators[k]``.
         max_path_rate: ṡ_max of the fleet [m/s]; a plan above it by more than 5 % is refused.
         min_period, max_period: the δ a plan may have [s].
         plan_timeout: a plan older than this means the leader is lost [s].
@@ -280,6 +282,14 @@ def network_from_table(table: Table) -> FleetNetwork:
     if len(set(names["robots"]) | set(names["stations"])) != len(names["robots"]) + len(names["stations"]):
         raise members.error(None, "every member needs a common name of its own")
     members.finish()
+    if len(set(operators)) != len(operators):
+        raise table.error("operators", f"each sender id once, got {[int(v) for v in operators]}")
+    if len(operators) < len(names["stations"]):
+        raise table.error(
+            "operators",
+            f"one sender id per station of [network.members] stations, in their order (the first ids are "
+            f"theirs): {len(names['stations'])} stations, got {[int(v) for v in operators]}",
+        )
     network = FleetNetwork(
         operators=tuple(int(v) for v in operators),
         max_path_rate=table.number("max_path_rate_m_s", d.max_path_rate, positive=True, maximum=10.0),

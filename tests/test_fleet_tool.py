@@ -190,3 +190,61 @@ def test_a_robot_whose_agent_vanished_is_shown_gone_at_once(tmp_path):
             process.wait(10)
             process.stdout.close()
     assert seen and seen[-1].strip() == "robot 1  gone: its agent's liveliness token vanished", "".join(seen)
+
+
+# -- a sender id per station ------------------------------------------------------------------
+def two_station_fleet(folder, operators: str = "[200, 201]") -> None:
+    (folder / "fleet.toml").write_text(
+        (EXAMPLES / "fleet.toml").read_text().replace("operators = [200]", f"operators = {operators}", 1)
+        + '\n[network.members]\nrobots = ["omni-0", "omni-1", "omni-2"]\nstations = ["base", "laptop"]\n'
+    )
+
+
+def station_file(folder, name: str, tls=None, operator_id: int | None = None):
+    lines = ['fleet = "fleet.toml"']
+    if operator_id is not None:
+        lines.append(f"operator_id = {operator_id}")
+    lines += ["[comms]", 'connect = ["tls/127.0.0.1:7447"]' if tls else 'connect = ["tcp/127.0.0.1:7447"]']
+    if tls is not None:
+        lines += ["[comms.tls]", f'ca = "{tls.ca}"', f'certificate = "{tls.certificate}"', f'key = "{tls.key}"']
+    path = folder / f"{name}.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_two_stations_with_their_own_certificates_never_share_a_sender_id(tmp_path):
+    """Before, every station file without operator_id sent as 200: two stations were one sender
+    to the robots (their logs, their command order). Now the certificate names the station."""
+    from tls_helpers import make_ca, make_certificate
+
+    from comms.session import TlsSettings
+
+    two_station_fleet(tmp_path)
+    ca = make_ca(tmp_path, "fleet-ca")
+    ids = {}
+    for name in ("laptop", "base"):
+        tls = TlsSettings(ca[2], *make_certificate(tmp_path, ca, name))
+        ids[name] = fleet.load_station_config(station_file(tmp_path, name, tls)).operator_id
+    assert ids == {"base": 200, "laptop": 201}
+    tls = TlsSettings(ca[2], *make_certificate(tmp_path, ca, "laptop"))
+    with pytest.raises(fleet.ConfigError, match=r"operator_id: 200, but station 'laptop' sends as 201"):
+        fleet.load_station_config(station_file(tmp_path, "laptop", tls, operator_id=200))
+    stranger = TlsSettings(ca[2], *make_certificate(tmp_path, ca, "visitor"))
+    with pytest.raises(fleet.ConfigError, match=r"common name 'visitor' is not among \[network.members\] stations"):
+        fleet.load_station_config(station_file(tmp_path, "visitor", stranger))
+
+
+def test_without_certificates_a_station_of_several_names_its_id(tmp_path, capsys):
+    two_station_fleet(tmp_path)
+    unnamed = station_file(tmp_path, "station", operator_id=None)
+    with pytest.raises(fleet.ConfigError, match=r"operators \[200, 201\]: give this station its own operator_id"):
+        fleet.load_station_config(unnamed)
+    assert fleet.load_station_config(station_file(tmp_path, "named", operator_id=201)).operator_id == 201
+    assert fleet.main(["--config", str(unnamed), "status", "--once", "--wait", "0"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("omni-fleet: ") and "give this station its own operator_id" in line
+    # A fleet file with fewer operators than stations, or one id twice, is refused at load.
+    for operators, message in (("[200]", "one sender id per station"), ("[200, 200]", "each sender id once")):
+        two_station_fleet(tmp_path, operators)
+        with pytest.raises(fleet.ConfigError, match=message):
+            fleet.load_station_config(station_file(tmp_path, "station", operator_id=200))

@@ -26,9 +26,12 @@ omni-sim's ``run.mcap``; ws://127.0.0.1:8765 unless ``--live-host``/``--live-por
 
 ``estop`` is sent at once, to the emergency-stop topic that every fleet member may use, and
 holds the robots until a resume. ``stop`` and ``resume`` come from the station's operator id
-(``operator_id`` in the station file; from a robot file, the robot's id, which the fleet's
-``[network] operators`` must list) and carry fleet-clock stamps, so the tool first synchronizes
-with the time master (the leader) and refuses to send without it.
+(with mTLS and the fleet file's ``[network.members] stations``, the one its certificate's name has
+there: ``operators[k]`` for ``stations[k]``, so no two stations share one; otherwise
+``operator_id`` in the station file, needed when the fleet has several operators; from a robot
+file, the robot's id, which the fleet's ``[network] operators`` must list) and carry fleet-clock
+stamps, so the tool first synchronizes with the time master (the leader) and refuses to send
+without it.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from comms import topics
 from comms.access_control import fleet_access_control
 from comms.clock import ClockSyncError, FleetClock
 from comms.messages import ALL_ROBOTS, Command, RobotState
+from comms.preflight import certificate_subject
 from comms.presence import Presence
 from comms.publisher import COMMAND_QOS, Identity, Publisher
 from comms.receiver import Receiver
@@ -61,11 +65,11 @@ from robot_agent.config import (
     with_access_control,
 )
 from robot_agent.geometry import LEADER
-from robot_agent.toml_reader import ConfigError, load_toml
+from robot_agent.toml_reader import ConfigError, Table, load_toml
 
 DEFAULT_CONFIG = FilePath("/etc/omniformation/robot.toml")
 CONFIG_VARIABLE = "OMNIFORMATION_CONFIG"
-OPERATOR_ID = 200  # a station's sender id unless its file says otherwise (robots are 0..)
+OPERATOR_ID = 200  # the fleet file's operator unless it says otherwise (robots are 0..)
 ACTIONS = {"stop": "stop", "resume": "resume", "estop": "emergency_stop"}
 STOPPED = "stopped_by_command"
 
@@ -89,10 +93,42 @@ def load_station_config(file: FilePath) -> StationConfig:
         robot = load_robot_config(file)
         return StationConfig(robot.fleet.name, robot.comms.observer(), robot.id, robot.fleet.network, robot.fleet)
     fleet = load_fleet_config(table.file_path("fleet"))
-    operator = table.integer("operator_id", OPERATOR_ID, minimum=0, maximum=255)
+    given = table.integer("operator_id", minimum=0, maximum=255) if table.has("operator_id") else None
     comms = with_access_control(comms_from_table(table.table("comms", optional=True)), fleet)
+    operator = station_operator_id(table, fleet.network, comms, given)
     table.finish()
     return StationConfig(fleet.name, comms, operator, fleet.network, fleet)
+
+
+def station_operator_id(table: Table, network: FleetNetwork, comms: SessionSettings, given: int | None) -> int:
+    """The station's sender id: with mTLS and ``[network.members] stations``, the one its
+    certificate's common name has in the fleet file (``operators[k]`` for ``stations[k]``), so
+    two stations never share one; otherwise the file's ``operator_id``, which may be left out
+    only when the fleet has a single operator."""
+    operators, stations = network.operators, network.station_names
+    if stations and comms.tls is not None:
+        try:
+            name = certificate_subject(comms.tls)
+        except ValueError as exc:
+            raise table.error("comms.tls", f"its certificate makes no link: {exc}") from None
+        if name not in stations:
+            raise table.error(
+                "comms.tls",
+                f"the certificate's common name {name!r} is not among [network.members] stations {list(stations)}",
+            )
+        own = operators[stations.index(name)]
+        if given is not None and given != own:
+            raise table.error(
+                "operator_id",
+                f"{given}, but station {name!r} sends as {own} (operators[{stations.index(name)}] for "
+                f"stations[{stations.index(name)}] in the fleet file): leave operator_id out",
+            )
+        return own
+    if given is not None:
+        return given
+    if len(operators) > 1:
+        raise table.error(None, f"the fleet has the operators {list(operators)}: give this station its own operator_id")
+    return operators[0]
 
 
 def printable(text: str) -> str:
