@@ -579,7 +579,7 @@ class EposBank:
     # -- preflight ------------------------------------------------------------------------------
     def inspect(self, heartbeats: int = 4) -> list[DriveInspection]:
         """A preflight look at every drive, in node order, that enables none and moves nothing
-        (``omni-doctor``).
+        (``omni-doctor``); a drive found powered with no master on the bus is stopped and disabled.
 
         NMT reset communication and each drive's boot-up; its identity (0x1018) and CiA 402
         state; its own settings as :meth:`start` checks them (module docstring, step 2), the
@@ -635,11 +635,15 @@ class EposBank:
     def _inspect_one(self, position: int, node_id: int, writes: list[tuple[int, int, int]]) -> DriveInspection:
         vendor, product, revision, serial = (self._sdo_read(node_id, cia402.IDENTITY, sub) for sub in (1, 2, 3, 4))
         state = state_of(self._statusword(node_id))
+        if state in (State.OPERATION_ENABLED, State.FAULT_REACTION_ACTIVE):
+            # Powered with no master on the bus (nothing watches it: 0x1016 off): its wheel may
+            # turn at an old 0x60FF. Stopped and disabled as start() does, before anything else.
+            self._make_safe(node_id)
+            stopped = f"was {state.name} with no master on the bus (quick-stopped and disabled now; is 0x1016 off?)"
+            return DriveInspection(node_id, True, (vendor, product, revision, serial), state, problem=stopped)
         problem = self._settings_problem(position, node_id, writes)
         if problem is None and state is State.FAULT:
             problem = f"in FAULT, error code 0x{self._sdo_read(node_id, cia402.ERROR_CODE, 0):04X} (0x603F)"
-        elif problem is None and state in (State.OPERATION_ENABLED, State.FAULT_REACTION_ACTIVE):
-            problem = f"{state.name} while no master drives the bus (does it watch a host heartbeat, 0x1016?)"
         return DriveInspection(
             node_id, True, identity=(vendor, product, revision, serial), state=state, problem=problem
         )

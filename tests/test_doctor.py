@@ -329,3 +329,29 @@ def test_the_doctor_on_socketcan_vcan0(robot, capsys):
     finally:
         drives.close()
         drive_bus.shutdown()
+
+
+def test_a_drive_left_turning_with_no_master_is_stopped_and_named(robot, capsys):
+    """Hazard: a drive enabled by a tool that then went away, with no host heartbeat watch
+    (0x1016 off), turns at its old target velocity; the doctor must not leave it turning."""
+    from can_helpers import ForeignMaster
+
+    from drivers import cia402
+
+    robot.drives.start()
+    tool = ForeignMaster(robot.can)
+    try:
+        node = tool.node(2)
+        node.sdo[cia402.MODES_OF_OPERATION].raw = cia402.PROFILE_VELOCITY_MODE
+        for controlword in (cia402.CW_SHUTDOWN, cia402.CW_SWITCH_ON, cia402.CW_ENABLE_OPERATION):
+            node.sdo[cia402.CONTROLWORD].raw = controlword
+        node.sdo[cia402.TARGET_VELOCITY].raw = 600
+    finally:
+        tool.close()  # the tool is gone; the drive turns on
+    assert wait_until(lambda: abs(robot.drives.nodes[2].velocity_rpm) > 500, 2.0)
+    code, lines = run_doctor(capsys, "--config", str(robot.file()), "--skip", "clock", "--skip", "zenoh")
+    assert code == 1 and lines["drive 2"][0].startswith("FAIL"), lines
+    assert "was OPERATION_ENABLED with no master on the bus (quick-stopped and disabled now" in lines["drive 2"][0]
+    assert statuses(lines)["drive 1"] == statuses(lines)["drive 3"] == ["ok"]
+    assert abs(robot.drives.nodes[2].velocity_rpm) < 5.0
+    assert robot.drives.nodes[2].state is State.SWITCH_ON_DISABLED
