@@ -72,6 +72,27 @@ def _common_name(certificate: dict) -> str:
     return ""
 
 
+def _linked_certificate(tls: TlsSettings) -> dict:
+    """The certificate a peer verifies (``ssl``'s decoded form) after a TLS handshake of these
+    files in memory, client against server, as a Zenoh link makes it; ValueError with the reason
+    in one line when they make none."""
+    server = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    client = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    client.check_hostname = False  # the address is the network's; the chain and the dates are checked here
+    try:
+        server.load_cert_chain(tls.certificate, tls.key)
+        client.load_verify_locations(cafile=str(tls.ca))
+    except ssl.SSLError as exc:
+        reason = exc.reason or exc
+        raise ValueError(f"{tls.certificate} with {tls.key}: {reason} (does the key belong to it?)") from None
+    try:
+        return _handshake(client, server)
+    except ssl.SSLCertVerificationError as exc:
+        raise ValueError(f"{tls.certificate} against the CA {tls.ca}: {exc.verify_message}") from None
+    except ssl.SSLError as exc:
+        raise ValueError(f"{tls.certificate}: {exc.reason or exc}") from None
+
+
 def certificate_problems(tls: TlsSettings, now: float | None = None) -> CertificateReport:
     """Check the TLS files of a robot or station (see the module docstring)."""
     now = time.time() if now is None else now
@@ -81,23 +102,10 @@ def certificate_problems(tls: TlsSettings, now: float | None = None) -> Certific
         problems.append(
             f"key {tls.key} is open to other users (mode {mode:04o}): chmod 640 (group omni) or 600 {tls.key}"
         )
-    server = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
-    client = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
-    client.check_hostname = False  # the address is the network's; the chain and the dates are checked here
     try:
-        server.load_cert_chain(tls.certificate, tls.key)
-        client.load_verify_locations(cafile=str(tls.ca))
-    except ssl.SSLError as exc:
-        problems.append(f"{tls.certificate} with {tls.key}: {exc.reason or exc} (does the key belong to it?)")
-        return CertificateReport("", 0.0, 0.0, tuple(problems))
-    try:
-        certificate = _handshake(client, server)
-    except ssl.SSLCertVerificationError as exc:
-        problems.append(f"{tls.certificate} against the CA {tls.ca}: {exc.verify_message}")
-        return CertificateReport("", 0.0, 0.0, tuple(problems))
-    except ssl.SSLError as exc:
-        problems.append(f"{tls.certificate}: {exc.reason or exc}")
-        return CertificateReport("", 0.0, 0.0, tuple(problems))
+        certificate = _linked_certificate(tls)
+    except ValueError as exc:
+        return CertificateReport("", 0.0, 0.0, (*problems, str(exc)))
     expires = float(ssl.cert_time_to_seconds(certificate["notAfter"]))
     days_left = (expires - now) / 86400.0
     if days_left < RENEW_WITHIN_DAYS:
@@ -109,12 +117,12 @@ def certificate_problems(tls: TlsSettings, now: float | None = None) -> Certific
 
 
 def certificate_subject(tls: TlsSettings) -> str:
-    """The common name of ``tls``'s certificate, as the fleet's peers see it (the handshake of
-    :func:`certificate_problems`); ValueError with the reason when the files do not make a link."""
-    report = certificate_problems(tls, now=0.0)  # the expiry is certificate_problems' business
-    if not report.subject:
-        raise ValueError("; ".join(report.problems) or f"{tls.certificate} has no common name")
-    return report.subject
+    """The common name of ``tls``'s certificate, as the fleet's peers see it; ValueError with the
+    reason when the files make no link or the certificate has no common name."""
+    name = _common_name(_linked_certificate(tls))
+    if not name:
+        raise ValueError(f"{tls.certificate} has no common name")
+    return name
 
 
 def endpoint_problems(settings: SessionSettings, timeout: float = 1.0) -> list[tuple[str, str | None]]:

@@ -11,6 +11,8 @@ import time
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
+from tools.mcap_log import PATH_TOPIC, robot_topics
+
 # foxglove-sdk speaks the Foxglove WebSocket protocol under its new name; the protocol is the one
 # of foxglove.websocket.v1 (Foxglove renamed it with the SDK), which the Foxglove app speaks too.
 SUBPROTOCOL = "foxglove.sdk.v1"
@@ -81,9 +83,9 @@ class FoxgloveClient:
         self._stack.close()
 
 
-def robot_topics(robot: int, true_pose: bool = True) -> set[str]:
-    kinds = ("true", "estimate", "reference", "telemetry") if true_pose else ("estimate", "reference", "telemetry")
-    return {f"/robot{robot}/{kind}" for kind in kinds}
+def fleet_topics(robots, true_pose: bool = True) -> set[str]:
+    """Every topic of run.mcap for ``robots``: what a live view serves."""
+    return {PATH_TOPIC}.union(*(robot_topics(robot, true_pose) for robot in robots))
 
 
 class BackgroundClient:

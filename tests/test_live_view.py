@@ -16,7 +16,7 @@ import time
 
 import pytest
 from agent_helpers import EXAMPLES
-from foxglove_helpers import FoxgloveClient, robot_topics
+from foxglove_helpers import FoxgloveClient, fleet_topics
 from zenoh_helpers import free_port
 
 from comms import topics
@@ -35,7 +35,7 @@ def test_a_client_gets_server_info_every_channel_the_path_and_the_rows():
     view = LiveView((0, 1, 2), path, port=free_port())
     client = FoxgloveClient(view.url)
     try:
-        expected = {"/path"} | robot_topics(0) | robot_topics(1) | robot_topics(2)
+        expected = fleet_topics((0, 1, 2))
         client.read_advertisements(expected)
         assert client.server_info["op"] == "serverInfo"
         assert set(client.channels) == expected  # advertised at once, before any message
@@ -114,7 +114,7 @@ def test_omni_fleet_live_serves_the_robots_state_messages(tmp_path):
             robot, topics.robot_state("lab"), RobotState, Identity.new("lab", 1), time.time, STATE_QOS
         )
         client = FoxgloveClient(f"ws://127.0.0.1:{port}", timeout=30)
-        expected = {"/path"} | robot_topics(0, true_pose=False) | robot_topics(1, true_pose=False)
+        expected = fleet_topics((0, 1), true_pose=False)
         client.read_advertisements(expected)
         assert "/robot1/true" not in client.channels  # only a simulation knows the true pose
         client.subscribe("/robot1/estimate", "/robot1/telemetry")
@@ -144,7 +144,7 @@ def test_the_shipped_layout_is_the_generated_one_and_names_only_served_topics(ca
     shipped = (EXAMPLES.parent / "docs" / "foxglove-layout.json").read_text()
     assert capsys.readouterr().out == shipped, "python -m tools.live_view layout > docs/foxglove-layout.json"
     document = json.loads(shipped)
-    served = {"/path"} | robot_topics(0) | robot_topics(1) | robot_topics(2)
+    served = fleet_topics((0, 1, 2))
     panels = []
 
     def walk(content):

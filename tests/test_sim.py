@@ -7,7 +7,7 @@ from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
-from foxglove_helpers import BackgroundClient, robot_topics
+from foxglove_helpers import BackgroundClient, fleet_topics
 from zenoh_helpers import free_port
 
 from tools import sim
@@ -39,7 +39,7 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
     """The main job, with its live view on (omni-sim --live): a Foxglove client watching it."""
     out = tmp_path / "run"
     port = free_port()
-    wanted = {"/path"} | robot_topics(0) | robot_topics(1) | robot_topics(2)
+    wanted = fleet_topics((0, 1, 2))
     watcher = BackgroundClient(f"ws://127.0.0.1:{port}", wanted)
     assert sim.main(["--duration", "15", "--out", str(out), "--live", "--live-port", str(port)]) == 0
     watcher.join()

@@ -43,7 +43,7 @@ import os
 import sys
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path as FilePath
 
 from comms import topics
@@ -76,14 +76,20 @@ STOPPED = "stopped_by_command"
 
 @dataclass(frozen=True)
 class StationConfig:
-    """What the tool needs: the fleet's name and network rules, how to join its network, and
-    the sender id of its commands."""
+    """What the tool needs: the fleet (its name, network rules, path and formation), how to join
+    its network, and the sender id of its commands."""
 
-    fleet: str
+    fleet_config: FleetConfig
     comms: SessionSettings
-    operator_id: int = OPERATOR_ID
-    network: FleetNetwork = field(default_factory=FleetNetwork)
-    fleet_config: FleetConfig | None = None  # the path and formation, for the live view
+    operator_id: int
+
+    @property
+    def fleet(self) -> str:
+        return self.fleet_config.name
+
+    @property
+    def network(self) -> FleetNetwork:
+        return self.fleet_config.network
 
 
 def load_station_config(file: FilePath) -> StationConfig:
@@ -91,13 +97,13 @@ def load_station_config(file: FilePath) -> StationConfig:
     table = load_toml(file)
     if table.has("robot"):
         robot = load_robot_config(file)
-        return StationConfig(robot.fleet.name, robot.comms.observer(), robot.id, robot.fleet.network, robot.fleet)
+        return StationConfig(robot.fleet, robot.comms.observer(), robot.id)
     fleet = load_fleet_config(table.file_path("fleet"))
     given = table.integer("operator_id", minimum=0, maximum=255) if table.has("operator_id") else None
     comms = with_access_control(comms_from_table(table.table("comms", optional=True)), fleet)
     operator = station_operator_id(table, fleet.network, comms, given)
     table.finish()
-    return StationConfig(fleet.name, comms, operator, fleet.network, fleet)
+    return StationConfig(fleet, comms, operator)
 
 
 def station_operator_id(table: Table, network: FleetNetwork, comms: SessionSettings, given: int | None) -> int:
@@ -272,7 +278,6 @@ def live_command(session, station: StationConfig, args) -> int:
     from tools.mcap_log import path_poses
 
     fleet = station.fleet_config
-    assert fleet is not None  # both kinds of file load their fleet
     try:
         robots = (LEADER, *fleet.formation.followers)
         view = LiveView(robots, path_poses(fleet.path), args.live_host, args.live_port, true_pose=False)
