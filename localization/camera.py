@@ -8,7 +8,8 @@ distance d(r) given by a monotonic table (calibrated), in the robot-frame direct
 
 (the image is mirrored: a point to the robot's left appears on the image's other side). Only the
 ring ``inner_px`` < r < ``outer_px`` is useful: inside is the robot's own body, outside the
-mirror's rim. Stored in TOML::
+mirror's rim. Stored in a camera file (``robot_agent.camera_file``, written by ``omni-calibrate
+camera``, which adds the ``[colors]`` it learned)::
 
     center_px = [240.0, 240.0]
     angle_offset_rad = 0.0
@@ -27,7 +28,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -89,42 +89,6 @@ class CameraModel:
         alpha = -(angle_rad - self.angle_offset_rad)
         r = np.asarray(radii_px, float)
         return self.center_px[0] + r * math.cos(alpha), self.center_px[1] + r * math.sin(alpha)
-
-    # -- files --------------------------------------------------------------------------------
-    @classmethod
-    def load(cls, file: str | Path) -> CameraModel:
-        """A camera model from TOML (format in the module docstring); ValueError names the problem."""
-        import tomllib
-
-        with open(file, "rb") as stream:
-            data = tomllib.load(stream)
-        try:
-            radial = data["radial"]
-            mask = data.get("mask", {})
-            return cls(
-                center_px=(float(data["center_px"][0]), float(data["center_px"][1])),
-                pixel_radius=tuple(float(v) for v in radial["pixel_radius"]),
-                ground_distance_m=tuple(float(v) for v in radial["ground_distance_m"]),
-                angle_offset_rad=float(data.get("angle_offset_rad", 0.0)),
-                inner_px=float(mask.get("inner_px", 0.0)),
-                outer_px=float(mask.get("outer_px", max(radial["pixel_radius"]))),
-                image_size=tuple(int(v) for v in data.get("image_size", (480, 480))),  # type: ignore[arg-type]
-            )
-        except (KeyError, IndexError, TypeError) as exc:
-            raise ValueError(f"{file}: camera model incomplete or malformed ({exc})") from None
-
-    def to_toml(self) -> str:
-        def numbers(values) -> str:
-            return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
-
-        return (
-            f"center_px = {numbers(self.center_px)}\n"
-            f"angle_offset_rad = {self.angle_offset_rad:.6g}\n"
-            f"image_size = [{self.image_size[0]}, {self.image_size[1]}]\n\n"
-            f"[radial]\npixel_radius = {numbers(self.pixel_radius)}\n"
-            f"ground_distance_m = {numbers(self.ground_distance_m)}\n\n"
-            f"[mask]\ninner_px = {self.inner_px:.6g}\nouter_px = {self.outer_px:.6g}\n"
-        )
 
     def with_changes(self, center_shift_px=(0.0, 0.0), radial_scale: float = 1.0) -> CameraModel:
         """A perturbed copy (a mirror bumped by a few pixels, a 3 % different mapping): for tests."""

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -92,21 +91,6 @@ class Field:
 
     def _cell(self, point: tuple[float, float]) -> tuple[int, int]:
         return (int(round((point[0] - self.x0) / self.resolution)), int(round((point[1] - self.y0) / self.resolution)))
-
-    @classmethod
-    def load(cls, file: str | Path) -> Field:
-        """A field from a TOML file with a ``[field]`` table of :class:`FieldDimensions` keys [m]."""
-        import tomllib
-
-        with open(file, "rb") as stream:
-            data = tomllib.load(stream)
-        table = data.get("field", data)
-        known = set(FieldDimensions.__dataclass_fields__)
-        unknown = set(table) - known - {"resolution"}
-        if unknown:
-            raise ValueError(f"{file}: unknown field keys {sorted(unknown)}")
-        resolution = float(table.get("resolution", 0.02))
-        return cls(FieldDimensions(**{k: float(v) for k, v in table.items() if k in known}), resolution)
 
     def indices(self, x: ArrayLike, y: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
         """(row, col, inside) of world points [m]; outside points get clipped indices."""

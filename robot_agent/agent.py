@@ -98,7 +98,7 @@ class Agent:
         field = self.fleet.field_map
         camera_model = config.camera.camera_model
         self.odometry = WheelOdometry(self.kinematics, start)
-        self.localizer = Localizer(field, camera_model, seed=options.robot_id)
+        self.localizer = Localizer(field, camera_model, colors=config.camera.colors, seed=options.robot_id)
         self.localizer.initialize(start, (0.02, 0.02, 0.02))
         self.sampling = SamplingPeriod(config.sampling)
         network = self.fleet.network

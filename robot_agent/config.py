@@ -64,6 +64,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 
+import msgspec
 import numpy as np
 
 from comms.access_control import fleet_access_control
@@ -72,7 +73,22 @@ from comms.publisher import Identity
 from comms.session import SessionSettings, TlsSettings
 from drivers.kinematics import OmniKinematics, WheelGearing
 from localization.camera import CameraModel
-from localization.field import Field
+from localization.field import Field, FieldDimensions
+from localization.lines import ColorClasses
+from robot_agent.camera_file import read_camera_file
+from robot_agent.config_files import (
+    CameraTable,
+    CommsTable,
+    ControlTable,
+    DrivesTable,
+    FieldFile,
+    FieldReference,
+    FleetFile,
+    KinematicsTable,
+    NetworkTable,
+    RobotFile,
+    SupervisorTable,
+)
 from robot_agent.control.settings import (
     TABLE_I,
     ControlLimitSettings,
@@ -83,15 +99,13 @@ from robot_agent.control.settings import (
 )
 from robot_agent.geometry import LEADER, Formation, FormationError, Path, SafetyLimits
 from robot_agent.geometry.formation import BUILTIN_FORMATIONS
-from robot_agent.geometry.formation_file import formation_from_table, read_formation_file
-from robot_agent.geometry.path_file import path_from_table, read_path_file
+from robot_agent.geometry.formation_file import FormationTable, formation_from_table, read_formation_file
+from robot_agent.geometry.path_file import BUILTIN_PATHS, PathTable, path_from_table, read_path_file
 from robot_agent.supervisor import SupervisorSettings
 from robot_agent.timing import SamplingSettings
-from robot_agent.toml_reader import ConfigError, Table, load_toml
+from robot_agent.toml_reader import ConfigError, Place, load
 
 _COMMON_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
-BUILTIN_PATHS = {"lemniscate": FilePath(__file__).resolve().parent / "data" / "paths" / "lemniscate.toml"}
-"""Paths shipped with the package, by name."""
 
 
 @dataclass(frozen=True)
@@ -163,14 +177,17 @@ class FleetConfig:
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """The omnidirectional camera: its V4L2 device and its model (from ``omni-calibrate camera``).
+    """The omnidirectional camera: its V4L2 device, and its model and colour classes from the
+    camera file ``model_file`` (``omni-calibrate camera``).
 
-    ``model_file`` is None when the robot uses the nominal model (an uncalibrated camera).
+    ``model_file`` is None when the robot uses the nominal model (an uncalibrated camera);
+    ``colors`` is None when the file has no ``[colors]`` (the defaults, fit for the simulation).
     """
 
     device: str = "/dev/video0"
     model: CameraModel | None = None
     model_file: FilePath | None = None
+    colors: ColorClasses | None = None
 
     @property
     def camera_model(self) -> CameraModel:
@@ -223,178 +240,159 @@ class RobotConfig:
 
 def load_fleet_config(file: str | FilePath) -> FleetConfig:
     """Load and validate a fleet file (path, formation, safety)."""
-    return fleet_from_table(load_toml(file))
+    return fleet_from_file(*load(file, FleetFile))
 
 
-def fleet_from_table(table: Table) -> FleetConfig:
-    name = table.string("name")
-    if not name or not all(ch.isalnum() or ch in "-_" for ch in name):
-        raise table.error("name", "fleet names use letters, digits, '-' and '_' only")
-    speed = table.number("speed_m_s", 0.4, minimum=0.0)
-    safety = table.table("safety", optional=True)
+def fleet_from_file(table: FleetFile, place: Place) -> FleetConfig:
+    """The fleet of a decoded fleet file at ``place`` (a fleet file, or a scenario's ``[fleet]``)."""
+    if not table.name or not all(ch.isalnum() or ch in "-_" for ch in table.name):
+        raise place.error("name", "fleet names use letters, digits, '-' and '_' only")
+    safety = table.safety
     limits = SafetyLimits(
-        robot_radius=safety.number("robot_radius_m", 0.25, positive=True),
-        clearance=safety.number("clearance_m", 0.1, minimum=0.0),
-        curvature_margin=safety.number("curvature_margin", 0.2, minimum=0.0, maximum=0.9),
-        min_progress=safety.number("min_progress", 0.05, minimum=0.0, maximum=0.9),
+        robot_radius=safety.robot_radius_m,
+        clearance=safety.clearance_m,
+        curvature_margin=safety.curvature_margin,
+        min_progress=safety.min_progress,
     )
-    safety.finish()
-    field = field_from_table(table.table("field", optional=True))
-    network = network_from_table(table.table("network", optional=True))
-    path = _path(table.table("path"))
-    formation_table = table.table("formation")
-    formation = _formation(formation_table)
+    field = field_from_table(table.field, place.at("field"))
+    network = network_from_table(table.network, place.at("network"))
+    path = _path(table.path, place.at("path"))
+    formation = _formation(table.formation, place.at("formation"))
     try:
         formation.check(path, limits)
     except FormationError as exc:
-        raise formation_table.error(None, f"formation {formation.name!r} on path {path.name}: {exc}") from None
-    table.finish()
+        raise place.error("formation", f"formation {formation.name!r} on path {path.name}: {exc}") from None
     return FleetConfig(
-        name=name,
+        name=table.name,
         path=path,
         formation=formation,
         limits=limits,
-        speed=speed,
+        speed=table.speed_m_s,
         field=field,
-        file=table.file,
+        file=place.file,
         network=network,
     )
 
 
-def network_from_table(table: Table) -> FleetNetwork:
-    """``[network]`` of the fleet file (every key optional; see :class:`FleetNetwork`):
-    ``operators``, ``max_path_rate_m_s``, ``min_period_s``, ``max_period_s``, ``plan_timeout_s``,
-    ``max_future_s``, ``command_max_age_s``, ``clock_max_round_trip_ms``, ``clock_max_jump_ms``,
-    and ``[network.members]`` with ``robots`` and ``stations`` (certificate common names)."""
-    d = FleetNetwork()
-    operators = table.numbers("operators", list(d.operators))
-    if not operators or any(not (0 <= v <= 255 and v == int(v)) for v in operators):
-        raise table.error("operators", f"sender ids in 0..255, at least one, got {operators}")
-    minimum = table.number("min_period_s", d.min_period, minimum=0.001, maximum=1.0)
-    maximum = table.number("max_period_s", d.max_period, minimum=minimum, maximum=1.0)
-    members = table.table("members", optional=True)
-    names = {}
+def network_from_table(table: NetworkTable, place: Place) -> FleetNetwork:
+    """``[network]`` of the fleet file (see :class:`NetworkTable` and :class:`FleetNetwork`)."""
+    operators, members = table.operators, table.members
+    if table.max_period_s < table.min_period_s:
+        minimum, maximum = table.min_period_s, table.max_period_s
+        raise place.error("max_period_s", f"must be >= min_period_s ({minimum:g}), got {maximum:g}")
     for key in ("robots", "stations"):
-        value = members.raw(key, [])
-        if not isinstance(value, list) or not all(isinstance(v, str) and _COMMON_NAME.fullmatch(v) for v in value):
-            raise members.error(key, "expected an array of certificate common names (letters, digits, '.', '-', '_')")
-        names[key] = tuple(value)
-    if len(set(names["robots"]) | set(names["stations"])) != len(names["robots"]) + len(names["stations"]):
-        raise members.error(None, "every member needs a common name of its own")
-    members.finish()
+        if not all(_COMMON_NAME.fullmatch(name) for name in getattr(members, key)):
+            raise place.at("members").error(
+                key, "expected an array of certificate common names (letters, digits, '.', '-', '_')"
+            )
+    if len(set(members.robots) | set(members.stations)) != len(members.robots) + len(members.stations):
+        raise place.error("members", "every member needs a common name of its own")
     if len(set(operators)) != len(operators):
-        raise table.error("operators", f"each sender id once, got {[int(v) for v in operators]}")
-    if len(operators) < len(names["stations"]):
-        raise table.error(
+        raise place.error("operators", f"each sender id once, got {list(operators)}")
+    if len(operators) < len(members.stations):
+        raise place.error(
             "operators",
             f"one sender id per station of [network.members] stations, in their order (the first ids are "
-            f"theirs): {len(names['stations'])} stations, got {[int(v) for v in operators]}",
+            f"theirs): {len(members.stations)} stations, got {list(operators)}",
         )
-    network = FleetNetwork(
-        operators=tuple(int(v) for v in operators),
-        max_path_rate=table.number("max_path_rate_m_s", d.max_path_rate, positive=True, maximum=10.0),
-        min_period=minimum,
-        max_period=maximum,
-        plan_timeout=table.number("plan_timeout_s", d.plan_timeout, minimum=0.05, maximum=10.0),
-        max_future=table.number("max_future_s", d.max_future, minimum=0.0, maximum=5.0),
-        command_max_age=table.number("command_max_age_s", d.command_max_age, minimum=0.1, maximum=60.0),
-        clock_max_round_trip=table.number("clock_max_round_trip_ms", 50.0, minimum=1.0, maximum=1000.0) / 1000.0,
-        clock_max_jump=table.number("clock_max_jump_ms", 50.0, minimum=1.0, maximum=10_000.0) / 1000.0,
-        robot_names=names["robots"],
-        station_names=names["stations"],
+    return FleetNetwork(
+        operators=operators,
+        max_path_rate=table.max_path_rate_m_s,
+        min_period=table.min_period_s,
+        max_period=table.max_period_s,
+        plan_timeout=table.plan_timeout_s,
+        max_future=table.max_future_s,
+        command_max_age=table.command_max_age_s,
+        clock_max_round_trip=table.clock_max_round_trip_ms / 1000.0,
+        clock_max_jump=table.clock_max_jump_ms / 1000.0,
+        robot_names=members.robots,
+        station_names=members.stations,
     )
-    table.finish()
-    return network
 
 
-def field_from_table(table: Table) -> Field | None:
-    """``[field]``: ``file`` names a field TOML (``localization.field``); absent: RoboCup MSL."""
-    if not table.has("file"):
-        table.finish()
+def field_from_table(table: FieldReference, place: Place) -> Field | None:
+    """``[field]``: ``file`` names a field file (:class:`FieldFile`); absent: RoboCup MSL."""
+    if table.file is None:
         return None
-    file = table.file_path("file")
-    table.finish()
     try:
-        return Field.load(file)
-    except (OSError, ValueError, TypeError) as exc:  # tomllib.TOMLDecodeError is a ValueError
-        raise table.error("file", _one_line(exc)) from None
+        return read_field(place.file_path(table.file))
+    except ConfigError as exc:
+        raise place.error("file", exc.args[0]) from None
 
 
-def camera_from_table(table: Table) -> CameraConfig:
-    """``[camera]``: ``device`` (default /dev/video0) and ``model``, the camera TOML written by
-    ``omni-calibrate camera`` (relative to the robot file; absent: the nominal model)."""
-    device = table.string("device", "/dev/video0")
-    if not device:
-        raise table.error("device", "expected a device such as /dev/video0")
-    model = model_file = None
-    if table.has("model"):
-        model_file = table.file_path("model")
-        try:
-            model = CameraModel.load(model_file)
-        except (OSError, ValueError, TypeError) as exc:
-            raise table.error("model", _one_line(exc)) from None
-    table.finish()
-    return CameraConfig(device=device, model=model, model_file=model_file)
+def read_field(file: FilePath) -> Field:
+    """The field of a field file; a ConfigError names the file and the key."""
+    table, place = load(file, FieldFile)
+    values = msgspec.structs.asdict(table.field)
+    resolution = values.pop("resolution")
+    try:
+        return Field(FieldDimensions(**values), resolution)
+    except ValueError as exc:
+        raise place.error("field", str(exc)) from None
 
 
-def _one_line(exc: BaseException) -> str:
-    if isinstance(exc, OSError) and exc.strerror:
-        return f"cannot read {exc.filename}: {exc.strerror}"
-    return " ".join(str(exc).split())
+def camera_from_table(table: CameraTable, place: Place) -> CameraConfig:
+    """``[camera]``: the V4L2 ``device`` and the ``model`` camera file (absent: the nominal model)."""
+    if table.model is None:
+        return CameraConfig(device=table.device)
+    model_file = place.file_path(table.model)
+    try:
+        calibration = read_camera_file(model_file)
+    except ConfigError as exc:
+        raise place.error("model", exc.args[0]) from None
+    return CameraConfig(table.device, calibration.model, model_file, calibration.colors)
 
 
-def _path(table: Table) -> Path:
-    return _file_builtin_or_inline(table, BUILTIN_PATHS, read_path_file, path_from_table)
+def _path(table: PathTable, place: Place) -> Path:
+    """``[path]``: a path file (``file``, unless the curve is waypoints), ``builtin``, or a curve."""
+    reference = table.builtin is not None or (table.file is not None and table.curve is None)
+    if not reference:
+        return path_from_table(table, place)
+    given = [name for name in PathTable.__struct_fields__ if getattr(table, name) is not None]
+    if len(given) > 1:
+        raise place.error(None, f"either file, builtin or a curve, got {', '.join(given)}")
+    if table.builtin is not None:
+        return read_path_file(BUILTIN_PATHS[table.builtin])
+    assert table.file is not None
+    return read_path_file(place.file_path(table.file))
 
 
-def _formation(table: Table) -> Formation:
-    return _file_builtin_or_inline(table, BUILTIN_FORMATIONS, read_formation_file, formation_from_table)
-
-
-def _file_builtin_or_inline(table: Table, builtins: dict, read_file, from_table):
-    """A table that says ``file = "..."``, ``builtin = "name"``, or holds the definition itself."""
-    if not (table.has("file") or table.has("builtin")):
-        return from_table(table)
-    if table.has("file"):
-        value = read_file(table.file_path("file"))
-    else:
-        value = read_file(builtins[table.string("builtin", choices=tuple(builtins))])
-    table.finish()
-    return value
+def _formation(table: FormationTable, place: Place) -> Formation:
+    """``[formation]``: a formation file (``file``), ``builtin``, or the formation itself."""
+    if table.file is None and table.builtin is None:
+        return formation_from_table(table, place)
+    given = [name for name in FormationTable.__struct_fields__ if getattr(table, name) is not None]
+    if len(given) > 1:
+        raise place.error(None, f"either file, builtin or the formation's keys, got {', '.join(given)}")
+    if table.builtin is not None:
+        return read_formation_file(BUILTIN_FORMATIONS[table.builtin])
+    assert table.file is not None
+    return read_formation_file(place.file_path(table.file))
 
 
 def load_robot_config(file: str | FilePath) -> RobotConfig:
     """Load and validate a robot file and the fleet file it names."""
-    table = load_toml(file)
-    fleet = load_fleet_config(table.file_path("fleet"))
-    robot = table.table("robot")
-    robot_id = robot.integer("id", minimum=0, maximum=255)
-    name = robot.string("name", f"omni-{robot_id}")
-    robot.finish()
-    drive = drive_train_from_table(table.table("kinematics"))
-    control_table = table.table("control", optional=True)
-    weights_given = any(key in control_table.data for key in ("table_i", "q", "r"))
-    sampling = sampling_from_table(control_table)
-    control = control_from_table(control_table, drive, fleet.speed)
-    _check_against_fleet(control_table, control, sampling, fleet)
-    comms = with_access_control(comms_from_table(table.table("comms", optional=True)), fleet)
-    drives = drives_from_table(table.table("drives", optional=True))
-    camera = camera_from_table(table.table("camera", optional=True))
-    supervisor = supervisor_from_table(table.table("supervisor", optional=True))
-    table.finish()
+    table, place = load(file, RobotFile)
+    fleet = load_fleet_config(place.file_path(table.fleet))
+    control_place = place.at("control")
+    drive = drive_train_from_table(table.kinematics, place.at("kinematics"))
+    sampling = sampling_from_table(table.control, control_place)
+    control = control_from_table(table.control, control_place, drive, fleet.speed)
+    _check_against_fleet(control_place, control, sampling, fleet)
+    comms = with_access_control(comms_from_table(table.comms, place.at("comms")), fleet)
     return RobotConfig(
-        id=robot_id,
-        name=name,
+        id=table.robot.id,
+        name=f"omni-{table.robot.id}" if table.robot.name is None else table.robot.name,
         drive=drive,
         control=control,
         comms=comms,
         fleet=fleet,
-        drives=drives,
-        camera=camera,
+        drives=drives_from_table(table.drives, place.at("drives")),
+        camera=camera_from_table(table.camera, place.at("camera")),
         sampling=sampling,
-        supervisor=supervisor,
-        weights_given=weights_given,
-        file=table.file,
+        supervisor=supervisor_from_table(table.supervisor, place.at("supervisor")),
+        weights_given=any(value is not None for value in (table.control.table_i, table.control.q, table.control.r)),
+        file=place.file,
     )
 
 
@@ -452,199 +450,145 @@ def with_access_control(comms: SessionSettings, fleet: FleetConfig) -> SessionSe
     return dataclasses.replace(comms, access_control=acl)
 
 
-def _check_against_fleet(table: Table, control: MPCSettings, sampling: SamplingSettings, fleet: FleetConfig) -> None:
+def _check_against_fleet(place: Place, control: MPCSettings, sampling: SamplingSettings, fleet: FleetConfig) -> None:
     """The robot's own limits within the fleet's: a leader never sends a plan its followers refuse."""
     network, where = fleet.network, f"the fleet file's [network] ({fleet.file})"
     if control.limits.max_path_rate > network.max_path_rate:
-        raise table.error(
+        raise place.error(
             "max_path_rate_m_s",
             f"{control.limits.max_path_rate:g} exceeds {where} max_path_rate_m_s = {network.max_path_rate:g}",
         )
     if sampling.minimum < network.min_period:
-        raise table.error(
+        raise place.error(
             "min_period_s", f"{sampling.minimum:g} is below {where} min_period_s = {network.min_period:g}"
         )
     if sampling.maximum > network.max_period:
-        raise table.error("max_period_s", f"{sampling.maximum:g} exceeds {where} max_period_s = {network.max_period:g}")
+        raise place.error("max_period_s", f"{sampling.maximum:g} exceeds {where} max_period_s = {network.max_period:g}")
 
 
-def drives_from_table(table: Table) -> DrivesConfig:
-    """``[drives]``: ``can`` (bus spec), ``node_ids`` (wheels 1-3), optional ``serial_numbers``
-    ``heartbeat_timeout_ms`` (100..5000, default 250) and ``sdo_timeout_ms`` (50..10000, default 500)."""
-    can = table.string("can", "socketcan:can0")
-    interface, _, channel = can.partition(":")
+def drives_from_table(table: DrivesTable, place: Place) -> DrivesConfig:
+    """``[drives]`` (see :class:`DrivesTable`)."""
+    interface, _, channel = table.can.partition(":")
     if interface not in ("socketcan", "virtual") or not channel:
-        raise table.error("can", f"expected socketcan:IFACE or virtual:NAME, got {can!r}")
-    ids = table.numbers("node_ids", [1, 2, 3], length=3)
-    if any(not (1 <= v <= 127 and v == int(v)) for v in ids) or len(set(ids)) != 3:
-        raise table.error("node_ids", f"three different CANopen node ids in 1..127, got {ids}")
-    serials = None
-    if table.has("serial_numbers"):
-        values = table.numbers("serial_numbers", length=3)
-        if any(v < 0 or v != int(v) for v in values):
-            raise table.error("serial_numbers", "serial numbers are non-negative integers")
-        serials = (int(values[0]), int(values[1]), int(values[2]))
-    timeout = table.number("heartbeat_timeout_ms", 250, minimum=100, maximum=5000)
-    sdo_timeout = table.number("sdo_timeout_ms", 500, minimum=50, maximum=10000)
-    table.finish()
+        raise place.error("can", f"expected socketcan:IFACE or virtual:NAME, got {table.can!r}")
+    if len(set(table.node_ids)) != 3:
+        raise place.error("node_ids", f"three different CANopen node ids, got {list(table.node_ids)}")
+    if table.serial_numbers is not None and any(value < 0 for value in table.serial_numbers):
+        raise place.error("serial_numbers", "serial numbers are non-negative integers")
     return DrivesConfig(
-        can=can,
-        node_ids=(int(ids[0]), int(ids[1]), int(ids[2])),
-        serial_numbers=serials,
-        heartbeat_timeout_ms=int(timeout),
-        sdo_timeout_ms=int(sdo_timeout),
+        can=table.can,
+        node_ids=table.node_ids,
+        serial_numbers=table.serial_numbers,
+        heartbeat_timeout_ms=table.heartbeat_timeout_ms,
+        sdo_timeout_ms=table.sdo_timeout_ms,
     )
 
 
-def comms_from_table(table: Table) -> SessionSettings:
-    """Zenoh session settings from a ``[comms]`` table (all optional; loopback-safe defaults).
-
-    Keys: ``mode`` (peer|client), ``listen`` and ``connect`` (arrays of endpoints such as
-    "tls/192.168.10.11:7447"), ``multicast_scouting`` (default false), ``zenoh_config`` (a Zenoh
-    json5 file applied first), and a ``[comms.tls]`` table with ``ca``, ``certificate``, ``key``
-    (file paths relative to the robot file) and ``mutual`` (default true).
-    """
-    mode = table.string("mode", "peer", choices=("peer", "client"))
-    listen = tuple(_strings(table, "listen"))
-    connect = tuple(_strings(table, "connect"))
-    multicast = table.boolean("multicast_scouting", False)
-    config_file = table.file_path("zenoh_config") if table.has("zenoh_config") else None
+def comms_from_table(table: CommsTable, place: Place) -> SessionSettings:
+    """Zenoh session settings from a ``[comms]`` table (see :class:`CommsTable`); the TLS files
+    and ``zenoh_config`` are relative to the file."""
+    config_file = place.file_path(table.zenoh_config) if table.zenoh_config is not None else None
     if config_file is not None and not config_file.is_file():
-        raise table.error("zenoh_config", f"file not found: {config_file}")
+        raise place.error("zenoh_config", f"file not found: {config_file}")
     tls = None
-    if table.has("tls"):
-        tls_table = table.table("tls")
+    if table.tls is not None:
+        at = place.at("tls")
         tls = TlsSettings(
-            ca=tls_table.file_path("ca"),
-            certificate=tls_table.file_path("certificate"),
-            key=tls_table.file_path("key"),
-            mutual=tls_table.boolean("mutual", True),
+            ca=at.file_path(table.tls.ca),
+            certificate=at.file_path(table.tls.certificate),
+            key=at.file_path(table.tls.key),
+            mutual=table.tls.mutual,
         )
-        tls_table.finish()
-    table.finish()
     try:
         return SessionSettings(
-            mode=mode, listen=listen, connect=connect, multicast_scouting=multicast, tls=tls, config_file=config_file
+            mode=table.mode,
+            listen=table.listen,
+            connect=table.connect,
+            multicast_scouting=table.multicast_scouting,
+            tls=tls,
+            config_file=config_file,
         )
     except ValueError as exc:
-        raise table.error(None, str(exc)) from None
+        raise place.error(None, str(exc)) from None
 
 
-def _strings(table: Table, key: str) -> list[str]:
-    values = table.raw(key, [])
-    if not isinstance(values, list) or not all(isinstance(value, str) for value in values):
-        raise table.error(key, "expected an array of strings")
-    return values
-
-
-def supervisor_from_table(table: Table) -> SupervisorSettings:
-    """The safety thresholds of ``[supervisor]``; every key optional (see SupervisorSettings):
-    ``min_confidence``, ``camera_timeout_s``, ``max_overrun_streak``, ``follower_timeout_s``,
-    ``wait_for_followers``, ``slow_down_error_m`` ([start, stop], or [] for never) and ``brake_m_s2``."""
-    defaults = SupervisorSettings()
-    slow_default = list(defaults.slow_down_error_m or ())
-    slow = table.numbers("slow_down_error_m", slow_default)
-    if slow and (len(slow) != 2 or not 0.0 <= slow[0] < slow[1]):
-        raise table.error("slow_down_error_m", f"expected [start, stop] with 0 <= start < stop [m], or [], got {slow}")
-    settings = SupervisorSettings(
-        min_confidence=table.number("min_confidence", defaults.min_confidence, minimum=0.0, maximum=1.0),
-        camera_timeout_s=table.number("camera_timeout_s", defaults.camera_timeout_s, minimum=0.05, maximum=5.0),
-        max_overrun_streak=table.integer("max_overrun_streak", defaults.max_overrun_streak, minimum=1, maximum=1000),
-        follower_timeout_s=table.number("follower_timeout_s", defaults.follower_timeout_s, minimum=0.05, maximum=10.0),
-        wait_for_followers=table.boolean("wait_for_followers", defaults.wait_for_followers),
+def supervisor_from_table(table: SupervisorTable, place: Place) -> SupervisorSettings:
+    """The safety thresholds of ``[supervisor]`` (see :class:`SupervisorTable`)."""
+    slow = table.slow_down_error_m
+    if slow and (len(slow) != 2 or not slow[0] < slow[1]):
+        raise place.error(
+            "slow_down_error_m", f"expected [start, stop] with 0 <= start < stop [m], or [], got {list(slow)}"
+        )
+    return SupervisorSettings(
+        min_confidence=table.min_confidence,
+        camera_timeout_s=table.camera_timeout_s,
+        max_overrun_streak=table.max_overrun_streak,
+        follower_timeout_s=table.follower_timeout_s,
+        wait_for_followers=table.wait_for_followers,
         slow_down_error_m=(slow[0], slow[1]) if slow else None,
-        brake_m_s2=table.number("brake_m_s2", defaults.brake_m_s2, minimum=0.05, maximum=10.0),
+        brake_m_s2=table.brake_m_s2,
     )
-    table.finish()
-    return settings
 
 
-def sampling_from_table(table: Table) -> SamplingSettings:
-    """The adaptive sampling period's bounds from ``[control]``: ``min_period_s`` (default 0.02),
-    ``max_period_s`` (0.075), ``period_margin`` (0.25) and ``period_window`` (20 cycles)."""
+def sampling_from_table(table: ControlTable, place: Place) -> SamplingSettings:
+    """The adaptive sampling period's bounds from ``[control]``: ``min_period_s``, ``max_period_s``
+    (default: the larger of 0.075 s and the minimum), ``period_margin`` and ``period_window``."""
     defaults = SamplingSettings()
-    minimum = table.number("min_period_s", defaults.minimum, minimum=0.005, maximum=1.0)
-    maximum = table.number("max_period_s", max(defaults.maximum, minimum), minimum=minimum, maximum=1.0)
+    minimum = table.min_period_s
+    maximum = max(defaults.maximum, minimum) if table.max_period_s is None else table.max_period_s
+    if maximum < minimum:
+        raise place.error("max_period_s", f"must be >= {minimum:g}, got {maximum:g}")
     return SamplingSettings(
-        window=table.integer("period_window", defaults.window, minimum=1, maximum=1000),
-        margin=table.number("period_margin", defaults.margin, minimum=0.0, maximum=5.0),
+        window=table.period_window,
+        margin=table.period_margin,
         minimum=minimum,
         maximum=maximum,
         initial=min(max(defaults.initial, minimum), maximum),
     )
 
 
-def control_from_table(table: Table, drive: DriveTrainConfig, desired_speed: float) -> MPCSettings:
-    """NMPC settings from a ``[control]`` table; every key is optional (Table I defaults).
+def control_from_table(table: ControlTable, place: Place, drive: DriveTrainConfig, desired_speed: float) -> MPCSettings:
+    """NMPC settings from a ``[control]`` table (see :class:`ControlTable`).
 
     ``table_i`` names a column of the paper's Table I (leader, follower1, follower2) for Q and
-    R; ``q`` and ``r`` (three numbers each) override it. The wheel speed limit comes from the
-    ``[kinematics]`` table.
+    R; ``q`` and ``r`` override it (without any of them, the leader's until
+    :func:`with_role_weights`). The wheel speed limit comes from the ``[kinematics]`` table.
     """
-    column = table.string("table_i", "leader", choices=tuple(TABLE_I))  # see RobotConfig.weights_given
-    base = TABLE_I[column]
-    q = tuple(table.numbers("q", list(base.q), length=3))
-    r = tuple(table.numbers("r", list(base.r), length=3))
-    for key, values in (("q", q), ("r", r)):
-        if any(value <= 0.0 for value in values):
-            raise table.error(key, f"weights must be > 0, got {list(values)}")
-    gains = TerminalGains(
-        alpha=table.number("alpha", 2.0, minimum=0.0),
-        beta=table.number("beta", 2.0, minimum=0.0),
-        gamma=table.number("gamma", 2.0, minimum=0.0),
-    )
-    defaults = ControlLimitSettings()
-    max_path_rate = table.number("max_path_rate_m_s", defaults.max_path_rate, positive=True)
-    if desired_speed > max_path_rate:
-        raise table.error("max_path_rate_m_s", f"must be >= the fleet's speed_m_s ({desired_speed:g})")
+    base = TABLE_I["leader" if table.table_i is None else table.table_i]
+    if desired_speed > table.max_path_rate_m_s:
+        raise place.error("max_path_rate_m_s", f"must be >= the fleet's speed_m_s ({desired_speed:g})")
     limits = ControlLimitSettings(
         max_wheel_speed=drive.max_wheel_speed,
-        max_wheel_acceleration=table.number(
-            "max_wheel_acceleration_rad_s2", defaults.max_wheel_acceleration, positive=True
-        ),
-        max_speed=table.number("max_speed_m_s", defaults.max_speed, positive=True),
-        max_yaw_rate=table.number("max_yaw_rate_rad_s", defaults.max_yaw_rate, positive=True),
-        max_path_rate=max_path_rate,
+        max_wheel_acceleration=table.max_wheel_acceleration_rad_s2,
+        max_speed=table.max_speed_m_s,
+        max_yaw_rate=table.max_yaw_rate_rad_s,
+        max_path_rate=table.max_path_rate_m_s,
     )
     try:
-        settings = MPCSettings(
+        return MPCSettings(
             kinematics=drive.kinematics,
-            horizon=table.integer("horizon", 20, minimum=1, maximum=200),
-            weights=Weights(q, r),  # type: ignore[arg-type]
-            terminal=gains,
+            horizon=table.horizon,
+            weights=Weights(base.q if table.q is None else table.q, base.r if table.r is None else table.r),
+            terminal=TerminalGains(alpha=table.alpha, beta=table.beta, gamma=table.gamma),
             limits=limits,
-            path_rate_weight=table.number("path_rate_weight", 1.0, positive=True),
+            path_rate_weight=table.path_rate_weight,
             desired_speed=desired_speed,
-            max_iterations=table.integer("max_iterations", 1, minimum=1, maximum=50),
-            cold_start_iterations=table.integer("cold_start_iterations", 10, minimum=1, maximum=100),
-            max_consecutive_failures=table.integer("max_consecutive_failures", 5, minimum=1),
+            max_iterations=table.max_iterations,
+            cold_start_iterations=table.cold_start_iterations,
+            max_consecutive_failures=table.max_consecutive_failures,
         )
     except ValueError as exc:
-        if isinstance(exc, ConfigError):
-            raise
-        raise table.error(None, str(exc)) from None
-    table.finish()
-    return settings
+        raise place.error(None, str(exc)) from None
 
 
-def drive_train_from_table(table: Table) -> DriveTrainConfig:
-    """Kinematics and gearing from a ``[kinematics]`` table (units in the key names)."""
-    delta = math.radians(table.number("wheel_angle_deg", 30.0, minimum=-90.0, maximum=90.0))
-    distance = table.number("wheel_distance_m", positive=True)
-    radius = table.number("wheel_radius_m", positive=True)
+def drive_train_from_table(table: KinematicsTable, place: Place) -> DriveTrainConfig:
+    """Kinematics and gearing from a ``[kinematics]`` table (see :class:`KinematicsTable`)."""
     try:
-        kinematics = OmniKinematics(delta, distance, radius)
+        kinematics = OmniKinematics(math.radians(table.wheel_angle_deg), table.wheel_distance_m, table.wheel_radius_m)
     except ValueError as exc:
-        raise table.error("wheel_angle_deg", str(exc)) from None
-    gear_ratio = table.number("gear_ratio", positive=True)
-    counts = table.integer("encoder_counts_per_turn", minimum=1)
-    signs = table.numbers("wheel_signs", [1, 1, 1], length=3)
-    if any(sign not in (-1.0, 1.0) for sign in signs):
-        raise table.error("wheel_signs", f"each sign is 1 or -1, got {signs}")
-    gearing = WheelGearing(gear_ratio, counts, (int(signs[0]), int(signs[1]), int(signs[2])))
-    max_speed = table.number("max_wheel_speed_rad_s", positive=True)
-    table.finish()
-    return DriveTrainConfig(kinematics=kinematics, gearing=gearing, max_wheel_speed=max_speed)
+        raise place.error("wheel_angle_deg", str(exc)) from None
+    gearing = WheelGearing(table.gear_ratio, table.encoder_counts_per_turn, table.wheel_signs)
+    return DriveTrainConfig(kinematics=kinematics, gearing=gearing, max_wheel_speed=table.max_wheel_speed_rad_s)
 
 
 __all__ = [
@@ -661,10 +605,11 @@ __all__ = [
     "control_from_table",
     "drive_train_from_table",
     "field_from_table",
-    "fleet_from_table",
+    "fleet_from_file",
     "load_fleet_config",
     "load_robot_config",
     "network_from_table",
+    "read_field",
     "sampling_from_table",
     "with_access_control",
 ]

@@ -1,21 +1,38 @@
-"""Typed reading of TOML configuration files with errors that name the file and the key.
+"""Decoding TOML configuration files into msgspec Structs, with errors that name the file and the key.
 
-Every configuration problem becomes one :class:`ConfigError` whose text is a single line,
-``FILE: KEY: what is wrong``, so a program can print it and exit with code 2 before any motor
-moves. :class:`Table` wraps one TOML table and hands out checked values; asking for a key marks
-it as used, and :meth:`Table.finish` reports keys nobody asked for (a typo in a key name must
-not silently fall back to a default).
+Each configuration file has a schema: a :class:`msgspec.Struct` whose fields are the file's keys,
+with their types, bounds (``msgspec.Meta`` constraints) and defaults, and unknown keys forbidden
+(``forbid_unknown_fields``): a typo in a key name must not silently fall back to a default.
+:func:`decode` turns a file's content into its Struct, and every problem into one
+:class:`ConfigError` whose text is a single line, ``FILE: KEY: what is wrong``, so a program can
+print it and exit with code 2 before any motor moves. What a schema cannot say (one bound
+depending on another key, a formation checked on its path) is checked by the code that builds
+the run-time objects from the Structs; :class:`Place` names the file and the key for its errors.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
-from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path as FilePath
-from typing import Any
+from typing import Annotated, Any, TypeVar
 
-_MISSING = object()
+import msgspec
+from msgspec import Meta, inspect
+
+T = TypeVar("T")
+
+Finite = Annotated[float, Meta(description="a finite number")]
+Positive = Annotated[float, Meta(gt=0.0)]
+NonNegative = Annotated[float, Meta(ge=0.0)]
+
+
+class Schema(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, omit_defaults=True, frozen=True):
+    """Base of every configuration file's Struct: unknown keys are errors, every field is named.
+
+    Subclasses say ``frozen=True`` again (msgspec inherits it; mypy's view of Structs does not)."""
 
 
 class ConfigError(ValueError):
@@ -29,12 +46,39 @@ class ConfigError(ValueError):
         super().__init__(f"{where}: {message}" if where else message)
 
 
-def load_toml(file: str | FilePath) -> Table:
-    """Read a TOML file into a :class:`Table`; unreadable or malformed files are ConfigErrors."""
+@dataclass(frozen=True)
+class Place:
+    """Where a decoded table came from: its ``file`` (relative file names inside it are resolved
+    against the file's folder) and its dotted ``key`` inside the file ("" for the top level)."""
+
+    file: FilePath | None
+    key: str = ""
+
+    def key_name(self, key: str) -> str:
+        return f"{self.key}.{key}" if self.key else key
+
+    def at(self, key: str) -> Place:
+        """The place of the sub-table ``key``."""
+        return Place(self.file, self.key_name(key))
+
+    def error(self, key: str | None, message: str) -> ConfigError:
+        """A ConfigError for ``key`` of this table (or the table itself when key is None)."""
+        return ConfigError(self.file, self.key_name(key) if key is not None else (self.key or None), message)
+
+    def file_path(self, value: str) -> FilePath:
+        """A file named in this table, relative to the folder of the file the table came from."""
+        path = FilePath(value).expanduser()
+        if not path.is_absolute() and self.file is not None:
+            path = self.file.parent / path
+        return path
+
+
+def read_toml(file: str | FilePath) -> dict[str, Any]:
+    """The content of a TOML file; unreadable or malformed files are ConfigErrors."""
     path = FilePath(file)
     try:
         with path.open("rb") as stream:
-            data = tomllib.load(stream)
+            return tomllib.load(stream)
     except FileNotFoundError:
         raise ConfigError(path, None, "file not found") from None
     except IsADirectoryError:
@@ -45,164 +89,183 @@ def load_toml(file: str | FilePath) -> Table:
         raise ConfigError(path, None, f"not valid TOML ({exc})") from None
     except UnicodeDecodeError:
         raise ConfigError(path, None, "not valid TOML (not UTF-8 text)") from None
-    return Table(data, path, "")
 
 
-def _type_name(value: Any) -> str:
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, int):
-        return "an integer"
-    if isinstance(value, float):
-        return "a number"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, list):
-        return "an array"
-    if isinstance(value, dict):
-        return "a table"
-    return type(value).__name__
+def load(file: str | FilePath, schema: type[T]) -> tuple[T, Place]:
+    """A TOML file decoded into ``schema``, and its place (for the builder's own checks)."""
+    place = Place(FilePath(file))
+    return decode(read_toml(file), schema, place), place
 
 
-class Table:
-    """One TOML table of a file, with checked getters.
+def decode(data: Any, schema: type[T], place: Place) -> T:
+    """``data`` (a file's content or one of its tables, at ``place``) as a ``schema`` Struct.
 
-    ``prefix`` is the dotted key of this table inside the file ("" for the top level), used in
-    error messages; ``file`` is the file the table came from (relative paths inside it are
-    resolved against the file's folder by :meth:`file_path`).
-    """
+    Every number must be finite (TOML allows nan and inf; no key of ours does), integers are
+    accepted where numbers are, and nothing else is converted."""
+    _check_finite(data, place)
+    try:
+        return msgspec.convert(data, schema, strict=True)
+    except msgspec.ValidationError as exc:
+        raise _config_error(str(exc), data, schema, place) from None
 
-    def __init__(self, data: dict[str, Any], file: FilePath | None, prefix: str) -> None:
-        self.data = data
-        self.file = file
-        self.prefix = prefix
-        self._used: set[str] = set()
 
-    # -- errors -------------------------------------------------------------------------------
-    def key_name(self, key: str) -> str:
-        return f"{self.prefix}.{key}" if self.prefix else key
+def _check_finite(data: Any, place: Place, key: str = "") -> None:
+    if isinstance(data, float) and not math.isfinite(data):
+        raise place.error(key or None, f"expected a finite number, got {data}")
+    if isinstance(data, dict):
+        for name, value in data.items():
+            _check_finite(value, place, f"{key}.{name}" if key else str(name))
+    elif isinstance(data, list):
+        for index, value in enumerate(data):
+            _check_finite(value, place, f"{key}[{index}]")
 
-    def error(self, key: str | None, message: str) -> ConfigError:
-        """A ConfigError for ``key`` of this table (or the table itself when key is None)."""
-        name = self.key_name(key) if key is not None else (self.prefix or None)
-        return ConfigError(self.file, name, message)
 
-    # -- access -------------------------------------------------------------------------------
-    def has(self, key: str) -> bool:
-        return key in self.data
+# -- msgspec's messages, as ours ------------------------------------------------------------------
 
-    def raw(self, key: str, default: Any = _MISSING) -> Any:
-        self._used.add(key)
-        if key not in self.data:
-            if default is _MISSING:
-                raise self.error(key, "missing")
-            return default
-        return self.data[key]
+_AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>[^`]*)`)?$")
+_PART = re.compile(r"\.([^.\[]+)|\[(\d+|\.\.\.)\]")
+_NAMES = {
+    "int": "an integer",
+    "float": "a number",
+    "str": "a string",
+    "bool": "true or false",
+    "array": "an array",
+    "object": "a table",
+    "date": "a date",
+    "time": "a time",
+    "datetime": "a date-time",
+}
+_GOT = {**_NAMES, "bool": "a boolean"}
+_MESSAGES: list[tuple[re.Pattern[str], str]] = [
+    (re.compile(r"Object missing required field `(?P<field>[^`]+)`"), "missing"),
+    (re.compile(r"Object contains unknown field `(?P<field>[^`]+)`"), "unknown key"),
+    (re.compile(r"Expected `(?P<expected>[\w |]+)`, got `(?P<got>\w+)`"), "type"),
+    (re.compile(r"Expected `(?:int|float)` (?P<op>[<>]=?) (?P<bound>[-0-9.e+]+)"), "bound"),
+    (re.compile(r"Expected `(?:array|object)` of length (?P<n>\d+), got (?P<m>\d+)"), "length"),
+    (re.compile(r"Expected `(?:array|object|str)` of length >= (?P<n>\d+)"), "at least"),
+    (re.compile(r"Invalid enum value (?P<value>.+)"), "choice"),
+]
 
-    def number(
-        self,
-        key: str,
-        default: float | object = _MISSING,
-        *,
-        minimum: float | None = None,
-        maximum: float | None = None,
-        positive: bool = False,
-    ) -> float:
-        """A finite float (integers accepted), optionally bounded; ``positive`` means > 0."""
-        value = self.raw(key, default)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(key, f"expected a number, got {_type_name(value)}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.error(key, f"expected a finite number, got {value}")
-        if positive and value <= 0.0:
-            raise self.error(key, f"must be > 0, got {value:g}")
-        if minimum is not None and value < minimum:
-            raise self.error(key, f"must be >= {minimum:g}, got {value:g}")
-        if maximum is not None and value > maximum:
-            raise self.error(key, f"must be <= {maximum:g}, got {value:g}")
-        return value
 
-    def integer(
-        self,
-        key: str,
-        default: int | object = _MISSING,
-        *,
-        minimum: int | None = None,
-        maximum: int | None = None,
-    ) -> int:
-        value = self.raw(key, default)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"expected an integer, got {_type_name(value)}")
-        if minimum is not None and value < minimum:
-            raise self.error(key, f"must be >= {minimum}, got {value}")
-        if maximum is not None and value > maximum:
-            raise self.error(key, f"must be <= {maximum}, got {value}")
-        return value
+def _config_error(text: str, data: Any, schema: type, place: Place) -> ConfigError:
+    match = _AT.match(text)
+    what, path = (match.group("what"), match.group("path") or "") if match else (text, "")
+    parts: list[str | int] = []
+    for name, index in _PART.findall(path):
+        parts.append(name if name else ("..." if index == "..." else int(index)))
+    parts = _known_keys(parts, data, schema)
+    key = _key(parts)
+    for pattern, kind in _MESSAGES:
+        found = pattern.match(what)
+        if found is None:
+            continue
+        if kind in ("missing", "unknown key"):
+            return place.error(_key([*parts, found.group("field")]), kind)
+        if kind == "type":
+            expected = " or ".join(
+                _NAMES.get(name, name) for name in found.group("expected").split(" | ") if name != "null"
+            )
+            got = found.group("got")
+            return place.error(key or None, f"expected {expected}, got {_GOT.get(got, got)}")
+        value = _value_at(data, parts)
+        if kind == "bound" and isinstance(value, int | float):
+            bound = float(found.group("bound"))
+            return place.error(key or None, f"must be {found.group('op')} {bound:g}, got {value:g}")
+        if kind == "length":
+            return place.error(key or None, f"expected {found.group('n')} values, got {found.group('m')}")
+        if kind == "at least" and found.group("n") == "1":
+            return place.error(key or None, "must not be empty")
+        if kind == "choice":
+            choices = ", ".join(_choices(_type_at(inspect.type_info(schema), parts)))
+            return place.error(key or None, f"unknown value {value!r}; expected one of {choices}")
+        break
+    return place.error(key or None, what[:1].lower() + what[1:])
 
-    def boolean(self, key: str, default: bool | object = _MISSING) -> bool:
-        value = self.raw(key, default)
-        if not isinstance(value, bool):
-            raise self.error(key, f"expected true or false, got {_type_name(value)}")
-        return value
 
-    def string(self, key: str, default: str | object = _MISSING, *, choices: Sequence[str] | None = None) -> str:
-        value = self.raw(key, default)
-        if not isinstance(value, str):
-            raise self.error(key, f"expected a string, got {_type_name(value)}")
-        if choices is not None and value not in choices:
-            raise self.error(key, f"unknown value {value!r}; expected one of {', '.join(choices)}")
-        return value
+def _key(parts: list[str | int]) -> str:
+    key = ""
+    for part in parts:
+        key += f"[{part}]" if isinstance(part, int) else (f".{part}" if key else str(part))
+    return key
 
-    def numbers(
-        self, key: str, default: Sequence[float] | object = _MISSING, *, length: int | None = None
-    ) -> list[float]:
-        """An array of finite numbers, optionally of a fixed length."""
-        value = self.raw(key, default)
-        if not isinstance(value, list | tuple):
-            raise self.error(key, f"expected an array of numbers, got {_type_name(value)}")
-        if length is not None and len(value) != length:
-            raise self.error(key, f"expected {length} numbers, got {len(value)}")
-        out = []
-        for index, item in enumerate(value):
-            if isinstance(item, bool) or not isinstance(item, int | float):
-                raise self.error(f"{key}[{index}]", f"expected a number, got {_type_name(item)}")
-            if not math.isfinite(item):
-                raise self.error(f"{key}[{index}]", f"expected a finite number, got {item}")
-            out.append(float(item))
-        return out
 
-    def file_path(self, key: str, default: str | object = _MISSING) -> FilePath:
-        """A path, resolved relative to the folder of the file this table came from."""
-        value = self.string(key, default)
-        path = FilePath(value).expanduser()
-        if not path.is_absolute() and self.file is not None:
-            path = self.file.parent / path
-        return path
+def _known_keys(parts: list[str | int], data: Any, schema: type) -> list[str | int]:
+    """``parts`` with msgspec's ``[...]`` (a key of a table of free keys) replaced by the first
+    key whose value alone, in place of the whole table, fails to decode."""
+    known: list[str | int] = []
+    for part in parts:
+        table = _value_at(data, known)
+        if part == "..." and isinstance(table, dict):
+            for name, value in table.items():
+                try:
+                    msgspec.convert(_replaced(data, known, {name: value}), schema, strict=True)
+                except msgspec.ValidationError:
+                    part = name
+                    break
+        known.append(part)
+    return known
 
-    def table(self, key: str, *, optional: bool = False) -> Table:
-        """A sub-table; with ``optional`` a missing one is an empty table."""
-        value = self.raw(key, {} if optional else _MISSING)
-        if not isinstance(value, dict):
-            raise self.error(key, f"expected a table, got {_type_name(value)}")
-        return Table(value, self.file, self.key_name(key))
 
-    def tables(self, key: str, *, optional: bool = False) -> list[Table]:
-        """An array of tables (``[[key]]`` in TOML)."""
-        value = self.raw(key, [] if optional else _MISSING)
-        if not isinstance(value, list) or not all(isinstance(item, dict) for item in value):
-            raise self.error(key, f"expected an array of tables, got {_type_name(value)}")
-        return [Table(item, self.file, f"{self.key_name(key)}[{i}]") for i, item in enumerate(value)]
+def _replaced(data: Any, parts: list[str | int], new: Any) -> Any:
+    """A copy of ``data`` with the value at ``parts`` replaced by ``new``."""
+    if not parts:
+        return new
+    head, rest = parts[0], parts[1:]
+    if isinstance(data, dict):
+        return {**data, head: _replaced(data[head], rest, new)}
+    copy = list(data)
+    copy[head] = _replaced(copy[head], rest, new)  # type: ignore[index]
+    return copy
 
-    def __iter__(self):
-        """The keys of this table, in file order."""
-        return iter(list(self.data))
 
-    def __len__(self) -> int:
-        return len(self.data)
+def _unwrap(info: inspect.Type) -> inspect.Type:
+    while True:
+        if isinstance(info, inspect.Metadata):
+            info = info.type
+        elif isinstance(info, inspect.UnionType):
+            info = next((t for t in info.types if not isinstance(t, inspect.NoneType)), info.types[0])
+        else:
+            return info
 
-    def finish(self) -> None:
-        """Raise for the first key of this table that no getter asked for (a likely typo)."""
-        for key in self.data:
-            if key not in self._used:
-                raise self.error(key, "unknown key")
+
+def _step(info: inspect.Type, part: str | int) -> inspect.Type:
+    info = _unwrap(info)
+    if isinstance(info, inspect.StructType):
+        return next((field.type for field in info.fields if field.encode_name == part), inspect.AnyType())
+    if isinstance(info, inspect.ListType | inspect.VarTupleType | inspect.SetType):
+        return info.item_type
+    if isinstance(info, inspect.TupleType) and isinstance(part, int) and part < len(info.item_types):
+        return info.item_types[part]
+    if isinstance(info, inspect.DictType):
+        return info.value_type
+    return inspect.AnyType()
+
+
+def _type_at(info: inspect.Type, parts: list[str | int]) -> inspect.Type:
+    for part in parts:
+        info = _step(info, part)
+    return _unwrap(info)
+
+
+def _choices(info: inspect.Type) -> list[str]:
+    if isinstance(info, inspect.LiteralType):
+        return [str(value) for value in info.values]
+    if isinstance(info, inspect.EnumType):
+        return [str(member.value) for member in info.cls]
+    return []
+
+
+def _value_at(data: Any, parts: list[str | int]) -> Any:
+    for part in parts:
+        try:
+            data = data[part]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return data
+
+
+def json_schema(schema: type, title: str, description: str) -> dict[str, Any]:
+    """The JSON Schema (2020-12) of a configuration file, for editors (Taplo, Even Better TOML)."""
+    document = msgspec.json.schema(schema)
+    header = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "description": description}
+    return {**header, **document}

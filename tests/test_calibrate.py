@@ -17,6 +17,7 @@ from comms.publisher import Identity
 from comms.session import SessionSettings, open_session
 from localization.camera import CameraModel
 from localization.field import Field
+from robot_agent.camera_file import camera_file_text, read_camera_file
 from robot_agent.geometry import Path
 from tools import calibrate
 from tools.sim import robot_file_text
@@ -42,7 +43,7 @@ def true_camera() -> CameraModel:
 def fitted(tmp_path_factory):
     folder = tmp_path_factory.mktemp("calibration")
     truth = folder / "true.toml"
-    truth.write_text(true_camera().to_toml())
+    truth.write_text(camera_file_text(true_camera()))
     out, picture = folder / "camera.toml", folder / "overlay.png"
     argv = ["camera", "--from", "sim", "--sim-camera", str(truth), "--out", str(out), "--overlay", str(picture)]
     for pose in POSES:
@@ -53,17 +54,19 @@ def fitted(tmp_path_factory):
 
 def test_the_fitted_mapping_is_within_2_percent_and_the_centre_within_1_px(fitted):
     out, picture = fitted
-    model, truth = CameraModel.load(out), true_camera()
+    calibration, truth = read_camera_file(out), true_camera()
+    model = calibration.model
     assert math.dist(model.center_px, truth.center_px) <= 1.0
     radii = np.linspace(float(truth.radius(0.5)), float(truth.radius(4.0)), 200)
     error = np.abs(model.distance(radii) - truth.distance(radii))
     assert np.all(error <= np.maximum(0.02 * truth.distance(radii), 0.03))
     assert cv2.imread(str(picture)) is not None
-    assert "[colors]" in out.read_text()
+    assert calibration.colors is not None  # learned from the frames, and read back for the agent
 
 
 def test_mcl_with_the_fitted_file_meets_the_localization_accuracy(fitted):
-    rows = run(Field(), Path.lemniscate(), true_camera=true_camera(), model=CameraModel.load(fitted[0]), seconds=12.0)
+    model = read_camera_file(fitted[0]).model
+    rows = run(Field(), Path.lemniscate(), true_camera=true_camera(), model=model, seconds=12.0)
     after = rows[rows[:, 0] > 2.0]
     assert math.sqrt(np.mean(after[:, 1] ** 2)) <= 0.03
 

@@ -10,6 +10,7 @@ from pathlib import Path as FilePath
 
 import pytest
 
+from robot_agent.camera_file import camera_file_text
 from robot_agent.config import check_condition_12, load_fleet_config, load_robot_config, with_role_weights
 from robot_agent.control.settings import TABLE_I
 from robot_agent.toml_reader import ConfigError
@@ -43,7 +44,7 @@ def test_the_camera_model_and_the_field_come_from_their_files(config_dir):
     from localization.field import FieldDimensions
 
     model = CameraModel(center_px=(241.5, 238.0))
-    (config_dir / "camera.toml").write_text(model.to_toml())
+    (config_dir / "camera.toml").write_text(camera_file_text(model))
     (config_dir / "field.toml").write_text("[field]\nlength = 12.0\nwidth = 8.0\n")
     replace(config_dir / "robot.toml", "[drives]", '[camera]\ndevice = "/dev/video2"\nmodel = "camera.toml"\n[drives]')
     replace(config_dir / "fleet.toml", "[safety]", '[field]\nfile = "field.toml"\n[safety]')
@@ -51,6 +52,48 @@ def test_the_camera_model_and_the_field_come_from_their_files(config_dir):
     assert robot.camera.device == "/dev/video2" and robot.camera.model_file == config_dir / "camera.toml"
     assert robot.camera.camera_model.center_px == (241.5, 238.0)
     assert robot.fleet.field_map.dimensions == FieldDimensions(length=12.0, width=8.0)
+
+
+def test_a_calibrated_camera_file_gives_the_agent_its_model_and_its_colour_classes(config_dir):
+    """omni-calibrate camera writes the colour classes it learned into [colors]; the agent read
+    only the mirror model, so a calibrated robot's line extraction ran on the defaults."""
+    from localization.camera import CameraModel
+    from localization.lines import ColorClasses
+
+    model, colors = CameraModel().with_changes((3.0, -2.0), 1.05), ColorClasses(190, 45, 80, 25)
+    (config_dir / "camera.toml").write_text(camera_file_text(model, colors))
+    replace(config_dir / "robot.toml", "[drives]", '[camera]\nmodel = "camera.toml"\n[drives]')
+    camera = load_robot_config(config_dir / "robot.toml").camera
+    assert camera.colors == colors
+    assert camera.camera_model.center_px == pytest.approx(model.center_px)
+    assert camera.camera_model.ground_distance_m == pytest.approx(model.ground_distance_m)
+    (config_dir / "camera.toml").write_text(camera_file_text(model))  # not calibrated on a field: defaults
+    assert load_robot_config(config_dir / "robot.toml").camera.colors is None
+
+
+@pytest.mark.parametrize(
+    "old, new, key, message",
+    [
+        ("[radial]", "[radius]", "radius", "unknown key"),
+        ("center_px = [", "centre_px = [", "centre_px", "unknown key"),
+        ("green_min = 80", "green_min = 300", "colors.green_min", "must be <= 255, got 300"),
+        ("[mask]", "[mask]\ninner = 3", "mask.inner", "unknown key"),
+        ("[radial]\npixel_radius = [", "[radial]\npixel_radius = [500.0, ", "", "two arrays of equal length"),
+    ],
+)
+def test_a_bad_camera_file_names_its_own_file_and_key(config_dir, old, new, key, message):
+    from localization.camera import CameraModel
+    from localization.lines import ColorClasses
+
+    text = camera_file_text(CameraModel(), ColorClasses(190, 45, 80, 25))
+    assert old in text, text
+    (config_dir / "camera.toml").write_text(text.replace(old, new.replace("[500.0, ", "[\n    500.0,"), 1))
+    replace(config_dir / "robot.toml", "[drives]", '[camera]\nmodel = "camera.toml"\n[drives]')
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(config_dir / "robot.toml")
+    line = str(info.value)
+    assert info.value.key == "camera.model" and "\n" not in line, line
+    assert f"{config_dir / 'camera.toml'}: {key + ': ' if key else ''}" in line and message in line, line
 
 
 def test_without_camera_and_field_tables_the_nominal_ones_are_used():
@@ -76,8 +119,15 @@ def replace(file: FilePath, old: str, new: str) -> None:
         ("robot.toml", "wheel_radius_m = 0.04", "wheel_radius_m = -0.04", "kinematics.wheel_radius_m", "must be > 0"),
         ("robot.toml", "wheel_radius_m = 0.04", "wheel_radius_m = nan", "kinematics.wheel_radius_m", "finite"),
         ("robot.toml", "wheel_angle_deg = 30.0", "wheel_angle_deg = 90.0", "kinematics.wheel_angle_deg", "singular"),
-        ("robot.toml", "wheel_signs = [1, 1, 1]", "wheel_signs = [1, 2, 1]", "kinematics.wheel_signs", "1 or -1"),
-        ("robot.toml", "gear_ratio = 12.0", "gear_ratoi = 12.0", "kinematics.gear_ratio", "missing"),
+        (
+            "robot.toml",
+            "wheel_signs = [1, 1, 1]",
+            "wheel_signs = [1, 2, 1]",
+            "kinematics.wheel_signs[1]",
+            "one of -1, 1",
+        ),
+        ("robot.toml", "gear_ratio = 12.0", "gear_ratoi = 12.0", "kinematics.gear_ratoi", "unknown key"),
+        ("robot.toml", "gear_ratio = 12.0", "", "kinematics.gear_ratio", "missing"),
         ("robot.toml", "[robot]", "[robot]\ncolour = 'red'", "robot.colour", "unknown key"),
         (
             "robot.toml",
@@ -93,11 +143,35 @@ def replace(file: FilePath, old: str, new: str) -> None:
             "drives.sdo_timeout_ms",
             "must be <= 10000",
         ),
-        ("robot.toml", "[drives]", '[camera]\nmodel = "camera.toml"\n[drives]', "camera.model", "cannot read"),
-        ("robot.toml", "[drives]", '[camera]\nmodel = "robot.toml"\n[drives]', "camera.model", "incomplete"),
-        ("robot.toml", "[drives]", '[camera]\ndevice = ""\n[drives]', "camera.device", "expected a device"),
-        ("fleet.toml", "[safety]", '[field]\nfile = "field.toml"\n[safety]', "field.file", "cannot read"),
-        ("fleet.toml", "[safety]", '[field]\nfile = "fleet.toml"\n[safety]', "field.file", "unknown field keys"),
+        (
+            "robot.toml",
+            "[drives]",
+            '[camera]\nmodel = "camera.toml"\n[drives]',
+            "camera.model",
+            "camera.toml: file not found",
+        ),
+        (
+            "robot.toml",
+            "[drives]",
+            '[camera]\nmodel = "robot.toml"\n[drives]',
+            "camera.model",
+            "robot.toml: fleet: unknown key",
+        ),
+        ("robot.toml", "[drives]", '[camera]\ndevice = ""\n[drives]', "camera.device", "must not be empty"),
+        (
+            "fleet.toml",
+            "[safety]",
+            '[field]\nfile = "field.toml"\n[safety]',
+            "field.file",
+            "field.toml: file not found",
+        ),
+        (
+            "fleet.toml",
+            "[safety]",
+            '[field]\nfile = "fleet.toml"\n[safety]',
+            "field.file",
+            "fleet.toml: name: unknown key",
+        ),
         ("robot.toml", "min_period_s = 0.02", "min_period_s = 0.001", "control.min_period_s", "must be >= 0.005"),
         ("robot.toml", "max_period_s = 0.075", "max_period_s = 0.01", "control.max_period_s", "must be >= 0.02"),
         ("fleet.toml", 'name = "lab"', 'name = "my lab!"', "name", "letters, digits"),
@@ -178,7 +252,7 @@ def test_control_settings_come_from_the_robot_file_with_table_i_defaults(config_
         ("horizon = 20", "horizon = 0", "control.horizon", "must be >= 1"),
         ("alpha = 2.0", "alpha = -2.0", "control.alpha", "must be >= 0"),
         ("max_path_rate_m_s = 0.8", "max_path_rate_m_s = 0.3", "control.max_path_rate_m_s", "speed_m_s"),
-        ("horizon = 20", "horizon = 20\nq = [1, 0, 1]", "control.q", "must be > 0"),
+        ("horizon = 20", "horizon = 20\nq = [1, 0, 1]", "control.q[1]", "must be > 0, got 0"),
         ("horizon = 20", "horizn = 20", "control.horizn", "unknown key"),
     ],
 )
@@ -210,7 +284,7 @@ def test_comms_settings_come_from_the_robot_file(config_dir):
     [
         ('mode = "peer"', 'mode = "router"', "comms.mode", "unknown value"),
         ('listen = ["tcp/127.0.0.1:7448"]', 'listen = ["127.0.0.1"]', "comms", "expected PROTOCOL/HOST:PORT"),
-        ('listen = ["tcp/127.0.0.1:7448"]', "listen = [7448]", "comms.listen", "array of strings"),
+        ('listen = ["tcp/127.0.0.1:7448"]', "listen = [7448]", "comms.listen[0]", "expected a string, got an integer"),
         ('mode = "peer"', 'mode = "peer"\nzenoh_config = "none.json5"', "comms.zenoh_config", "file not found"),
     ],
 )

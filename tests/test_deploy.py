@@ -23,6 +23,7 @@ from zenoh_helpers import free_port
 
 from comms.session import SessionSettings, TlsSettings, open_session
 from localization.camera import CameraModel
+from robot_agent.camera_file import camera_file_text
 from robot_agent.config import load_robot_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,7 +88,7 @@ def make_certificates(folder: Path, *members: str) -> None:
 def provide_robot_files(etc: Path, name: str) -> None:
     """What the bring-up checklist adds before the first start: certificates and the camera model."""
     make_certificates(etc / "tls", f"{name}={ADDRESSES[name]}")
-    (etc / "camera.toml").write_text(CameraModel().to_toml())
+    (etc / "camera.toml").write_text(camera_file_text(CameraModel()))
 
 
 @pytest.fixture(scope="module")
@@ -261,8 +262,7 @@ def test_the_agent_refuses_to_start_without_its_camera_calibration(staged, tmp_p
     )
     assert result.returncode == 2
     assert result.stderr.strip() == (
-        f"omni-agent: {folder / 'follower1.toml'}: camera.model: cannot read {folder / 'camera.toml'}: "
-        "No such file or directory"
+        f"omni-agent: {folder / 'follower1.toml'}: camera.model: {folder / 'camera.toml'}: file not found"
     )
 
 

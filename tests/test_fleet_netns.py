@@ -39,6 +39,7 @@ from agent_helpers import finish, kill_all, read_until, rows, start
 from netns_helpers import Lan, LanUnavailable, check_available
 
 from localization.camera import CameraModel
+from robot_agent.camera_file import camera_file_text
 
 DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
 HOSTS = {"omni-1": "192.168.50.11", "omni-2": "192.168.50.12", "omni-3": "192.168.50.13", "base": "192.168.50.1"}
@@ -88,7 +89,7 @@ def deployment(folder: Path, router: bool = False) -> Path:
         capture_output=True,
         timeout=60,
     )
-    (folder / "camera.toml").write_text(CameraModel().to_toml())
+    (folder / "camera.toml").write_text(camera_file_text(CameraModel()))
     if router:
         for name in ("leader.toml", "follower1.toml", "follower2.toml", "station.toml"):
             path = folder / name

@@ -172,31 +172,20 @@ def test_bad_frames_never_raise_and_lower_the_confidence(field):
         LineExtractor(CameraModel()).extract(None)
 
 
-def test_camera_model_round_trip_and_validation(tmp_path):
-    model = CameraModel().with_changes((3.0, -2.0), 1.05)
-    file = tmp_path / "camera.toml"
-    file.write_text(model.to_toml())
-    loaded = CameraModel.load(file)
-    assert loaded.center_px == pytest.approx(model.center_px)
-    np.testing.assert_allclose(loaded.ground_distance_m, model.ground_distance_m, rtol=1e-5)
+def test_camera_model_mapping_and_validation():
+    loaded = CameraModel().with_changes((3.0, -2.0), 1.05)
     x, y = loaded.pixel_to_robot(*loaded.ray_pixels(0.7, [120.0]))
     assert math.atan2(float(y[0]), float(x[0])) == pytest.approx(0.7)
     assert math.hypot(float(x[0]), float(y[0])) == pytest.approx(float(loaded.distance(120.0)))
     with pytest.raises(ValueError, match="increase strictly"):
         CameraModel(pixel_radius=(10.0, 5.0), ground_distance_m=(0.1, 0.2))
-    (tmp_path / "bad.toml").write_text("center_px = [1, 2]\n")
-    with pytest.raises(ValueError, match="incomplete"):
-        CameraModel.load(tmp_path / "bad.toml")
 
 
-def test_field_model(field, tmp_path):
+def test_field_model(field):
     assert field.resolution <= 0.02
     assert float(field.distance_to_lines(0.0, 3.0)) == pytest.approx(0.0, abs=0.02)  # halfway line
     assert float(field.distance_to_lines(2.0, 0.0)) == pytest.approx(0.0, abs=0.02)  # centre circle
     assert float(field.distance_to_lines(1.0, 0.0)) == pytest.approx(1.0, abs=0.03)
-    (tmp_path / "field.toml").write_text("[field]\nlength = 12.0\nwidth = 8.0\npenalty_area_width = 5.0\n")
-    small = Field.load(tmp_path / "field.toml")
-    assert small.dimensions.length == 12.0
     with pytest.raises(ValueError):
         FieldDimensions(width=-1.0)
 

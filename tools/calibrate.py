@@ -34,8 +34,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drivers.drive_geometry import DIRECTION_TOLERANCE_DEG
+from robot_agent.camera_file import camera_file_text, read_camera_file
 from robot_agent.completion import offer_completions
-from robot_agent.config import load_robot_config
+from robot_agent.config import load_robot_config, read_field
 from robot_agent.negative_values import join_negative_values
 from robot_agent.toml_reader import ConfigError
 
@@ -112,12 +113,10 @@ def main(argv: list[str] | None = None) -> int:
 def _frames(args, field, initial) -> list:
     import cv2
 
-    from localization.camera import CameraModel
-
     if args.source == "sim":
         from drivers.sim.camera import SimulatedCamera
 
-        true_model = CameraModel.load(args.sim_camera) if args.sim_camera else initial
+        true_model = read_camera_file(args.sim_camera).model if args.sim_camera else initial
         camera = SimulatedCamera(field, true_model, seed=7)
         return [camera.render(pose) for pose in args.pose]
     if args.source.startswith("/dev/video"):
@@ -150,8 +149,8 @@ def camera_command(args) -> int:
     from localization.camera import CameraModel
     from localization.field import Field
 
-    field = Field.load(args.field) if args.field else Field()
-    initial = CameraModel.load(args.initial) if args.initial else CameraModel()
+    field = read_field(args.field) if args.field else Field()
+    initial = read_camera_file(args.initial).model if args.initial else CameraModel()
     frames = _frames(args, field, initial)
     for frame in frames:
         if frame.shape[:2] != tuple(initial.image_size):
@@ -179,12 +178,7 @@ def camera_command(args) -> int:
             if math.isfinite(value)
             else f"  {band[0]:.1f}-{band[1]:.1f} m: no data{flag}"
         )
-    colors = result.colors
-    text = model.to_toml() + (
-        f"\n[colors]\nwhite_min = {colors.white_min}\nwhite_max_spread = {colors.white_max_spread}\n"
-        f"green_min = {colors.green_min}\ngreen_margin = {colors.green_margin}\n"
-    )
-    args.out.write_text(text)
+    args.out.write_text(camera_file_text(model, result.colors))
     print(f"wrote {args.out}")
     if args.overlay:
         cv2.imwrite(str(args.overlay), overlay(frames[0], field, args.pose[0], model))
@@ -432,9 +426,9 @@ class _GroundCamera:
 
         self._args, self._robot, self._simulated = args, robot, simulated
         self._plant: SimulatedRobot | None = None
-        self.localizer = Localizer(
-            robot.fleet.field_map, robot.camera.camera_model, MCLSettings(particles=GROUND_PARTICLES), seed=robot.id
-        )
+        camera = robot.camera
+        settings = MCLSettings(particles=GROUND_PARTICLES)
+        self.localizer = Localizer(robot.fleet.field_map, camera.camera_model, settings, camera.colors, seed=robot.id)
         if simulated is not None:
             from drivers.sim.camera import SimulatedCamera
 

@@ -4,6 +4,7 @@
     omni-fleet [--config FILE] stop|resume|estop [--robot ID] [--wait S]
     omni-fleet [--config FILE] live [--live-host ADDR] [--live-port N] [--duration S]
     omni-fleet [--config FILE] access-control
+    omni-fleet schema [KIND] [--out DIR]
 
 Options go anywhere on the line (``omni-fleet status --config FILE`` works too). Without
 ``--config``: ``$OMNIFORMATION_CONFIG``, else ``/etc/omniformation/robot.toml`` (where
@@ -23,6 +24,10 @@ robot reports that it acted on it: exit 0 when every one confirmed, 1 when a rob
 ``live`` serves the robots' state messages to Foxglove over its WebSocket protocol
 (``tools/live_view.py``: each robot's estimate, reference and telemetry, the topics of
 omni-sim's ``run.mcap``; ws://127.0.0.1:8765 unless ``--live-host``/``--live-port`` say otherwise).
+
+``schema`` prints the JSON Schema of a configuration file kind (robot, station, fleet, path,
+formation, scenario, camera, field) for editors, or writes them all into ``--out DIR``
+(``tools/schema.py``); it needs no configuration.
 
 ``estop`` is sent at once, to the emergency-stop topic that every fleet member may use, and
 holds the robots until a resume. ``stop`` and ``resume`` come from the station's operator id
@@ -64,8 +69,10 @@ from robot_agent.config import (
     load_robot_config,
     with_access_control,
 )
+from robot_agent.config_files import StationFile
 from robot_agent.geometry import LEADER
-from robot_agent.toml_reader import ConfigError, Table, load_toml
+from robot_agent.toml_reader import ConfigError, Place, decode, read_toml
+from tools import schema
 
 DEFAULT_CONFIG = FilePath("/etc/omniformation/robot.toml")
 CONFIG_VARIABLE = "OMNIFORMATION_CONFIG"
@@ -94,19 +101,18 @@ class StationConfig:
 
 def load_station_config(file: FilePath) -> StationConfig:
     """A robot file (its session turned into an observer's) or a station file."""
-    table = load_toml(file)
-    if table.has("robot"):
+    data = read_toml(file)
+    if "robot" in data:
         robot = load_robot_config(file)
         return StationConfig(robot.fleet, robot.comms.observer(), robot.id)
-    fleet = load_fleet_config(table.file_path("fleet"))
-    given = table.integer("operator_id", minimum=0, maximum=255) if table.has("operator_id") else None
-    comms = with_access_control(comms_from_table(table.table("comms", optional=True)), fleet)
-    operator = station_operator_id(table, fleet.network, comms, given)
-    table.finish()
-    return StationConfig(fleet, comms, operator)
+    place = Place(FilePath(file))
+    table = decode(data, StationFile, place)
+    fleet = load_fleet_config(place.file_path(table.fleet))
+    comms = with_access_control(comms_from_table(table.comms, place.at("comms")), fleet)
+    return StationConfig(fleet, comms, station_operator_id(place, fleet.network, comms, table.operator_id))
 
 
-def station_operator_id(table: Table, network: FleetNetwork, comms: SessionSettings, given: int | None) -> int:
+def station_operator_id(place: Place, network: FleetNetwork, comms: SessionSettings, given: int | None) -> int:
     """The station's sender id: with mTLS and ``[network.members] stations``, the one its
     certificate's common name has in the fleet file (``operators[k]`` for ``stations[k]``), so
     two stations never share one; otherwise the file's ``operator_id``, which may be left out
@@ -116,15 +122,15 @@ def station_operator_id(table: Table, network: FleetNetwork, comms: SessionSetti
         try:
             name = certificate_subject(comms.tls)
         except ValueError as exc:
-            raise table.error("comms.tls", f"its certificate makes no link: {exc}") from None
+            raise place.error("comms.tls", f"its certificate makes no link: {exc}") from None
         if name not in stations:
-            raise table.error(
+            raise place.error(
                 "comms.tls",
                 f"the certificate's common name {name!r} is not among [network.members] stations {list(stations)}",
             )
         own = operators[stations.index(name)]
         if given is not None and given != own:
-            raise table.error(
+            raise place.error(
                 "operator_id",
                 f"{given}, but station {name!r} sends as {own} (operators[{stations.index(name)}] for "
                 f"stations[{stations.index(name)}] in the fleet file): leave operator_id out",
@@ -133,7 +139,7 @@ def station_operator_id(table: Table, network: FleetNetwork, comms: SessionSetti
     if given is not None:
         return given
     if len(operators) > 1:
-        raise table.error(None, f"the fleet has the operators {list(operators)}: give this station its own operator_id")
+        raise place.error(None, f"the fleet has the operators {list(operators)}: give this station its own operator_id")
     return operators[0]
 
 
@@ -182,6 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
         "access-control",
         help="print the fleet's Zenoh access_control table (JSON) for a router's json5 file, from [network.members]",
         parents=[common],
+    )
+    schema.add_arguments(
+        commands.add_parser("schema", help="print the JSON Schema of a configuration file kind, or --out DIR for all")
     )
     for name, action in ACTIONS.items():
         command = commands.add_parser(name, help=f"send {action} and wait for the robots to confirm", parents=[common])
@@ -399,8 +408,10 @@ def print_access_control(file: FilePath) -> int:
     """The fleet's access_control table, from a fleet file or the fleet file a robot or station
     file names (its certificates need not be on this machine)."""
     try:
-        table = load_toml(file)
-        fleet = load_fleet_config(file if table.has("path") else table.file_path("fleet"))
+        data = read_toml(file)
+        if "path" not in data and not isinstance(data.get("fleet"), str):
+            raise ConfigError(file, "fleet", "missing: expected a fleet file, or a robot or station file naming one")
+        fleet = load_fleet_config(file if "path" in data else Place(file).file_path(data["fleet"]))
     except ConfigError as exc:
         print(f"omni-fleet: {exc}", file=sys.stderr)
         return 2
@@ -427,6 +438,8 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "wait", 0.0) < 0 or getattr(args, "wait", 0.0) > 600:
         print("omni-fleet: --wait is in [0, 600] s", file=sys.stderr)
         return 2
+    if args.command == "schema":
+        return schema.run(args, "omni-fleet schema")
     config = getattr(args, "config", None) or default_config(os.environ)
     if config is None:
         print(

@@ -45,16 +45,62 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path as FilePath
+from typing import Annotated, Literal
 
-from robot_agent.config import FleetConfig, fleet_from_table
+from msgspec import Meta
+
+from robot_agent.config import FleetConfig, fleet_from_file
+from robot_agent.config_files import FleetFile
 from robot_agent.geometry import LEADER
-from robot_agent.toml_reader import ConfigError, Table, load_toml
+from robot_agent.toml_reader import ConfigError, Place, Schema, decode, read_toml
 
 SCENARIOS = FilePath(__file__).resolve().parent / "data" / "scenarios"
 BUILTIN_SCENARIOS = {path.stem: path for path in sorted(SCENARIOS.glob("*.toml"))}
 """Scenarios shipped with the package, by name."""
 FAULT_KINDS = ("kill", "overcurrent", "silence")
 _FILE_TABLES = ("path", "formation", "field")  # fleet sub-tables whose `file` is a path
+
+
+class StartTable(Schema, frozen=True):
+    """One ``[[robots.start]]``: where a robot starts."""
+
+    id: Annotated[int, Meta(ge=0)]
+    pose: Annotated[tuple[float, float, float], Meta(description="x [m], y [m], θ [rad]")]
+
+
+class RobotsTable(Schema, frozen=True):
+    """``[robots]``: how many robots run, and where they start."""
+
+    count: Annotated[int, Meta(ge=1, le=32, description="the leader (0) and followers 1 .. count-1")] = 3
+    start_spread_m: Annotated[float, Meta(ge=0.0, le=1.0, description="start off the formation place by up to")] = 0.12
+    start_spread_rad: Annotated[float, Meta(ge=0.0, le=3.2, description="start heading off by up to")] = 0.25
+    min_period_s: Annotated[float, Meta(gt=0.0, le=1.0, description="every robot's least δ_k [s]")] | None = None
+    start: tuple[StartTable, ...] = ()
+
+
+class FaultTable(Schema, frozen=True):
+    """One ``[[faults]]``: a fault injected into ``robot`` at ``at_s`` seconds after the start."""
+
+    robot: Annotated[int, Meta(ge=0)]
+    at_s: Annotated[float, Meta(ge=0.0)]
+    kind: Annotated[Literal[FAULT_KINDS], Meta(description="kill the agent; overcurrent or silence drive `node`")]  # type: ignore[valid-type]
+    node: Annotated[int, Meta(ge=1, le=127)] = 1
+
+
+class ScenarioFile(Schema, frozen=True):
+    """A scenario file of ``omni-sim``."""
+
+    name: str
+    fleet: Annotated[FleetFile, Meta(description="a fleet file's content; its files relative to the scenario's")]
+    duration_s: Annotated[float, Meta(gt=0.0, description="from the start command to the end [s]")] = 45.0
+    seed: Annotated[int, Meta(description="of the start poses")] = 0
+    clock_offset_s: Annotated[float, Meta(ge=-10.0, le=10.0, description="followers' clock offsets, + and - [s]")] = 0.0
+    clock_drift: Annotated[float, Meta(ge=-1e-3, le=1e-3, description="followers' clock drift, + and -")] = 0.0
+    plan_loss: Annotated[float, Meta(ge=0.0, le=0.99, description="each plan dropped with this probability")] = 0.0
+    plan_latency_ms: Annotated[float, Meta(ge=0.0, le=5000.0, description="plans reach the followers this late")] = 0.0
+    snapshots_s: Annotated[tuple[float, ...], Meta(description="Fig. 6's moments [s]")] | None = None
+    robots: RobotsTable = RobotsTable()
+    faults: tuple[FaultTable, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -124,65 +170,42 @@ def load_scenario(name_or_file: str | FilePath) -> Scenario:
     if text not in BUILTIN_SCENARIOS and not text.endswith(".toml"):
         names = ", ".join(BUILTIN_SCENARIOS)
         raise ConfigError(None, None, f"--scenario {text}: expected a built-in scenario ({names}) or a .toml file")
-    return scenario_from_table(load_toml(file))
+    return scenario_from_table(read_toml(file), Place(FilePath(file)))
 
 
-def scenario_from_table(table: Table) -> Scenario:
-    fleet_table = _absolute_files(table.raw("fleet"), table)
-    fleet_view = table.table("fleet")
-    robots_table = table.table("robots", optional=True)
-    count = robots_table.integer("count", 3, minimum=1, maximum=32)
-    starts = {}
-    for start in robots_table.tables("start", optional=True):
-        robot = start.integer("id", minimum=0)
-        pose = start.numbers("pose", length=3)
-        starts[robot] = (pose[0], pose[1], pose[2])
-        start.finish()
-    spread_m = robots_table.number("start_spread_m", 0.12, minimum=0.0, maximum=1.0)
-    spread_rad = robots_table.number("start_spread_rad", 0.25, minimum=0.0, maximum=3.2)
-    min_period = robots_table.number("min_period_s", 0.0, minimum=0.0, maximum=1.0) or None
-    robots_table.finish()
-    faults = []
-    for fault in table.tables("faults", optional=True):
-        kind = fault.string("kind", choices=FAULT_KINDS)
-        faults.append(
-            Fault(
-                robot=fault.integer("robot", minimum=0),
-                at=fault.number("at_s", minimum=0.0),
-                kind=kind,
-                node=fault.integer("node", 1, minimum=1, maximum=127),
-            )
-        )
-        fault.finish()
-    snapshots = table.numbers("snapshots_s") if table.has("snapshots_s") else None
+def scenario_from_table(data: dict, place: Place) -> Scenario:
+    """The scenario of a scenario file's content ``data`` at ``place``."""
+    table = decode(data, ScenarioFile, place)
+    robots = table.robots
     scenario = Scenario(
-        snapshots_s=tuple(snapshots) if snapshots is not None else None,
-        name=table.string("name"),
-        duration=table.number("duration_s", 45.0, positive=True),
-        seed=table.integer("seed", 0),
-        clock_offset=table.number("clock_offset_s", 0.0, minimum=-10.0, maximum=10.0),
-        clock_drift=table.number("clock_drift", 0.0, minimum=-1e-3, maximum=1e-3),
-        plan_loss=table.number("plan_loss", 0.0, minimum=0.0, maximum=0.99),
-        plan_latency_ms=table.number("plan_latency_ms", 0.0, minimum=0.0, maximum=5000.0),
-        fleet_table=fleet_table,
-        fleet=fleet_from_table(fleet_view),
-        robots=tuple(range(count)),
-        start_poses=starts,
-        start_spread_m=spread_m,
-        start_spread_rad=spread_rad,
-        min_period_s=min_period,
-        faults=tuple(sorted(faults, key=lambda f: f.at)),
-        file=table.file,
+        snapshots_s=table.snapshots_s,
+        name=table.name,
+        duration=table.duration_s,
+        seed=table.seed,
+        clock_offset=table.clock_offset_s,
+        clock_drift=table.clock_drift,
+        plan_loss=table.plan_loss,
+        plan_latency_ms=table.plan_latency_ms,
+        fleet_table=_absolute_files(data["fleet"], place),
+        fleet=fleet_from_file(table.fleet, place.at("fleet")),
+        robots=tuple(range(robots.count)),
+        start_poses={start.id: start.pose for start in robots.start},
+        start_spread_m=robots.start_spread_m,
+        start_spread_rad=robots.start_spread_rad,
+        min_period_s=robots.min_period_s,
+        faults=tuple(
+            sorted((Fault(f.robot, f.at_s, f.kind, f.node) for f in table.faults), key=lambda fault: fault.at)
+        ),
+        file=place.file,
     )
-    table.finish()
-    return check(scenario, table)
+    return check(scenario, place)
 
 
-def check(scenario: Scenario, table: Table | None = None) -> Scenario:
+def check(scenario: Scenario, place: Place | None = None) -> Scenario:
     """The robots exist in the formation, and the start poses and faults name robots that run."""
 
     def error(key: str, message: str) -> ConfigError:
-        return table.error(key, message) if table is not None else ConfigError(scenario.file, key, message)
+        return (place or Place(scenario.file)).error(key, message)
 
     defined = scenario.fleet.formation.followers
     missing = [robot for robot in scenario.followers if robot not in defined]
@@ -209,20 +232,17 @@ def check(scenario: Scenario, table: Table | None = None) -> Scenario:
 def with_formation(scenario: Scenario, file: FilePath) -> Scenario:
     """The scenario with another formation file (``omni-sim --formation``), checked on the path."""
     fleet_table = {**scenario.fleet_table, "formation": {"file": str(FilePath(file).resolve())}}
-    fleet = fleet_from_table(Table(fleet_table, FilePath(file), "fleet"))
+    place = Place(FilePath(file), "fleet")
+    fleet = fleet_from_file(decode(fleet_table, FleetFile, place), place)
     return check(dataclasses.replace(scenario, fleet_table=fleet_table, fleet=fleet))
 
 
-def _absolute_files(fleet: object, table: Table) -> dict:
-    """A copy of the ``[fleet]`` table whose `file` keys are absolute (they are relative to the
-    scenario file, and the agents read the fleet file from elsewhere)."""
-    if not isinstance(fleet, dict):
-        raise table.error("fleet", "expected a table (a fleet file's content)")
+def _absolute_files(fleet: dict, place: Place) -> dict:
+    """A copy of the ``[fleet]`` table (decoded already) whose `file` keys are absolute (they are
+    relative to the scenario file, and the agents read the fleet file from elsewhere)."""
     copy = {key: (dict(value) if isinstance(value, dict) else value) for key, value in fleet.items()}
     for name in _FILE_TABLES:
         sub = copy.get(name)
         if isinstance(sub, dict) and isinstance(sub.get("file"), str):
-            path = FilePath(sub["file"]).expanduser()
-            folder = table.file.parent if table.file is not None else FilePath.cwd()
-            sub["file"] = str(path if path.is_absolute() else (folder / path).resolve())
+            sub["file"] = str(place.file_path(sub["file"]).resolve())
     return copy

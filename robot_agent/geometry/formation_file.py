@@ -29,95 +29,120 @@ from __future__ import annotations
 
 import re
 from pathlib import Path as FilePath
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated, Literal
+
+import msgspec
+from msgspec import Meta
 
 from robot_agent.geometry.formation import (
+    BUILTIN_FORMATIONS,
     Formation,
     FormationError,
     SafetyLimits,
     ScheduleEntry,
     Shape,
 )
-from robot_agent.toml_reader import ConfigError, Table, load_toml
+from robot_agent.toml_reader import ConfigError, Place, Schema, decode, read_toml
 
 if TYPE_CHECKING:
     from robot_agent.geometry.path import Path
 
 _WINDOW_KEY = re.compile(r"^([1-9][0-9]*)\.([pq])$")
+Window = Annotated[tuple[float, float], Meta(description="[start, end] of the leader's arc length s_c [m]")]
+Offset = Annotated[tuple[float, float], Meta(description="[p, q] [m]: p < 0 behind C, q > 0 to the left")]
+
+
+class ScheduleTable(Schema, frozen=True):
+    """One ``[[schedule]]`` entry: change to ``shape`` over ``window`` (the first: the start shape)."""
+
+    shape: str
+    window: Window | None = None
+    windows: Annotated[dict[str, Window], Meta(description='sub-windows per "<follower>.<p|q>"')] = msgspec.field(
+        default_factory=dict
+    )
+
+
+class FormationTable(Schema, frozen=True):
+    """A formation file, or the ``[formation]`` table of a fleet file (there also ``file``, a
+    formation file, or ``builtin`` in place of the formation's keys)."""
+
+    name: str | None = None
+    version: Annotated[int, Meta(ge=0, description="carried in the leader's plan")] | None = None
+    shapes: Annotated[dict[str, dict[str, Offset]], Meta(description="shape name: {follower id: [p, q]}")] | None = None
+    schedule: list[ScheduleTable] | None = None
+    file: Annotated[str, Meta(description="[formation] of a fleet file: a formation file")] | None = None
+    builtin: Literal[tuple(BUILTIN_FORMATIONS)] | None = None  # type: ignore[valid-type]
 
 
 def read_formation_file(
     file: str | FilePath, path: Path | None = None, limits: SafetyLimits | None = None
 ) -> Formation:
     """Parse and validate a formation file; with ``path``, also check it on that path."""
-    table = load_toml(file)
-    formation = formation_from_table(table)
+    place = Place(FilePath(file))
+    table = decode(read_toml(file), FormationTable, place)
+    for key in ("file", "builtin"):
+        if getattr(table, key) is not None:
+            raise place.error(key, "a key of a fleet file's [formation], not of a formation file")
+    formation = formation_from_table(table, place)
     if path is not None:
         try:
             formation.check(path, limits)
         except FormationError as exc:
-            raise ConfigError(table.file, None, f"formation {formation.name!r} on {path.name}: {exc}") from None
+            raise ConfigError(place.file, None, f"formation {formation.name!r} on {path.name}: {exc}") from None
     return formation
 
 
-def formation_from_table(table: Table) -> Formation:
-    """A :class:`Formation` from a parsed TOML table (a whole file or a ``[formation]`` table)."""
-    name = table.string("name", "formation")
-    version = table.integer("version", 1, minimum=0)
-    shapes_table = table.table("shapes")
-    if not len(shapes_table):
-        raise shapes_table.error(None, "at least one shape is needed")
+def formation_from_table(table: FormationTable, place: Place) -> Formation:
+    """A :class:`Formation` from a decoded formation table (a whole file or a ``[formation]`` table)."""
+    if table.shapes is None:
+        raise place.error("shapes", "missing")
+    if not table.shapes:
+        raise place.error("shapes", "at least one shape is needed")
     shapes = {}
-    for shape_name in shapes_table:
-        shape_table = shapes_table.table(shape_name)
-        offsets = {}
-        for key in shape_table:
+    for shape_name, offsets in table.shapes.items():
+        for key in offsets:
             if not key.isdigit() or int(key) < 1:
-                raise shape_table.error(key, "follower ids are positive integers (1, 2, ...)")
-            p, q = shape_table.numbers(key, length=2)
-            offsets[int(key)] = (p, q)
-        shape_table.finish()
-        shapes[shape_name] = Shape(shape_name, offsets)
-    shapes_table.finish()
-
+                raise place.at(f"shapes.{shape_name}").error(key, "follower ids are positive integers (1, 2, ...)")
+        shapes[shape_name] = Shape(shape_name, {int(key): offset for key, offset in offsets.items()})
+    if table.schedule is None:
+        raise place.error("schedule", "missing")
+    if not table.schedule:
+        raise place.error("schedule", "at least one entry is needed (the starting shape)")
     schedule = []
-    entries = table.tables("schedule")
-    if not entries:
-        raise table.error("schedule", "at least one entry is needed (the starting shape)")
-    for index, entry in enumerate(entries):
-        shape = entry.string("shape")
-        if shape not in shapes:
-            raise entry.error("shape", f"unknown shape {shape!r}; defined: {', '.join(shapes)}")
-        window = None
+    for index, entry in enumerate(table.schedule):
+        at = place.at(f"schedule[{index}]")
+        if entry.shape not in shapes:
+            raise at.error("shape", f"unknown shape {entry.shape!r}; defined: {', '.join(shapes)}")
         windows: dict[tuple[int, str], tuple[float, float]] = {}
         if index == 0:
-            if entry.has("window"):
-                raise entry.error("window", "the first entry is the starting shape and has no window")
+            if entry.window is not None:
+                raise at.error("window", "the first entry is the starting shape and has no window")
+            if entry.windows:
+                raise at.error("windows", "the first entry is the starting shape and has no windows")
         else:
-            window = _window(entry, "window")
-            sub = entry.table("windows", optional=True)
-            for key in sub:
+            if entry.window is None:
+                raise at.error("window", "missing")
+            window = _window(entry.window, at, "window")
+            for key, value in entry.windows.items():
                 match = _WINDOW_KEY.match(key)
                 if match is None:
-                    raise sub.error(key, 'expected a key like "2.p" or "1.q"')
-                sub_window = _window(sub, key)
+                    raise at.at("windows").error(key, 'expected a key like "2.p" or "1.q"')
+                sub_window = _window(value, at.at("windows"), key)
                 if not (window[0] <= sub_window[0] and sub_window[1] <= window[1]):
-                    raise sub.error(key, f"must lie inside the entry's window {list(window)}")
+                    raise at.at("windows").error(key, f"must lie inside the entry's window {list(window)}")
                 windows[(int(match.group(1)), match.group(2))] = sub_window
-            sub.finish()
-        entry.finish()
-        schedule.append(ScheduleEntry(shape, window, windows))
-    table.finish()
+        schedule.append(ScheduleEntry(entry.shape, entry.window, windows))
+    name = "formation" if table.name is None else table.name
     try:
-        return Formation(name, shapes, schedule, version)
+        return Formation(name, shapes, schedule, 1 if table.version is None else table.version)
     except FormationError as exc:
-        raise ConfigError(table.file, None, str(exc)) from None
+        raise ConfigError(place.file, None, str(exc)) from None
 
 
-def _window(table: Table, key: str) -> tuple[float, float]:
-    start, end = table.numbers(key, length=2)
+def _window(window: tuple[float, float], place: Place, key: str) -> tuple[float, float]:
+    start, end = window
     if start < 0.0:
-        raise table.error(key, f"must start at s_c >= 0, got {start:g}")
+        raise place.error(key, f"must start at s_c >= 0, got {start:g}")
     if not end > start:
-        raise table.error(key, f"must increase, got [{start:g}, {end:g}]")
+        raise place.error(key, f"must increase, got [{start:g}, {end:g}]")
     return start, end

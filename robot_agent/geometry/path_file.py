@@ -22,14 +22,44 @@ Every error is a :class:`ConfigError` naming the file and the key.
 from __future__ import annotations
 
 from pathlib import Path as FilePath
+from typing import Annotated, Literal
 
 import numpy as np
+from msgspec import Meta
 
 from robot_agent.geometry import curves
 from robot_agent.geometry.path import Path
-from robot_agent.toml_reader import ConfigError, Table, load_toml
+from robot_agent.toml_reader import ConfigError, Place, Schema, decode, read_toml
 
 CURVES = ("lemniscate", "circle", "ellipse", "waypoints")
+BUILTIN_PATHS = {"lemniscate": FilePath(__file__).resolve().parent.parent / "data" / "paths" / "lemniscate.toml"}
+"""Paths shipped with the package, by name."""
+_KEYS = {
+    "lemniscate": {"a", "center"},
+    "circle": {"radius", "center"},
+    "ellipse": {"a", "b", "center"},
+    "waypoints": {"closed", "points", "file"},
+}
+"""The keys each curve takes besides ``curve``."""
+
+
+class PathTable(Schema, frozen=True):
+    """A path file, or the ``[path]`` table of a fleet file: a ``curve`` with its keys; in a fleet
+    file also ``file`` (a path file) or ``builtin`` in place of them."""
+
+    curve: Literal[CURVES] | None = None  # type: ignore[valid-type]
+    a: Annotated[float, Meta(gt=0.0, description="lemniscate: half-width (2.3); ellipse: x semi-axis [m]")] | None = (
+        None
+    )
+    b: Annotated[float, Meta(gt=0.0, description="ellipse: y semi-axis [m]")] | None = None
+    radius: Annotated[float, Meta(gt=0.0, description="circle: radius [m]")] | None = None
+    center: Annotated[tuple[float, float], Meta(description="the curve's centre [m] (default 0, 0)")] | None = None
+    closed: Annotated[bool, Meta(description="waypoints: the path closes on itself")] | None = None
+    points: Annotated[list[tuple[float, float]], Meta(description="waypoints: [x, y] pairs [m]")] | None = None
+    file: (
+        Annotated[str, Meta(description="waypoints: a CSV of x,y lines; [path] of a fleet file: a path file")] | None
+    ) = None
+    builtin: Literal[tuple(BUILTIN_PATHS)] | None = None  # type: ignore[valid-type]
 
 
 def read_path_file(file: str | FilePath) -> Path:
@@ -38,50 +68,53 @@ def read_path_file(file: str | FilePath) -> Path:
     if file.suffix.lower() == ".csv":
         return _csv_path(file, closed=None)
     if file.suffix.lower() == ".toml":
-        return path_from_table(load_toml(file))
+        place = Place(file)
+        table = decode(read_toml(file), PathTable, place)
+        if table.builtin is not None:
+            raise place.error("builtin", "a key of a fleet file's [path], not of a path file")
+        return path_from_table(table, place)
     raise ConfigError(file, None, "unknown path file type; expected .csv (waypoints) or .toml")
 
 
-def path_from_table(table: Table) -> Path:
-    """A path from a parsed TOML table (a whole path file or a ``[path]`` table)."""
-    kind = table.string("curve", choices=CURVES)
+def path_from_table(table: PathTable, place: Place) -> Path:
+    """A path from a decoded path table (a whole path file or a curve in a ``[path]`` table)."""
+    if table.curve is None:
+        raise place.error("curve", "missing")
+    given = {name for name in PathTable.__struct_fields__ if getattr(table, name) is not None} - {"curve"}
+    for key in sorted(given - _KEYS[table.curve]):
+        raise place.error(key, f"not a key of curve {table.curve!r}")
     try:
-        if kind == "waypoints":
-            path = _waypoint_path(table)
-        else:
-            cx, cy = table.numbers("center", [0.0, 0.0], length=2)
-            center = (cx, cy)
-            if kind == "lemniscate":
-                path = Path(curves.lemniscate(table.number("a", 2.3, positive=True), center))
-            elif kind == "circle":
-                path = Path(curves.circle(table.number("radius", positive=True), center))
-            else:
-                a = table.number("a", positive=True)
-                b = table.number("b", positive=True)
-                path = Path(curves.ellipse(a, b, center))
+        if table.curve == "waypoints":
+            return _waypoint_path(table, place)
+        center = table.center or (0.0, 0.0)
+        if table.curve == "lemniscate":
+            return Path(curves.lemniscate(2.3 if table.a is None else table.a, center))
+        if table.curve == "circle":
+            return Path(curves.circle(_needed(table.radius, "radius", place), center))
+        return Path(curves.ellipse(_needed(table.a, "a", place), _needed(table.b, "b", place), center))
     except ValueError as exc:
         if isinstance(exc, ConfigError):
             raise
-        raise table.error(None, str(exc)) from None
-    table.finish()
-    return path
+        raise place.error(None, str(exc)) from None
 
 
-def _waypoint_path(table: Table) -> Path:
-    closed = table.boolean("closed")
-    if table.has("file") == table.has("points"):
-        raise table.error("points", "give either 'points' or 'file' for a waypoint path")
-    if table.has("file"):
-        return _csv_path(table.file_path("file"), closed)
-    raw = table.raw("points")
-    if not isinstance(raw, list):
-        raise table.error("points", "expected an array of [x, y] pairs")
-    rows = Table({f"points[{i}]": row for i, row in enumerate(raw)}, table.file, table.prefix)
-    points = [rows.numbers(f"points[{i}]", length=2) for i in range(len(raw))]
+def _needed(value: float | None, key: str, place: Place) -> float:
+    if value is None:
+        raise place.error(key, "missing")
+    return value
+
+
+def _waypoint_path(table: PathTable, place: Place) -> Path:
+    if table.closed is None:
+        raise place.error("closed", "missing")
+    if (table.file is None) == (table.points is None):
+        raise place.error("points", "give either 'points' or 'file' for a waypoint path")
+    if table.file is not None:
+        return _csv_path(place.file_path(table.file), table.closed)
     try:
-        return Path.from_waypoints(np.array(points, dtype=float).reshape(-1, 2), closed)
+        return Path.from_waypoints(np.array(table.points, dtype=float).reshape(-1, 2), table.closed)
     except ValueError as exc:
-        raise table.error("points", str(exc)) from None
+        raise place.error("points", str(exc)) from None
 
 
 def _csv_path(file: FilePath, closed: bool | None) -> Path:
