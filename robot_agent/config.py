@@ -103,7 +103,7 @@ from robot_agent.geometry.formation_file import FormationTable, formation_from_t
 from robot_agent.geometry.path_file import BUILTIN_PATHS, PathTable, path_from_table, read_path_file
 from robot_agent.supervisor import SupervisorSettings
 from robot_agent.timing import SamplingSettings
-from robot_agent.toml_reader import ConfigError, Place, load
+from robot_agent.toml_reader import ConfigError, Place, given_keys, load
 
 _COMMON_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 
@@ -345,29 +345,24 @@ def camera_from_table(table: CameraTable, place: Place) -> CameraConfig:
 
 def _path(table: PathTable, place: Place) -> Path:
     """``[path]``: a path file (``file``, unless the curve is waypoints), ``builtin``, or a curve."""
-    reference = table.builtin is not None or (table.file is not None and table.curve is None)
-    if not reference:
+    if table.builtin is None and (table.file is None or table.curve is not None):
         return path_from_table(table, place)
-    given = [name for name in PathTable.__struct_fields__ if getattr(table, name) is not None]
-    if len(given) > 1:
-        raise place.error(None, f"either file, builtin or a curve, got {', '.join(given)}")
-    if table.builtin is not None:
-        return read_path_file(BUILTIN_PATHS[table.builtin])
-    assert table.file is not None
-    return read_path_file(place.file_path(table.file))
+    return _file_or_builtin(table, place, BUILTIN_PATHS, read_path_file, "a curve")
 
 
 def _formation(table: FormationTable, place: Place) -> Formation:
     """``[formation]``: a formation file (``file``), ``builtin``, or the formation itself."""
     if table.file is None and table.builtin is None:
         return formation_from_table(table, place)
-    given = [name for name in FormationTable.__struct_fields__ if getattr(table, name) is not None]
-    if len(given) > 1:
-        raise place.error(None, f"either file, builtin or the formation's keys, got {', '.join(given)}")
-    if table.builtin is not None:
-        return read_formation_file(BUILTIN_FORMATIONS[table.builtin])
-    assert table.file is not None
-    return read_formation_file(place.file_path(table.file))
+    return _file_or_builtin(table, place, BUILTIN_FORMATIONS, read_formation_file, "the formation's keys")
+
+
+def _file_or_builtin(table: PathTable | FormationTable, place: Place, builtins: dict, read_file, other: str):
+    """What the table's ``file`` or ``builtin`` names, read by ``read_file``; either alone in the table."""
+    keys = given_keys(table)
+    if len(keys) > 1:
+        raise place.error(None, f"either file, builtin or {other}, got {', '.join(keys)}")
+    return read_file(builtins[table.builtin] if table.builtin is not None else place.file_path(str(table.file)))
 
 
 def load_robot_config(file: str | FilePath) -> RobotConfig:

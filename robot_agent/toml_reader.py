@@ -73,6 +73,11 @@ class Place:
         return path
 
 
+def given_keys(table: msgspec.Struct) -> list[str]:
+    """The keys a decoded table's file gave, of those whose absence is None (in field order)."""
+    return [name for name in table.__struct_fields__ if getattr(table, name) is not None]
+
+
 def read_toml(file: str | FilePath) -> dict[str, Any]:
     """The content of a TOML file; unreadable or malformed files are ConfigErrors."""
     path = FilePath(file)

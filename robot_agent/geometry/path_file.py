@@ -29,7 +29,7 @@ from msgspec import Meta
 
 from robot_agent.geometry import curves
 from robot_agent.geometry.path import Path
-from robot_agent.toml_reader import ConfigError, Place, Schema, decode, read_toml
+from robot_agent.toml_reader import ConfigError, Place, Schema, decode, given_keys, read_toml
 
 CURVES = ("lemniscate", "circle", "ellipse", "waypoints")
 BUILTIN_PATHS = {"lemniscate": FilePath(__file__).resolve().parent.parent / "data" / "paths" / "lemniscate.toml"}
@@ -80,8 +80,7 @@ def path_from_table(table: PathTable, place: Place) -> Path:
     """A path from a decoded path table (a whole path file or a curve in a ``[path]`` table)."""
     if table.curve is None:
         raise place.error("curve", "missing")
-    given = {name for name in PathTable.__struct_fields__ if getattr(table, name) is not None} - {"curve"}
-    for key in sorted(given - _KEYS[table.curve]):
+    for key in sorted(set(given_keys(table)) - {"curve"} - _KEYS[table.curve]):
         raise place.error(key, f"not a key of curve {table.curve!r}")
     try:
         if table.curve == "waypoints":
