@@ -177,7 +177,7 @@ def replace(file: FilePath, old: str, new: str) -> None:
         ("fleet.toml", 'name = "lab"', 'name = "my lab!"', "name", "letters, digits"),
         ("fleet.toml", 'builtin = "paper"', 'builtin = "diamond"', "formation.builtin", "unknown value"),
         ("fleet.toml", 'builtin = "lemniscate"', 'builtin = "spiral"', "path.builtin", "unknown value"),
-        ("fleet.toml", 'builtin = "lemniscate"', 'builtin = "lemniscate"\na = 2.0', "path", "either file, builtin or a"),
+        ("fleet.toml", 'builtin = "lemniscate"', 'builtin = "lemniscate"\na = 2.0', "path", "or a curve"),
         ("fleet.toml", 'builtin = "lemniscate"', 'curve = "circle"', "path.radius", "missing"),
         ("fleet.toml", 'builtin = "lemniscate"', 'curve = "circle"\nradius = 2\nb = 1', "path.b", "not a key of curve"),
         ("fleet.toml", 'builtin = "paper"', 'builtin = "paper"\nfile = "x.toml"', "formation", "either file, builtin"),

@@ -15,7 +15,7 @@ checks it numerically with the nonlinear error models.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import casadi
 import numpy as np
@@ -55,41 +55,45 @@ def discrete_condition_12_margin(
         raise ValueError(f"role must be leader or follower, got {role!r}")
     k = np.array(gains.vector)
     stage = dt * np.diag(np.array(weights.q) + np.array(weights.r) * k * k)
+    held = _held_step(role, dt)
     worst = -math.inf
     for first, second in references:
-        step = _leader_step(gains, first, second, dt) if role == "leader" else _follower_step(gains, first, second, dt)
+        if role == "leader":
+
+            def step(x: NDArray, kappa: float = first, s_dot: float = second) -> NDArray:
+                return np.asarray(held(x, leader_terminal_control(x, kappa, gains, s_dot), kappa)).ravel()
+
+        else:
+
+            def step(x: NDArray, speed: float = first, yaw_rate: float = second) -> NDArray:
+                command = follower_terminal_control(x, speed, yaw_rate, gains)
+                return np.asarray(held(x, command, casadi.vertcat(speed, yaw_rate))).ravel()
+
         h = 1e-6
         m = np.column_stack([(step(h * e) - step(-h * e)) / (2 * h) for e in np.eye(3)])
         worst = max(worst, float(np.linalg.eigvalsh(0.5 * (m.T @ m - np.eye(3)) + stage)[-1]))
     return worst
 
 
-def _leader_step(gains: TerminalGains, kappa: float, s_dot: float, dt: float) -> Callable[[NDArray], NDArray]:
-    """x_k ↦ x_k+1 of eq. 13 under eq. 14's command held over ``dt`` (RK4, as the NMPC)."""
-
-    def step(x: NDArray) -> NDArray:
-        command = leader_terminal_control(x, kappa, gains, s_dot)
-
-        def rate(state):
-            return path_following(state, command, kappa)[0]
-
-        return np.array(rk4(rate, casadi.DM(x), dt)).ravel()
-
-    return step
-
-
-def _follower_step(gains: TerminalGains, speed: float, yaw_rate: float, dt: float) -> Callable[[NDArray], NDArray]:
-    """x_k ↦ x_k+1 of eq. 15 under eq. 14's command held over ``dt`` (RK4, as the NMPC)."""
-
-    def step(x: NDArray) -> NDArray:
-        command = follower_terminal_control(x, speed, yaw_rate, gains)
+def _held_step(role: str, dt: float) -> casadi.Function:
+    """(x_k, command, reference) ↦ x_k+1: the model's RK4 step over ``dt`` with the command held,
+    as the NMPC steps (eq. 13 for the leader, reference κ; eq. 15 for a follower, reference
+    (u_r, ω_r)). One CasADi function, built once per check: evaluating the model's expressions
+    on numbers one at a time cost 0.2 s of every agent start (several seconds on a slow computer)."""
+    x = casadi.SX.sym("x", 3)
+    if role == "leader":
+        command, reference = casadi.SX.sym("command", 4), casadi.SX.sym("kappa")
 
         def rate(state):
-            return trajectory_tracking(state, command, speed, yaw_rate)[0]
+            return path_following(state, command, reference)[0]
 
-        return np.array(rk4(rate, casadi.DM(x), dt)).ravel()
+    else:
+        command, reference = casadi.SX.sym("command", 3), casadi.SX.sym("reference", 2)
 
-    return step
+        def rate(state):
+            return trajectory_tracking(state, command, reference[0], reference[1])[0]
+
+    return casadi.Function("held_step", [x, command, reference], [rk4(rate, x, dt)])
 
 
 def leader_terminal_control(error: NDArray, kappa: float, gains: TerminalGains, desired_speed: float) -> NDArray:
