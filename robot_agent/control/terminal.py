@@ -58,16 +58,13 @@ def discrete_condition_12_margin(
     held = _held_step(role, dt)
     worst = -math.inf
     for first, second in references:
-        if role == "leader":
 
-            def step(x: NDArray, kappa: float = first, s_dot: float = second) -> NDArray:
-                return np.asarray(held(x, leader_terminal_control(x, kappa, gains, s_dot), kappa)).ravel()
-
-        else:
-
-            def step(x: NDArray, speed: float = first, yaw_rate: float = second) -> NDArray:
-                command = follower_terminal_control(x, speed, yaw_rate, gains)
-                return np.asarray(held(x, command, casadi.vertcat(speed, yaw_rate))).ravel()
+        def step(x: NDArray, first: float = first, second: float = second) -> NDArray:
+            if role == "leader":  # (κ, ṡ): the command of eq. 14, the model's reference κ
+                command, reference = leader_terminal_control(x, first, gains, second), casadi.DM(first)
+            else:  # (u_r, ω_r), both the command's and the model's
+                command, reference = follower_terminal_control(x, first, second, gains), casadi.DM([first, second])
+            return np.asarray(held(x, command, reference)).ravel()
 
         h = 1e-6
         m = np.column_stack([(step(h * e) - step(-h * e)) / (2 * h) for e in np.eye(3)])
