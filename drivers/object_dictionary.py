@@ -8,8 +8,8 @@ parsed it six times per start, 0.45 s of a test rig's set-up and several seconds
 (unpickled from the first parse: about 2 ms).
 
 Across processes the parse is kept on disk as well, in ``$OMNIFORMATION_CACHE/dictionaries``
-(the cache of the compiled NMPC code, ``/var/cache/omniformation`` under systemd; else
-``~/.cache/omniformation/dictionaries``), so an agent that systemd restarts does not parse its
+(beside the compiled NMPC code in ``casadi``; ``/var/cache/omniformation`` under systemd, else
+``~/.cache/omniformation``), so an agent that systemd restarts does not parse its
 drives' files again (three parses were 0.28 s of a start here, 6 s in the QEMU guest). Both
 memos cache a pure function of the file's bytes, the node id and the canopen and Python
 versions, keyed by those: an edited DCF is parsed again, and nothing a caller gets depends on
@@ -39,7 +39,8 @@ def load_dictionary(dcf: str | Path, node_id: int) -> canopen.ObjectDictionary:
 
 
 def cache_folder() -> Path:
-    """Where parsed dictionaries are kept between processes."""
+    """Where parsed dictionaries are kept between processes: ``dictionaries`` in the cache root
+    (``$OMNIFORMATION_CACHE``, else ``~/.cache/omniformation``), beside the compiled NMPC code."""
     root = os.environ.get("OMNIFORMATION_CACHE")
     return (Path(root) if root else Path.home() / ".cache" / "omniformation") / "dictionaries"
 

@@ -124,6 +124,15 @@ def finish_fleet(processes: dict[int, subprocess.Popen], timeout: float) -> dict
     return {slot: output for slot, (_, output) in results.items()}
 
 
+def stop_fleet(processes: dict[int, subprocess.Popen]) -> dict[int, str]:
+    """SIGTERM every agent (a clean stop, exit 0) once a test has seen what it needs: the fleet's
+    --duration is only the bound of the run."""
+    for process in processes.values():
+        if process.poll() is None:
+            process.send_signal(signal.SIGTERM)
+    return finish_fleet(processes, timeout=60)
+
+
 def station(lan: Lan, folder: Path, *command: str) -> subprocess.CompletedProcess:
     argv = [sys.executable, "-m", "tools.fleet", "--config", str(folder / "station.toml"), *command]
     return subprocess.run(lan.command("base", argv), capture_output=True, text=True, timeout=60)
@@ -148,7 +157,8 @@ def test_the_formation_runs_across_the_lan_a_cut_cable_holds_the_followers_and_t
         lan.cut("omni-1")
         time.sleep(4.0)
         lan.restore("omni-1")
-        finish_fleet(processes, timeout=120)
+        time.sleep(4.5)  # resumed for 200 cycles or so; --duration 32 bounds the run
+        stop_fleet(processes)
     finally:
         kill_all(processes.values())
     for slot in (1, 2):
@@ -184,9 +194,7 @@ def test_the_stations_emergency_stop_stops_every_robot_across_the_lan(lan, tmp_p
         stop = station(lan, folder, "estop")
         time.sleep(3.0)
         status = station(lan, folder, "status", "--once", "--wait", "2")
-        for process in processes.values():
-            process.send_signal(signal.SIGTERM)
-        outputs = finish_fleet(processes, timeout=60)
+        outputs = stop_fleet(processes)
     finally:
         kill_all(processes.values())
     assert stop.returncode == 0, stop.stdout + stop.stderr
@@ -215,7 +223,8 @@ def test_behind_the_router_a_dead_router_holds_the_followers(lan, tmp_path):
         time.sleep(4.0)
         os.killpg(router.pid, signal.SIGKILL)
         router.wait(10)
-        finish_fleet(processes, timeout=120)
+        time.sleep(4.0)  # plan timeout 0.5 s, follower timeout 0.5 s and the leader's braking; --duration bounds it
+        stop_fleet(processes)
     finally:
         kill_all([*processes.values(), router])
     for slot in (1, 2):

@@ -57,9 +57,10 @@ def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_p
     selection = vcan_selection(request.session)
     # Every test this session selected ran there; the whole suite has 50 (a run of this file alone).
     expected = 50 if selection == ["tests"] else len(selection)
-    # The agents of the HIL test find their NMPC code compiled: this host's CasADi cache, copied
-    # to the same path in the guest (HOME is /root there too). A miss only compiles, as before.
-    cache = cache_dir()
+    # The agents of the HIL test find their NMPC code compiled and the drives' dictionaries parsed:
+    # this host's cache, copied to the same path in the guest (HOME is /root there too). A miss
+    # only compiles or parses, as before.
+    cache = cache_dir().parent
     copied = (cache,) if cache.is_dir() else ()
     result = guest.run(
         f"export OMNIFORMATION_CACHE={shlex.quote(str(cache))}\n"

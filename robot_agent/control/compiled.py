@@ -5,7 +5,7 @@
 * the function is written out with CasADi's code generator (a ``mapaccum`` becomes a loop, so
   the C file stays small), compiled with the system C compiler (``cc``/``gcc``; -O1 compiles
   in half the time of -O2 for solves 4 % slower) into a
-  shared library cached under ``$OMNIFORMATION_CACHE`` (default
+  shared library cached under ``$OMNIFORMATION_CACHE/casadi`` (default
   ``~/.cache/omniformation/casadi``) and keyed by the SHA-256 of the generated source, so a
   second start loads it in milliseconds and a change of the model compiles a new one;
 * it is called through ``ctypes`` on preallocated numpy buffers, using the generated code's
@@ -37,8 +37,10 @@ _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 
 
 def cache_dir() -> Path:
+    """The compiled code's folder: ``casadi`` in the cache root (``$OMNIFORMATION_CACHE``, else
+    ``~/.cache/omniformation``), beside the drives' parsed dictionaries (drivers.object_dictionary)."""
     root = os.environ.get("OMNIFORMATION_CACHE")
-    return Path(root) if root else Path.home() / ".cache" / "omniformation" / "casadi"
+    return (Path(root) if root else Path.home() / ".cache" / "omniformation") / "casadi"
 
 
 def _compiler() -> str | None:

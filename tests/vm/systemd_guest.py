@@ -18,7 +18,8 @@ which runs in the guest's root (a tmpfs, with a writable copy of the host's ``/e
   status lines (and their log) in ``/scratch/omni-drives.log``, on the second CPU (the agent
   has the first);
 * ``omni-guest-checks.service``: ``tests/vm/systemd_checks.py`` after boot, then poweroff;
-* ``/var/cache/omniformation``: the leader's NMPC code, compiled on the host (:func:`prebuild`).
+* ``/var/cache/omniformation``: the leader's NMPC code, compiled on the host, and its drives'
+  parsed dictionaries (:func:`prebuild`).
   The agent's first start compiles it (about 2 s on a robot's computer); under emulation that
   took longer than the unit's TimeoutStartSec (60 s), and systemd killed the compiler.
 
@@ -76,7 +77,7 @@ ExecStart={python} -m drivers.sim --can socketcan:can0 --status 0.05 --log-level
 CPUAffinity=1
 WorkingDirectory={project}
 StandardOutput=file:/scratch/omni-drives.log
-Environment=PYTHONUNBUFFERED=1
+Environment=PYTHONUNBUFFERED=1 OMNIFORMATION_CACHE=/var/cache/omniformation
 
 [Install]
 WantedBy=multi-user.target
@@ -109,15 +110,20 @@ def robot_file() -> str:
 
 PREBUILD = """
 import sys
+from drivers.epos import DEFAULT_DCF
+from drivers.object_dictionary import load_dictionary
 from robot_agent.config import load_robot_config, with_role_weights
 from robot_agent.control import LeaderMPC
 config = with_role_weights(load_robot_config(sys.argv[1]), 0)
 LeaderMPC(config.fleet.path, config.control)
+for node in config.drives.node_ids:
+    load_dictionary(DEFAULT_DCF, node)
 """
 
 
 def prebuild(folder: Path) -> Path:
-    """Compile the guest leader's NMPC code into ``folder/cache`` (its CasADi cache) on this host."""
+    """Compile the guest leader's NMPC code and parse its drives' dictionaries into ``folder/cache``
+    (its cache root) on this host."""
     (folder / "prebuild").mkdir(exist_ok=True)
     (folder / "prebuild/robot.toml").write_text(robot_file())
     shutil.copy(PROJECT / "examples/fleet.toml", folder / "prebuild/fleet.toml")
