@@ -77,7 +77,13 @@ class Rig:
                 return line
         raise AssertionError(f"the follower never logged {text!r}:\n" + "".join(self.lines))
 
-    def finish(self) -> tuple[int, str]:
+    def finish(self, after: float | None = None) -> tuple[int, str]:
+        """The follower's exit code and log: at the end of its --duration, or ``after`` seconds from
+        now, by SIGTERM (a clean stop, exit 0), once a test has seen what it needs."""
+        if after is not None:
+            time.sleep(after)
+            if self.follower.poll() is None:
+                self.follower.send_signal(signal.SIGTERM)
         code, rest = finish(self.follower, timeout=60)
         return code, "".join(self.lines) + rest
 
@@ -113,7 +119,7 @@ def attacked(tmp_path: Path, mode: str, leader_args: tuple[str, ...] = ()) -> tu
     with rig(tmp_path, leader_args=leader_args) as setup:
         setup.wait_for("-> running")
         hostile(mode, setup.follower_port, setup.leader_port)
-        return setup.finish()
+        return setup.finish(after=2.0)  # running on for 2 s after the attack
 
 
 def running_rows(log_dir: Path) -> list[dict]:
@@ -148,7 +154,7 @@ def test_a_poisoned_sequence_number_does_not_hide_the_emergency_stop(tmp_path):
         hostile("poison-seq", setup.follower_port)
         operator_command((setup.follower_port, setup.leader_port), "emergency_stop")
         line = setup.wait_for("-> stopped_by_command")
-        code, output = setup.finish()
+        code, output = setup.finish(after=1.0)
     assert "(emergency stop)" in line, line
     assert code == 0, output
     assert rows(tmp_path, 1)[-1]["state"] == "stopped_by_command"
