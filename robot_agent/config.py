@@ -106,6 +106,7 @@ from robot_agent.timing import SamplingSettings
 from robot_agent.toml_reader import ConfigError, Place, given_keys, load
 
 _COMMON_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+_NETWORK, _DRIVES = NetworkTable(), DrivesTable()  # the files' defaults are the run-time defaults
 
 
 @dataclass(frozen=True)
@@ -131,15 +132,15 @@ class FleetNetwork:
         station_names: the common names of the operator stations' certificates.
     """
 
-    operators: tuple[int, ...] = (200,)
-    max_path_rate: float = 0.8
-    min_period: float = 0.005
-    max_period: float = 1.0
-    plan_timeout: float = 0.5
-    max_future: float = 0.2
-    command_max_age: float = 5.0
-    clock_max_round_trip: float = 0.05
-    clock_max_jump: float = 0.05
+    operators: tuple[int, ...] = _NETWORK.operators
+    max_path_rate: float = _NETWORK.max_path_rate_m_s
+    min_period: float = _NETWORK.min_period_s
+    max_period: float = _NETWORK.max_period_s
+    plan_timeout: float = _NETWORK.plan_timeout_s
+    max_future: float = _NETWORK.max_future_s
+    command_max_age: float = _NETWORK.command_max_age_s
+    clock_max_round_trip: float = _NETWORK.clock_max_round_trip_ms / 1000.0
+    clock_max_jump: float = _NETWORK.clock_max_jump_ms / 1000.0
     robot_names: tuple[str, ...] = ()
     station_names: tuple[str, ...] = ()
 
@@ -184,7 +185,7 @@ class CameraConfig:
     ``colors`` is None when the file has no ``[colors]`` (the defaults, fit for the simulation).
     """
 
-    device: str = "/dev/video0"
+    device: str = CameraTable().device
     model: CameraModel | None = None
     model_file: FilePath | None = None
     colors: ColorClasses | None = None
@@ -213,11 +214,11 @@ class DrivesConfig:
     drive's SDO answer (an EPOS4 answers within a millisecond; a slow host's own threads may not).
     """
 
-    can: str = "socketcan:can0"
-    node_ids: tuple[int, int, int] = (1, 2, 3)
+    can: str = _DRIVES.can
+    node_ids: tuple[int, int, int] = _DRIVES.node_ids
     serial_numbers: tuple[int, int, int] | None = None
-    heartbeat_timeout_ms: int = 250
-    sdo_timeout_ms: int = 500
+    heartbeat_timeout_ms: int = _DRIVES.heartbeat_timeout_ms
+    sdo_timeout_ms: int = _DRIVES.sdo_timeout_ms
 
 
 @dataclass(frozen=True)

@@ -2,9 +2,11 @@
 
 One :class:`~robot_agent.toml_reader.Schema` Struct per TOML table; :func:`robot_agent.toml_reader.decode`
 checks a file against it (types, bounds, unknown keys) and :mod:`robot_agent.config` builds the
-run-time objects from the result, checking what involves several keys. Defaults are those of
-the run-time settings (``SupervisorSettings()``, ``FleetNetwork``'s, …), read from them so they
-are written once. ``omni-fleet schema`` writes these as JSON Schema for editors.
+run-time objects from the result, checking what involves several keys. Defaults are written
+once: those of run-time settings below this module (``SupervisorSettings()``, ``SafetyLimits()``,
+``FieldDimensions()``, …) are read from them, and ``robot_agent.config``'s own dataclasses
+(``FleetNetwork``, ``DrivesConfig``, ``CameraConfig``) read theirs from the Structs here.
+``omni-fleet schema`` writes these as JSON Schema for editors.
 
 File names inside a file are relative to that file's folder. Units are in the key names.
 """
@@ -15,7 +17,9 @@ from typing import Annotated, Literal
 
 from msgspec import Meta
 
+from localization.field import FieldDimensions
 from robot_agent.control.settings import TABLE_I, ControlLimitSettings, MPCSettings, TerminalGains
+from robot_agent.geometry.formation import SafetyLimits
 from robot_agent.geometry.formation_file import FormationTable
 from robot_agent.geometry.path_file import PathTable
 from robot_agent.supervisor import SupervisorSettings
@@ -33,6 +37,8 @@ _SAMPLING = SamplingSettings()
 _LIMITS = ControlLimitSettings()
 _GAINS = TerminalGains()
 _MPC = MPCSettings.__dataclass_fields__
+_SAFETY = SafetyLimits()
+_FIELD = FieldDimensions()
 
 
 def _default(name: str):
@@ -45,24 +51,32 @@ def _default(name: str):
 class SafetyTable(Schema, frozen=True):
     """``[safety]``: the distances every formation is checked against, on the actual path."""
 
-    robot_radius_m: Annotated[float, Meta(gt=0.0, description="the robot's footprint radius [m]")] = 0.25
-    clearance_m: Annotated[float, Meta(ge=0.0, description="free space between two footprints [m]")] = 0.1
-    curvature_margin: Annotated[float, Meta(ge=0.0, le=0.9, description="kept from 1 / curvature")] = 0.2
-    min_progress: Annotated[float, Meta(ge=0.0, le=0.9, description="least ds_i / ds_c of a follower")] = 0.05
+    robot_radius_m: Annotated[float, Meta(gt=0.0, description="the robot's footprint radius [m]")] = (
+        _SAFETY.robot_radius
+    )
+    clearance_m: Annotated[float, Meta(ge=0.0, description="free space between two footprints [m]")] = _SAFETY.clearance
+    curvature_margin: Annotated[float, Meta(ge=0.0, le=0.9, description="kept from 1 / curvature")] = (
+        _SAFETY.curvature_margin
+    )
+    min_progress: Annotated[float, Meta(ge=0.0, le=0.9, description="least ds_i / ds_c of a follower")] = (
+        _SAFETY.min_progress
+    )
 
 
 class FieldTable(Schema, frozen=True):
     """The field whose lines the cameras see (``[field]`` of a field file; defaults: RoboCup MSL)."""
 
-    length: Positive = 18.0
-    width: Positive = 12.0
-    line_width: Positive = 0.125
-    center_circle_radius: Positive = 2.0
-    penalty_area_depth: Positive = 2.25
-    penalty_area_width: Positive = 6.5
-    goal_area_depth: Positive = 0.75
-    goal_area_width: Positive = 3.5
-    border: Annotated[float, Meta(gt=0.0, description="floor beyond the outer lines the camera sees [m]")] = 1.0
+    length: Positive = _FIELD.length
+    width: Positive = _FIELD.width
+    line_width: Positive = _FIELD.line_width
+    center_circle_radius: Positive = _FIELD.center_circle_radius
+    penalty_area_depth: Positive = _FIELD.penalty_area_depth
+    penalty_area_width: Positive = _FIELD.penalty_area_width
+    goal_area_depth: Positive = _FIELD.goal_area_depth
+    goal_area_width: Positive = _FIELD.goal_area_width
+    border: Annotated[float, Meta(gt=0.0, description="floor beyond the outer lines the camera sees [m]")] = (
+        _FIELD.border
+    )
     resolution: Annotated[float, Meta(gt=0.0, le=0.02, description="grid of the likelihood field [m]")] = 0.02
 
 
