@@ -24,7 +24,7 @@ import sys
 import threading
 from pathlib import Path as FilePath
 
-from robot_agent.completion import offer_completions
+from robot_agent.completion import parse_command_line
 from robot_agent.log_setup import configure_logging
 from robot_agent.negative_values import join_negative_values
 from robot_agent.toml_reader import ConfigError
@@ -166,13 +166,10 @@ def describe(config, args) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        given = sys.argv[1:] if argv is None else list(argv)
-        parser = build_parser()
-        offer_completions(parser)
-        args = parser.parse_args(join_negative_values(given, NEGATIVE_VALUED))
-    except SystemExit as exc:  # argparse: --help is 0, bad arguments are 2
-        return int(exc.code or 0)
+    given = sys.argv[1:] if argv is None else list(argv)
+    args = parse_command_line(build_parser(), join_negative_values(given, NEGATIVE_VALUED))
+    if isinstance(args, int):  # argparse: --help is 0, bad arguments are 2
+        return args
     configure_logging(args.log_level, sys.stdout, os.environ)
     for noisy in ("canopen", "can"):  # their INFO lines are one per SDO transfer
         logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
