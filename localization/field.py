@@ -5,9 +5,14 @@ left; metres. The default is the RoboCup Middle Size League field (18 m × 12 m,
 centre circle of radius 2 m, penalty areas 2.25 m × 6.5 m, goal areas 0.75 m × 3.5 m), on which
 the paper's path (the lemniscate, ±2.3 m) lies centred.
 
-The lines are drawn once into a grid of ``resolution`` (≤ 2 cm); ``cv2.distanceTransform`` then
-gives, for every cell, the distance to the nearest line centre: the likelihood field of MCL. The
-same grid tells the simulated camera where the white paint is.
+The lines are evaluated once on a grid of ``resolution`` (≤ 2 cm): for every cell centre, the
+distance to the nearest line centre (the likelihood field of MCL), and whether it is painted
+(within half a line width of a centre: the white paint the simulated camera shows). Within
+``EXACT_REACH`` of a line the distance is computed from the segments and circles themselves;
+beyond, where every line point is as unlikely as any other, ``cv2.distanceTransform`` of the
+rasterized centres gives it to within a cell. Drawn and transformed as a raster everywhere, the
+centre circle came out about a centimetre off its radius, and MCL pulled a robot near it by as
+much.
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+EXACT_REACH = 1.0  # m: within it of a line, the likelihood field is exact (5 σ at MCL's longest range)
 
 
 @dataclass(frozen=True)
@@ -69,25 +76,51 @@ class Field:
                 ]
         self.segments = segments
         self.circles = [((0.0, 0.0), d.center_circle_radius)]
-        # Raster: cell (row, col) covers x = x0 + col·res, y = y0 + row·res.
+        # Raster: cell (row, col) is centred on x = x0 + col·res, y = y0 + row·res.
         self.x0, self.y0 = -half_l - d.border, -half_w - d.border
         cols = int(math.ceil((d.length + 2 * d.border) / resolution)) + 1
         rows = int(math.ceil((d.width + 2 * d.border) / resolution)) + 1
-        centre_lines = np.full((rows, cols), 255, np.uint8)  # 0 on the line centres
-        paint = np.zeros((rows, cols), np.uint8)  # 255 where the lines are painted
-        thickness = max(1, int(round(d.line_width / resolution)))
-        for start, end in segments:
-            a, b = self._cell(start), self._cell(end)
-            cv2.line(centre_lines, a, b, 0, 1)
-            cv2.line(paint, a, b, 255, thickness)
-        for centre, radius in self.circles:
-            c = self._cell(centre)
-            cv2.circle(centre_lines, c, int(round(radius / resolution)), 0, 1)
-            cv2.circle(paint, c, int(round(radius / resolution)), 255, thickness)
-        distance = cv2.distanceTransform(centre_lines, cv2.DIST_L2, 5)
-        self.distance = distance.astype(np.float32) * resolution  # [m] to the nearest line centre
-        self.paint = paint > 0
         self.shape = (rows, cols)
+        self.distance = self._far_distance()  # [m] to the nearest line centre
+        for start, end in segments:
+            self._exact_near(start, end)
+        for centre, radius in self.circles:
+            self._exact_near(centre, centre, radius)
+        self.paint = self.distance <= d.line_width / 2
+
+    def _far_distance(self) -> NDArray:
+        """Distances [m] of the rasterized line centres' distance transform (exact to the raster,
+        so within about a cell of the lines' own), never below ``EXACT_REACH``: within it,
+        :meth:`_exact_near` writes the exact distances."""
+        centres = np.full(self.shape, 255, np.uint8)  # 0 on the line centres
+        for start, end in self.segments:
+            cv2.line(centres, self._cell(start), self._cell(end), 0, 1)
+        for centre, radius in self.circles:
+            cv2.circle(centres, self._cell(centre), int(round(radius / self.resolution)), 0, 1)
+        far = cv2.distanceTransform(centres, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * self.resolution
+        return np.maximum(far, EXACT_REACH).astype(np.float32)
+
+    def _exact_near(self, start: tuple[float, float], end: tuple[float, float], radius: float = 0.0) -> None:
+        """Lower ``self.distance`` to the exact distance from the segment start-end, or from the
+        circle of ``radius`` about ``start`` (when ``radius`` > 0), over the cells within
+        ``EXACT_REACH`` of its bounding box."""
+        reach = EXACT_REACH + radius
+        (c0, r0), (c1, r1) = (
+            self._cell((min(start[0], end[0]) - reach, min(start[1], end[1]) - reach)),
+            self._cell((max(start[0], end[0]) + reach, max(start[1], end[1]) + reach)),
+        )
+        r0, c0 = max(r0, 0), max(c0, 0)
+        r1, c1 = min(r1 + 1, self.shape[0]), min(c1 + 1, self.shape[1])
+        x = (self.x0 + self.resolution * np.arange(c0, c1))[None, :] - start[0]
+        y = (self.y0 + self.resolution * np.arange(r0, r1))[:, None] - start[1]
+        if radius > 0.0:
+            exact = np.abs(np.hypot(x, y) - radius)
+        else:
+            ex, ey = end[0] - start[0], end[1] - start[1]
+            t = np.clip((x * ex + y * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+            exact = np.hypot(x - t * ex, y - t * ey)
+        window = self.distance[r0:r1, c0:c1]
+        np.minimum(window, exact.astype(np.float32), out=window)
 
     def _cell(self, point: tuple[float, float]) -> tuple[int, int]:
         return (int(round((point[0] - self.x0) / self.resolution)), int(round((point[1] - self.y0) / self.resolution)))

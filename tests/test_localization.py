@@ -101,7 +101,7 @@ def settled_after(rows, moment, tolerance=0.10):
 
 def test_a_kidnapped_robot_relocalizes_within_3_s(field, path):
     rows = run(field, path, seconds=16.0, kidnap_at=8.0)
-    assert rows[np.searchsorted(rows[:, 0], 8.1), 1] > 1.0  # it really was lost
+    assert rows[np.searchsorted(rows[:, 0], 8.0 + 0.5 / FPS), 1] > 1.0  # it really was lost (the frame after)
     assert settled_after(rows, 8.0) <= 3.0
 
 
@@ -275,3 +275,49 @@ def test_the_lookups_off_the_raster_use_its_edge(field):
     mcl.weights = np.full(2, 0.5)
     mcl.update(np.array([[0.5, 0.0], [2.0, 1.0], [4.0, -1.0]]))
     assert np.all(np.isfinite(mcl.weights)) and mcl.weights.sum() == pytest.approx(1.0)
+
+
+def true_distance_to_lines(field: Field, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Distance [m] from points to the nearest line centre, from the segments and circles."""
+    distance = np.full(np.shape(x), np.inf)
+    for (ax, ay), (bx, by) in field.segments:
+        ex, ey = bx - ax, by - ay
+        t = np.clip(((x - ax) * ex + (y - ay) * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+        distance = np.minimum(distance, np.hypot(x - ax - t * ex, y - ay - t * ey))
+    for (cx, cy), radius in field.circles:
+        distance = np.minimum(distance, np.abs(np.hypot(x - cx, y - cy) - radius))
+    return distance
+
+
+def test_the_likelihood_field_and_the_paint_are_the_lines_true_geometry(field):
+    """At every cell centre within a metre of a line, the raster holds the true distance to the
+    nearest line centre, and the paint covers exactly the cells within half a line width of one.
+    Drawn with cv2.circle and an approximate distance transform, the centre circle's raster
+    was 1.2 cm too close inside it and 0.5 cm too far outside it: a robot at the lemniscate's
+    tips was pulled 0.9 cm towards the field's centre (the next test)."""
+    rows, cols = field.shape
+    x = field.x0 + field.resolution * np.arange(cols)[None, :]
+    y = field.y0 + field.resolution * np.arange(rows)[:, None]
+    x, y = np.broadcast_to(x, field.shape), np.broadcast_to(y, field.shape)
+    truth = true_distance_to_lines(field, x, y)
+    near = truth < 0.9
+    assert np.abs(field.distance[near] - truth[near]).max() < 1e-4
+    assert np.all(field.distance[~near] >= 0.9 - 1e-4)
+    assert np.array_equal(field.paint, truth <= field.dimensions.line_width / 2)
+
+
+def test_a_robot_at_the_lemniscates_tip_is_not_pulled_towards_the_centre_circle(field):
+    """The likelihood of one noise-free frame over poses around the truth (±5 cm, ±0.04 rad):
+    its mean, what the particle filter converges to, is on the true pose. It was 0.93 cm off
+    towards the field's centre at the tips, the formation's largest errors in a long run."""
+    model = CameraModel()
+    for truth in ((2.81, 0.0, math.pi / 2), (-2.81, 0.0, -math.pi / 2)):
+        points = LineExtractor(model).extract(SimulatedCamera(field, model, noise_std=0.0).render(truth))
+        offsets = np.linspace(-0.05, 0.05, 26), np.linspace(-0.04, 0.04, 17)
+        grid = np.stack(np.meshgrid(offsets[0], offsets[0], offsets[1], indexing="ij"), axis=-1).reshape(-1, 3)
+        mcl = MonteCarloLocalization(field, MCLSettings(particles=len(grid), resample_ratio=0.0))
+        mcl.particles = grid + truth
+        mcl.update(points)
+        bias = mcl.weights @ grid
+        assert math.hypot(bias[0], bias[1]) < 0.003, bias
+        assert abs(bias[2]) < 0.002, bias
