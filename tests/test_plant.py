@@ -50,6 +50,40 @@ def test_the_true_pose_follows_the_commanded_body_velocity():
         host_bus.shutdown()
 
 
+def test_the_drives_true_positions_are_those_of_the_instant_they_are_read():
+    """In a 10-minute omni-sim run the whole machine stalled for 100 ms. The first thread to run
+    again was an agent's loop: it read the body before the motors' clock thread had stepped, so
+    the body stood still for 100 ms and then jumped. The run log showed a 3.9 cm formation error,
+    and the frame rendered at the stale pose a 3.6 cm localization error. Here the clock thread
+    steps every 250 ms, as it does across such a stall: a read between two of its steps must see
+    the motion up to the read."""
+    channel = f"virtual:{uuid.uuid4().hex}"
+    drive_bus, host_bus = open_bus(channel), open_bus(channel)
+    drives = SimulatedDrives(drive_bus, step_period=0.25).start()
+    gearing = WheelGearing(12.0, 2000)
+    kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
+    bank = EposBank(host_bus, gearing=gearing)
+    try:
+        bank.start()
+        wheels = kinematics.wheel_speeds(0.25, 0.15, 0.0)  # every wheel turns
+        started = time.monotonic()
+        while time.monotonic() - started < 1.5:  # up to speed
+            bank.set_wheel_speeds(wheels)
+            time.sleep(0.02)
+        bank.set_wheel_speeds(wheels)
+        before, at = drives.motor_positions(), time.monotonic()
+        time.sleep(0.05)
+        after, later = drives.motor_positions(), time.monotonic()
+        counts_per_s = drives.motor_velocities() / 60.0 * 2000
+        assert np.all(np.abs(counts_per_s) > 1000)  # the motors turn
+        np.testing.assert_allclose((after - before) / (later - at), counts_per_s, rtol=0.05)
+    finally:
+        bank.close()
+        drives.close()
+        drive_bus.shutdown()
+        host_bus.shutdown()
+
+
 def test_a_turned_drive_frame_is_a_robot_with_its_wheels_mounted_turned():
     """TurnedDriveFrame against a rim matrix built from wheels physically turned by ψ: each
     rolling direction turned by ψ, the ω term unchanged (eq. 7's rows, see drivers.kinematics)."""

@@ -1,7 +1,9 @@
 """Simulated hardware: Maxon EPOS4 drives on a CAN bus (the robot plant and the camera are beside).
 
 ``SimulatedDrives(bus)`` puts three simulated EPOS4 nodes (:mod:`drivers.sim.epos`) on a
-python-can bus, boots them and steps their motors on a clock thread. The driver
+python-can bus, boots them and steps their motors on a clock thread, and up to the instant of
+every read of their true positions: the world does not wait for the thread that simulates it
+(after a stall of the machine, the first thread to run may be the one that reads). The driver
 (:class:`drivers.epos.EposBank`) talks to them over the bus exactly as it would to real drives;
 two python-can ``virtual`` buses on the same channel see each other's frames.
 """
@@ -59,6 +61,8 @@ class SimulatedDrives:
         self.nodes = {node_id: SimulatedEpos(self.network, node_id, motor, self._rng, dcf) for node_id in node_ids}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._step_lock = threading.Lock()
+        self._stepped_at = 0.0  # time.monotonic() of the motors' last step
 
     def _passes(self, can_id: int) -> bool:
         node = self.nodes.get(can_id & 0x7F)
@@ -72,18 +76,25 @@ class SimulatedDrives:
         for node in self.nodes.values():
             node.boot()
         self._stop.clear()
+        self._stepped_at = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="simulated-epos", daemon=True)
         self._thread.start()
         return self
 
     def _run(self) -> None:
-        last = time.monotonic()
         while not self._stop.wait(self.step_period):
+            self._step_to_now()
+
+    def _step_to_now(self) -> None:
+        """Step the motors from their last step to now (any thread; one step at a time)."""
+        with self._step_lock:
             now = time.monotonic()
             # A late wake-up (a stall of the whole machine) is time the motors ran through; only
             # a stop of the process itself (SIGSTOP, a debugger) is cut to MAX_STEP_S.
-            dt = min(now - last, MAX_STEP_S)
-            last = now
+            dt = min(now - self._stepped_at, MAX_STEP_S)
+            if dt <= 0.0:
+                return
+            self._stepped_at = now
             for node in self.nodes.values():
                 try:
                     node.step(dt, now)
@@ -110,7 +121,9 @@ class SimulatedDrives:
 
     # -- what the robot plant needs -------------------------------------------------------------
     def motor_positions(self) -> np.ndarray:
-        """True motor positions [increments], before encoder faults, in node order."""
+        """True motor positions [increments] at this instant, before encoder faults, in node order."""
+        if self._thread is not None:
+            self._step_to_now()
         return np.array([node.position for node in self.nodes.values()])
 
     def motor_velocities(self) -> np.ndarray:
