@@ -71,6 +71,23 @@ def test_reset_communication_keeps_a_running_motor_running(drive):
     assert node.sdo[cia402.TARGET_VELOCITY].raw == 800
 
 
+def test_after_a_reset_node_the_motor_runs_the_restored_setpoint_not_the_last_one(drive):
+    """The simulated motors keep the parameters they read (target, limits, ramps) until they are
+    written again; a reset node rewrites the whole dictionary behind the writes' back. A drive
+    re-enabled after it must run what 0x60FF holds then (0), not the 800 rpm of before."""
+    simulated, node, _ = drive
+    enable(node)
+    node.sdo[cia402.TARGET_VELOCITY].raw = 800
+    assert wait_until(lambda: abs(simulated.velocity_rpm - 800) < 10, 1.0)
+    node.nmt.send_command(cia402.NMT_RESET_NODE)
+    assert wait_until(lambda: simulated.nmt_state == cia402.NMT_STATE_PRE_OPERATIONAL, 1.0)
+    assert wait_until(lambda: abs(simulated.velocity_rpm) < 10, 3.0)  # unpowered, it coasted down
+    enable(node)
+    assert node.sdo[cia402.TARGET_VELOCITY].raw == 0
+    time.sleep(0.2)
+    assert abs(simulated.velocity_rpm) < 1.0
+
+
 @pytest.mark.parametrize(
     ("behaviour", "nmt_after"),
     [(0, cia402.NMT_STATE_PRE_OPERATIONAL), (1, cia402.NMT_STATE_OPERATIONAL), (2, cia402.NMT_STATE_STOPPED)],

@@ -19,6 +19,7 @@ for it; the driver never depends on which code it gets, only that the write was 
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import canopen
@@ -53,11 +54,20 @@ class StrictLocalNode(canopen.LocalNode):
 
     ``stored_callbacks`` are called with (index, subindex) after a write is stored (canopen's
     write callbacks run before): for what the simulation derives from the dictionary.
+
+    :meth:`value` keeps what it decoded until that object is written again (the simulated
+    motors read their targets and ramps 250 times a second; decoding them through canopen's
+    dictionary was most of their clock thread's time). Code that edits ``data_store`` directly
+    calls :meth:`forget_values` afterwards.
     """
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.stored_callbacks: list[Callable[[int, int], None]] = []
+        self._values: dict[tuple[int, int], int] = {}
+        # Held while a value is read and kept, and while one is forgotten after a write: a
+        # write stores before it forgets, so no reader keeps a value older than the last write.
+        self._values_lock = threading.Lock()
 
     def set_data(self, index: int, subindex: int, data: bytes, check_writable: bool = False) -> None:
         obj = self._find_object(index, subindex)
@@ -73,13 +83,33 @@ class StrictLocalNode(canopen.LocalNode):
             if pdo is not None:
                 self._check_pdo_write(pdo, subindex, value)
         super().set_data(index, subindex, data, check_writable)
+        with self._values_lock:
+            self._values.pop((index, subindex), None)
         for callback in self.stored_callbacks:
             callback(index, subindex)
 
     def value(self, index: int, subindex: int = 0) -> int:
-        """The stored (or default) value of an integer object."""
-        obj = self._find_object(index, subindex)
-        return int(obj.decode_raw(self.get_data(index, subindex)))
+        """The stored (or default) value of an integer object; never a live one (the read
+        callbacks' statusword, actual position, ...)."""
+        key = (index, subindex)
+        known = self._values.get(key)
+        if known is not None:
+            return known
+        with self._values_lock:
+            obj = self._find_object(index, subindex)
+            data = self.data_store.get(index, {}).get(subindex)
+            if data is None:
+                default = obj.value if obj.value is not None else obj.default
+                if default is None:
+                    raise SdoAbortedError(0x060A0023)  # resource not available, as get_data
+                data = obj.encode_raw(default)
+            value = self._values[key] = int(obj.decode_raw(data))
+            return value
+
+    def forget_values(self) -> None:
+        """After ``data_store`` was edited directly (a reset, a parameter saved)."""
+        with self._values_lock:
+            self._values.clear()
 
     def _check_pdo_write(self, pdo: tuple[str, int, int], subindex: int, value: int) -> None:
         kind, base, number = pdo

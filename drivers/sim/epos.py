@@ -171,6 +171,7 @@ class SimulatedEpos:
         data = variable.encode_raw(value)
         self._stored.setdefault(index, {})[subindex] = data
         self.node.data_store.setdefault(index, {})[subindex] = data
+        self.node.forget_values()
         self._on_stored(index, subindex)
 
     @property
@@ -236,6 +237,7 @@ class SimulatedEpos:
         if application:
             for index, values in self._stored.items():
                 self.node.data_store[index] = dict(values)
+        self.node.forget_values()
         if application:
             self._enter(State.SWITCH_ON_DISABLED)
             self._demand_rpm = 0.0
