@@ -11,9 +11,10 @@ directory made for the run: the job script, the guest's exit code, its results. 
 ``/tmp`` is never shared writable (a guest that boots systemd empties its ``/tmp`` at boot).
 
 Needs ``qemu-system-x86``, ``linux-image-amd64`` and ``busybox-static`` (Debian's packages;
-``tests/vm/install-packages.sh``). No KVM: a KVM guest hangs at boot on the CI machines, so the
-guest runs under TCG (``-cpu max``: numpy needs AVX2), a few times slower than the host;
-:func:`slowness` measures by how much.
+``tests/vm/install-packages.sh``). No KVM: a KVM guest hangs at boot on the CI machines
+(their CPU shows no VMX or SVM; ``/dev/kvm`` is the ``kvm_pvm`` module's, for PVM guest
+kernels, which Debian's is not), so the guest runs under TCG (``-cpu max``: numpy needs AVX2),
+15-22 times slower than the host for the CAN rigs; :func:`slowness` measures by how much.
 
 By hand, from the project's root (the guest's exit code is this command's)::
 
