@@ -8,7 +8,7 @@ The agent's unit under Debian's systemd boots in the same kind of guest
 (``tests/vm/systemd_guest.py`` sets it up, ``tests/vm/systemd_checks.py`` drives ``systemctl`` in
 it): READY and the watchdog, a clean stop at speed, a hung agent killed by the watchdog and
 restarted, a killed one restarted, a bad configuration not retried. It is marked ``systemd`` and
-left out of the default run (150 s emulated; ``.ci/run`` took 16.5-18 minutes with it, not well
+left out of the default run (150 s emulated; ``.ci/run`` took 16-18 minutes with it, not well
 under its 20): ``pytest -m systemd tests/test_guest.py``.
 
 They need ``qemu-system-x86``, ``linux-image-amd64`` and ``busybox-static`` (Debian;
