@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 EXACT_REACH = 1.0  # m: within it of a line, the likelihood field is exact (5 σ at MCL's longest range)
+MAX_RESOLUTION = 0.02  # m: the coarsest grid of the field (and its default)
 
 
 @dataclass(frozen=True)
@@ -52,9 +53,9 @@ class FieldDimensions:
 class Field:
     """The lines of a field as segments and circles, rasterized once, with the likelihood field."""
 
-    def __init__(self, dimensions: FieldDimensions | None = None, resolution: float = 0.02) -> None:
-        if not 0.0 < resolution <= 0.02:
-            raise ValueError("the field grid resolution must be in (0, 0.02] m")
+    def __init__(self, dimensions: FieldDimensions | None = None, resolution: float = MAX_RESOLUTION) -> None:
+        if not 0.0 < resolution <= MAX_RESOLUTION:
+            raise ValueError(f"the field grid resolution must be in (0, {MAX_RESOLUTION}] m")
         self.dimensions = d = dimensions or FieldDimensions()
         self.resolution = resolution
         half_l, half_w = d.length / 2.0, d.width / 2.0
@@ -83,15 +84,15 @@ class Field:
         self.shape = (rows, cols)
         self.distance = self._far_distance()  # [m] to the nearest line centre
         for start, end in segments:
-            self._exact_near(start, end)
+            self._exact_segment(start, end)
         for centre, radius in self.circles:
-            self._exact_near(centre, centre, radius)
+            self._exact_circle(centre, radius)
         self.paint = self.distance <= d.line_width / 2
 
     def _far_distance(self) -> NDArray:
         """Distances [m] of the rasterized line centres' distance transform (exact to the raster,
         so within about a cell of the lines' own), never below ``EXACT_REACH``: within it,
-        :meth:`_exact_near` writes the exact distances."""
+        :meth:`_exact_segment` and :meth:`_exact_circle` write the exact distances."""
         centres = np.full(self.shape, 255, np.uint8)  # 0 on the line centres
         for start, end in self.segments:
             cv2.line(centres, self._cell(start), self._cell(end), 0, 1)
@@ -100,26 +101,30 @@ class Field:
         far = cv2.distanceTransform(centres, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * self.resolution
         return np.maximum(far, EXACT_REACH).astype(np.float32)
 
-    def _exact_near(self, start: tuple[float, float], end: tuple[float, float], radius: float = 0.0) -> None:
-        """Lower ``self.distance`` to the exact distance from the segment start-end, or from the
-        circle of ``radius`` about ``start`` (when ``radius`` > 0), over the cells within
-        ``EXACT_REACH`` of its bounding box."""
-        reach = EXACT_REACH + radius
-        (c0, r0), (c1, r1) = (
-            self._cell((min(start[0], end[0]) - reach, min(start[1], end[1]) - reach)),
-            self._cell((max(start[0], end[0]) + reach, max(start[1], end[1]) + reach)),
-        )
+    def _near(self, low: tuple[float, float], high: tuple[float, float]) -> tuple[NDArray, NDArray, NDArray]:
+        """The cells within ``EXACT_REACH`` of the box ``low``-``high`` [m]: a view of
+        ``self.distance`` over them, and their centres' x (a row) and y (a column) [m]."""
+        (c0, r0) = self._cell((low[0] - EXACT_REACH, low[1] - EXACT_REACH))
+        (c1, r1) = self._cell((high[0] + EXACT_REACH, high[1] + EXACT_REACH))
         r0, c0 = max(r0, 0), max(c0, 0)
         r1, c1 = min(r1 + 1, self.shape[0]), min(c1 + 1, self.shape[1])
-        x = (self.x0 + self.resolution * np.arange(c0, c1))[None, :] - start[0]
-        y = (self.y0 + self.resolution * np.arange(r0, r1))[:, None] - start[1]
-        if radius > 0.0:
-            exact = np.abs(np.hypot(x, y) - radius)
-        else:
-            ex, ey = end[0] - start[0], end[1] - start[1]
-            t = np.clip((x * ex + y * ey) / (ex * ex + ey * ey), 0.0, 1.0)
-            exact = np.hypot(x - t * ex, y - t * ey)
-        window = self.distance[r0:r1, c0:c1]
+        x = (self.x0 + self.resolution * np.arange(c0, c1))[None, :]
+        y = (self.y0 + self.resolution * np.arange(r0, r1))[:, None]
+        return self.distance[r0:r1, c0:c1], x, y
+
+    def _exact_segment(self, start: tuple[float, float], end: tuple[float, float]) -> None:
+        """Lower the distances near the segment ``start``-``end`` to the exact ones."""
+        low = (min(start[0], end[0]), min(start[1], end[1]))
+        window, x, y = self._near(low, (max(start[0], end[0]), max(start[1], end[1])))
+        x, y = x - start[0], y - start[1]
+        ex, ey = end[0] - start[0], end[1] - start[1]
+        t = np.clip((x * ex + y * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+        np.minimum(window, np.hypot(x - t * ex, y - t * ey).astype(np.float32), out=window)
+
+    def _exact_circle(self, centre: tuple[float, float], radius: float) -> None:
+        """Lower the distances near the circle of ``radius`` about ``centre`` to the exact ones."""
+        window, x, y = self._near((centre[0] - radius, centre[1] - radius), (centre[0] + radius, centre[1] + radius))
+        exact = np.abs(np.hypot(x - centre[0], y - centre[1]) - radius)
         np.minimum(window, exact.astype(np.float32), out=window)
 
     def _cell(self, point: tuple[float, float]) -> tuple[int, int]:

@@ -17,7 +17,7 @@ from typing import Annotated, Literal
 
 from msgspec import Meta
 
-from localization.field import FieldDimensions
+from localization.field import MAX_RESOLUTION, FieldDimensions
 from robot_agent.control.settings import TABLE_I, ControlLimitSettings, MPCSettings, TerminalGains
 from robot_agent.geometry.formation import SafetyLimits
 from robot_agent.geometry.formation_file import FormationTable
@@ -77,7 +77,9 @@ class FieldTable(Schema, frozen=True):
     border: Annotated[float, Meta(gt=0.0, description="floor beyond the outer lines the camera sees [m]")] = (
         _FIELD.border
     )
-    resolution: Annotated[float, Meta(gt=0.0, le=0.02, description="grid of the likelihood field [m]")] = 0.02
+    resolution: Annotated[float, Meta(gt=0.0, le=MAX_RESOLUTION, description="grid of the likelihood field [m]")] = (
+        MAX_RESOLUTION
+    )
 
 
 class FieldFile(Schema, frozen=True):
