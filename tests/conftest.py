@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from can_helpers import BUS_KINDS, GEARING, RIG_TIMEOUTS, ForeignMaster, new_spec
+from vm import guest
 
 from drivers.can_bus import open_bus
 from drivers.epos import EposBank
@@ -56,3 +59,31 @@ def master(bus_spec):
     peer = ForeignMaster(bus_spec)
     yield peer
     peer.close()
+
+
+# How the suite runs in parallel (pyproject: ``-n 2 --dist loadgroup``, pytest-xdist):
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The QEMU guests first, one after the other on one worker (they are the longest, 3 and
+    2.5 minutes, and two at once were slower than one after the other), while the other worker
+    runs the rest of the suite beside them. The tests on SocketCAN vcan0 also run one at a time:
+    they share the one interface, its node ids and its SYNC."""
+    for item in items:
+        if item.get_closest_marker("vcan"):
+            item.add_marker(pytest.mark.xdist_group("vcan0"))
+    items.sort(key=lambda item: item.get_closest_marker("guest") is None)
+
+
+def pytest_xdist_setupnodes(config: pytest.Config, specs: list) -> None:
+    """Before the workers start, while the machine is quiet: this host's time for the guest's
+    slowness workload, which the workers inherit. A guest test that measured it beside the
+    other worker's agent tests got a host up to twice as slow, so half the factor, and bounds
+    half as long as the guest needs."""
+    if guest.HOST_REFERENCE_ENV in os.environ:
+        return
+    try:
+        guest.check_available()
+    except guest.GuestUnavailable:
+        return  # the guest tests skip and say why
+    os.environ[guest.HOST_REFERENCE_ENV] = f"{guest.host_reference_seconds():.6f}"

@@ -7,9 +7,12 @@ runs with pytest inside the guest; none may skip there.
 The agent's unit under Debian's systemd boots in the same kind of guest
 (``tests/vm/systemd_guest.py`` sets it up, ``tests/vm/systemd_checks.py`` drives ``systemctl`` in
 it): READY and the watchdog, a clean stop at speed, a hung agent killed by the watchdog and
-restarted, a killed one restarted, a bad configuration not retried. It is marked ``systemd`` and
-left out of the default run (150 s emulated; ``.ci/run`` took 16-18 minutes with it, not well
-under its 20): ``pytest -m systemd tests/test_guest.py``.
+restarted, a killed one restarted, a bad configuration not retried (marked ``systemd``:
+``pytest -m systemd tests/test_guest.py`` runs it alone).
+
+Both run first, one after the other on one of the suite's two workers, while the other worker
+runs the rest (``tests/conftest.py``); the vcan guest has one CPU, so that the other is that
+worker's.
 
 They need ``qemu-system-x86``, ``linux-image-amd64`` and ``busybox-static`` (Debian;
 ``tests/vm/install-packages.sh``, which ``.ci/run`` runs). Without them these tests skip and say
@@ -19,16 +22,18 @@ so; on a lab machine with vcan0 the vcan tests also run directly: ``pytest -m vc
 from __future__ import annotations
 
 import json
+import os
 import shlex
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import conftest
 import pytest
 from vm import guest, systemd_guest
 
 from robot_agent.control.compiled import cache_dir
 
-pytestmark = [pytest.mark.guest, pytest.mark.timeout(1200)]
+pytestmark = [pytest.mark.guest, pytest.mark.timeout(1200), pytest.mark.xdist_group("qemu")]
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +58,19 @@ def vcan_selection(session: pytest.Session) -> list[str]:
     return ids or ["tests"]
 
 
+def test_the_host_reference_is_measured_before_the_workers_start(kernel, monkeypatch):
+    """The guest's slowness factor divides by the host's time for the same workload; measured
+    beside the other worker's agent tests, that time came out twice as long, the factor half
+    (7.1 instead of 15), and every scaled bound of the guest's CAN tests half as long."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # this run's controller measured it for us
+        assert float(os.environ[guest.HOST_REFERENCE_ENV]) > 0.0
+    monkeypatch.delenv(guest.HOST_REFERENCE_ENV, raising=False)
+    conftest.pytest_xdist_setupnodes(config=None, specs=[])  # as the controller calls it
+    measured = float(os.environ[guest.HOST_REFERENCE_ENV])
+    assert 0.0 < measured < 1.0  # 100 SDO uploads: 18-21 ms here
+    assert guest.host_reference_seconds() == measured  # what the guest runner then divides by
+
+
 def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_path, request):
     selection = vcan_selection(request.session)
     # Every test this session selected ran there; the whole suite has 50 (a run of this file alone).
@@ -62,11 +80,13 @@ def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_p
     # only compiles or parses, as before.
     cache = cache_dir().parent
     copied = (cache,) if cache.is_dir() else ()
+    # One CPU: the host's other core is for the suite's other worker. (Alone, one CPU was also
+    # faster, 246 s against 263 s with two, though the HIL test's two processes took 43 s, not 31.)
     result = guest.run(
         f"export OMNIFORMATION_CACHE={shlex.quote(str(cache))}\n"
-        "pytest -m vcan -p no:cacheprovider --basetemp=/tmp/pytest -o junit_family=xunit2"
+        "pytest -n 0 -m vcan -p no:cacheprovider --basetemp=/tmp/pytest -o junit_family=xunit2"
         " --junitxml=/scratch/vcan.xml -q -rfEs --durations=5 " + shlex.join(selection),
-        guest=guest.Guest(kernel=kernel, exports=[*guest.default_exports(), *copied], copies=copied),
+        guest=guest.Guest(kernel=kernel, cpus=1, exports=[*guest.default_exports(), *copied], copies=copied),
         scratch=tmp_path,
         timeout=1000,
     )
@@ -82,8 +102,10 @@ def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_p
 
 @pytest.mark.systemd
 def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
-    # One guest at a time: beside the vcan guest both took longer than one after the other
-    # (576 s against 525 s), and the vcan rigs' timing suffered (slowness 43 instead of 12-17).
+    # One guest at a time (the xdist group of this module): beside the vcan guest both took
+    # longer than one after the other (576 s against 525 s), and the vcan rigs' timing suffered
+    # (slowness 43 instead of 12-17). Two CPUs: the agent's unit is pinned to one, the drives'
+    # to the other (systemd_guest.py).
     systemd_guest.prebuild(tmp_path)
     result = guest.run(
         "",

@@ -18,7 +18,7 @@ kernels, which Debian's is not), so the guest runs under TCG (``-cpu max``: nump
 
 By hand, from the project's root (the guest's exit code is this command's)::
 
-    python tests/vm/guest.py -- pytest -m vcan -q
+    python tests/vm/guest.py -- pytest -n 0 -m vcan -q
 """
 
 from __future__ import annotations
@@ -36,6 +36,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# The host's time for the slowness workload [s], measured before the suite's workers started:
+# measured beside a worker that runs the agent tests it came out up to twice as long, and the
+# guest's factor half of what it is.
+HOST_REFERENCE_ENV = "OMNI_HOST_REFERENCE_S"
 PROJECT = HERE.parent.parent
 BUSYBOX = Path("/bin/busybox")
 QEMU = "qemu-system-x86_64"
@@ -289,7 +293,10 @@ def _read_console(process: subprocess.Popen, console: list[str], deadline: float
 
 def host_reference_seconds() -> float:
     """This host's time for the workload of ``tests/vm/slowness.py`` [s] (in a process of its own,
-    as the guest measures it)."""
+    as the guest measures it): :data:`HOST_REFERENCE_ENV` when a quiet moment measured it before
+    (see ``tests/conftest.py``), else measured now."""
+    if given := os.environ.get(HOST_REFERENCE_ENV):
+        return float(given)
     result = subprocess.run(
         [sys.executable, str(HERE / "slowness.py")], capture_output=True, text=True, check=True, timeout=120
     )
@@ -308,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
     if not command:
-        parser.error("give the command to run in the guest after --, e.g. -- pytest -m vcan -q")
+        parser.error("give the command to run in the guest after --, e.g. -- pytest -n 0 -m vcan -q")
     try:
         result = run(shlex.join(command), timeout=args.timeout, echo=True)
     except GuestUnavailable as exc:
