@@ -4,7 +4,7 @@ The tests run on python-can's ``virtual`` interface (a fresh channel per test) a
 SocketCAN ``vcan0`` where the machine has it (``ip link add vcan0 type vcan``): in CI, inside a
 QEMU guest (``tests/vm/``, ``tests/test_guest.py``), since the CI machines' kernel has no CAN.
 
-Time bounds: the guest runs Python about 15 times slower than its host (``tests/vm/slowness.py``
+Time bounds: the guest runs the rigs 9-22 times slower than its host (``tests/vm/slowness.py``
 measures it in the same run and sets ``OMNI_SLOWNESS``). Every timeout of the rigs and every
 bound of :func:`wait_until` is multiplied by :data:`SLOWNESS`, so a bound means the same amount
 of work on every computer; it is 1 where nothing sets it.

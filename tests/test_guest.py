@@ -59,9 +59,10 @@ def vcan_selection(session: pytest.Session) -> list[str]:
 
 
 def test_the_host_reference_is_measured_before_the_workers_start(kernel, monkeypatch):
-    """The guest's slowness factor divides by the host's time for the same workload; measured
-    beside the other worker's agent tests, that time came out twice as long, the factor half
-    (7.1 instead of 15), and every scaled bound of the guest's CAN tests half as long."""
+    """The guest's slowness factor divides by the host's time for the same workload; beside one
+    of the other worker's agent tests that time was 31-54 ms instead of 17-25 ms, which would
+    make the factor 3.3-5.7 instead of 8.5-12.7 and every scaled bound of the guest's CAN tests
+    a half to a third as long as it should be."""
     if os.environ.get("PYTEST_XDIST_WORKER"):  # this run's controller measured it for us
         assert float(os.environ[guest.HOST_REFERENCE_ENV]) > 0.0
     monkeypatch.delenv(guest.HOST_REFERENCE_ENV, raising=False)

@@ -14,7 +14,8 @@ Needs ``qemu-system-x86``, ``linux-image-amd64`` and ``busybox-static`` (Debian'
 ``tests/vm/install-packages.sh``). No KVM: a KVM guest hangs at boot on the CI machines
 (their CPU shows no VMX or SVM; ``/dev/kvm`` is the ``kvm_pvm`` module's, for PVM guest
 kernels, which Debian's is not), so the guest runs under TCG (``-cpu max``: numpy needs AVX2),
-15-22 times slower than the host for the CAN rigs; :func:`slowness` measures by how much.
+15-22 times slower than the host for the CAN rigs on two CPUs, 8.5-12.7 times on one;
+``tests/vm/slowness.py`` measures by how much.
 
 By hand, from the project's root (the guest's exit code is this command's)::
 
@@ -37,8 +38,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 # The host's time for the slowness workload [s], measured before the suite's workers started:
-# measured beside a worker that runs the agent tests it came out up to twice as long, and the
-# guest's factor half of what it is.
+# beside a worker that runs an agent test it took 31-54 ms instead of 17-25 ms, and the guest's
+# factor would come out a half to a third of what it is.
 HOST_REFERENCE_ENV = "OMNI_HOST_REFERENCE_S"
 PROJECT = HERE.parent.parent
 BUSYBOX = Path("/bin/busybox")
