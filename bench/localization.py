@@ -2,9 +2,10 @@
 
     python bench/localization.py [--json]
 
-Costs (median, p95 over a drive along the paper's path): rendering a frame (the simulated
-camera, which costs nothing on a robot), line extraction, the MCL update at 300 / 1000 / 3000
-particles × 100 points, and extraction + update with 1000 particles. Accuracy (after the first
+Costs (median, p95 over a drive along the paper's path, the filter tracking the robot):
+rendering a frame (the simulated camera, which costs nothing on a robot), line extraction, the
+MCL update at 300 / 1000 / 3000 particles × 100 points, and extraction + update with 1000
+particles (with the filter's median position error, to show it tracked). Accuracy (after the first
 2 s, 20 s at 0.4 m/s, 30 fps, odometry with 2 % scale noise): position and heading RMS with the
 nominal camera and with a mismatched one (centre 5 px off, radial mapping 3 % off); seconds to
 relocalize after a 2 m kidnap; seconds to converge from a global start with the symmetry hint.
@@ -28,15 +29,22 @@ from localization.camera import CameraModel
 from localization.field import Field
 from localization.lines import LineExtractor
 from localization.mcl import MCLSettings, MonteCarloLocalization
+from localization.se2 import between
 from robot_agent.geometry import Path
 
 
 def costs(field: Field, path: Path) -> list[dict]:
+    """Per frame along the path. The filter tracks, as on a robot: before each update its
+    particles move by the motion between the frames' poses (exact odometry, with the filter's
+    own motion noise). Without that (this bench until the commit that added it) it was lost
+    after the first frames, 1.8 m off at the median, and its figures were those of a lost
+    filter resampling random particles over the whole field every frame."""
     model = CameraModel()
     camera, extractor = SimulatedCamera(field, model, seed=1), LineExtractor(model)
+    poses = [(*path.point(s), float(path.heading(s))) for s in np.linspace(0.0, 12.0, 200)]
+    motions = [between(before, after) for before, after in zip(poses[:1] + poses[:-1], poses, strict=True)]
     frames, points, render_s, extract_s = [], [], [], []
-    for s in np.linspace(0.0, 12.0, 200):
-        pose = (*path.point(s), float(path.heading(s)))
+    for pose in poses:
         start = time.perf_counter()
         frame = camera.render(pose)
         render_s.append(time.perf_counter() - start)
@@ -49,22 +57,32 @@ def costs(field: Field, path: Path) -> list[dict]:
     rng = np.random.default_rng(0)
     for particles in (300, 1000, 3000):
         mcl = MonteCarloLocalization(field, MCLSettings(particles=particles), seed=2)
-        mcl.initialize((*path.point(0.0), float(path.heading(0.0))))
+        mcl.initialize(poses[0])
         update_s = []
-        for found in points:
+        for motion, found in zip(motions, points, strict=True):
+            mcl.predict(motion)
             chosen = found[rng.choice(len(found), 100, replace=len(found) < 100)]
             start = time.perf_counter()
             mcl.update(chosen)
             update_s.append(time.perf_counter() - start)
         rows.append(timing(f"MCL update, {particles} particles x 100 points", update_s, particles=particles))
     mcl = MonteCarloLocalization(field, MCLSettings(particles=1000), seed=3)
-    mcl.initialize((*path.point(0.0), float(path.heading(0.0))))
-    combined = []
-    for frame in frames:
+    mcl.initialize(poses[0])
+    combined, errors = [], []
+    for motion, frame, pose in zip(motions, frames, poses, strict=True):
+        mcl.predict(motion)
         start = time.perf_counter()
         mcl.update(extractor.extract(frame))
         combined.append(time.perf_counter() - start)
-    rows.append(timing("line extraction + MCL update (1000 particles)", combined))
+        estimate = mcl.estimate()
+        errors.append(math.hypot(estimate.x - pose[0], estimate.y - pose[1]))
+    rows.append(
+        timing(
+            "line extraction + MCL update (1000 particles)",
+            combined,
+            position_error_median_m=round(float(np.median(errors)), 4),
+        )
+    )
     return rows
 
 
