@@ -186,22 +186,25 @@ class MonteCarloLocalization:
         field = self.field
         inverse = 1.0 / field.resolution
         # The points grouped by range band (each band has its own raster), then every point
-        # seen from every particle, in raster cells: one (M, 2) @ (2, 2n) product gives the
-        # columns (first n) and rows (last n) of all M × n lookups.
+        # seen from every particle, in raster cells: one (M, 3) @ (3, 2n) product of the points
+        # in homogeneous form and each particle's rotation and position gives the columns
+        # (first n) and rows (last n) of all M × n lookups (float32: a cell is 2 cm, and
+        # float32 resolves 10 m to 1 µm).
         band = np.searchsorted(self._band_edges, ranges)
         order = np.argsort(band, kind="stable")
         bounds = np.searchsorted(band[order], np.arange(len(self._rasters) + 1))
         n = len(self.particles)
-        theta = self.particles[:, 2]
+        theta = self.particles[:, 2].astype(np.float32)
         c, sn = np.cos(theta), np.sin(theta)
-        rotation = np.empty((2, 2 * n), dtype=np.float32)
-        rotation[0, :n], rotation[1, :n], rotation[0, n:], rotation[1, n:] = c, -sn, sn, c
-        cells = (pts[order] * inverse).astype(np.float32) @ rotation  # (M, 2n)
-        shift = np.empty(2 * n, dtype=np.float32)
-        shift[:n] = (self.particles[:, 0] - field.x0) * inverse
-        shift[n:] = (self.particles[:, 1] - field.y0) * inverse
-        cells += shift
-        # cv2.remap looks the cells up (nearest cell; off the raster, its edge), band by band.
+        transform = np.empty((3, 2 * n), dtype=np.float32)
+        transform[0, :n], transform[1, :n], transform[0, n:], transform[1, n:] = c, -sn, sn, c
+        transform[2, :n] = (self.particles[:, 0] - field.x0) * inverse
+        transform[2, n:] = (self.particles[:, 1] - field.y0) * inverse
+        homogeneous = np.ones((len(pts), 3), dtype=np.float32)
+        homogeneous[:, :2] = pts[order] * inverse
+        cells = homogeneous @ transform  # (M, 2n)
+        # cv2.remap looks the cells up (nearest cell; off the raster, its edge), band by band,
+        # and cv2.reduce sums each particle's column.
         quantized = np.zeros(n, dtype=np.int32)
         for raster, low, high in zip(self._rasters, bounds[:-1], bounds[1:], strict=True):
             if high > low:
@@ -209,7 +212,7 @@ class MonteCarloLocalization:
                     raster, cells[low:high, :n], cells[low:high, n:], cv2.INTER_NEAREST,
                     borderMode=cv2.BORDER_REPLICATE,
                 )  # fmt: skip
-                quantized += looked.sum(axis=0, dtype=np.int32)
+                quantized += cv2.reduce(looked, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[0]
         log_weight = len(pts) * self._log_floor + self._log_step * quantized.astype(np.float64)
         # Per-point geometric mean likelihood: comparable across frames with different M.
         per_point = np.exp(log_weight / len(pts))
@@ -234,9 +237,14 @@ class MonteCarloLocalization:
         random_count = int(self._rng.binomial(n, min(inject, _INJECT_CAP)))
         heading = float(self.particles[int(np.argmax(self.weights)), 2]) if random_count else None
         kept = n - random_count
-        positions = (self._rng.random() + np.arange(kept)) / kept
-        indices = np.minimum(np.searchsorted(np.cumsum(self.weights), positions), n - 1)
-        particles = self.particles[indices]
+        # The systematic comb u/kept, (u + 1)/kept, ...: particle i gets as many copies as teeth
+        # fall in its share of the cumulative weight, (C[i-1], C[i]]; counted from C directly
+        # (teeth ≤ C[i]: floor(C[i] kept - u) + 1), not searched for tooth by tooth.
+        teeth = np.floor(np.cumsum(self.weights) * kept - self._rng.random()) + 1.0
+        np.clip(teeth, 0.0, kept, out=teeth)
+        teeth[-1] = kept  # the last share ends at 1 (rounding may leave it a hair short)
+        copies = np.diff(teeth, prepend=0.0).astype(np.intp)
+        particles = self.particles.take(np.repeat(np.arange(n), copies), axis=0)
         if random_count:
             particles = np.vstack([particles, self._random_particles(random_count, heading)])
         self.particles = particles
