@@ -77,9 +77,9 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 def pytest_xdist_setupnodes(config: pytest.Config, specs: list) -> None:
     """Before the workers start, while the machine is quiet: this host's time for the guest's
-    slowness workload, which the workers inherit. A guest test that measured it beside the
-    other worker's agent tests got a host up to twice as slow, so half the factor, and bounds
-    half as long as the guest needs."""
+    slowness workload, which the workers inherit. Beside one of the other worker's agent tests
+    the host took 31-54 ms instead of 17-25 ms: a guest test that measured it then would get a
+    factor a half to a third of the guest's, and bounds that much too short."""
     if guest.HOST_REFERENCE_ENV in os.environ:
         return
     try:

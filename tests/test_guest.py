@@ -68,7 +68,7 @@ def test_the_host_reference_is_measured_before_the_workers_start(kernel, monkeyp
     monkeypatch.delenv(guest.HOST_REFERENCE_ENV, raising=False)
     conftest.pytest_xdist_setupnodes(config=None, specs=[])  # as the controller calls it
     measured = float(os.environ[guest.HOST_REFERENCE_ENV])
-    assert 0.0 < measured < 1.0  # 100 SDO uploads: 18-21 ms here
+    assert 0.0 < measured < 1.0  # 100 SDO uploads: 17-25 ms on the CI machines
     assert guest.host_reference_seconds() == measured  # what the guest runner then divides by
 
 
