@@ -9,6 +9,7 @@ speed, a hung loop, a drive that leaves OPERATION ENABLED, ...) are in ``test_dr
 from __future__ import annotations
 
 import math
+import time
 import uuid
 
 import can
@@ -159,16 +160,19 @@ def test_odometry_from_the_drives_matches_the_commanded_motion(rig):
     odometry = WheelOdometry(kinematics)
     odometry.update(bank.read().angles)
     body = np.array([0.3, 0.1, 0.5])  # u, v, ω
+    started = time.monotonic()
     drive_for(bank, kinematics.wheel_speeds(*body), 1.0)
     stop_and_settle(drives, bank)
+    moving_s = time.monotonic() - started  # the longest the wheels can have turned
     step = odometry.update(bank.read().angles)
     true_turned = GEARING.wheel_angles(drives.motor_positions())
     expected = WheelOdometry(kinematics)
     expected.update(np.zeros(3))
     np.testing.assert_allclose(step.pose, expected.update(true_turned).pose, atol=0.01)
-    # About 1 s at 0.5 rad/s, plus the ramps and the zero command's way to the drives (which
-    # takes longer in the emulated guest): a plausibility check; the exact one is above.
-    assert step.pose[2] == pytest.approx(0.5, rel=0.25)
+    # The scale, which the check above shares with the drives: 1 s at 0.5 rad/s, less the ramp
+    # up, and no more than 0.5 rad/s for as long as the wheels can have turned (in the emulated
+    # guest the zero command takes a while to arrive: 0.67 rad there once, beside another worker).
+    assert 0.75 * 0.5 <= step.pose[2] <= 0.5 * moving_s
 
 
 def test_odometry_is_exact_for_constant_body_velocity():

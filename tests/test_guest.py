@@ -83,11 +83,14 @@ def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_p
     copied = (cache,) if cache.is_dir() else ()
     # One CPU: the host's other core is for the suite's other worker. (Alone, one CPU was also
     # faster, 246 s against 263 s with two, though the HIL test's two processes took 43 s, not 31.)
+    # And that CPU first: beside the other worker's agent tests the guest once ran slower than
+    # the factor measured at its boot (the HIL test 58 s instead of 31-34), and a test's
+    # wall-clock plausibility check failed. Nice -5 weighs it three times the host's tests.
     result = guest.run(
         f"export OMNIFORMATION_CACHE={shlex.quote(str(cache))}\n"
         "pytest -n 0 -m vcan -p no:cacheprovider --basetemp=/tmp/pytest -o junit_family=xunit2"
         " --junitxml=/scratch/vcan.xml -q -rfEs --durations=5 " + shlex.join(selection),
-        guest=guest.Guest(kernel=kernel, cpus=1, exports=[*guest.default_exports(), *copied], copies=copied),
+        guest=guest.Guest(kernel=kernel, cpus=1, nice=-5, exports=[*guest.default_exports(), *copied], copies=copied),
         scratch=tmp_path,
         timeout=1000,
     )

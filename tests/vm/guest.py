@@ -86,6 +86,9 @@ class Guest:
 
     memory_mb: int = 3072
     cpus: int = 2
+    # QEMU's niceness where this process may raise priority (root): below 0, the guest's CPUs
+    # win over the host's other work, so the guest runs as fast as its slowness factor says.
+    nice: int = 0
     exports: list[Path] = field(default_factory=lambda: default_exports())
     copies: tuple[Path, ...] = ()  # exports the guest gets as a writable copy on its tmpfs instead
     kernel: Kernel | None = None
@@ -246,6 +249,8 @@ def run(
     ]
     for i, path in enumerate(exports):
         command += ["-virtfs", f"local,path={path},mount_tag=x{i},security_model=none,readonly=on,multidevs=remap"]
+    if guest.nice and (guest.nice > 0 or os.geteuid() == 0):
+        command = ["nice", "-n", str(guest.nice), *command]
     (scratch / "exit-code").unlink(missing_ok=True)
     start = time.monotonic()
     console: list[str] = []
