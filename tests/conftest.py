@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 import pytest
 from can_helpers import BUS_KINDS, GEARING, RIG_TIMEOUTS, ForeignMaster, new_spec
 from vm import guest
@@ -80,10 +78,4 @@ def pytest_xdist_setupnodes(config: pytest.Config, specs: list) -> None:
     slowness workload, which the workers inherit. Beside one of the other worker's agent tests
     the host took 31-54 ms instead of 17-25 ms: a guest test that measured it then would get a
     factor a half to a third of the guest's, and bounds that much too short."""
-    if guest.HOST_REFERENCE_ENV in os.environ:
-        return
-    try:
-        guest.check_available()
-    except guest.GuestUnavailable:
-        return  # the guest tests skip and say why
-    os.environ[guest.HOST_REFERENCE_ENV] = f"{guest.host_reference_seconds():.6f}"
+    guest.remember_host_reference()

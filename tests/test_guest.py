@@ -27,7 +27,6 @@ import shlex
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import conftest
 import pytest
 from vm import guest, systemd_guest
 
@@ -66,7 +65,7 @@ def test_the_host_reference_is_measured_before_the_workers_start(kernel, monkeyp
     if os.environ.get("PYTEST_XDIST_WORKER"):  # this run's controller measured it for us
         assert float(os.environ[guest.HOST_REFERENCE_ENV]) > 0.0
     monkeypatch.delenv(guest.HOST_REFERENCE_ENV, raising=False)
-    conftest.pytest_xdist_setupnodes(config=None, specs=[])  # as the controller calls it
+    guest.remember_host_reference()  # what the controller's pytest_xdist_setupnodes calls
     measured = float(os.environ[guest.HOST_REFERENCE_ENV])
     assert 0.0 < measured < 1.0  # 100 SDO uploads: 17-25 ms on the CI machines
     assert guest.host_reference_seconds() == measured  # what the guest runner then divides by

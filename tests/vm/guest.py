@@ -213,16 +213,17 @@ def run(
     (scratch / "exports").write_text(
         "".join(f"x{i} {path}{' copy' if path in copied else ''}\n" for i, path in enumerate(exports))
     )
-    venv_bin = Path(sys.prefix) / "bin"
-    (scratch / "job.sh").write_text(
-        "set -u\n"
-        f"export PATH={shlex.quote(str(venv_bin))}:/usr/local/bin:/usr/bin:/usr/sbin:/bin:/sbin\n"
-        "export HOME=/root PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1\n"
-        f"cd {shlex.quote(str(PROJECT))}\n"
-        # How much slower the guest runs Python than this host, for the tests' time bounds.
-        f"export OMNI_SLOWNESS=$(python tests/vm/slowness.py --against {host_reference_seconds():.6f})\n"
-        'echo "guest: OMNI_SLOWNESS=$OMNI_SLOWNESS (guest / host time of tests/vm/slowness.py)"\n' + job + "\n"
-    )
+    if mode == "job":  # systemd runs no job: nothing to measure the slowness for
+        venv_bin = Path(sys.prefix) / "bin"
+        (scratch / "job.sh").write_text(
+            "set -u\n"
+            f"export PATH={shlex.quote(str(venv_bin))}:/usr/local/bin:/usr/bin:/usr/sbin:/bin:/sbin\n"
+            "export HOME=/root PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1\n"
+            f"cd {shlex.quote(str(PROJECT))}\n"
+            # How much slower the guest runs Python than this host, for the tests' time bounds.
+            f"export OMNI_SLOWNESS=$(python tests/vm/slowness.py --against {host_reference_seconds():.6f})\n"
+            'echo "guest: OMNI_SLOWNESS=$OMNI_SLOWNESS (guest / host time of tests/vm/slowness.py)"\n' + job + "\n"
+        )
     for name, text in (files or {}).items():
         (scratch / name).write_text(text)
     command = [
@@ -299,14 +300,28 @@ def _read_console(process: subprocess.Popen, console: list[str], deadline: float
 
 def host_reference_seconds() -> float:
     """This host's time for the workload of ``tests/vm/slowness.py`` [s] (in a process of its own,
-    as the guest measures it): :data:`HOST_REFERENCE_ENV` when a quiet moment measured it before
-    (see ``tests/conftest.py``), else measured now."""
+    as the guest measures it): what :func:`remember_host_reference` measured in a quiet moment,
+    else measured now."""
     if given := os.environ.get(HOST_REFERENCE_ENV):
         return float(given)
     result = subprocess.run(
         [sys.executable, str(HERE / "slowness.py")], capture_output=True, text=True, check=True, timeout=120
     )
     return float(result.stdout)
+
+
+def remember_host_reference() -> None:
+    """Measure :func:`host_reference_seconds` now, while the machine is quiet, into
+    :data:`HOST_REFERENCE_ENV` for this process and those it starts (``tests/conftest.py``
+    calls it before the suite's workers start). Nothing where no guest can boot, or where it was
+    measured already."""
+    if HOST_REFERENCE_ENV in os.environ:
+        return
+    try:
+        check_available()
+    except GuestUnavailable:
+        return  # the guest tests skip and say why
+    os.environ[HOST_REFERENCE_ENV] = f"{host_reference_seconds():.6f}"
 
 
 def main(argv: list[str] | None = None) -> int:
