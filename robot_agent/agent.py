@@ -44,6 +44,7 @@ from robot_agent.memory_lock import IdleCollector, freeze_start_up_objects
 from robot_agent.roles import FollowerRole, LeaderRole, Role
 from robot_agent.run_log import RunLog
 from robot_agent.sdnotify import Notifier
+from robot_agent.state_schedule import StateSchedule
 from robot_agent.supervisor import Inputs, State, Supervisor
 from robot_agent.timing import SamplingPeriod
 
@@ -85,6 +86,7 @@ class Agent:
         self.config, self.options = config, options
         self.leader = options.role == "leader"
         self.fleet = config.fleet
+        self._state_schedule = StateSchedule(config.fleet.network.state_rate)
         self.kinematics = config.drive.kinematics
         start = options.start_pose or self._default_start()
         if options.sim:
@@ -325,16 +327,8 @@ class Agent:
             collector.collect()  # the loop's garbage, in the time it would sleep
             time.sleep(max(MIN_IDLE_S, cycle + self.sampling.period - time.monotonic()))
 
-    def _telemetry(
-        self, now, true_pose, estimate, decision, solution, cycle_s: float, phases: dict, wheels, operator_command
-    ) -> None:
-        """Publish the robot state; with --log-dir, one run-log row (true_pose: the simulation's
-        at ``now``, or None; wheels: the setpoints sent this cycle [rad/s]; operator_command: the
-        command acted on this cycle, if any)."""
-        reference = self.role.reference
-        errors = tuple(float(v) for v in solution.errors[0]) if solution is not None else (0.0, 0.0, 0.0)
-        solve_ms = solution.stats.solve_time_s * 1e3 if solution is not None else 0.0
-        reference_pose = reference if all(math.isfinite(v) for v in reference) else estimate.pose
+    def _publish_state(self, now, estimate, reference_pose, errors, decision, solution, cycle_s, solve_ms) -> None:
+        """This cycle's state message (:class:`comms.messages.RobotState`), stamped ``now``."""
         self._states.put(
             stamp=now,
             role=self.options.role,
@@ -348,6 +342,19 @@ class Agent:
             fallbacks=solution.stats.fallbacks if solution is not None else 0,
             safety_state=decision.state.value,
         )
+
+    def _telemetry(
+        self, now, true_pose, estimate, decision, solution, cycle_s: float, phases: dict, wheels, operator_command
+    ) -> None:
+        """Publish the robot state when due (:mod:`robot_agent.state_schedule`); with --log-dir,
+        one run-log row (true_pose: the simulation's at ``now``, or None; wheels: the setpoints
+        sent this cycle [rad/s]; operator_command: the command acted on this cycle, if any)."""
+        reference = self.role.reference
+        errors = tuple(float(v) for v in solution.errors[0]) if solution is not None else (0.0, 0.0, 0.0)
+        solve_ms = solution.stats.solve_time_s * 1e3 if solution is not None else 0.0
+        reference_pose = reference if all(math.isfinite(v) for v in reference) else estimate.pose
+        if self._state_schedule.due(time.monotonic(), decision.state.value):
+            self._publish_state(now, estimate, reference_pose, errors, decision, solution, cycle_s, solve_ms)
         if self._log_file is not None:
             row = {
                 "t": now,

@@ -130,6 +130,8 @@ class FleetNetwork:
         robot_names: the mTLS certificate common names of robot 0, 1, …; with ``station_names``
             they define the fleet's access control (empty: none).
         station_names: the common names of the operator stations' certificates.
+        state_rate: how often each robot publishes its state [Hz]; a change of its safety
+            state goes out at once, in the cycle that made it.
     """
 
     operators: tuple[int, ...] = _NETWORK.operators
@@ -143,6 +145,7 @@ class FleetNetwork:
     clock_max_jump: float = _NETWORK.clock_max_jump_ms / 1000.0
     robot_names: tuple[str, ...] = ()
     station_names: tuple[str, ...] = ()
+    state_rate: float = _NETWORK.state_rate_hz
 
     def clock_synchronizer(self, session, identity: Identity, clock: FleetClock) -> ClockSynchronizer:
         """A synchronizer with the fleet's time master (robot 0, the leader) and clock limits."""
@@ -308,6 +311,7 @@ def network_from_table(table: NetworkTable, place: Place) -> FleetNetwork:
         clock_max_jump=table.clock_max_jump_ms / 1000.0,
         robot_names=members.robots,
         station_names=members.stations,
+        state_rate=table.state_rate_hz,
     )
 
 
@@ -375,6 +379,8 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
     sampling = sampling_from_table(table.control, control_place)
     control = control_from_table(table.control, control_place, drive, fleet.speed)
     _check_against_fleet(control_place, control, sampling, fleet)
+    supervisor = supervisor_from_table(table.supervisor, place.at("supervisor"))
+    _check_follower_timeout(place.at("supervisor"), supervisor, fleet)
     comms = with_access_control(comms_from_table(table.comms, place.at("comms")), fleet)
     return RobotConfig(
         id=table.robot.id,
@@ -386,7 +392,7 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
         drives=drives_from_table(table.drives, place.at("drives")),
         camera=camera_from_table(table.camera, place.at("camera")),
         sampling=sampling,
-        supervisor=supervisor_from_table(table.supervisor, place.at("supervisor")),
+        supervisor=supervisor,
         weights_given=any(value is not None for value in (table.control.table_i, table.control.q, table.control.r)),
         file=place.file,
     )
@@ -460,6 +466,18 @@ def _check_against_fleet(place: Place, control: MPCSettings, sampling: SamplingS
         )
     if sampling.maximum > network.max_period:
         raise place.error("max_period_s", f"{sampling.maximum:g} exceeds {where} max_period_s = {network.max_period:g}")
+
+
+def _check_follower_timeout(place: Place, supervisor: SupervisorSettings, fleet: FleetConfig) -> None:
+    """A leader's follower timeout spans at least three of the followers' state periods: one
+    lost state must not make a running follower stale."""
+    period = 1.0 / fleet.network.state_rate
+    if supervisor.follower_timeout_s < 3.0 * period:
+        raise place.error(
+            "follower_timeout_s",
+            f"{supervisor.follower_timeout_s:g} s is shorter than three state periods of the fleet file's "
+            f"[network] state_rate_hz = {fleet.network.state_rate:g} ({3.0 * period:g} s; {fleet.file})",
+        )
 
 
 def drives_from_table(table: DrivesTable, place: Place) -> DrivesConfig:

@@ -119,6 +119,9 @@ class NetworkTable(Schema, frozen=True):
     clock_max_jump_ms: Annotated[float, Meta(ge=1.0, le=10_000.0, description="largest offset change per exchange")] = (
         50.0
     )
+    state_rate_hz: Annotated[
+        float, Meta(ge=1.0, le=1000.0, description="each robot's state message: this often, and on a change of state")
+    ] = 10.0
     members: MembersTable = MembersTable()
 
 

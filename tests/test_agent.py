@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
@@ -140,6 +141,60 @@ def test_an_emergency_stop_holds_until_resumed(tmp_path):
     stopped = [i for i, state in enumerate(states) if state == "stopped_by_command"]
     assert len(stopped) > 20  # about 2 s of cycles, stopped although every check passed
     assert states[stopped[-1] + 1] == "running"  # and running again only after the resume
+
+
+def test_the_state_goes_out_at_its_rate_and_at_once_on_a_change_of_safety_state(tmp_path):
+    """Telemetry at the fleet's state rate (10 Hz), not every cycle (50 Hz): a leader of ten
+    robots would decode 450 states a second. But a change of safety state (a follower stopping,
+    holding, faulting: the leader waits for it) must go out in the cycle that made it."""
+    from comms import topics
+    from comms.messages import RobotState
+    from comms.publisher import Identity
+    from comms.receiver import Receiver
+    from comms.session import SessionSettings, open_session
+    from robot_agent.config import FleetNetwork
+    from tools.fleet import command_publisher, synchronized_clock
+
+    leader, _ = configs(tmp_path)
+    port = listen_port(leader)
+    process = sim_agent("leader", 0, leader, "--duration", "7", "--log-dir", str(tmp_path))
+    operator = None
+    heard: list[RobotState] = []
+    try:
+        for line in process.stdout:
+            if "-> running" in line:
+                break
+        operator = open_session(SessionSettings(connect=(f"tcp/127.0.0.1:{port}",)))
+        states = Receiver(operator, topics.robot_state("lab", 0), RobotState, "lab", on_message=heard.append)
+        identity = Identity.new("lab", 200)
+        clock = synchronized_clock(operator, identity, FleetNetwork(), timeout=5.0)
+        commands = command_publisher(operator, identity, "stop", clock.time)
+        time.sleep(1.5)
+        commands.put(action="stop", target=0)
+        time.sleep(1.5)
+        commands.put(action="resume", target=0)
+        code, output = finish(process)
+        states.close()
+    finally:
+        if operator is not None:
+            operator.close()
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(5)
+    assert code == 0, output
+    log = rows(tmp_path, 0)
+    heard_after = [state for state in heard if state.stamp >= log[0]["t"]]
+    window = [row for row in log if heard_after[0].stamp <= row["t"] <= heard_after[-1].stamp]
+    # At most one state in three cycles (10 Hz at δ = 20 ms is one in five), and at least one
+    # in eight (none lost on loopback; δ grows only on an overrun).
+    assert len(window) / 8 <= len(heard_after) <= len(window) / 3, (len(heard_after), len(window))
+    # Every change of safety state in the run log went out in its own cycle: a state message
+    # stamped with that cycle's time, carrying the new state.
+    published = {state.stamp: state.safety_state for state in heard_after}
+    changes = [row for previous, row in itertools.pairwise(window) if row["state"] != previous["state"]]
+    assert [row["state"] for row in changes] == ["stopped_by_command", "running"]
+    for row in changes:
+        assert published.get(row["t"]) == row["state"], row
 
 
 def test_without_hardware_the_real_paths_fail_in_one_line(tmp_path, capsys):

@@ -182,6 +182,7 @@ def replace(file: FilePath, old: str, new: str) -> None:
         ("fleet.toml", 'builtin = "lemniscate"', 'curve = "circle"\nradius = 2\nb = 1', "path.b", "not a key of curve"),
         ("fleet.toml", 'builtin = "paper"', 'builtin = "paper"\nfile = "x.toml"', "formation", "either file, builtin"),
         ("fleet.toml", "robot_radius_m = 0.25", "robot_radius_m = -0.25", "safety.robot_radius_m", "must be > 0"),
+        ("fleet.toml", "state_rate_hz = 10", "state_rate_hz = 0.5", "network.state_rate_hz", "must be >= 1"),
         (
             "fleet.toml",
             "robot_radius_m = 0.25",
@@ -200,6 +201,19 @@ def test_bad_values_name_file_and_key(config_dir, file, old, new, key, message):
     assert info.value.key == key, text
     assert message in text
     assert "\n" not in text
+
+
+def test_a_follower_timeout_shorter_than_three_state_periods_is_refused(config_dir):
+    """At state_rate_hz = 2 a follower's states come every 0.5 s: the leader's default timeout
+    (0.5 s) would call a running follower silent between two of them."""
+    replace(config_dir / "fleet.toml", "state_rate_hz = 10", "state_rate_hz = 2")
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(config_dir / "robot.toml")
+    assert info.value.file == str(config_dir / "robot.toml") and info.value.key == "supervisor.follower_timeout_s"
+    text = str(info.value)
+    assert "0.5 s is shorter than three state periods" in text and "state_rate_hz = 2 (1.5 s" in text
+    replace(config_dir / "robot.toml", "[drives]", "[supervisor]\nfollower_timeout_s = 1.5\n[drives]")
+    assert load_robot_config(config_dir / "robot.toml").fleet.network.state_rate == 2.0
 
 
 def test_overlapping_transitions_in_a_fleet_formation_file(config_dir):
