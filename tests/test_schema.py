@@ -28,9 +28,15 @@ SHIPPED = {
     "formation": [
         "robot_agent/data/formations/paper.toml",
         "robot_agent/data/formations/six.toml",
+        "robot_agent/data/formations/ten.toml",
         "tests/data/own_track/abreast.toml",
     ],
-    "scenario": ["tools/data/scenarios/paper.toml", "tools/data/scenarios/six.toml", "tests/data/own_track/mine.toml"],
+    "scenario": [
+        "tools/data/scenarios/paper.toml",
+        "tools/data/scenarios/six.toml",
+        "tools/data/scenarios/ten.toml",
+        "tests/data/own_track/mine.toml",
+    ],
 }
 
 

@@ -192,7 +192,11 @@ def test_the_built_in_scenarios_and_a_formation_for_six():
     from robot_agent.geometry.formation import BUILTIN_FORMATIONS
     from tools.scenario import load_scenario
 
-    paper, six = load_scenario("paper"), load_scenario("six")
+    paper, six, ten = load_scenario("paper"), load_scenario("six"), load_scenario("ten")
+    # Ten at the default least δ (the robot file's 0.02 s), the formation checked on the path.
+    assert ten.robots == tuple(range(10)) and ten.fleet.formation.followers == list(range(1, 10))
+    assert ten.min_period_s is None and ten.fleet.formation.name == "ten"
+    assert [entry.shape for entry in ten.fleet.formation.schedule] == ["open", "closed", "open"]
     assert paper.robots == (0, 1, 2) and paper.fleet.formation.name == "paper" and paper.duration == 45.0
     assert (paper.clock_offset, paper.clock_drift, paper.fleet.speed) == (0.3, 1e-4, 0.4)
     assert six.robots == tuple(range(6)) and six.fleet.formation.followers == [1, 2, 3, 4, 5]
@@ -209,7 +213,7 @@ def test_the_built_in_scenarios_and_a_formation_for_six():
         (["--duration", "-3"], "--duration: must be > 0 s"),
         (["--loss", "1.5"], "--loss is in [0, 1)"),
         (["--latency", "-5"], "--latency in [0, 5000] ms"),
-        (["--scenario", "marathon"], "expected a built-in scenario (paper, six) or a .toml file"),
+        (["--scenario", "marathon"], "expected a built-in scenario (paper, six, ten) or a .toml file"),
         (["--scenario", "missing.toml"], "missing.toml: file not found"),
         (["--robots", "0"], "--robots: from 1 to 32 robots"),
     ],

@@ -1,7 +1,7 @@
 """``omni-sim``: the paper's experiment (or another scenario) on simulated hardware, with figures
 and a summary.
 
-    omni-sim [--scenario paper|six|FILE.toml] [--robots N] [--formation FILE.toml]
+    omni-sim [--scenario paper|six|ten|FILE.toml] [--robots N] [--formation FILE.toml]
              [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--loss P] [--latency MS]
              [--kill-leader-at S] [--expect-failure ROBOT ...]
              [--format png,svg,pdf] [--quiet] [--live [--live-host ADDR] [--live-port N]]
@@ -369,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="omni-sim", description="The paper's formation experiment (or another scenario) on simulated hardware."
     )
-    parser.add_argument("--scenario", default="paper", help="paper (default), six, or a scenario FILE.toml")
+    parser.add_argument("--scenario", default="paper", help="paper (default), six, ten, or a scenario FILE.toml")
     parser.add_argument("--robots", type=int, help="how many robots (the formation must define that many)")
     parser.add_argument("--formation", type=FilePath, help="a formation file instead of the scenario's")
     parser.add_argument("--duration", type=float, help="simulated (= real) seconds after the start (paper: 45)")

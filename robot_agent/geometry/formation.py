@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from robot_agent.geometry.path import Path
 
 _DATA = FilePath(__file__).resolve().parent.parent / "data" / "formations"
-BUILTIN_FORMATIONS = {"paper": _DATA / "paper.toml", "six": _DATA / "six.toml"}
+BUILTIN_FORMATIONS = {name: _DATA / f"{name}.toml" for name in ("paper", "six", "ten")}
 """Formations shipped with the package, by name."""
 
 
