@@ -7,18 +7,26 @@ it: when ``grab`` returned, for a V4L2 camera (its ``read`` waits for the next e
 end), or when it was called, for one that renders the scene as it is at the call (the
 simulated camera: ``captured_at_call=True``). The localizer uses it to carry the frame's line
 points to the present.
+
+A source may also process each frame on its thread as it arrives (:meth:`FrameSource.process_with`;
+the agent has it extract the field lines there): ``latest()`` then hands out what the
+processing returned, with the frame's stamp, and the control loop's cycle does not pay for it.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 RATE_HZ = 30.0
 """The rate at which a camera is read [Hz]."""
@@ -40,12 +48,22 @@ class FrameSource:
     ) -> None:
         self._grab, self._period, self.name = grab, 1.0 / rate, name
         self._captured_at_call = captured_at_call
+        self._process: Callable[[np.ndarray], object] | None = None
         self._lock = threading.Lock()
-        self._newest: tuple[np.ndarray, float] | None = None
+        self._newest: tuple[Any, float] | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
         self.failures = 0
+        self.processing_failures = 0
+        self.processing_s = 0.0  # this thread's CPU seconds in process_with's function
+
+    def process_with(self, process: Callable[[np.ndarray], object]) -> None:
+        """Before :meth:`start`: run ``process`` on every frame on the camera's thread; ``latest()``
+        then gives its result. A frame whose processing raises is a failed frame (logged)."""
+        if self._thread is not None:
+            raise RuntimeError(f"{self.name}: process_with() after start()")
+        self._process = process
 
     def start(self) -> FrameSource:
         self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
@@ -61,19 +79,31 @@ class FrameSource:
                 frame = self._grab()
             except Exception:  # a camera glitch is a missing frame, never a dead thread
                 frame = None
-            if frame is None:
+            captured = called if self._captured_at_call else time.monotonic()
+            result: Any = frame
+            if frame is not None and self._process is not None:
+                started = time.thread_time()
+                try:
+                    result = self._process(frame)
+                except Exception:  # a bug there: no frames (the supervisor holds), said once
+                    if not self.processing_failures:
+                        log.exception("%s: processing a frame failed", self.name)
+                    self.processing_failures += 1
+                    result = None
+                self.processing_s += time.thread_time() - started
+            if result is None:
                 self.failures += 1
             else:
-                captured = called if self._captured_at_call else time.monotonic()
                 with self._lock:
-                    self._newest = (frame, captured)
+                    self._newest = (result, captured)
                 self.frames += 1
             # Behind (a grab slower than the period, a stall): the next frame one period from
             # now, not the missed ones back-to-back.
             next_frame = max(next_frame + self._period, time.monotonic() + self._period)
             self._stop.wait(next_frame - time.monotonic())
 
-    def latest(self) -> tuple[np.ndarray, float] | None:
+    def latest(self) -> tuple[Any, float] | None:
+        """(the newest frame, or what processing made of it; its capture stamp [s]) or None."""
         with self._lock:
             return self._newest
 

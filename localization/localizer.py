@@ -19,6 +19,7 @@ import bisect
 import logging
 import time
 from collections import Counter, deque
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,6 +35,15 @@ log = logging.getLogger(__name__)
 MIN_POINTS = 8
 CONFIDENCE_DECAY = 0.85  # per skipped frame
 ODOMETRY_CHAIN = 64  # stamped odometry steps kept for carrying frames to the present (1.3 s at 50 Hz)
+
+
+@dataclass(frozen=True)
+class LineMeasurement:
+    """What one frame gave: its line points (N, 2) [m] in the robot frame at its capture, or
+    None and the problem (kind, detail) that made it unusable."""
+
+    points: NDArray | None
+    problem: tuple[str, str] | None = None
 
 
 class Localizer:
@@ -96,22 +106,35 @@ class Localizer:
     def correct(self, frame: NDArray | None, stamp: float | None = None) -> bool:
         """Use a camera frame captured at ``stamp`` (monotonic [s], the clock of
         :meth:`predict`'s stamps; None: now); False (and nothing raised) when it could not be
-        used."""
+        used. :meth:`measure`, then :meth:`correct_measurement`."""
+        return self.correct_measurement(self.measure(frame), stamp)
+
+    def measure(self, frame: NDArray | None) -> LineMeasurement:
+        """A frame's line points (robot frame [m]), or why it cannot be used. Uses only the
+        extractor (whose state is the mirror centre it tracks), never the filter: the agent
+        runs it on the camera's thread, as each frame arrives, and the control loop only
+        :meth:`correct_measurement`."""
         if frame is None:
-            self._skip("bad frame", "no frame")
-            return False
+            return LineMeasurement(None, ("bad frame", "no frame"))
         try:
             points = self.extractor.extract(frame)
         except BadFrame as exc:
-            self._skip("bad frame", str(exc))
-            return False
+            return LineMeasurement(None, ("bad frame", str(exc)))
         mean = self.extractor.brightness  # over the ring the lines are read from, not the whole frame
         if mean < 15.0 or mean > 240.0:
-            self._skip("black or saturated frame", f"mean brightness {mean:.0f}")
-            return False
+            return LineMeasurement(None, ("black or saturated frame", f"mean brightness {mean:.0f}"))
         if len(points) < MIN_POINTS:
-            self._skip("too few line points", f"{len(points)} points")
+            return LineMeasurement(None, ("too few line points", f"{len(points)} points"))
+        return LineMeasurement(points)
+
+    def correct_measurement(self, measurement: LineMeasurement, stamp: float | None = None) -> bool:
+        """Use a frame's :meth:`measure` (the frame captured at ``stamp``, as in :meth:`correct`);
+        False when the frame could not be used (skipped, counted and logged)."""
+        if measurement.points is None:
+            kind, detail = measurement.problem or ("bad frame", "no points")
+            self._skip(kind, detail)
             return False
+        points = measurement.points
         if stamp is not None:
             points = into_later_frame(points, self._motion_since(stamp))
         self.filter.update(points)

@@ -102,6 +102,9 @@ class Agent:
         self.odometry = WheelOdometry(self.kinematics, start)
         self.localizer = Localizer(field, camera_model, colors=config.camera.colors, seed=options.robot_id)
         self.localizer.initialize(start, (0.02, 0.02, 0.02))
+        # The field lines of each frame are extracted on the camera's thread as it arrives;
+        # the loop only weighs the particles with them.
+        self.camera.process_with(self.localizer.measure)
         self.sampling = SamplingPeriod(config.sampling)
         network = self.fleet.network
         self.hold = HoldFile(options.state_dir) if options.state_dir is not None else None
@@ -202,7 +205,7 @@ class Agent:
             # keeps them enabled (a follower may wait seconds above for the fleet clock).
             self.bank.start()
             self.odometry.reset(self.odometry.pose, self.bank.read().angles)
-            meter = CpuMeter(self.hardware.is_simulation)
+            meter = CpuMeter(self.hardware.is_simulation, self.hardware.agent_on_simulation)
             with IdleCollector() as collector:
                 exit_code = self._loop(stop, started, collector)
             self._report_cpu(meter.usage())
@@ -251,7 +254,7 @@ class Agent:
             newest = self.camera.latest()
             if newest is not None and newest[1] > last_frame:
                 last_frame = newest[1]
-                self.localizer.correct(newest[0], stamp=newest[1])  # carried to the present by odometry
+                self.localizer.correct_measurement(newest[0], stamp=newest[1])  # carried to the present by odometry
             camera_silent = time.monotonic() - last_frame if last_frame > 0.0 else math.inf
             estimate = self.localizer.estimate()
             phases["localization"] = time.monotonic() - mark

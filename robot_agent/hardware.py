@@ -61,6 +61,11 @@ class Hardware:
         """Whether ``thread`` is the simulated hardware's (its CPU time is not the agent's)."""
         return thread.name == SIMULATED_CAMERA_THREAD
 
+    def agent_on_simulation(self) -> float:
+        """CPU seconds so far of the agent's own work on the simulated hardware's threads: the
+        line extraction of each frame, on the simulated camera's thread (0 on a robot)."""
+        return self.camera.processing_s if self.camera.name == SIMULATED_CAMERA_THREAD else 0.0
+
 
 def bank_options(config: RobotConfig) -> dict:
     """The :class:`drivers.epos.EposOptions` of the robot file's drive train and ``[drives]``."""

@@ -100,3 +100,42 @@ def test_a_camera_behind_its_rate_does_not_burst_to_catch_up():
     assert len(stamps) >= 8, stamps
     gaps = np.diff(stamps[2:8])
     assert np.all(gaps > 0.5 / 30.0), gaps  # a burst would show gaps near zero
+
+
+def test_frames_processed_on_the_cameras_thread_keep_their_stamps_and_a_failing_one_is_said_once(caplog):
+    """The agent extracts each frame's lines on the camera's thread (process_with): latest()
+    gives what that made of the newest frame, with the frame's capture stamp. A processing that
+    raises is a failed frame, never a dead thread, and is logged once, not at 30 Hz."""
+    calls: list[float] = []
+
+    def grab():
+        calls.append(time.monotonic())
+        return np.full((2, 2, 3), len(calls), np.uint8)
+
+    source = FrameSource(grab, rate=100.0, captured_at_call=True)
+    source.process_with(lambda frame: ("lines of frame", int(frame[0, 0, 0])))
+    source.start()
+    with pytest.raises(RuntimeError, match="process_with"):
+        source.process_with(lambda frame: None)
+    try:
+        while source.frames < 3:
+            time.sleep(0.01)
+    finally:
+        source.close()
+    (kind, number), stamp = source.latest()
+    assert kind == "lines of frame" and calls[number - 2] < stamp <= calls[number - 1]  # that frame's grab
+
+    def broken(frame):
+        raise ValueError("a bug in the extraction")
+
+    failing = FrameSource(grab, rate=100.0)
+    failing.process_with(broken)
+    with caplog.at_level("ERROR", logger="drivers.camera"):
+        failing.start()
+        try:
+            while failing.processing_failures < 5:
+                time.sleep(0.01)
+        finally:
+            failing.close()
+    assert failing.latest() is None and failing.failures >= 5
+    assert len([r for r in caplog.records if "processing a frame failed" in r.getMessage()]) == 1

@@ -4,7 +4,9 @@ are counted apart from the agent's."""
 from __future__ import annotations
 
 import threading
+import time
 
+import numpy as np
 import pytest
 
 from robot_agent.cpu_usage import CpuMeter
@@ -41,3 +43,37 @@ def test_the_simulation_threads_are_counted_apart_from_the_agent():
     assert usage.loop_s == pytest.approx(by_name["MainThread"], abs=1e-4)
     assert "agent" in usage.summary() and "simulated hardware" in usage.summary()
     assert set(usage.as_dict()) >= {"wall_s", "process_s", "agent_s", "loop_s", "simulation_s", "threads"}
+
+
+def test_the_agents_own_work_on_a_simulation_thread_is_the_agents():
+    """The agent extracts each frame's lines on the camera's thread; in simulation that thread
+    also renders the frames. The extraction's CPU is the agent's (on a robot it is all of that
+    thread's), the rendering's the simulation's."""
+    from drivers.camera import FrameSource
+
+    def spin(count: int) -> int:
+        total = 0
+        for i in range(count):
+            total += i * i
+        return total
+
+    frames = []
+    camera = FrameSource(
+        lambda: frames.append(spin(100_000)) or np.zeros((2, 2, 3), np.uint8), rate=200.0, name="sim camera"
+    )
+    camera.process_with(lambda frame: spin(300_000))
+    meter = CpuMeter(lambda thread: thread.name == "sim camera", lambda: camera.processing_s)
+    camera.start()
+    try:
+        while len(frames) < 5:
+            time.sleep(0.01)
+        usage = meter.usage()
+    finally:
+        camera.close()
+    by_name = {name.rsplit(" (", 1)[0]: seconds for name, seconds in usage.threads.items()}
+    assert 0.0 < camera.processing_s < by_name["sim camera"]
+    # The thread's time less its processing: what the simulation alone took (to the clocks'
+    # reading order: the thread runs on between the two readings).
+    assert usage.simulation_s == pytest.approx(by_name["sim camera"] - camera.processing_s, abs=0.02)
+    assert usage.simulation_s < 0.6 * by_name["sim camera"]  # a quarter of each frame's work is rendering
+    assert usage.agent_s == usage.process_s - usage.simulation_s
