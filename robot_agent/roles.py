@@ -141,9 +141,9 @@ class LeaderRole:
             formation_version=self.fleet.formation.version,
         )
         # The virtual vehicle: the point p(s) with the path's heading, which eq. 2's errors are taken in.
-        frame = self.fleet.path.frame(solution.s)
-        self.reference = (float(frame.x), float(frame.y), float(frame.theta))
-        self.reference_velocity = (float(solution.s_dot[0]), float(frame.kappa) * float(solution.s_dot[0]))
+        x, y, theta, kappa = self.fleet.path.frame_at(solution.s)
+        self.reference = (x, y, theta)
+        self.reference_velocity = (float(solution.s_dot[0]), kappa * float(solution.s_dot[0]))
         return solution
 
     def idle(self, now: float) -> None:

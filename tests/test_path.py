@@ -228,3 +228,5 @@ def test_frame_at_agrees_with_frame(lemniscate):
         assert math.remainder(theta - float(frame.theta), 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
     line = Path.from_waypoints([[0.0, 0.0], [3.0, 0.0]], closed=False)
     assert line.frame_at(-1.0)[:2] == pytest.approx((-1.0, 0.0))  # beyond the ends: the extension
+    # Python floats, even for a numpy s (the leader's s): its state message refuses numpy scalars.
+    assert all(type(value) is float for value in lemniscate.frame_at(np.float64(3.3)))

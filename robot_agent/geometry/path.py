@@ -198,6 +198,7 @@ class Path:
         self._last = len(h) - 1
         self._rows: list | None = None  # plain-Python copy of the coefficients, for frame_at
         self._nodes: list[float] = []  # and of the nodes' s
+        self._spans: list[float] = []  # and of the segments' lengths
         self._start = (float(x0[0]), float(y0[0]), float(th0[0]))
         self._end = (float(x1[-1]), float(y1[-1]), float(th1[-1]))
 
@@ -299,8 +300,9 @@ class Path:
         return PathFrame(s=s, x=x, y=y, theta=wrap_angles(theta), kappa=kappa, dkappa=dkappa)
 
     def frame_at(self, s: float) -> tuple[float, float, float, float]:
-        """(x, y, θ_r, k) at one arc length, in plain Python floats: for the control loop, where a
+        """(x, y, θ_r, k) at one arc length, as Python floats: for the control loop, where a
         numpy call's fixed cost (tens of µs) exceeds the arithmetic. Same values as :meth:`frame`."""
+        s = float(s)  # a numpy scalar would make every value one (and a message refuse them)
         if self.closed:
             s = s % self.length
         elif not 0.0 <= s <= self.length:
@@ -309,9 +311,10 @@ class Path:
         if self._rows is None:
             self._rows = self._coefficients.tolist()
             self._nodes = self._s_nodes.tolist()
+            self._spans = self._h.tolist()
         rows, nodes = self._rows, self._nodes
         index = min(bisect.bisect_right(nodes, s) - 1, self._last)
-        tau = (s - nodes[index]) / self._h[index]
+        tau = (s - nodes[index]) / self._spans[index]
         values = []
         for row in rows[index][:4]:
             value = row[5]
