@@ -3,13 +3,15 @@
     python bench/agent.py [--seconds 20] [--json]
 
 Runs a leader (alone) for ``--seconds`` on simulated hardware and reports, from its run log,
-the median and p95 of each phase of the cycle: odometry (drive feedback and odometry),
-localization (the newest frame's line extraction and MCL update, when a frame arrived), NMPC
-(with the plan's publication), CAN (wheel speed commands and SYNC), comms (telemetry), and the
-whole cycle (``leader cycle``, with the agent's CPU: its threads' CPU time over the loop's wall
-time, in % of one core), plus the sampling period δ the agent chose. The simulated hardware
-(drives, their heartbeats, the camera's rendering: about 1.3 ms a frame) runs on threads of the
-same process; its CPU is on a line of its own and costs nothing on a robot.
+the median and p95 of each phase of the cycle: odometry (drive feedback, odometry and the
+particles' motion), localization (reading the estimate), NMPC (with the plan's publication), CAN
+(wheel speed commands and SYNC), comms (telemetry), and the whole cycle (``leader cycle``, with
+the agent's CPU: its threads' CPU time over the loop's wall time, in % of one core), plus the
+sampling period δ the agent chose. Each frame's work (line extraction and MCL update) runs on
+the camera's thread while the loop sleeps (robot_agent/concurrent_localizer.py): ``frame work``
+is its time per frame, not part of any cycle, and its CPU is in the agent's. The simulated
+hardware (drives, their heartbeats, the camera's rendering: about 1.3 ms a frame) runs on threads
+of the same process; its CPU is on a line of its own and costs nothing on a robot.
 
 Baseline, measured in the same run before the agent starts: a fixed piece of work (200 small
 numpy operations) timed right after a sleep of one period, the way the loop wakes up every cycle,
@@ -77,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = [row for row in rows if row["state"] == "running"]
     for phase in ["odometry", "localization", "nmpc", "can", "comms"]:
         results.append(timing(f"phase {phase}", [row["phases_ms"].get(phase, 0.0) / 1e3 for row in rows]))
+    frames = [row["phases_ms"]["frame"] / 1e3 for row in rows if "frame" in row["phases_ms"]]
+    results.append(timing("frame work (camera thread)", frames, frames=len(frames)))
     results.append(
         timing(
             "leader cycle",

@@ -48,7 +48,7 @@ class FrameSource:
     ) -> None:
         self._grab, self._period, self.name = grab, 1.0 / rate, name
         self._captured_at_call = captured_at_call
-        self._process: Callable[[np.ndarray], object] | None = None
+        self._process: Callable[[np.ndarray, float], object] | None = None
         self._lock = threading.Lock()
         self._newest: tuple[Any, float] | None = None
         self._stop = threading.Event()
@@ -58,9 +58,10 @@ class FrameSource:
         self.processing_failures = 0
         self.processing_s = 0.0  # this thread's CPU seconds in process_with's function
 
-    def process_with(self, process: Callable[[np.ndarray], object]) -> None:
-        """Before :meth:`start`: run ``process`` on every frame on the camera's thread; ``latest()``
-        then gives its result. A frame whose processing raises is a failed frame (logged)."""
+    def process_with(self, process: Callable[[np.ndarray, float], object]) -> None:
+        """Before :meth:`start`: run ``process(frame, stamp)`` on every frame on the camera's
+        thread; ``latest()`` then gives its result. A frame whose processing raises is a failed
+        frame (logged)."""
         if self._thread is not None:
             raise RuntimeError(f"{self.name}: process_with() after start()")
         self._process = process
@@ -84,7 +85,7 @@ class FrameSource:
             if frame is not None and self._process is not None:
                 started = time.thread_time()
                 try:
-                    result = self._process(frame)
+                    result = self._process(frame, captured)
                 except Exception:  # a bug there: no frames (the supervisor holds), said once
                     if not self.processing_failures:
                         log.exception("%s: processing a frame failed", self.name)

@@ -35,6 +35,7 @@ from comms.session import open_session
 from drivers.odometry import WheelOdometry
 from localization.localizer import Localizer
 from robot_agent.commands import EMERGENCY_STOP, CommandLatch, CommandPolicy
+from robot_agent.concurrent_localizer import ConcurrentLocalizer
 from robot_agent.config import RobotConfig
 from robot_agent.cpu_usage import CpuMeter, CpuUsage
 from robot_agent.geometry import LEADER, follower_reference
@@ -100,11 +101,12 @@ class Agent:
         field = self.fleet.field_map
         camera_model = config.camera.camera_model
         self.odometry = WheelOdometry(self.kinematics, start)
-        self.localizer = Localizer(field, camera_model, colors=config.camera.colors, seed=options.robot_id)
-        self.localizer.initialize(start, (0.02, 0.02, 0.02))
-        # The field lines of each frame are extracted on the camera's thread as it arrives;
-        # the loop only weighs the particles with them.
-        self.camera.process_with(self.localizer.measure)
+        localizer = Localizer(field, camera_model, colors=config.camera.colors, seed=options.robot_id)
+        localizer.initialize(start, (0.02, 0.02, 0.02))
+        # Each frame is used on the camera's thread as it arrives (lines, then the particles'
+        # weights); the loop moves the particles by odometry and reads the estimate.
+        self.localizer = ConcurrentLocalizer(localizer)
+        self.camera.process_with(self.localizer.on_frame)
         self.sampling = SamplingPeriod(config.sampling)
         network = self.fleet.network
         self.hold = HoldFile(options.state_dir) if options.state_dir is not None else None
@@ -207,7 +209,10 @@ class Agent:
             self.odometry.reset(self.odometry.pose, self.bank.read().angles)
             meter = CpuMeter(self.hardware.is_simulation, self.hardware.agent_on_simulation)
             with IdleCollector() as collector:
-                exit_code = self._loop(stop, started, collector)
+                try:
+                    exit_code = self._loop(stop, started, collector)
+                finally:
+                    self.localizer.loop_idle(math.inf)  # frames need not wait for a loop that ended
             self._report_cpu(meter.usage())
             # A clean stop with no stop in force is the only exit after which the next start runs.
             self._leave_hold(f"fault: {self._exit_reason}" if exit_code else self.commands.reason)
@@ -251,10 +256,10 @@ class Agent:
             self.localizer.predict(step.displacement, stamp=time.monotonic())
             phases["odometry"] = time.monotonic() - mark
             mark = time.monotonic()
-            newest = self.camera.latest()
+            newest = self.camera.latest()  # (FrameResult, capture stamp): used on the camera's thread
             if newest is not None and newest[1] > last_frame:
                 last_frame = newest[1]
-                self.localizer.correct_measurement(newest[0], stamp=newest[1])  # carried to the present by odometry
+                phases["frame"] = newest[0].work_s  # that frame's work on the camera's thread
             camera_silent = time.monotonic() - last_frame if last_frame > 0.0 else math.inf
             estimate = self.localizer.estimate()
             phases["localization"] = time.monotonic() - mark
@@ -328,7 +333,10 @@ class Agent:
             # them, come while the loop idles (the setpoints above acted on arrival).
             self.bank.sync()
             collector.collect()  # the loop's garbage, in the time it would sleep
-            time.sleep(max(MIN_IDLE_S, cycle + self.sampling.period - time.monotonic()))
+            wake = max(time.monotonic() + MIN_IDLE_S, cycle + self.sampling.period)
+            self.localizer.loop_idle(until=wake)  # the camera's thread works on frames meanwhile
+            time.sleep(max(0.0, wake - time.monotonic()))
+            self.localizer.loop_busy()
 
     def _publish_state(self, now, estimate, reference_pose, errors, decision, solution, cycle_s, solve_ms) -> None:
         """This cycle's state message (:class:`comms.messages.RobotState`), stamped ``now``."""

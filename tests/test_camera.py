@@ -113,19 +113,20 @@ def test_frames_processed_on_the_cameras_thread_keep_their_stamps_and_a_failing_
         return np.full((2, 2, 3), len(calls), np.uint8)
 
     source = FrameSource(grab, rate=100.0, captured_at_call=True)
-    source.process_with(lambda frame: ("lines of frame", int(frame[0, 0, 0])))
+    source.process_with(lambda frame, stamp: ("lines of frame", int(frame[0, 0, 0]), stamp))
     source.start()
     with pytest.raises(RuntimeError, match="process_with"):
-        source.process_with(lambda frame: None)
+        source.process_with(lambda frame, stamp: None)
     try:
         while source.frames < 3:
             time.sleep(0.01)
     finally:
         source.close()
-    (kind, number), stamp = source.latest()
-    assert kind == "lines of frame" and calls[number - 2] < stamp <= calls[number - 1]  # that frame's grab
+    (kind, number, given), stamp = source.latest()
+    assert kind == "lines of frame" and given == stamp  # the processing is given the frame's stamp
+    assert calls[number - 2] < stamp <= calls[number - 1]  # that of the frame's grab
 
-    def broken(frame):
+    def broken(frame, stamp):
         raise ValueError("a bug in the extraction")
 
     failing = FrameSource(grab, rate=100.0)

@@ -61,7 +61,7 @@ def test_the_agents_own_work_on_a_simulation_thread_is_the_agents():
     camera = FrameSource(
         lambda: frames.append(spin(100_000)) or np.zeros((2, 2, 3), np.uint8), rate=200.0, name="sim camera"
     )
-    camera.process_with(lambda frame: spin(300_000))
+    camera.process_with(lambda frame, stamp: spin(300_000))
     meter = CpuMeter(lambda thread: thread.name == "sim camera", lambda: camera.processing_s)
     camera.start()
     try:
