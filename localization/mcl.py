@@ -96,6 +96,10 @@ class MonteCarloLocalization:
         self._hint: float | None = None
         self.last_likelihood = 0.0
         self._estimate: PoseEstimate | None = None  # the last one, carried by odometry since
+        # Odometry steps predicted, not yet applied to the particles (see predict).
+        self._pending_motion: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._pending_variance: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._pending_steps = 0
         # Log-likelihood rasters, one per range band (σ grows with range), computed once: the
         # measurement update is then one lookup per point and particle, no exp/log per element.
         s = self.settings
@@ -124,6 +128,7 @@ class MonteCarloLocalization:
         self.weights = np.full(n, 1.0 / n)
         self._w_slow = self._w_fast = 0.0
         self._estimate = None
+        self._forget_motion()
 
     def initialize_global(self, half: float | None = None) -> None:
         """Uniform over the carpet; ``half`` = +1 or -1 keeps x on that side (the symmetry hint)."""
@@ -132,6 +137,7 @@ class MonteCarloLocalization:
         self.weights = np.full(self.settings.particles, 1.0 / self.settings.particles)
         self._w_slow = self._w_fast = 0.0
         self._estimate = None
+        self._forget_motion()
 
     def _random_particles(self, count: int, heading: float | None = None) -> NDArray:
         """Uniform over the field; headings uniform, or near ``heading`` (which resolves the
@@ -149,31 +155,57 @@ class MonteCarloLocalization:
 
     # -- motion --------------------------------------------------------------------------------
     def predict(self, displacement: ArrayLike) -> None:
-        """Move every particle by the body-frame displacement (Δx, Δy, Δθ), with noise."""
+        """Move every particle by the body-frame displacement (Δx, Δy, Δθ), with noise.
+
+        The particles move when they are next used (the next :meth:`update`, or
+        :meth:`move_particles`): the steps since are composed into one, with the sum of their
+        noise variances (each step's σ as if it were applied alone). To first order in the
+        steps' rotation (0.01 rad for 20 ms at 0.5 rad/s) that is the distribution of the steps
+        one by one, at one draw per frame instead of one per control cycle. The estimate moves
+        at once (:meth:`estimate`)."""
         dx, dy, dtheta = (float(v) for v in np.asarray(displacement, dtype=float).reshape(3))
-        s, n = self.settings, len(self.particles)
+        s = self.settings
         translation = math.hypot(dx, dy)
         rotation = abs(dtheta)
         sigma_rot = math.sqrt(s.alpha1 * rotation**2 + s.alpha2 * translation**2) + s.min_noise
         sigma_trans = math.sqrt(s.alpha3 * translation**2 + s.alpha4 * rotation**2) + s.min_noise
         sigma_strafe = math.sqrt(s.alpha4 * rotation**2 + s.alpha5 * translation**2) + s.min_noise
-        noise = self._rng.standard_normal((3, n))  # one draw for the three, scaled per row
-        ndx = dx + sigma_trans * noise[0]
-        ndy = dy + sigma_strafe * noise[1]
-        ndtheta = dtheta + sigma_rot * noise[2]
-        theta = self.particles[:, 2]
-        c, sn = np.cos(theta), np.sin(theta)
-        self.particles[:, 0] += c * ndx - sn * ndy
-        self.particles[:, 1] += sn * ndx + c * ndy
-        self.particles[:, 2] = _wrap(theta + ndtheta)
+        x, y, heading = compose(self._pending_motion, (dx, dy, dtheta))
+        self._pending_motion = (x, y, heading)
+        v_trans, v_strafe, v_rot = self._pending_variance
+        self._pending_variance = (v_trans + sigma_trans**2, v_strafe + sigma_strafe**2, v_rot + sigma_rot**2)
+        self._pending_steps += 1
         if self._estimate is not None:
             e = self._estimate
             x, y, heading = compose(e.pose, (dx, dy, dtheta))
             self._estimate = PoseEstimate(x, y, math.remainder(heading, 2.0 * math.pi), e.covariance, e.confidence)
 
+    def move_particles(self) -> None:
+        """Apply the motion of the steps predicted since the particles last moved (see :meth:`predict`)."""
+        if not self._pending_steps:
+            return
+        (dx, dy, dtheta), (v_trans, v_strafe, v_rot) = self._pending_motion, self._pending_variance
+        self._forget_motion()
+        n = len(self.particles)
+        noise = self._rng.standard_normal((3, n))  # one draw for the three, scaled per row
+        ndx = dx + math.sqrt(v_trans) * noise[0]
+        ndy = dy + math.sqrt(v_strafe) * noise[1]
+        ndtheta = dtheta + math.sqrt(v_rot) * noise[2]
+        theta = self.particles[:, 2]
+        c, sn = np.cos(theta), np.sin(theta)
+        self.particles[:, 0] += c * ndx - sn * ndy
+        self.particles[:, 1] += sn * ndx + c * ndy
+        self.particles[:, 2] = _wrap(theta + ndtheta)
+
+    def _forget_motion(self) -> None:
+        self._pending_motion = (0.0, 0.0, 0.0)
+        self._pending_variance = (0.0, 0.0, 0.0)
+        self._pending_steps = 0
+
     # -- measurement ---------------------------------------------------------------------------
     def update(self, points: ArrayLike) -> None:
         """Weight the particles by the line points (M, 2) [m] seen in the robot frame."""
+        self.move_particles()
         seen: NDArray = np.asarray(points, dtype=float).reshape(-1, 2)
         s = self.settings
         ranges = np.hypot(seen[:, 0], seen[:, 1])
@@ -259,6 +291,7 @@ class MonteCarloLocalization:
         return self._estimate
 
     def _cluster_estimate(self) -> PoseEstimate:
+        self.move_particles()
         best = self.particles[int(np.argmax(self.weights))]
         # Offsets from the heaviest particle, heading wrapped: the cluster is within
         # cluster_radius and 0.5 rad of it, so its offsets need no more wrapping below.

@@ -321,3 +321,34 @@ def test_a_robot_at_the_lemniscates_tip_is_not_pulled_towards_the_centre_circle(
         bias = mcl.weights @ grid
         assert math.hypot(bias[0], bias[1]) < 0.003, bias
         assert abs(bias[2]) < 0.002, bias
+
+
+def test_odometry_steps_move_the_particles_as_one_with_the_sum_of_their_noise(field):
+    """The loop predicts every cycle (50 Hz), the particles move once per frame (30 Hz): the
+    steps since are composed into one, with the sum of their noise variances. The particle
+    cloud is that of the steps applied one by one (to first order in the steps' rotation)."""
+    settings = MCLSettings(particles=40_000)
+    step = (0.008, 0.002, 0.01)  # 20 ms at 0.4 m/s and 0.5 rad/s
+    clouds = []
+    for one_by_one in (True, False):
+        mcl = MonteCarloLocalization(field, settings, seed=3)
+        mcl.initialize((0.5, -0.2, 0.3), (1e-9, 1e-9, 1e-9))
+        for _ in range(5):
+            mcl.predict(step)
+            if one_by_one:
+                mcl.move_particles()
+        mcl.move_particles()
+        clouds.append(mcl.particles.copy())
+    (mean_a, mean_b), (std_a, std_b) = ([cloud.mean(0) for cloud in clouds], [cloud.std(0) for cloud in clouds])
+    assert mean_a == pytest.approx(mean_b, abs=4 * std_a.max() / math.sqrt(settings.particles) + 1e-4)
+    assert std_b == pytest.approx(std_a, rel=0.05)
+
+
+def test_the_estimate_after_a_start_includes_the_steps_predicted_since(field):
+    """Steps predicted before the first estimate (no update yet) are in it: the particles are
+    moved before the estimate is computed from them."""
+    mcl = MonteCarloLocalization(field, seed=1)
+    mcl.initialize((0.0, 0.0, 0.0), (1e-4, 1e-4, 1e-4))
+    for _ in range(10):
+        mcl.predict((0.1, 0.0, 0.0))
+    assert mcl.estimate().pose == pytest.approx((1.0, 0.0, 0.0), abs=0.05)
