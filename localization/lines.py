@@ -134,18 +134,23 @@ class LineExtractor:
         self._frames += 1
         pixels = cv2.remap(frame, self._map, None, cv2.INTER_NEAREST)  # (rays, samples, 3) BGR
         self.brightness = sum(cv2.mean(pixels)[:3]) / 3.0
-        b, g, r = (pixels[:, :, channel].astype(np.int16) for channel in range(3))
-        low = np.minimum(np.minimum(b, g), r)
-        high = np.maximum(np.maximum(b, g), r)
+        # The classes in uint8 with OpenCV's saturating arithmetic (widening to int16 took a
+        # third of the classification's time): high - low >= 0 always, and g - max(b, r)
+        # saturates at 0, which is below any green margin > 0 (a margin of 0 compares directly).
+        b, g, r = cv2.split(pixels)
+        low = cv2.min(cv2.min(b, g), r)
+        high = cv2.max(cv2.max(b, g), r)
         c = self.colors
-        white = (low >= c.white_min) & (high - low <= c.white_max_spread)
-        green = (g >= c.green_min) & (g - np.maximum(b, r) >= c.green_margin)
+        white = (low >= c.white_min) & (cv2.subtract(high, low) <= c.white_max_spread)
+        other = cv2.max(b, r)
+        greener = cv2.subtract(g, other) >= c.green_margin if c.green_margin > 0 else g >= other
+        green = (g >= c.green_min) & greener
         # White runs, all rays at once: pad each ray with False at both ends, so that in row-major
         # order the edges alternate: a run's start (rising edge), then one past its end (falling).
         rays, samples = white.shape
-        padded = np.zeros((rays, samples + 2), dtype=np.int8)
+        padded = np.zeros((rays, samples + 2), dtype=bool)
         padded[:, 1:-1] = white
-        edges = np.flatnonzero(np.diff(padded, axis=1))  # flat indices into (rays, samples + 1)
+        edges = np.flatnonzero(padded[:, 1:] != padded[:, :-1])  # flat indices into (rays, samples + 1)
         ray_start, start = np.divmod(edges[0::2], samples + 1)
         stop = edges[1::2] - ray_start * (samples + 1)
         length = stop - start

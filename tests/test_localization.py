@@ -352,3 +352,50 @@ def test_the_estimate_after_a_start_includes_the_steps_predicted_since(field):
     for _ in range(10):
         mcl.predict((0.1, 0.0, 0.0))
     assert mcl.estimate().pose == pytest.approx((1.0, 0.0, 0.0), abs=0.05)
+
+
+def _crossings_reference(extractor: LineExtractor, frame) -> tuple:
+    """The crossings as computed before the uint8 classification: int16 arithmetic throughout."""
+    import cv2
+
+    pixels = cv2.remap(frame, extractor._map, None, cv2.INTER_NEAREST)
+    b, g, r = (pixels[:, :, channel].astype(np.int16) for channel in range(3))
+    low, high = np.minimum(np.minimum(b, g), r), np.maximum(np.maximum(b, g), r)
+    c = extractor.colors
+    white = (low >= c.white_min) & (high - low <= c.white_max_spread)
+    green = (g >= c.green_min) & (g - np.maximum(b, r) >= c.green_margin)
+    rays, samples = white.shape
+    padded = np.zeros((rays, samples + 2), dtype=np.int8)
+    padded[:, 1:-1] = white
+    edges = np.flatnonzero(np.diff(padded, axis=1))
+    ray_start, start = np.divmod(edges[0::2], samples + 1)
+    stop = edges[1::2] - ray_start * (samples + 1)
+    gap = extractor.gap_px
+    greens = np.zeros((rays, samples + 2 * gap), dtype=bool)
+    greens[:, gap : gap + samples] = green
+    before, after = np.zeros(len(start), dtype=bool), np.zeros(len(start), dtype=bool)
+    for k in range(gap):
+        before |= greens[ray_start, start + k]
+        after |= greens[ray_start, stop + gap + k]
+    keep = (stop - start <= extractor._max_run[np.minimum(start, samples - 1)]) & before & after
+    return ray_start[keep], 0.5 * (start[keep] + stop[keep] - 1)
+
+
+@pytest.mark.parametrize("margin, spread", [(35, 60), (0, 60), (1, 0), (255, 255), (10, 254)])
+def test_the_uint8_colour_classes_find_the_crossings_int16_arithmetic_finds(field, margin, spread):
+    """The classification runs in uint8 with saturating arithmetic: the same crossings as the
+    int16 arithmetic on rendered frames and on noise, for every edge of the colour classes (a
+    green margin of 0, where saturation would call every pixel green, included)."""
+    from localization.lines import ColorClasses
+
+    colors = ColorClasses(white_min=170, white_max_spread=spread, green_min=70, green_margin=margin)
+    extractor = LineExtractor(CameraModel(), colors=colors, track_center=False)
+    rng = np.random.default_rng(margin + spread)
+    camera = SimulatedCamera(field, CameraModel())
+    frames = [camera.render((0.4 * k, -0.3 * k, 0.5 * k)) for k in range(4)]
+    frames += [rng.integers(0, 256, (480, 480, 3), dtype=np.uint8) for _ in range(3)]
+    frames += [np.where(rng.random((480, 480, 1)) < 0.5, [40, 140, 45], [235, 235, 235]).astype(np.uint8)]
+    for frame in frames:
+        rays, centre = extractor.crossings(frame)
+        expected_rays, expected_centre = _crossings_reference(extractor, frame)
+        assert np.array_equal(rays, expected_rays) and np.array_equal(centre, expected_centre)
