@@ -152,3 +152,27 @@ def test_a_qp_whose_free_minimizer_is_feasible_skips_daqp(monkeypatch):
     step = solve_qp(h, g, rows, -wide, tight, 100)
     assert calls == [1]
     assert rows[0] @ step == pytest.approx(tight[6], abs=1e-9)  # active at its bound
+
+
+def test_the_halved_gauss_newton_problem_takes_the_full_problems_step():
+    """H and g are J'J and J'r (half of the Gauss-Newton 2 J'J and 2 J'r, two passes fewer), with
+    the regularization halved too: the step is the full-scale problem's, unconstrained and at
+    a bound alike."""
+    from robot_agent.control.sqp import _REGULARIZATION
+
+    n = 5
+    sqp = integrator(n)
+    rng = np.random.default_rng(4)
+    z, q = rng.normal(0.0, 0.3, 2 * n), np.tile([[2.0], [1.0]], (1, n))
+    h, g, _, _ = sqp._gauss_newton(np.array([0.1, -0.2]), z, q)
+    jac, r = sqp._jacobian, sqp._residuals
+    full_h = 2.0 * jac.T @ jac
+    full_h += _REGULARIZATION * (1.0 + np.trace(full_h) / (2 * n)) * np.eye(2 * n)
+    full_g = 2.0 * jac.T @ r
+    np.testing.assert_allclose(h, 0.5 * full_h, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(g, 0.5 * full_g, rtol=1e-14, atol=1e-15)
+    for bound in (np.inf, 0.05):
+        lower, upper = np.full(2 * n, -bound), np.full(2 * n, bound)
+        step = solve_qp(h, g, np.zeros((0, 2 * n)), lower, upper, 40)
+        full = solve_qp(full_h, full_g, np.zeros((0, 2 * n)), lower, upper, 40)
+        np.testing.assert_allclose(step, full, atol=1e-10)

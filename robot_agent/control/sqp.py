@@ -206,9 +206,13 @@ class CondensedSQP:
         jac[n * nr :] = jac_terminal
         self._residual_stage[...] = self._packed_r
         r[n * nr :] = r_terminal.ravel()
-        h = 2.0 * (jac.T @ jac)
-        h.flat[:: self.n_z + 1] += _REGULARIZATION * (1.0 + h.trace() / self.n_z)
-        g = 2.0 * (jac.T @ r)
+        # Half the Gauss-Newton Hessian 2 J'J and half the gradient 2 J'r: the same QP step, two
+        # passes over H fewer. The regularization is halved with them (0.5 + mean diagonal of
+        # J'J is half of 1 + that of 2 J'J), so every step is the one of the full-scale problem.
+        h = jac.T @ jac
+        diagonal = h.reshape(-1)[:: self.n_z + 1]  # a view (h is contiguous): no flat iterator
+        diagonal += _REGULARIZATION * (0.5 + diagonal.sum() / self.n_z)
+        g = jac.T @ r
         return h, g, states, float(r @ r)
 
     # -- the QP -------------------------------------------------------------------------------
@@ -293,12 +297,16 @@ def solve_qp(h: NDArray, g: NDArray, a: NDArray, lower: NDArray, upper: NDArray,
     alone (every row of A through H's factor) costs more than that solve, is not called. In closed
     loop on the paper's path that is 96 % of the leader's QPs (bench/nmpc.py)."""
     _, free, info = lapack.dposv(h, -g)  # Cholesky (H is positive definite): LAPACK, no wrapper
-    if (
-        info == 0
-        and np.isfinite(free).all()
-        and _violation(np.concatenate([free, a @ free]), lower, upper) <= _PRIMAL_TOLERANCE
-    ):
-        return free
+    if info == 0:
+        n, rows = len(free), a @ free
+        # Every bound and row met; a NaN in the step fails every comparison (on to DAQP).
+        if (
+            (lower[:n] - free).max() <= _PRIMAL_TOLERANCE
+            and (free - upper[:n]).max() <= _PRIMAL_TOLERANCE
+            and (lower[n:] - rows).max(initial=-np.inf) <= _PRIMAL_TOLERANCE  # (a problem may have no rows)
+            and (rows - upper[n:]).max(initial=-np.inf) <= _PRIMAL_TOLERANCE
+        ):
+            return free
     step, _, flag, _ = daqp.solve(h, g, a, upper, lower, iter_limit=iterations, primal_tol=_PRIMAL_TOLERANCE)
     if flag != 1:
         raise QPFailure(f"the QP was not solved: {_DAQP_EXIT.get(flag, f'DAQP exit flag {flag}')}")
