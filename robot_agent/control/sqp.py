@@ -186,7 +186,7 @@ class CondensedSQP:
     def rollout(self, x0: NDArray, z: NDArray, q: NDArray) -> tuple[NDArray, float]:
         """(states (N + 1, n_x), cost) of the controls ``z`` from ``x0``; q has shape (n_q, N)."""
         states, cost = self._rollout(x0, np.reshape(z, (self.horizon, self.nu)).T, q)
-        return np.column_stack([x0, states]).T, float(cost[0, 0])
+        return _with_start(x0, states), float(cost[0, 0])
 
     def _gauss_newton(self, x0: NDArray, z: NDArray, q: NDArray) -> tuple[NDArray, NDArray, NDArray, float]:
         """(H, g, states x_1 … x_N as columns (n_x × N, reused by the next call), cost) at z."""
@@ -254,8 +254,8 @@ class CondensedSQP:
             except QPFailure:
                 step = None
             if step is None or not np.isfinite(step).all():
-                states = np.column_stack([x0, path]).T
-                return SQPResult(z, states, cost, iterations, False, False, _violation(values, low, high))
+                violation = _violation(values, low, high)
+                return SQPResult(z, _with_start(x0, path), cost, iterations, False, False, violation)
             alpha = 1.0
             trial = z + step
             trial_states, trial_cost = self.rollout(x0, trial, q)
@@ -266,16 +266,25 @@ class CondensedSQP:
                     trial_states, trial_cost = self.rollout(x0, trial, q)
                 if trial_cost > cost:  # no descent along the Gauss-Newton direction: stationary
                     converged = True  # z, its states and its cost stay those of the linearization
-                    states = np.column_stack([x0, path]).T
+                    states = _with_start(x0, path)
                     break
             z, states, cost = trial, trial_states, trial_cost
             values = np.concatenate([z, self._a @ z])
-            if float(np.max(np.abs(alpha * step))) < tolerance:
+            if alpha * float(np.abs(step).max()) < tolerance:
                 converged = True
                 break
         ok = bool(np.isfinite(z).all() and np.isfinite(states).all() and np.isfinite(cost))
         violation = _violation(values, low, high)
         return SQPResult(z, states, cost, iterations, converged, ok, violation)
+
+
+def _with_start(x0: NDArray, states: NDArray) -> NDArray:
+    """The trajectory (N + 1, n_x) of ``x0`` and the states x_1 … x_N given as columns (n_x, N),
+    in an array of its own (the compiled functions reuse their output buffers)."""
+    trajectory = np.empty((states.shape[1] + 1, len(x0)))
+    trajectory[0] = x0
+    trajectory[1:] = states.T
+    return trajectory
 
 
 def _violation(values: NDArray, low: NDArray, high: NDArray) -> float:
