@@ -5,8 +5,9 @@
 Costs (median, p95 over a drive along the paper's path, the filter tracking the robot):
 rendering a frame (the simulated camera, which costs nothing on a robot), line extraction, the
 MCL update at 300 / 1000 / 3000 particles × 100 points, the particles' motion by odometry before
-each update (1000 particles), and extraction + update with 1000 particles (with the filter's
-median position error, to show it tracked). Accuracy (after the first
+each update (1000 particles), and extraction + update with 1000 particles and with the agent's
+adaptive count (300 while tracking), each with the filter's median position error, to show it
+tracked. Accuracy (after the first
 2 s, 20 s at 0.4 m/s, 30 fps, odometry with 2 % scale noise): position and heading RMS with the
 nominal camera and with a mismatched one (centre 5 px off, radial mapping 3 % off); seconds to
 relocalize after a 2 m kidnap; seconds to converge from a global start with the symmetry hint.
@@ -57,7 +58,7 @@ def costs(field: Field, path: Path) -> list[dict]:
     rows = [timing("render frame (simulation only)", render_s), timing("line extraction", extract_s)]
     rng = np.random.default_rng(0)
     for particles in (300, 1000, 3000):
-        mcl = MonteCarloLocalization(field, MCLSettings(particles=particles), seed=2)
+        mcl = MonteCarloLocalization(field, MCLSettings(particles=particles, tracking_particles=None), seed=2)
         mcl.initialize(poses[0])
         update_s, motion_s = [], []
         for motion, found in zip(motions, points, strict=True):
@@ -72,24 +73,25 @@ def costs(field: Field, path: Path) -> list[dict]:
         rows.append(timing(f"MCL update, {particles} particles x 100 points", update_s, particles=particles))
         if particles == 1000:
             rows.append(timing("MCL motion (the particles moved by odometry), 1000 particles", motion_s))
-    mcl = MonteCarloLocalization(field, MCLSettings(particles=1000), seed=3)
-    mcl.initialize(poses[0])
-    combined, errors = [], []
-    for motion, frame, pose in zip(motions, frames, poses, strict=True):
-        mcl.predict(motion)
-        mcl.move_particles()  # timed on its own above, as it was when predict moved them
-        start = time.perf_counter()
-        mcl.update(extractor.extract(frame))
-        combined.append(time.perf_counter() - start)
-        estimate = mcl.estimate()
-        errors.append(math.hypot(estimate.x - pose[0], estimate.y - pose[1]))
-    rows.append(
-        timing(
-            "line extraction + MCL update (1000 particles)",
-            combined,
-            position_error_median_m=round(float(np.median(errors)), 4),
+    for name, tracking in (("1000 particles", None), ("the agent's: 1000, 300 while tracking", 300)):
+        mcl = MonteCarloLocalization(field, MCLSettings(particles=1000, tracking_particles=tracking), seed=3)
+        mcl.initialize(poses[0])
+        combined, errors = [], []
+        for motion, frame, pose in zip(motions, frames, poses, strict=True):
+            mcl.predict(motion)
+            mcl.move_particles()  # timed on its own above, as it was when predict moved them
+            start = time.perf_counter()
+            mcl.update(extractor.extract(frame))
+            combined.append(time.perf_counter() - start)
+            estimate = mcl.estimate()
+            errors.append(math.hypot(estimate.x - pose[0], estimate.y - pose[1]))
+        rows.append(
+            timing(
+                f"line extraction + MCL update ({name})",
+                combined,
+                position_error_median_m=round(float(np.median(errors)), 4),
+            )
         )
-    )
     return rows
 
 

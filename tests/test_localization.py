@@ -399,3 +399,24 @@ def test_the_uint8_colour_classes_find_the_crossings_int16_arithmetic_finds(fiel
         rays, centre = extractor.crossings(frame)
         expected_rays, expected_centre = _crossings_reference(extractor, frame)
         assert np.array_equal(rays, expected_rays) and np.array_equal(centre, expected_centre)
+
+
+def test_the_filter_keeps_fewer_particles_while_it_tracks_and_all_of_them_once_lost(field, path):
+    """Tracking, a resampling keeps 300 particles (they localize as well as 1000, at a third of
+    the update's cost); carried away (kidnapped), the filter has all 1000 back at once."""
+    camera = SimulatedCamera(field, CameraModel(), seed=1)
+    localizer = Localizer(field, CameraModel(), MCLSettings(particles=1000, tracking_particles=300), seed=2)
+    previous = pose_on(path, 0.0)
+    localizer.initialize(previous)
+    counts, shift = [], (0.0, 0.0)
+    for k in range(1, int(6.0 * FPS)):
+        if k == int(3.0 * FPS):
+            shift = (1.2, 1.6)  # carried 2 m away; odometry does not notice
+        current = pose_on(path, SPEED * k / FPS, shift)
+        localizer.predict(body_displacement(previous, current) if k != int(3.0 * FPS) else (SPEED / FPS, 0.0, 0.0))
+        localizer.correct(camera.render(current))
+        counts.append(len(localizer.filter.particles))
+        previous = current
+    tracking, lost = counts[: int(3.0 * FPS) - 1], counts[int(3.0 * FPS) - 1 : int(3.0 * FPS) + 5]
+    assert 300 in tracking and set(tracking[int(1.0 * FPS) :]) == {300}  # down to 300, and stays there
+    assert 1000 in lost  # all of them back within the first frames after the kidnap
