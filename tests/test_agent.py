@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import signal
@@ -11,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from agent_helpers import configs, finish, listen_port, rows, sim_agent
+from agent_helpers import configs, finish, kill_all, listen_port, rows, sim_agent
 
 from robot_agent import cli
 from robot_agent.geometry import Path
@@ -99,23 +100,36 @@ def test_a_drive_fault_stops_the_robot_and_exits_1(tmp_path):
     assert "drives quick-stopped and disabled" in output and "omni-agent: stopped by a fault" in output
 
 
-def test_an_emergency_stop_holds_until_resumed(tmp_path):
+@contextlib.contextmanager
+def running_leader_and_station(tmp_path, seconds: float):
+    """A leader (``--duration seconds``, run log in tmp_path) once it runs, and an operator
+    station (sender 200) connected to it on the fleet clock: (process, session, identity, clock).
+    Both are closed, and the process group killed if still running, on the way out."""
     from comms.publisher import Identity
     from comms.session import SessionSettings, open_session
     from robot_agent.config import FleetNetwork
-    from tools.fleet import command_publisher, synchronized_clock
+    from tools.fleet import synchronized_clock
 
     leader, _ = configs(tmp_path)
-    port = listen_port(leader)
-    process = sim_agent("leader", 0, leader, "--duration", "9", "--log-dir", str(tmp_path))
-    operator = None
+    process = sim_agent("leader", 0, leader, "--duration", str(seconds), "--log-dir", str(tmp_path))
+    session = None
     try:
         for line in process.stdout:
             if "-> running" in line:
                 break
-        operator = open_session(SessionSettings(connect=(f"tcp/127.0.0.1:{port}",)))
+        session = open_session(SessionSettings(connect=(f"tcp/127.0.0.1:{listen_port(leader)}",)))
         identity = Identity.new("lab", 200)
-        clock = synchronized_clock(operator, identity, FleetNetwork(), timeout=5.0)
+        yield process, session, identity, synchronized_clock(session, identity, FleetNetwork(), timeout=5.0)
+    finally:
+        if session is not None:
+            session.close()
+        kill_all([process])
+
+
+def test_an_emergency_stop_holds_until_resumed(tmp_path):
+    from tools.fleet import command_publisher
+
+    with running_leader_and_station(tmp_path, 9) as (process, operator, identity, clock):
         estop = command_publisher(operator, identity, "emergency_stop", clock.time)
         commands = command_publisher(operator, identity, "resume", clock.time)
         time.sleep(1.0)
@@ -123,12 +137,6 @@ def test_an_emergency_stop_holds_until_resumed(tmp_path):
         time.sleep(2.0)
         commands.put(action="resume", target=0)
         code, output = finish(process)
-    finally:
-        if operator is not None:
-            operator.close()
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(5)
     assert code == 0, output
     log = rows(tmp_path, 0)
     states = [row["state"] for row in log]
@@ -149,25 +157,12 @@ def test_the_state_goes_out_at_its_rate_and_at_once_on_a_change_of_safety_state(
     holding, faulting: the leader waits for it) must go out in the cycle that made it."""
     from comms import topics
     from comms.messages import RobotState
-    from comms.publisher import Identity
     from comms.receiver import Receiver
-    from comms.session import SessionSettings, open_session
-    from robot_agent.config import FleetNetwork
-    from tools.fleet import command_publisher, synchronized_clock
+    from tools.fleet import command_publisher
 
-    leader, _ = configs(tmp_path)
-    port = listen_port(leader)
-    process = sim_agent("leader", 0, leader, "--duration", "7", "--log-dir", str(tmp_path))
-    operator = None
     heard: list[RobotState] = []
-    try:
-        for line in process.stdout:
-            if "-> running" in line:
-                break
-        operator = open_session(SessionSettings(connect=(f"tcp/127.0.0.1:{port}",)))
+    with running_leader_and_station(tmp_path, 7) as (process, operator, identity, clock):
         states = Receiver(operator, topics.robot_state("lab", 0), RobotState, "lab", on_message=heard.append)
-        identity = Identity.new("lab", 200)
-        clock = synchronized_clock(operator, identity, FleetNetwork(), timeout=5.0)
         commands = command_publisher(operator, identity, "stop", clock.time)
         time.sleep(1.5)
         commands.put(action="stop", target=0)
@@ -175,12 +170,6 @@ def test_the_state_goes_out_at_its_rate_and_at_once_on_a_change_of_safety_state(
         commands.put(action="resume", target=0)
         code, output = finish(process)
         states.close()
-    finally:
-        if operator is not None:
-            operator.close()
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(5)
     assert code == 0, output
     log = rows(tmp_path, 0)
     heard_after = [state for state in heard if state.stamp >= log[0]["t"]]
