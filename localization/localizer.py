@@ -11,6 +11,11 @@ the caller: a missing frame, a frame of the wrong size or type, a black or satur
 one with too few line points is skipped; the filter keeps predicting from odometry, the
 confidence decays with every skipped frame, and the event is logged (at most once per kind per
 ``log_period`` seconds, with a count).
+
+A frame's use is two steps: :meth:`Localizer.measure` (the extractor only: its line points, or
+why it cannot be used) and :meth:`Localizer.correct_measurement` (the filter only), so that a
+caller can run the first where the frame arrives. Single-threaded: the agent shares it between
+its threads through robot_agent/concurrent_localizer.py.
 """
 
 from __future__ import annotations
