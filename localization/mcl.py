@@ -15,7 +15,7 @@ Robotics, ch. 8; the omni motion model and augmented MCL as in nav2_amcl).
   number of particles adapts (as KLD-sampling's does, by a simpler test): while the filter
   tracks (no particles being injected, the weighted cloud within ``tracking_spread`` of its
   mean) a resampling keeps ``tracking_particles`` of them, else ``particles``. Tracking, 300
-  localize as well as 1000 (0.69-0.80 against 0.66-0.75 cm RMS over three seeds); lost, the
+  localize as well as 1000 (0.69-0.78 against 0.66-0.75 cm RMS over three seeds); lost, the
   filter has all of them back at the first resampling.
 * Recovery (augmented MCL): short- and long-term averages of the per-point likelihood; when the
   short one falls below the long one, random particles are injected (a kidnapped robot
