@@ -212,7 +212,7 @@ class Agent:
                 try:
                     exit_code = self._loop(stop, started, collector)
                 finally:
-                    self.localizer.loop_idle(math.inf)  # frames need not wait for a loop that ended
+                    self.localizer.loop_ended()  # no more frames' work beside the shutdown
             self._report_cpu(meter.usage())
             # A clean stop with no stop in force is the only exit after which the next start runs.
             self._leave_hold(f"fault: {self._exit_reason}" if exit_code else self.commands.reason)

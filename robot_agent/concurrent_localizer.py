@@ -13,7 +13,10 @@ slowed the loop's cycle (the NMPC's p95 doubled, every numpy call a hand-over of
 camera's thread does a frame's work while the loop sleeps: the loop says when it goes idle and
 until when (:meth:`loop_idle`) and when it wakes (:meth:`loop_busy`), and a frame waits for an
 idle stretch long enough for its work (1.5 times the last frame's), at most ``MAX_WAIT_S``: a
-loop that never idles (overrunning, or not started yet) does not starve the localization.
+loop that never idles (overrunning, or not started yet) does not starve the localization. Once
+the loop has ended (:meth:`loop_ended`) frames are no longer used: nothing needs the estimate,
+and under emulation the frames' work, back to back, slowed the agent's shutdown (the quick stop,
+the drives' SDO exchanges) past the unit's watchdog (3.1 s against ``WatchdogSec=2s``).
 
 One lock keeps the filter consistent: an odometry step (particles and the stamped odometry chain
 together) and a frame's correction (its points carried to the newest odometry step, the update,
@@ -50,19 +53,28 @@ FIRST_WORK_S = 0.003  # the work expected of the first frame [s]
 
 class ConcurrentLocalizer:
     """:class:`Localizer` for the loop (:meth:`predict`, :meth:`estimate`, :meth:`loop_idle`,
-    :meth:`loop_busy`) and the camera's thread (:meth:`on_frame`), see the module docstring."""
+    :meth:`loop_busy`, :meth:`loop_ended`) and the camera's thread (:meth:`on_frame`), see the
+    module docstring."""
 
     def __init__(self, localizer: Localizer) -> None:
         self.localizer = localizer
         self._lock = threading.Lock()
         self._loop_state = threading.Condition()
-        self._idle_until = math.inf  # monotonic [s] until which the loop sleeps (inf: not running)
+        self._idle_until = math.inf  # monotonic [s] until which the loop sleeps (inf: not started)
         self._last_work_s = FIRST_WORK_S
+        self._ended = False
 
     def loop_idle(self, until: float) -> None:
-        """The loop goes to sleep until monotonic ``until`` [s] (math.inf: it stopped)."""
+        """The loop goes to sleep until monotonic ``until`` [s]."""
         with self._loop_state:
             self._idle_until = until
+            self._loop_state.notify_all()
+
+    def loop_ended(self) -> None:
+        """The loop ended: frames are no longer used (and none waits for the loop)."""
+        with self._loop_state:
+            self._ended = True
+            self._idle_until = math.inf
             self._loop_state.notify_all()
 
     def loop_busy(self) -> None:
@@ -97,6 +109,8 @@ class ConcurrentLocalizer:
         """A frame captured at monotonic ``stamp`` [s] (the camera's thread): its lines, then the
         correction, carried to the present by the odometry since ``stamp``."""
         self._wait_for_idle()
+        if self._ended:
+            return FrameResult(False, 0.0)
         started = time.monotonic()
         measurement = self.localizer.measure(frame)  # the extractor is this thread's alone
         with self._lock:

@@ -3,7 +3,6 @@ a frame's work waits for the loop to sleep, never for ever, and the filter is us
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 
@@ -66,20 +65,16 @@ def test_a_loop_that_never_sleeps_does_not_starve_the_frames(monkeypatch):
     assert not worker.is_alive() and inner.calls[:2] == ["measure", "correct frame 2 at 8.0"]
 
 
-def test_before_and_after_the_loop_frames_do_not_wait():
+def test_before_the_loop_frames_do_not_wait_and_after_it_they_are_not_used():
+    """Before the loop starts, frames are used at once (the filter settles during the start-up).
+    Once it ended nothing needs them: their work, back to back beside the shutdown, slowed the
+    quick stop under emulation past the unit's watchdog (tests/test_guest.py)."""
     inner = RecordingLocalizer()
     shared = ConcurrentLocalizer(inner)  # the loop has not started: frames go through
     shared.on_frame("frame 3", 9.0)
     shared.loop_busy()
-    shared.loop_idle(math.inf)  # the loop ended
-    shared.on_frame("frame 4", 10.0)
+    shared.loop_ended()
+    result = shared.on_frame("frame 4", 10.0)
     shared.predict((0.1, 0.0, 0.0), stamp=11.0)
-    assert inner.calls == [
-        "measure",
-        "correct frame 3 at 9.0",
-        "estimate",
-        "measure",
-        "correct frame 4 at 10.0",
-        "estimate",
-        "predict to 11.0",
-    ]
+    assert inner.calls == ["measure", "correct frame 3 at 9.0", "estimate", "predict to 11.0"]
+    assert not result.used
