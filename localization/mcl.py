@@ -104,9 +104,10 @@ class MonteCarloLocalization:
         self.last_likelihood = 0.0
         self._estimate: PoseEstimate | None = None  # the last one, carried by odometry since
         # Odometry steps predicted, not yet applied to the particles (see predict).
-        self._pending_motion: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self._pending_variance: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self._pending_steps = 0
+        self._pending_motion: tuple[float, float, float]
+        self._pending_variance: tuple[float, float, float]
+        self._pending_steps: int
+        self._forget_motion()
         # Log-likelihood rasters, one per range band (σ grows with range), computed once: the
         # measurement update is then one lookup per point and particle, no exp/log per element.
         s = self.settings

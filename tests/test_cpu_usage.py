@@ -12,10 +12,16 @@ import pytest
 from robot_agent.cpu_usage import CpuMeter
 
 
-def _spin_then_wait(done: threading.Event, release: threading.Event) -> None:
+def _spin(count: int) -> int:
+    """CPU work in Python (it holds the GIL), ``count`` steps of it."""
     total = 0
-    for i in range(300_000):
+    for i in range(count):
         total += i * i
+    return total
+
+
+def _spin_then_wait(done: threading.Event, release: threading.Event) -> None:
+    _spin(300_000)
     done.set()
     release.wait(30.0)
 
@@ -51,17 +57,11 @@ def test_the_agents_own_work_on_a_simulation_thread_is_the_agents():
     thread's), the rendering's the simulation's."""
     from drivers.camera import FrameSource
 
-    def spin(count: int) -> int:
-        total = 0
-        for i in range(count):
-            total += i * i
-        return total
-
     frames = []
     camera = FrameSource(
-        lambda: frames.append(spin(100_000)) or np.zeros((2, 2, 3), np.uint8), rate=200.0, name="sim camera"
+        lambda: frames.append(_spin(100_000)) or np.zeros((2, 2, 3), np.uint8), rate=200.0, name="sim camera"
     )
-    camera.process_with(lambda frame, stamp: spin(300_000))
+    camera.process_with(lambda frame, stamp: _spin(300_000))
     meter = CpuMeter(lambda thread: thread.name == "sim camera", lambda: camera.processing_s)
     camera.start()
     try:
