@@ -108,8 +108,8 @@ def test_a_follower_process_tracks_a_leader_process():
 
             plan, _ = receiver.latest()
             now = clock.time()
-            # The leader's s grows at 0.4 m/s of its fleet time from t = 1000 s.
-            truth = 0.4 * (now - 1000.0)
+            # The leader's s grows at 0.4 m/s of its fleet time from t = -1000 s (the peer's default).
+            truth = 0.4 * (now + 1000.0)
             assert abs(float(leader_motion(plan, now).s) - truth) < 1e-3
             receiver.close()
         finally:

@@ -4,8 +4,10 @@
 
 Listens on tcp/127.0.0.1:PORT (multicast off), answers clock queries with its own (skewed)
 clock and publishes a LeaderPlan every 50 ms whose s grows at 0.4 m/s of its fleet time from
-fleet time START (default 1000 s; "+S": S seconds after this peer started; s is 0 before), with
-the given formation version (default 1).
+fleet time START (default -1000 s, before any fleet time: the fleet clock counts from this
+machine's boot, so a fixed START in its range made the plans stand still on a machine up for
+less than that; "+S": S seconds after this peer started; s is 0 before), with the given
+formation version (default 1).
 Prints READY when listening and exits after DURATION seconds. Each start is a new incarnation.
 """
 
@@ -27,7 +29,7 @@ from comms.session import SessionSettings, open_session
 def main() -> int:
     port, duration, offset = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
     version = int(sys.argv[4]) if len(sys.argv) > 4 else 1
-    start_text = sys.argv[5] if len(sys.argv) > 5 else "1000"
+    start_text = sys.argv[5] if len(sys.argv) > 5 else "-1000"
     session = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
     clock = FleetClock(SkewedClock(offset=offset, drift=100e-6))
     start = clock.time() + float(start_text[1:]) if start_text.startswith("+") else float(start_text)
