@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -119,18 +120,24 @@ def failing(*_args, **_kwargs):
     raise QPFailure("injected")
 
 
-def nan_step(h, g, rows, bounds):
-    return np.full(len(g), np.nan)
+def nan_step(sqp):
+    """A QP step that comes back NaN: the real one's, with its step replaced."""
+    real = sqp.qp_step
+
+    def step(*args):
+        return dataclasses.replace(real(*args), step=np.full(sqp.n_z, np.nan))
+
+    return step
 
 
-@pytest.mark.parametrize("fault", [failing, nan_step])
+@pytest.mark.parametrize("fault", [lambda _sqp: failing, nan_step])
 def test_a_failing_solver_never_reaches_the_motors(lemniscate, monkeypatch, fault):
     mpc = LeaderMPC(lemniscate, settings(max_consecutive_failures=4))
     pose = (2.35, -0.05, math.pi / 2 + 0.1)
     mpc.reset(pose, s_guess=0.0)
     first = mpc.solve(pose, 0.05)
     assert first.stats.status == OPTIMAL or first.stats.status.startswith("iteration")
-    monkeypatch.setattr(mpc.sqp, "solve_qp", fault)
+    monkeypatch.setattr(mpc.sqp, "qp_step", fault(mpc.sqp))
     statuses = []
     for _ in range(6):
         solution = mpc.solve(pose, 0.05)
@@ -151,7 +158,7 @@ def test_the_terminal_controller_takes_over_without_a_previous_plan(lemniscate, 
     pose = (2.4, 0.0, math.pi / 2)  # 0.1 m right of the path, which heads +y at s = 0
     mpc.reset(pose, s_guess=0.0)
     assert mpc.errors(pose)[1] == pytest.approx(-0.1)
-    monkeypatch.setattr(mpc.sqp, "solve_qp", failing)
+    monkeypatch.setattr(mpc.sqp, "qp_step", failing)
     solution = mpc.solve(pose, 0.05)
     assert solution.stats.status == FALLBACK_TERMINAL
     u, v, _ = solution.command

@@ -35,6 +35,15 @@ def _stack(a, b):
     return casadi.vertcat(a, b)
 
 
+def regularization(sqp: CondensedSQP, jac: np.ndarray) -> float:
+    """λ of the module docstring: 10⁻⁹ (½ + Σ_k ‖∂r_k/∂c_k‖²_F / (N n_u)), from J's diagonal blocks."""
+    from robot_agent.control.sqp import _REGULARIZATION
+
+    nr, nu = sqp.n_r, sqp.nu
+    direct = sum(np.sum(jac[k * nr : (k + 1) * nr, k * nu : (k + 1) * nu] ** 2) for k in range(sqp.horizon))
+    return _REGULARIZATION * (0.5 + direct / sqp.n_z)
+
+
 def solve(sqp: CondensedSQP, x0, target, lower, upper, lbx, ubx, iterations=20):
     q = np.tile(np.asarray(target, dtype=float)[:, None], (1, sqp.horizon))
     return sqp.solve(
@@ -158,16 +167,13 @@ def test_the_halved_gauss_newton_problem_takes_the_full_problems_step():
     """H and g are J'J and J'r (half of the Gauss-Newton 2 J'J and 2 J'r, two passes fewer), with
     the regularization halved too: the step is the full-scale problem's, unconstrained and at
     a bound alike."""
-    from robot_agent.control.sqp import _REGULARIZATION
-
     n = 5
     sqp = integrator(n)
     rng = np.random.default_rng(4)
     z, q = rng.normal(0.0, 0.3, 2 * n), np.tile([[2.0], [1.0]], (1, n))
     h, g, _, _ = sqp._gauss_newton(np.array([0.1, -0.2]), z, q)
     jac, r = sqp._jacobian, sqp._residuals
-    full_h = 2.0 * jac.T @ jac
-    full_h += _REGULARIZATION * (1.0 + np.trace(full_h) / (2 * n)) * np.eye(2 * n)
+    full_h = 2.0 * jac.T @ jac + 2.0 * regularization(sqp, jac) * np.eye(2 * n)
     full_g = 2.0 * jac.T @ r
     np.testing.assert_allclose(h, 0.5 * full_h, rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(g, 0.5 * full_g, rtol=1e-14, atol=1e-15)
@@ -176,3 +182,77 @@ def test_the_halved_gauss_newton_problem_takes_the_full_problems_step():
         step = solve_qp(h, g, np.zeros((0, 2 * n)), lower, upper, 40)
         full = solve_qp(full_h, full_g, np.zeros((0, 2 * n)), lower, upper, 40)
         np.testing.assert_allclose(step, full, atol=1e-10)
+
+
+def _condensed_free_step(sqp: CondensedSQP, x0, z, q) -> np.ndarray:
+    h, g, _, _ = sqp._gauss_newton(x0, z, q)
+    return np.linalg.solve(h, -g)
+
+
+@pytest.mark.parametrize("controller", ["leader", "follower"])
+def test_the_riccati_free_step_is_the_condensed_qps(controller, lemniscate, paper):
+    """The Riccati recursion's step, on the robot's own nonlinear models at random controls and
+    errors, is -(J'J + λI)⁻¹J'r of the condensed problem, and the states and cost it returns
+    for z + Δ are the rollout's."""
+    from control_helpers import settings
+
+    from robot_agent.control import TABLE_I, FollowerMPC, LeaderMPC
+    from robot_agent.geometry import follower_reference
+
+    rng = np.random.default_rng(7)
+    if controller == "leader":
+        mpc = LeaderMPC(lemniscate, settings(horizon=20))
+        mpc.reset((2.35, -0.05, 1.6), s_guess=0.0)
+        error, reach, coefficients, _ = mpc._path_parameters((2.35, -0.05, 1.6), 0.3, 0.05)
+        x0 = np.array([*error, 0.0])
+        q = np.tile(np.concatenate([[0.05, 0.4, reach], coefficients])[:, None], (1, 20))
+    else:
+        mpc = FollowerMPC(settings(horizon=20, weights=TABLE_I["follower2"]))
+        reference = follower_reference(lemniscate, paper, 2, 0.4 * 0.05 * np.arange(21), 0.4)
+        x0 = np.array([0.05, -0.03, 0.1])
+        q = np.vstack([np.full(20, 0.05), reference.u[:20], reference.omega[:20]])
+    sqp = mpc.sqp
+    free = np.full(sqp.n_z + len(sqp._a), np.inf)
+    for _ in range(3):
+        z = rng.normal(0.0, 0.2, sqp.n_z)
+        x = x0 + rng.normal(0.0, 0.05, len(x0))
+        linear = sqp.qp_step(x, z, q, -free, free)
+        assert linear.trial_states is not None  # the free step was taken
+        expected = _condensed_free_step(sqp, x, z, q)
+        np.testing.assert_allclose(linear.step, expected, rtol=1e-8, atol=1e-10 * np.abs(expected).max())
+        states, cost = sqp.rollout(x, z + linear.step, q)
+        np.testing.assert_allclose(linear.trial_states, states, rtol=1e-12, atol=1e-14)
+        assert linear.trial_cost == pytest.approx(cost, rel=1e-12)
+        assert linear.cost == pytest.approx(sqp.rollout(x, z, q)[1], rel=1e-12)
+
+
+def test_a_free_step_that_breaks_a_bound_goes_to_the_constrained_qp():
+    """The integrator's free step breaks the bounds: the step is DAQP's on the condensed QP,
+    at the bound, and without a trial rollout (the line search makes its own)."""
+    n = 4
+    sqp = integrator(n)
+    x0, z, q = np.zeros(2), np.zeros(2 * n), np.tile([[2.0], [1.0]], (1, n))
+    unbounded = sqp.qp_step(x0, z, q, np.full(2 * n, -np.inf), np.full(2 * n, np.inf))
+    assert unbounded.trial_states is not None and np.abs(unbounded.step).max() > 0.3
+    bound = np.full(2 * n, 0.3)
+    linear = sqp.qp_step(x0, z, q, -bound, bound)
+    assert linear.trial_states is None
+    h, g, _, _ = sqp._gauss_newton(x0, z, q)
+    np.testing.assert_allclose(linear.step, sqp.solve_qp(h, g, -bound, bound), atol=1e-12)
+    assert np.abs(linear.step).max() == pytest.approx(0.3, abs=1e-9)
+
+
+def test_a_free_step_with_a_nan_is_not_taken():
+    """A NaN in the Riccati step (here from a NaN state) must not pass the compiled bounds check,
+    whose maximum (C's fmax) drops NaN: the condensed QP is asked instead (its answer, or its
+    failure, is then the solve's failure)."""
+    n = 3
+    sqp = integrator(n)
+    free = np.full(2 * n, np.inf)
+    try:
+        linear = sqp.qp_step(np.array([np.nan, 0.0]), np.zeros(2 * n), np.ones((2, n)), -free, free)
+    except QPFailure:
+        return
+    assert linear.trial_states is None
+    result = solve(sqp, (np.nan, 0.0), (1.0, 1.0), free[:0], free[:0], -free, free)
+    assert not result.ok

@@ -9,16 +9,23 @@ with per-step parameters q_k (δ, references, ...). The states are eliminated (s
 
 One iteration:
 
-1. one call of a compiled CasADi function (``mapaccum`` of a small per-step function) integrates
-   the model over the horizon and propagates the sensitivities dx_k/dz alongside (condensing),
-   returning the residuals r and their Jacobian J;
-2. numpy forms the Gauss-Newton QP with H = 2 J'J (positive definite) and g = 2 J'r;
-3. the QP is solved exactly by DAQP's dual active-set method (compiled C, recursive LDL'
-   updates), which starts from the Newton step of H and adds only the constraints that the
-   answer violates; its iterations are bounded, so a degenerate QP fails in bounded time
-   instead of stalling the loop;
-4. the largest step of 1, ½, ¼, … that lowers the cost is taken (the constraints are linear,
+1. one call of a compiled CasADi function linearizes the model along the rollout of z and
+   finds the unconstrained Gauss-Newton step by a Riccati recursion over the horizon (a
+   backward ``mapaccum`` of a small per-step function, then a forward one that also rolls the
+   model out at z + Δ): O(N) work, no N n_u × N n_u matrix;
+2. when that step meets every bound and row, it is the QP's answer (the QP is convex), and its
+   rollout is already there. Otherwise (a few per cent of the QPs in closed loop) a second
+   compiled function propagates the sensitivities dx_k/dz (condensing), numpy forms the
+   Gauss-Newton QP with H = 2 J'J (positive definite) and g = 2 J'r, and DAQP's dual
+   active-set method (compiled C, recursive LDL' updates) solves it exactly; its iterations are
+   bounded, so a degenerate QP fails in bounded time instead of stalling the loop;
+3. the largest step of 1, ½, ¼, … that lowers the cost is taken (the constraints are linear,
    so every iterate inside them stays inside: the cost alone is the merit function).
+
+Both ways solve the same QP: the Hessian J'J + λI is regularized by the same
+λ = 10⁻⁹ (½ + Σ_k ‖∂r_k/∂c_k‖²_F / (N n_u)) (half the problem's scale; a control block added
+to J'J is one added to the Riccati recursion's ∂r_k/∂c_k' ∂r_k/∂c_k), and the two steps agree
+to rounding (tests/test_sqp.py).
 
 Why this shape: every constraint of the robot is linear in the controls (eq. 7 is linear and
 the speed limit is a polygon), so the Gauss-Newton Hessian is exact for the constraints and
@@ -29,6 +36,7 @@ gcc. Measured figures are in the README and ``bench/nmpc.py``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -80,6 +88,26 @@ class SQPResult:
     converged: bool
     ok: bool
     violation: float = 0.0
+
+
+@dataclass
+class QPStep:
+    """One iteration's linearization at z and its QP step (:meth:`CondensedSQP.qp_step`).
+
+    Attributes:
+        path: the states x_1 … x_N at z as columns (n_x × N); the compiled functions' buffer,
+            valid until their next call.
+        cost: the cost at z.
+        step: Δ (N n_u).
+        trial_states: the states x_0 … x_N at z + Δ, shape (N + 1, n_x), when computed with Δ.
+        trial_cost: the cost at z + Δ (nan when not computed).
+    """
+
+    path: NDArray
+    cost: float
+    step: NDArray
+    trial_states: NDArray | None = None
+    trial_cost: float = float("nan")
 
 
 class CondensedSQP:
@@ -178,6 +206,7 @@ class CondensedSQP:
         )
 
         self._a = np.ascontiguousarray(constraint_matrix, dtype=float)
+        self._free_step = native(_riccati_function(name, x, c, q, x_next, r, terminal, n, self._a))
         # One active-set change per constraint that becomes active, and as many drops: far above
         # what real QPs take (the one quadprog never returned on, 60 controls: 97 changes).
         self.qp_iterations = 4 * (n_z + len(self._a))
@@ -207,11 +236,12 @@ class CondensedSQP:
         self._residual_stage[...] = self._packed_r
         r[n * nr :] = r_terminal.ravel()
         # Half the Gauss-Newton Hessian 2 J'J and half the gradient 2 J'r: the same QP step, two
-        # passes over H fewer. The regularization is halved with them (0.5 + mean diagonal of
-        # J'J is half of 1 + that of 2 J'J), so every step is the one of the full-scale problem.
+        # passes over H fewer. λ (module docstring) is the free step's: ∂r_k/∂c_k is the newest
+        # block of step k's rows.
         h = jac.T @ jac
+        direct = self._packed_rows[:, :, self.n_z - self.nu :]
         diagonal = h.reshape(-1)[:: self.n_z + 1]  # a view (h is contiguous): no flat iterator
-        diagonal += _REGULARIZATION * (0.5 + diagonal.sum() / self.n_z)
+        diagonal += _REGULARIZATION * (0.5 + float(np.vdot(direct, direct)) / self.n_z)
         g = jac.T @ r
         return h, g, states, float(r @ r)
 
@@ -219,6 +249,19 @@ class CondensedSQP:
     def solve_qp(self, h: NDArray, g: NDArray, lower: NDArray, upper: NDArray) -> NDArray:
         """The step: :func:`solve_qp` with this problem's rows A and iteration bound."""
         return solve_qp(h, g, self._a, lower, upper, self.qp_iterations)
+
+    def qp_step(self, x0: NDArray, z: NDArray, q: NDArray, below: NDArray, above: NDArray) -> QPStep:
+        """The Gauss-Newton QP at z and its step Δ, ``below ≤ [I; A] Δ ≤ above``.
+
+        The free step of the Riccati recursion when it meets the bounds (with its rollout);
+        otherwise the condensed QP, solved by DAQP. Raises :class:`QPFailure` when that fails."""
+        controls = np.reshape(z, (self.horizon, self.nu)).T
+        path, cost, free, trial_path, trial_cost, check = self._free_step(x0, controls, q, below, above)
+        if check[0, 0] <= _PRIMAL_TOLERANCE and math.isfinite(check[1, 0]):  # met, and no NaN in Δ
+            step = free.ravel(order="F")  # (n_u × N) column-major: c_0, c_1, … as z
+            return QPStep(path, float(cost[0, 0]), step.copy(), _with_start(x0, trial_path), float(trial_cost[0, 0]))
+        h, g, path, cost = self._gauss_newton(x0, z, q)
+        return QPStep(path, cost, self.solve_qp(h, g, below, above))
 
     # -- the solve ----------------------------------------------------------------------------
     def solve(
@@ -245,20 +288,23 @@ class CondensedSQP:
         converged = False
         iterations = 0
         for iterations in range(1, max_iterations + 1):
-            h, g, path, cost = self._gauss_newton(x0, z, q)
             # the step's bounds: lower - [I; A] z ≤ [I; A] Δ ≤ upper - [I; A] z
             below, above = low - values, high - values
             inside = bool(below.max() <= _PRIMAL_TOLERANCE and above.min() >= -_PRIMAL_TOLERANCE)
             try:
-                step = self.solve_qp(h, g, below, above)
-            except QPFailure:
-                step = None
-            if step is None or not np.isfinite(step).all():
+                linear = self.qp_step(x0, z, q, below, above)
+            except QPFailure:  # z, with the states and cost known of it (none at the start)
+                return SQPResult(z, states, cost, iterations, False, False, _violation(values, low, high))
+            step, path, cost = linear.step, linear.path, linear.cost
+            if not np.isfinite(step).all():
                 violation = _violation(values, low, high)
                 return SQPResult(z, _with_start(x0, path), cost, iterations, False, False, violation)
             alpha = 1.0
             trial = z + step
-            trial_states, trial_cost = self.rollout(x0, trial, q)
+            if linear.trial_states is not None:
+                trial_states, trial_cost = linear.trial_states, linear.trial_cost
+            else:
+                trial_states, trial_cost = self.rollout(x0, trial, q)
             if inside:
                 while trial_cost > cost and alpha > _MIN_STEP:
                     alpha *= 0.5
@@ -278,6 +324,111 @@ class CondensedSQP:
         return SQPResult(z, states, cost, iterations, converged, ok, violation)
 
 
+def _cholesky_solve(matrix, rhs):
+    """matrix⁻¹ rhs for a small symmetric positive definite SX ``matrix``: its Cholesky factor
+    unrolled, then two triangular solves (which CasADi does by substitution)."""
+    n = matrix.size1()
+    factor = casadi.SX.zeros(n, n)
+    for i in range(n):
+        for j in range(i + 1):
+            total = matrix[i, j] - casadi.dot(factor[i, :j], factor[j, :j]) if j else matrix[i, j]
+            factor[i, j] = casadi.sqrt(total) if i == j else total / factor[j, j]
+    return casadi.solve(factor.T, casadi.solve(factor, rhs))
+
+
+def _riccati_function(
+    name: str, x, c, q, x_next, r, terminal: casadi.Function, horizon: int, constraint_matrix: NDArray
+) -> casadi.Function:
+    """The free step's compiled function, from the per-step model (SX symbols x, c, q and the
+    expressions x_next, r of them), the terminal function x → (r_T, ∂r_T/∂x) and the rows A:
+
+    (x_0, controls (n_u × N), q (n_q × N), below, above) → (x_1 … x_N at z as columns, cost at
+    z, the unconstrained Gauss-Newton step Δ (n_u × N), x_1 … x_N at z + Δ, cost at z + Δ,
+    (the largest amount by which [I; A] Δ leaves [below, above], Σ Δ)). The second entry of the
+    last output is NaN when Δ has a NaN (the first is not: C's fmax drops NaN).
+
+    With A_k, B_k, R^x_k, R^c_k the derivatives of x_{k+1} and r_k by x_k and c_k, and R^T that of
+    r_T, the linearized problem
+
+        min Σ_k ‖r_k + R^x_k δx_k + R^c_k δc_k‖² + λ‖δc_k‖² + ‖r_T + R^T δx_N‖²,
+        δx_{k+1} = A_k δx_k + B_k δc_k,  δx_0 = 0
+
+    is solved by the Riccati recursion: P = R^T'R^T, p = R^T'r_T, then backwards over k
+
+        Q_uu = R^c'R^c + λI + B'PB,  Q_ux = R^c'R^x + B'PA,  q_u = R^c'r + B'p,
+        K_k = -Q_uu⁻¹ Q_ux,  k_k = -Q_uu⁻¹ q_u,
+        P ← R^x'R^x + A'PA + Q_ux'K_k,  p ← R^x'r + A'p + Q_ux'k_k,
+
+    and forwards δc_k = K_k δx_k + k_k, which is the condensed QP's free step -(J'J + λI)⁻¹J'r."""
+    nx, nu, nr, n = x.size1(), c.size1(), r.size1(), horizon
+    a_k, b_k = casadi.jacobian(x_next, x), casadi.jacobian(x_next, c)
+    rx_k, rc_k = casadi.jacobian(r, x), casadi.jacobian(r, c)
+    pieces = [r, a_k, b_k, rx_k, rc_k]
+    sizes = [p.numel() for p in pieces]
+    offsets = np.cumsum([0, *sizes])
+    linear = casadi.SX.sym("linear", int(offsets[-1]))
+
+    def unpack(packed):
+        """(r, A, B, R^x, R^c) of a packed linearization (vec is column-major, as CasADi's)."""
+        return [
+            casadi.reshape(packed[int(offsets[i]) : int(offsets[i + 1])], *pieces[i].shape) for i in range(len(pieces))
+        ]
+
+    forward = casadi.Function(f"{name}_linear_step", [x, c, q], [x_next, casadi.vertcat(*map(casadi.vec, pieces))])
+    p_matrix, p_vector = casadi.SX.sym("P", nx, nx), casadi.SX.sym("p", nx)
+    regularization = casadi.SX.sym("lambda")
+    r_, a_, b_, rx_, rc_ = unpack(linear)
+    pa, pb = casadi.mtimes(p_matrix, a_), casadi.mtimes(p_matrix, b_)
+    q_uu = casadi.mtimes(rc_.T, rc_) + regularization * casadi.SX.eye(nu) + casadi.mtimes(b_.T, pb)
+    q_ux = casadi.mtimes(rc_.T, rx_) + casadi.mtimes(b_.T, pa)
+    q_u = casadi.mtimes(rc_.T, r_) + casadi.mtimes(b_.T, p_vector)
+    gains = -_cholesky_solve(q_uu, casadi.horzcat(q_ux, q_u))  # [K_k, k_k]
+    p_next = casadi.mtimes(rx_.T, rx_) + casadi.mtimes(a_.T, pa) + casadi.mtimes(q_ux.T, gains[:, :nx])
+    p_next = 0.5 * (p_next + p_next.T)  # symmetric in exact arithmetic; kept so in rounding
+    v_next = casadi.mtimes(rx_.T, r_) + casadi.mtimes(a_.T, p_vector) + casadi.mtimes(q_ux.T, gains[:, nx])
+    backward = casadi.Function(
+        f"{name}_riccati_step",
+        [casadi.vertcat(casadi.vec(p_matrix), p_vector), linear, regularization],
+        [casadi.vertcat(casadi.vec(p_next), v_next), casadi.vec(gains)],
+    )
+    dx, x_trial = casadi.SX.sym("dx", nx), casadi.SX.sym("x_trial", nx)
+    gain = casadi.SX.sym("gain", nu * (nx + 1))
+    dc = casadi.mtimes(casadi.reshape(gain[: nu * nx], nu, nx), dx) + gain[nu * nx :]
+    c_trial = c + dc
+    trial = casadi.Function("trial", [x, c, q], [x_next, casadi.sumsqr(r)])
+    x_trial_next, trial_cost = trial(x_trial, c_trial, q)
+    sweep = casadi.Function(
+        f"{name}_sweep_step",
+        [casadi.vertcat(dx, x_trial), gain, linear, c, q],
+        [casadi.vertcat(casadi.mtimes(a_, dx) + casadi.mtimes(b_, dc), x_trial_next), casadi.vertcat(dc, trial_cost)],
+    )
+
+    x0 = casadi.MX.sym("x0", nx)
+    controls = casadi.MX.sym("controls", nu, n)
+    params = casadi.MX.sym("q", q.size1(), n)
+    n_rows = n * nu + constraint_matrix.shape[0]
+    below, above = casadi.MX.sym("below", n_rows), casadi.MX.sym("above", n_rows)
+    path, linearization = forward.mapaccum(n)(x0, controls, params)
+    r_t, jac_t = terminal(path[:, -1])
+    cost = casadi.sumsqr(linearization[:nr, :]) + casadi.sumsqr(r_t)
+    rc_rows = linearization[int(offsets[4]) :, :]
+    lam = _REGULARIZATION * (0.5 + casadi.sumsqr(rc_rows) / (n * nu))
+    start = casadi.vertcat(casadi.vec(casadi.mtimes(jac_t.T, jac_t)), casadi.mtimes(jac_t.T, r_t))
+    _, gains_reversed = backward.mapaccum(n)(start, linearization[:, ::-1], lam)
+    swept, steps = sweep.mapaccum(n)(
+        casadi.vertcat(casadi.MX.zeros(nx), x0), gains_reversed[:, ::-1], linearization, controls, params
+    )
+    trial_path = swept[nx:, :]
+    r_t_trial, _ = terminal(trial_path[:, -1])
+    trial_total = casadi.sum2(steps[nu, :]) + casadi.sumsqr(r_t_trial)
+    step = casadi.vec(steps[:nu, :])
+    values = casadi.vertcat(step, casadi.mtimes(casadi.sparsify(casadi.DM(constraint_matrix)), step))
+    check = casadi.vertcat(casadi.mmax(casadi.vertcat(below - values, values - above)), casadi.sum1(step))
+    outputs = [path, cost, steps[:nu, :], trial_path, trial_total, check]
+    inputs = [x0, controls, params, below, above]
+    return casadi.Function(f"{name}_free_step", inputs, [casadi.densify(o) for o in outputs])
+
+
 def _with_start(x0: NDArray, states: NDArray) -> NDArray:
     """The trajectory (N + 1, n_x) of ``x0`` and the states x_1 … x_N given as columns (n_x, N),
     in an array of its own (the compiled functions reuse their output buffers)."""
@@ -285,6 +436,17 @@ def _with_start(x0: NDArray, states: NDArray) -> NDArray:
     trajectory[0] = x0
     trajectory[1:] = states.T
     return trajectory
+
+
+def _meets(step: NDArray, rows: NDArray, lower: NDArray, upper: NDArray) -> bool:
+    """``lower ≤ [step; rows] ≤ upper`` within the tolerance DAQP is given; False for a NaN."""
+    n = len(step)
+    return bool(
+        (lower[:n] - step).max() <= _PRIMAL_TOLERANCE
+        and (step - upper[:n]).max() <= _PRIMAL_TOLERANCE
+        and (lower[n:] - rows).max(initial=-np.inf) <= _PRIMAL_TOLERANCE  # (a problem may have no rows)
+        and (rows - upper[n:]).max(initial=-np.inf) <= _PRIMAL_TOLERANCE
+    )
 
 
 def _violation(values: NDArray, low: NDArray, high: NDArray) -> float:
@@ -306,16 +468,8 @@ def solve_qp(h: NDArray, g: NDArray, a: NDArray, lower: NDArray, upper: NDArray,
     alone (every row of A through H's factor) costs more than that solve, is not called. In closed
     loop on the paper's path that is 96 % of the leader's QPs (bench/nmpc.py)."""
     _, free, info = lapack.dposv(h, -g)  # Cholesky (H is positive definite): LAPACK, no wrapper
-    if info == 0:
-        n, rows = len(free), a @ free
-        # Every bound and row met; a NaN in the step fails every comparison (on to DAQP).
-        if (
-            (lower[:n] - free).max() <= _PRIMAL_TOLERANCE
-            and (free - upper[:n]).max() <= _PRIMAL_TOLERANCE
-            and (lower[n:] - rows).max(initial=-np.inf) <= _PRIMAL_TOLERANCE  # (a problem may have no rows)
-            and (rows - upper[n:]).max(initial=-np.inf) <= _PRIMAL_TOLERANCE
-        ):
-            return free
+    if info == 0 and _meets(free, a @ free, lower, upper):  # a NaN in the step: on to DAQP
+        return free
     step, _, flag, _ = daqp.solve(h, g, a, upper, lower, iter_limit=iterations, primal_tol=_PRIMAL_TOLERANCE)
     if flag != 1:
         raise QPFailure(f"the QP was not solved: {_DAQP_EXIT.get(flag, f'DAQP exit flag {flag}')}")
