@@ -221,7 +221,7 @@ class MonteCarloLocalization:
         if len(pts) == 0:
             return
         if len(pts) > s.max_points:
-            chosen = np.linspace(0, len(pts) - 1, s.max_points).astype(int)
+            chosen = np.arange(s.max_points) * (len(pts) - 1) // max(s.max_points - 1, 1)  # evenly spaced
             pts, ranges = pts[chosen], ranges[chosen]
         field = self.field
         inverse = 1.0 / field.resolution
@@ -256,7 +256,7 @@ class MonteCarloLocalization:
         log_weight = len(pts) * self._log_floor + self._log_step * quantized.astype(np.float64)
         # Per-point geometric mean likelihood: comparable across frames with different M.
         per_point = np.exp(log_weight / len(pts))
-        average = float(np.sum(self.weights * per_point))
+        average = float(self.weights @ per_point)
         self.last_likelihood = average / (s.z_hit + s.z_rand)
         weights = self.weights * np.exp(log_weight - log_weight.max())
         total = weights.sum()
@@ -266,7 +266,7 @@ class MonteCarloLocalization:
         self._w_slow = average if self._w_slow == 0.0 else self._w_slow + s.alpha_slow * (average - self._w_slow)
         self._w_fast = average if self._w_fast == 0.0 else self._w_fast + s.alpha_fast * (average - self._w_fast)
         inject = max(0.0, 1.0 - self._w_fast / self._w_slow) if self._w_slow > 0 else 0.0
-        if inject > 0.05 or 1.0 / np.sum(self.weights**2) < s.resample_ratio * len(self.weights):
+        if inject > 0.05 or 1.0 / float(self.weights @ self.weights) < s.resample_ratio * len(self.weights):
             self._resample(inject)
         self._estimate = None
 
@@ -290,14 +290,13 @@ class MonteCarloLocalization:
         random_count = int(self._rng.binomial(n, min(inject, _INJECT_CAP)))
         heading = float(self.particles[int(np.argmax(self.weights)), 2]) if random_count else None
         kept = n - random_count
-        # The systematic comb u/kept, (u + 1)/kept, ...: particle i gets as many copies as teeth
-        # fall in its share of the cumulative weight, (C[i-1], C[i]]; counted from C directly
-        # (teeth ≤ C[i]: floor(C[i] kept - u) + 1), not searched for tooth by tooth.
-        teeth = np.floor(np.cumsum(self.weights) * kept - self._rng.random()) + 1.0
-        np.clip(teeth, 0.0, kept, out=teeth)
-        teeth[-1] = kept  # the last share ends at 1 (rounding may leave it a hair short)
-        copies = np.diff(teeth, prepend=0.0).astype(np.intp)
-        particles = self.particles.take(np.repeat(np.arange(len(self.particles)), copies), axis=0)
+        # The systematic comb u/kept, (u + 1)/kept, ...: each tooth picks the particle in whose
+        # share of the cumulative weight, (C[i-1], C[i]], it falls (one binary search in C per
+        # tooth: in C, faster than counting the teeth per share with numpy's diff and repeat).
+        cumulative = np.cumsum(self.weights)
+        cumulative[-1] = 1.0  # the last share ends at 1 (rounding may leave it a hair short)
+        comb = (np.arange(kept) + self._rng.random()) / kept
+        particles = self.particles.take(np.searchsorted(cumulative, comb), axis=0)
         if random_count:
             particles = np.vstack([particles, self._random_particles(random_count, heading)])
         self.particles = particles
