@@ -77,7 +77,8 @@ class FollowerMPC(ModelPredictiveController):
         if speeds.shape[0] < n + 1 or yaw_rates.shape[0] < n + 1:
             raise ValueError(f"the reference must have N + 1 = {n + 1} points, got {speeds.shape[0]}")
         error = tracking_error(pose, *reference.pose(0))
-        parameters = np.vstack([np.full(n, dt), speeds[:n], yaw_rates[:n]])
+        parameters = np.empty((3, n))  # q_k = (δ, u_r,k, ω_r,k) as columns
+        parameters[_DT], parameters[_SPEED], parameters[_YAW_RATE] = dt, speeds[:n], yaw_rates[:n]
 
         def terminal() -> NDArray:
             return follower_terminal_control(error, float(speeds[0]), float(yaw_rates[0]), self.settings.terminal)

@@ -15,6 +15,7 @@ solver), and then called every cycle. Each solve:
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -139,7 +140,7 @@ class ModelPredictiveController:
         """
         started = time.perf_counter()
         n, m = self.settings.horizon, self.n_controls
-        if not (np.isfinite(dt) and dt > 0.0):
+        if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"the step length δ must be a positive number of seconds, got {dt}")
         shifted = self._shifted_plan()
         guess = shifted if shifted is not None else np.tile(terminal_command(), n)

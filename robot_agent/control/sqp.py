@@ -99,6 +99,8 @@ class QPStep:
             valid until their next call.
         cost: the cost at z.
         step: Δ (N n_u).
+        rows: [I; A] Δ, the change of the constrained values [z; A z] for the whole step (a
+            buffer as ``path``).
         trial_states: the states x_0 … x_N at z + Δ, shape (N + 1, n_x), when computed with Δ.
         trial_cost: the cost at z + Δ (nan when not computed).
     """
@@ -106,6 +108,7 @@ class QPStep:
     path: NDArray
     cost: float
     step: NDArray
+    rows: NDArray
     trial_states: NDArray | None = None
     trial_cost: float = float("nan")
 
@@ -256,12 +259,14 @@ class CondensedSQP:
         The free step of the Riccati recursion when it meets the bounds (with its rollout);
         otherwise the condensed QP, solved by DAQP. Raises :class:`QPFailure` when that fails."""
         controls = np.reshape(z, (self.horizon, self.nu)).T
-        path, cost, free, trial_path, trial_cost, check = self._free_step(x0, controls, q, below, above)
+        path, cost, free, trial_path, trial_cost, check, rows = self._free_step(x0, controls, q, below, above)
         if check[0, 0] <= _PRIMAL_TOLERANCE and math.isfinite(check[1, 0]):  # met, and no NaN in Δ
             step = free.ravel(order="F")  # (n_u × N) column-major: c_0, c_1, … as z
-            return QPStep(path, float(cost[0, 0]), step.copy(), _with_start(x0, trial_path), float(trial_cost[0, 0]))
+            trial_states = _with_start(x0, trial_path)
+            return QPStep(path, float(cost[0, 0]), step.copy(), rows.ravel(), trial_states, float(trial_cost[0, 0]))
         h, g, path, cost = self._gauss_newton(x0, z, q)
-        return QPStep(path, cost, self.solve_qp(h, g, below, above))
+        step = self.solve_qp(h, g, below, above)
+        return QPStep(path, cost, step, np.concatenate([step, self._a @ step]))
 
     # -- the solve ----------------------------------------------------------------------------
     def solve(
@@ -315,7 +320,7 @@ class CondensedSQP:
                     states = _with_start(x0, path)
                     break
             z, states, cost = trial, trial_states, trial_cost
-            values = np.concatenate([z, self._a @ z])
+            values = values + alpha * linear.rows  # [I; A] z of the new z
             if alpha * float(np.abs(step).max()) < tolerance:
                 converged = True
                 break
@@ -344,8 +349,8 @@ def _riccati_function(
 
     (x_0, controls (n_u × N), q (n_q × N), below, above) → (x_1 … x_N at z as columns, cost at
     z, the unconstrained Gauss-Newton step Δ (n_u × N), x_1 … x_N at z + Δ, cost at z + Δ,
-    (the largest amount by which [I; A] Δ leaves [below, above], Σ Δ)). The second entry of the
-    last output is NaN when Δ has a NaN (the first is not: C's fmax drops NaN).
+    (the largest amount by which [I; A] Δ leaves [below, above], Σ Δ), [I; A] Δ). The second
+    entry of the check is NaN when Δ has a NaN (the first is not: C's fmax drops NaN).
 
     With A_k, B_k, R^x_k, R^c_k the derivatives of x_{k+1} and r_k by x_k and c_k, and R^T that of
     r_T, the linearized problem
@@ -424,7 +429,7 @@ def _riccati_function(
     step = casadi.vec(steps[:nu, :])
     values = casadi.vertcat(step, casadi.mtimes(casadi.sparsify(casadi.DM(constraint_matrix)), step))
     check = casadi.vertcat(casadi.mmax(casadi.vertcat(below - values, values - above)), casadi.sum1(step))
-    outputs = [path, cost, steps[:nu, :], trial_path, trial_total, check]
+    outputs = [path, cost, steps[:nu, :], trial_path, trial_total, check, values]
     inputs = [x0, controls, params, below, above]
     return casadi.Function(f"{name}_free_step", inputs, [casadi.densify(o) for o in outputs])
 
@@ -451,7 +456,7 @@ def _meets(step: NDArray, rows: NDArray, lower: NDArray, upper: NDArray) -> bool
 
 def _violation(values: NDArray, low: NDArray, high: NDArray) -> float:
     """The largest amount by which ``values`` leave [low, high] (0 when inside)."""
-    return max(0.0, float(np.max(low - values)), float(np.max(values - high)))
+    return max(0.0, float((low - values).max()), float((values - high).max()))
 
 
 def solve_qp(h: NDArray, g: NDArray, a: NDArray, lower: NDArray, upper: NDArray, iterations: int) -> NDArray:
