@@ -4,7 +4,7 @@ A controller is declared from :class:`MPCSettings`, built once (CasADi functions
 solver), and then called every cycle. Each solve:
 
 1. starts from the previous plan shifted by one step (primal and dual warm start);
-2. runs the condensed Gauss-Newton SQP of :mod:`sqp`, the step length δ a parameter;
+2. runs the Gauss-Newton SQP of :mod:`sqp` (a Riccati step, the condensed QP when a limit is hit), δ a parameter;
 3. accepts the result only when it is finite and feasible; otherwise it falls back to the
    previous plan shifted by one step, or to the terminal controller of eq. 14 when there is no
    usable previous plan. Both fallbacks are clamped into the constraints, so a failed solve

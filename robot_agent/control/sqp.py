@@ -1,4 +1,4 @@
-"""A condensed Gauss-Newton SQP for least-squares NMPC with linear control constraints.
+"""A single-shooting Gauss-Newton SQP for least-squares NMPC with linear control constraints.
 
 The problem, for the controls z = (c_0, …, c_{N-1}) flattened, from a known state x_0::
 
