@@ -22,10 +22,10 @@ One iteration:
 3. the largest step of 1, ½, ¼, … that lowers the cost is taken (the constraints are linear,
    so every iterate inside them stays inside: the cost alone is the merit function).
 
-Both ways solve the same QP: the Hessian J'J + λI is regularized by the same
-λ = 10⁻⁹ (½ + Σ_k ‖∂r_k/∂c_k‖²_F / (N n_u)) (half the problem's scale; a control block added
-to J'J is one added to the Riccati recursion's ∂r_k/∂c_k' ∂r_k/∂c_k), and the two steps agree
-to rounding (tests/test_sqp.py).
+Both ways solve the same QP, min ½ Δ'(J'J + λI)Δ + (J'r)'Δ (half of the Gauss-Newton 2 J'J and
+2 J'r), with the same λ = 10⁻⁹ (½ + Σ_k ‖∂r_k/∂c_k‖²_F / (N n_u)): λI added to J'J is λI added
+to each step's ∂r_k/∂c_k' ∂r_k/∂c_k in the Riccati recursion. The two steps agree to rounding
+(tests/test_sqp.py).
 
 Why this shape: every constraint of the robot is linear in the controls (eq. 7 is linear and
 the speed limit is a polygon), so the Gauss-Newton Hessian is exact for the constraints and
