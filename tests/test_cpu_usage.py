@@ -4,7 +4,6 @@ are counted apart from the agent's."""
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -58,22 +57,31 @@ def test_the_agents_own_work_on_a_simulation_thread_is_the_agents():
     from drivers.camera import FrameSource
 
     frames = []
-    camera = FrameSource(
-        lambda: frames.append(_spin(100_000)) or np.zeros((2, 2, 3), np.uint8), rate=200.0, name="sim camera"
-    )
+    parked, release = threading.Event(), threading.Event()
+
+    def grab() -> np.ndarray:
+        if len(frames) == 5:  # five frames rendered and processed: hold still while measured
+            parked.set()
+            release.wait(30.0)
+        frames.append(_spin(100_000))
+        return np.zeros((2, 2, 3), np.uint8)
+
+    camera = FrameSource(grab, rate=200.0, name="sim camera")
     camera.process_with(lambda frame, stamp: _spin(300_000))
     meter = CpuMeter(lambda thread: thread.name == "sim camera", lambda: camera.processing_s)
     camera.start()
     try:
-        while len(frames) < 5:
-            time.sleep(0.01)
-        usage = meter.usage()
+        assert parked.wait(30.0)
+        usage = meter.usage()  # the camera's thread waits meanwhile: both clocks read at one point
+        processed = camera.processing_s
     finally:
+        release.set()
         camera.close()
     by_name = {name.rsplit(" (", 1)[0]: seconds for name, seconds in usage.threads.items()}
-    assert 0.0 < camera.processing_s < by_name["sim camera"]
-    # The thread's time less its processing: what the simulation alone took (to the clocks'
-    # reading order: the thread runs on between the two readings).
-    assert usage.simulation_s == pytest.approx(by_name["sim camera"] - camera.processing_s, abs=0.02)
+    assert 0.0 < processed < by_name["sim camera"]
+    # The thread's time less its processing: what the simulation alone took. The thread is parked
+    # while the meter reads both (it used to run on between the two readings, by up to a frame's
+    # work: 0.032 s more than the bound on a slow machine).
+    assert usage.simulation_s == pytest.approx(by_name["sim camera"] - processed, abs=0.01)
     assert usage.simulation_s < 0.6 * by_name["sim camera"]  # a quarter of each frame's work is rendering
     assert usage.agent_s == usage.process_s - usage.simulation_s
