@@ -108,7 +108,16 @@ def test_a_silent_node_is_detected(rig):
         1.0,
         action=lambda: bank.set_wheel_speeds([2.0, 2.0, 2.0]),
     )
-    drive_for(bank, [2.0, 2.0, 2.0], 0.3)
+
+    # The other two stop however the loop goes on commanding them, within a bound scaled to this
+    # computer (it was a fixed 0.3 s of driving, which the guest at slowness 10.6 did not fit in),
+    # and stay stopped.
+    def command() -> None:
+        bank.read()
+        bank.set_wheel_speeds([2.0, 2.0, 2.0])
+
+    assert wait_until(lambda: bool(np.all(np.abs(drives.motor_velocities()[:2]) <= 1.0)), 0.3, action=command)
+    drive_for(bank, [2.0, 2.0, 2.0], 0.1)
     np.testing.assert_allclose(drives.motor_velocities()[:2], 0.0, atol=1.0)
 
 
