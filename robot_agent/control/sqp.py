@@ -209,7 +209,8 @@ class CondensedSQP:
         )
 
         self._a = np.ascontiguousarray(constraint_matrix, dtype=float)
-        self._free_step = native(_riccati_function(name, x, c, q, x_next, r, terminal, n, self._a))
+        step_model = (x, c, q, x_next, r, (a_k, b_k, rx_k, rc_k))  # the derivatives made above
+        self._free_step = native(_riccati_function(name, step_model, cost_step, terminal, n, self._a))
         # One active-set change per constraint that becomes active, and as many drops: far above
         # what real QPs take (the one quadprog never returned on, 60 controls: 97 changes).
         self.qp_iterations = 4 * (n_z + len(self._a))
@@ -342,10 +343,17 @@ def _cholesky_solve(matrix, rhs):
 
 
 def _riccati_function(
-    name: str, x, c, q, x_next, r, terminal: casadi.Function, horizon: int, constraint_matrix: NDArray
+    name: str,
+    step_model: tuple,
+    cost_step: casadi.Function,
+    terminal: casadi.Function,
+    horizon: int,
+    constraint_matrix: NDArray,
 ) -> casadi.Function:
-    """The free step's compiled function, from the per-step model (SX symbols x, c, q and the
-    expressions x_next, r of them), the terminal function x → (r_T, ∂r_T/∂x) and the rows A:
+    """The free step's compiled function, from the per-step model of :class:`CondensedSQP` (the
+    SX symbols x, c, q, the expressions x_next and r_k of them, and their derivatives (A_k, B_k,
+    R^x_k, R^c_k)), its stage function (x, c, q) → (x_next, ‖r_k‖²) and terminal function
+    x → (r_T, ∂r_T/∂x), and the rows A:
 
     (x_0, controls (n_u × N), q (n_q × N), below, above) → (x_1 … x_N at z as columns, cost at
     z, the unconstrained Gauss-Newton step Δ (n_u × N), x_1 … x_N at z + Δ, cost at z + Δ,
@@ -365,9 +373,8 @@ def _riccati_function(
         P ← R^x'R^x + A'PA + Q_ux'K_k,  p ← R^x'r + A'p + Q_ux'k_k,
 
     and forwards δc_k = K_k δx_k + k_k, which is the condensed QP's free step -(J'J + λI)⁻¹J'r."""
+    x, c, q, x_next, r, (a_k, b_k, rx_k, rc_k) = step_model
     nx, nu, nr, n = x.size1(), c.size1(), r.size1(), horizon
-    a_k, b_k = casadi.jacobian(x_next, x), casadi.jacobian(x_next, c)
-    rx_k, rc_k = casadi.jacobian(r, x), casadi.jacobian(r, c)
     pieces = [r, a_k, b_k, rx_k, rc_k]
     sizes = [p.numel() for p in pieces]
     offsets = np.cumsum([0, *sizes])
@@ -399,9 +406,7 @@ def _riccati_function(
     dx, x_trial = casadi.SX.sym("dx", nx), casadi.SX.sym("x_trial", nx)
     gain = casadi.SX.sym("gain", nu * (nx + 1))
     dc = casadi.mtimes(casadi.reshape(gain[: nu * nx], nu, nx), dx) + gain[nu * nx :]
-    c_trial = c + dc
-    trial = casadi.Function("trial", [x, c, q], [x_next, casadi.sumsqr(r)])
-    x_trial_next, trial_cost = trial(x_trial, c_trial, q)
+    x_trial_next, trial_cost = cost_step(x_trial, c + dc, q)
     sweep = casadi.Function(
         f"{name}_sweep_step",
         [casadi.vertcat(dx, x_trial), gain, linear, c, q],
@@ -416,8 +421,8 @@ def _riccati_function(
     path, linearization = forward.mapaccum(n)(x0, controls, params)
     r_t, jac_t = terminal(path[:, -1])
     cost = casadi.sumsqr(linearization[:nr, :]) + casadi.sumsqr(r_t)
-    rc_rows = linearization[int(offsets[4]) :, :]
-    lam = _REGULARIZATION * (0.5 + casadi.sumsqr(rc_rows) / (n * nu))
+    direct = linearization[int(offsets[4]) :, :]  # vec(R^c_k), the last piece, of every step
+    lam = _REGULARIZATION * (0.5 + casadi.sumsqr(direct) / (n * nu))
     start = casadi.vertcat(casadi.vec(casadi.mtimes(jac_t.T, jac_t)), casadi.mtimes(jac_t.T, r_t))
     _, gains_reversed = backward.mapaccum(n)(start, linearization[:, ::-1], lam)
     swept, steps = sweep.mapaccum(n)(
