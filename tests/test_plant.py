@@ -59,7 +59,7 @@ def test_the_drives_true_positions_are_those_of_the_instant_they_are_read():
     the motion up to the read."""
     channel = f"virtual:{uuid.uuid4().hex}"
     drive_bus, host_bus = open_bus(channel), open_bus(channel)
-    drives = SimulatedDrives(drive_bus, step_period=0.25).start()
+    drives = SimulatedDrives(drive_bus, clock_period=0.25).start()
     gearing = WheelGearing(12.0, 2000)
     kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
     bank = EposBank(host_bus, gearing=gearing)

@@ -17,7 +17,7 @@ from can_helpers import wait_until
 
 from drivers import cia402
 from drivers.cia402 import State, state_of
-from drivers.sim import MotorSettings, SimulatedDrives
+from drivers.sim import FRAME_STEP_S, MotorSettings, SimulatedDrives
 
 
 @pytest.fixture
@@ -310,3 +310,72 @@ def test_a_tpdo_reconfigured_in_operation_is_sent_as_configured_from_the_next_sy
     mapped = [node.sdo[cia402.TPDO_MAPPING][sub].raw & 0xFF for sub in range(1, count + 1)]
     assert node.sdo[cia402.TPDO_PARAMETERS][2].raw == 1
     assert lengths_after(2) == [sum(mapped) // 8] * 2
+
+
+def test_a_sync_samples_the_motor_as_it_is_at_the_sync(buses, master):
+    """A real EPOS4 samples its position when the SYNC comes. The simulation steps its motors on
+    a clock thread and at every frame it receives: with that thread at 250 ms (a stalled or
+    starved thread, or simply a slow clock), the TxPDO must still report the motor at the SYNC,
+    not where the clock last left it (it once did: up to a clock period old)."""
+    drive_bus, _ = buses
+    drives = SimulatedDrives(drive_bus, node_ids=(1,), clock_period=0.25).start()
+    try:
+        simulated, node = drives.nodes[1], master.node(1)
+        node.tpdo.read()
+        node.tpdo[1].clear()
+        node.tpdo[1].add_variable(cia402.POSITION_ACTUAL)
+        node.tpdo[1].trans_type = 1
+        node.tpdo[1].enabled = True
+        node.tpdo.save()
+        enable(node)
+        node.sdo[cia402.TARGET_VELOCITY].raw = 600
+        assert wait_until(lambda: abs(drives.motor_velocities()[0] - 600) < 1, 2.0)
+        counts_per_s = 600 / 60 * simulated.motor.encoder_counts_per_turn
+        for _ in range(5):
+            sent = time.monotonic()
+            master.network.sync.transmit()
+            node.tpdo[1].wait_for_reception(1.0)
+            reported = node.tpdo[1]["Position actual value"].raw
+            now, read = drives.motor_positions()[0], time.monotonic()
+            # Sampled between the SYNC's sending and this read (a frame within FRAME_STEP_S of
+            # the last step does not step again): within the motion in between.
+            earliest = sent - FRAME_STEP_S
+            assert now - counts_per_s * (read - earliest) - 1 <= reported <= now + 1
+    finally:
+        drives.close()
+
+
+def test_how_the_time_is_cut_does_not_change_the_motion():
+    """The motors are stepped by a clock thread, by every frame and by every read, so the gaps
+    between steps are whatever those make them. A gap is cut into steps of at most the step
+    period while anything changes (the ramp, the motor's lag), and taken in one step while the
+    motor runs steady at its target, where one step is exact: twin drives, one stepped 4 ms at
+    a time and one in a few long gaps, move alike."""
+    from drivers.sim.epos import SimulatedEpos, SimulatedNetwork
+
+    twins = []
+    for _ in range(2):
+        twin = SimulatedEpos(SimulatedNetwork(None, lambda can_id: True), 1, MotorSettings(), np.random.default_rng(0))
+        twin.state = State.OPERATION_ENABLED
+        twin.node.set_data(cia402.TARGET_VELOCITY, 0, struct.pack("<i", 1000))
+        twins.append(twin)
+    fine, coarse = twins
+    period = 0.004
+    for k in range(1, 251):  # one second in 4 ms steps: the ramp, the lag settling, then steady
+        fine.advance(period, k * period, period)
+    calls = []
+    step = coarse.step
+    coarse.step = lambda dt, now: (calls.append(dt), step(dt, now))
+    coarse.advance(0.3, 0.3, period)  # ramping: cut into 4 ms steps, as the twin's
+    assert len(calls) == 75
+    coarse.advance(0.7, 1.0, period)  # the rest: the ramp's end and the lag, then steady
+    assert fine.position == pytest.approx(coarse.position, abs=1e-3)
+    assert abs(fine.velocity_rpm - 1000) < 1e-3  # steady at the target
+    calls.clear()
+    fine_before = fine.position
+    coarse.advance(0.5, 1.5, period)  # steady: one step, exact
+    for k in range(1, 126):
+        fine.advance(period, 1.0 + k * period, period)
+    assert len(calls) == 1
+    assert coarse.position - fine_before == pytest.approx(fine.position - fine_before, abs=1e-3)
+    assert fine.position - fine_before == pytest.approx(1000 / 60 * 2000 * 0.5, abs=1e-2)

@@ -1,9 +1,13 @@
 """Simulated hardware: Maxon EPOS4 drives on a CAN bus (the robot plant and the camera are beside).
 
 ``SimulatedDrives(bus)`` puts three simulated EPOS4 nodes (:mod:`drivers.sim.epos`) on a
-python-can bus, boots them and steps their motors on a clock thread, and up to the instant of
-every read of their true positions: the world does not wait for the thread that simulates it
-(after a stall of the machine, the first thread to run may be the one that reads). The driver
+python-can bus, boots them and steps their motors up to the instant of every frame they receive
+(a new target acts from its arrival, a SYNC samples the motors as they are at the SYNC), of every
+read of their true positions, and of every host heartbeat deadline, with a clock thread for the
+time between: the world does not wait for the thread that simulates it (after a stall of the
+machine, the first thread to run may be the one that reads). However the time is cut, the motors
+move in steps of at most ``step_period`` (in one while a motor runs steady at its target, which is
+exact), so the physics does not depend on who stepped. The driver
 (:class:`drivers.epos.EposBank`) talks to them over the bus exactly as it would to real drives;
 two python-can ``virtual`` buses on the same channel see each other's frames.
 """
@@ -23,10 +27,11 @@ from drivers.sim.epos import DEFAULT_DCF, MotorSettings, SimulatedEpos, Simulate
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_DCF", "MotorSettings", "SimulatedDrives", "SimulatedEpos"]
+__all__ = ["DEFAULT_DCF", "FRAME_STEP_S", "MotorSettings", "SimulatedDrives", "SimulatedEpos"]
 
 
 MAX_STEP_S = 1.0  # longest motor step [s]: longer gaps are a stopped simulation, not a slow one
+FRAME_STEP_S = 0.0002  # a frame this soon after the last step does not step again (a burst of RxPDOs) [s]
 
 
 class SimulatedDrives:
@@ -36,9 +41,15 @@ class SimulatedDrives:
         bus: the python-can bus the drives sit on (not closed by :meth:`close`: the caller owns it).
         node_ids: CANopen node ids.
         motor: encoder resolution, motor lag, max system speed, speed measurement noise.
-        step_period: period of the motor simulation [s]. 4 ms: the motor lag is discretized
-            exactly, the ramps are exact too, and a finer step only costs CPU (at 1 ms it was 5 %
-            of a core per robot, which a six-robot simulation on two cores could not afford).
+        step_period: the longest step of the motor simulation [s]. 4 ms: the motor lag is
+            discretized exactly, the ramps are exact too, and a finer step only costs CPU (at
+            1 ms it was 5 % of a core per robot, which a six-robot simulation on two cores could
+            not afford).
+        clock_period: the longest the motors go unstepped when no frame comes and nothing reads
+            them [s] (the clock thread wakes this often, and at every host heartbeat deadline).
+            Every frame and every read steps them anyway (the clock once stepped them every 4 ms
+            whatever came: its SYNCs were sampled up to 4 ms late, a new target acted up to 4 ms
+            early, and its thread woke 250 times a second).
         seed: seed of the random faults (dropped frames, encoder noise).
     """
 
@@ -49,13 +60,15 @@ class SimulatedDrives:
         *,
         motor: MotorSettings | None = None,
         step_period: float = 0.004,
+        clock_period: float = 0.02,
         seed: int = 0,
         dcf: Path = DEFAULT_DCF,
     ) -> None:
         self.bus = bus
         self.step_period = step_period
+        self.clock_period = clock_period
         self._rng = np.random.default_rng(seed)
-        self.network = SimulatedNetwork(bus, self._passes)
+        self.network = SimulatedNetwork(bus, self._passes, self._step_for_frame)
         self.network.NOTIFIER_CYCLE = 0.1
         motor = motor or MotorSettings()
         self.nodes = {node_id: SimulatedEpos(self.network, node_id, motor, self._rng, dcf) for node_id in node_ids}
@@ -63,6 +76,9 @@ class SimulatedDrives:
         self._thread: threading.Thread | None = None
         self._step_lock = threading.Lock()
         self._stepped_at = 0.0  # time.monotonic() of the motors' last step
+        self._threads: set[threading.Thread] = set()  # those start() made
+        # python-can's name for the thread of a cyclic send (canopen's heartbeat producer).
+        self._heartbeat_thread_names = {f"Cyclic send task for 0x{0x700 + node:X}" for node in self.nodes}
 
     def _passes(self, can_id: int) -> bool:
         node = self.nodes.get(can_id & 0x7F)
@@ -72,32 +88,56 @@ class SimulatedDrives:
         """Power on: the drives boot (boot-up messages) and their motors start being simulated."""
         if self._thread is not None:
             return self
-        self.network.connect()
+        before = set(threading.enumerate())
+        self.network.connect()  # its bus notifier's thread, which handles every frame received
         for node in self.nodes.values():
             node.boot()
         self._stop.clear()
         self._stepped_at = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="simulated-epos", daemon=True)
         self._thread.start()
+        self._threads = set(threading.enumerate()) - before
         return self
 
+    def owns_thread(self, thread: threading.Thread) -> bool:
+        """Whether ``thread`` is the drives' (their motors' clock, their bus notifier, and their
+        heartbeat producers, which start once the host configures them): for CPU accounting."""
+        return thread in self._threads or thread.name in self._heartbeat_thread_names
+
     def _run(self) -> None:
-        while not self._stop.wait(self.step_period):
+        while not self._stop.wait(self._until_next_step()):
+            self._step_to_now()
+
+    def _until_next_step(self) -> float:
+        """Seconds until the clock must step: ``clock_period``, or sooner at a host heartbeat
+        deadline (just after it, so that the step finds it passed)."""
+        wait = self.clock_period
+        now = time.monotonic()
+        for node in self.nodes.values():
+            deadline = node.host_deadline()
+            if deadline is not None:
+                wait = min(wait, max(deadline - now, 0.0) + 1e-4)
+        return wait
+
+    def _step_for_frame(self) -> None:
+        """Before a received frame is handled: the motors up to now, unless just stepped."""
+        if time.monotonic() - self._stepped_at >= FRAME_STEP_S:
             self._step_to_now()
 
     def _step_to_now(self) -> None:
-        """Step the motors from their last step to now (any thread; one step at a time)."""
+        """Step the motors from their last step to now (:meth:`SimulatedEpos.advance`: in steps
+        of at most ``step_period``; any thread, one at a time)."""
         with self._step_lock:
             now = time.monotonic()
             # A late wake-up (a stall of the whole machine) is time the motors ran through; only
             # a stop of the process itself (SIGSTOP, a debugger) is cut to MAX_STEP_S.
-            dt = min(now - self._stepped_at, MAX_STEP_S)
-            if dt <= 0.0:
+            gap = min(now - self._stepped_at, MAX_STEP_S)
+            if gap <= 0.0:
                 return
             self._stepped_at = now
             for node in self.nodes.values():
                 try:
-                    node.step(dt, now)
+                    node.advance(gap, now, self.step_period)
                 except Exception:  # a bug in the simulation must not die silently
                     log.exception("simulated EPOS node %d: step failed", node.node_id)
 

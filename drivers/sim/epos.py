@@ -65,6 +65,7 @@ DEFAULT_DCF = Path(__file__).resolve().parent.parent / "data" / "epos4_50_15_nod
 
 COMMUNICATION_OBJECTS = range(0x1000, 0x2000)
 COAST_TIME_CONSTANT = 0.2  # [s] friction brings an unpowered wheel to rest
+STEADY_RPM = 1e-3  # a motor this close to its demand runs steady (one step for any gap) [rpm]
 _POWERED = (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE)
 _VOLTAGE_ENABLED = (State.READY_TO_SWITCH_ON, State.SWITCHED_ON, *_POWERED)
 
@@ -90,15 +91,23 @@ class MotorSettings:
 
 
 class SimulatedNetwork(canopen.Network):
-    """A canopen network whose outgoing frames pass through the node's fault injection."""
+    """A canopen network whose outgoing frames pass through the node's fault injection, and
+    whose every incoming frame is handled at the instant it arrives: ``before_frame()`` (the
+    motors stepped up to now) runs first, so a new target acts from its arrival on and a SYNC
+    samples the motors as they are at the SYNC."""
 
-    def __init__(self, bus: can.BusABC, gate) -> None:
+    def __init__(self, bus: can.BusABC, gate, before_frame=lambda: None) -> None:
         super().__init__(bus)
         self._gate = gate
+        self._before_frame = before_frame
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         if self._gate(can_id):
             super().send_message(can_id, data, remote)
+
+    def notify(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        self._before_frame()
+        super().notify(can_id, data, timestamp)
 
 
 class SimulatedEpos:
@@ -512,8 +521,41 @@ class SimulatedEpos:
         limit = float(self._read(cia402.MAX_PROFILE_VELOCITY, 0))
         return max(-limit, min(limit, target))
 
+    def host_deadline(self) -> float | None:
+        """When the host's heartbeat, unless one comes first, is lost (monotonic [s]), or None
+        while it is not watched: the clock steps the drive then, so the loss acts on time."""
+        host, seen = self._host_heartbeat, self._host_seen
+        return seen + host[1] if host is not None and seen is not None else None
+
+    def advance(self, gap: float, end: float, max_step: float) -> None:
+        """Advance the drive by ``gap`` [s] to monotonic ``end``, in :meth:`step` s of at most
+        ``max_step`` [s]; in one, exact then, while the motor runs steady at its target and no
+        host heartbeat deadline falls in the gap (a cruising robot's reads cost one step)."""
+        with self._lock:
+            steps = max(1, math.ceil(gap / max_step - 1e-9))
+            if steps > 1 and self._steady_until(end):
+                steps = 1
+            dt = gap / steps
+            for k in range(1, steps + 1):
+                self.step(dt, end - gap + k * dt)
+
+    def _steady_until(self, end: float) -> bool:
+        """Nothing changes before monotonic ``end`` but the position, at the demanded speed:
+        powered and enabled, the demand at the target, the motor at the demand (within
+        STEADY_RPM: its position then gains less than 1e-3 increments a second over a step's),
+        and no host heartbeat deadline before ``end``."""
+        deadline = self.host_deadline()
+        if deadline is not None and deadline <= end:
+            return False
+        return (
+            self.state is State.OPERATION_ENABLED
+            and self._target_rpm() == self._demand_rpm
+            and abs(self.velocity_rpm - self._demand_rpm) < STEADY_RPM
+        )
+
     def step(self, dt: float, now: float) -> None:
-        """Advance the drive by ``dt`` [s] (called by the simulation's clock thread)."""
+        """Advance the drive by ``dt`` [s] to monotonic ``now`` (:meth:`advance` calls it in
+        steps of at most its ``max_step``)."""
         if self._rpdos_dirty and self.nmt_state == cia402.NMT_STATE_OPERATIONAL:
             self._rpdos_dirty = False
             self._refresh_rpdos()
