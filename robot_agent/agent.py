@@ -207,7 +207,9 @@ class Agent:
             # keeps them enabled (a follower may wait seconds above for the fleet clock).
             self.bank.start()
             self.odometry.reset(self.odometry.pose, self.bank.read().angles)
-            meter = CpuMeter(self.hardware.is_simulation, self.hardware.agent_on_simulation)
+            meter = CpuMeter(
+                self.hardware.is_simulation, self.hardware.agent_on_simulation, self.hardware.simulation_on_agent
+            )
             with IdleCollector() as collector:
                 try:
                     exit_code = self._loop(stop, started, collector)

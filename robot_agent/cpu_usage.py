@@ -5,7 +5,9 @@ capture, Zenoh's own threads). Under ``--sim`` the simulated drives, their heart
 simulated camera run in the same process; :class:`CpuUsage` keeps their share apart, so the
 agent's own figure means what it would on a robot. The agent's own work on a simulated thread
 (the line extraction, on the simulated camera's thread) is measured where it runs and counted
-as the agent's. Per-thread times come from each thread's
+as the agent's; the simulation's own work on the agent's loop (stepping the simulated body to
+the instant the run log stamps its true pose) is measured there and counted as the
+simulation's. Per-thread times come from each thread's
 CPU clock (``pthread_getcpuclockid``), the process's from ``time.process_time`` (which also
 counts threads Python did not start: Zenoh's).
 """
@@ -74,14 +76,22 @@ class CpuMeter:
     """Started at the loop's start; :meth:`usage` measures from there (threads started later
     count from zero). ``is_simulation(thread)`` says which threads are the simulated hardware's;
     ``agent_on_simulation()``, the CPU seconds so far of the agent's own work on those threads
-    (the line extraction on the simulated camera's thread), which count as the agent's."""
+    (the line extraction on the simulated camera's thread), which count as the agent's;
+    ``simulation_on_agent()``, the CPU seconds so far of the simulation's work on the agent's
+    threads (the simulated body stepped for the run log's true pose), which count as the
+    simulation's."""
 
     def __init__(
-        self, is_simulation: Callable[[threading.Thread], bool], agent_on_simulation: Callable[[], float] = lambda: 0.0
+        self,
+        is_simulation: Callable[[threading.Thread], bool],
+        agent_on_simulation: Callable[[], float] = lambda: 0.0,
+        simulation_on_agent: Callable[[], float] = lambda: 0.0,
     ) -> None:
         self._is_simulation = is_simulation
         self._agent_on_simulation = agent_on_simulation
         self._agent_on_simulation_start = agent_on_simulation()
+        self._simulation_on_agent = simulation_on_agent
+        self._simulation_on_agent_start = simulation_on_agent()
         self._wall = time.monotonic()
         self._process = time.process_time()
         self._threads = _thread_seconds()
@@ -94,6 +104,7 @@ class CpuMeter:
             process_s=time.process_time() - self._process,
             loop_s=threads.get(self._loop, 0.0),
             simulation_s=sum(s for t, s in threads.items() if self._is_simulation(t))
-            - (self._agent_on_simulation() - self._agent_on_simulation_start),
+            - (self._agent_on_simulation() - self._agent_on_simulation_start)
+            + (self._simulation_on_agent() - self._simulation_on_agent_start),
             threads={f"{t.name} ({t.native_id})": round(s, 4) for t, s in threads.items()},
         )

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -48,6 +49,8 @@ class Hardware:
     bank: EposBank
     camera: FrameSource
     closers: list[Callable[[], object]] = field(default_factory=list)
+    # CPU seconds of the loop's thread spent stepping a simulated body (see simulation_on_agent).
+    _body_cpu_s: float = field(default=0.0, init=False)
 
     def tick(self, now: float, may_move: bool) -> None:
         """Once per cycle, before the drives are read (monotonic ``now`` [s])."""
@@ -65,6 +68,19 @@ class Hardware:
         """CPU seconds so far of the agent's own work on the simulated hardware's threads: the
         line extraction of each frame, on the simulated camera's thread (0 on a robot)."""
         return self.camera.processing_s if self.camera.name == SIMULATED_CAMERA_THREAD else 0.0
+
+    def simulation_on_agent(self) -> float:
+        """CPU seconds so far of the simulated hardware's work on the agent's threads: stepping
+        the simulated body in :meth:`true_pose`, on the loop's thread (0 on a robot)."""
+        return self._body_cpu_s
+
+    def _timed_body(self, body_pose: Callable[[], tuple[float, float, float]]) -> tuple[float, float, float]:
+        """``body_pose()`` (the simulated body moved up to now), its CPU time on this thread
+        counted in :meth:`simulation_on_agent`: what :meth:`true_pose` of a simulated body runs."""
+        started = time.thread_time()
+        pose = body_pose()
+        self._body_cpu_s += time.thread_time() - started
+        return pose
 
 
 def bank_options(config: RobotConfig) -> dict:
@@ -116,14 +132,9 @@ class SimulatedHardware(Hardware):
 
         spec = f"virtual:omni-{robot_id}-{uuid.uuid4().hex}"
         drive_bus = open_bus(spec)
-        before = set(threading.enumerate())
         self.drives = SimulatedDrives(
             drive_bus, config.drives.node_ids, motor=MotorSettings(config.drive.gearing.encoder_counts_per_turn)
         ).start()
-        # The simulation's threads: those its start made (the motors' clock, its bus notifier),
-        # and the drives' heartbeat producers, which start once the host configures them.
-        self._simulation_threads = set(threading.enumerate()) - before
-        self._heartbeat_threads = {f"Cyclic send task for 0x{0x700 + node:X}" for node in config.drives.node_ids}
         self.plant = SimulatedRobot(self.drives, config.drive.kinematics, config.drive.gearing, start)
         self.camera_dead = threading.Event()
         # The camera sees the body where its wheels have brought it by the time of the frame.
@@ -140,11 +151,10 @@ class SimulatedHardware(Hardware):
             self._inject(*self.faults.pop(0)[1:])
 
     def true_pose(self) -> tuple[float, float, float]:
-        return self.plant.step()
+        return self._timed_body(self.plant.step)
 
     def is_simulation(self, thread: threading.Thread) -> bool:
-        simulated = thread in self._simulation_threads or thread.name in self._heartbeat_threads
-        return simulated or super().is_simulation(thread)
+        return self.drives.owns_thread(thread) or super().is_simulation(thread)
 
     def _inject(self, kind: str, value: float) -> None:
         log.warning("simulation: injecting %s (%g)", kind, value)
@@ -170,7 +180,8 @@ class HilHardware(Hardware):
         bank = _bank(bus, config)
         self._config, self._start = config, start
         self.plant: SimulatedRobot | None = None
-        camera = _simulated_camera(config, robot_id, self.true_pose, threading.Event())
+        # The camera's thread is the simulation's already: its body steps are not timed again.
+        camera = _simulated_camera(config, robot_id, self._body_pose, threading.Event())
         super().__init__(bus, bank, camera, [bus.shutdown])
 
     def tick(self, now: float, may_move: bool) -> None:
@@ -182,4 +193,7 @@ class HilHardware(Hardware):
             )
 
     def true_pose(self) -> tuple[float, float, float]:
+        return self._timed_body(self._body_pose)
+
+    def _body_pose(self) -> tuple[float, float, float]:
         return self.plant.step() if self.plant is not None else self._start

@@ -85,3 +85,21 @@ def test_the_agents_own_work_on_a_simulation_thread_is_the_agents():
     assert usage.simulation_s == pytest.approx(by_name["sim camera"] - processed, abs=0.01)
     assert usage.simulation_s < 0.6 * by_name["sim camera"]  # a quarter of each frame's work is rendering
     assert usage.agent_s == usage.process_s - usage.simulation_s
+
+
+def test_the_simulations_own_work_on_the_loop_is_the_simulations():
+    """The loop steps the simulated body to the instant of the run log's true pose (on a robot
+    there is none): that CPU is the simulation's, though the loop's thread spends it."""
+    import time
+
+    stepped = [0.0]
+    meter = CpuMeter(lambda thread: False, simulation_on_agent=lambda: stepped[0])
+    _spin(100_000)  # the agent's own work on the loop
+    started = time.thread_time()
+    _spin(300_000)  # the simulation's, on the same thread
+    stepped[0] += time.thread_time() - started
+    usage = meter.usage()
+    assert stepped[0] > 0.0
+    assert usage.simulation_s == pytest.approx(stepped[0], abs=1e-6)  # no simulation thread: only that
+    assert usage.loop_s > usage.simulation_s  # the loop's thread did both
+    assert usage.agent_s == usage.process_s - usage.simulation_s

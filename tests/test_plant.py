@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import uuid
@@ -16,7 +17,7 @@ from drivers.kinematics import OmniKinematics, WheelGearing
 from drivers.sim import SimulatedDrives
 from drivers.sim.plant import SimulatedRobot, TurnedDriveFrame
 from robot_agent.config import load_robot_config
-from robot_agent.hardware import SimulatedHardware
+from robot_agent.hardware import HilHardware, SimulatedHardware
 
 EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
 
@@ -123,7 +124,36 @@ def test_the_logged_true_pose_is_the_pose_when_it_is_read_not_at_the_cycle_start
         time.sleep(0.1)  # the stall: nothing of the loop runs, the wheels keep turning
         after = hardware.true_pose()
         assert after[0] - before[0] >= 0.3 * 0.1 * 0.5  # it moved during the stall, and it shows
+        # Stepping the body is the simulation's work, though the loop's thread does it: counted
+        # apart (robot_agent.cpu_usage), and no more than this thread's CPU so far.
+        assert 0.0 < hardware.simulation_on_agent() <= time.thread_time()
     finally:
         hardware.bank.close()
         for close in hardware.closers:
             close()
+
+
+def test_hardware_in_the_loop_counts_its_simulated_body_as_the_simulations():
+    """In the loop as in the simulation, stepping the simulated body on the loop's thread (the run
+    log's true pose) is the simulation's CPU, not the agent's: HIL's figure counted it as the agent's."""
+    channel = f"virtual:hil-{uuid.uuid4().hex}"
+    base = load_robot_config(EXAMPLES / "robot.toml")
+    config = dataclasses.replace(base, drives=dataclasses.replace(base.drives, can=channel))
+    drive_bus = open_bus(channel)
+    drives = SimulatedDrives(drive_bus, config.drives.node_ids).start()
+    hardware = HilHardware(config, 1, (0.0, 0.0, 0.0))
+    try:
+        hardware.bank.start()
+        wheels = config.drive.kinematics.wheel_speeds(0.3, 0.0, 0.0)
+        for _ in range(20):
+            hardware.tick(time.monotonic(), True)
+            hardware.bank.set_wheel_speeds(wheels)
+            hardware.true_pose()
+            time.sleep(0.01)
+        assert 0.0 < hardware.simulation_on_agent() <= time.thread_time()
+    finally:
+        hardware.bank.close()
+        for close in hardware.closers:
+            close()
+        drives.close()
+        drive_bus.shutdown()
