@@ -6,8 +6,11 @@ For control rates of 50 and 100 Hz, the driver runs ``set_wheel_speeds`` + ``rea
 period while a third bus on the same virtual channel counts every frame. Bus load is given in %
 of 1 Mbit/s with the worst-case bit count of a CAN 2.0A frame (44 + 8n bits plus worst-case bit
 stuffing, plus 3 bits of interframe space). The time per ``set_wheel_speeds`` + ``read()`` is
-measured from Python (median, p95). With ``--can`` the three buses are opened on that channel
-instead (a real SocketCAN socket: ``socketcan:vcan0``, e.g. in the test guest of ``tests/vm/``:
+measured from Python (median, p95), and the simulated drives' CPU (their threads': the bus
+notifier that handles every frame they receive, their motors' clock, their heartbeat producers)
+in % of one core over the measurement, what the simulation pays per robot. With ``--can`` the
+three buses are opened on that channel instead (a real SocketCAN socket: ``socketcan:vcan0``,
+e.g. in the test guest of ``tests/vm/``:
 ``python tests/vm/guest.py -- python bench/can.py --can socketcan:vcan0``); nothing else may be
 on it then, since the monitor counts every frame.
 """
@@ -27,6 +30,7 @@ import numpy as np
 from drivers.can_bus import open_bus
 from drivers.epos import EposBank
 from drivers.sim import SimulatedDrives
+from robot_agent.cpu_usage import CpuMeter
 
 BITRATE = 1_000_000
 
@@ -61,6 +65,7 @@ def run(rate_hz: float, seconds: float, spec: str | None = None) -> dict:
     next_cycle = started
     speeds = np.array([5.0, -5.0, 2.0])
     counts.update(frames=0, bits=0)
+    meter = CpuMeter(drives.owns_thread)
     while time.monotonic() - started < seconds:
         t0 = time.perf_counter()
         bank.set_wheel_speeds(speeds)
@@ -70,6 +75,7 @@ def run(rate_hz: float, seconds: float, spec: str | None = None) -> dict:
         time.sleep(max(0.0, next_cycle - time.monotonic()))
     elapsed = time.monotonic() - started
     frames, bits = counts["frames"], counts["bits"]
+    usage = meter.usage()
     stop.set()
     counter.join(1.0)
     bank.close()
@@ -83,6 +89,7 @@ def run(rate_hz: float, seconds: float, spec: str | None = None) -> dict:
         "bus_load_percent": round(100.0 * bits / elapsed / BITRATE, 2),
         "cycle_median_ms": round(float(np.median(ms)), 4),
         "cycle_p95_ms": round(float(np.percentile(ms, 95)), 4),
+        "simulated_drives_cpu_percent": round(usage.percent(usage.simulation_s), 2),
     }
 
 
@@ -100,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"{rate:5.0f} Hz: {row['frames_per_s']:7.1f} frames/s, bus load {row['bus_load_percent']:5.2f} % "
                 f"of 1 Mbit/s; set_wheel_speeds + read: median {row['cycle_median_ms']:.3f} ms, "
-                f"p95 {row['cycle_p95_ms']:.3f} ms",
+                f"p95 {row['cycle_p95_ms']:.3f} ms; simulated drives {row['simulated_drives_cpu_percent']:.2f} % CPU",
                 flush=True,
             )
     return 0
