@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import bisect
 import logging
+import math
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -82,14 +83,15 @@ class Localizer:
     def predict(self, displacement: ArrayLike, stamp: float | None = None) -> None:
         """Odometry since the last call: (Δx, Δy, Δθ) in the body frame [m, m, rad], measured
         up to ``stamp`` (monotonic [s]; give it to let frames be carried to the present)."""
-        displacement = np.asarray(displacement, dtype=float)
-        if displacement.shape == (3,) and np.all(np.isfinite(displacement)):
-            self.filter.predict(displacement)
+        step = np.asarray(displacement, dtype=float)
+        values = tuple(step.tolist()) if step.shape == (3,) else ()  # math on three floats, not numpy
+        if values and all(math.isfinite(v) for v in values):
+            self.filter.predict(values)
             if stamp is not None:
                 last = self._chain[-1][1] if self._chain else (0.0, 0.0, 0.0)
-                self._chain.append((stamp, compose(last, displacement)))
+                self._chain.append((stamp, compose(last, values)))
         else:
-            self._skip("bad odometry", f"odometry step {displacement!r} ignored")
+            self._skip("bad odometry", f"odometry step {step!r} ignored")
 
     def _motion_since(self, stamp: float) -> Pose:
         """Odometry's motion from ``stamp`` to the last step, in the body frame at ``stamp``

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from localization.field import Field
-from localization.se2 import compose
+from localization.se2 import as_motion, compose
 
 
 @dataclass(frozen=True)
@@ -171,7 +171,7 @@ class MonteCarloLocalization:
         steps' rotation (0.01 rad for 20 ms at 0.5 rad/s) that is the distribution of the steps
         one by one, at one draw per frame instead of one per control cycle. The estimate moves
         at once (:meth:`estimate`)."""
-        dx, dy, dtheta = (float(v) for v in np.asarray(displacement, dtype=float).reshape(3))
+        dx, dy, dtheta = as_motion(displacement)
         s = self.settings
         translation = math.hypot(dx, dy)
         rotation = abs(dtheta)
@@ -317,19 +317,19 @@ class MonteCarloLocalization:
         # cluster_radius and 0.5 rad of it, so its offsets need no more wrapping below.
         offset = self.particles - best
         offset[:, 2] = _wrap(offset[:, 2])
-        member = (np.einsum("ij,ij->i", offset[:, :2], offset[:, :2]) < self.settings.cluster_radius**2) & (
-            np.abs(offset[:, 2]) < 0.5
-        )
-        weights = self.weights[member]
-        cluster = offset[member]
+        ox, oy, ot = offset.T
+        member = (ox * ox + oy * oy < self.settings.cluster_radius**2) & (np.abs(ot) < 0.5)
+        # The cluster's weights, zero outside it (the same sums as over the members alone,
+        # without copying them out: twice as fast for 1000 particles).
+        weights = np.where(member, self.weights, 0.0)
         total = float(weights.sum())
         w = weights / total
-        dx, dy = w @ cluster[:, :2]
+        dx, dy = float(w @ ox), float(w @ oy)
         # The circular mean of the headings, about the heaviest particle's (rotation-invariant).
-        dtheta = math.atan2(float(w @ np.sin(cluster[:, 2])), float(w @ np.cos(cluster[:, 2])))
+        dtheta = math.atan2(float(w @ np.sin(ot)), float(w @ np.cos(ot)))
         x, y = float(best[0] + dx), float(best[1] + dy)
         theta = math.remainder(float(best[2]) + dtheta, 2.0 * math.pi)
-        residual = cluster - (dx, dy, dtheta)
+        residual = offset - (dx, dy, dtheta)
         covariance = (residual * w[:, None]).T @ residual
         spread = math.sqrt(max(covariance[0, 0] + covariance[1, 1], 0.0))
         confidence = total * self.last_likelihood * math.exp(-spread / 0.1)

@@ -11,9 +11,18 @@ from numpy.typing import ArrayLike, NDArray
 Pose = tuple[float, float, float]
 
 
+def as_motion(motion: ArrayLike) -> Pose:
+    """(Δx, Δy, Δθ) as three floats; a tuple of three is taken as it is (the loop's odometry
+    steps, several times a cycle: numpy's conversion of three numbers costs more than the math)."""
+    if isinstance(motion, tuple) and len(motion) == 3:
+        return (float(motion[0]), float(motion[1]), float(motion[2]))
+    dx, dy, dtheta = (float(v) for v in np.asarray(motion, dtype=float).reshape(3))
+    return (dx, dy, dtheta)
+
+
 def compose(pose: Pose, motion: ArrayLike) -> Pose:
     """``pose`` moved by ``motion`` = (Δx, Δy, Δθ), given in ``pose``'s own frame."""
-    dx, dy, dtheta = (float(v) for v in np.asarray(motion, dtype=float).reshape(3))
+    dx, dy, dtheta = as_motion(motion)
     c, s = math.cos(pose[2]), math.sin(pose[2])
     return (pose[0] + c * dx - s * dy, pose[1] + s * dx + c * dy, pose[2] + dtheta)
 
