@@ -78,10 +78,11 @@ class ConcurrentLocalizer:
             self._loop_state.notify_all()
 
     def loop_busy(self) -> None:
-        """The loop woke up and works."""
+        """The loop woke up and works. Wakes no one: a frame waiting for an idle stretch cannot
+        start in a busy one (it waits for the next :meth:`loop_idle`, or its deadline), and a
+        wake-up of the camera's thread every cycle only to wait again cost the agent CPU."""
         with self._loop_state:
             self._idle_until = -math.inf
-            self._loop_state.notify_all()
 
     def _wait_for_idle(self) -> None:
         """Until the loop sleeps long enough for a frame's work, or ``MAX_WAIT_S`` passed."""
