@@ -11,13 +11,16 @@ sampling period δ the agent chose. Each frame's work (line extraction and MCL u
 the camera's thread while the loop sleeps (robot_agent/concurrent_localizer.py): ``frame work``
 is its time per frame, not part of any cycle, and its CPU is in the agent's. The simulated
 hardware (drives, their heartbeats, the camera's rendering: about 1.3 ms a frame) runs on threads
-of the same process; its CPU is on a line of its own and costs nothing on a robot.
+of the same process, and steps the simulated body on the loop's thread for the run log's true
+pose; its CPU is on a line of its own and costs nothing on a robot.
 
-Baseline, measured in the same run before the agent starts: a fixed piece of work (200 small
-numpy operations) timed right after a sleep of one period, the way the loop wakes up every cycle,
-and the same work back to back. On this machine a sleep costs the next cycle a cold start (caches
-and branch predictors of a core that idled): the gap between the two is the part of every phase's
-figure that is the machine's, not the code's.
+Baseline, measured in the same run before the agent starts: two fixed pieces of work timed
+right after a sleep of one period, the way the loop wakes up every cycle, and back to back: 200
+small numpy operations (the same four 50 times, so warm after the first round) and one CAN frame
+sent on a python-can virtual bus (code that runs once, as most of a cycle's code does). On this
+machine a sleep costs the next cycle a cold start (the caches and branch predictors of a core
+that idled, or that the host gave to another guest meanwhile): the gap between the two figures
+of each pair is the part of every phase's figure that is the machine's, not the code's.
 """
 
 from __future__ import annotations
@@ -28,12 +31,16 @@ import subprocess
 import sys
 import tempfile
 import time
+import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
+import can
 import numpy as np
 
 from bench.figures import timing
+from drivers.can_bus import open_bus
 from robot_agent.cpu_usage import CpuUsage
 from tools.scenario import load_scenario
 from tools.sim import write_configs
@@ -46,20 +53,40 @@ def _work(a: np.ndarray) -> float:
     return total
 
 
+def _timed(name: str, work: Callable[[], object], sleep_s: float, repeats: int) -> dict:
+    """``work()``'s time, each call right after a sleep of ``sleep_s`` [s] (0: back to back)."""
+    times = []
+    for _ in range(repeats):
+        if sleep_s:
+            time.sleep(sleep_s)
+        start = time.perf_counter()
+        work()
+        times.append(time.perf_counter() - start)
+    return timing(name, times)
+
+
 def baseline(period_s: float, repeats: int = 200) -> list[dict]:
-    """The fixed work's time back to back and right after sleeping ``period_s`` [s]."""
+    """Two fixed pieces of work, each back to back and right after sleeping ``period_s`` [s]:
+    200 small numpy operations (the same four, 50 times: warm after the first round), and one
+    CAN frame sent on a python-can virtual bus (code run once, as most of a cycle's is)."""
     a = np.ones(64)
-    rows = []
-    cases = (("baseline: fixed work, back to back", 0.0), ("baseline: fixed work after a sleep of δ", period_s))
-    for name, sleep in cases:
-        times = []
-        for _ in range(repeats):
-            if sleep:
-                time.sleep(sleep)
-            start = time.perf_counter()
-            _work(a)
-            times.append(time.perf_counter() - start)
-        rows.append(timing(name, times))
+    rows = [
+        _timed("baseline: fixed work, back to back", lambda: _work(a), 0.0, repeats),
+        _timed("baseline: fixed work after a sleep of δ", lambda: _work(a), period_s, repeats),
+    ]
+    spec = f"virtual:bench-agent-{uuid.uuid4().hex}"
+    sender, receiver = open_bus(spec), open_bus(spec)
+    frame = can.Message(arbitration_id=0x201, data=bytes(6), is_extended_id=False)
+
+    def send() -> None:
+        sender.send(frame)
+
+    try:
+        rows.append(_timed("baseline: one CAN frame sent, back to back", send, 0.0, repeats))
+        rows.append(_timed("baseline: one CAN frame sent after a sleep of δ", send, period_s, repeats))
+    finally:
+        sender.shutdown()
+        receiver.shutdown()
     return rows
 
 
@@ -96,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(row))
         else:
             figures = "   ".join(f"{key} {value}" for key, value in row.items() if key != "measure")
-            print(f"{row['measure']:42s} {figures}")
+            print(f"{row['measure']:48s} {figures}")
     return 0
 
 
