@@ -4,7 +4,8 @@
 odometry step and of each frame's capture (monotonic seconds, the same clock), a frame used
 some milliseconds after it was taken is first carried to the present: its line points are
 moved into the body frame of the last odometry step by the odometry since the capture (a
-short chain of stamped dead-reckoned poses, interpolated at the capture time). Without that,
+short chain of stamped dead-reckoned poses, interpolated at the capture time; a frame taken
+after the last step is carried back to it by that step's rate). Without that,
 the filter compares what the camera saw then with where odometry has already moved the
 particles, and the estimate trails a moving robot by speed × age. Bad input never raises into
 the caller: a missing frame, a frame of the wrong size or type, a black or saturated frame, or
@@ -41,6 +42,7 @@ log = logging.getLogger(__name__)
 MIN_POINTS = 8
 CONFIDENCE_DECAY = 0.85  # per skipped frame
 ODOMETRY_CHAIN = 64  # stamped odometry steps kept for carrying frames to the present (1.3 s at 50 Hz)
+MAX_AHEAD_S = 0.1  # a frame this long after the last odometry step is carried back no further (a stalled loop) [s]
 
 
 @dataclass(frozen=True)
@@ -95,7 +97,10 @@ class Localizer:
 
     def _motion_since(self, stamp: float) -> Pose:
         """Odometry's motion from ``stamp`` to the last step, in the body frame at ``stamp``
-        (poses interpolated between steps; before the oldest step kept, from the oldest)."""
+        (poses interpolated between steps; before the oldest step kept, from the oldest). After
+        the last step (a frame taken while the loop sleeps, and used before its next step) the
+        motion is backwards: the last step's rate carried on from it, for at most
+        ``MAX_AHEAD_S``."""
         if not self._chain:
             return (0.0, 0.0, 0.0)
         stamps = [entry[0] for entry in self._chain]
@@ -103,7 +108,9 @@ class Localizer:
         if index == 0:
             then = self._chain[0][1]
         elif index >= len(stamps):
-            then = self._chain[-1][1]
+            (t0, p0), (t1, p1) = self._chain[-2] if len(self._chain) > 1 else self._chain[-1], self._chain[-1]
+            w = 1.0 + min(stamp - t1, MAX_AHEAD_S) / (t1 - t0) if t1 > t0 else 1.0
+            then = (p0[0] + w * (p1[0] - p0[0]), p0[1] + w * (p1[1] - p0[1]), p0[2] + w * (p1[2] - p0[2]))
         else:
             (t0, p0), (t1, p1) = self._chain[index - 1], self._chain[index]
             w = (stamp - t0) / (t1 - t0) if t1 > t0 else 1.0

@@ -420,3 +420,33 @@ def test_the_filter_keeps_fewer_particles_while_it_tracks_and_all_of_them_once_l
     tracking, lost = counts[: int(3.0 * FPS) - 1], counts[int(3.0 * FPS) - 1 : int(3.0 * FPS) + 5]
     assert 300 in tracking and set(tracking[int(1.0 * FPS) :]) == {300}  # down to 300, and stays there
     assert 1000 in lost  # all of them back within the first frames after the kidnap
+
+
+def test_a_frame_taken_after_the_last_odometry_step_is_carried_back_to_it(field, path):
+    """In the agent a frame is worked on as it arrives, on the camera's thread, while the loop
+    sleeps: it was taken after the loop's last odometry step. Taken as if seen from the pose of
+    that step (odometry's motion since the frame: none), it put the estimate ahead of the robot
+    by speed × the time from the step to the frame, and the next step moved it on from there:
+    in omni-sim the estimate led the true pose by 1.3-1.7 mm along the path in every robot of
+    four 10-minute runs. Carried back by the motion the last step's rate gives for that time,
+    the frame places the particles at the step's pose."""
+    camera = SimulatedCamera(field, CameraModel(), seed=5)
+    localizer = Localizer(field, CameraModel(), MCLSettings(particles=1000), seed=6)
+    period = 0.02  # the loop's odometry steps [s]; the frames at 30 Hz fall between them
+    previous = pose_on(path, 0.0)
+    localizer.initialize(previous, (0.01, 0.01, 0.01))
+    next_capture, along = 0.0, []
+    for k in range(1, 600):  # 12 s
+        t = k * period
+        current = pose_on(path, SPEED * t)
+        localizer.predict(body_displacement(previous, current), stamp=t)
+        previous = current
+        estimate = localizer.estimate()  # what the loop reads, right after its step
+        if t > 2.0:
+            c, s = math.cos(current[2]), math.sin(current[2])
+            along.append(c * (estimate.x - current[0]) + s * (estimate.y - current[1]))
+        while next_capture < t + period:  # the frames taken before the next step, each used at once
+            if next_capture > t:
+                localizer.correct(camera.render(pose_on(path, SPEED * next_capture)), stamp=next_capture)
+            next_capture += 1.0 / FPS
+    assert abs(float(np.mean(along))) < 0.001
