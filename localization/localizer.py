@@ -106,15 +106,14 @@ class Localizer:
         stamps = [entry[0] for entry in self._chain]
         index = bisect.bisect_left(stamps, stamp)
         if index == 0:
-            then = self._chain[0][1]
-        elif index >= len(stamps):
-            (t0, p0), (t1, p1) = self._chain[-2] if len(self._chain) > 1 else self._chain[-1], self._chain[-1]
-            w = 1.0 + min(stamp - t1, MAX_AHEAD_S) / (t1 - t0) if t1 > t0 else 1.0
-            then = (p0[0] + w * (p1[0] - p0[0]), p0[1] + w * (p1[1] - p0[1]), p0[2] + w * (p1[2] - p0[2]))
-        else:
+            return between(self._chain[0][1], self._chain[-1][1])
+        if index < len(stamps):
             (t0, p0), (t1, p1) = self._chain[index - 1], self._chain[index]
             w = (stamp - t0) / (t1 - t0) if t1 > t0 else 1.0
-            then = (p0[0] + w * (p1[0] - p0[0]), p0[1] + w * (p1[1] - p0[1]), p0[2] + w * (p1[2] - p0[2]))
+        else:  # after the last step: the line through the last two carried on (w > 1)
+            (t0, p0), (t1, p1) = self._chain[max(len(stamps) - 2, 0)], self._chain[-1]
+            w = 1.0 + min(stamp - t1, MAX_AHEAD_S) / (t1 - t0) if t1 > t0 else 1.0
+        then = (p0[0] + w * (p1[0] - p0[0]), p0[1] + w * (p1[1] - p0[1]), p0[2] + w * (p1[2] - p0[2]))
         return between(then, self._chain[-1][1])
 
     def correct(self, frame: NDArray | None, stamp: float | None = None) -> bool:
