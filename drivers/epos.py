@@ -771,34 +771,24 @@ class EposBank:
         if not self._commanding or self._stopped:
             return
         now = time.monotonic()
-        drive_timeout, feedback_timeout = self.options.drive_timeout, self.options.feedback_timeout
         for node_id, drive in self._drives.items():
-            healthy = (
-                now - drive.heartbeat <= drive_timeout
-                and drive.nmt_state == cia402.NMT_STATE_OPERATIONAL
-                and now - drive.stamp <= feedback_timeout
-                and state_of(drive.statusword) is State.OPERATION_ENABLED
-            )
-            if not healthy:  # twice a cycle: the checks first, the messages only for a fault
-                self._record_unfit(node_id, drive, now)
-
-    def _record_unfit(self, node_id: int, drive: _DriveState, now: float) -> None:
-        """The faults of a drive that :meth:`_check_drives` found unfit at monotonic ``now`` [s]."""
-        name = f"EPOS node {node_id}"
-        if now - drive.heartbeat > self.options.drive_timeout:
-            self._record(DriveFault(node_id, "heartbeat", f"{name}: heartbeat lost for {now - drive.heartbeat:.2f} s"))
-        elif drive.nmt_state != cia402.NMT_STATE_OPERATIONAL:
-            nmt = drive.nmt_state
-            described = "never heard" if nmt is None else NMT_NAMES.get(nmt, f"state 0x{nmt:02X}")
-            self._record(DriveFault(node_id, "nmt", f"{name}: NMT {described}, its PDOs are dead"))
-        if now - drive.stamp > self.options.feedback_timeout:
-            self._record(DriveFault(node_id, "feedback", f"{name}: no TxPDO for {now - drive.stamp:.2f} s"))
-            return
-        power = state_of(drive.statusword)
-        if power in (State.FAULT, State.FAULT_REACTION_ACTIVE):
-            self._record(DriveFault(node_id, "fault", f"{name}: drive in {power.name}"))
-        elif power is not State.OPERATION_ENABLED:
-            self._record(DriveFault(node_id, "state", f"{name}: left OPERATION_ENABLED, now {power.name}"))
+            name = f"EPOS node {node_id}"
+            if now - drive.heartbeat > self.options.drive_timeout:
+                self._record(
+                    DriveFault(node_id, "heartbeat", f"{name}: heartbeat lost for {now - drive.heartbeat:.2f} s")
+                )
+            elif drive.nmt_state != cia402.NMT_STATE_OPERATIONAL:
+                nmt = drive.nmt_state
+                described = "never heard" if nmt is None else NMT_NAMES.get(nmt, f"state 0x{nmt:02X}")
+                self._record(DriveFault(node_id, "nmt", f"{name}: NMT {described}, its PDOs are dead"))
+            if now - drive.stamp > self.options.feedback_timeout:
+                self._record(DriveFault(node_id, "feedback", f"{name}: no TxPDO for {now - drive.stamp:.2f} s"))
+                continue
+            power = state_of(drive.statusword)
+            if power in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+                self._record(DriveFault(node_id, "fault", f"{name}: drive in {power.name}"))
+            elif power is not State.OPERATION_ENABLED:
+                self._record(DriveFault(node_id, "state", f"{name}: left OPERATION_ENABLED, now {power.name}"))
 
     def motor_positions(self) -> NDArray:
         """Each motor's position [increments], cumulative, from the drives' newest TxPDOs (node
