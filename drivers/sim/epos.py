@@ -560,8 +560,8 @@ class SimulatedEpos:
             self._rpdos_dirty = False
             self._refresh_rpdos()
         with self._lock:
-            host, seen = self._host_heartbeat, self._host_seen
-            if host is not None and seen is not None and now - seen > host[1]:
+            deadline = self.host_deadline()
+            if deadline is not None and now > deadline:
                 self._host_seen = None  # watching again from the next heartbeat seen
                 log.info("node %d: host heartbeat lost", self.node_id)
                 self._error(0x8130)
