@@ -395,17 +395,23 @@ class Agent:
             self._log_file.write(row)
 
     def _shutdown(self) -> None:
-        """Drives quick-stopped and disabled, then camera, network, buses closed; never raises."""
+        """Drives quick-stopped and disabled, then camera, network, buses closed; never raises.
+        systemd is told the service stops, and each step that completes feeds its watchdog: a
+        shutdown that goes on is no hung loop (a slow one, past WatchdogSec, was killed by the
+        watchdog mid-way); one that hangs is TimeoutStopSec's."""
+        self.notifier.notify(STOPPING="1", WATCHDOG="1")
         try:
             self.bank.close()
         except Exception:
             log.exception("closing the drives")
         log.info("drives quick-stopped and disabled")
+        self.notifier.notify(WATCHDOG="1")
         for close in self._closers:
             try:
                 close()
             except Exception:
                 log.exception("closing %s", close)
+            self.notifier.notify(WATCHDOG="1")
         if self._log_file is not None:
             self._log_file.close()
         try:

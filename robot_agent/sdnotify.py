@@ -1,4 +1,4 @@
-"""systemd notifications (sd_notify): READY=1, WATCHDOG=1, STATUS=...; no-ops without NOTIFY_SOCKET."""
+"""systemd notifications (sd_notify): READY=1, WATCHDOG=1, STOPPING=1, STATUS=...; no-ops without NOTIFY_SOCKET."""
 
 from __future__ import annotations
 

@@ -256,6 +256,13 @@ def test_systemd_is_told_ready_watchdog_and_status(tmp_path):
     ready = [i for i, m in enumerate(messages) if "READY=1" in m]
     pings = [i for i, m in enumerate(messages) if "WATCHDOG=1" in m]
     assert len(ready) == 1 and ready[0] == pings[0] and len(pings) > 20
+    # Once the loop has ended, the shutdown (drives quick-stopped and disabled, camera, network
+    # and buses closed) is no hung loop: systemd is told it stops, and each step that completes
+    # feeds the watchdog (a 3.45 s stop in the systemd guest, past WatchdogSec=2s, was killed
+    # by the watchdog with SIGABRT: Result "watchdog").
+    stopping = [i for i, m in enumerate(messages) if "STOPPING=1" in m]
+    assert len(stopping) == 1
+    assert len([i for i in pings if i > stopping[0]]) >= 2  # the drives, then each closer
     # The run before this one is kept, under its end time.
     from robot_agent.run_log import RunLog
 
