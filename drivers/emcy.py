@@ -8,7 +8,9 @@ consumer; what each code means and whether it is a warning is :mod:`drivers.epos
 
 from __future__ import annotations
 
+import math
 import struct
+from collections import Counter
 from dataclasses import dataclass
 
 from drivers.epos4_errors import lookup
@@ -44,3 +46,34 @@ class Emergency:
 def encode_emergency(code: int, register: int, data: bytes = b"") -> bytes:
     """An EMCY payload (for the simulated drives and the tests)."""
     return struct.pack("<HB", code, register) + bytes(data[:5]).ljust(5, b"\0")
+
+
+class EmcyHistory:
+    """What the driver keeps of the EMCYs it received: bounded however many come.
+
+    A drive in trouble may send a hundred EMCYs a second for hours (canopen's consumer keeps
+    every one, about 460 B each: 1.3 GB in 8 hours). This keeps a count per node, trims the
+    consumer's lists to the newest ``keep``, and lets a log line through at most once per
+    ``period`` for each (node, code), saying how many came since the last line.
+    """
+
+    def __init__(self, keep: int = 16, period: float = 5.0) -> None:
+        self.keep, self.period = keep, period
+        self.counts: Counter[int] = Counter()  # node id -> EMCYs received
+        self._logged: dict[tuple[int, int], float] = {}  # (node, code) -> time of its last line
+        self._since: Counter[tuple[int, int]] = Counter()  # (node, code) -> EMCYs since that line
+
+    def record(self, emergency: Emergency, consumer, now: float) -> int | None:
+        """Count ``emergency`` and trim ``consumer`` (canopen's ``EmcyConsumer`` of its node);
+        returns how many of its kind came since its last log line when one is due, else None."""
+        with consumer.emcy_received:
+            del consumer.log[: -self.keep]
+            del consumer.active[: -self.keep]
+        self.counts[emergency.node_id] += 1
+        kind = (emergency.node_id, emergency.code)
+        self._since[kind] += 1
+        if now - self._logged.get(kind, -math.inf) < self.period:
+            return None
+        self._logged[kind] = now
+        since, self._since[kind] = self._since[kind], 0
+        return since - 1

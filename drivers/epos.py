@@ -67,8 +67,9 @@ from numpy.typing import ArrayLike, NDArray
 from drivers import cia402
 from drivers.bus_monitor import BusMonitor
 from drivers.cia402 import State, state_of
-from drivers.emcy import Emergency
+from drivers.emcy import EmcyHistory, Emergency
 from drivers.faults import DriveFault
+from drivers.identifiers import HOST_NODE_ID, identifier_problems
 from drivers.kinematics import WheelGearing
 from drivers.object_dictionary import load_dictionary
 
@@ -131,6 +132,9 @@ class EposOptions:
         acceleration: profile acceleration and deceleration of the wheels [rad/s²].
         quick_stop_deceleration: wheel deceleration on a quick stop [rad/s²].
         host_id: the host's node id for its heartbeat (0x700 + host_id).
+        host_listen_window: how long a bring-up listens, at the least, for anyone else sending
+            the host's heartbeat before it configures the drives [s] (a sender with a longer
+            period is caught while commanding: a fault).
         host_heartbeat_period: the shortest time between two host heartbeats [s]; they are sent
             by ``set_wheel_speeds``, so only while the control loop runs.
         drive_heartbeat_ms: the drives' heartbeat period (0x1017) [ms].
@@ -152,7 +156,8 @@ class EposOptions:
     max_wheel_speed: float = 40.0
     acceleration: float = 100.0
     quick_stop_deceleration: float = 200.0
-    host_id: int = 0x64
+    host_id: int = HOST_NODE_ID
+    host_listen_window: float = 0.3
     host_heartbeat_period: float = 0.05
     drive_heartbeat_ms: int = 100
     consumer_timeout_ms: int = 250
@@ -254,6 +259,9 @@ class EposBank:
         self.options = EposOptions(**options)
         if len(node_ids) != 3:
             raise ValueError(f"an omni robot has three wheel drives, got node ids {list(node_ids)}")
+        problems = identifier_problems(node_ids, self.options.host_id)
+        if problems:
+            raise ValueError(f"CAN identifiers: {problems[0]}")
         if self.options.serial_numbers is not None and len(self.options.serial_numbers) != 3:
             raise ValueError(f"three serial numbers, one per drive, got {list(self.options.serial_numbers)}")
         self.node_ids = tuple(node_ids)
@@ -277,15 +285,39 @@ class EposBank:
 
     def _on_emcy(self, node_id: int, entry) -> None:
         emergency = Emergency(node_id, entry.code, entry.register, bytes(entry.data))
+        since = self._emcy.record(emergency, self.nodes[node_id].emcy, time.monotonic())
+        more = f" ({since} more since the last report)" if since else ""
         if emergency.is_reset:
-            log.info("%s", emergency)
+            if since is not None:
+                log.info("%s%s", emergency, more)
         elif emergency.is_warning:
-            log.warning("%s: a warning, the wheels keep turning", emergency)
+            if since is not None:
+                log.warning("%s: a warning, the wheels keep turning%s", emergency, more)
             with self._lock:
-                self._warnings = [*self._warnings[-9:], str(emergency)]
+                if str(emergency) not in self._warnings:
+                    self._warnings = [*self._warnings[-9:], str(emergency)]
         else:
-            log.warning("%s", emergency)
+            if since is not None:
+                log.warning("%s%s", emergency, more)
             self._record(DriveFault(node_id, "emcy", str(emergency), emergency.code))
+
+    def emcy_count(self, node_id: int) -> int:
+        """How many EMCYs ``node_id`` sent since this bus was opened (its history is bounded)."""
+        return self._emcy.counts[node_id]
+
+    def _on_foreign_host_heartbeat(self, _can_id: int, _data: bytearray, _timestamp: float) -> None:
+        """A frame on the host's heartbeat COB-ID that this host did not send (python-can does not
+        deliver a bus's own frames to it): a second host, or a device at the host's node id."""
+        self._foreign_host_at = time.monotonic()
+        if self._commanding and not self._stopped:
+            self._record(DriveFault(None, "identifier", self._foreign_host_text()))
+
+    def _foreign_host_text(self) -> str:
+        cob_id = cia402.HEARTBEAT_BASE + self.options.host_id
+        return (
+            f"CAN: someone else on the bus sends the host's heartbeat 0x{cob_id:03X} (a second host, or a "
+            f"device at node id {self.options.host_id}): it would keep the drives enabled after this host died"
+        )
 
     def _on_tpdo1(self, node_id: int, can_id: int, data: bytes, timestamp: float) -> None:
         if len(data) != TX_PDO1.size:
@@ -333,6 +365,8 @@ class EposBank:
         for node_id in self.node_ids:
             self.network.subscribe(cia402.TPDO_BASES[0] + node_id, functools.partial(self._on_tpdo1, node_id))
             self.network.subscribe(cia402.TPDO_BASES[1] + node_id, functools.partial(self._on_tpdo2, node_id))
+        self.network.subscribe(cia402.HEARTBEAT_BASE + self.options.host_id, self._on_foreign_host_heartbeat)
+        self._listening_since = time.monotonic()
         self._started = True
         self._bring_up()
         log.info("EPOS nodes %s enabled", ", ".join(str(n) for n in self.node_ids))
@@ -374,8 +408,10 @@ class EposBank:
         silent = self._reset_communication()
         if silent:
             raise DriveError(f"EPOS node {silent[0]} {self._no_boot_up()}")
+        began = time.monotonic()
         for node_id in self.node_ids:
             self._make_safe(node_id)
+        self._refuse_a_second_host(began)
         writes = self.configuration()
         for position, node_id in enumerate(self.node_ids):
             if self.options.check_settings:
@@ -398,6 +434,16 @@ class EposBank:
         self._send_setpoints(np.zeros(3, dtype=int))
         self._wait_for_feedback()
         self._commanding = True
+
+    def _refuse_a_second_host(self, began: float) -> None:
+        """Listen for at least ``host_listen_window`` for anyone else sending the host's heartbeat
+        (the drives are zeroed and stopped already); raises DriveError if someone does."""
+        window = self.options.host_listen_window
+        rest = min(self._listening_since + window - time.monotonic(), window)  # start() set the first
+        if rest > 0:
+            time.sleep(rest)
+        if self._foreign_host_at >= began - window:
+            raise DriveError(f"{self._foreign_host_text()}; refusing to start")
 
     def _sdo_quick_stop(self, node_id: int) -> State:
         """By SDO (which works in every NMT state but stopped): 0x60FF = 0, and a quick stop if the
@@ -740,9 +786,14 @@ class EposBank:
             raise DriveError("EposBank.start() must succeed before commanding wheel speeds")
         self._check_drives()
         limit = self.options.max_wheel_speed
-        wheels = [min(max(v, -limit), limit) if math.isfinite(v) else 0.0 for v in np.asarray(speeds, float).ravel()]
-        if len(wheels) != 3:
-            raise ValueError(f"expected three wheel speeds, got {len(wheels)}")
+        values = [float(v) for v in np.asarray(speeds, float).ravel()]
+        if len(values) != 3:
+            raise ValueError(f"expected three wheel speeds, got {len(values)}")
+        if all(math.isfinite(v) for v in values):
+            wheels = [min(max(v, -limit), limit) for v in values]
+        else:  # garbage from the controller: no wheel may act on any part of it
+            self._record(DriveFault(None, "setpoint", f"non-finite wheel speed in {values} rad/s: all wheels stopped"))
+            wheels = [0.0, 0.0, 0.0]
         self._send_setpoints([round(float(rpm)) for rpm in self.options.gearing.motor_rpm(wheels)])
         if sync:
             self.sync()
@@ -908,6 +959,9 @@ class EposBank:
             node.emcy.add_callback(functools.partial(self._on_emcy, node_id))
             self.nodes[node_id] = node
         self._monitor = BusMonitor(self.node_ids, self._record)
+        self._emcy = EmcyHistory()
+        self._listening_since = math.inf  # start() listens for a second host's heartbeat from then on
+        self._foreign_host_at = -math.inf
         with self._lock:
             self._faults.clear()
 

@@ -16,7 +16,7 @@ import can
 import canopen
 import numpy as np
 import pytest
-from can_helpers import GEARING, VCAN, drive_for, reaches, standstill, wait_until
+from can_helpers import GEARING, VCAN, drive_for, reaches, scaled, standstill, wait_until
 
 from drivers.can_bus import BusError, open_bus, open_logged_bus, parse_spec
 from drivers.epos import DEFAULT_DCF, DriveError, EposBank
@@ -31,8 +31,14 @@ def test_start_enables_and_commanded_speeds_are_reached_within_the_ramp(rig):
     target = np.array([6.0, -4.0, 2.5])  # rad/s at the wheels
     # 100 rad/s² ramps 6 rad/s in 0.06 s; the motor lags 10 ms; 0.4 s is ample (times SLOWNESS:
     # in the emulated guest a fixed window once ended with a wheel still at 3 rpm).
+    # Both the feedback and the motors themselves: the speed a TxPDO reports carries the drive's
+    # measurement noise (1 rpm quantization and more), so it can read within 1 % of the target a
+    # little before the motor is (seen: 680.2 rpm of 687.5 under the full suite's load).
     assert wait_until(
-        lambda: np.allclose(bank.read().speeds, target, rtol=0.01, atol=0.02),
+        lambda: (
+            np.allclose(bank.read().speeds, target, rtol=0.01, atol=0.02)
+            and np.allclose(drives.motor_velocities(), GEARING.motor_rpm(target), rtol=0.01)
+        ),
         0.4,
         action=lambda: bank.set_wheel_speeds(target),
     )
@@ -295,10 +301,9 @@ def test_dropped_frames_and_encoder_noise_do_not_raise_false_faults(rig):
     for node_id in (1, 2, 3):
         drives.drop_frames(node_id, 0.2)
         drives.set_encoder_noise(node_id, 2.0)
-    drive_for(bank, [5.0, -5.0, 5.0], 0.5)
-    feedback = bank.read()
-    assert feedback.faults == ()
-    np.testing.assert_allclose(feedback.speeds, [5.0, -5.0, 5.0], rtol=0.02)
+    drive_for(bank, [5.0, -5.0, 5.0], scaled(0.5))  # the same work on every computer (the guest)
+    assert reaches(bank, [5.0, -5.0, 5.0]), bank.read().speeds
+    assert bank.read().faults == ()
     for node_id in (1, 2, 3):  # healed before the rig closes: close() through 20 % lost answers is
         drives.drop_frames(node_id, 0.0)  # SDO retries, 15-50 s in the guest, and not what this tests
 

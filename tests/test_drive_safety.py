@@ -10,6 +10,8 @@ They run on python-can's virtual bus, and on SocketCAN vcan0 where the machine h
 from __future__ import annotations
 
 import logging
+import math
+import threading
 import time
 import uuid
 
@@ -341,3 +343,89 @@ def test_the_host_heartbeat_is_sent_by_the_control_loop_itself(rig, master):
     assert seen == [], "a host heartbeat went out although no control cycle ran"
     drive_for(bank, [0.0, 0.0, 0.0], 0.3)
     assert len(seen) >= 3
+
+
+# -- identifiers, non-finite setpoints, EMCY storms -------------------------------------------------
+def test_a_drive_on_the_host_node_id_is_refused_before_anything_is_sent():
+    bus = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
+    try:
+        with pytest.raises(ValueError, match="node id 100 is the host's: its heartbeat 0x764"):
+            EposBank(bus, node_ids=(1, 100, 3))
+    finally:
+        bus.shutdown()
+
+
+def foreign_host_heartbeat(bus_spec: str, period: float = 0.05):
+    """Another device on the bus that sends the host's heartbeat (0x764) every ``period``: a
+    second host, or a drive set to node id 100; stop it with the returned event."""
+    bus, stop = open_bus(bus_spec), threading.Event()
+    frame = can.Message(arbitration_id=cia402.HEARTBEAT_BASE + 0x64, data=[5], is_extended_id=False)
+
+    def run() -> None:
+        while not stop.wait(period):
+            bus.send(frame)
+        bus.shutdown()
+
+    threading.Thread(target=run, daemon=True).start()
+    return stop
+
+
+def test_start_is_refused_while_someone_else_sends_the_host_heartbeat(buses, bus_spec):
+    drive_bus, host_bus = buses
+    drives = SimulatedDrives(drive_bus).start()
+    stop = foreign_host_heartbeat(bus_spec)
+    bank = EposBank(host_bus, gearing=GEARING, **RIG_TIMEOUTS)
+    try:
+        # Were it accepted, those heartbeats would keep the drives enabled after this host died.
+        with pytest.raises(DriveError, match=r"someone else on the bus sends the host's heartbeat 0x764"):
+            bank.start()
+        assert standstill(drives)
+    finally:
+        stop.set()
+        bank.close()
+        drives.close()
+
+
+def test_a_second_host_heartbeat_that_appears_while_commanding_stops_the_wheels(rig, bus_spec):
+    drives, bank = rig
+    drive_for(bank, [4.0, 4.0, 4.0], 0.2)
+    stop = foreign_host_heartbeat(bus_spec)
+    try:
+        assert wait_until(
+            lambda: any(f.kind == "identifier" for f in bank.read().faults),
+            1.0,
+            action=lambda: bank.set_wheel_speeds([4.0, 4.0, 4.0]),
+        )
+        assert wait_until(lambda: standstill(drives), 1.0, action=lambda: bank.set_wheel_speeds([4.0, 4.0, 4.0]))
+    finally:
+        stop.set()
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_one_non_finite_wheel_speed_stops_every_wheel_and_is_a_fault(rig, bad):
+    drives, bank = rig
+    assert reaches(bank, [6.0, 6.0, 6.0])
+    bank.set_wheel_speeds([bad, 1.0, -1.0])
+    (fault,) = [f for f in bank.read().faults if f.kind == "setpoint"]
+    assert "non-finite wheel speed" in fault.message
+    assert wait_until(lambda: standstill(drives), 1.0, action=lambda: bank.set_wheel_speeds([1.0, 1.0, 1.0]))
+
+
+def test_an_emcy_storm_keeps_a_bounded_history_and_a_rate_limited_log(rig, master, caplog):
+    _drives, bank = rig
+    bursts, burst = 40, 50  # 2000 warnings, in bursts that a SocketCAN socket's buffers take whole
+    began = time.monotonic()
+    with caplog.at_level(logging.WARNING, logger="drivers.epos"):
+        for sent in range(burst, bursts * burst + 1, burst):
+            for _ in range(burst):
+                master.send(cia402.EMCY_BASE + 2, encode_emergency(0xFF01, 0x00))  # warnings: the wheels turn on
+            keep_driving = lambda: bank.set_wheel_speeds([1.0] * 3)  # noqa: E731
+            assert wait_until(lambda n=sent: bank.emcy_count(2) >= n, 2.0, action=keep_driving)
+    storm_s = time.monotonic() - began
+    assert bank.emcy_count(2) == bursts * burst
+    node = bank.nodes[2]
+    assert len(node.emcy.log) <= 16 and len(node.emcy.active) <= 16
+    assert len(bank.read().warnings) <= 10
+    lines = [r for r in caplog.records if "0xFF01" in r.getMessage()]
+    assert 1 <= len(lines) <= 1 + int(storm_s / 5.0), [r.getMessage() for r in lines]  # one per 5 s at most
+    assert bank.read().faults == ()
