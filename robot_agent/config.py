@@ -71,6 +71,7 @@ from comms.access_control import fleet_access_control
 from comms.clock import ClockSynchronizer, FleetClock
 from comms.publisher import Identity
 from comms.session import SessionSettings, TlsSettings
+from drivers.identifiers import identifier_problems
 from drivers.kinematics import OmniKinematics, WheelGearing
 from localization.camera import CameraModel
 from localization.field import Field, FieldDimensions
@@ -379,7 +380,7 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
     sampling = sampling_from_table(table.control, control_place)
     control = control_from_table(table.control, control_place, drive, fleet.speed)
     _check_against_fleet(control_place, control, sampling, fleet)
-    supervisor = supervisor_from_table(table.supervisor, place.at("supervisor"))
+    supervisor = supervisor_from_table(table.supervisor, place.at("supervisor"), sampling)
     _check_follower_timeout(place.at("supervisor"), supervisor, fleet)
     comms = with_access_control(comms_from_table(table.comms, place.at("comms")), fleet)
     return RobotConfig(
@@ -487,6 +488,9 @@ def drives_from_table(table: DrivesTable, place: Place) -> DrivesConfig:
         raise place.error("can", f"expected socketcan:IFACE or virtual:NAME, got {table.can!r}")
     if len(set(table.node_ids)) != 3:
         raise place.error("node_ids", f"three different CANopen node ids, got {list(table.node_ids)}")
+    problems = identifier_problems(table.node_ids)
+    if problems:
+        raise place.error("node_ids", problems[0])
     if table.serial_numbers is not None and any(value < 0 for value in table.serial_numbers):
         raise place.error("serial_numbers", "serial numbers are non-negative integers")
     return DrivesConfig(
@@ -526,8 +530,15 @@ def comms_from_table(table: CommsTable, place: Place) -> SessionSettings:
         raise place.error(None, str(exc)) from None
 
 
-def supervisor_from_table(table: SupervisorTable, place: Place) -> SupervisorSettings:
-    """The safety thresholds of ``[supervisor]`` (see :class:`SupervisorTable`)."""
+def supervisor_from_table(table: SupervisorTable, place: Place, sampling: SamplingSettings) -> SupervisorSettings:
+    """The safety thresholds of ``[supervisor]`` (see :class:`SupervisorTable`); the longest gap
+    between cycles is twice the sampling period's maximum unless the table names one (at least
+    that maximum: a loop at its slowest must not hold every cycle)."""
+    gap = 2.0 * sampling.maximum if table.max_cycle_gap_s is None else table.max_cycle_gap_s
+    if gap < sampling.maximum:
+        raise place.error(
+            "max_cycle_gap_s", f"{gap:g} s is shorter than [control] max_period_s = {sampling.maximum:g} s"
+        )
     slow = table.slow_down_error_m
     if slow and (len(slow) != 2 or not slow[0] < slow[1]):
         raise place.error(
@@ -537,6 +548,7 @@ def supervisor_from_table(table: SupervisorTable, place: Place) -> SupervisorSet
         min_confidence=table.min_confidence,
         camera_timeout_s=table.camera_timeout_s,
         max_overrun_streak=table.max_overrun_streak,
+        max_cycle_gap_s=gap,
         follower_timeout_s=table.follower_timeout_s,
         wait_for_followers=table.wait_for_followers,
         slow_down_error_m=(slow[0], slow[1]) if slow else None,

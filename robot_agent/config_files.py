@@ -262,6 +262,10 @@ class SupervisorTable(Schema, frozen=True):
     max_overrun_streak: Annotated[int, Meta(ge=1, le=1000, description="overruns in a row before a stop")] = (
         _SUPERVISOR.max_overrun_streak
     )
+    max_cycle_gap_s: (
+        Annotated[float, Meta(ge=0.01, le=5.0, description="longest time between two cycles' starts (default 2 δ_max)")]
+        | None
+    ) = None
     follower_timeout_s: Annotated[float, Meta(ge=0.05, le=10.0, description="leader: a follower's state is stale")] = (
         _SUPERVISOR.follower_timeout_s
     )

@@ -1,4 +1,4 @@
-"""The safety supervisor: explicit states, and when the robot may move (issue 7).
+"""The safety supervisor: explicit states, and when the robot may move.
 
 States: starting → synchronizing (the fleet clock) → waiting for leader (followers) → running
 → stopping → stopped, or fault. Every cycle the agent reports what it sees (:class:`Inputs`);
@@ -8,9 +8,11 @@ The robot stops (zero speed, then quick stop) on: a stop request (SIGTERM/SIGINT
 final); a commanded stop (an emergency stop or a stop, held until an operator's resume: which
 commands count is :mod:`robot_agent.commands`); a stale or refused leader plan (followers: they
 wait for the leader); a camera without a new frame for ``camera_timeout_s``; lost localization
-confidence; a drive fault or lost drive heartbeat (final: a fault); repeated NMPC
-failures; repeated cycle overruns. It resumes by itself when a transient cause is gone (stale
-plan, confidence, overruns), and after a commanded stop only when it is cleared. Every transition is returned as a
+confidence; a drive fault or lost drive heartbeat (final: a fault); repeated NMPC failures;
+repeated cycle overruns, or one cycle that started more than ``max_cycle_gap_s`` after the one
+before (a slow loop holds on elapsed time, not on a count). It resumes by itself when a
+transient cause is gone (stale plan, confidence, overruns, the gap), and after a commanded stop
+only when it is cleared. Every transition is returned as a
 :class:`Transition` for the log and the robot state.
 
 Pure logic: no clocks, no I/O; the agent passes in what it measured.
@@ -32,8 +34,11 @@ class SupervisorSettings:
         camera_timeout_s: no new camera frame for longer than this is "not localized" [s].
         max_overrun_streak: this many cycle overruns in a row hold the robot.
         follower_timeout_s: (leader) a follower without a state for longer is stale [s].
+        max_cycle_gap_s: the longest time between the starts of two cycles before the robot
+            holds [s]: the robot file's ``max_period_s`` twice (a loop slower than that drives on
+            setpoints the drives' heartbeat watch still accepts, but that are too old to steer).
         wait_for_followers: (leader) stop the virtual vehicle while a follower is stale, faulted,
-            stopped or holding (a follower waiting for the leader's plans is no reason).
+            stopped or holding, or waits again after it ran (robot_agent.followers).
         slow_down_error_m: (leader) (start, stop): ṡ is scaled down linearly from 1 at the first
             to 0 at the second of the followers' largest position error [m]; None: never.
         brake_m_s2: (leader) how fast the virtual vehicle's speed target may change [m/s²]
@@ -43,6 +48,7 @@ class SupervisorSettings:
     min_confidence: float = 0.2
     camera_timeout_s: float = 0.3
     max_overrun_streak: int = 10
+    max_cycle_gap_s: float = 0.15
     follower_timeout_s: float = 0.5
     wait_for_followers: bool = True
     slow_down_error_m: tuple[float, float] | None = (0.15, 0.4)
@@ -75,6 +81,7 @@ class Inputs:
     commanded_stop: str | None = None  # why a command holds this robot (robot_agent.commands)
     leader_problem: str | None = None  # why the leader's plans are refused (formation version, ...)
     camera_silent_s: float = 0.0  # how long since the camera's newest frame (inf: none yet) [s]
+    cycle_gap_s: float = 0.0  # since the start of the previous cycle [s]
 
 
 @dataclass(frozen=True)
@@ -139,6 +146,10 @@ class Supervisor:
             return self._decide(State.HOLDING, "localization confidence lost")
         if inputs.nmpc_unable:
             return self._decide(State.HOLDING, "NMPC unable to control")
+        if inputs.cycle_gap_s > self.settings.max_cycle_gap_s:
+            gap, bound = inputs.cycle_gap_s, self.settings.max_cycle_gap_s
+            reason = f"slow loop: {gap:.2f} s since the last cycle (at most {bound:g} s)"
+            return self._decide(State.HOLDING, reason, "gap")
         if inputs.overrun_streak >= self.settings.max_overrun_streak:
             return self._decide(State.HOLDING, f"{inputs.overrun_streak} cycle overruns in a row", "overruns")
         return self._decide(State.RUNNING, "all checks pass")

@@ -13,7 +13,9 @@ the run-time objects from the Structs; :class:`Place` names the file and the key
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path as FilePath
@@ -23,6 +25,9 @@ import msgspec
 from msgspec import Meta, inspect
 
 T = TypeVar("T")
+
+MAX_CONFIG_BYTES = 1 << 20
+"""The largest configuration file read [bytes] (a TOML file or a waypoint CSV)."""
 
 Finite = Annotated[float, Meta(description="a finite number")]
 Positive = Annotated[float, Meta(gt=0.0)]
@@ -78,18 +83,43 @@ def given_keys(table: msgspec.Struct) -> list[str]:
     return [name for name in table.__struct_fields__ if getattr(table, name) is not None]
 
 
-def read_toml(file: str | FilePath) -> dict[str, Any]:
-    """The content of a TOML file; unreadable or malformed files are ConfigErrors."""
+def read_config_bytes(file: str | FilePath) -> bytes:
+    """The bytes of a configuration file: a regular file of at most :data:`MAX_CONFIG_BYTES`.
+
+    A device (``/dev/zero``), a FIFO or a socket is refused before anything is read: opened
+    non-blocking, so a FIFO without a writer cannot hang the reader, and checked with ``fstat``
+    on the open descriptor (the name cannot be swapped between the check and the read)."""
     path = FilePath(file)
     try:
-        with path.open("rb") as stream:
-            return tomllib.load(stream)
+        descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
     except FileNotFoundError:
         raise ConfigError(path, None, "file not found") from None
-    except IsADirectoryError:
-        raise ConfigError(path, None, "is a directory, expected a TOML file") from None
     except PermissionError:
         raise ConfigError(path, None, "permission denied") from None
+    except OSError as exc:
+        raise ConfigError(path, None, f"cannot be opened ({exc.strerror})") from None
+    mode = os.fstat(descriptor).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(descriptor)
+        if stat.S_ISDIR(mode):
+            raise ConfigError(path, None, "is a directory, expected a file")
+        raise ConfigError(path, None, "not a regular file (a device, FIFO or socket)")
+    with os.fdopen(descriptor, "rb") as stream:  # a directory opens too, and is refused above
+        try:
+            data = stream.read(MAX_CONFIG_BYTES + 1)
+        except OSError as exc:
+            raise ConfigError(path, None, f"cannot be read ({exc.strerror})") from None
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(path, None, f"larger than {MAX_CONFIG_BYTES >> 20} MiB, not a configuration file")
+    return data
+
+
+def read_toml(file: str | FilePath) -> dict[str, Any]:
+    """The content of a TOML file; unreadable, special, oversized or malformed files are ConfigErrors."""
+    path = FilePath(file)
+    data = read_config_bytes(path)
+    try:
+        return tomllib.loads(data.decode("utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(path, None, f"not valid TOML ({exc})") from None
     except UnicodeDecodeError:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path as FilePath
@@ -13,7 +15,7 @@ import pytest
 from robot_agent.camera_file import camera_file_text
 from robot_agent.config import check_condition_12, load_fleet_config, load_robot_config, with_role_weights
 from robot_agent.control.settings import TABLE_I
-from robot_agent.toml_reader import ConfigError
+from robot_agent.toml_reader import MAX_CONFIG_BYTES, ConfigError
 
 EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
 
@@ -346,3 +348,79 @@ def test_the_agent_refuses_weights_that_break_condition_12_in_one_line(config_di
     (line,) = result.stderr.strip().splitlines()
     assert "control: condition (12) fails at δ = 0.02 s for Q [1.0, 1.0, 1.0], R [1.0, 1.0, 1.0]" in line
     assert "V(x+) - V(x) + δ F = +" in line
+
+
+def check_in_a_process(robot_file: FilePath) -> subprocess.CompletedProcess:
+    """``omni-agent --check`` on ``robot_file`` in its own process group, killed after 60 s."""
+    command = [sys.executable, "-m", "robot_agent.cli", "--role", "follower", "--id", "1"]
+    process = subprocess.Popen(
+        [*command, "--config", str(robot_file), "--check"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        stdout, stderr = process.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        stdout, stderr = process.communicate()
+        pytest.fail(f"--check hung on {robot_file}: {stderr[-500:]}")
+    return subprocess.CompletedProcess(process.args, process.returncode, stdout, stderr)
+
+
+@pytest.mark.parametrize("kind", ["device", "fifo"])
+@pytest.mark.parametrize(
+    "file, old, new",
+    [
+        ("robot.toml", 'fleet = "fleet.toml"', 'fleet = "{special}"'),
+        ("robot.toml", "[drives]", '[camera]\nmodel = "{special}"\n[drives]'),
+        ("fleet.toml", "[safety]", '[field]\nfile = "{special}"\n[safety]'),
+        ("fleet.toml", 'builtin = "lemniscate"', 'file = "{special}"'),
+        ("fleet.toml", 'builtin = "paper"', 'file = "{special}"'),
+    ],
+)
+def test_a_configuration_naming_a_device_or_a_fifo_is_refused_in_one_line(config_dir, kind, file, old, new):
+    special = config_dir / "special.toml"
+    if kind == "fifo":
+        os.mkfifo(special)
+    else:
+        special.symlink_to("/dev/zero")
+    replace(config_dir / file, old, new.format(special=special))
+    result = check_in_a_process(config_dir / "robot.toml")
+    assert result.returncode == 2, result.stdout + result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert f"{special}: not a regular file" in line
+
+
+def test_a_robot_file_naming_dev_zero_as_its_fleet_file_is_refused_in_one_line(config_dir):
+    replace(config_dir / "robot.toml", 'fleet = "fleet.toml"', 'fleet = "/dev/zero"')
+    with pytest.raises(ConfigError, match=r"^/dev/zero: not a regular file"):
+        load_robot_config(config_dir / "robot.toml")
+
+
+def test_a_configuration_file_over_the_size_cap_is_refused_in_one_line(config_dir):
+    (config_dir / "fleet.toml").write_text((config_dir / "fleet.toml").read_text() + "#" * (MAX_CONFIG_BYTES + 1))
+    with pytest.raises(ConfigError, match=r"fleet\.toml: larger than 1 MiB"):
+        load_robot_config(config_dir / "robot.toml")
+
+
+@pytest.mark.parametrize(
+    "node_ids, message",
+    [
+        # 0x764: its own heartbeat would feed the other drives' watch of the host
+        ("[1, 100, 3]", "node id 100 is the host's: its heartbeat 0x764 is the one the drives watch"),
+        ("[100, 2, 3]", "node id 100 is the host's"),
+    ],
+)
+def test_a_drive_on_an_identifier_the_bus_already_uses_is_refused_at_load(config_dir, node_ids, message):
+    replace(config_dir / "robot.toml", "node_ids = [1, 2, 3]", f"node_ids = {node_ids}")
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(config_dir / "robot.toml")
+    assert info.value.key == "drives.node_ids" and message in str(info.value), str(info.value)
+    result = check_in_a_process(config_dir / "robot.toml")
+    assert result.returncode == 2, result.stdout + result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert message in line
+
+
+def test_the_longest_gap_between_cycles_is_twice_the_longest_period(config_dir):
+    robot = load_robot_config(config_dir / "robot.toml")
+    assert robot.sampling.maximum == 0.075 and robot.supervisor.max_cycle_gap_s == pytest.approx(0.15)

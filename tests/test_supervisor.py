@@ -99,3 +99,16 @@ def test_a_refused_plan_of_the_same_kind_is_one_transition_whatever_its_figures(
     decisions = [supervisor.update(Inputs(leader_plan_fresh=False, leader_problem=p)) for p in problems]
     assert [d.transition is not None for d in decisions] == [True, False, False]
     assert decisions[-1].reason == problems[-1]  # the robot state still shows the newest figures
+
+
+def test_a_slow_loop_holds_on_the_time_since_its_last_cycle_not_on_a_count_of_overruns():
+    """A loop that completes a cycle every 220 ms keeps the wheels on setpoints that old (the
+    drives' heartbeat watch, 250 ms, does not see it): it holds from the first such cycle, not
+    after ten of them (2.4 s)."""
+    supervisor = Supervisor(is_follower=False, settings=SupervisorSettings(max_cycle_gap_s=0.15))
+    assert supervisor.update(Inputs(cycle_gap_s=0.02)).may_move
+    for _ in range(3):
+        decision = supervisor.update(Inputs(cycle_gap_s=0.22, overrun_streak=1))
+        assert decision.state is State.HOLDING and not decision.may_move
+        assert decision.reason == "slow loop: 0.22 s since the last cycle (at most 0.15 s)"
+    assert supervisor.update(Inputs(cycle_gap_s=0.02)).may_move

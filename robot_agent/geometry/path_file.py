@@ -29,7 +29,7 @@ from msgspec import Meta
 
 from robot_agent.geometry import curves
 from robot_agent.geometry.path import Path
-from robot_agent.toml_reader import ConfigError, Place, Schema, decode, given_keys, read_toml
+from robot_agent.toml_reader import ConfigError, Place, Schema, decode, given_keys, read_config_bytes, read_toml
 
 CURVES = ("lemniscate", "circle", "ellipse", "waypoints")
 BUILTIN_PATHS = {"lemniscate": FilePath(__file__).resolve().parent.parent / "data" / "paths" / "lemniscate.toml"}
@@ -118,10 +118,8 @@ def _waypoint_path(table: PathTable, place: Place) -> Path:
 
 def _csv_path(file: FilePath, closed: bool | None) -> Path:
     try:
-        text = file.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(file, None, "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
+        text = read_config_bytes(file).decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise ConfigError(file, None, f"cannot read waypoints ({exc})") from None
     try:
         points = curves.read_waypoints_csv(text)
