@@ -56,7 +56,9 @@ class Receiver(Generic[M]):
         key: key expression to subscribe to (may contain wildcards).
         kind: the message class accepted (e.g. :class:`comms.messages.LeaderPlan`).
         fleet: messages of other fleets are dropped.
-        on_message: called with each accepted message, from the network thread.
+        on_message: called with each message that passed these checks, from the network thread;
+            a ``str`` it returns refuses the message (the reason): it is counted as dropped and
+            does not count for its sender's order, so a refused seq cannot hide later messages.
         clock: a callable giving the receive time recorded with each message.
         senders: the sender ids accepted (None: any).
         unordered: messages for which this is true skip the order and duplicate checks.
@@ -129,11 +131,9 @@ class Receiver(Generic[M]):
             self._drop("sender not allowed", f"sender {message.sender} on {self.kind.__name__}")
             return None
         received = self.clock()
+        ordered = self.unordered is None or not self.unordered(message)
         with self._lock:
-            reason = None if self.unordered is not None and self.unordered(message) else self._order(message)
-            if reason is None:
-                self._newest[message.sender] = (message, received)
-                self.accepted += 1
+            reason = self._order(message) if ordered else None
         if reason == "duplicate":  # a repeat sent on purpose (commands go out three times): no log
             with self._lock:
                 self.drops[reason] += 1
@@ -143,29 +143,40 @@ class Receiver(Generic[M]):
             return None
         if self.on_message is not None:
             try:
-                self.on_message(message)
+                refusal = self.on_message(message)
             except Exception:  # the consumer's bug must not kill the network thread
                 log.exception("message handler failed")
+                refusal = None
+            if isinstance(refusal, str):  # refused: it counts for nothing, the sender's order included
+                self._drop("refused by its consumer", refusal)
+                return None
+        with self._lock:
+            if ordered and self._order(message, record=True) is not None:
+                return None  # a newer one was taken meanwhile
+            self._newest[message.sender] = (message, received)
+            self.accepted += 1
         return message
 
-    def _order(self, message: M) -> str | None:
-        """Why ``message`` is out of order for its sender and incarnation (None: in order, and
-        recorded). Called with the lock held."""
+    def _order(self, message: M, record: bool = False) -> str | None:
+        """Why ``message`` is out of order for its sender and incarnation (None: in order; with
+        ``record``, it is then the newest of them). Called with the lock held."""
         seqs = self._last_seq.setdefault(message.sender, {})
         last = seqs.get(message.incarnation)
         if last is None:
-            if seqs:
-                self.restarts += 1
-                log.info("sender %d: a new incarnation (restarted?)", message.sender)
-            if len(seqs) >= self._incarnations:
-                del seqs[next(iter(seqs))]  # the oldest heard
-            seqs[message.incarnation] = message.seq
+            if record:
+                if seqs:
+                    self.restarts += 1
+                    log.info("sender %d: a new incarnation (restarted?)", message.sender)
+                if len(seqs) >= self._incarnations:
+                    del seqs[next(iter(seqs))]  # the oldest heard
+                seqs[message.incarnation] = message.seq
             return None
         if message.seq == last:
             return "duplicate"
         if message.seq < last:
             return "out of order"
-        seqs[message.incarnation] = message.seq
+        if record:
+            seqs[message.incarnation] = message.seq
         return None
 
     def latest(self, sender: int | None = None) -> tuple[M, float] | None:

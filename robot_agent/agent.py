@@ -132,7 +132,13 @@ class Agent:
             LeaderRole(config, self.identity, self.clock, start)
             if self.leader
             else FollowerRole(
-                config, self.identity, self.clock, options.sync_timeout, options.plan_loss, options.plan_latency
+                config,
+                self.identity,
+                self.clock,
+                options.sync_timeout,
+                options.plan_loss,
+                options.plan_latency,
+                self.hardware.plans_cut,
             )
         )
         self.supervisor = Supervisor(is_follower=self.role.is_follower, settings=config.supervisor)
@@ -247,8 +253,10 @@ class Agent:
         unable = False
         may_move = False  # the last cycle's decision (simulated faults count from the first True)
         comms = 0.0  # telemetry time of the previous cycle (this cycle's is measured after its row)
+        previous: float | None = None  # the previous cycle's start
         while True:
             cycle = time.monotonic()
+            gap, previous = (cycle - previous if previous is not None else 0.0), cycle
             phases = {"comms": comms}
             dt = self.sampling.period
             self.hardware.tick(cycle, may_move)
@@ -273,6 +281,8 @@ class Agent:
             timed_out = self.options.duration is not None and cycle - started >= self.options.duration
             received = self._take_commands()
             commanded_stop = self.commands.cycle(received, now)
+            if self.commands.resumed:
+                self.role.operator_resumed()
             if self.hold is not None:
                 self.hold.write(commanded_stop or UNCLEAN_EXIT)
             command = ",".join(c.action for c, _ in received) or None
@@ -286,6 +296,7 @@ class Agent:
                 drive_fault="; ".join(f.message for f in feedback.faults) or None,
                 nmpc_unable=unable,
                 overrun_streak=overruns,
+                cycle_gap_s=gap,
                 shutdown_requested=stop.is_set() or timed_out,
                 commanded_stop=commanded_stop,
             )

@@ -48,16 +48,17 @@ def _pose(text: str) -> tuple[float, float, float]:
 
 
 def _fault(text: str) -> tuple[float, str, float]:
-    """(seconds, kind, the drive's node id or the camera's outage [s])."""
+    """(seconds, kind, the drive's node id or the camera's or plans' outage [s])."""
     try:
         kind, rest = text.split("@")
         seconds, node = rest.split(":")
-        if kind not in ("overcurrent", "silence", "camera"):
+        if kind not in ("overcurrent", "silence", "camera", "plans"):
             raise ValueError
-        return float(seconds), kind, float(node) if kind == "camera" else int(node)
+        return float(seconds), kind, float(node) if kind in ("camera", "plans") else int(node)
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"expected overcurrent@SECONDS:NODE, silence@SECONDS:NODE or camera@SECONDS:OUTAGE_S, got {text!r}"
+            "expected overcurrent@SECONDS:NODE, silence@SECONDS:NODE, camera@SECONDS:OUTAGE_S or "
+            f"plans@SECONDS:OUTAGE_S, got {text!r}"
         ) from None
 
 
@@ -111,7 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KIND@SECONDS:N",
         help="(--sim) inject a fault SECONDS after the robot first runs: a drive's overcurrent@3:2 or silence@5:1,"
-        " or a camera without frames for OUTAGE_S seconds (0: for good), camera@4:2 (repeatable)",
+        " or a camera without frames for OUTAGE_S seconds (0: for good), camera@4:2, or no leader plans reaching"
+        " this robot for OUTAGE_S seconds, plans@4:2 (repeatable)",
     )
     parser.add_argument("--sync-timeout", type=float, default=10.0, help="followers: wait for the leader's clock [s]")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))

@@ -57,6 +57,7 @@ class CommandLatch:
         self.reason: str | None = held or ("waiting for the start command" if start_stopped else None)
         self.latched_at = math.nan if self.reason else -math.inf  # nan: at the first cycle
         self.refused: Counter[str] = Counter()
+        self.resumed = False  # the last cycle took an operator's resume (whether or not it cleared a stop)
 
     @property
     def holding(self) -> bool:
@@ -82,14 +83,17 @@ class CommandLatch:
                     stopped_now = True
                 elif command.action == RESUME:
                     resumes.append(command)
+        self.resumed = False
         for resume in resumes:
             if stopped_now:
                 self._refuse("resume in the same cycle as a stop", resume)
             elif self.reason is not None and resume.stamp <= self.latched_at:
                 self._refuse("resume older than the stop it would clear", resume)
-            elif self.reason is not None:
-                log.warning("resume from %d clears: %s", resume.sender, self.reason)
-                self.reason = None
+            else:
+                self.resumed = True
+                if self.reason is not None:
+                    log.warning("resume from %d clears: %s", resume.sender, self.reason)
+                    self.reason = None
         return self.reason
 
     def _latch(self, reason: str, arrived: float, command: Command) -> None:

@@ -4,9 +4,13 @@ The leader hears every follower's :class:`~comms.messages.RobotState` (each cycl
 network) and decides each cycle how fast its virtual vehicle may go:
 
 * **stop** (ṡ brought to 0) while a follower that has been heard is stale (no state for more than
-  ``follower_timeout_s``), faulted, stopped, stopping, stopped by a command, or holding; a
-  follower that *waits for the leader* (``waiting_for_leader``: no plan yet, or plans refused)
-  or is still starting is no reason, or the fleet could never start or resume;
+  ``follower_timeout_s``), faulted, stopped, stopping, stopped by a command, or holding; and
+  while a follower that has run falls back to waiting (for plans, for its clock, or starting
+  again): it stands where it stopped, and the robots behind it, following the leader's plan,
+  would drive through it. Only a follower that has **never run** yet may wait for the leader
+  (``waiting_for_leader``: no plan yet, or plans refused; or still starting) without stopping
+  it, or the fleet could never start. Resuming needs no exception: the leader keeps publishing
+  its plans while it waits (ṡ = 0), and a follower that receives them runs again;
 * **slow down** as the largest position error of the running followers grows: ṡ is scaled from
   1 at ``slow_down_error_m[0]`` to 0 at ``slow_down_error_m[1]``, so a lagging follower is waited
   for rather than left behind.
@@ -28,6 +32,7 @@ from dataclasses import dataclass
 from comms.messages import RobotState
 from robot_agent.supervisor import State, SupervisorSettings
 
+# States in which a follower that has never run is no reason to wait (it waits for the leader).
 _NO_REASON = {State.RUNNING.value, State.WAITING_FOR_LEADER.value, State.STARTING.value, State.SYNCHRONIZING.value}
 
 
@@ -47,17 +52,20 @@ class FollowerWatch:
         self.settings = settings
         self._lock = threading.Lock()
         self._last: dict[int, tuple[RobotState, float]] = {}
+        self._have_run: set[int] = set()  # followers once heard running
 
     def offer(self, state: RobotState, now: float) -> None:
         """A follower's state arrived at fleet time ``now`` [s] (network thread)."""
         if state.sender in self.followers:
             with self._lock:
                 self._last[state.sender] = (state, now)
+                if state.safety_state == State.RUNNING.value:
+                    self._have_run.add(state.sender)
 
     def pace(self, now: float) -> FleetPace:
         """How fast the virtual vehicle may go at fleet time ``now`` [s]."""
         with self._lock:
-            last = dict(self._last)
+            last, have_run = dict(self._last), set(self._have_run)
         problems = []
         worst_error, worst = 0.0, 0
         for robot in self.followers:
@@ -67,7 +75,9 @@ class FollowerWatch:
             silent = now - arrived
             if silent > self.settings.follower_timeout_s:
                 problems.append(f"follower {robot} silent (no state for {self.settings.follower_timeout_s:g} s)")
-            elif state.safety_state not in _NO_REASON:
+            elif state.safety_state not in _NO_REASON or (
+                robot in have_run and state.safety_state != State.RUNNING.value
+            ):
                 problems.append(f"follower {robot} {state.safety_state}")
             elif state.safety_state == State.RUNNING.value:
                 error = math.hypot(state.errors[0], state.errors[1])

@@ -38,7 +38,7 @@ log = logging.getLogger("omni-agent")
 
 SIMULATED_CAMERA_THREAD = "sim camera"
 
-Fault = tuple[float, str, float]  # (seconds after the robot first may move, kind, node or camera outage [s])
+Fault = tuple[float, str, float]  # (seconds after the robot first may move, kind, node or outage [s])
 
 
 @dataclass
@@ -49,6 +49,9 @@ class Hardware:
     bank: EposBank
     camera: FrameSource
     closers: list[Callable[[], object]] = field(default_factory=list)
+    # Set while the simulated world keeps the leader's plans from this robot (a cut radio link);
+    # never on a robot.
+    plans_cut: threading.Event = field(default_factory=threading.Event)
     # CPU seconds of the loop's thread spent stepping a simulated body (see simulation_on_agent).
     _body_cpu_s: float = field(default=0.0, init=False)
 
@@ -162,10 +165,11 @@ class SimulatedHardware(Hardware):
             self.drives.inject_overcurrent(int(value), persistent=True)
         elif kind == "silence":
             self.drives.silence(int(value))
-        elif kind == "camera":  # value: the outage [s], 0 for good
-            self.camera_dead.set()
+        elif kind in ("camera", "plans"):  # value: the outage [s], 0 for good
+            outage = self.camera_dead if kind == "camera" else self.plans_cut
+            outage.set()
             if value > 0:
-                back = threading.Timer(value, self.camera_dead.clear)
+                back = threading.Timer(value, outage.clear)
                 back.daemon = True
                 back.start()
 

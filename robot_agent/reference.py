@@ -13,18 +13,27 @@ trajectory on its own δ grid then comes from the geometry (eqs. 1-5,
 :func:`robot_agent.geometry.follower_reference`).
 
 A plan is taken only when it fits the fleet (:class:`PlanLimits`; the receiver already checked
-that it decodes and comes from the leader, in order): stamped at most ``max_future`` ahead of
-this follower's fleet clock, δ within the fleet's bounds, 0 ≤ ṡ ≤ 1.05 ṡ_max, the follower's own
-formation version, and, from the same leader incarnation, an s that continues the previous plan
-(within what ṡ_max allows over the time between them) and a newer stamp. A new incarnation (the
-leader restarted) starts afresh once one of its plans passes these checks, and from then on the
-old incarnation's plans are refused (late, or replayed). Refusals are counted by reason; nothing raises into the loop:
-:meth:`ReferenceEstimator.reference` returns None (and counts it) where the geometry fails.
+that it decodes and comes from the leader, in order), whatever its incarnation: stamped at most
+``max_future`` ahead of this follower's fleet clock and at most ``timeout`` behind it, δ within
+the fleet's bounds, 0 ≤ ṡ ≤ 1.05 ṡ_max, the follower's own formation version, and on an open
+path an s within its ends. From the same leader incarnation it must also have a newer stamp and
+an s that continues the previous plan (within what ṡ_max allows over the time between them).
+
+A plan of a new incarnation (the leader restarted, or a forger) replaces the leader only once the
+live incarnation has gone silent (no plan taken for ``timeout`` on this computer's monotonic
+clock: fleet time may itself restart with the leader), and only where the leader was left: its
+s within :data:`RESTART_M` of the last plan's (a leader does not move while its agent is down),
+or anywhere after an operator's resume (:meth:`ReferenceEstimator.confirm_restart`). The old
+incarnation's plans are refused from then on. Refusals are counted by reason and returned, so
+that the receiver does not count a refused plan for the sender's order; nothing raises into the
+loop: :meth:`ReferenceEstimator.reference` returns None (and counts it) where the geometry fails.
 """
 
 from __future__ import annotations
 
 import logging
+import math
+import time
 from collections import Counter
 from dataclasses import dataclass
 
@@ -40,6 +49,7 @@ log = logging.getLogger(__name__)
 
 RATE_TOLERANCE = 1.05  # plans may exceed ṡ_max by 5 % (rounding, a leader's own slack)
 CONTINUITY_M = 0.05  # s may differ from the previous plan's prediction by this, plus ṡ_max · gap
+RESTART_M = 0.3  # a new incarnation's s may differ this much from where the old one was left [m]
 
 
 @dataclass(frozen=True)
@@ -117,20 +127,30 @@ class ReferenceEstimator:
         self.problem: str | None = None  # why the last plan was refused (None once one is taken)
         self.failures = 0  # references that could not be computed
         self.retired: set[int] = set()  # incarnations of the leader that were replaced
+        self._taken_at = -math.inf  # monotonic time of the newest plan taken [s]
+        self._restart_confirmed = False  # an operator's resume lets a new incarnation on anywhere
 
     @property
     def stale(self) -> int:
         return self.refused["stale"]
 
-    def offer(self, plan: LeaderPlan, now: float) -> str | None:
+    def confirm_restart(self) -> None:
+        """An operator resumed the fleet: the leader's next incarnation is taken wherever it
+        starts (once the live one is silent), as a robot carried elsewhere while it was down."""
+        self._restart_confirmed = True
+
+    def offer(self, plan: LeaderPlan, now: float, local: float | None = None) -> str | None:
         """Take ``plan`` if it fits (see the module docstring); returns why not (None: taken).
-        ``now`` is this follower's fleet time when the plan arrived."""
-        reason = self._check(plan, now)
+        ``now`` is this follower's fleet time when the plan arrived, ``local`` its monotonic
+        time [s] (default: now)."""
+        local = time.monotonic() if local is None else local
+        reason = self._check(plan, now, local)
         if reason is None:
             if self.plan is not None and self.plan.incarnation != plan.incarnation:
                 self.retired.add(self.plan.incarnation)
+                self._restart_confirmed = False
                 log.warning("the leader restarted (a new incarnation): following it")
-            self.plan, self.problem = plan, None
+            self.plan, self.problem, self._taken_at = plan, None, local
             self.plans += 1
             return None
         kind = reason.split(":")[0]
@@ -141,12 +161,14 @@ class ReferenceEstimator:
         self.refused[kind] += 1
         return reason
 
-    def _check(self, plan: LeaderPlan, now: float) -> str | None:
+    def _check(self, plan: LeaderPlan, now: float, local: float) -> str | None:
         limits = self.limits
         if plan.incarnation in self.retired:
             return "old incarnation: the leader restarted since"
         if plan.stamp > now + limits.max_future:
             return f"from the future: stamped {plan.stamp - now:+.3f} s ahead of this robot's fleet clock"
+        if now - plan.stamp > self.timeout:
+            return f"stale: {now - plan.stamp:.3f} s old"
         if not limits.min_period <= plan.dt <= limits.max_period:
             return f"period: dt = {plan.dt:g} s outside the fleet's [{limits.min_period:g}, {limits.max_period:g}] s"
         fastest = max(plan.s_dot)
@@ -157,9 +179,14 @@ class ReferenceEstimator:
                 f"formation version: the leader uses version {plan.formation_version}, this robot "
                 f"version {limits.formation_version}: holding until they agree"
             )
+        path = self.path
+        if path is not None and not path.closed and not -CONTINUITY_M <= plan.s <= path.length + CONTINUITY_M:
+            return f"off the path: s = {plan.s:.3f} m, the path runs from 0 to {path.length:.3f} m"
         previous = self.plan
-        if previous is None or previous.incarnation != plan.incarnation:
-            return None  # the first plan, or the leader restarted: start afresh
+        if previous is None:
+            return None  # the first plan
+        if previous.incarnation != plan.incarnation:
+            return self._restart_problem(previous, plan, local)
         if plan.stamp <= previous.stamp:
             return "stale: not newer than the last plan"
         expected = arc_at(previous, plan.stamp)
@@ -168,9 +195,24 @@ class ReferenceEstimator:
             return f"discontinuous: s = {plan.s:.3f} m where the last plan leads to {expected:.3f} m"
         return None
 
+    def _restart_problem(self, previous: LeaderPlan, plan: LeaderPlan, local: float) -> str | None:
+        """Why a plan of a new incarnation may not replace the live one (None: it may)."""
+        silent = local - self._taken_at
+        if silent <= self.timeout:
+            return f"new incarnation while the leader's is heard ({silent:.3f} s ago): refused"
+        offset = plan.s - previous.s
+        if self.path is not None and self.path.closed:  # laps: the distance along the loop
+            offset = (offset + self.path.length / 2.0) % self.path.length - self.path.length / 2.0
+        if abs(offset) > RESTART_M and not self._restart_confirmed:
+            return (
+                f"new incarnation at s = {plan.s:.3f} m, the leader was left at {previous.s:.3f} m: "
+                "waiting for an operator's resume"
+            )
+        return None
+
     def update(self, plan: LeaderPlan) -> bool:
         """Take a plan at the time it says it was sent (tests and tools; the agent uses :meth:`offer`)."""
-        return self.offer(plan, plan.stamp) is None
+        return self.offer(plan, plan.stamp, local=plan.stamp) is None
 
     def age(self, now: float) -> float:
         """How old the newest plan is at fleet time ``now`` [s] (inf without a plan)."""

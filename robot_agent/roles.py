@@ -74,6 +74,10 @@ class Role(Protocol):
         """A cycle in which the robot may not move (its wheels are told zero), at fleet time ``now``."""
         ...
 
+    def operator_resumed(self) -> None:
+        """An operator's resume reached this robot (robot_agent.commands took it)."""
+        ...
+
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None: ...
 
 
@@ -151,6 +155,9 @@ class LeaderRole:
         is then a hold, not a stall of the loop during which the wheels kept turning)."""
         self.controller.pause(now)
 
+    def operator_resumed(self) -> None:
+        pass
+
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None:
         row["desired_speed"] = self.speed.speed
         if self.pace_reason is not None:
@@ -164,7 +171,8 @@ class LeaderRole:
 class FollowerRole:
     """A follower (robot 1..): see the module docstring.
 
-    ``plan_loss`` and ``plan_latency`` [s] impair the plans' link in simulation (--sim only)."""
+    ``plan_loss`` and ``plan_latency`` [s] impair the plans' link in simulation (--sim only);
+    while ``plans_cut`` is set no plan reaches the follower (the simulated hardware's fault)."""
 
     name = "follower"
     is_follower = True
@@ -177,8 +185,10 @@ class FollowerRole:
         sync_timeout: float,
         plan_loss: float = 0.0,
         plan_latency: float = 0.0,
+        plans_cut: threading.Event | None = None,
     ) -> None:
         self.config, self.identity, self.clock = config, identity, clock
+        self.plans_cut = plans_cut
         self.fleet = config.fleet
         network = self.fleet.network
         self.controller = FollowerMPC(config.control)
@@ -208,8 +218,10 @@ class FollowerRole:
         sync.start()
         closers.insert(0, sync.close)
 
-        def judge(plan: LeaderPlan) -> None:  # judged on this robot's fleet clock when it arrives
-            self.estimator.offer(plan, self.clock.time())
+        def judge(plan: LeaderPlan) -> str | None:  # judged on this robot's fleet clock when it arrives
+            if self.plans_cut is not None and self.plans_cut.is_set():
+                return None  # the simulated world cut the link: as if it never came
+            return self.estimator.offer(plan, self.clock.time())
 
         consumer: Callable[[LeaderPlan], object] = judge
         if self.plan_loss or self.plan_latency:
@@ -243,6 +255,10 @@ class FollowerRole:
 
     def idle(self, now: float) -> None:
         """Nothing to do: the reference comes from the leader's plans."""
+
+    def operator_resumed(self) -> None:
+        """The operator vouches for the leader: its next incarnation is followed wherever it starts."""
+        self.estimator.confirm_restart()
 
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None:
         row["plans"] = self.estimator.plans

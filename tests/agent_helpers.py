@@ -41,8 +41,9 @@ def bench_leader_text(
     """A leader's robot file for a bench: alone (it waits for no follower), on the CAN interface
     ``can`` with these drive timeouts, Zenoh only on ``listen`` (omni-sim's robot file otherwise).
     On a computer ``slowness`` times slower than this one (the QEMU guest) the supervisor's time
-    thresholds are that much longer: the camera's frame age and the overrun streak, which a loop
-    15-35 times slower exceeds all the time (it held from its first cycle to the test's end)."""
+    thresholds are that much longer: the camera's frame age, the overrun streak and the gap
+    between cycles, which a loop 15-35 times slower exceeds all the time (it held from its first
+    cycle to the test's end)."""
     table = robot_table(LEADER, 7447)
     table["comms"] = {"mode": "peer", "listen": list(listen), "connect": [], "multicast_scouting": False}
     table["drives"] = {
@@ -55,6 +56,7 @@ def bench_leader_text(
         "wait_for_followers": False,
         "camera_timeout_s": min(5.0, round(0.3 * slowness, 2)),  # the robot file's bounds
         "max_overrun_streak": min(1000, round(10 * slowness)),
+        "max_cycle_gap_s": min(5.0, round(0.15 * slowness, 2)),
     }
     return dumps(table)
 

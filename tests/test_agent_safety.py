@@ -154,26 +154,40 @@ def test_the_leader_stops_when_a_follower_dies(tmp_path):
     assert len(later) > 20 and max(later) - min(later) < 0.01, (min(later), max(later))
 
 
-def test_a_held_follower_makes_the_leader_wait_and_the_fleet_resumes_together(tmp_path):
-    """The follower's camera is out for 2.5 s (it holds, not localized): the leader brings its
-    virtual vehicle to a stop while the follower holds, and both run again after it."""
-    lead, follow = leader_and_follower(tmp_path, 16.0, ("--sim-fault", "camera@4:2.5"))
+def leader_waits_while_the_follower_stops(tmp_path, fault: str, state: str, least_s: float) -> None:
+    """A follower stopped by ``fault`` for at least ``least_s`` in ``state`` (after it first ran):
+    the leader brings its virtual vehicle to a stop while it is so, and both run again after it."""
+    lead, follow = leader_and_follower(tmp_path, 16.0, ("--sim-fault", fault))
     try:
         code, output = finish(lead, timeout=60)
         follower_code, follower_output = finish(follow, timeout=30)
     finally:
         kill_all((lead, follow))
     assert code == 0 and follower_code == 0, output + follower_output
-    assert "waiting for follower 1 holding" in output, output
+    assert f"waiting for follower 1 {state}" in output, output
     follower_log = rows(tmp_path, 1)
-    held = [row["t"] for row in follower_log if row["state"] == "holding"]
-    assert held and held[-1] - held[0] > 2.0
+    ran = next(row["t"] for row in follower_log if row["state"] == "running")
+    stopped = [row["t"] for row in follower_log if row["state"] == state and row["t"] > ran]
+    assert stopped and stopped[-1] - stopped[0] > least_s, stopped
     log = rows(tmp_path, 0)
-    during = [row for row in log if held[0] + 1.0 <= row["t"] <= held[-1]]
+    during = [row for row in log if stopped[0] + 1.0 <= row["t"] <= stopped[-1]]
     assert during and all(row["desired_speed"] == 0.0 for row in during[-5:])
     assert max(row["s"] for row in during) - min(row["s"] for row in during) < 0.2  # braking, then still
-    after = [row for row in log if row["t"] > held[-1] + 3.0]
+    after = [row for row in log if row["t"] > stopped[-1] + 3.0]
     assert after and after[-1]["desired_speed"] > 0.3  # on again together
     # The follower runs again too (its very last rows may wait: the leader's run ends first).
-    resumed = [row for row in follower_log if row["t"] > held[-1] + 1.0]
+    resumed = [row for row in follower_log if row["t"] > stopped[-1] + 1.0]
     assert sum(row["state"] == "running" for row in resumed) > 40
+
+
+def test_a_held_follower_makes_the_leader_wait_and_the_fleet_resumes_together(tmp_path):
+    """The follower's camera is out for 2.5 s: it holds, not localized."""
+    leader_waits_while_the_follower_stops(tmp_path, "camera@4:2.5", "holding", 2.0)
+
+
+def test_a_follower_that_ran_and_then_lost_its_plans_stops_the_leader_until_it_runs_again(tmp_path):
+    """The follower's plans are cut for 2.5 s after it ran for 4 s: it stops, waiting for the
+    leader, where it stands on the path. Before, the leader drove on at full speed (a follower
+    waiting for plans was no reason), and the robots behind followed their references through
+    the stopped one."""
+    leader_waits_while_the_follower_stops(tmp_path, "plans@4:2.5", "waiting_for_leader", 1.5)

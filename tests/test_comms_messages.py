@@ -230,3 +230,18 @@ def test_topic_names():
     assert topics.alive("lab", 3) == "omni/lab/alive/3" and topics.robot_of("omni/lab/alive/3") == 3
     with pytest.raises(ValueError):
         topics.command("lab/../x")
+
+
+def test_a_message_its_consumer_refuses_does_not_advance_the_senders_order():
+    """A plan with the live incarnation and seq 2^63 - 1 that the follower refuses (from the
+    future, say) would otherwise make every later live plan "out of order"."""
+    refused = {2**63 - 1}
+    receiver = Receiver(
+        None, topics.leader_plan("lab"), LeaderPlan, "lab",
+        on_message=lambda message: "refused" if message.seq in refused else None,
+    )  # fmt: skip
+    assert receiver.handle(encode(plan(seq=5))) is not None
+    assert receiver.handle(encode(plan(seq=2**63 - 1))) is None
+    assert receiver.drops["refused by its consumer"] == 1
+    assert receiver.handle(encode(plan(seq=6))) is not None
+    assert receiver.handle(encode(plan(seq=6))) is None  # taken ones still count for the order

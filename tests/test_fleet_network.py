@@ -217,9 +217,12 @@ def test_a_rebooted_leader_is_followed_again_and_its_old_plans_are_refused(tmp_p
         captured.write_bytes(got[-1])
         stop(setup.leader)  # the leader's computer goes down ...
         setup.wait_for("no fresh leader plan")
-        # ... and comes back: a new process, its clock 20 s off the old one.
+        # ... and comes back: a new process, its clock 20 s off the old one, and its s 8 m from
+        # where the old one stopped: followed only after an operator's resume vouches for it.
         setup.leader = setup.start_leader(offset=LEADER_OFFSET - 20.0)
         restarted = time.monotonic()
+        setup.wait_for("waiting for an operator's resume")
+        operator_command((setup.leader_port, setup.follower_port), "resume")
         setup.wait_for("-> running")
         followed_after = time.monotonic() - restarted
         hostile("replay", setup.follower_port, setup.leader_port, extra=(str(captured),))

@@ -29,10 +29,23 @@ def test_a_follower_that_cannot_follow_stops_the_fleet(safety_state):
 
 
 @pytest.mark.parametrize("safety_state", ["waiting_for_leader", "starting", "synchronizing"])
-def test_a_follower_that_waits_for_the_leader_is_no_reason_to_wait(safety_state):
+def test_a_follower_that_waits_for_the_leader_before_it_ever_ran_is_no_reason_to_wait(safety_state):
     followers = watch()
     followers.offer(state(sender=1, safety_state=safety_state), 10.0)
     assert followers.pace(10.1).scale == 1.0
+
+
+@pytest.mark.parametrize("safety_state", ["waiting_for_leader", "starting", "synchronizing"])
+def test_a_follower_that_ran_and_then_waits_stops_the_fleet_until_it_runs_again(safety_state):
+    """It stands still on the path where it stopped: the robot behind it would follow its
+    reference through it, and the leader come round to it on the next lap."""
+    followers = watch()
+    followers.offer(state(sender=1, errors=(0.0, 0.0, 0.0)), 10.0)
+    followers.offer(state(sender=1, safety_state=safety_state), 10.1)
+    pace = followers.pace(10.2)
+    assert pace.scale == 0.0 and pace.reason == f"waiting for follower 1 {safety_state}"
+    followers.offer(state(sender=1, errors=(0.0, 0.0, 0.0)), 10.3)
+    assert followers.pace(10.3).scale == 1.0
 
 
 def test_a_silent_follower_stops_the_fleet_after_the_timeout_and_not_before():

@@ -123,12 +123,13 @@ def test_plans_that_do_not_fit_the_fleet_are_refused_and_counted():
 
 def test_a_restarted_leader_starts_afresh():
     estimator = ReferenceEstimator(path=None, formation=None, follower_id=1, limits=PlanLimits())
-    assert offered(estimator, plan(100.0, 40.0, [0.4], 0.05, incarnation=1), now=100.0) is None
-    # A new incarnation: its s and its stamps start again (a rebooted leader, a new clock).
-    assert offered(estimator, plan(3.0, 0.5, [0.4], 0.05, incarnation=2), now=3.0) is None
-    assert float(estimator.s_c(3.5)) == pytest.approx(0.7)
+    assert estimator.offer(plan(100.0, 40.0, [0.4], 0.05, incarnation=1), now=100.0, local=100.0) is None
+    # A new incarnation, silent-old and where the leader stood: its stamps start again (a new clock).
+    assert estimator.offer(plan(3.0, 40.05, [0.4], 0.05, incarnation=2), now=3.0, local=110.0) is None
+    assert float(estimator.s_c(3.5)) == pytest.approx(40.25)
     # The old one, late or replayed, is never used again.
-    assert offered(estimator, plan(3.2, 40.1, [0.4], 0.05, seq=2, incarnation=1), now=3.2).startswith("old incarnation")
+    late = plan(3.2, 40.1, [0.4], 0.05, seq=2, incarnation=1)
+    assert estimator.offer(late, now=3.2, local=110.2).startswith("old incarnation")
 
 
 def test_a_forged_incarnation_that_fails_the_checks_does_not_replace_the_leader():
@@ -143,3 +144,54 @@ def test_the_estimator_never_raises_into_the_loop(lemniscate, paper):
     assert estimator.offer(plan(5.0, 3.0, [0.4] * 20, 0.05), now=5.0) is None
     assert estimator.reference(now=5.0, dt=math.nan, steps=10) is None
     assert estimator.failures == 1
+
+
+def live_plans(start: float, count: int, seq: int = 1, s: float = 40.0):
+    """``count`` plans of incarnation 1 every 0.05 s from fleet time ``start``, at 0.4 m/s."""
+    return [plan(start + 0.05 * k, s + 0.02 * k, [0.4], 0.05, seq=seq + k) for k in range(count)]
+
+
+def test_a_replayed_plan_of_an_unknown_incarnation_takes_nothing_from_the_live_leader():
+    estimator = ReferenceEstimator(path=None, formation=None, follower_id=1, limits=PlanLimits())
+    assert all(estimator.offer(p, now=p.stamp, local=p.stamp) is None for p in live_plans(100.0, 10))
+    assert estimator.offer(plan(50.0, 10.0, [0.4], 0.05, incarnation=7), now=100.47, local=100.47) is not None
+    taken = [estimator.offer(p, now=p.stamp, local=p.stamp) for p in live_plans(100.5, 50, seq=11, s=40.2)]
+    assert taken == [None] * 50
+
+
+def test_a_forged_new_incarnation_with_a_fresh_stamp_is_refused_while_the_leader_is_heard():
+    estimator = ReferenceEstimator(path=None, formation=None, follower_id=1, limits=PlanLimits())
+    for p in live_plans(100.0, 10):
+        estimator.offer(p, now=p.stamp, local=p.stamp)
+    before = float(estimator.s_c(100.5))
+    reason = estimator.offer(plan(100.46, 43.1, [0.4], 0.05, incarnation=9), now=100.46, local=100.46)
+    assert reason is not None and reason.startswith("new incarnation"), reason
+    assert float(estimator.s_c(100.5)) == before
+    assert estimator.offer(live_plans(100.5, 1, seq=11, s=40.2)[0], now=100.5, local=100.5) is None
+
+
+def test_a_new_incarnation_is_taken_once_the_old_is_silent_where_the_leader_was_left_or_on_a_resume():
+    estimator = ReferenceEstimator(path=None, formation=None, follower_id=1, limits=PlanLimits())
+    for p in live_plans(100.0, 10):
+        estimator.offer(p, now=p.stamp, local=p.stamp)  # the last at s = 40.18 m
+    # The leader's computer rebooted: a new clock (fleet time from its boot), silent for 30 s.
+    far = plan(3.0, 43.1, [0.4], 0.05, incarnation=2)
+    assert estimator.offer(far, now=3.0, local=130.0).startswith("new incarnation at s = 43.100 m")
+    near = plan(3.1, 40.2, [0.4], 0.05, seq=2, incarnation=2)
+    assert estimator.offer(near, now=3.1, local=130.1) is None
+    assert float(estimator.s_c(3.6)) == pytest.approx(40.4)
+    # Elsewhere (the robot was carried, or its s restarted), only an operator's resume lets it on.
+    estimator.confirm_restart()
+    elsewhere = plan(1.0, 0.5, [0.4], 0.05, incarnation=3)
+    assert estimator.offer(elsewhere, now=1.0, local=130.3).startswith("new incarnation")  # incarnation 2 is heard
+    assert estimator.offer(elsewhere, now=1.0, local=131.2) is None  # silent 1.1 s, and confirmed
+
+
+def test_a_plan_beyond_the_ends_of_an_open_path_is_refused(paper):
+    from robot_agent.geometry import Path
+
+    path = Path.from_waypoints(np.array([[0.0, 0.0], [10.0, 0.0]]), closed=False)
+    estimator = ReferenceEstimator(path, paper, follower_id=1, limits=PlanLimits())
+    assert estimator.offer(plan(5.0, 3.0, [0.4], 0.05), now=5.0) is None
+    far = plan(5.05, 1.0e7, [0.4], 0.05, seq=2, incarnation=2)
+    assert estimator.offer(far, now=5.05, local=100.0).startswith("off the path: s = 10000000.000 m")
