@@ -22,6 +22,23 @@ delayed answer cannot move the clock. A time master that restarts (a new incarna
 replies, and no answer from the old one, ``jump_samples`` exchanges in a row) may have a new time
 base: the clock is marked unsynchronized (followers hold) and synchronizes again from scratch.
 
+Many small steps are a jump too. Two oscillators drift apart by ±100 ppm each, so an estimate
+is taken only while (a) its fitted drift is within ``max_drift`` (500 ppm by default) beyond
+what the exchanges' round trips can explain, and (b) the offset it gives has moved from the
+*anchor* (the offset of the first estimate after a synchronization from scratch) by at most
+``max_jump + max_drift · elapsed``: fleet time is checked against the local monotonic clock.
+An estimate outside those bounds is not applied, and the clock is marked unsynchronized (the
+robot holds) until the estimates come back within them; only a master restart sets a new
+anchor. A sustained jump (above) is therefore held too: the master's fleet clock is its local
+monotonic clock, which does not jump while the same incarnation runs, so a jump of its answers
+is a fault of the master or of the network, not a new time base. A master that walks its
+answers by 20 ms a second in steps under ``max_jump`` is held within a few seconds.
+
+The error promised while synchronized: against an honest master, at most half the round trip
+of the exchanges used (``max_round_trip / 2``, 25 ms; about 0.1 ms on a quiet LAN) plus
+``max_drift`` times the time since the estimate was made; against any master, the clock never
+moves further than the bound (b) from its anchor.
+
 For simulation, :class:`SkewedClock` gives a process a local clock with an injected offset and
 drift, so the synchronization is really exercised.
 """
@@ -78,6 +95,27 @@ class ClockSample:
     local: float
     offset: float
     round_trip: float
+
+
+SETTLE_S = 2.0  # a clock held for its bounds is judged again over exchanges spanning this long [s]
+
+
+@dataclass(frozen=True)
+class _Fit:
+    """The offset line through the best recent exchanges: ``offset`` [s] at local time
+    ``reference`` [s], ``drift`` [s/s]; ``unsure``: the drift the exchanges' round trips cannot
+    tell from zero [s/s]; ``newest`` the local time of the newest exchange used and ``spread``
+    the local time they span [s]."""
+
+    offset: float
+    drift: float
+    reference: float
+    unsure: float
+    newest: float
+    spread: float
+
+    def offset_at(self, local: float) -> float:
+        return self.offset + self.drift * (local - self.reference)
 
 
 class FleetClock:
@@ -164,6 +202,8 @@ class ClockSynchronizer:
         jump_samples: how many agreeing samples in a row make a larger change real.
         window: how many recent exchanges the estimate considers.
         best: how many of them (smallest round trips) define it.
+        max_drift: the largest rate between the master's clock and the local one [s/s] (the
+            two oscillators' tolerances together, with margin).
     """
 
     def __init__(
@@ -177,6 +217,7 @@ class ClockSynchronizer:
         jump_samples: int = 4,
         window: int = 64,
         best: int = 16,
+        max_drift: float = 500e-6,
     ) -> None:
         self.session, self.identity, self.fleet, self.clock = session, identity, identity.fleet, clock
         self.master, self.max_round_trip, self.max_jump, self.jump_samples = (
@@ -186,7 +227,10 @@ class ClockSynchronizer:
             jump_samples,
         )
         self.samples: deque[ClockSample] = deque(maxlen=window)
-        self.best = best
+        self.best, self.max_drift = best, max_drift
+        self.out_of_bounds = 0  # estimates refused for their drift or their walk from the anchor
+        self._anchor: tuple[float, float] | None = None  # (local, offset) of the first estimate
+        self._bounds_problem: str | None = None  # why the clock is held, while it is
         self._seq = 0
         self.failures = 0
         self.rejected: Counter[str] = Counter()
@@ -292,6 +336,7 @@ class ClockSynchronizer:
             self.samples.clear()
             self._pending.clear()
             self.samples.append(sample)
+            self._anchor = None  # a new time base
         return sample
 
     def _reject(self, reason: str) -> None:
@@ -357,11 +402,16 @@ class ClockSynchronizer:
             self.samples.clear()
             self.samples.extend(self._pending)
             self._pending.clear()
-            self.clock.invalidate()  # re-estimated from the new samples by _apply
+            self.clock.invalidate()  # re-estimated from the new samples by _apply, held by its anchor
             return True
 
     def estimate(self) -> tuple[float, float, float] | None:
         """(offset at reference, drift, reference local time) from the best recent exchanges."""
+        fit = self._fit()
+        return None if fit is None else (fit.offset, fit.drift, fit.reference)
+
+    def _fit(self) -> _Fit | None:
+        """The line through the best recent exchanges (see :class:`_Fit`)."""
         with self._lock:
             samples = list(self.samples)
         if not samples:
@@ -371,10 +421,34 @@ class ClockSynchronizer:
         offset = np.array([sample.offset for sample in chosen])
         reference = float(np.mean(local))
         spread = float(np.ptp(local))
+        newest = float(np.max(local))
         if len(chosen) >= 4 and spread > 1.0:  # drift is only observable over some time
             drift, intercept = np.polyfit(local - reference, offset, 1)
-            return float(intercept), float(drift), reference
-        return float(np.median(offset)), 0.0, reference
+            # Each offset is off by at most half its round trip: two of them, ``spread`` apart.
+            unsure = max(sample.round_trip for sample in chosen) / spread
+            return _Fit(float(intercept), float(drift), reference, unsure, newest, spread)
+        return _Fit(float(np.median(offset)), 0.0, reference, 0.0, newest, spread)
+
+    def _out_of_bounds(self, fit: _Fit) -> str | None:
+        """Why this estimate leaves the bounds of the module docstring, or None."""
+        if abs(fit.drift) > self.max_drift + fit.unsure:
+            return (
+                f"the time master's clock runs {fit.drift * 1e6:+.0f} ppm against this one "
+                f"(bound {self.max_drift * 1e6:.0f})"
+            )
+        if self._bounds_problem is not None and fit.spread < SETTLE_S:
+            return self._bounds_problem  # not yet seen long enough to tell its drift
+        if self._anchor is None:
+            return None
+        anchor_local, anchor_offset = self._anchor
+        moved = fit.offset_at(fit.newest) - anchor_offset
+        elapsed = max(0.0, fit.newest - anchor_local)
+        bound = self.max_jump + self.max_drift * elapsed
+        if abs(moved) > bound:
+            return (
+                f"the time master's answers moved {moved * 1e3:+.1f} ms in {elapsed:.1f} s (bound {bound * 1e3:.1f} ms)"
+            )
+        return None
 
     def synchronize(self, exchanges: int = 16, timeout: float = 5.0) -> None:
         """Block until ``exchanges`` succeeded (at least 1) or raise :class:`ClockSyncError`."""
@@ -390,9 +464,29 @@ class ClockSynchronizer:
         self._apply()
 
     def _apply(self) -> None:
-        estimate = self.estimate()
-        if estimate is not None:
-            self.clock.set_estimate(*estimate)
+        """Apply the current estimate if it is within bounds; else hold the clock unsynchronized."""
+        fit = self._fit()
+        if fit is None:
+            return
+        problem = self._out_of_bounds(fit)
+        if problem is not None:
+            self.out_of_bounds += 1
+            if self._bounds_problem is None:
+                log.warning(
+                    "fleet clock: %s: unsynchronized, the robot holds until the answers come back within bounds "
+                    "or the time master restarts",
+                    problem,
+                )
+            self._bounds_problem = problem
+            self.clock.invalidate()
+            return
+        if self._bounds_problem is not None:
+            log.warning("fleet clock: the time master's answers are within bounds again")
+            self._bounds_problem = None
+        drift = min(max(fit.drift, -self.max_drift), self.max_drift)  # within what the round trips explain
+        if self._anchor is None:
+            self._anchor = (fit.newest, fit.offset_at(fit.newest))
+        self.clock.set_estimate(fit.offset, drift, fit.reference)
 
     def start(self, period: float = 0.5, exchanges: int = 4) -> None:
         """Keep synchronizing in the background: ``exchanges`` every ``period`` seconds, and a

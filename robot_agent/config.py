@@ -128,6 +128,9 @@ class FleetNetwork:
         command_max_age: a stop or resume older than this is ignored (an emergency stop never) [s].
         clock_max_round_trip: the longest clock exchange used [s].
         clock_max_jump: the largest clock offset change taken from one exchange [s].
+        clock_max_drift: the largest rate between the time master's clock and a robot's [s/s];
+            a clock found outside it, or moved further from where it was first synchronized
+            than ``clock_max_jump`` plus this rate over the time since, holds the robot.
         robot_names: the mTLS certificate common names of robot 0, 1, …; with ``station_names``
             they define the fleet's access control (empty: none).
         station_names: the common names of the operator stations' certificates.
@@ -144,6 +147,7 @@ class FleetNetwork:
     command_max_age: float = _NETWORK.command_max_age_s
     clock_max_round_trip: float = _NETWORK.clock_max_round_trip_ms / 1000.0
     clock_max_jump: float = _NETWORK.clock_max_jump_ms / 1000.0
+    clock_max_drift: float = _NETWORK.clock_max_drift_ppm * 1e-6
     robot_names: tuple[str, ...] = ()
     station_names: tuple[str, ...] = ()
     state_rate: float = _NETWORK.state_rate_hz
@@ -157,6 +161,7 @@ class FleetNetwork:
             master=LEADER,
             max_round_trip=self.clock_max_round_trip,
             max_jump=self.clock_max_jump,
+            max_drift=self.clock_max_drift,
         )
 
 
@@ -310,6 +315,7 @@ def network_from_table(table: NetworkTable, place: Place) -> FleetNetwork:
         command_max_age=table.command_max_age_s,
         clock_max_round_trip=table.clock_max_round_trip_ms / 1000.0,
         clock_max_jump=table.clock_max_jump_ms / 1000.0,
+        clock_max_drift=table.clock_max_drift_ppm * 1e-6,
         robot_names=members.robots,
         station_names=members.stations,
         state_rate=table.state_rate_hz,

@@ -119,6 +119,10 @@ class NetworkTable(Schema, frozen=True):
     clock_max_jump_ms: Annotated[float, Meta(ge=1.0, le=10_000.0, description="largest offset change per exchange")] = (
         50.0
     )
+    clock_max_drift_ppm: Annotated[
+        float,
+        Meta(ge=1.0, le=100_000.0, description="largest rate between two robots' clocks; beyond it a robot holds"),
+    ] = 500.0
     state_rate_hz: Annotated[
         float, Meta(ge=1.0, le=1000.0, description="each robot's state message: this often, and on a change of state")
     ] = 10.0

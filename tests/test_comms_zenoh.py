@@ -84,6 +84,56 @@ def test_clock_sync_with_injected_offset_and_drift_is_within_a_millisecond(offse
     assert np.percentile(errors, 95) <= bound, (np.percentile(errors, 95), used)
 
 
+class SteppingClock:
+    """A local clock that steps ``step`` [s] forward every ``every`` [s] (each step under the
+    synchronizer's max_jump, so no single answer looks like a jump)."""
+
+    def __init__(self, step: float, every: float) -> None:
+        self.step, self.every, self._origin = step, every, time.monotonic()
+
+    def now(self) -> float:
+        now = time.monotonic()
+        return now + self.step * int((now - self._origin) / self.every)
+
+
+@pytest.mark.parametrize(
+    "walk",
+    [SkewedClock(drift=0.02), SteppingClock(step=0.04, every=1.0)],
+    ids=["ramp 20 ms per s", "steps of 40 ms each second"],
+)
+def test_a_time_master_that_walks_its_answers_leaves_the_follower_unsynchronized(walk):
+    """A master whose answers move by less than max_jump at a time, but far more than any
+    oscillator drifts: the follower's clock must not follow it beyond max_jump plus the drift
+    bound over the elapsed time, and must say it is unsynchronized (the robot holds) for as long
+    as the walk goes on."""
+    with session_pair() as (master_session, follower_session, _):
+        server = ClockServer(master_session, Identity.new("lab", 0), FleetClock(walk))
+        follower = FleetClock()
+        sync = ClockSynchronizer(follower_session, Identity.new("lab", 2), follower)
+        sync.synchronize(exchanges=16, timeout=5.0)
+        first, since = follower.offset(), time.monotonic()
+        sync.start(period=0.2, exchanges=4)
+        readings = []  # (s since the first estimate, synchronized, offset moved [s])
+        deadline = since + 30.0
+        while time.monotonic() < deadline and follower.synchronized:
+            readings.append((time.monotonic() - since, follower.synchronized, follower.offset() - first))
+            time.sleep(0.02)
+        held_from = time.monotonic()
+        while time.monotonic() < held_from + 2.0:  # the walk goes on: so does the hold
+            readings.append((time.monotonic() - since, follower.synchronized, follower.offset() - first))
+            time.sleep(0.02)
+        sync.close()
+        server.close()
+    followed = [
+        (t, moved)
+        for t, synchronized, moved in readings
+        if synchronized and abs(moved) > sync.max_jump + sync.max_drift * t + 0.005
+    ]
+    assert not followed, followed[:3]
+    assert not any(synchronized for t, synchronized, _ in readings if t >= held_from - since), "synchronized again"
+    assert sync.out_of_bounds >= 1
+
+
 def test_clock_sync_without_a_master_fails_clearly():
     with session_pair() as (_, follower_session, _):
         sync = ClockSynchronizer(follower_session, Identity.new("lab", 2), FleetClock())

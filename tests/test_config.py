@@ -424,3 +424,14 @@ def test_a_drive_on_an_identifier_the_bus_already_uses_is_refused_at_load(config
 def test_the_longest_gap_between_cycles_is_twice_the_longest_period(config_dir):
     robot = load_robot_config(config_dir / "robot.toml")
     assert robot.sampling.maximum == 0.075 and robot.supervisor.max_cycle_gap_s == pytest.approx(0.15)
+
+
+def test_the_clock_drift_bound_reaches_the_synchronizer(config_dir):
+    from comms.clock import FleetClock
+    from comms.publisher import Identity
+
+    replace(config_dir / "fleet.toml", "clock_max_drift_ppm = 500", "clock_max_drift_ppm = 200")
+    network = load_robot_config(config_dir / "robot.toml").fleet.network
+    assert network.clock_max_drift == pytest.approx(200e-6)
+    sync = network.clock_synchronizer(None, Identity.new("lab", 1), FleetClock())
+    assert sync.max_drift == pytest.approx(200e-6) and sync.max_jump == pytest.approx(0.05)

@@ -178,6 +178,11 @@ def test_a_scenario_file_sets_robots_start_poses_and_faults(tmp_path, capsys):
         (SCENARIO.replace("duration_s = 8.0", "duration_s = 8.0\ncolour = 1"), [], "colour: unknown key"),
         (SCENARIO, ["--robots", "6"], "robots.count: 6 robots need followers 1..5"),
         (SCENARIO.replace("at_s = 4.0", "at_s = 9.0"), [], "after the end"),
+        (
+            SCENARIO.replace("clock_offset_s = 0.1", "clock_drift = 0.0008"),
+            [],
+            "clock_drift: 0.0008 is beyond the fleet's clock_max_drift_ppm = 500",
+        ),
     ],
 )
 def test_bad_scenarios_exit_2_with_one_line(tmp_path, capsys, text, argv, message):

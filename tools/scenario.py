@@ -223,6 +223,13 @@ def check(scenario: Scenario, place: Place | None = None) -> Scenario:
             raise error("faults", f"robot {fault.robot} does not run (robots 0..{len(scenario.robots) - 1})")
         if fault.at >= scenario.duration:
             raise error("faults", f"a fault at {fault.at:g} s is after the end ({scenario.duration:g} s)")
+    bound = scenario.fleet.network.clock_max_drift
+    if abs(scenario.clock_drift) > bound:
+        raise error(
+            "clock_drift",
+            f"{scenario.clock_drift:g} is beyond the fleet's clock_max_drift_ppm = {bound * 1e6:g}: "
+            "every follower would hold",
+        )
     for moment in scenario.snapshots_s or ():
         if moment < 0.0:
             raise error("snapshots_s", f"{moment:g} s is before the start")
