@@ -24,7 +24,7 @@ from typing import Union
 
 import msgspec
 
-SCHEMA_VERSION = 2  # 2: the envelope carries the sender's incarnation
+SCHEMA_VERSION = 3  # 2: the envelope carries the sender's incarnation; 3: latches and their acknowledgements
 MAX_PAYLOAD_BYTES = 8192
 MAX_HORIZON = 200
 MAX_PATH_RATE = 10.0  # m/s; a plan beyond this is corrupt, not fast
@@ -35,6 +35,7 @@ MAX_ARC = 1e7  # m: a leader's cumulative arc length s lies in ±MAX_ARC (it may
 MAX_COORDINATE = 1e4  # m: poses lie within ±10 km of the field's origin
 MAX_ROBOT_ID = 255
 MAX_INCARNATION = 2**63 - 1
+MAX_LATCH = 2**31 - 1
 COMMAND_ACTIONS = ("stop", "resume", "emergency_stop")
 ALL_ROBOTS = -1
 
@@ -87,6 +88,9 @@ class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
         cycle_ms, solve_ms: the last cycle's duration and NMPC solve time [ms].
         solver_status: the NMPC status; fallbacks: NMPC fallbacks so far.
         safety_state: the safety supervisor's state.
+        latch: the number of the newest stop this incarnation took (1, 2, ...; 0: none yet; a
+            start held for the operator is stop 1). A resume clears a stop only if it names
+            this number: robot_agent.commands.
     """
 
     version: int
@@ -105,14 +109,25 @@ class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
     solver_status: str
     fallbacks: int
     safety_state: str
+    latch: int = 0
+
+
+class Acknowledgement(msgspec.Struct, array_like=True, frozen=True):
+    """A resume's word that its operator saw ``robot``'s state: that incarnation, that latch."""
+
+    robot: int
+    incarnation: int
+    latch: int
 
 
 class Command(msgspec.Struct, tag="cmd", array_like=True, frozen=True):
     """An operator command: stop, resume or emergency stop, for one robot or all (target -1).
 
     ``stamp`` is the sender's fleet time when it sent the command: robots ignore a stop or a
-    resume that is too old, and a resume only clears a stop latched before that time. An
-    emergency stop is never ignored for its age or order."""
+    resume that is too old. An emergency stop is never ignored for its age or order. A resume
+    names in ``acknowledges`` the latch of each robot it resumes, as that robot's state showed
+    it to the operator; a robot whose newest stop it does not name stays stopped, whatever the
+    clocks say."""
 
     version: int
     fleet: str
@@ -122,6 +137,7 @@ class Command(msgspec.Struct, tag="cmd", array_like=True, frozen=True):
     stamp: float
     action: str
     target: int
+    acknowledges: tuple[Acknowledgement, ...] = ()
 
 
 class ClockRequest(msgspec.Struct, tag="clock?", array_like=True, frozen=True):
@@ -231,11 +247,20 @@ def _validate(message: Message) -> None:
             raise InvalidMessage(f"unknown role {message.role!r}")
         if not 0.0 <= message.confidence <= 1.0:
             raise InvalidMessage(f"confidence {message.confidence} outside [0, 1]")
+        if not 0 <= message.latch <= MAX_LATCH:
+            raise InvalidMessage(f"latch {message.latch} outside 0..2^31-1")
     elif isinstance(message, Command):
         if message.action not in COMMAND_ACTIONS:
             raise InvalidMessage(f"unknown command {message.action!r}")
         if not (message.target == ALL_ROBOTS or 0 <= message.target <= MAX_ROBOT_ID):
             raise InvalidMessage(f"command target {message.target} is neither -1 (all) nor a robot id")
+        if len(message.acknowledges) > MAX_ROBOT_ID + 1:
+            raise InvalidMessage(f"{len(message.acknowledges)} acknowledgements, at most {MAX_ROBOT_ID + 1}")
+        for ack in message.acknowledges:
+            if not 0 <= ack.robot <= MAX_ROBOT_ID or not 1 <= ack.incarnation <= MAX_INCARNATION:
+                raise InvalidMessage(f"acknowledgement of robot {ack.robot}, incarnation {ack.incarnation}")
+            if not 0 <= ack.latch <= MAX_LATCH:
+                raise InvalidMessage(f"acknowledged latch {ack.latch} outside 0..2^31-1")
     elif isinstance(message, ClockReply):
         _within("clock", 0.0, MAX_TIME, message.t1, message.t2, message.t3)
     elif isinstance(message, ClockRequest):

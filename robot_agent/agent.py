@@ -115,8 +115,11 @@ class Agent:
             log.warning("no state directory (--state-dir): a stop or a crash will not hold the next start")
         elif self._carried is not None:
             log.warning("the last run left this robot held (%s): it moves after an operator's resume", self._carried)
+        self.identity = Identity.new(self.fleet.name, options.robot_id)
         self.commands = CommandLatch(
             CommandPolicy.of(network.operators, network.command_max_age, network.max_future),
+            options.robot_id,
+            self.identity.incarnation,
             options.start_stopped,
             held=carried_over(self._carried),
         )
@@ -127,7 +130,6 @@ class Agent:
         self.clock = FleetClock(local)
         self.session = open_session(config.comms)
         self._closers.insert(0, self.session.close)
-        self.identity = Identity.new(self.fleet.name, options.robot_id)
         self.role: Role = (
             LeaderRole(config, self.identity, self.clock, start)
             if self.leader
@@ -280,7 +282,7 @@ class Agent:
             now = self.clock.time()
             timed_out = self.options.duration is not None and cycle - started >= self.options.duration
             received = self._take_commands()
-            commanded_stop = self.commands.cycle(received, now)
+            commanded_stop = self.commands.cycle(received)
             if self.commands.resumed:
                 self.role.operator_resumed()
             if self.hold is not None:
@@ -365,6 +367,7 @@ class Agent:
             solver_status=solution.stats.status if solution is not None else "idle",
             fallbacks=solution.stats.fallbacks if solution is not None else 0,
             safety_state=decision.state.value,
+            latch=self.commands.latch,
         )
 
     def _telemetry(

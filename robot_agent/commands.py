@@ -7,12 +7,18 @@ The rules (an emergency stop is never lost):
 * A **stop** and a **resume** are taken only from the fleet's operator ids, and only when their
   stamp (the sender's fleet time) is at most ``max_age`` old and at most ``max_future`` ahead of
   this robot's fleet clock.
-* A latched stop is recorded with this robot's fleet time *when it arrived*. A resume clears it
-  only if it was stamped after that: a resume sent before an emergency stop but delivered after
-  it (or replayed) cannot undo it.
-* Within one control cycle a stop or an emergency stop beats any resume of the same cycle.
-* ``start_stopped`` (or ``held``, a stop carried over a restart): the robot begins held, as if a
-  stop had arrived at its first cycle, so only a resume sent after it started moves it.
+* Every stop or emergency stop taken gets the next **latch number** (1, 2, ... per incarnation),
+  which the robot's state shows. A resume clears the robot's stop only if it *acknowledges* it:
+  it names this robot, this incarnation and its newest latch number, as the operator's station
+  saw them. A stop that arrived after the operator looked (even 10 ms before the resume, with
+  clocks 25 ms apart) has a number the resume does not name: the robot stays stopped. Nothing
+  here compares fleet-clock stamps, so a fleet clock that starts again from a rebooted leader's
+  boot does not keep a stop latched either.
+* Commands of one cycle are applied in their order of arrival: a resume and a later stop leave
+  the robot stopped, a stop and a resume of the same cycle too (the resume names the older
+  number).
+* ``start_stopped`` (or ``held``, a stop carried over a restart): the robot begins held, as
+  latch 1 of its new incarnation, so only a resume that saw this incarnation moves it.
 
 Each refusal is counted by reason in ``refused``.
 """
@@ -20,7 +26,6 @@ Each refusal is counted by reason in ``refused``.
 from __future__ import annotations
 
 import logging
-import math
 from collections import Counter
 from collections.abc import Collection, Iterable
 from dataclasses import dataclass
@@ -48,59 +53,60 @@ class CommandPolicy:
 
 
 class CommandLatch:
-    """The commanded stop of one robot (see the module docstring)."""
+    """The commanded stop of robot ``robot`` in its incarnation ``incarnation`` (see the module
+    docstring)."""
 
-    def __init__(self, policy: CommandPolicy, start_stopped: bool = False, held: str | None = None) -> None:
+    def __init__(
+        self,
+        policy: CommandPolicy,
+        robot: int,
+        incarnation: int,
+        start_stopped: bool = False,
+        held: str | None = None,
+    ) -> None:
         """``held``: begin held for this reason (a stop carried over a restart, robot_agent.hold_file);
         ``start_stopped``: the same, for the reason "waiting for the start command"."""
-        self.policy = policy
+        self.policy, self.robot, self.incarnation = policy, robot, incarnation
         self.reason: str | None = held or ("waiting for the start command" if start_stopped else None)
-        self.latched_at = math.nan if self.reason else -math.inf  # nan: at the first cycle
+        self.latch = 1 if self.reason else 0  # the newest stop's number (0: none yet)
         self.refused: Counter[str] = Counter()
-        self.resumed = False  # the last cycle took an operator's resume (whether or not it cleared a stop)
+        self.resumed = False  # the last cycle took a resume that acknowledged this robot's state
 
     @property
     def holding(self) -> bool:
         return self.reason is not None
 
-    def cycle(self, received: Iterable[tuple[Command, float]], now: float) -> str | None:
-        """Apply this cycle's commands, each with this robot's fleet time when it arrived;
-        returns the reason the robot is held (None: not held by a command)."""
-        if math.isnan(self.latched_at):
-            self.latched_at = now
-        stopped_now = False
-        resumes: list[Command] = []
+    def cycle(self, received: Iterable[tuple[Command, float]]) -> str | None:
+        """Apply this cycle's commands, in order, each with this robot's fleet time when it
+        arrived; returns the reason the robot is held (None: not held by a command)."""
+        self.resumed = False
         for command, arrived in received:
             if command.action == EMERGENCY_STOP:
-                self._latch("emergency stop", arrived, command)
-                stopped_now = True
-            elif self._acceptable(command, arrived):
-                if command.action == STOP:
-                    if self.reason != "emergency stop":
-                        self._latch("stop command", arrived, command)
-                    else:
-                        self.latched_at = max(self.latched_at, arrived)
-                    stopped_now = True
-                elif command.action == RESUME:
-                    resumes.append(command)
-        self.resumed = False
-        for resume in resumes:
-            if stopped_now:
-                self._refuse("resume in the same cycle as a stop", resume)
-            elif self.reason is not None and resume.stamp <= self.latched_at:
-                self._refuse("resume older than the stop it would clear", resume)
-            else:
-                self.resumed = True
-                if self.reason is not None:
-                    log.warning("resume from %d clears: %s", resume.sender, self.reason)
-                    self.reason = None
+                self._latch("emergency stop", command)
+            elif not self._acceptable(command, arrived):
+                continue
+            elif command.action == STOP:
+                self._latch("stop command" if self.reason != "emergency stop" else self.reason, command)
+            elif command.action == RESUME:
+                self._resume(command)
         return self.reason
 
-    def _latch(self, reason: str, arrived: float, command: Command) -> None:
+    def _latch(self, reason: str, command: Command) -> None:
         if self.reason != reason:
-            log.warning("%s from %d", reason, command.sender)
+            log.warning("%s from %d (stop %d)", reason, command.sender, self.latch + 1)
         self.reason = reason
-        self.latched_at = arrived if self.latched_at == -math.inf else max(self.latched_at, arrived)
+        self.latch += 1
+
+    def _resume(self, command: Command) -> None:
+        mine = [ack for ack in command.acknowledges if ack.robot == self.robot]
+        if not any(ack.incarnation == self.incarnation and ack.latch == self.latch for ack in mine):
+            seen = ", ".join(f"stop {ack.latch} of incarnation {ack.incarnation}" for ack in mine) or "nothing"
+            self._refuse(f"resume acknowledges {seen}, not this robot's newest stop", command, "unacknowledged")
+            return
+        self.resumed = True
+        if self.reason is not None:
+            log.warning("resume from %d clears stop %d: %s", command.sender, self.latch, self.reason)
+            self.reason = None
 
     def _acceptable(self, command: Command, arrived: float) -> bool:
         policy = self.policy
@@ -116,7 +122,9 @@ class CommandLatch:
             return False
         return True
 
-    def _refuse(self, reason: str, command: Command) -> None:
+    def _refuse(self, why: str, command: Command, reason: str | None = None) -> None:
+        """Count a refusal under ``reason`` (``why`` by default); log the first of each reason."""
+        reason = reason or why
         if self.refused[reason] == 0:
-            log.warning("command %s from %d refused: %s", command.action, command.sender, reason)
+            log.warning("command %s from %d refused: %s", command.action, command.sender, why)
         self.refused[reason] += 1

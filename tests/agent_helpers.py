@@ -119,24 +119,31 @@ def listen_port(config: FilePath) -> int:
 
 def operator_command(ports: tuple[int, ...], action: str, target: int = -1) -> None:
     """What ``omni-fleet`` does: a station (operator 200) on the fleet clock sends ``action``
-    (three times, as the tool does)."""
+    (three times, as the tool does); a resume acknowledges the robots' stops as their states
+    showed them after 0.5 s of listening."""
     import time
 
+    from comms import topics
+    from comms.messages import RobotState
     from comms.publisher import Identity
+    from comms.receiver import Receiver
     from comms.session import SessionSettings, open_session
     from robot_agent.config import FleetNetwork
-    from tools.fleet import command_publisher, synchronized_clock
+    from tools.fleet import acknowledgements, command_publisher, synchronized_clock
 
     session = open_session(SessionSettings(connect=tuple(f"tcp/127.0.0.1:{port}" for port in ports)))
     try:
         identity = Identity.new("lab", 200)
+        states = Receiver(session, topics.robot_state("lab"), RobotState, "lab")
         clock = synchronized_clock(session, identity, FleetNetwork(), timeout=5.0)
         publisher = command_publisher(session, identity, action, clock.time)
         time.sleep(0.5)
+        acknowledges = acknowledgements(states, target) if action == "resume" else ()
         for _ in range(3):
-            publisher.put(action=action, target=target)
+            publisher.put(action=action, target=target, acknowledges=acknowledges)
             time.sleep(0.05)
         publisher.close()
+        states.close()
     finally:
         session.close()
 

@@ -127,16 +127,21 @@ def running_leader_and_station(tmp_path, seconds: float):
 
 
 def test_an_emergency_stop_holds_until_resumed(tmp_path):
-    from tools.fleet import command_publisher
+    from comms import topics
+    from comms.messages import RobotState
+    from comms.receiver import Receiver
+    from tools.fleet import acknowledgements, command_publisher
 
     with running_leader_and_station(tmp_path, 9) as (process, operator, identity, clock):
+        states = Receiver(operator, topics.robot_state("lab", 0), RobotState, "lab")
         estop = command_publisher(operator, identity, "emergency_stop", clock.time)
         commands = command_publisher(operator, identity, "resume", clock.time)
         time.sleep(1.0)
         estop.put(action="emergency_stop", target=-1)
         time.sleep(2.0)
-        commands.put(action="resume", target=0)
+        commands.put(action="resume", target=0, acknowledges=acknowledgements(states, 0))
         code, output = finish(process)
+        states.close()
     assert code == 0, output
     log = rows(tmp_path, 0)
     states = [row["state"] for row in log]
@@ -158,7 +163,7 @@ def test_the_state_goes_out_at_its_rate_and_at_once_on_a_change_of_safety_state(
     from comms import topics
     from comms.messages import RobotState
     from comms.receiver import Receiver
-    from tools.fleet import command_publisher
+    from tools.fleet import acknowledgements, command_publisher
 
     heard: list[RobotState] = []
     with running_leader_and_station(tmp_path, 7) as (process, operator, identity, clock):
@@ -167,7 +172,7 @@ def test_the_state_goes_out_at_its_rate_and_at_once_on_a_change_of_safety_state(
         time.sleep(1.5)
         commands.put(action="stop", target=0)
         time.sleep(1.5)
-        commands.put(action="resume", target=0)
+        commands.put(action="resume", target=0, acknowledges=acknowledgements(states, 0))
         code, output = finish(process)
         states.close()
     assert code == 0, output

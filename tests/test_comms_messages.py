@@ -15,6 +15,7 @@ from comms import topics
 from comms.messages import (
     MAX_PAYLOAD_BYTES,
     SCHEMA_VERSION,
+    Acknowledgement,
     ClockReply,
     ClockRequest,
     Command,
@@ -80,7 +81,9 @@ def command(**changes) -> Command:
 MESSAGES = [
     plan(),
     state(),
+    state(latch=3),
     command(),
+    command(action="resume", acknowledges=(Acknowledgement(1, 77, 3), Acknowledgement(2, 78, 0))),
     ClockRequest(version=SCHEMA_VERSION, fleet="lab", sender=1, incarnation=11, seq=5, t1=100.25),
     ClockReply(version=SCHEMA_VERSION, fleet="lab", sender=0, incarnation=7, seq=5, t1=100.25, t2=100.5, t3=100.5001),
 ]
@@ -101,6 +104,11 @@ def raw(message) -> bytes:
 @pytest.mark.parametrize(
     "payload, reason",
     [
+        (raw(state(latch=-1)), "latch -1 outside"),
+        (raw(command(acknowledges=(Acknowledgement(300, 1, 1),))), "acknowledgement of robot 300"),
+        (raw(command(acknowledges=(Acknowledgement(1, 0, 1),))), "acknowledgement of robot 1, incarnation 0"),
+        (raw(command(acknowledges=(Acknowledgement(1, 1, 2**31),))), "acknowledged latch 2147483648 outside"),
+        (raw(command(acknowledges=(Acknowledgement(1, 1, 1),) * 257)), "257 acknowledgements, at most 256"),
         (raw(plan(version=1)), "schema version 1"),
         (raw(plan(stamp=math.nan)), "stamp nan outside"),
         (raw(plan(stamp=-1e300)), "stamp -1e+300 outside"),

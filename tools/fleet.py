@@ -54,7 +54,7 @@ from pathlib import Path as FilePath
 from comms import topics
 from comms.access_control import fleet_access_control
 from comms.clock import ClockSyncError, FleetClock
-from comms.messages import ALL_ROBOTS, Command, RobotState
+from comms.messages import ALL_ROBOTS, Acknowledgement, Command, RobotState
 from comms.preflight import certificate_subject
 from comms.presence import Presence
 from comms.publisher import COMMAND_QOS, Identity, Publisher
@@ -206,7 +206,7 @@ def format_state(state: RobotState, age: float) -> str:
         f"robot {state.sender}  {state.role:8s} {state.safety_state:18s} "
         f"pose ({x:+6.2f}, {y:+6.2f}, {theta:+5.2f})  error ({ex * 100:+5.1f} cm, {ey * 100:+5.1f} cm, "
         f"{etheta:+5.2f} rad)  confidence {state.confidence:.2f}  solve {state.solve_ms:4.1f} ms  "
-        f"cycle {state.cycle_ms:4.1f} ms  {state.solver_status}  seen {age:.1f} s ago"
+        f"cycle {state.cycle_ms:4.1f} ms  {state.solver_status}  stop {state.latch}  seen {age:.1f} s ago"
     )
 
 
@@ -317,14 +317,27 @@ def live_command(session, station: StationConfig, args) -> int:
     return 0
 
 
-def send_command(publisher: Publisher, action: str, target: int = ALL_ROBOTS) -> Command:
-    """Publish an operator command for ``target`` (a robot id, or all robots).
+def acknowledgements(states: Receiver, target: int = ALL_ROBOTS) -> tuple[Acknowledgement, ...]:
+    """What a resume for ``target`` acknowledges: each addressed robot's newest stop as its
+    newest state shows it (robots not heard yet are not acknowledged, and stay stopped)."""
+    robots = states.senders() if target == ALL_ROBOTS else [target]
+    newest = [(robot, states.latest(robot)) for robot in sorted(robots)]
+    return tuple(
+        Acknowledgement(robot, latest[0].incarnation, latest[0].latch) for robot, latest in newest if latest is not None
+    )
+
+
+def send_command(
+    publisher: Publisher, action: str, target: int = ALL_ROBOTS, acknowledges: tuple[Acknowledgement, ...] = ()
+) -> Command:
+    """Publish an operator command for ``target`` (a robot id, or all robots); a resume names
+    the stops it ``acknowledges`` (:func:`acknowledgements`).
 
     The same message (one seq, one stamp) goes out three times, 20 ms apart: robots act on a
     seq once, so the repeats only cover a lost sample. The publisher's incarnation is new for
     every run of the tool, so robots never drop its seq as old.
     """
-    message = publisher.message(action=action, target=target)
+    message = publisher.message(action=action, target=target, acknowledges=acknowledges)
     for _ in range(3):
         publisher.resend(message)
         time.sleep(0.02)
@@ -369,8 +382,13 @@ def command_command(session, station: StationConfig, args) -> int:
         link = time.monotonic() + min(args.wait, 1.0)
         while time.monotonic() < link and not _seen(states, args.robot):
             time.sleep(0.02)
+        acknowledges: tuple[Acknowledgement, ...] = ()
+        if action == "resume":  # it clears only the stops this station has seen: every robot's newest state
+            if args.robot == ALL_ROBOTS:
+                time.sleep(0.3)  # robots publish at 10 Hz: a moment to hear every one
+            acknowledges = acknowledgements(states, args.robot)
         sent = time.monotonic()
-        send_command(publisher, action, args.robot)
+        send_command(publisher, action, args.robot, acknowledges)
         done: set[int] = set()
         expected: set[int] = set()
         deadline = sent + args.wait

@@ -203,14 +203,14 @@ class FleetWatch:
         """The start command: the leader, held still until now, starts; the followers follow."""
         from comms.publisher import Identity
         from robot_agent.config import FleetNetwork
-        from tools.fleet import OPERATOR_ID, command_publisher, send_command, synchronized_clock
+        from tools.fleet import OPERATOR_ID, acknowledgements, command_publisher, send_command, synchronized_clock
 
         # As an operator station would: stamped on the fleet clock (the leader is the time master).
         identity = Identity.new(self.fleet, OPERATOR_ID)
         clock = synchronized_clock(self.session, identity, FleetNetwork(), timeout=5.0)
         publisher = command_publisher(self.session, identity, "resume", clock.time)
         try:
-            send_command(publisher, "resume", LEADER)
+            send_command(publisher, "resume", LEADER, acknowledgements(self.states, LEADER))
         finally:
             publisher.close()
 
