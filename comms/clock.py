@@ -87,6 +87,10 @@ class SkewedClock:
         elapsed = time.monotonic() - self._origin
         return self._origin + self.offset + elapsed * (1.0 + self.drift)
 
+    def step(self, seconds: float) -> None:
+        """The clock jumps by ``seconds`` (a simulated fault: real monotonic clocks do not)."""
+        self.offset += seconds
+
 
 @dataclass(frozen=True)
 class ClockSample:

@@ -125,9 +125,13 @@ class Agent:
         )
         self._exit_reason = ""
         self.notifier = Notifier()
-        skewed = options.sim and (options.clock_offset or options.clock_drift)
+        stepped = any(kind == "clock" for _, kind, _ in options.sim_faults)
+        skewed = options.sim and (options.clock_offset or options.clock_drift or stepped)
         local = SkewedClock(offset=options.clock_offset, drift=options.clock_drift) if skewed else None
+        if local is not None:
+            self.hardware.clock_step = local.step
         self.clock = FleetClock(local)
+        self._faults_logged = 0  # of hardware.injected
         self.session = open_session(config.comms)
         self._closers.insert(0, self.session.close)
         self.role: Role = (
@@ -402,6 +406,9 @@ class Agent:
                 row["errors"] = list(errors)
                 row["reference_velocity"] = list(self.role.reference_velocity)
             self.role.log_fields(row, solution)
+            if len(self.hardware.injected) > self._faults_logged:  # the simulated world's, this cycle
+                row["sim_faults"] = [kind for kind, _ in self.hardware.injected[self._faults_logged :]]
+                self._faults_logged = len(self.hardware.injected)
             if self.options.sim:
                 # All simulated robots share this machine's monotonic clock: with an unskewed time
                 # master (omni-sim's leader), fleet time minus it is the synchronization error.

@@ -48,17 +48,20 @@ def _pose(text: str) -> tuple[float, float, float]:
 
 
 def _fault(text: str) -> tuple[float, str, float]:
-    """(seconds, kind, the drive's node id or the camera's or plans' outage [s])."""
+    """(seconds, kind, the drive's node id, the camera's or plans' outage [s] or the clock's step [s])."""
     try:
         kind, rest = text.split("@")
         seconds, node = rest.split(":")
-        if kind not in ("overcurrent", "silence", "camera", "plans"):
+        if kind not in ("overcurrent", "silence", "camera", "plans", "clock"):
             raise ValueError
-        return float(seconds), kind, float(node) if kind in ("camera", "plans") else int(node)
+        value = float(node) if kind in ("camera", "plans", "clock") else int(node)
+        if not (math.isfinite(float(seconds)) and math.isfinite(value)):
+            raise ValueError
+        return float(seconds), kind, value
     except ValueError:
         raise argparse.ArgumentTypeError(
-            "expected overcurrent@SECONDS:NODE, silence@SECONDS:NODE, camera@SECONDS:OUTAGE_S or "
-            f"plans@SECONDS:OUTAGE_S, got {text!r}"
+            "expected overcurrent@SECONDS:NODE, silence@SECONDS:NODE, camera@SECONDS:OUTAGE_S, "
+            f"plans@SECONDS:OUTAGE_S or clock@SECONDS:STEP_S, got {text!r}"
         ) from None
 
 
@@ -113,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KIND@SECONDS:N",
         help="(--sim) inject a fault SECONDS after the robot first runs: a drive's overcurrent@3:2 or silence@5:1,"
         " or a camera without frames for OUTAGE_S seconds (0: for good), camera@4:2, or no leader plans reaching"
-        " this robot for OUTAGE_S seconds, plans@4:2 (repeatable)",
+        " this robot for OUTAGE_S seconds, plans@4:2, or this robot's clock jumping by STEP_S, clock@4:0.5"
+        " (repeatable)",
     )
     parser.add_argument("--sync-timeout", type=float, default=10.0, help="followers: wait for the leader's clock [s]")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))

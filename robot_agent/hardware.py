@@ -38,7 +38,7 @@ log = logging.getLogger("omni-agent")
 
 SIMULATED_CAMERA_THREAD = "sim camera"
 
-Fault = tuple[float, str, float]  # (seconds after the robot first may move, kind, node or outage [s])
+Fault = tuple[float, str, float]  # (seconds after the robot first may move, kind, node, outage or step [s])
 
 
 @dataclass
@@ -52,6 +52,10 @@ class Hardware:
     # Set while the simulated world keeps the leader's plans from this robot (a cut radio link);
     # never on a robot.
     plans_cut: threading.Event = field(default_factory=threading.Event)
+    # The simulated world's faults fired so far, (kind, value), for the run log; never on a robot.
+    injected: list[tuple[str, float]] = field(default_factory=list)
+    # Steps this robot's local clock by the given seconds (set by the agent in simulation).
+    clock_step: Callable[[float], None] | None = None
     # CPU seconds of the loop's thread spent stepping a simulated body (see simulation_on_agent).
     _body_cpu_s: float = field(default=0.0, init=False)
 
@@ -161,7 +165,11 @@ class SimulatedHardware(Hardware):
 
     def _inject(self, kind: str, value: float) -> None:
         log.warning("simulation: injecting %s (%g)", kind, value)
-        if kind == "overcurrent":
+        self.injected.append((kind, value))
+        if kind == "clock":  # value: the step [s]
+            if self.clock_step is not None:
+                self.clock_step(value)
+        elif kind == "overcurrent":
             self.drives.inject_overcurrent(int(value), persistent=True)
         elif kind == "silence":
             self.drives.silence(int(value))

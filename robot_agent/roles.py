@@ -262,5 +262,8 @@ class FollowerRole:
 
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None:
         row["plans"] = self.estimator.plans
+        age = self.estimator.age(row["t"])
+        if math.isfinite(age):
+            row["plan_age"] = age
         if solution is not None:
             row["reference"] = list(self.reference)

@@ -191,3 +191,27 @@ def test_a_follower_that_ran_and_then_lost_its_plans_stops_the_leader_until_it_r
     waiting for plans was no reason), and the robots behind followed their references through
     the stopped one."""
     leader_waits_while_the_follower_stops(tmp_path, "plans@4:2.5", "waiting_for_leader", 1.5)
+
+
+def test_a_follower_whose_clock_jumps_holds_and_the_leader_waits_for_it(tmp_path):
+    """The follower's local clock jumps 0.5 s ahead after it ran for 4 s (a simulated fault: a
+    robot's monotonic clock does not jump). Its plans look 0.5 s old at once, and its clock
+    synchronizer holds it: a jump of the time master's answers is no new time base. The leader
+    waits for it; it stays held (only a restart synchronizes it from scratch)."""
+    lead, follow = leader_and_follower(tmp_path, 13.0, ("--sim-fault", "clock@4:0.5"))
+    try:
+        code, output = finish(lead, timeout=60)
+        follower_code, follower_output = finish(follow, timeout=30)
+    finally:
+        kill_all((lead, follow))
+    assert code == 0 and follower_code == 0, output + follower_output
+    follower_log = rows(tmp_path, 1)
+    (jumped,) = [row["t"] for row in follower_log if row.get("sim_faults") == ["clock"]]
+    running = [row for row in follower_log if row["state"] == "running"]
+    assert running and all(row["plan_age"] <= 0.5 for row in running)  # never on a stale plan
+    assert all(row["t"] < jumped + 0.05 for row in running)  # held from the jump on
+    assert follower_log[-1]["state"] == "synchronizing", follower_log[-1]
+    assert "unsynchronized, the robot holds" in follower_output
+    log = rows(tmp_path, 0)
+    late = [row for row in log if row["t"] > jumped + 3.0]
+    assert late and all(row["desired_speed"] == 0.0 for row in late[-5:])

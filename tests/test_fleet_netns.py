@@ -1,18 +1,7 @@
-"""The fleet on a LAN of network namespaces, with the deployment's own files (issue 20, part 3).
-
-Each robot and the base station is a host of its own (``tests/netns_helpers.py``), at the address
-the deployment gives it (``deploy/robots/``: 192.168.50.11-13, the station at .1), and every
-agent runs with the deployment's robot file: mutual TLS with certificates made by
-``deploy/fleet-certificates.sh`` and the peer mesh of those files. The hardware is swapped
-(``--sim``: simulated drives and camera), the camera model file the robot file names is written
-as the nominal model (``omni-calibrate camera`` would write it on a robot), and the drives'
-host-heartbeat timeout is raised from the files' 250 ms to :data:`HEARTBEAT_TIMEOUT_MS`: here three
-robots and their simulated hardware share one two-core computer at normal priority, where each
-robot has a computer of its own and the unit's SCHED_FIFO. In CI a stall of the whole machine
-longer than 250 ms once quick-stopped a follower's drives (EMCY 0x8130), as it should on a robot;
-a 130 ms stall of all three agents at the same instant was seen on this machine too. These tests
-are about the network; the heartbeat's own tests are in ``test_agent_safety.py`` and, across
-processes on SocketCAN, ``test_hil_vcan.py``.
+"""The fleet on a LAN of network namespaces, with the deployment's own files
+(``tests/lan_fleet.py``: its hosts, mutual TLS, the drives' heartbeat timeout raised for a shared
+two-core computer). These tests are about the network; the heartbeat's own tests are in
+``test_agent_safety.py`` and, across processes on SocketCAN, ``test_hil_vcan.py``.
 
 Checks: the formation runs across the LAN; cutting the leader's cable holds the followers within
 the plan timeout and restoring it resumes the fleet; the station's ``omni-fleet estop`` stops
@@ -27,7 +16,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -36,22 +24,8 @@ from pathlib import Path
 
 import pytest
 from agent_helpers import finish, kill_all, read_until, rows, start
+from lan_fleet import AGENTS, HOSTS, ROUTER_SCRIPT, deployment
 from netns_helpers import Lan, LanUnavailable, check_available
-
-from localization.camera import CameraModel
-from robot_agent.camera_file import camera_file_text
-
-DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
-HOSTS = {"omni-1": "192.168.50.11", "omni-2": "192.168.50.12", "omni-3": "192.168.50.13", "base": "192.168.50.1"}
-# (host, role, formation slot, robot file)
-AGENTS = (
-    ("omni-1", "leader", 0, "leader.toml"),
-    ("omni-2", "follower", 1, "follower1.toml"),
-    ("omni-3", "follower", 2, "follower2.toml"),
-)
-ROUTER = "tls/192.168.50.1:7447"
-DEPLOYED_HEARTBEAT = "heartbeat_timeout_ms = 250"
-HEARTBEAT_TIMEOUT_MS = 1000
 
 pytestmark = [pytest.mark.netns, pytest.mark.timeout(240)]
 
@@ -64,43 +38,6 @@ def lan():
         pytest.skip(str(exc))
     with Lan(HOSTS) as made:
         yield made
-
-
-def deployment(folder: Path, router: bool = False) -> Path:
-    """The deployment's files in ``folder``: robot, station and fleet files as shipped (the drives'
-    heartbeat timeout raised, see above), the fleet's
-    certificates, and the nominal camera model. With ``router`` the robots and the station are
-    switched to client mode against the base station's router, as the files' comments say."""
-    for file in (DEPLOY / "robots").iterdir():
-        shutil.copy(file, folder / file.name)
-    for name in ("leader.toml", "follower1.toml", "follower2.toml"):
-        path = folder / name
-        text = path.read_text()
-        assert DEPLOYED_HEARTBEAT in text, f"{name} no longer says {DEPLOYED_HEARTBEAT!r}"
-        path.write_text(text.replace(DEPLOYED_HEARTBEAT, f"heartbeat_timeout_ms = {HEARTBEAT_TIMEOUT_MS}"))
-    subprocess.run(
-        [
-            "bash",
-            str(DEPLOY / "fleet-certificates.sh"),
-            str(folder / "tls"),
-            *(f"{name}={address}" for name, address in HOSTS.items()),
-        ],
-        check=True,
-        capture_output=True,
-        timeout=60,
-    )
-    (folder / "camera.toml").write_text(camera_file_text(CameraModel()))
-    if router:
-        for name in ("leader.toml", "follower1.toml", "follower2.toml", "station.toml"):
-            path = folder / name
-            text = path.read_text()
-            start = text.index("[comms]")
-            end = text.index("[comms.tls]")
-            client = f'[comms]\nmode = "client"\nconnect = ["{ROUTER}"]\nmulticast_scouting = false\n\n'
-            path.write_text(text[:start] + client + text[end:])
-        router_file = folder / "zenoh-router.json5"
-        router_file.write_text(router_file.read_text().replace("/etc/omniformation/tls", str(folder / "tls")))
-    return folder
 
 
 def start_agent(lan: Lan, folder: Path, host: str, role: str, slot: int, file: str, *extra: str) -> subprocess.Popen:
@@ -233,13 +170,3 @@ def test_behind_the_router_a_dead_router_holds_the_followers(lan, tmp_path):
         assert log[-1]["state"] == "waiting_for_leader", json.dumps(log[-1])
     leader = rows(folder / "logs", 0)
     assert leader[-1]["desired_speed"] == 0.0  # the leader waits for followers it no longer hears
-
-
-# A stand-in for zenohd: a Zenoh session in router mode from the deployment's router file.
-ROUTER_SCRIPT = """
-import sys, time, zenoh
-session = zenoh.open(zenoh.Config.from_file(sys.argv[1]))
-print("router up", flush=True)
-while True:
-    time.sleep(1)
-"""
