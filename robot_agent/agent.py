@@ -42,6 +42,7 @@ from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
 from robot_agent.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
 from robot_agent.memory_lock import IdleCollector, freeze_start_up_objects
+from robot_agent.proximity import ProximityGuard, ProximitySettings
 from robot_agent.roles import FollowerRole, LeaderRole, Role
 from robot_agent.run_log import RunLog
 from robot_agent.sdnotify import Notifier
@@ -132,6 +133,9 @@ class Agent:
             self.hardware.clock_step = local.step
         self.clock = FleetClock(local)
         self._faults_logged = 0  # of hardware.injected
+        self.proximity = ProximityGuard(
+            options.robot_id, ProximitySettings(self.fleet.limits.robot_radius, self.fleet.limits.clearance)
+        )
         self.session = open_session(config.comms)
         self._closers.insert(0, self.session.close)
         self.role: Role = (
@@ -173,6 +177,15 @@ class Agent:
             self.session, topics.emergency_stop(fleet), Command, fleet, on_message=self._on_emergency_stop,
             unordered=lambda _: True,
         )  # fmt: skip
+        # Every other robot's state, for the proximity guard (a robot that stands is an obstacle).
+        self._neighbours = [
+            Receiver(
+                self.session, topics.robot_state(fleet, robot), RobotState, fleet,
+                on_message=lambda state: self.proximity.offer(state, time.monotonic()), senders={robot},
+            )
+            for robot in (LEADER, *self.fleet.formation.followers)
+            if robot != me
+        ]  # fmt: skip
         self._alive = declare_presence(self.session, fleet, me)
         self._closers.insert(0, self._alive.undeclare)
         return True
@@ -260,6 +273,7 @@ class Agent:
         may_move = False  # the last cycle's decision (simulated faults count from the first True)
         comms = 0.0  # telemetry time of the previous cycle (this cycle's is measured after its row)
         previous: float | None = None  # the previous cycle's start
+        blocked: str | None = None  # the last command would close on a robot that stands
         while True:
             cycle = time.monotonic()
             gap, previous = (cycle - previous if previous is not None else 0.0), cycle
@@ -301,6 +315,7 @@ class Agent:
                 camera_silent_s=camera_silent,
                 drive_fault="; ".join(f.message for f in feedback.faults) or None,
                 nmpc_unable=unable,
+                too_close=blocked,
                 overrun_streak=overruns,
                 cycle_gap_s=gap,
                 shutdown_requested=stop.is_set() or timed_out,
@@ -315,19 +330,29 @@ class Agent:
             if decision.state in (State.STOPPING, State.FAULT):
                 self._exit_reason = decision.reason
                 self.bank.quick_stop()
+                # The others hear at once that this robot stops (the leader waits, the robot
+                # behind keeps clear of it), not only when its states stop coming. (The run log's
+                # last row stays the last cycle that ran.)
+                pose = estimate.pose
+                self._publish_state(now, estimate, pose, (0.0, 0.0, 0.0), decision, None, time.monotonic() - cycle, 0.0)
                 return 1 if decision.state is State.FAULT else 0
             may_move = decision.may_move
             wheels = np.zeros(3)
             solution = None
-            # Holding because the NMPC could not control: keep solving (applying nothing) until
-            # it can again, or the hold would never end.
-            retrying = decision.state is State.HOLDING and unable
+            # Holding because the NMPC could not control, or because its command would close on a
+            # robot that stands: keep solving (applying nothing) until it can again, or the hold
+            # would never end.
+            retrying = decision.state is State.HOLDING and (unable or blocked is not None)
+            blocked = None
             if decision.may_move or retrying:
                 mark = time.monotonic()
                 solution = self.role.control(estimate.pose, dt, now)
                 phases["nmpc"] = time.monotonic() - mark
                 unable = solution is not None and solution.unable_to_control
-                if decision.may_move and solution is not None and not unable:
+                if solution is not None and not unable:
+                    command_uvw = (float(solution.command[0]), float(solution.command[1]), float(solution.command[2]))
+                    blocked = self.proximity.blocks(estimate.pose, command_uvw, time.monotonic())
+                if decision.may_move and solution is not None and not unable and blocked is None:
                     wheels = self.kinematics.wheel_speeds(*solution.command)
             if not decision.may_move:
                 self.role.idle(now)

@@ -76,6 +76,7 @@ class Inputs:
     localization_confident: bool = True
     drive_fault: str | None = None
     nmpc_unable: bool = False
+    too_close: str | None = None  # why the last command would close on a robot that stands (robot_agent.proximity)
     overrun_streak: int = 0
     shutdown_requested: bool = False
     commanded_stop: str | None = None  # why a command holds this robot (robot_agent.commands)
@@ -146,6 +147,8 @@ class Supervisor:
             return self._decide(State.HOLDING, "localization confidence lost")
         if inputs.nmpc_unable:
             return self._decide(State.HOLDING, "NMPC unable to control")
+        if inputs.too_close is not None:
+            return self._decide(State.HOLDING, inputs.too_close, "proximity")
         if inputs.cycle_gap_s > self.settings.max_cycle_gap_s:
             gap, bound = inputs.cycle_gap_s, self.settings.max_cycle_gap_s
             reason = f"slow loop: {gap:.2f} s since the last cycle (at most {bound:g} s)"

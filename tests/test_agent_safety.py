@@ -215,3 +215,54 @@ def test_a_follower_whose_clock_jumps_holds_and_the_leader_waits_for_it(tmp_path
     log = rows(tmp_path, 0)
     late = [row for row in log if row["t"] > jumped + 3.0]
     assert late and all(row["desired_speed"] == 0.0 for row in late[-5:])
+
+
+COLUMN = """
+name = "column"
+version = 1
+[shapes.column]            # the paper's column (Fig. 2(b)), from the start
+1 = [-0.7, 0.0]
+2 = [-1.4, 0.0]
+[[schedule]]
+shape = "column"
+"""
+
+
+def test_the_robot_behind_a_killed_follower_keeps_clear_of_it(tmp_path):
+    """The paper's column, 0.7 m apart at 0.4 m/s; follower 1 is SIGKILLed. Follower 2 went on
+    following its own reference into it until the leader's stop reached it (it came within
+    0.334 m; contact is at 0.5 m, twice the robot radius). Now a robot that stands is an
+    obstacle to the others (robot_agent.proximity): follower 2 holds short of it."""
+    from tools.scenario import load_scenario
+    from tools.sim import write_configs
+
+    (tmp_path / "column.toml").write_text(COLUMN)
+    table = {**load_scenario("paper").fleet_table, "formation": {"file": str(tmp_path / "column.toml")}}
+    files = write_configs(tmp_path / "config", [0, 1, 2], table)
+    logs = str(tmp_path / "logs")
+    lead = sim_agent("leader", 0, files[0], "--duration", "16", "--log-dir", logs)
+    first = sim_agent("follower", 1, files[1], "--duration", "16", "--log-dir", logs)
+    second = sim_agent("follower", 2, files[2], "--duration", "16", "--log-dir", logs)
+    seen: list[str] = []
+    try:
+        read_until(second, "-> running", seen)
+        read_until(first, "-> running", [])
+        time.sleep(5.0)
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait(10)
+        code, output = finish(second, timeout=60)
+        leader_code, leader_output = finish(lead, timeout=30)
+    finally:
+        kill_all((lead, first, second))
+    assert code == 0 and leader_code == 0, output + leader_output
+    assert "too close to robot 1, which stands" in output, output
+    stood = rows(tmp_path / "logs", 1)[-1]
+    x1, y1 = stood["true"][:2]
+    behind = rows(tmp_path / "logs", 2)
+    after = [row for row in behind if row["t"] >= stood["t"]]
+    closest = min(math.hypot(row["true"][0] - x1, row["true"][1] - y1) for row in after)
+    # Contact is at 0.5 m; a killed robot is an obstacle once silent for 0.25 s (its states come
+    # at 10 Hz), so the robot behind comes 0.15-0.2 m closer than the formation's 0.7 m.
+    assert closest >= 0.5, f"follower 2 came within {closest:.3f} m of the stopped follower 1"
+    moved = [row for row in behind if row["t"] < stood["t"]]
+    assert math.dist(moved[0]["true"][:2], moved[-1]["true"][:2]) > 1.0  # they ran in the column first

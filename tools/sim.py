@@ -89,16 +89,26 @@ def robot_table(
     fleet_file: str = "fleet.toml",
     watch_port: int | None = None,
     min_period: float | None = None,
+    peer_ports: dict[int, int] | None = None,
 ) -> dict:
     """Robot ``robot``'s file for a fleet on this one machine, as a table.
 
     The leader (robot 0) listens on ``tcp/127.0.0.1:port`` and a follower connects to it
-    (loopback only, multicast stays off); every robot also connects to ``watch_port`` when given
+    (loopback only, multicast stays off). With ``peer_ports`` (robot id: port, the leader's
+    ``port`` among them) the robots form a mesh instead: each listens on its own port and
+    connects to every robot of a lower id, so each hears every other's state (the proximity
+    guard: robot_agent.proximity). Every robot also connects to ``watch_port`` when given
     (omni-sim's own session: Zenoh peers do not relay for each other, so it must hear each robot
     directly). Table I weights by role; ``min_period`` bounds δ_k from below [s]; the simulated
     drives wait ``SIM_HEARTBEAT_TIMEOUT_MS`` for the host's heartbeat.
     """
     watch = [f"tcp/127.0.0.1:{watch_port}"] if watch_port is not None else []
+    if peer_ports is None:
+        listen = [f"tcp/127.0.0.1:{port}"] if robot == LEADER else []
+        connect = [] if robot == LEADER else [f"tcp/127.0.0.1:{port}"]
+    else:
+        listen = [f"tcp/127.0.0.1:{peer_ports[robot]}"]
+        connect = [f"tcp/127.0.0.1:{peer_ports[other]}" for other in sorted(peer_ports) if other < robot]
     return {
         "fleet": fleet_file,
         "robot": {"id": robot, "name": f"omni-{robot}"},
@@ -110,8 +120,8 @@ def robot_table(
         },
         "comms": {
             "mode": "peer",
-            "listen": [f"tcp/127.0.0.1:{port}"] if robot == LEADER else [],
-            "connect": ([] if robot == LEADER else [f"tcp/127.0.0.1:{port}"]) + watch,
+            "listen": listen,
+            "connect": connect + watch,
             "multicast_scouting": False,
         },
         "drives": {"node_ids": [1, 2, 3], "heartbeat_timeout_ms": SIM_HEARTBEAT_TIMEOUT_MS},
@@ -130,14 +140,18 @@ def write_configs(
     watch_port: int | None = None,
     min_period: float | None = None,
 ) -> dict[int, FilePath]:
-    """A fleet file and one robot file per robot (the leader on a free loopback port)."""
+    """A fleet file and one robot file per robot, in a mesh on free loopback ports (see
+    :func:`robot_table`)."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "fleet.toml").write_text(dumps(fleet_table))
-    port = free_loopback_port()
+    ports = {robot: free_loopback_port() for robot in robots}
     files = {}
     for robot in robots:
         files[robot] = folder / f"robot{robot}.toml"
-        files[robot].write_text(robot_file_text(robot, port, watch_port=watch_port, min_period=min_period))
+        text = robot_file_text(
+            robot, ports[LEADER], watch_port=watch_port, min_period=min_period, peer_ports=ports
+        )  # fmt: skip
+        files[robot].write_text(text)
     return files
 
 
