@@ -46,6 +46,8 @@ the same campaign for a few faults of each kind in CI.
 from __future__ import annotations
 
 import argparse
+import bisect
+import dataclasses
 import json
 import math
 import os
@@ -68,7 +70,7 @@ from robot_agent.config import load_fleet_config
 FAULT_KINDS = ("kill", "pause", "cut", "router", "starve", "camera", "overcurrent", "clock")
 FAULT_S = 5.0  # how long a fault lasts before its repair [s]
 HOLD_BOUND_S = 4.0  # plan timeout 0.5 s + follower timeout 1.5 s + braking, with margin [s]
-RESUME_S = 20.0  # every robot runs again this long after a resume, at the latest [s]
+RESUME_S = 30.0  # every robot runs again this long after a resume, at the latest (agents start in 5-15 s) [s]
 FREE_S = 8.0  # formation between a resume and the next fault [s]
 STILL_M_S = 0.02  # a body slower than this is still [m/s]
 SIM_FAULT_AFTER_S = 3.0  # a simulated world's fault fires this long after the robot moves again [s]
@@ -333,18 +335,17 @@ def last_row(folder: Path, slot: int) -> dict | None:
 
 
 def speeds(rows: list[dict]) -> list[float]:
-    """Each row's body speed [m/s], from the true pose 0.2 s (or more) before it (nan: too early)."""
-    result, first = [], 0
+    """Each row's body speed [m/s], from the true pose 0.2 s (or more, up to 0.5 s) before it
+    (nan: no row there)."""
+    times = [row["t"] for row in rows]
+    result = []
     for row in rows:
-        while first < len(rows) and rows[first]["t"] < row["t"] - 0.5:
-            first += 1
-        earlier = [r for r in rows[first:] if r["t"] <= row["t"] - 0.2]
-        if not earlier:
+        before = bisect.bisect_right(times, row["t"] - 0.2) - 1
+        if before < 0 or times[before] < row["t"] - 0.5:
             result.append(math.nan)
             continue
-        before = earlier[-1]
-        dt = row["t"] - before["t"]
-        result.append(math.dist(row["true"][:2], before["true"][:2]) / dt)
+        dt = row["t"] - times[before]
+        result.append(math.dist(row["true"][:2], rows[before]["true"][:2]) / dt)
     return result
 
 
@@ -406,7 +407,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=None, help="of the faults (default: drawn, and printed)")
     parser.add_argument("--keep", type=Path, help="keep the run logs and the agents' output in this folder")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON document")
+    parser.add_argument("--check", type=Path, metavar="FOLDER", help="only check a kept campaign's run logs again")
     args = parser.parse_args(argv)
+    if args.check is not None:
+        violations = recheck(args.check)
+        print("\n".join([f"violations {len(violations)}", *(f"  {violation}" for violation in violations)]))
+        return 1 if violations else 0
     try:
         check_available()
     except LanUnavailable as exc:
@@ -436,6 +442,7 @@ def run_campaign(minutes: float, seed: int, keep: Path | None = None, quiet: boo
                     campaign.run(random.Random(seed), out=silent if quiet else sys.stdout)
             finally:
                 campaign.close()
+        (folder / "faults.json").write_text(json.dumps([dataclasses.asdict(f) for f in campaign.faults], indent=1))
         violations = campaign.notes + check(
             folder, campaign.faults, 2.0 * fleet.limits.robot_radius, fleet.network.plan_timeout
         )
@@ -449,6 +456,14 @@ def run_campaign(minutes: float, seed: int, keep: Path | None = None, quiet: boo
             "faults": {kind: sum(f.kind == kind for f in campaign.faults) for kind in FAULT_KINDS},
             "violations": [str(violation) for violation in violations],
         }
+
+
+def recheck(folder: Path) -> list[Violation]:
+    """The invariants over a kept campaign's folder (``--keep``), with its ``faults.json``."""
+    faults_file = folder / "faults.json"
+    faults = [Fault(**entry) for entry in json.loads(faults_file.read_text())] if faults_file.exists() else []
+    fleet = load_fleet_config(folder / "fleet.toml")
+    return check(folder, faults, 2.0 * fleet.limits.robot_radius, fleet.network.plan_timeout)
 
 
 def summary_text(result: dict) -> str:

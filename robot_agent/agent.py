@@ -41,13 +41,14 @@ from robot_agent.cpu_usage import CpuMeter, CpuUsage
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
 from robot_agent.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
+from robot_agent.leader_progress import LeaderProgress
 from robot_agent.memory_lock import IdleCollector, freeze_start_up_objects
 from robot_agent.proximity import ProximityGuard, ProximitySettings
 from robot_agent.roles import FollowerRole, LeaderRole, Role
 from robot_agent.run_log import RunLog
 from robot_agent.sdnotify import Notifier
 from robot_agent.state_schedule import StateSchedule
-from robot_agent.supervisor import Inputs, State, Supervisor
+from robot_agent.supervisor import Inputs, State, Supervisor, tracking_problem
 from robot_agent.timing import SamplingPeriod
 
 log = logging.getLogger("omni-agent")
@@ -139,7 +140,13 @@ class Agent:
         self.session = open_session(config.comms)
         self._closers.insert(0, self.session.close)
         self.role: Role = (
-            LeaderRole(config, self.identity, self.clock, start)
+            LeaderRole(
+                config,
+                self.identity,
+                self.clock,
+                start,
+                LeaderProgress(options.state_dir) if options.state_dir is not None else None,
+            )
             if self.leader
             else FollowerRole(
                 config,
@@ -273,7 +280,7 @@ class Agent:
         may_move = False  # the last cycle's decision (simulated faults count from the first True)
         comms = 0.0  # telemetry time of the previous cycle (this cycle's is measured after its row)
         previous: float | None = None  # the previous cycle's start
-        blocked: str | None = None  # the last command would close on a robot that stands
+        blocked: str | None = None  # why the last command was not applied (supervisor.Inputs)
         while True:
             cycle = time.monotonic()
             gap, previous = (cycle - previous if previous is not None else 0.0), cycle
@@ -315,7 +322,7 @@ class Agent:
                 camera_silent_s=camera_silent,
                 drive_fault="; ".join(f.message for f in feedback.faults) or None,
                 nmpc_unable=unable,
-                too_close=blocked,
+                command_blocked=blocked,
                 overrun_streak=overruns,
                 cycle_gap_s=gap,
                 shutdown_requested=stop.is_set() or timed_out,
@@ -351,7 +358,10 @@ class Agent:
                 unable = solution is not None and solution.unable_to_control
                 if solution is not None and not unable:
                     command_uvw = (float(solution.command[0]), float(solution.command[1]), float(solution.command[2]))
-                    blocked = self.proximity.blocks(estimate.pose, command_uvw, time.monotonic())
+                    error_m = math.hypot(float(solution.errors[0][0]), float(solution.errors[0][1]))
+                    blocked = self.proximity.blocks(estimate.pose, command_uvw, time.monotonic()) or tracking_problem(
+                        error_m, self.config.supervisor
+                    )
                 if decision.may_move and solution is not None and not unable and blocked is None:
                     wheels = self.kinematics.wheel_speeds(*solution.command)
             if not decision.may_move:

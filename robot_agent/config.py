@@ -555,6 +555,7 @@ def supervisor_from_table(table: SupervisorTable, place: Place, sampling: Sampli
         camera_timeout_s=table.camera_timeout_s,
         max_overrun_streak=table.max_overrun_streak,
         max_cycle_gap_s=gap,
+        max_tracking_error_m=table.max_tracking_error_m,
         follower_timeout_s=table.follower_timeout_s,
         wait_for_followers=table.wait_for_followers,
         slow_down_error_m=(slow[0], slow[1]) if slow else None,

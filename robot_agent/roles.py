@@ -34,6 +34,7 @@ from robot_agent.control.mpc import Solution
 from robot_agent.followers import FollowerWatch, SpeedRamp
 from robot_agent.geometry import LEADER
 from robot_agent.impaired_link import ImpairedLink
+from robot_agent.leader_progress import LeaderProgress
 from robot_agent.reference import PlanLimits, ReferenceEstimator
 
 log = logging.getLogger("omni-agent")
@@ -87,12 +88,20 @@ class LeaderRole:
     name = "leader"
     is_follower = False
 
-    def __init__(self, config: RobotConfig, identity: Identity, clock: FleetClock, start) -> None:
+    def __init__(
+        self, config: RobotConfig, identity: Identity, clock: FleetClock, start, progress: LeaderProgress | None = None
+    ) -> None:
+        """``progress``: where the last run's virtual vehicle was (robot_agent.leader_progress);
+        the virtual vehicle starts at the projection of ``start`` near it, else near s = 0."""
         self.config, self.identity, self.clock = config, identity, clock
         self.fleet = config.fleet
+        self.progress = progress
         # s moves through a stall as far as the followers extrapolate its plans.
         self.controller = LeaderMPC(self.fleet.path, config.control, max_gap_s=self.fleet.network.plan_timeout)
-        self.controller.reset(start, s_guess=0.0)
+        last = progress.read() if progress is not None else None
+        s = self.controller.reset(start, s_guess=0.0 if last is None else last)
+        if last is not None:
+            log.info("the last run's virtual vehicle was at s = %.2f m: going on from s = %.2f m", last, s)
         self.followers = FollowerWatch(self.fleet.formation.followers, config.supervisor)
         self.speed = SpeedRamp(config.control.desired_speed, config.supervisor.brake_m_s2)
         self.pace_reason: str | None = None
@@ -148,6 +157,8 @@ class LeaderRole:
         x, y, theta, kappa = self.fleet.path.frame_at(solution.s)
         self.reference = (x, y, theta)
         self.reference_velocity = (float(solution.s_dot[0]), kappa * float(solution.s_dot[0]))
+        if self.progress is not None:
+            self.progress.record(solution.s)
         return solution
 
     def idle(self, now: float) -> None:

@@ -43,6 +43,9 @@ class SupervisorSettings:
             to 0 at the second of the followers' largest position error [m]; None: never.
         brake_m_s2: (leader) how fast the virtual vehicle's speed target may change [m/s²]
             (0.4 m/s to a stop in 0.8 s and 0.16 m at the default).
+        max_tracking_error_m: a robot further than this from its reference holds instead of
+            driving there [m]: a reference that far away (a leader restarted elsewhere, a robot
+            carried off) would send it across the field at full speed, past the others.
     """
 
     min_confidence: float = 0.2
@@ -53,6 +56,17 @@ class SupervisorSettings:
     wait_for_followers: bool = True
     slow_down_error_m: tuple[float, float] | None = (0.15, 0.4)
     brake_m_s2: float = 0.5
+    max_tracking_error_m: float = 0.5
+
+
+def tracking_problem(error_m: float, settings: SupervisorSettings) -> str | None:
+    """Why a command that would close a position error of ``error_m`` [m] may not be applied."""
+    if error_m > settings.max_tracking_error_m:
+        return (
+            f"{error_m:.2f} m from its reference (at most {settings.max_tracking_error_m:g} m): "
+            "it would cross the field to get there; move it there, or restart the fleet"
+        )
+    return None
 
 
 class State(enum.Enum):
@@ -76,7 +90,9 @@ class Inputs:
     localization_confident: bool = True
     drive_fault: str | None = None
     nmpc_unable: bool = False
-    too_close: str | None = None  # why the last command would close on a robot that stands (robot_agent.proximity)
+    # Why the last command was not applied: it closed on a robot that stands (robot_agent.proximity)
+    # or it would drive the robot to a reference too far away (tracking_problem).
+    command_blocked: str | None = None
     overrun_streak: int = 0
     shutdown_requested: bool = False
     commanded_stop: str | None = None  # why a command holds this robot (robot_agent.commands)
@@ -147,8 +163,10 @@ class Supervisor:
             return self._decide(State.HOLDING, "localization confidence lost")
         if inputs.nmpc_unable:
             return self._decide(State.HOLDING, "NMPC unable to control")
-        if inputs.too_close is not None:
-            return self._decide(State.HOLDING, inputs.too_close, "proximity")
+        if inputs.command_blocked is not None:
+            blocked = inputs.command_blocked  # its cause: the words before its figures
+            cause = "too close" if blocked.startswith("too close") else "tracking error"
+            return self._decide(State.HOLDING, blocked, cause)
         if inputs.cycle_gap_s > self.settings.max_cycle_gap_s:
             gap, bound = inputs.cycle_gap_s, self.settings.max_cycle_gap_s
             reason = f"slow loop: {gap:.2f} s since the last cycle (at most {bound:g} s)"

@@ -154,16 +154,22 @@ def test_the_leader_stops_when_a_follower_dies(tmp_path):
     assert len(later) > 20 and max(later) - min(later) < 0.01, (min(later), max(later))
 
 
-def leader_waits_while_the_follower_stops(tmp_path, fault: str, state: str, least_s: float) -> None:
-    """A follower stopped by ``fault`` for at least ``least_s`` in ``state`` (after it first ran):
-    the leader brings its virtual vehicle to a stop while it is so, and both run again after it."""
-    lead, follow = leader_and_follower(tmp_path, 16.0, ("--sim-fault", fault))
+def run_with_a_follower_fault(tmp_path, duration: float, fault: str) -> tuple[str, str]:
+    """A leader and a follower with the simulated ``fault``, to their end (both exit 0); their outputs."""
+    lead, follow = leader_and_follower(tmp_path, duration, ("--sim-fault", fault))
     try:
         code, output = finish(lead, timeout=60)
         follower_code, follower_output = finish(follow, timeout=30)
     finally:
         kill_all((lead, follow))
     assert code == 0 and follower_code == 0, output + follower_output
+    return output, follower_output
+
+
+def leader_waits_while_the_follower_stops(tmp_path, fault: str, state: str, least_s: float) -> None:
+    """A follower stopped by ``fault`` for at least ``least_s`` in ``state`` (after it first ran):
+    the leader brings its virtual vehicle to a stop while it is so, and both run again after it."""
+    output, _ = run_with_a_follower_fault(tmp_path, 16.0, fault)
     assert f"waiting for follower 1 {state}" in output, output
     follower_log = rows(tmp_path, 1)
     ran = next(row["t"] for row in follower_log if row["state"] == "running")
@@ -198,13 +204,7 @@ def test_a_follower_whose_clock_jumps_holds_and_the_leader_waits_for_it(tmp_path
     robot's monotonic clock does not jump). Its plans look 0.5 s old at once, and its clock
     synchronizer holds it: a jump of the time master's answers is no new time base. The leader
     waits for it; it stays held (only a restart synchronizes it from scratch)."""
-    lead, follow = leader_and_follower(tmp_path, 13.0, ("--sim-fault", "clock@4:0.5"))
-    try:
-        code, output = finish(lead, timeout=60)
-        follower_code, follower_output = finish(follow, timeout=30)
-    finally:
-        kill_all((lead, follow))
-    assert code == 0 and follower_code == 0, output + follower_output
+    _, follower_output = run_with_a_follower_fault(tmp_path, 13.0, "clock@4:0.5")
     follower_log = rows(tmp_path, 1)
     (jumped,) = [row["t"] for row in follower_log if row.get("sim_faults") == ["clock"]]
     running = [row for row in follower_log if row["state"] == "running"]

@@ -112,3 +112,20 @@ def test_a_slow_loop_holds_on_the_time_since_its_last_cycle_not_on_a_count_of_ov
         assert decision.state is State.HOLDING and not decision.may_move
         assert decision.reason == "slow loop: 0.22 s since the last cycle (at most 0.15 s)"
     assert supervisor.update(Inputs(cycle_gap_s=0.02)).may_move
+
+
+def test_a_robot_far_from_its_reference_holds_instead_of_crossing_the_field():
+    """A reference 3.3 m away (a leader restarted elsewhere on its path) sent two followers
+    across the field at full wheel speed, past a third robot at 0.49 m (contact 0.5 m)."""
+    from robot_agent.supervisor import tracking_problem
+
+    settings = SupervisorSettings()
+    assert tracking_problem(0.3, settings) is None
+    problem = tracking_problem(3.31, settings)
+    assert problem is not None and problem.startswith("3.31 m from its reference (at most 0.5 m)")
+    supervisor = Supervisor(is_follower=True, settings=settings)
+    assert supervisor.update(Inputs()).state is State.RUNNING
+    held = supervisor.update(Inputs(command_blocked=problem))
+    assert held.state is State.HOLDING and not held.may_move and held.reason == problem
+    assert supervisor.update(Inputs(command_blocked=tracking_problem(3.2, settings))).transition is None  # one line
+    assert supervisor.update(Inputs()).state is State.RUNNING

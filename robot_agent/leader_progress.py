@@ -1,0 +1,61 @@
+"""Where the leader's virtual vehicle was: ``<state dir>/leader_s.json``, so that a restarted
+leader goes on from the arc length s its last run reached (cumulative: laps count, and the
+formation's schedule is a function of it), not from s = 0 with the robot somewhere else.
+
+Written at most once a second from the control loop (write, then rename: a crash leaves the old
+value or the new one, never half of one; no fsync, which could stall the loop, so a power cut may
+lose the last second: s then lies within u_o · 1 s of where the robot stands, and the leader's
+projection of its pose takes it from there). Reading never raises: an unreadable file is no
+value, said once in the log.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from pathlib import Path as FilePath
+
+log = logging.getLogger(__name__)
+
+PERIOD_S = 1.0  # the shortest time between two writes [s]
+
+
+class LeaderProgress:
+    """``<folder>/leader_s.json`` (see the module docstring); times are monotonic [s]."""
+
+    def __init__(self, folder: FilePath) -> None:
+        self.path = folder / "leader_s.json"
+        self._written_at = -math.inf
+        self._failed = False
+
+    def read(self) -> float | None:
+        """The s the last run recorded [m], or None (no file, or not a finite number)."""
+        try:
+            s = json.loads(self.path.read_text())["s"]
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            log.warning("leader progress file %s unreadable (%s): starting from the path's start", self.path, exc)
+            return None
+        if isinstance(s, bool) or not isinstance(s, int | float) or not math.isfinite(s):
+            log.warning("leader progress file %s holds no arc length: starting from the path's start", self.path)
+            return None
+        return float(s)
+
+    def record(self, s: float, now: float | None = None) -> None:
+        """Keep ``s`` [m] for the next start, if the last write is ``PERIOD_S`` old; never raises."""
+        now = time.monotonic() if now is None else now
+        if now - self._written_at < PERIOD_S or not math.isfinite(s):
+            return
+        self._written_at = now
+        temporary = self.path.with_suffix(".tmp")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            temporary.write_text(json.dumps({"s": s}))
+            temporary.replace(self.path)
+        except OSError as exc:
+            if not self._failed:
+                log.error("leader progress file %s: %s; a restart starts from the path's start", self.path, exc)
+            self._failed = True
