@@ -437,9 +437,12 @@ def run_campaign(minutes: float, seed: int, keep: Path | None = None, quiet: boo
         started = time.monotonic()
         with Lan(HOSTS) as lan:
             campaign = Campaign(lan, folder, seed, end=started + minutes * 60.0)
+            interrupted = False
             try:
                 with open(os.devnull, "w") as silent:
                     campaign.run(random.Random(seed), out=silent if quiet else sys.stdout)
+            except KeyboardInterrupt:  # Ctrl-C: the faults so far are checked all the same
+                interrupted = True
             finally:
                 campaign.close()
         (folder / "faults.json").write_text(json.dumps([dataclasses.asdict(f) for f in campaign.faults], indent=1))
@@ -449,6 +452,7 @@ def run_campaign(minutes: float, seed: int, keep: Path | None = None, quiet: boo
         cycles = sum(len(read_rows(folder, slot)) for slot in range(len(AGENTS)))
         return {
             "seed": seed,
+            "interrupted": interrupted,
             "minutes": round((time.monotonic() - started) / 60.0, 2),
             "cycles": cycles,
             "injected": len(campaign.faults),
@@ -469,7 +473,8 @@ def recheck(folder: Path) -> list[Violation]:
 def summary_text(result: dict) -> str:
     kinds = ", ".join(f"{kind} {count}" for kind, count in result["faults"].items())
     lines = [
-        f"seed {result['seed']}: {result['minutes']:.1f} min, {result['cycles']} cycles logged",
+        f"seed {result['seed']}: {result['minutes']:.1f} min{' (interrupted)' if result['interrupted'] else ''}, "
+        f"{result['cycles']} cycles logged",
         f"faults injected {result['injected']} ({kinds}), survived {result['survived']}",
         f"violations {len(result['violations'])}",
         *(f"  {violation}" for violation in result["violations"]),
