@@ -281,6 +281,7 @@ class Agent:
         comms = 0.0  # telemetry time of the previous cycle (this cycle's is measured after its row)
         previous: float | None = None  # the previous cycle's start
         blocked: str | None = None  # why the last command was not applied (supervisor.Inputs)
+        drove = False  # the last cycle applied a command
         while True:
             cycle = time.monotonic()
             gap, previous = (cycle - previous if previous is not None else 0.0), cycle
@@ -359,11 +360,12 @@ class Agent:
                 if solution is not None and not unable:
                     command_uvw = (float(solution.command[0]), float(solution.command[1]), float(solution.command[2]))
                     error_m = math.hypot(float(solution.errors[0][0]), float(solution.errors[0][1]))
-                    blocked = self.proximity.blocks(estimate.pose, command_uvw, time.monotonic()) or tracking_problem(
-                        error_m, self.config.supervisor
-                    )
+                    blocked = self.proximity.blocks(estimate.pose, command_uvw, time.monotonic())
+                    if blocked is None and not drove:  # setting off (a start, a resume): never far
+                        blocked = tracking_problem(error_m, self.config.supervisor)
                 if decision.may_move and solution is not None and not unable and blocked is None:
                     wheels = self.kinematics.wheel_speeds(*solution.command)
+            drove = decision.may_move and solution is not None and not unable and blocked is None
             if not decision.may_move:
                 self.role.idle(now)
             mark = time.monotonic()

@@ -270,9 +270,10 @@ class SupervisorTable(Schema, frozen=True):
         Annotated[float, Meta(ge=0.01, le=5.0, description="longest time between two cycles' starts (default 2 δ_max)")]
         | None
     ) = None
-    max_tracking_error_m: Annotated[
-        float, Meta(gt=0.0, le=10.0, description="further from its reference, a robot holds instead of driving there")
-    ] = _SUPERVISOR.max_tracking_error_m
+    max_tracking_error_m: (
+        Annotated[float, Meta(gt=0.0, le=10.0, description="setting off further from its reference, a robot holds")]
+        | None
+    ) = None
     follower_timeout_s: Annotated[float, Meta(ge=0.05, le=10.0, description="leader: a follower's state is stale")] = (
         _SUPERVISOR.follower_timeout_s
     )

@@ -43,9 +43,13 @@ class SupervisorSettings:
             to 0 at the second of the followers' largest position error [m]; None: never.
         brake_m_s2: (leader) how fast the virtual vehicle's speed target may change [m/s²]
             (0.4 m/s to a stop in 0.8 s and 0.16 m at the default).
-        max_tracking_error_m: a robot further than this from its reference holds instead of
-            driving there [m]: a reference that far away (a leader restarted elsewhere, a robot
-            carried off) would send it across the field at full speed, past the others.
+        max_tracking_error_m: a robot that sets off (starts, or moves again after any hold)
+            further than this from its reference holds instead of driving there [m]: a reference
+            that far away (a leader restarted elsewhere, a robot carried off) would send it across
+            the field at full speed, past the others. A robot that lags while it drives is not
+            held for it (it catches up; the leader slows for a follower that lags). None: never
+            (the default; the deployment's robot files set 1 m: on a computer that cannot keep a
+            robot up with its leader's pace, such as the emulated test guest, it holds for good).
     """
 
     min_confidence: float = 0.2
@@ -56,12 +60,12 @@ class SupervisorSettings:
     wait_for_followers: bool = True
     slow_down_error_m: tuple[float, float] | None = (0.15, 0.4)
     brake_m_s2: float = 0.5
-    max_tracking_error_m: float = 0.5
+    max_tracking_error_m: float | None = None
 
 
 def tracking_problem(error_m: float, settings: SupervisorSettings) -> str | None:
     """Why a command that would close a position error of ``error_m`` [m] may not be applied."""
-    if error_m > settings.max_tracking_error_m:
+    if settings.max_tracking_error_m is not None and error_m > settings.max_tracking_error_m:
         return (
             f"{error_m:.2f} m from its reference (at most {settings.max_tracking_error_m:g} m): "
             "it would cross the field to get there; move it there, or restart the fleet"

@@ -81,7 +81,14 @@ def test_overcurrent_emcy_stops_all_wheels_and_is_reported(rig):
     assert wait_until(lambda: any(f.code == 0x2310 for f in bank.read().faults), 1.0)
     fault = next(f for f in bank.read().faults if f.code == 0x2310)
     assert fault.node_id == 2 and "overcurrent" in fault.message
-    drive_for(bank, [5.0, 5.0, 5.0], 0.3)  # whatever is asked, the wheels stay stopped
+    # Whatever is asked, the wheels stop and stay stopped (polled: the quick-stop ramp takes
+    # longer than a fixed 0.3 s in the emulated guest).
+    assert wait_until(
+        lambda: np.allclose(drives.motor_velocities()[[0, 2]], 0.0, atol=1.0),
+        1.0,
+        action=lambda: bank.set_wheel_speeds([5.0, 5.0, 5.0]),
+    ), drives.motor_velocities()
+    drive_for(bank, [5.0, 5.0, 5.0], 0.3)
     velocities = drives.motor_velocities()
     np.testing.assert_allclose(velocities[[0, 2]], 0.0, atol=1.0)  # quick-stopped, held
     assert not drives.nodes[2].powered and velocities[1] < 573.0  # its power stage is off: it coasts

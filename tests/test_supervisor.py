@@ -119,10 +119,11 @@ def test_a_robot_far_from_its_reference_holds_instead_of_crossing_the_field():
     across the field at full wheel speed, past a third robot at 0.49 m (contact 0.5 m)."""
     from robot_agent.supervisor import tracking_problem
 
-    settings = SupervisorSettings()
-    assert tracking_problem(0.3, settings) is None
+    assert tracking_problem(3.31, SupervisorSettings()) is None  # off by default
+    settings = SupervisorSettings(max_tracking_error_m=1.0)
+    assert tracking_problem(0.9, settings) is None
     problem = tracking_problem(3.31, settings)
-    assert problem is not None and problem.startswith("3.31 m from its reference (at most 0.5 m)")
+    assert problem is not None and problem.startswith("3.31 m from its reference (at most 1 m)")
     supervisor = Supervisor(is_follower=True, settings=settings)
     assert supervisor.update(Inputs()).state is State.RUNNING
     held = supervisor.update(Inputs(command_blocked=problem))
