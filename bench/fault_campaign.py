@@ -108,7 +108,6 @@ class Campaign:
 
     lan: Lan
     folder: Path
-    seed: int
     end: float  # monotonic [s]
     processes: dict[int, subprocess.Popen] = field(default_factory=dict)
     router: subprocess.Popen | None = None
@@ -436,7 +435,7 @@ def run_campaign(minutes: float, seed: int, keep: Path | None = None, quiet: boo
         fleet = load_fleet_config(folder / "fleet.toml")
         started = time.monotonic()
         with Lan(HOSTS) as lan:
-            campaign = Campaign(lan, folder, seed, end=started + minutes * 60.0)
+            campaign = Campaign(lan, folder, end=started + minutes * 60.0)
             interrupted = False
             try:
                 with open(os.devnull, "w") as silent:

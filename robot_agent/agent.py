@@ -37,6 +37,7 @@ from localization.localizer import Localizer
 from robot_agent.commands import EMERGENCY_STOP, CommandLatch, CommandPolicy
 from robot_agent.concurrent_localizer import ConcurrentLocalizer
 from robot_agent.config import RobotConfig
+from robot_agent.control.mpc import Solution
 from robot_agent.cpu_usage import CpuMeter, CpuUsage
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
@@ -184,11 +185,12 @@ class Agent:
             self.session, topics.emergency_stop(fleet), Command, fleet, on_message=self._on_emergency_stop,
             unordered=lambda _: True,
         )  # fmt: skip
-        # Every other robot's state, for the proximity guard (a robot that stands is an obstacle).
+        # Every other robot's state: the proximity guard's (a robot that stands is an obstacle)
+        # and the role's (the leader waits for its followers).
         self._neighbours = [
             Receiver(
-                self.session, topics.robot_state(fleet, robot), RobotState, fleet,
-                on_message=lambda state: self.proximity.offer(state, time.monotonic()), senders={robot},
+                self.session, topics.robot_state(fleet, robot), RobotState, fleet, on_message=self._on_state,
+                senders={robot},
             )
             for robot in (LEADER, *self.fleet.formation.followers)
             if robot != me
@@ -196,6 +198,11 @@ class Agent:
         self._alive = declare_presence(self.session, fleet, me)
         self._closers.insert(0, self._alive.undeclare)
         return True
+
+    def _on_state(self, state: RobotState) -> None:
+        """Network thread: another robot's state."""
+        self.proximity.offer(state, time.monotonic())
+        self.role.heard(state)
 
     def _on_command(self, command: Command) -> None:
         """Network thread: a command for this robot is kept, with this robot's fleet time, for
@@ -352,20 +359,18 @@ class Agent:
             # would never end.
             retrying = decision.state is State.HOLDING and (unable or blocked is not None)
             blocked = None
+            applied = False
             if decision.may_move or retrying:
                 mark = time.monotonic()
                 solution = self.role.control(estimate.pose, dt, now)
                 phases["nmpc"] = time.monotonic() - mark
                 unable = solution is not None and solution.unable_to_control
                 if solution is not None and not unable:
-                    command_uvw = (float(solution.command[0]), float(solution.command[1]), float(solution.command[2]))
-                    error_m = math.hypot(float(solution.errors[0][0]), float(solution.errors[0][1]))
-                    blocked = self.proximity.blocks(estimate.pose, command_uvw, time.monotonic())
-                    if blocked is None and not drove:  # setting off (a start, a resume): never far
-                        blocked = tracking_problem(error_m, self.config.supervisor)
-                if decision.may_move and solution is not None and not unable and blocked is None:
-                    wheels = self.kinematics.wheel_speeds(*solution.command)
-            drove = decision.may_move and solution is not None and not unable and blocked is None
+                    blocked = self._blocked(estimate.pose, solution, setting_off=not drove)
+                    applied = decision.may_move and blocked is None
+                    if applied:
+                        wheels = self.kinematics.wheel_speeds(*solution.command)
+            drove = applied
             if not decision.may_move:
                 self.role.idle(now)
             mark = time.monotonic()
@@ -393,6 +398,14 @@ class Agent:
             self.localizer.loop_idle(until=wake)  # the camera's thread works on frames meanwhile
             time.sleep(max(0.0, wake - time.monotonic()))
             self.localizer.loop_busy()
+
+    def _blocked(self, pose: tuple[float, float, float], solution: Solution, setting_off: bool) -> str | None:
+        """Why this cycle's command may not be applied (supervisor.Inputs.command_blocked): it
+        closes on a robot that stands, or the robot sets off too far from its reference."""
+        blocked = self.proximity.blocks(pose, solution.command, time.monotonic())
+        if blocked is None and setting_off:
+            blocked = tracking_problem(math.hypot(*solution.errors[0][:2]), self.config.supervisor)
+        return blocked
 
     def _publish_state(self, now, estimate, reference_pose, errors, decision, solution, cycle_s, solve_ms) -> None:
         """This cycle's state message (:class:`comms.messages.RobotState`), stamped ``now``."""

@@ -24,7 +24,10 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
+
+from numpy.typing import NDArray
 
 from comms.messages import RobotState
 
@@ -74,11 +77,11 @@ class ProximityGuard:
             if state != RUNNING or now - heard > self.settings.silence_s
         }
 
-    def blocks(self, pose: tuple[float, float, float], command: tuple[float, float, float], now: float) -> str | None:
+    def blocks(self, pose: tuple[float, float, float], command: Sequence[float] | NDArray, now: float) -> str | None:
         """Why the body velocity ``command`` (u, v, ω) at ``pose`` may not be applied at ``now``,
         or None: it closes on an obstacle within the guard distance."""
         x, y, theta = pose
-        u, v = command[0], command[1]
+        u, v = float(command[0]), float(command[1])
         vx = u * math.cos(theta) - v * math.sin(theta)
         vy = u * math.sin(theta) + v * math.cos(theta)
         guard = self.settings.guard_m(math.hypot(vx, vy))

@@ -79,6 +79,10 @@ class Role(Protocol):
         """An operator's resume reached this robot (robot_agent.commands took it)."""
         ...
 
+    def heard(self, state: RobotState) -> None:
+        """Another robot's state arrived (a network thread; the agent listens to every robot)."""
+        ...
+
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None: ...
 
 
@@ -108,7 +112,6 @@ class LeaderRole:
         self.reference: tuple[float, float, float] = (math.nan,) * 3
         self.reference_velocity: tuple[float, float] = (0.0, 0.0)
         self._plans: Publisher[LeaderPlan] | None = None
-        self._states: list[Receiver[RobotState]] = []
 
     def connect(self, session: Any, stop: threading.Event, closers: list[Callable[[], object]]) -> bool:
         fleet = self.fleet.name
@@ -117,18 +120,11 @@ class LeaderRole:
         self._plans = Publisher(
             session, topics.leader_plan(fleet), LeaderPlan, self.identity, self.clock.time, PLAN_QOS
         )
-        self._states = [
-            Receiver(
-                session,
-                topics.robot_state(fleet, robot),
-                RobotState,
-                fleet,
-                on_message=lambda state: self.followers.offer(state, self.clock.time()),
-                senders={robot},
-            )
-            for robot in self.followers.followers
-        ]
         return True
+
+    def heard(self, state: RobotState) -> None:
+        """A follower's state: the leader's pace waits for it (robot_agent.followers)."""
+        self.followers.offer(state, self.clock.time())
 
     def deliver(self) -> None:
         pass
@@ -270,6 +266,9 @@ class FollowerRole:
     def operator_resumed(self) -> None:
         """The operator vouches for the leader: its next incarnation is followed wherever it starts."""
         self.estimator.confirm_restart()
+
+    def heard(self, state: RobotState) -> None:
+        """Nothing: a follower follows the leader's plans, not the others' states."""
 
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None:
         row["plans"] = self.estimator.plans
