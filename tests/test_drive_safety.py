@@ -341,7 +341,9 @@ def test_the_host_heartbeat_is_sent_by_the_control_loop_itself(rig, master):
     master.network.subscribe(cia402.HEARTBEAT_BASE + bank.options.host_id, lambda *a: seen.append(time.monotonic()))
     time.sleep(0.3)
     assert seen == [], "a host heartbeat went out although no control cycle ran"
-    drive_for(bank, [0.0, 0.0, 0.0], 0.3)
+    # A control loop for a while: 0.3 s (times the computer's slowness; a fixed 0.3 s of wall time
+    # saw only two heartbeats in the emulated guest at full load).
+    drive_for(bank, [0.0, 0.0, 0.0], scaled(0.3))
     assert len(seen) >= 3
 
 
