@@ -24,7 +24,8 @@ from typing import Union
 
 import msgspec
 
-SCHEMA_VERSION = 3  # 2: the envelope carries the sender's incarnation; 3: latches and their acknowledgements
+SCHEMA_VERSION = 4  # 2: the envelope carries the sender's incarnation; 3: latches and their
+# acknowledgements; 4: a state says whether its robot ran in this incarnation
 MAX_PAYLOAD_BYTES = 8192
 MAX_HORIZON = 200
 MAX_PATH_RATE = 10.0  # m/s; a plan beyond this is corrupt, not fast
@@ -91,6 +92,8 @@ class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
         latch: the number of the newest stop this incarnation took (1, 2, ...; 0: none yet; a
             start held for the operator is stop 1). A resume clears a stop only if it names
             this number: robot_agent.commands.
+        ran: this incarnation of the robot has been running (a leader that restarted waits for
+            a follower that ran and now waits, as for one it saw run: robot_agent.followers).
     """
 
     version: int
@@ -110,6 +113,7 @@ class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
     fallbacks: int
     safety_state: str
     latch: int = 0
+    ran: bool = False
 
 
 class Acknowledgement(msgspec.Struct, array_like=True, frozen=True):

@@ -422,6 +422,7 @@ class Agent:
             fallbacks=solution.stats.fallbacks if solution is not None else 0,
             safety_state=decision.state.value,
             latch=self.commands.latch,
+            ran=self.supervisor.has_run,
         )
 
     def _telemetry(

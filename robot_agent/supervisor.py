@@ -130,12 +130,14 @@ class Supervisor:
         self.settings = settings or SupervisorSettings()
         self.state = State.STARTING
         self._cause = ""
+        self.has_run = False  # this process has been RUNNING (its state says so: RobotState.ran)
 
     def _go(self, state: State, reason: str, cause: str | None = None) -> Transition | None:
         """A transition when the state changes, or the cause within it (a hold for the camera
         that becomes a hold for overruns); ``cause`` is the reason without the figures that
         change from cycle to cycle (the reason itself when it has none)."""
         cause = cause or reason
+        self.has_run = self.has_run or state is State.RUNNING
         if state is self.state and cause == self._cause:
             return None
         transition = Transition(self.state, state, reason)

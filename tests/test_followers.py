@@ -48,6 +48,19 @@ def test_a_follower_that_ran_and_then_waits_stops_the_fleet_until_it_runs_again(
     assert followers.pace(10.3).scale == 1.0
 
 
+@pytest.mark.parametrize("safety_state", ["waiting_for_leader", "starting", "synchronizing"])
+def test_a_restarted_leader_waits_for_a_follower_that_ran_before_it_restarted(safety_state):
+    """The leader's new process has never seen the follower run; the follower's state says it
+    did (in its own incarnation), and it stands where the old leader left it: driving on would
+    leave it behind, metres from its reference when it runs again."""
+    followers = watch()  # the restarted leader's watch: empty
+    followers.offer(state(sender=1, safety_state=safety_state, ran=True), 10.0)
+    pace = followers.pace(10.1)
+    assert pace.scale == 0.0 and pace.reason == f"waiting for follower 1 {safety_state}"
+    followers.offer(state(sender=1, errors=(0.0, 0.0, 0.0), ran=True), 10.2)
+    assert followers.pace(10.2).scale == 1.0
+
+
 def test_a_silent_follower_stops_the_fleet_after_the_timeout_and_not_before():
     followers = watch()
     followers.offer(state(sender=1, errors=(0.0, 0.0, 0.0)), 10.0)

@@ -12,9 +12,12 @@ def test_a_follower_goes_through_the_start_sequence():
     assert supervisor.update(Inputs(clock_synchronized=False)).state is State.SYNCHRONIZING
     waiting = supervisor.update(Inputs(leader_plan_fresh=False))
     assert waiting.state is State.WAITING_FOR_LEADER and not waiting.may_move
+    assert not supervisor.has_run
     running = supervisor.update(Inputs())
     assert running.state is State.RUNNING and running.may_move
     assert running.transition.previous is State.WAITING_FOR_LEADER
+    supervisor.update(Inputs(leader_plan_fresh=False))
+    assert supervisor.has_run  # for good: its state tells a restarted leader (RobotState.ran)
 
 
 def test_transient_causes_hold_and_resume_by_themselves():
