@@ -11,15 +11,17 @@ network) and decides each cycle how fast its virtual vehicle may go:
   (``waiting_for_leader``: no plan yet, or plans refused; or still starting) without stopping
   it, or the fleet could never start. A follower has run when the leader saw it running or its
 state says it ran in its own incarnation (``RobotState.ran``): a leader that restarted, its
-watch empty, still waits for a follower that ran before and now waits for the new leader (it
-used to drive on and leave that follower behind). Resuming needs no exception: the leader keeps publishing
+watch empty, still waits for a follower that ran before and now waits for the new leader
+rather than leave it behind. Resuming needs no exception: the leader keeps publishing
   its plans while it waits (ṡ = 0), and a follower that receives them runs again;
 * **slow down** as the largest position error of the running followers grows: ṡ is scaled from
   1 at ``slow_down_error_m[0]`` to 0 at ``slow_down_error_m[1]``, so a lagging follower is waited
   for rather than left behind.
 
 A follower never heard is not waited for (a leader alone runs; a follower that starts late joins
-when its plans arrive). The speed target changes at most ``brake_m_s2`` per second, so that the
+when its plans arrive), except one that ran in the leader's last run (:meth:`FollowerWatch.expect`,
+from robot_agent.leader_progress): a leader restarted while that follower was down waits until it
+runs again. The speed target changes at most ``brake_m_s2`` per second, so that the
 virtual vehicle, and the followers' references from its plans, stop within the wheels' limits.
 
 Pure logic apart from a lock: the agent passes in each state as it arrives, with its fleet time.
@@ -56,6 +58,7 @@ class FollowerWatch:
         self._lock = threading.Lock()
         self._last: dict[int, tuple[RobotState, float]] = {}
         self._have_run: set[int] = set()  # followers once heard running
+        self._expected: set[int] = set()  # followers that ran in the leader's last run
 
     def offer(self, state: RobotState, now: float) -> None:
         """A follower's state arrived at fleet time ``now`` [s] (network thread)."""
@@ -65,14 +68,27 @@ class FollowerWatch:
                 if state.ran or state.safety_state == State.RUNNING.value:
                     self._have_run.add(state.sender)
 
+    def expect(self, robots: Iterable[int]) -> None:
+        """``robots`` ran in the leader's last run: each is waited for until heard running."""
+        with self._lock:
+            self._expected = set(robots) & set(self.followers)
+            self._have_run |= self._expected
+
+    def ran(self) -> tuple[int, ...]:
+        """The followers that have run, heard or expected (for the next run: leader_progress)."""
+        with self._lock:
+            return tuple(sorted(self._have_run))
+
     def pace(self, now: float) -> FleetPace:
         """How fast the virtual vehicle may go at fleet time ``now`` [s]."""
         with self._lock:
-            last, have_run = dict(self._last), set(self._have_run)
+            last, have_run, expected = dict(self._last), set(self._have_run), set(self._expected)
         problems = []
         worst_error, worst = 0.0, 0
         for robot in self.followers:
             if robot not in last:
+                if robot in expected:
+                    problems.append(f"follower {robot} not heard (it ran in the leader's last run)")
                 continue
             state, arrived = last[robot]
             silent = now - arrived

@@ -1,6 +1,9 @@
 """Where the leader's virtual vehicle was: ``<state dir>/leader_s.json``, so that a restarted
 leader goes on from the arc length s its last run reached (cumulative: laps count, and the
-formation's schedule is a function of it), not from s = 0 with the robot somewhere else.
+formation's schedule is a function of it), not from s = 0 with the robot somewhere else; and
+which followers had run, so that it waits for each of them even if it never hears one
+(robot_agent.followers). To run on without a follower that is gone for good, stop the leader
+and remove the file: it then starts a new run from the path's start.
 
 Written at most once a second from the control loop (write, then rename: a crash leaves the old
 value or the new one, never half of one; no fsync, which could stall the loop, so a power cut may
@@ -44,8 +47,19 @@ class LeaderProgress:
             return None
         return float(s)
 
-    def record(self, s: float, now: float | None = None) -> None:
-        """Keep ``s`` [m] for the next start, if the last write is ``PERIOD_S`` old; never raises."""
+    def followers(self) -> tuple[int, ...]:
+        """The followers that had run in the last run (none without a file or a list of ids)."""
+        try:
+            robots = json.loads(self.path.read_text()).get("followers", [])
+        except (OSError, ValueError, AttributeError):
+            return ()
+        if not isinstance(robots, list) or not all(type(r) is int and r >= 0 for r in robots):
+            return ()
+        return tuple(sorted(set(robots)))
+
+    def record(self, s: float, now: float | None = None, followers: tuple[int, ...] = ()) -> None:
+        """Keep ``s`` [m] and the ``followers`` that have run for the next start, if the last
+        write is ``PERIOD_S`` old; never raises."""
         now = time.monotonic() if now is None else now
         if now - self._written_at < PERIOD_S or not math.isfinite(s):
             return
@@ -53,7 +67,7 @@ class LeaderProgress:
         temporary = self.path.with_suffix(".tmp")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            temporary.write_text(json.dumps({"s": s}))
+            temporary.write_text(json.dumps({"s": s, "followers": sorted(followers)}))
             temporary.replace(self.path)
         except OSError as exc:
             if not self._failed:

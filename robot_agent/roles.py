@@ -107,6 +107,9 @@ class LeaderRole:
         if last is not None:
             log.info("the last run's virtual vehicle was at s = %.2f m: going on from s = %.2f m", last, s)
         self.followers = FollowerWatch(self.fleet.formation.followers, config.supervisor)
+        if last is not None and progress is not None and progress.followers():
+            self.followers.expect(progress.followers())
+            log.info("followers %s ran in the last run: waiting for each", list(progress.followers()))
         self.speed = SpeedRamp(config.control.desired_speed, config.supervisor.brake_m_s2)
         self.pace_reason: str | None = None
         self.reference: tuple[float, float, float] = (math.nan,) * 3
@@ -154,7 +157,7 @@ class LeaderRole:
         self.reference = (x, y, theta)
         self.reference_velocity = (float(solution.s_dot[0]), kappa * float(solution.s_dot[0]))
         if self.progress is not None:
-            self.progress.record(solution.s)
+            self.progress.record(solution.s, followers=self.followers.ran())
         return solution
 
     def idle(self, now: float) -> None:

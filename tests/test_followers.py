@@ -61,6 +61,22 @@ def test_a_restarted_leader_waits_for_a_follower_that_ran_before_it_restarted(sa
     assert followers.pace(10.2).scale == 1.0
 
 
+def test_a_restarted_leader_waits_for_a_follower_of_its_last_run_that_it_has_not_heard():
+    """The follower was down (its agent faulted) when the leader restarted: a follower never heard
+    is no reason to wait, and the fleet would drive on without it, leaving it metres behind."""
+    followers = watch()
+    followers.expect((2,))  # robot_agent.leader_progress: robot 2 ran in the leader's last run
+    followers.offer(state(sender=1, errors=(0.0, 0.0, 0.0), ran=True), 10.0)
+    pace = followers.pace(10.1)
+    assert pace.scale == 0.0 and pace.reason == "waiting for follower 2 not heard (it ran in the leader's last run)"
+    followers.offer(state(sender=2, safety_state="stopped_by_command"), 11.0)  # back, held
+    assert followers.pace(11.0).scale == 0.0
+    followers.offer(state(sender=1, errors=(0.0, 0.0, 0.0), ran=True), 12.0)
+    followers.offer(state(sender=2, errors=(0.0, 0.0, 0.0), ran=True), 12.0)
+    assert followers.pace(12.0).scale == 1.0
+    assert followers.ran() == (1, 2)
+
+
 def test_a_silent_follower_stops_the_fleet_after_the_timeout_and_not_before():
     followers = watch()
     followers.offer(state(sender=1, errors=(0.0, 0.0, 0.0)), 10.0)

@@ -21,6 +21,21 @@ def test_the_progress_file_keeps_s_at_most_once_a_second(tmp_path):
     assert LeaderProgress(tmp_path / "state").read() == 9.2
 
 
+def test_the_progress_file_keeps_the_followers_that_ran(tmp_path):
+    progress = LeaderProgress(tmp_path)
+    assert progress.followers() == ()
+    progress.record(8.5, now=100.0, followers=(2, 1))
+    assert LeaderProgress(tmp_path).read() == 8.5 and LeaderProgress(tmp_path).followers() == (1, 2)
+
+
+@pytest.mark.parametrize(
+    "text", ['{"s": 1.0}', '{"s": 1.0, "followers": "1"}', '{"s": 1.0, "followers": [1, true, -1, 1.5]}']
+)
+def test_a_progress_file_without_a_list_of_robot_ids_expects_no_follower(tmp_path, text):
+    (tmp_path / "leader_s.json").write_text(text)
+    assert LeaderProgress(tmp_path).followers() == ()
+
+
 @pytest.mark.parametrize("text", ["", "{", '{"s": "far"}', '{"s": NaN}', '{"t": 1}', "[1]", '{"s": true}'])
 def test_an_unreadable_progress_file_is_no_value(tmp_path, text):
     (tmp_path / "leader_s.json").write_text(text)
