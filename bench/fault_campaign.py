@@ -206,6 +206,7 @@ class Campaign:
         fault.resumed = time.monotonic()
         deadline = fault.resumed + RESUME_S
         while time.monotonic() < deadline:
+            self.repair_the_dead()  # an agent may exit after its repair (a fault on SIGCONT): systemd restarts it
             self.station("resume", "--wait", "3")
             if self.wait_all_running(min(5.0, max(0.0, deadline - time.monotonic()))):
                 fault.survived = True
