@@ -21,6 +21,7 @@ from comms.messages import (
     Command,
     InvalidMessage,
     LeaderPlan,
+    Message,
     RobotState,
     decode,
     encode,
@@ -253,3 +254,88 @@ def test_a_message_its_consumer_refuses_does_not_advance_the_senders_order():
     assert receiver.drops["refused by its consumer"] == 1
     assert receiver.handle(encode(plan(seq=6))) is not None
     assert receiver.handle(encode(plan(seq=6))) is None  # taken ones still count for the order
+
+
+# -- the wire layout: a change of it is a new SCHEMA_VERSION -----------------------------------------
+
+# The bytes of one fixed message of each kind, at the schema version they were recorded for. A
+# message whose fields change (added, removed, reordered, retyped) encodes differently: robots of
+# the old and the new layout would then misread each other unless the version says they differ.
+WIRE_BYTES = {
+    4: {
+        "LeaderPlan": "9ca4706c616e04a36c6162000703cb4029000000000000cb3ff400000000000092cb3fd999999999999acb3fd8000000"
+        "000000cb3fa999999999999a93cb3fe0000000000000cbbfd0000000000000cb3ff000000000000002",
+        "RobotState": "dc0013a5737461746504a36c6162020804cb4029000000000000a8666f6c6c6f77657293cb3fe0000000000000cbbfd"
+        "0000000000000cb3ff000000000000093cb3fe0000000000000cbbfd0000000000000cb3ff000000000000093cb00000000000000"
+        "00cb3fc0000000000000cb0000000000000000cb3fe8000000000000cb4020000000000000cb3fe0000000000000a76f7074696d61"
+        "6c01a772756e6e696e6702c3",
+        "Command": "9aa3636d6404a36c6162ccc80905cb4029000000000000a6726573756d65ff9193020802",
+        "ClockRequest": "97a6636c6f636b3f04a36c6162010a06cb400c000000000000",
+        "ClockReply": "99a6636c6f636b2104a36c6162000706cb400c000000000000cb4028800000000000cb4029000000000000",
+    }
+}
+
+
+def fixed_messages() -> dict[str, object]:
+    v = SCHEMA_VERSION
+    return {
+        "LeaderPlan": LeaderPlan(
+            version=v,
+            fleet="lab",
+            sender=0,
+            incarnation=7,
+            seq=3,
+            stamp=12.5,
+            s=1.25,
+            s_dot=[0.4, 0.375],
+            dt=0.05,
+            pose=(0.5, -0.25, 1.0),
+            formation_version=2,
+        ),
+        "RobotState": state(
+            version=v,
+            sender=2,
+            incarnation=8,
+            seq=4,
+            stamp=12.5,
+            pose=(0.5, -0.25, 1.0),
+            reference=(0.5, -0.25, 1.0),
+            errors=(0.0, 0.125, 0.0),
+            confidence=0.75,
+            cycle_ms=8.0,
+            solve_ms=0.5,
+            fallbacks=1,
+            latch=2,
+            ran=True,
+        ),
+        "Command": Command(
+            version=v,
+            fleet="lab",
+            sender=200,
+            incarnation=9,
+            seq=5,
+            stamp=12.5,
+            action="resume",
+            target=-1,
+            acknowledges=(Acknowledgement(robot=2, incarnation=8, latch=2),),
+        ),
+        "ClockRequest": ClockRequest(version=v, fleet="lab", sender=1, incarnation=10, seq=6, t1=3.5),
+        "ClockReply": ClockReply(version=v, fleet="lab", sender=0, incarnation=7, seq=6, t1=3.5, t2=12.25, t3=12.5),
+    }
+
+
+def test_every_kind_of_message_has_its_bytes_recorded():
+    assert set(fixed_messages()) == {kind.__name__ for kind in Message.__args__}
+
+
+@pytest.mark.parametrize("kind", sorted(WIRE_BYTES[max(WIRE_BYTES)]))
+def test_a_message_layout_changes_only_with_a_new_schema_version(kind):
+    assert SCHEMA_VERSION in WIRE_BYTES, (
+        f"schema version {SCHEMA_VERSION} is new: record its messages' bytes in WIRE_BYTES "
+        "(encode(fixed_messages()[kind]).hex())"
+    )
+    encoded = encode(fixed_messages()[kind]).hex()
+    assert encoded == WIRE_BYTES[SCHEMA_VERSION][kind], (
+        f"{kind}'s wire layout changed at schema version {SCHEMA_VERSION}: bump comms.messages.SCHEMA_VERSION "
+        "(robots of the two layouts must refuse each other), then record the new bytes here"
+    )
