@@ -1,4 +1,4 @@
-"""Fleet-level safety of omni-agent (issue 17): each test shows a hazard of the world that the
+"""Fleet-level safety of omni-agent: each test shows a hazard of the world that the
 agent must survive, end to end on simulated hardware."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""omni-calibrate: camera (issue 10's acceptance), wheels (--sim fault injection), clock."""
+"""omni-calibrate: camera, wheels (--sim fault injection), clock."""
 
 from __future__ import annotations
 
@@ -123,7 +123,7 @@ def test_wrong_encoder_counts_are_detected(capsys):
 
 
 def test_a_robot_built_90_degrees_off_is_caught_on_the_ground_and_only_there(capsys):
-    """Issue 18, item 1: wheel 1 mounted at +30° (δ read as a mounting angle) turns the drive
+    """Wheel 1 mounted at +30° (δ read as a mounting angle) turns the drive
     frame by +90°. Lifted, every wheel turns the right way; on the floor, +x goes left."""
     argv = ["wheels", "--config", str(EXAMPLES / "robot.toml"), "--sim", "--yes"]
     assert calibrate.main([*argv, "--ground", "-2,1,0.3", "--inject-turned-drives", "90"]) == 1

@@ -316,7 +316,7 @@ def test_bad_comms_values(config_dir, old, new, key, message):
     assert message in str(info.value)
 
 
-# -- condition (12) at load, in discrete time (issue 18, item 2) -----------------------------------
+# -- condition (12) at load, in discrete time -----------------------------------
 
 
 @pytest.mark.parametrize("slot, role", [(0, "leader"), (1, "follower"), (2, "follower")])

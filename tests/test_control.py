@@ -1,4 +1,4 @@
-"""Leader and follower NMPC in lockstep closed loops (issue 3's acceptance), and their failure handling."""
+"""Leader and follower NMPC in lockstep closed loops, and their failure handling."""
 
 from __future__ import annotations
 
@@ -238,7 +238,7 @@ def plan_of(solution, stamp: float) -> LeaderPlan:
 
 
 def test_the_virtual_vehicle_moves_with_the_clock_the_plans_are_stamped_with(lemniscate):
-    """Issue 18, item 7: s at a solve is the last solve's s moved on along its plan for the
+    """s at a solve is the last solve's s moved on along its plan for the
     time since, exactly as a follower extrapolates that plan (arc_at); an overrun (75 ms for a
     50 ms step) then moves s by 75 ms of ṡ, not 50. A stall of the leader's process (150 ms,
     as a whole-machine pause did in a 10-minute omni-sim run) moves it as far as the followers

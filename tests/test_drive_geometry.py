@@ -1,4 +1,4 @@
-"""drivers.drive_geometry: odometry against the camera, move by move (issue 18, item 1)."""
+"""drivers.drive_geometry: odometry against the camera, move by move."""
 
 from __future__ import annotations
 

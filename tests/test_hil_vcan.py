@@ -1,4 +1,4 @@
-"""Hardware in the loop across processes on SocketCAN vcan0 (issue 20, part 2).
+"""Hardware in the loop across processes on SocketCAN vcan0.
 
 As on a robot: the drives in a process of their own (``python -m drivers.sim --can
 socketcan:vcan0``, strict simulated EPOS4), the agent in another (``omni-agent --hil``: the robot

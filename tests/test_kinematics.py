@@ -122,7 +122,7 @@ def test_bad_gearing_is_rejected(kwargs):
 
 
 def test_wheel_mounts_are_90_degrees_clockwise_of_the_rolling_directions():
-    """Issue 18, item 1: δ = 30° is wheel 1's rolling direction; it is mounted at -60°."""
+    """δ = 30° is wheel 1's rolling direction; it is mounted at -60°."""
     mounts = KIN.wheel_mounts()
     assert [(m.wheel, m.position_deg, m.rolling_deg) for m in mounts] == [
         (1, -60.0, 30.0),

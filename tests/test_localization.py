@@ -1,4 +1,4 @@
-"""Localization: camera model, simulated camera, line extraction, MCL (issue 5's acceptance)."""
+"""Localization: camera model, simulated camera, line extraction, MCL."""
 
 from __future__ import annotations
 

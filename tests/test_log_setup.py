@@ -1,4 +1,4 @@
-"""Log lines under systemd's journal: ``<N>`` priorities, no second timestamp (issue 16)."""
+"""Log lines under systemd's journal: ``<N>`` priorities, no second timestamp."""
 
 from __future__ import annotations
 

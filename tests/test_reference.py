@@ -37,7 +37,7 @@ def test_the_estimate_of_s_c_follows_the_leader_through_loss_latency_and_other_d
 
     The leader's ṡ varies smoothly around 0.4 m/s and each plan predicts its future ṡ on its own
     grid, as the NMPC does. With 20 % loss and 50 ms latency the follower's s_c stays within
-    1 mm of the leader's true s_c (the issue's acceptance); 50 % and 100 ms is reported too.
+    1 mm of the leader's true s_c (the acceptance bound); 50 % and 100 ms is reported too.
     """
     rng = np.random.default_rng(11)
     rate = lambda t: 0.4 + 0.02 * math.sin(0.5 * t)  # noqa: E731

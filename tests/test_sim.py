@@ -52,7 +52,7 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
     summary = summary_of(out)
     assert [robot["exit_code"] for robot in summary["robots"]] == [0, 0, 0]
     assert [robot["role"] for robot in summary["robots"]] == ["leader", "follower", "follower"]
-    # The acceptance bounds (paper scenario, noise and clock offsets on).
+    # The acceptance bounds (paper scenario, noise and clock offsets on).
     assert summary["formation_error_rms_m"] <= 0.05 and summary["formation_error_max_m"] <= 0.15
     assert summary["min_robot_distance_m"] >= 0.5
     assert abs(summary["leader_speed_mean_mps"] - 0.4) <= 0.02

@@ -103,7 +103,7 @@ def test_an_infeasible_qp_is_a_failure_not_an_answer():
 
 
 def test_no_descent_on_the_first_iteration_keeps_the_rollout():
-    """Issue 18, item 6: when the first iteration's line search finds no descent, the answer is
+    """When the first iteration's line search finds no descent, the answer is
     the starting point with its states and cost (it was NaN states and ok = False).
 
     r = c³ - 1 from c = 0.01: the Gauss-Newton step (≈ 3300) is so long that even 1/32 of it

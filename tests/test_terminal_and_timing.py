@@ -100,7 +100,7 @@ def test_bad_sampling_settings(kwargs):
         SamplingSettings(**kwargs)
 
 
-# -- condition (12) in the controller's discrete time (issue 18, item 2) --------------------------
+# -- condition (12) in the controller's discrete time --------------------------
 
 
 def rk4_numpy(rate, x, dt):

@@ -42,14 +42,12 @@ class SimulatedDrives:
         node_ids: CANopen node ids.
         motor: encoder resolution, motor lag, max system speed, speed measurement noise.
         step_period: the longest step of the motor simulation [s]. 4 ms: the motor lag is
-            discretized exactly, the ramps are exact too, and a finer step only costs CPU (at
-            1 ms it was 5 % of a core per robot, which a six-robot simulation on two cores could
-            not afford).
+            discretized exactly, the ramps are exact too, and a finer step only costs CPU (about
+            5 % of a core per robot at 1 ms).
         clock_period: the longest the motors go unstepped when no frame comes and nothing reads
             them [s] (the clock thread wakes this often, and at every host heartbeat deadline).
-            Every frame and every read steps them anyway (the clock once stepped them every 4 ms
-            whatever came: its SYNCs were sampled up to 4 ms late, a new target acted up to 4 ms
-            early, and its thread woke 250 times a second).
+            Every frame and every read steps them anyway, so a SYNC samples the motors at the
+            SYNC and a new target acts from its frame's arrival.
         seed: seed of the random faults (dropped frames, encoder noise).
     """
 

@@ -23,14 +23,13 @@ time since (ṡ piecewise constant on its δ grid, the last one held beyond the 
 what a follower extrapolates from the last plan (:func:`planned_arc`, which
 ``robot_agent.reference.arc_at`` calls too), for gaps up
 to ``max_gap_s``, the followers' plan timeout. A stall of the leader's loop (a 150 ms pause of
-its process, of the whole machine) then leaves its s where its followers already put theirs;
-s used to move by at most three steps, so after such a pause the followers' references jumped
-back by centimetres when its plans resumed. A longer gap is a lost leader for the followers,
+its process, of the whole machine) then leaves its s where its followers already put theirs,
+and their references do not jump back when its plans resume. A longer gap is a lost leader for the followers,
 and moves s by ``max_gap_s`` only. A hold is not a stall: ``pause(now)`` (the loop's cycles in
 which the robot may not move) stops s where it is, and the next solve starts from there.
-Without ``now`` (tests, benches), s advances by ṡ_k|k δ_k per solve: the loop then runs slower
-than its clock whenever a cycle overruns or δ changes between the solve and the sleep, which in
-a 10-minute run cost the leader 2.5 % of its speed and put a saw-tooth into the followers' s_c.
+Without ``now`` (tests, benches), s advances by ṡ_k|k δ_k per solve, which runs slower than the
+clock whenever a cycle overruns or δ changes between the solve and the sleep: the agent always
+passes ``now``.
 The solution carries what the leader broadcasts: s_k, the optimal sequence
 ṡ_k|k … ṡ_k+N-1|k and δ_k.
 """

@@ -94,8 +94,8 @@ class ParametricCurve:
         t = np.asarray(t, dtype=float).reshape(1, -1)
         if not t.size:
             return np.zeros(0)
-        # Mapped over the row in one call: 3.6 times faster than column by column (the arc-length
-        # table of a path, 9 calls of 16,000 points, was 0.12 s of every agent start), same values.
+        # Mapped over the row in one call: several times faster than column by column, for the
+        # arc-length table a path builds at every start.
         return np.array(self._speed.map(t.shape[1])(t)).ravel()
 
 
