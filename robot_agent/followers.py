@@ -10,10 +10,10 @@ network) and decides each cycle how fast its virtual vehicle may go:
   would drive through it. Only a follower that has **never run** yet may wait for the leader
   (``waiting_for_leader``: no plan yet, or plans refused; or still starting) without stopping
   it, or the fleet could never start. A follower has run when the leader saw it running or its
-state says it ran in its own incarnation (``RobotState.ran``): a leader that restarted, its
-watch empty, still waits for a follower that ran before and now waits for the new leader
-rather than leave it behind. Resuming needs no exception: the leader keeps publishing
-  its plans while it waits (ṡ = 0), and a follower that receives them runs again;
+  state says it ran in its own incarnation (``RobotState.ran``): a leader that restarted, its
+  watch empty, still waits for a follower that ran before and now waits for the new leader
+  rather than leave it behind. Resuming needs no exception: the leader keeps publishing its
+  plans while it waits (ṡ = 0), and a follower that receives them runs again;
 * **slow down** as the largest position error of the running followers grows: ṡ is scaled from
   1 at ``slow_down_error_m[0]`` to 0 at ``slow_down_error_m[1]``, so a lagging follower is waited
   for rather than left behind.

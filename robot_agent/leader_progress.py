@@ -18,11 +18,21 @@ import json
 import logging
 import math
 import time
+from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path as FilePath
 
 log = logging.getLogger(__name__)
 
 PERIOD_S = 1.0  # the shortest time between two writes [s]
+
+
+@dataclass(frozen=True)
+class LastRun:
+    """What the last run left: its virtual vehicle's s [m] and the followers that had run."""
+
+    s: float
+    followers: tuple[int, ...] = ()
 
 
 class LeaderProgress:
@@ -33,10 +43,12 @@ class LeaderProgress:
         self._written_at = -math.inf
         self._failed = False
 
-    def read(self) -> float | None:
-        """The s the last run recorded [m], or None (no file, or not a finite number)."""
+    def read(self) -> LastRun | None:
+        """The last run's record, or None (no file, or no finite s in it). A list of followers
+        that is not a list of robot ids is no follower."""
         try:
-            s = json.loads(self.path.read_text())["s"]
+            record = json.loads(self.path.read_text())
+            s = record["s"]
         except FileNotFoundError:
             return None
         except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -45,23 +57,20 @@ class LeaderProgress:
         if isinstance(s, bool) or not isinstance(s, int | float) or not math.isfinite(s):
             log.warning("leader progress file %s holds no arc length: starting from the path's start", self.path)
             return None
-        return float(s)
-
-    def followers(self) -> tuple[int, ...]:
-        """The followers that had run in the last run (none without a file or a list of ids)."""
-        try:
-            robots = json.loads(self.path.read_text()).get("followers", [])
-        except (OSError, ValueError, AttributeError):
-            return ()
+        robots = record.get("followers", [])
         if not isinstance(robots, list) or not all(type(r) is int and r >= 0 for r in robots):
-            return ()
-        return tuple(sorted(set(robots)))
+            robots = []
+        return LastRun(float(s), tuple(sorted(set(robots))))
 
-    def record(self, s: float, now: float | None = None, followers: tuple[int, ...] = ()) -> None:
-        """Keep ``s`` [m] and the ``followers`` that have run for the next start, if the last
-        write is ``PERIOD_S`` old; never raises."""
+    def due(self, now: float | None = None) -> bool:
+        """A write is due: the last one is at least ``PERIOD_S`` old at monotonic ``now``."""
+        return (time.monotonic() if now is None else now) - self._written_at >= PERIOD_S
+
+    def record(self, s: float, now: float | None = None, followers: Iterable[int] = ()) -> None:
+        """Keep ``s`` [m] and the ``followers`` that have run for the next start, if a write is
+        :meth:`due`; never raises."""
         now = time.monotonic() if now is None else now
-        if now - self._written_at < PERIOD_S or not math.isfinite(s):
+        if not self.due(now) or not math.isfinite(s):
             return
         self._written_at = now
         temporary = self.path.with_suffix(".tmp")

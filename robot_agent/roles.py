@@ -103,13 +103,13 @@ class LeaderRole:
         # s moves through a stall as far as the followers extrapolate its plans.
         self.controller = LeaderMPC(self.fleet.path, config.control, max_gap_s=self.fleet.network.plan_timeout)
         last = progress.read() if progress is not None else None
-        s = self.controller.reset(start, s_guess=0.0 if last is None else last)
+        s = self.controller.reset(start, s_guess=0.0 if last is None else last.s)
         if last is not None:
-            log.info("the last run's virtual vehicle was at s = %.2f m: going on from s = %.2f m", last, s)
+            log.info("the last run's virtual vehicle was at s = %.2f m: going on from s = %.2f m", last.s, s)
         self.followers = FollowerWatch(self.fleet.formation.followers, config.supervisor)
-        if last is not None and progress is not None and progress.followers():
-            self.followers.expect(progress.followers())
-            log.info("followers %s ran in the last run: waiting for each", list(progress.followers()))
+        if last is not None and last.followers:
+            self.followers.expect(last.followers)
+            log.info("followers %s ran in the last run: waiting for each", list(last.followers))
         self.speed = SpeedRamp(config.control.desired_speed, config.supervisor.brake_m_s2)
         self.pace_reason: str | None = None
         self.reference: tuple[float, float, float] = (math.nan,) * 3
@@ -156,7 +156,7 @@ class LeaderRole:
         x, y, theta, kappa = self.fleet.path.frame_at(solution.s)
         self.reference = (x, y, theta)
         self.reference_velocity = (float(solution.s_dot[0]), kappa * float(solution.s_dot[0]))
-        if self.progress is not None:
+        if self.progress is not None and self.progress.due():  # the watch is asked only then
             self.progress.record(solution.s, followers=self.followers.ran())
         return solution
 

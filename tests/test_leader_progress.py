@@ -8,7 +8,7 @@ import pytest
 
 from robot_agent.control.leader import LeaderMPC
 from robot_agent.geometry.path import Path
-from robot_agent.leader_progress import LeaderProgress
+from robot_agent.leader_progress import LastRun, LeaderProgress
 
 
 def test_the_progress_file_keeps_s_at_most_once_a_second(tmp_path):
@@ -16,16 +16,17 @@ def test_the_progress_file_keeps_s_at_most_once_a_second(tmp_path):
     assert progress.read() is None
     progress.record(8.5, now=100.0)
     progress.record(9.0, now=100.5)  # too soon: not written
-    assert LeaderProgress(tmp_path / "state").read() == 8.5
+    assert LeaderProgress(tmp_path / "state").read().s == 8.5
     progress.record(9.2, now=101.0)
-    assert LeaderProgress(tmp_path / "state").read() == 9.2
+    assert LeaderProgress(tmp_path / "state").read().s == 9.2
 
 
 def test_the_progress_file_keeps_the_followers_that_ran(tmp_path):
     progress = LeaderProgress(tmp_path)
-    assert progress.followers() == ()
-    progress.record(8.5, now=100.0, followers=(2, 1))
-    assert LeaderProgress(tmp_path).read() == 8.5 and LeaderProgress(tmp_path).followers() == (1, 2)
+    progress.record(8.5, now=100.0)
+    assert LeaderProgress(tmp_path).read().followers == ()
+    progress.record(8.5, now=101.0, followers=(2, 1))
+    assert LeaderProgress(tmp_path).read() == LastRun(8.5, (1, 2))
 
 
 @pytest.mark.parametrize(
@@ -33,7 +34,7 @@ def test_the_progress_file_keeps_the_followers_that_ran(tmp_path):
 )
 def test_a_progress_file_without_a_list_of_robot_ids_expects_no_follower(tmp_path, text):
     (tmp_path / "leader_s.json").write_text(text)
-    assert LeaderProgress(tmp_path).followers() == ()
+    assert LeaderProgress(tmp_path).read() == LastRun(1.0, ())
 
 
 @pytest.mark.parametrize("text", ["", "{", '{"s": "far"}', '{"s": NaN}', '{"t": 1}', "[1]", '{"s": true}'])
