@@ -277,24 +277,13 @@ WIRE_BYTES = {
 
 
 def fixed_messages() -> dict[str, object]:
+    """One message of each kind, every field that its helper does not fix given here."""
     v = SCHEMA_VERSION
     return {
-        "LeaderPlan": LeaderPlan(
-            version=v,
-            fleet="lab",
-            sender=0,
-            incarnation=7,
-            seq=3,
-            stamp=12.5,
-            s=1.25,
-            s_dot=[0.4, 0.375],
-            dt=0.05,
-            pose=(0.5, -0.25, 1.0),
-            formation_version=2,
+        "LeaderPlan": plan(
+            incarnation=7, seq=3, s=1.25, s_dot=[0.4, 0.375], pose=(0.5, -0.25, 1.0), formation_version=2
         ),
         "RobotState": state(
-            version=v,
-            sender=2,
             incarnation=8,
             seq=4,
             stamp=12.5,
@@ -302,21 +291,17 @@ def fixed_messages() -> dict[str, object]:
             reference=(0.5, -0.25, 1.0),
             errors=(0.0, 0.125, 0.0),
             confidence=0.75,
-            cycle_ms=8.0,
             solve_ms=0.5,
             fallbacks=1,
             latch=2,
             ran=True,
         ),
-        "Command": Command(
-            version=v,
-            fleet="lab",
+        "Command": command(
             sender=200,
             incarnation=9,
             seq=5,
             stamp=12.5,
             action="resume",
-            target=-1,
             acknowledges=(Acknowledgement(robot=2, incarnation=8, latch=2),),
         ),
         "ClockRequest": ClockRequest(version=v, fleet="lab", sender=1, incarnation=10, seq=6, t1=3.5),
