@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import io
 import json
 import os
 import sys
@@ -21,7 +20,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path as FilePath
 from typing import Any
 
-from tools.schema import SCHEMAS, schema_text
+from tools.schema import SCHEMAS, schema_document
 
 ROOT = FilePath(__file__).resolve().parent.parent
 FOLDER = ROOT / "docs" / "reference"
@@ -80,11 +79,11 @@ def commands_page() -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
-def _type(node: dict[str, Any], defs: dict[str, Any]) -> str:
+def _type(node: dict[str, Any]) -> str:
     if "$ref" in node:
         return "table"
     if "anyOf" in node:
-        kinds = [_type(option, defs) for option in node["anyOf"] if option.get("type") != "null"]
+        kinds = [_type(option) for option in node["anyOf"] if option.get("type") != "null"]
         return " or ".join(kinds) + (" (optional)" if any(o.get("type") == "null" for o in node["anyOf"]) else "")
     if "enum" in node:
         return "one of " + ", ".join(f"`{json.dumps(v)}`" for v in node["enum"])
@@ -92,13 +91,13 @@ def _type(node: dict[str, Any], defs: dict[str, Any]) -> str:
     if kind == "array":
         items = node.get("items") or node.get("prefixItems")
         if isinstance(items, list):
-            kinds = [_type(item, defs) for item in items]
+            kinds = [_type(item) for item in items]
             if len(set(kinds)) == 1:
                 return f"array of {len(kinds)} × {kinds[0]}"
             return "array of " + ", ".join(kinds)
-        return f"array of {_type(items, defs)}" if isinstance(items, dict) else "array"
+        return f"array of {_type(items)}" if isinstance(items, dict) else "array"
     if kind == "object" and "additionalProperties" in node and isinstance(node["additionalProperties"], dict):
-        return f"table of {_type(node['additionalProperties'], defs)}"
+        return f"table of {_type(node['additionalProperties'])}"
     return str(kind)
 
 
@@ -108,13 +107,14 @@ def _bounds(node: dict[str, Any]) -> str:
         for key, sign in (("minimum", "≥"), ("exclusiveMinimum", ">"), ("maximum", "≤"), ("exclusiveMaximum", "<")):
             if key in option:
                 parts.append(f"{sign} {option[key]:g}")
-        for key, words in (("minLength", "length ≥"), ("maxLength", "length ≤"), ("minItems", "items ≥")):
+        for key, words in (("minLength", "length ≥"), ("maxLength", "length ≤")):
             if key in option:
                 parts.append(f"{words} {option[key]}")
-        if "maxItems" in option:
-            parts.append(f"items ≤ {option['maxItems']}")
-    if f"items ≥ {node.get('minItems')}" in parts and node.get("minItems") == node.get("maxItems"):
-        parts = [p for p in parts if not p.startswith("items")] + [f"{node['minItems']} items"]
+        least, most = option.get("minItems"), option.get("maxItems")
+        if least is not None and least == most:
+            parts.append(f"{least} items")
+        else:
+            parts += [f"items {sign} {n}" for sign, n in (("≥", least), ("≤", most)) if n is not None]
     return ", ".join(parts)
 
 
@@ -134,12 +134,6 @@ def _default(node: dict[str, Any]) -> str:
     return f"`{json.dumps(node['default'], ensure_ascii=False)}`"
 
 
-def _rows(struct: dict[str, Any], defs: dict[str, Any], prefix: str) -> Iterator[tuple[str, dict[str, Any], bool]]:
-    required = set(struct.get("required", ()))
-    for key, node in struct.get("properties", {}).items():
-        yield prefix + key, node, key in required
-
-
 def configuration_page() -> str:
     out = [
         "# Configuration files",
@@ -152,7 +146,7 @@ def configuration_page() -> str:
         "",
     ]
     for kind, (_, description) in SCHEMAS.items():
-        schema = json.loads(schema_text(kind))
+        schema = schema_document(kind)
         defs = schema["$defs"]
         root = schema["$ref"].rsplit("/", 1)[1]
         out += [f"## {kind} file", "", description[0].upper() + description[1:] + ".", ""]
@@ -169,12 +163,14 @@ def _table(defs: dict[str, Any], name: str, prefix: str, seen: set[str]) -> list
         lines += [_markdown(struct["description"]), ""]
     lines += ["| key | type | default | bounds | description |", "| --- | --- | --- | --- | --- |"]
     nested = []
-    for key, node, required in _rows(struct, defs, prefix):
+    required = set(struct.get("required", ()))
+    for field, node in struct.get("properties", {}).items():
+        key = prefix + field
         ref = _ref(node)
         if ref is not None and ref not in seen:
             nested.append((key, ref))
-        default = "required" if required else _default(node)
-        lines.append(f"| `{key}` | {_type(node, defs)} | {default} | {_bounds(node)} | {_description(node)} |")
+        default = "required" if field in required else _default(node)
+        lines.append(f"| `{key}` | {_type(node)} | {default} | {_bounds(node)} | {_description(node)} |")
     lines.append("")
     for key, ref in nested:
         lines += _table(defs, ref, key + ".", seen | {name})
@@ -199,8 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     stale = []
     for name, page in PAGES.items():
-        with contextlib.redirect_stdout(io.StringIO()):
-            text = page()
+        text = page()
         file = args.out / name
         if args.check:
             if not file.is_file() or file.read_text(encoding="utf-8") != text:

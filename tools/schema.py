@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 from pathlib import Path as FilePath
+from typing import Any
 
 from robot_agent.config_files import CameraFile, FieldFile, FleetFile, RobotFile, StationFile
 from robot_agent.geometry.formation_file import FormationTable
@@ -34,12 +35,15 @@ SCHEMAS: dict[str, tuple[type, str]] = {
 """Every configuration file kind: its Struct and a description."""
 
 
-def schema_text(kind: str) -> str:
-    """The JSON Schema of ``kind`` (a key of :data:`SCHEMAS`) as indented JSON text."""
+def schema_document(kind: str) -> dict[str, Any]:
+    """The JSON Schema of ``kind`` (a key of :data:`SCHEMAS`)."""
     schema, description = SCHEMAS[kind]
-    return (
-        json.dumps(json_schema(schema, f"omniformation {kind} file", description), indent=2, ensure_ascii=False) + "\n"
-    )
+    return json_schema(schema, f"omniformation {kind} file", description)
+
+
+def schema_text(kind: str) -> str:
+    """The JSON Schema of ``kind`` as indented JSON text."""
+    return json.dumps(schema_document(kind), indent=2, ensure_ascii=False) + "\n"
 
 
 def write_schemas(folder: FilePath) -> list[FilePath]:
