@@ -254,6 +254,7 @@ class Agent:
                     exit_code = self._loop(stop, started, collector)
                 finally:
                     self.localizer.loop_ended()  # no more frames' work beside the shutdown
+            self.notifier.notify(WATCHDOG="1")
             self._report_cpu(meter.usage())
             # A clean stop with no stop in force is the only exit after which the next start runs.
             self._leave_hold(f"fault: {self._exit_reason}" if exit_code else self.commands.reason)
@@ -345,6 +346,7 @@ class Agent:
             if decision.state in (State.STOPPING, State.FAULT):
                 self._exit_reason = decision.reason
                 self.bank.quick_stop()
+                self.notifier.notify(WATCHDOG="1")  # each step of the stop feeds the watchdog from here
                 # The others hear at once that this robot stops (the leader waits, the robot
                 # behind keeps clear of it), not only when its states stop coming. (The run log's
                 # last row stays the last cycle that ran.)
