@@ -59,6 +59,11 @@ log = logging.getLogger("omni-agent")
 # receives the drives' PDOs and SDO answers, Zenoh's): on a computer with fewer cores than busy
 # threads that starves them. 1 ms is 5 % of the default 20 ms period.
 MIN_IDLE_S = 0.001
+# How long a stop may go between two steps before systemd's watchdog ends it: the unit's
+# TimeoutStopSec (deploy/systemd/omni-agent.service), so a stop that hangs is bounded by that,
+# and a slow step of a stop that goes on (a session close on a loaded machine, well past
+# WatchdogSec=2s) is not taken for a hung loop. systemd takes it as WATCHDOG_USEC= (since v236).
+STOP_WATCHDOG_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -472,8 +477,9 @@ class Agent:
         """Drives quick-stopped and disabled, then camera, network, buses closed; never raises.
         systemd is told the service stops, and each step that completes feeds its watchdog: a
         shutdown that goes on is no hung loop (a slow one, past WatchdogSec, was killed by the
-        watchdog mid-way); one that hangs is TimeoutStopSec's."""
-        self.notifier.notify(STOPPING="1", WATCHDOG="1")
+        watchdog mid-way, so the stop also lengthens the watchdog to ``STOP_WATCHDOG_S``); one that
+        hangs is TimeoutStopSec's."""
+        self.notifier.notify(STOPPING="1", WATCHDOG="1", WATCHDOG_USEC=str(round(STOP_WATCHDOG_S * 1e6)))
         try:
             self.bank.close()
         except Exception:

@@ -5,10 +5,12 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
@@ -267,6 +269,13 @@ def test_systemd_is_told_ready_watchdog_and_status(tmp_path):
     # by the watchdog with SIGABRT: Result "watchdog").
     stopping = [i for i, m in enumerate(messages) if "STOPPING=1" in m]
     assert len(stopping) == 1
+    # One step of a stop may itself outlast WatchdogSec on a loaded machine (in the systemd
+    # guest, a stop whose every step pinged still ended in Result "watchdog"): the stop
+    # lengthens the watchdog to the unit's TimeoutStopSec, which then bounds a stop that hangs.
+    unit = (FilePath(__file__).resolve().parent.parent / "deploy" / "systemd" / "omni-agent.service").read_text()
+    timeout_stop = re.search(r"^TimeoutStopSec=(\d+)s$", unit, re.M)
+    assert timeout_stop is not None
+    assert f"WATCHDOG_USEC={int(timeout_stop.group(1)) * 1_000_000}" in messages[stopping[0]].split("\n")
     assert len([i for i in pings if i > stopping[0]]) >= 2  # the drives, then each closer
     # The run before this one is kept, under its end time.
     from robot_agent.run_log import RunLog
