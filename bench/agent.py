@@ -8,7 +8,7 @@ particles' motion), localization (reading the estimate), NMPC (with the plan's p
 (wheel speed commands and SYNC), comms (telemetry), and the whole cycle (``leader cycle``, with
 the agent's CPU: its threads' CPU time over the loop's wall time, in % of one core), plus the
 sampling period δ the agent chose. Each frame's work (line extraction and MCL update) runs on
-the camera's thread while the loop sleeps (robot_agent/concurrent_localizer.py): ``frame work``
+the camera's thread while the loop sleeps (robot_agent/runtime/concurrent_localizer.py): ``frame work``
 is its time per frame, not part of any cycle, and its CPU is in the agent's. The simulated
 hardware (drives, their heartbeats, the camera's rendering: about 1.3 ms a frame) runs on threads
 of the same process, and steps the simulated body on the loop's thread for the run log's true
@@ -41,7 +41,7 @@ import numpy as np
 
 from bench.figures import timing
 from drivers.can_bus import open_bus
-from robot_agent.cpu_usage import CpuUsage
+from robot_agent.runtime.cpu_usage import CpuUsage
 from tools.scenario import load_scenario
 from tools.sim import write_configs
 

@@ -30,7 +30,7 @@ import numpy as np
 from drivers.can_bus import open_bus
 from drivers.epos import EposBank
 from drivers.sim import SimulatedDrives
-from robot_agent.cpu_usage import CpuMeter
+from robot_agent.runtime.cpu_usage import CpuMeter
 
 BITRATE = 1_000_000
 

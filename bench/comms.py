@@ -35,7 +35,7 @@ from comms.messages import SCHEMA_VERSION, LeaderPlan, decode, encode
 from comms.publisher import PLAN_QOS, Identity, Publisher, Qos
 from comms.receiver import Receiver
 from comms.session import SessionSettings, free_loopback_port, open_session
-from robot_agent.reference import PlanLimits, ReferenceEstimator
+from robot_agent.formation.reference import PlanLimits, ReferenceEstimator
 
 PLAN_FIELDS = dict(s_dot=[0.4] * 20, dt=0.05, pose=(0.0, 0.0, 0.0), formation_version=1)
 

@@ -65,7 +65,7 @@ import _paths  # noqa: F401 (first: puts the repository and tests/ on sys.path)
 from lan_fleet import AGENTS, HOSTS, ROUTER_SCRIPT, deployment
 from netns_helpers import Lan, LanUnavailable, check_available
 
-from robot_agent.config import load_fleet_config
+from robot_agent.config.robot import load_fleet_config
 
 FAULT_KINDS = ("kill", "pause", "cut", "router", "starve", "camera", "overcurrent", "clock")
 FAULT_S = 5.0  # how long a fault lasts before its repair [s]

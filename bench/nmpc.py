@@ -29,9 +29,10 @@ import casadi
 import numpy as np
 
 from drivers.kinematics import OmniKinematics, integrate_body_velocity
+from robot_agent.config.formation_file import paper_formation
 from robot_agent.control import TABLE_I, FollowerMPC, LeaderMPC, MPCSettings
 from robot_agent.control.sqp import SQPResult
-from robot_agent.geometry import Formation, Path, follower_reference
+from robot_agent.geometry import Path, follower_reference
 
 KINEMATICS = OmniKinematics(delta=math.pi / 6, wheel_distance=0.185, wheel_radius=0.04)
 DT = 0.05
@@ -111,7 +112,7 @@ class IpoptBaseline:
 
 def leader_case(horizon: int, duration: float, baseline: bool) -> tuple[list[float], float]:
     path = Path.lemniscate()
-    mpc = LeaderMPC(path, MPCSettings(kinematics=KINEMATICS, horizon=horizon, weights=TABLE_I["leader"]))
+    mpc = LeaderMPC(path, MPCSettings(wheel_matrix=KINEMATICS.wheel_rows, horizon=horizon, weights=TABLE_I["leader"]))
     if baseline:
         mpc.sqp.solve = IpoptBaseline(mpc).solve
     frame = path.frame(0.0)
@@ -135,8 +136,8 @@ def leader_case(horizon: int, duration: float, baseline: bool) -> tuple[list[flo
 
 
 def follower_case(horizon: int, duration: float, baseline: bool) -> tuple[list[float], float]:
-    path, formation = Path.lemniscate(), Formation.paper()
-    mpc = FollowerMPC(MPCSettings(kinematics=KINEMATICS, horizon=horizon, weights=TABLE_I["follower2"]))
+    path, formation = Path.lemniscate(), paper_formation()
+    mpc = FollowerMPC(MPCSettings(wheel_matrix=KINEMATICS.wheel_rows, horizon=horizon, weights=TABLE_I["follower2"]))
     if baseline:
         mpc.sqp.solve = IpoptBaseline(mpc).solve
     start = follower_reference(path, formation, 2, 0.0, U_O)

@@ -62,6 +62,22 @@ from comms.publisher import Identity
 log = logging.getLogger(__name__)
 
 
+@dataclass(frozen=True)
+class ClockLimits:
+    """What a :class:`ClockSynchronizer` accepts from the time master.
+
+    Attributes:
+        max_round_trip: the longest round trip used [s].
+        max_jump: the largest offset change taken from one sample once synchronized [s].
+        max_drift: the largest rate between the master's clock and the local one [s/s] (the
+            two oscillators' tolerances together, with margin).
+    """
+
+    max_round_trip: float = 0.05
+    max_jump: float = 0.05
+    max_drift: float = 500e-6
+
+
 class ClockSyncError(RuntimeError):
     """The fleet clock could not be synchronized (no time master answered)."""
 
@@ -201,13 +217,10 @@ class ClockSynchronizer:
         identity: who asks (fleet, id, incarnation).
         clock: the FleetClock to keep synchronized.
         master: the time master's robot id (the fleet's leader).
-        max_round_trip: the longest round trip used [s].
-        max_jump: the largest offset change taken from one sample once synchronized [s].
+        limits: the round trip, jump and drift it accepts.
         jump_samples: how many agreeing samples in a row make a larger change real.
         window: how many recent exchanges the estimate considers.
         best: how many of them (smallest round trips) define it.
-        max_drift: the largest rate between the master's clock and the local one [s/s] (the
-            two oscillators' tolerances together, with margin).
     """
 
     def __init__(
@@ -216,22 +229,16 @@ class ClockSynchronizer:
         identity: Identity,
         clock: FleetClock,
         master: int = 0,
-        max_round_trip: float = 0.05,
-        max_jump: float = 0.05,
+        limits: ClockLimits = ClockLimits(),
         jump_samples: int = 4,
         window: int = 64,
         best: int = 16,
-        max_drift: float = 500e-6,
     ) -> None:
         self.session, self.identity, self.fleet, self.clock = session, identity, identity.fleet, clock
-        self.master, self.max_round_trip, self.max_jump, self.jump_samples = (
-            master,
-            max_round_trip,
-            max_jump,
-            jump_samples,
-        )
+        self.master, self.jump_samples = master, jump_samples
+        self.max_round_trip, self.max_jump, self.max_drift = limits.max_round_trip, limits.max_jump, limits.max_drift
         self.samples: deque[ClockSample] = deque(maxlen=window)
-        self.best, self.max_drift = best, max_drift
+        self.best = best
         self.out_of_bounds = 0  # estimates refused for their drift or their walk from the anchor
         self._anchor: tuple[float, float] | None = None  # (local, offset) of the first estimate
         self._bounds_problem: str | None = None  # why the clock is held, while it is

@@ -25,6 +25,14 @@ from typing import Union
 import msgspec
 
 SCHEMA_VERSION = 4  # 2: the envelope carries the sender's incarnation; 3: latches and their
+ROLE_NAMES = ("leader", "follower")  # RobotState.role; robot_agent.formation.roles has a class for each
+
+
+def role_of(robot_id: int) -> str:
+    """The role robot ``robot_id`` has in every formation: robot 0 leads, the others follow."""
+    return ROLE_NAMES[0] if robot_id == 0 else ROLE_NAMES[1]
+
+
 # acknowledgements; 4: a state says whether its robot ran in this incarnation
 MAX_PAYLOAD_BYTES = 8192
 MAX_HORIZON = 200
@@ -91,9 +99,9 @@ class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
         safety_state: the safety supervisor's state.
         latch: the number of the newest stop this incarnation took (1, 2, ...; 0: none yet; a
             start held for the operator is stop 1). A resume clears a stop only if it names
-            this number: robot_agent.commands.
+            this number: robot_agent.safety.commands.
         ran: this incarnation of the robot has been running (a leader that restarted waits for
-            a follower that ran and now waits, as for one it saw run: robot_agent.followers).
+            a follower that ran and now waits, as for one it saw run: robot_agent.formation.followers).
     """
 
     version: int
@@ -247,7 +255,7 @@ def _validate(message: Message) -> None:
         _within("pose", -MAX_COORDINATE, MAX_COORDINATE, *message.pose[:2], *message.reference[:2])
         _finite("pose", *message.pose, *message.reference, *message.errors)
         _finite("timing", message.cycle_ms, message.solve_ms, message.confidence)
-        if message.role not in ("leader", "follower"):
+        if message.role not in ROLE_NAMES:
             raise InvalidMessage(f"unknown role {message.role!r}")
         if not 0.0 <= message.confidence <= 1.0:
             raise InvalidMessage(f"confidence {message.confidence} outside [0, 1]")

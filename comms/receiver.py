@@ -10,7 +10,7 @@ into the caller: the control loop just asks for ``latest()``.
 Order is kept per sender *and incarnation*: a sender that restarts (a new random incarnation,
 its seq from 1 again) is followed at once. Which incarnation of a sender is the real one is the
 consumer's decision (a follower switches to a restarted leader only for a plan that passes its
-checks, and then never takes the old one again: :mod:`robot_agent.reference`), so that one
+checks, and then never takes the old one again: :mod:`robot_agent.formation.reference`), so that one
 forged message with a new incarnation cannot cut a robot off its leader. Messages for which
 ``unordered`` is true (an emergency stop) skip the order and duplicate checks.
 """

@@ -9,7 +9,7 @@ simulated camera: ``captured_at_call=True``). The localizer uses it to carry the
 points to the present.
 
 A source may also process each frame on its thread as it arrives (:meth:`FrameSource.process_with`;
-the agent's localization works there: robot_agent/concurrent_localizer.py): ``latest()`` then
+the agent's localization works there: robot_agent/runtime/concurrent_localizer.py): ``latest()`` then
 hands out what the processing returned, with the frame's stamp, and the control loop's cycle
 does not pay for it.
 """

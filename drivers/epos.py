@@ -19,12 +19,11 @@ EPOS4 firmware want:
    driver converts with its own gear ratio), 0x607F at most max motor speed 0x6080 and max system
    speed 0x3000:06, 0x6083/0x6084/0x6085 at most max acceleration 0x60C5, and the serial numbers
    0x1018:04 when the robot file names them.
-3. SDO configuration (:meth:`EposBank.configuration`): profile velocity mode, limits and ramps,
+3. SDO configuration (:func:`drivers.epos_settings.configuration`): profile velocity mode, limits and ramps,
    quick stop option 6 (ramp down and *hold* in QUICK STOP ACTIVE: the motors stay powered at
    zero speed and the robot cannot roll), abort connection option 3 (quick stop) and error
    behaviour 0x1029 = 0 (pre-operational) on a communication error, the drives' heartbeat, their
-   watch on the host's heartbeat (0x1016), and the PDOs (:data:`RX_PDO1`, :data:`TX_PDO1`,
-   :data:`TX_PDO2`).
+   watch on the host's heartbeat (0x1016), and the PDOs (:mod:`drivers.epos_pdo`).
 4. NMT start, a zero RxPDO, the CiA 402 enable sequence with 0x60FF = 0, then a zero setpoint,
    the first host heartbeat and the first TxPDOs of every drive.
 
@@ -56,8 +55,6 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import can
 import canopen
@@ -68,158 +65,16 @@ from drivers import cia402
 from drivers.bus_monitor import BusMonitor
 from drivers.cia402 import State, state_of
 from drivers.emcy import EmcyHistory, Emergency
+from drivers.epos_pdo import RX_PDO1, TX_PDO1, TX_PDO2
+from drivers.epos_settings import EposOptions, configuration, settings_problem
 from drivers.faults import DriveFault
-from drivers.identifiers import HOST_NODE_ID, identifier_problems
-from drivers.kinematics import WheelGearing
+from drivers.identifiers import identifier_problems
 from drivers.object_dictionary import load_dictionary
+from drivers.wheel_drives import DriveError, DriveIdentity, DriveInspection, WheelFeedback
 
 log = logging.getLogger(__name__)
 
-DEFAULT_DCF = Path(__file__).resolve().parent / "data" / "epos4_50_15_node1.dcf"
-"""The EPOS4 object dictionary published by maxon (BSD-3, see drivers/data/LICENSE.epos4-dcf)."""
-
 STANDSTILL_RPM = 5.0
-
-
-@dataclass(frozen=True)
-class PdoEntry:
-    """One mapped object: its index, size [bits] and whether it is signed."""
-
-    index: int
-    bits: int
-    signed: bool
-
-
-@dataclass(frozen=True)
-class PdoLayout:
-    """The objects of one PDO in order; the SDO mapping and the ``struct`` format both come from it."""
-
-    entries: tuple[PdoEntry, ...]
-    transmission: int  # RxPDO: 255 (applied on arrival); TxPDO: sent every n-th SYNC
-
-    # Cached: every TxPDO received (six a cycle) and every RxPDO sent asks for both.
-    @functools.cached_property
-    def format(self) -> str:
-        codes = {(16, False): "H", (16, True): "h", (32, False): "I", (32, True): "i"}
-        return "<" + "".join(codes[(entry.bits, entry.signed)] for entry in self.entries)
-
-    @functools.cached_property
-    def size(self) -> int:
-        return sum(entry.bits for entry in self.entries) // 8
-
-    def mapping(self) -> list[int]:
-        return [(entry.index << 16) | entry.bits for entry in self.entries]
-
-
-RX_PDO1 = PdoLayout((PdoEntry(cia402.CONTROLWORD, 16, False), PdoEntry(cia402.TARGET_VELOCITY, 32, True)), 255)
-TX_PDO1 = PdoLayout((PdoEntry(cia402.STATUSWORD, 16, False), PdoEntry(cia402.POSITION_ACTUAL, 32, True)), 1)
-# The speed every second SYNC: odometry integrates positions, and this keeps the bus load of a
-# 100 Hz loop under 10 % of 1 Mbit/s with the host heartbeat sent by the loop.
-TX_PDO2 = PdoLayout((PdoEntry(cia402.VELOCITY_ACTUAL, 32, True),), 2)
-
-
-class DriveError(RuntimeError):
-    """A drive that cannot be started or controlled; the message names the node."""
-
-
-@dataclass(frozen=True)
-class EposOptions:
-    """Everything the driver needs besides the bus; every option has a default.
-
-    Attributes:
-        gearing: wheel ↔ motor conversions (gear ratio, encoder increments, per-wheel sign).
-        max_wheel_speed: wheel speed limit [rad/s], written as 0x607F.
-        acceleration: profile acceleration and deceleration of the wheels [rad/s²].
-        quick_stop_deceleration: wheel deceleration on a quick stop [rad/s²].
-        host_id: the host's node id for its heartbeat (0x700 + host_id).
-        host_listen_window: how long a bring-up listens, at the least, for anyone else sending
-            the host's heartbeat before it configures the drives [s] (a sender with a longer
-            period is caught while commanding: a fault).
-        host_heartbeat_period: the shortest time between two host heartbeats [s]; they are sent
-            by ``set_wheel_speeds``, so only while the control loop runs.
-        drive_heartbeat_ms: the drives' heartbeat period (0x1017) [ms].
-        consumer_timeout_ms: how long a drive waits for the host's heartbeat (0x1016) [ms].
-        drive_timeout: how long the host waits for a drive's heartbeat [s].
-        feedback_timeout: the oldest TxPDO of a drive accepted while commanding [s].
-        boot_timeout: wait for boot-up messages and for NMT operational [s].
-        state_timeout: wait for each CiA 402 transition, and for standstill [s].
-        sdo_timeout: SDO response timeout [s].
-        fault_reset_attempts: bounded retries of a drive's fault reset.
-        serial_numbers: 0x1018:04 expected of each drive, in node order (None: not checked).
-        check_settings: check the drive's own settings at start (module docstring, step 2).
-            False only for a commissioning tool that reads and reports them itself
-            (``omni-calibrate wheels``); the agent always checks.
-        dcf: the object dictionary of the drives.
-    """
-
-    gearing: WheelGearing = field(default_factory=lambda: WheelGearing(12.0, 2000))
-    max_wheel_speed: float = 40.0
-    acceleration: float = 100.0
-    quick_stop_deceleration: float = 200.0
-    host_id: int = HOST_NODE_ID
-    host_listen_window: float = 0.3
-    host_heartbeat_period: float = 0.05
-    drive_heartbeat_ms: int = 100
-    consumer_timeout_ms: int = 250
-    drive_timeout: float = 0.25
-    feedback_timeout: float = 0.25
-    boot_timeout: float = 2.0
-    state_timeout: float = 1.0
-    sdo_timeout: float = 0.5
-    fault_reset_attempts: int = 3
-    serial_numbers: tuple[int, ...] | None = None
-    check_settings: bool = True
-    dcf: Path = DEFAULT_DCF
-
-
-@dataclass(frozen=True)
-class WheelFeedback:
-    """The drives' latest report, in wheel units and node order.
-
-    Attributes:
-        angles: wheel angles [rad] (cumulative, unwrapped from the 32-bit encoder counter).
-        speeds: wheel angular speeds [rad/s].
-        statuswords: the raw CiA 402 statuswords.
-        states: the CiA 402 states they encode.
-        faults: every fault seen since the last successful bring-up (empty when healthy).
-        warnings: the warning EMCYs seen since then (the wheels keep turning).
-        stamp: ``time.monotonic()`` of the *oldest* of the drives' newest TxPDOs [s].
-    """
-
-    angles: NDArray
-    speeds: NDArray
-    statuswords: tuple[int, ...]
-    states: tuple[State, ...]
-    faults: tuple[DriveFault, ...]
-    warnings: tuple[str, ...]
-    stamp: float
-
-    @property
-    def enabled(self) -> bool:
-        return all(state is State.OPERATION_ENABLED for state in self.states)
-
-
-@dataclass(frozen=True)
-class DriveInspection:
-    """One drive as a preflight check found it (:meth:`EposBank.inspect`).
-
-    Attributes:
-        node_id: its CANopen node id.
-        booted: it answered NMT reset communication with its boot-up message.
-        identity: 0x1018:01-04 (vendor id, product code, revision number, serial number); None
-            when it did not boot or did not answer by SDO.
-        state: its CiA 402 state (statusword 0x6041), None likewise.
-        heartbeat_s: the mean period of its heartbeats at the configured 0x1017 [s]; None when
-            fewer than two came.
-        problem: what is wrong with it, in one line; None when nothing is.
-    """
-
-    node_id: int
-    booted: bool
-    identity: tuple[int, int, int, int] | None = None
-    state: State | None = None
-    heartbeat_s: float | None = None
-    problem: str | None = None
 
 
 def _with_heartbeat(report: DriveInspection, beats: list[float], period: float) -> DriveInspection:
@@ -412,7 +267,7 @@ class EposBank:
         for node_id in self.node_ids:
             self._make_safe(node_id)
         self._refuse_a_second_host(began)
-        writes = self.configuration()
+        writes = configuration(self.options)
         for position, node_id in enumerate(self.node_ids):
             if self.options.check_settings:
                 self._check_settings(position, node_id, writes)
@@ -472,107 +327,13 @@ class EposBank:
 
     def _check_settings(self, position: int, node_id: int, configuration: list[tuple[int, int, int]]) -> None:
         """The drive's own settings against the configuration (module docstring, step 2)."""
-        problem = self._settings_problem(position, node_id, configuration)
+        problem = settings_problem(self.options, functools.partial(self._sdo_read, node_id), position, configuration)
         if problem is not None:
             raise DriveError(f"EPOS node {node_id}: {problem}; refusing to start")
 
-    def _settings_problem(self, position: int, node_id: int, configuration: list[tuple[int, int, int]]) -> str | None:
-        """The first of the drive's own settings that does not fit the configuration, in one
-        line (None: all fit); raises DriveError when the drive does not answer."""
-        o = self.options
-        read = functools.partial(self._sdo_read, node_id)
-        problem = None
-        unit = read(cia402.SI_UNIT_VELOCITY, 0)
-        resolution = read(cia402.AXIS_CONFIGURATION, 5)
-        numerator, denominator = read(cia402.GEAR_CONFIGURATION, 1), read(cia402.GEAR_CONFIGURATION, 2)
-        writes = {(index, sub): value for index, sub, value in configuration}
-        profile = writes[(cia402.MAX_PROFILE_VELOCITY, 0)]
-        limits = [
-            (cia402.MAX_MOTOR_SPEED, 0, "0x6080 max motor speed"),
-            (cia402.AXIS_CONFIGURATION, 6, "0x3000:06 max system speed"),
-        ]
-        ramps = [
-            (cia402.PROFILE_ACCELERATION, "0x6083 profile acceleration"),
-            (cia402.PROFILE_DECELERATION, "0x6084 profile deceleration"),
-            (cia402.QUICK_STOP_DECELERATION, "0x6085 quick stop deceleration"),
-        ]
-        if unit != cia402.RPM_UNIT:
-            problem = f"0x60A9 SI unit velocity is 0x{unit:08X}; the driver needs 0x{cia402.RPM_UNIT:08X} (rpm)"
-        elif resolution != o.gearing.encoder_counts_per_turn:
-            problem = (
-                f"0x3000:05 main sensor resolution is {resolution} increments per turn; the robot file says "
-                f"encoder_counts_per_turn = {o.gearing.encoder_counts_per_turn}"
-            )
-        elif numerator != denominator:
-            problem = (
-                f"0x3003 gear reduction is {numerator}:{denominator} in the drive; the driver applies the robot "
-                f"file's gear_ratio itself and needs 1:1 there"
-            )
-        for index, sub, name in limits:
-            value = read(index, sub)
-            if problem is None and profile > value:
-                problem = (
-                    f"{name} is {value} rpm, below the configured 0x607F max profile velocity {profile} rpm "
-                    f"(max_wheel_speed {o.max_wheel_speed:g} rad/s)"
-                )
-        acceleration = read(cia402.MAX_ACCELERATION, 0)
-        too_fast = [f"{name} {writes[(index, 0)]}" for index, name in ramps if writes[(index, 0)] > acceleration]
-        if problem is None and too_fast:
-            problem = (
-                f"0x60C5 max acceleration is {acceleration} rpm/s, below the configured {', '.join(too_fast)} rpm/s"
-            )
-        if problem is None and o.serial_numbers is not None:
-            serial, expected = read(cia402.IDENTITY, 4), o.serial_numbers[position]
-            if serial != expected:
-                problem = (
-                    f"serial number {serial}, the robot file's serial_numbers expect {expected} at this node "
-                    "(a swapped cable, a wrong node id or a replaced drive?)"
-                )
-        return problem
-
     def configuration(self) -> list[tuple[int, int, int]]:
-        """(index, subindex, value) of every SDO write of the bring-up, in order.
-
-        The same table drives :meth:`start` and the test that checks each object against the
-        real EPOS4 dictionary (exists, writable, value fits the type). PDO COB-IDs are
-        node-relative (the node id is added per drive).
-        """
-        o, gearing = self.options, self.options.gearing
-        rpm_per_rad_s = gearing.gear_ratio * 60.0 / (2.0 * math.pi)
-        writes = [
-            (cia402.MODES_OF_OPERATION, 0, cia402.PROFILE_VELOCITY_MODE),
-            (cia402.MAX_PROFILE_VELOCITY, 0, math.ceil(o.max_wheel_speed * rpm_per_rad_s)),
-            (cia402.PROFILE_ACCELERATION, 0, round(o.acceleration * rpm_per_rad_s)),
-            (cia402.PROFILE_DECELERATION, 0, round(o.acceleration * rpm_per_rad_s)),
-            (cia402.QUICK_STOP_DECELERATION, 0, round(o.quick_stop_deceleration * rpm_per_rad_s)),
-            (cia402.QUICK_STOP_OPTION, 0, cia402.QUICK_STOP_AND_HOLD),
-            (cia402.ABORT_CONNECTION_OPTION, 0, cia402.ABORT_CONNECTION_QUICK_STOP),
-            (cia402.ERROR_BEHAVIOUR, 1, cia402.COMMUNICATION_ERROR_PRE_OPERATIONAL),
-            (cia402.PRODUCER_HEARTBEAT, 0, o.drive_heartbeat_ms),
-            (cia402.CONSUMER_HEARTBEAT, 1, (o.host_id << 16) | o.consumer_timeout_ms),
-        ]
-        return writes + self._pdo_writes()
-
-    @staticmethod
-    def _pdo_writes() -> list[tuple[int, int, int]]:
-        """PDO configuration as CiA 301 orders it: invalid, mapping cleared, entries, count, valid."""
-        layout = [
-            (cia402.RPDO_PARAMETERS, cia402.RPDO_MAPPING, cia402.RPDO_BASES, 0, [RX_PDO1, None, None, None]),
-            (cia402.TPDO_PARAMETERS, cia402.TPDO_MAPPING, cia402.TPDO_BASES, cia402.PDO_NO_RTR,
-             [TX_PDO1, TX_PDO2, None, None]),
-        ]  # fmt: skip
-        writes = []
-        for parameters, mapping, bases, flags, pdos in layout:
-            for number, pdo in enumerate(pdos):
-                writes.append((parameters + number, 1, cia402.PDO_DISABLED | flags | bases[number]))
-                if pdo is None:
-                    continue
-                writes.append((parameters + number, 2, pdo.transmission))
-                writes.append((mapping + number, 0, 0))
-                writes.extend((mapping + number, sub, value) for sub, value in enumerate(pdo.mapping(), start=1))
-                writes.append((mapping + number, 0, len(pdo.entries)))
-                writes.append((parameters + number, 1, flags | bases[number]))
-        return writes
+        """(index, subindex, value) of every SDO write of this bank's bring-up, in order."""
+        return configuration(self.options)
 
     def _configure(self, node_id: int, configuration: list[tuple[int, int, int]]) -> None:
         for index, subindex, value in configuration:
@@ -653,7 +414,7 @@ class EposBank:
         found: dict[int, DriveInspection] = {}
         try:
             silent = self._reset_communication()
-            writes = self.configuration()
+            writes = configuration(self.options)
             for position, node_id in enumerate(self.node_ids):
                 if node_id in silent:
                     found[node_id] = DriveInspection(node_id, booted=False, problem=self._no_boot_up())
@@ -670,6 +431,9 @@ class EposBank:
             for node_id, report in found.items():
                 if report.identity is not None:
                     found[node_id] = _with_heartbeat(report, beats[node_id], period)
+                found[node_id] = dataclasses.replace(
+                    found[node_id], heartbeat_setting_ms=self.options.drive_heartbeat_ms
+                )
         finally:
             for node_id, listener in listeners.items():
                 self.network.unsubscribe(cia402.HEARTBEAT_BASE + node_id, listener)
@@ -678,6 +442,23 @@ class EposBank:
                 self.network.notifier.stop(1.0)
                 self.network.notifier = None
         return [found[node_id] for node_id in self.node_ids]
+
+    # -- commissioning --------------------------------------------------------------------------
+    def identities(self) -> list[DriveIdentity]:
+        """Who each started drive is (0x1018) and its encoder's resolution (0x3000:05), in wheel
+        order; DriveError when one does not answer."""
+        found = []
+        for node_id in self.node_ids:
+            vendor, product, serial = (self._sdo_read(node_id, cia402.IDENTITY, sub) for sub in (1, 2, 4))
+            resolution = self._sdo_read(node_id, cia402.AXIS_CONFIGURATION, 5)
+            found.append(
+                DriveIdentity(node_id, vendor, product, serial, resolution, "0x3000:05", "main sensor resolution")
+            )
+        return found
+
+    def wheel_position(self, wheel: int) -> int:
+        """Wheel ``wheel``'s (0-based) motor position now [increments], by SDO (0x6064)."""
+        return self._sdo_read(self.node_ids[wheel], cia402.POSITION_ACTUAL, 0)
 
     def _inspect_one(self, position: int, node_id: int, writes: list[tuple[int, int, int]]) -> DriveInspection:
         vendor, product, revision, serial = (self._sdo_read(node_id, cia402.IDENTITY, sub) for sub in (1, 2, 3, 4))
@@ -688,7 +469,7 @@ class EposBank:
             self._make_safe(node_id)
             stopped = f"was {state.name} with no master on the bus (quick-stopped and disabled now; is 0x1016 off?)"
             return DriveInspection(node_id, True, (vendor, product, revision, serial), state, problem=stopped)
-        problem = self._settings_problem(position, node_id, writes)
+        problem = settings_problem(self.options, functools.partial(self._sdo_read, node_id), position, writes)
         if problem is None and state is State.FAULT:
             problem = f"in FAULT, error code 0x{self._sdo_read(node_id, cia402.ERROR_CODE, 0):04X} (0x603F)"
         return DriveInspection(
@@ -1008,14 +789,3 @@ NMT_NAMES = {
     cia402.NMT_STATE_STOPPED: "STOPPED",
     cia402.NMT_STATE_PRE_OPERATIONAL: "PRE-OPERATIONAL",
 }
-
-__all__ = [
-    "DEFAULT_DCF",
-    "DriveError",
-    "DriveFault",
-    "DriveInspection",
-    "Emergency",
-    "EposBank",
-    "EposOptions",
-    "WheelFeedback",
-]

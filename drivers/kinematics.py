@@ -167,6 +167,12 @@ class OmniKinematics:
         return _read_only(self.rim_matrix / self.wheel_radius)
 
     @cached_property
+    def wheel_rows(self) -> tuple[tuple[float, float, float], ...]:
+        """:attr:`wheel_matrix` as plain numbers, one (u, v, ω) row per wheel: what the NMPC's
+        wheel constraints are built from (the controller does not import the drivers)."""
+        return tuple((float(a), float(b), float(c)) for a, b, c in self.wheel_matrix)
+
+    @cached_property
     def _inverse_wheel_matrix(self) -> NDArray:
         return _read_only(np.linalg.inv(self.wheel_matrix))
 

@@ -8,7 +8,7 @@ distance d(r) given by a monotonic table (calibrated), in the robot-frame direct
 
 (the image is mirrored: a point to the robot's left appears on the image's other side). Only the
 ring ``inner_px`` < r < ``outer_px`` is useful: inside is the robot's own body, outside the
-mirror's rim. Stored in a camera file (``robot_agent.camera_file``, written by ``omni-calibrate
+mirror's rim. Stored in a camera file (``robot_agent.config.camera_file``, written by ``omni-calibrate
 camera``, which adds the ``[colors]`` it learned)::
 
     center_px = [240.0, 240.0]

@@ -16,7 +16,7 @@ confidence decays with every skipped frame, and the event is logged (at most onc
 A frame's use is two steps: :meth:`Localizer.measure` (the extractor only: its line points, or
 why it cannot be used) and :meth:`Localizer.correct_measurement` (the filter only), so that a
 caller can run the first where the frame arrives. Single-threaded: the agent shares it between
-its threads through robot_agent/concurrent_localizer.py.
+its threads through robot_agent/runtime/concurrent_localizer.py.
 """
 
 from __future__ import annotations

@@ -2,10 +2,10 @@
 
 Assembly from the robot configuration: the hardware, real or simulated, chosen once
 (:mod:`robot_agent.hardware`; the simulated world steps itself and fires its own faults from
-``hardware.tick``), and the role, leader or follower (:mod:`robot_agent.roles`). The loop reads
+``hardware.tick``), and the role, leader or follower (:mod:`robot_agent.formation.roles`). The loop reads
 sense → decide → act → report and never asks which of either it has.
 
-Each cycle, at the adaptive period δ_k (:mod:`robot_agent.timing`):
+Each cycle, at the adaptive period δ_k (:mod:`robot_agent.runtime.timing`):
 wheel feedback → odometry → localization (with the newest frame, if a new one arrived) →
 supervisor → leader: NMPC, publish the plan / follower: reference from the newest plan, NMPC →
 wheel speeds (eq. 7) → CAN → telemetry. Camera frames arrive on their own thread; the network
@@ -34,23 +34,22 @@ from comms.receiver import Receiver
 from comms.session import open_session
 from drivers.odometry import WheelOdometry
 from localization.localizer import Localizer
-from robot_agent.commands import EMERGENCY_STOP, CommandLatch, CommandPolicy
-from robot_agent.concurrent_localizer import ConcurrentLocalizer
-from robot_agent.config import RobotConfig
+from robot_agent.config.robot import RobotConfig
 from robot_agent.control.mpc import Solution
-from robot_agent.cpu_usage import CpuMeter, CpuUsage
+from robot_agent.formation.roles import ROLES, Role, RoleContext
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
-from robot_agent.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
-from robot_agent.leader_progress import LeaderProgress
-from robot_agent.memory_lock import IdleCollector, freeze_start_up_objects
-from robot_agent.proximity import ProximityGuard, ProximitySettings
-from robot_agent.roles import FollowerRole, LeaderRole, Role
-from robot_agent.run_log import RunLog
-from robot_agent.sdnotify import Notifier
-from robot_agent.state_schedule import StateSchedule
-from robot_agent.supervisor import Inputs, State, Supervisor, tracking_problem
-from robot_agent.timing import SamplingPeriod
+from robot_agent.runtime.concurrent_localizer import ConcurrentLocalizer
+from robot_agent.runtime.cpu_usage import CpuMeter, CpuUsage
+from robot_agent.runtime.memory_lock import IdleCollector, freeze_start_up_objects
+from robot_agent.runtime.run_log import RunLog
+from robot_agent.runtime.sdnotify import Notifier
+from robot_agent.runtime.state_schedule import StateSchedule
+from robot_agent.runtime.timing import SamplingPeriod
+from robot_agent.safety.commands import EMERGENCY_STOP, CommandLatch, CommandPolicy
+from robot_agent.safety.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
+from robot_agent.safety.proximity import ProximityGuard, ProximitySettings
+from robot_agent.safety.supervisor import Inputs, State, Supervisor, tracking_problem
 
 log = logging.getLogger("omni-agent")
 
@@ -85,7 +84,7 @@ class AgentOptions:
     plan_loss: float = 0.0  # sim followers: probability that a leader plan is dropped
     plan_latency: float = 0.0  # sim followers: extra delay of every leader plan [s]
     start_stopped: bool = False  # hold still until a resume command
-    state_dir: FilePath | None = None  # where a stop is kept across restarts (robot_agent.hold_file)
+    state_dir: FilePath | None = None  # where a stop is kept across restarts (robot_agent.safety.hold_file)
 
 
 class Agent:
@@ -93,7 +92,7 @@ class Agent:
 
     def __init__(self, config: RobotConfig, options: AgentOptions) -> None:
         self.config, self.options = config, options
-        self.leader = options.role == "leader"
+        self.leader = not ROLES[options.role].is_follower
         self.fleet = config.fleet
         self._state_schedule = StateSchedule(config.fleet.network.state_rate)
         self.kinematics = config.drive.kinematics
@@ -145,25 +144,10 @@ class Agent:
         )
         self.session = open_session(config.comms)
         self._closers.insert(0, self.session.close)
-        self.role: Role = (
-            LeaderRole(
-                config,
-                self.identity,
-                self.clock,
-                start,
-                LeaderProgress(options.state_dir) if options.state_dir is not None else None,
-            )
-            if self.leader
-            else FollowerRole(
-                config,
-                self.identity,
-                self.clock,
-                options.sync_timeout,
-                options.plan_loss,
-                options.plan_latency,
-                self.hardware.plans_cut,
-            )
+        context = RoleContext(
+            options.state_dir, options.sync_timeout, options.plan_loss, options.plan_latency, self.hardware.plans_cut
         )
+        self.role: Role = ROLES[options.role].build(config, self.identity, self.clock, start, context)
         self.supervisor = Supervisor(is_follower=self.role.is_follower, settings=config.supervisor)
         self._received: list[tuple[Command, float]] = []  # commands for this robot, with arrival time
         self._received_lock = threading.Lock()
@@ -211,7 +195,7 @@ class Agent:
 
     def _on_command(self, command: Command) -> None:
         """Network thread: a command for this robot is kept, with this robot's fleet time, for
-        the next cycle (robot_agent.commands decides what it does)."""
+        the next cycle (robot_agent.safety.commands decides what it does)."""
         if command.target in (-1, self.options.robot_id):
             with self._received_lock:
                 self._received.append((command, self.clock.time()))
@@ -359,7 +343,7 @@ class Agent:
                 self._publish_state(now, estimate, pose, (0.0, 0.0, 0.0), decision, None, time.monotonic() - cycle, 0.0)
                 return 1 if decision.state is State.FAULT else 0
             may_move = decision.may_move
-            wheels = np.zeros(3)
+            wheels = np.zeros(len(self.bank.node_ids))
             solution = None
             # Holding because the NMPC could not control, or because its command would close on a
             # robot that stands: keep solving (applying nothing) until it can again, or the hold
@@ -435,7 +419,7 @@ class Agent:
     def _telemetry(
         self, now, true_pose, estimate, decision, solution, cycle_s: float, phases: dict, wheels, operator_command
     ) -> None:
-        """Publish the robot state when due (:mod:`robot_agent.state_schedule`); with --log-dir,
+        """Publish the robot state when due (:mod:`robot_agent.runtime.state_schedule`); with --log-dir,
         one run-log row (true_pose: the simulation's at ``now``, or None; wheels: the setpoints
         sent this cycle [rad/s]; operator_command: the command acted on this cycle, if any)."""
         reference = self.role.reference

@@ -24,10 +24,11 @@ import sys
 import threading
 from pathlib import Path as FilePath
 
+from comms.messages import ROLE_NAMES
 from robot_agent.completion import parse_command_line
-from robot_agent.log_setup import configure_logging
+from robot_agent.config.toml_reader import ConfigError
 from robot_agent.negative_values import join_negative_values
-from robot_agent.toml_reader import ConfigError
+from robot_agent.runtime.log_setup import configure_logging
 
 # The agent's matrices are small, and a multi-threaded BLAS only adds threads that spin between
 # calls (OpenBLAS busy-waits: about one whole core per agent, measured). This must happen before
@@ -78,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="omni-agent", description="Formation control agent of one omnidirectional robot."
     )
-    parser.add_argument("--role", choices=("leader", "follower"), required=True, help="this robot's role")
+    parser.add_argument("--role", choices=ROLE_NAMES, required=True, help="this robot's role")
     parser.add_argument(
         "--id", type=int, required=True, help="robot id: 0 the leader, 1.. the followers' formation slots"
     )
@@ -179,23 +180,19 @@ def main(argv: list[str] | None = None) -> int:
     configure_logging(args.log_level, sys.stdout, os.environ)
     for noisy in ("canopen", "can"):  # their INFO lines are one per SDO transfer
         logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
-    from drivers.epos import DriveError
+    from drivers.wheel_drives import DriveError
     from robot_agent.agent import Agent, AgentOptions
-    from robot_agent.config import check_condition_12, load_robot_config, with_role_weights
+    from robot_agent.config.robot import check_condition_12, load_robot_config, with_role_weights
+    from robot_agent.formation.roles import ROLES
 
     try:
         config = load_robot_config(args.config)
     except ConfigError as exc:
         print(f"omni-agent: {exc}", file=sys.stderr)
         return 2
-    if args.role == "follower" and args.id not in config.fleet.formation.followers:
-        print(
-            f"omni-agent: --id {args.id}: the formation has followers {config.fleet.formation.followers}",
-            file=sys.stderr,
-        )
-        return 2
-    if args.role == "leader" and args.id != 0:
-        print("omni-agent: --id: the leader is robot 0 (the formation's reference point)", file=sys.stderr)
+    problem = ROLES[args.role].slot_problem(args.id, config.fleet.formation)
+    if problem is not None:
+        print(f"omni-agent: --id {args.id}: {problem}", file=sys.stderr)
         return 2
     if (args.plan_loss or args.plan_latency) and not args.sim:
         print("omni-agent: --plan-loss and --plan-latency simulate a bad link; they need --sim", file=sys.stderr)
@@ -203,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 0.0 <= args.plan_loss < 1.0 or not 0.0 <= args.plan_latency <= 5000.0:
         print("omni-agent: --plan-loss is in [0, 1) and --plan-latency in [0, 5000] ms", file=sys.stderr)
         return 2
-    config = with_role_weights(config, 0 if args.role == "leader" else args.id)
+    config = with_role_weights(config, args.id)
     try:
         check_condition_12(config, args.role)
     except ConfigError as exc:
@@ -213,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         print(describe(config, args))
         return 0
     if args.lock_memory:
-        from robot_agent.memory_lock import lock_memory
+        from robot_agent.runtime.memory_lock import lock_memory
 
         problem = lock_memory()
         if problem:

@@ -28,8 +28,8 @@ import can
 
 from drivers.camera import FrameSource, v4l2_camera
 from drivers.can_bus import open_bus
-from drivers.epos import EposBank
-from robot_agent.config import RobotConfig
+from drivers.wheel_drives import WheelDrives, open_wheel_drives
+from robot_agent.config.robot import RobotConfig
 
 if TYPE_CHECKING:  # the simulation is imported only where it is built: a robot never loads it
     from drivers.sim.plant import SimulatedRobot
@@ -46,7 +46,7 @@ class Hardware:
     """The bus, the drives and the camera of one robot, plus what closes them (in order)."""
 
     bus: can.BusABC
-    bank: EposBank
+    bank: WheelDrives
     camera: FrameSource
     closers: list[Callable[[], object]] = field(default_factory=list)
     # Set while the simulated world keeps the leader's plans from this robot (a cut radio link);
@@ -91,7 +91,7 @@ class Hardware:
 
 
 def bank_options(config: RobotConfig) -> dict:
-    """The :class:`drivers.epos.EposOptions` of the robot file's drive train and ``[drives]``."""
+    """The options of the robot file's drive train and ``[drives]`` for its drive backend."""
     drives = config.drives
     return dict(
         gearing=config.drive.gearing,
@@ -104,15 +104,17 @@ def bank_options(config: RobotConfig) -> dict:
     )
 
 
-def _bank(bus: can.BusABC, config: RobotConfig) -> EposBank:
-    return EposBank(bus, config.drives.node_ids, **bank_options(config))
+def wheel_drives(bus: can.BusABC, config: RobotConfig, **overrides) -> WheelDrives:
+    """The robot file's drive backend on ``bus``, not started yet (``overrides``: its options)."""
+    options = {**bank_options(config), **overrides}
+    return open_wheel_drives(config.drives.backend, bus, config.drives.node_ids, **options)
 
 
 def real_hardware(config: RobotConfig, camera_device: str | None = None) -> Hardware:
     """SocketCAN and the V4L2 camera of the robot file (``camera_device`` overrides its device)."""
     camera = v4l2_camera(camera_device or config.camera.device)
     bus = open_bus(config.drives.can)
-    return Hardware(bus, _bank(bus, config), camera, [bus.shutdown])
+    return Hardware(bus, wheel_drives(bus, config), camera, [bus.shutdown])
 
 
 def _simulated_camera(
@@ -147,7 +149,7 @@ class SimulatedHardware(Hardware):
         # The camera sees the body where its wheels have brought it by the time of the frame.
         camera = _simulated_camera(config, robot_id, self.plant.step, self.camera_dead)
         bus = open_bus(spec)
-        super().__init__(bus, _bank(bus, config), camera, [self.drives.close, drive_bus.shutdown, bus.shutdown])
+        super().__init__(bus, wheel_drives(bus, config), camera, [self.drives.close, drive_bus.shutdown, bus.shutdown])
         self.faults = sorted(faults)
         self._moving_since: float | None = None
 
@@ -189,7 +191,7 @@ class HilHardware(Hardware):
 
     def __init__(self, config: RobotConfig, robot_id: int, start: tuple[float, float, float]) -> None:
         bus = open_bus(config.drives.can)
-        bank = _bank(bus, config)
+        bank = wheel_drives(bus, config)
         self._config, self._start = config, start
         self.plant: SimulatedRobot | None = None
         # The camera's thread is the simulation's already: its body steps are not timed again.

@@ -128,7 +128,7 @@ def operator_command(ports: tuple[int, ...], action: str, target: int = -1) -> N
     from comms.publisher import Identity
     from comms.receiver import Receiver
     from comms.session import SessionSettings, open_session
-    from robot_agent.config import FleetNetwork
+    from robot_agent.config.robot import FleetNetwork
     from tools.fleet import acknowledgements, command_publisher, synchronized_clock
 
     session = open_session(SessionSettings(connect=tuple(f"tcp/127.0.0.1:{port}" for port in ports)))

@@ -25,7 +25,8 @@ import pytest
 
 from drivers import cia402
 from drivers.can_bus import open_bus
-from drivers.epos import DEFAULT_DCF, EposBank
+from drivers.epos import EposBank
+from drivers.epos_settings import DEFAULT_DCF
 from drivers.kinematics import WheelGearing
 
 VCAN = Path("/sys/class/net/vcan0").exists()

@@ -9,6 +9,7 @@ from vm import guest
 from drivers.can_bus import open_bus
 from drivers.epos import EposBank
 from drivers.sim import SimulatedDrives
+from robot_agent.config.formation_file import paper_formation
 from robot_agent.geometry import Formation, Path
 
 
@@ -21,7 +22,7 @@ def lemniscate() -> Path:
 @pytest.fixture(scope="module")
 def paper() -> Formation:
     """The paper's triangle → column → triangle formation."""
-    return Formation.paper()
+    return paper_formation()
 
 
 @pytest.fixture(params=BUS_KINDS)

@@ -114,4 +114,4 @@ def run_follower(
 
 
 def settings(**overrides) -> MPCSettings:
-    return MPCSettings(kinematics=KINEMATICS, **overrides)
+    return MPCSettings(wheel_matrix=KINEMATICS.wheel_rows, **overrides)

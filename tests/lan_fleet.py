@@ -20,7 +20,7 @@ import subprocess
 from pathlib import Path
 
 from localization.camera import CameraModel
-from robot_agent.camera_file import camera_file_text
+from robot_agent.config.camera_file import camera_file_text
 
 DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
 HOSTS = {"omni-1": "192.168.50.11", "omni-2": "192.168.50.12", "omni-3": "192.168.50.13", "base": "192.168.50.1"}

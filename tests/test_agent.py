@@ -109,7 +109,7 @@ def running_leader_and_station(tmp_path, seconds: float):
     Both are closed, and the process group killed if still running, on the way out."""
     from comms.publisher import Identity
     from comms.session import SessionSettings, open_session
-    from robot_agent.config import FleetNetwork
+    from robot_agent.config.robot import FleetNetwork
     from tools.fleet import synchronized_clock
 
     leader, _ = configs(tmp_path)
@@ -278,7 +278,7 @@ def test_systemd_is_told_ready_watchdog_and_status(tmp_path):
     assert f"WATCHDOG_USEC={int(timeout_stop.group(1)) * 1_000_000}" in messages[stopping[0]].split("\n")
     assert len([i for i in pings if i > stopping[0]]) >= 2  # the drives, then each closer
     # The run before this one is kept, under its end time.
-    from robot_agent.run_log import RunLog
+    from robot_agent.runtime.run_log import RunLog
 
     [earlier] = RunLog.earlier(tmp_path, 0)
     assert earlier.read_text() == "an earlier run\n"
@@ -296,7 +296,7 @@ def fresh_python(script: str) -> str:
 def test_lock_memory_locks_or_says_why():
     """mlockall either succeeds (the process then has locked memory) or returns one line."""
     script = (
-        "from robot_agent.memory_lock import lock_memory\n"
+        "from robot_agent.runtime.memory_lock import lock_memory\n"
         "problem = lock_memory()\n"
         "locked = [l for l in open('/proc/self/status') if l.startswith('VmLck')][0].split()[1]\n"
         "print(repr(problem), locked)\n"
@@ -315,7 +315,7 @@ def test_start_up_objects_are_frozen_and_the_loops_garbage_is_still_collected():
     script = (
         "import gc, weakref\n"
         "import robot_agent.agent\n"
-        "from robot_agent.memory_lock import freeze_start_up_objects\n"
+        "from robot_agent.runtime.memory_lock import freeze_start_up_objects\n"
         "class Node: pass\n"
         "def cycle():\n"
         "    a, b = Node(), Node(); a.b, b.a = b, a\n"
@@ -337,7 +337,7 @@ def test_the_loops_garbage_is_collected_in_its_idle_time_on_a_schedule():
     end, the middle one every 10th cycle, all every 100th; leaving restores automatic collection."""
     script = (
         "import gc, weakref\n"
-        "from robot_agent.memory_lock import IdleCollector\n"
+        "from robot_agent.runtime.memory_lock import IdleCollector\n"
         "class Node: pass\n"
         "def garbage():\n"
         "    a, b = Node(), Node(); a.b, b.a = b, a\n"

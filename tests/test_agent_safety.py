@@ -10,7 +10,7 @@ import time
 
 from agent_helpers import configs, finish, kill_all, listen_port, operator_command, read_until, rows, sim_agent
 
-from robot_agent.run_log import RunLog
+from robot_agent.runtime.run_log import RunLog
 
 
 def test_a_full_disk_never_stops_the_robot(tmp_path):
@@ -232,7 +232,7 @@ def test_the_robot_behind_a_killed_follower_keeps_clear_of_it(tmp_path):
     """The paper's column, 0.7 m apart at 0.4 m/s; follower 1 is SIGKILLed. Follower 2 went on
     following its own reference into it until the leader's stop reached it (it came within
     0.334 m; contact is at 0.5 m, twice the robot radius). Now a robot that stands is an
-    obstacle to the others (robot_agent.proximity): follower 2 holds short of it."""
+    obstacle to the others (robot_agent.safety.proximity): follower 2 holds short of it."""
     from tools.scenario import load_scenario
     from tools.sim import write_configs
 

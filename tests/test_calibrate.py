@@ -17,7 +17,7 @@ from comms.publisher import Identity
 from comms.session import SessionSettings, open_session
 from localization.camera import CameraModel
 from localization.field import Field
-from robot_agent.camera_file import camera_file_text, read_camera_file
+from robot_agent.config.camera_file import camera_file_text, read_camera_file
 from robot_agent.geometry import Path
 from tools import calibrate
 from tools.sim import robot_file_text

@@ -19,10 +19,12 @@ import pytest
 from can_helpers import GEARING, VCAN, drive_for, reaches, scaled, standstill, wait_until
 
 from drivers.can_bus import BusError, open_bus, open_logged_bus, parse_spec
-from drivers.epos import DEFAULT_DCF, DriveError, EposBank
+from drivers.epos import EposBank
+from drivers.epos_settings import DEFAULT_DCF
 from drivers.kinematics import OmniKinematics
 from drivers.odometry import WheelOdometry
 from drivers.sim import SimulatedDrives
+from drivers.wheel_drives import DriveError
 
 
 def test_start_enables_and_commanded_speeds_are_reached_within_the_ramp(rig):

@@ -4,7 +4,7 @@ resume clears only the stop its operator saw."""
 from __future__ import annotations
 
 from comms.messages import SCHEMA_VERSION, Acknowledgement, Command
-from robot_agent.commands import CommandLatch, CommandPolicy
+from robot_agent.safety.commands import CommandLatch, CommandPolicy
 
 POLICY = CommandPolicy.of({200, 201}, max_age=5.0, max_future=0.2)
 ROBOT, INCARNATION = 1, 4242
@@ -103,7 +103,7 @@ def test_a_robot_started_stopped_moves_only_on_a_resume_that_saw_this_run():
 
 def test_a_resume_while_running_that_saw_this_robot_counts_as_the_operators_word():
     """A follower takes a restarted leader wherever it starts once the operator vouches for it
-    (robot_agent.reference): a resume that acknowledged this robot's state, stopped or not."""
+    (robot_agent.formation.reference): a resume that acknowledged this robot's state, stopped or not."""
     latch = new_latch()
     assert latch.cycle([(resume(10.0, latch=0), 10.0)]) is None and latch.resumed
     assert latch.cycle([]) is None and not latch.resumed

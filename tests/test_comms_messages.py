@@ -215,7 +215,7 @@ def test_order_is_kept_per_incarnation_and_a_restarted_sender_is_heard_at_once()
     assert receiver.restarts == 1
     assert receiver.handle(encode(plan(incarnation=2, seq=1))) is None  # its own order
     assert receiver.handle(encode(plan(incarnation=1, seq=999))) is None
-    # Which incarnation is the leader is the consumer's call (robot_agent.reference retires the old).
+    # Which incarnation is the leader is the consumer's call (robot_agent.formation.reference retires the old).
     assert receiver.handle(encode(plan(incarnation=1, seq=1001))) is not None
 
 

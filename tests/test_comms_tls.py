@@ -148,7 +148,7 @@ def without_nulls(value):
 
 
 def test_the_deployment_files_carry_the_access_control(tmp_path):
-    from robot_agent.config import load_fleet_config
+    from robot_agent.config.robot import load_fleet_config
 
     fleet = load_fleet_config(DEPLOY / "robots/fleet.toml")
     assert fleet.network.robot_names == ("omni-1", "omni-2", "omni-3") and fleet.network.station_names == ("base",)

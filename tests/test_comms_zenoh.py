@@ -160,7 +160,7 @@ def test_a_follower_process_tracks_a_leader_process():
             sync.synchronize(exchanges=16, timeout=5.0)
             receiver = Receiver(session, topics.leader_plan("lab"), LeaderPlan, "lab")
             assert wait_for(lambda: receiver.accepted >= 5, 4.0)
-            from robot_agent.reference import leader_motion
+            from robot_agent.formation.reference import leader_motion
 
             plan, _ = receiver.latest()
             now = clock.time()

@@ -1,4 +1,4 @@
-"""The localizer shared by the control loop and the camera's thread (robot_agent/concurrent_localizer.py):
+"""The localizer shared by the control loop and the camera's thread (robot_agent/runtime/concurrent_localizer.py):
 a frame's work waits for the loop to sleep, never for ever, and the filter is used whole."""
 
 from __future__ import annotations
@@ -6,8 +6,8 @@ from __future__ import annotations
 import threading
 import time
 
-from robot_agent import concurrent_localizer
-from robot_agent.concurrent_localizer import ConcurrentLocalizer
+from robot_agent.runtime import concurrent_localizer
+from robot_agent.runtime.concurrent_localizer import ConcurrentLocalizer
 
 
 class RecordingLocalizer:

@@ -12,10 +12,10 @@ from pathlib import Path as FilePath
 
 import pytest
 
-from robot_agent.camera_file import camera_file_text
-from robot_agent.config import check_condition_12, load_fleet_config, load_robot_config, with_role_weights
+from robot_agent.config.camera_file import camera_file_text
+from robot_agent.config.robot import check_condition_12, load_fleet_config, load_robot_config, with_role_weights
+from robot_agent.config.toml_reader import MAX_CONFIG_BYTES, ConfigError
 from robot_agent.control.settings import TABLE_I
-from robot_agent.toml_reader import MAX_CONFIG_BYTES, ConfigError
 
 EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
 
@@ -427,11 +427,11 @@ def test_the_longest_gap_between_cycles_is_twice_the_longest_period(config_dir):
 
 
 def test_the_clock_drift_bound_reaches_the_synchronizer(config_dir):
-    from comms.clock import FleetClock
+    from comms.clock import ClockSynchronizer, FleetClock
     from comms.publisher import Identity
 
     replace(config_dir / "fleet.toml", "clock_max_drift_ppm = 500", "clock_max_drift_ppm = 200")
     network = load_robot_config(config_dir / "robot.toml").fleet.network
-    assert network.clock_max_drift == pytest.approx(200e-6)
-    sync = network.clock_synchronizer(None, Identity.new("lab", 1), FleetClock())
+    assert network.clock_limits.max_drift == pytest.approx(200e-6)
+    sync = ClockSynchronizer(None, Identity.new("lab", 1), FleetClock(), limits=network.clock_limits)
     assert sync.max_drift == pytest.approx(200e-6) and sync.max_jump == pytest.approx(0.05)

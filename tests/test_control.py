@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from control_helpers import U_O, check_constraints, run_follower, run_leader, settings
+from control_helpers import KINEMATICS, U_O, check_constraints, run_follower, run_leader, settings
 
 from comms.messages import LeaderPlan
 from robot_agent.control import (
@@ -20,8 +20,8 @@ from robot_agent.control import (
     LeaderMPC,
 )
 from robot_agent.control.sqp import QPFailure
+from robot_agent.formation.reference import arc_at
 from robot_agent.geometry import follower_reference
-from robot_agent.reference import arc_at
 
 
 def constant(dt):
@@ -142,7 +142,7 @@ def test_a_failing_solver_never_reaches_the_motors(lemniscate, monkeypatch, faul
     for _ in range(6):
         solution = mpc.solve(pose, 0.05)
         assert np.all(np.isfinite(solution.command)) and np.all(np.isfinite(solution.controls))
-        wheels = mpc.settings.kinematics.wheel_speeds(*solution.command)
+        wheels = KINEMATICS.wheel_speeds(*solution.command)
         assert np.max(np.abs(wheels)) <= mpc.settings.limits.max_wheel_speed + 1e-9
         statuses.append(solution.stats.status)
     assert statuses[0] == FALLBACK_SHIFTED

@@ -1,4 +1,4 @@
-"""CPU accounting of the agent's loop (robot_agent.cpu_usage): the simulated hardware's threads
+"""CPU accounting of the agent's loop (robot_agent.runtime.cpu_usage): the simulated hardware's threads
 are counted apart from the agent's."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from robot_agent.cpu_usage import CpuMeter
+from robot_agent.runtime.cpu_usage import CpuMeter
 
 
 def _spin(count: int) -> int:

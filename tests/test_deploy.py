@@ -23,8 +23,8 @@ from zenoh_helpers import free_port
 
 from comms.session import SessionSettings, TlsSettings, open_session
 from localization.camera import CameraModel
-from robot_agent.camera_file import camera_file_text
-from robot_agent.config import load_robot_config
+from robot_agent.config.camera_file import camera_file_text
+from robot_agent.config.robot import load_robot_config
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy"

@@ -24,8 +24,9 @@ from drivers import cia402
 from drivers.can_bus import open_bus
 from drivers.cia402 import State
 from drivers.emcy import encode_emergency
-from drivers.epos import DriveError, EposBank
+from drivers.epos import EposBank
 from drivers.sim import SimulatedDrives
+from drivers.wheel_drives import DriveError
 
 # The bound after which a loop that stopped sending setpoints has its wheels at standstill:
 # the drives' heartbeat consumer timeout, then the quick-stop ramp (README, "Drive safety").

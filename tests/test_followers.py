@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from test_comms_messages import state
 
-from robot_agent.followers import FollowerWatch, SpeedRamp
-from robot_agent.supervisor import SupervisorSettings
+from robot_agent.formation.followers import FollowerWatch, SpeedRamp
+from robot_agent.safety.supervisor import SupervisorSettings
 
 SETTINGS = SupervisorSettings(follower_timeout_s=0.5, slow_down_error_m=(0.15, 0.4))
 
@@ -65,7 +65,7 @@ def test_a_restarted_leader_waits_for_a_follower_of_its_last_run_that_it_has_not
     """The follower was down (its agent faulted) when the leader restarted: a follower never heard
     is no reason to wait, and the fleet would drive on without it, leaving it metres behind."""
     followers = watch()
-    followers.expect((2,))  # robot_agent.leader_progress: robot 2 ran in the leader's last run
+    followers.expect((2,))  # robot_agent.formation.leader_progress: robot 2 ran in the leader's last run
     followers.offer(state(sender=1, errors=(0.0, 0.0, 0.0), ran=True), 10.0)
     pace = followers.pace(10.1)
     assert pace.scale == 0.0 and pace.reason == "waiting for follower 2 not heard (it ran in the leader's last run)"

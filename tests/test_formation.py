@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from robot_agent.config.formation_file import BUILTIN_FORMATIONS, read_formation_file
+from robot_agent.config.toml_reader import ConfigError
 from robot_agent.geometry import Formation, FormationError, SafetyLimits
-from robot_agent.geometry.formation import BUILTIN_FORMATIONS, ScheduleEntry, Shape
-from robot_agent.toml_reader import ConfigError
+from robot_agent.geometry.formation import ScheduleEntry, Shape
 
 
 def offsets(formation: Formation, follower: int, s: float) -> tuple[float, float]:
@@ -78,7 +79,7 @@ def test_paper_passes_its_checks_on_the_lemniscate(paper, lemniscate):
 
 
 def test_packaged_file_is_the_paper_formation(paper):
-    loaded = Formation.load(BUILTIN_FORMATIONS["paper"])
+    loaded = read_formation_file(BUILTIN_FORMATIONS["paper"])
     s = np.linspace(0.0, 20.0, 401)
     for follower in (1, 2):
         a, b = loaded.offset(follower, s), paper.offset(follower, s)
@@ -101,7 +102,7 @@ START = '[[schedule]]\nshape = "triangle"\n'
 def test_offset_near_the_radius_of_curvature_is_rejected(tmp_path, lemniscate):
     file = formation_file(tmp_path, WIDE, '[[schedule]]\nshape = "wide"\n')
     with pytest.raises(ConfigError) as info:
-        Formation.load(file, lemniscate)
+        read_formation_file(file, lemniscate)
     message = str(info.value)
     assert str(file) in message and "follower 1" in message and "s_c =" in message
     assert "radius of curvature" in message
@@ -111,7 +112,7 @@ def test_collision_with_the_leader_is_rejected(tmp_path, lemniscate):
     shapes = TRIANGLE + "[shapes.tight]\n1 = [-0.4, 0.0]\n2 = [-1.2, 0.0]\n"
     file = formation_file(tmp_path, shapes, START + '[[schedule]]\nshape = "tight"\nwindow = [2.0, 4.0]\n')
     with pytest.raises(ConfigError) as info:
-        Formation.load(file, lemniscate)
+        read_formation_file(file, lemniscate)
     message = str(info.value)
     assert "the leader and follower 1" in message and "s_c =" in message
 
@@ -134,7 +135,7 @@ def test_too_steep_p_transition_is_rejected(tmp_path, lemniscate):
     shapes = TRIANGLE + "[shapes.back]\n1 = [-0.7, 0.5]\n2 = [-2.7, -0.5]\n"
     file = formation_file(tmp_path, shapes, START + '[[schedule]]\nshape = "back"\nwindow = [2.0, 3.0]\n')
     with pytest.raises(ConfigError, match="p changes too fast"):
-        Formation.load(file, lemniscate)
+        read_formation_file(file, lemniscate)
 
 
 @pytest.mark.parametrize(
@@ -191,7 +192,7 @@ def test_too_steep_p_transition_is_rejected(tmp_path, lemniscate):
 def test_bad_formation_files_name_file_and_key(tmp_path, shapes, schedule, key, message):
     file = formation_file(tmp_path, shapes, schedule)
     with pytest.raises(ConfigError) as info:
-        Formation.load(file)
+        read_formation_file(file)
     text = str(info.value)
     assert text.startswith(str(file)) and "\n" not in text
     if key is not None:
@@ -207,7 +208,7 @@ def test_overlapping_transitions_are_rejected(tmp_path):
         + '[[schedule]]\nshape = "triangle"\nwindow = [9.0, 12.0]\n'
     )
     with pytest.raises(ConfigError, match=r"schedule\[2\]: window starts at 9.0 m, inside the previous"):
-        Formation.load(formation_file(tmp_path, shapes, schedule))
+        read_formation_file(formation_file(tmp_path, shapes, schedule))
 
 
 def test_unknown_follower_is_a_clear_error(paper):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from robot_agent.impaired_link import ImpairedLink
+from robot_agent.sim.impaired_link import ImpairedLink
 
 
 def test_it_drops_about_the_requested_fraction_and_delivers_the_rest_in_order():

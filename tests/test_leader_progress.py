@@ -7,8 +7,8 @@ from pathlib import Path as FilePath
 import pytest
 
 from robot_agent.control.leader import LeaderMPC
+from robot_agent.formation.leader_progress import LastRun, LeaderProgress
 from robot_agent.geometry.path import Path
-from robot_agent.leader_progress import LastRun, LeaderProgress
 
 
 def test_the_progress_file_keeps_s_at_most_once_a_second(tmp_path):
@@ -46,7 +46,7 @@ def test_an_unreadable_progress_file_is_no_value(tmp_path, text):
 def test_a_leader_restarted_mid_path_starts_its_virtual_vehicle_where_it_stands():
     """The lemniscate at s = 20.1 m (on the second lap): projected near s = 0 (the old start),
     the virtual vehicle stood 2 m from the robot, which drove there at full wheel speed."""
-    from robot_agent.config import load_robot_config
+    from robot_agent.config.robot import load_robot_config
 
     config = load_robot_config(FilePath(__file__).resolve().parent.parent / "examples" / "robot.toml")
     path = Path.lemniscate()

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from robot_agent.log_setup import JournalFormatter, syslog_priority, writes_to_journal
+from robot_agent.runtime.log_setup import JournalFormatter, syslog_priority, writes_to_journal
 
 
 def record(level: int, message: str) -> logging.LogRecord:
@@ -38,7 +38,7 @@ def test_a_process_writes_priorities_to_the_journal_stream_and_timestamps_elsewh
     The same stdout with JOURNAL_STREAM naming another stream keeps the plain form."""
     script = (
         "import logging, os, sys\n"
-        "from robot_agent.log_setup import configure_logging\n"
+        "from robot_agent.runtime.log_setup import configure_logging\n"
         "configure_logging('INFO', sys.stdout, os.environ)\n"
         "logging.getLogger('omni-agent').warning('holding')\n"
         "logging.getLogger('omni-agent').debug('not shown')\n"

@@ -8,7 +8,7 @@ import canopen
 import pytest
 
 from drivers import object_dictionary
-from drivers.epos import DEFAULT_DCF
+from drivers.epos_settings import DEFAULT_DCF
 from drivers.object_dictionary import cache_folder, load_dictionary
 
 

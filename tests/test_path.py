@@ -9,8 +9,9 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
+from robot_agent.config.path_file import read_path_file
+from robot_agent.config.toml_reader import ConfigError
 from robot_agent.geometry import Path
-from robot_agent.toml_reader import ConfigError
 
 A = 2.3
 
@@ -166,21 +167,21 @@ def test_global_projection_finds_the_nearest_point(lemniscate):
 def test_csv_waypoint_file(tmp_path):
     file = tmp_path / "track.csv"
     file.write_text("x,y\n# a square, closed by repeating the first point\n0,0\n2,0\n2,2\n0,2\n0,0\n")
-    path = Path.from_file(file)
+    path = read_path_file(file)
     assert path.closed
     assert path.length == pytest.approx(8.0, rel=0.15)
     file.write_text("0,0\n1,0\n2,1\n")
-    assert not Path.from_file(file).closed
+    assert not read_path_file(file).closed
 
 
 def test_toml_path_files(tmp_path):
     file = tmp_path / "path.toml"
     file.write_text('curve = "waypoints"\nclosed = false\npoints = [[0, 0], [1, 0], [2, 1]]\n')
-    assert not Path.from_file(file).closed
+    assert not read_path_file(file).closed
     file.write_text('curve = "lemniscate"\na = 2.3\n')
-    assert Path.from_file(file).length == pytest.approx(12.061, abs=5e-4)
+    assert read_path_file(file).length == pytest.approx(12.061, abs=5e-4)
     file.write_text('curve = "ellipse"\na = 2.0\nb = 1.0\n')
-    assert Path.from_file(file).length == pytest.approx(9.688448, rel=1e-6)
+    assert read_path_file(file).length == pytest.approx(9.688448, rel=1e-6)
 
 
 @pytest.mark.parametrize(
@@ -201,7 +202,7 @@ def test_bad_path_files_name_file_and_key(tmp_path, text, key, message):
     file = tmp_path / "bad.toml"
     file.write_text(text)
     with pytest.raises(ConfigError) as info:
-        Path.from_file(file)
+        read_path_file(file)
     assert str(file) in str(info.value)
     if key is not None:
         assert info.value.key == key
@@ -213,11 +214,11 @@ def test_bad_csv_names_the_line(tmp_path):
     file = tmp_path / "bad.csv"
     file.write_text("0,0\n1,zero\n")
     with pytest.raises(ConfigError, match="line 2"):
-        Path.from_file(file)
+        read_path_file(file)
     with pytest.raises(ConfigError, match="file not found"):
-        Path.from_file(tmp_path / "missing.csv")
+        read_path_file(tmp_path / "missing.csv")
     with pytest.raises(ConfigError, match="unknown path file type"):
-        Path.from_file(tmp_path / "path.txt")
+        read_path_file(tmp_path / "path.txt")
 
 
 def test_frame_at_agrees_with_frame(lemniscate):

@@ -16,7 +16,7 @@ from drivers.epos import EposBank
 from drivers.kinematics import OmniKinematics, WheelGearing
 from drivers.sim import SimulatedDrives
 from drivers.sim.plant import SimulatedRobot, TurnedDriveFrame
-from robot_agent.config import load_robot_config
+from robot_agent.config.robot import load_robot_config
 from robot_agent.hardware import HilHardware, SimulatedHardware
 
 EXAMPLES = FilePath(__file__).resolve().parent.parent / "examples"
@@ -125,7 +125,7 @@ def test_the_logged_true_pose_is_the_pose_when_it_is_read_not_at_the_cycle_start
         after = hardware.true_pose()
         assert after[0] - before[0] >= 0.3 * 0.1 * 0.5  # it moved during the stall, and it shows
         # Stepping the body is the simulation's work, though the loop's thread does it: counted
-        # apart (robot_agent.cpu_usage), and no more than this thread's CPU so far.
+        # apart (robot_agent.runtime.cpu_usage), and no more than this thread's CPU so far.
         assert 0.0 < hardware.simulation_on_agent() <= time.thread_time()
     finally:
         hardware.bank.close()

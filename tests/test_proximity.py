@@ -7,7 +7,7 @@ import math
 import pytest
 
 from comms.messages import SCHEMA_VERSION, RobotState
-from robot_agent.proximity import ProximityGuard, ProximitySettings
+from robot_agent.safety.proximity import ProximityGuard, ProximitySettings
 
 SETTINGS = ProximitySettings(robot_radius=0.25, clearance=0.1)
 

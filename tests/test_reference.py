@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from comms.messages import SCHEMA_VERSION, LeaderPlan
+from robot_agent.formation.reference import PlanLimits, ReferenceEstimator, leader_motion
 from robot_agent.geometry import follower_reference
-from robot_agent.reference import PlanLimits, ReferenceEstimator, leader_motion
 
 
 def plan(stamp: float, s: float, rates, dt: float, seq: int = 1, incarnation: int = 1, version: int = 1) -> LeaderPlan:

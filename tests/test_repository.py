@@ -64,6 +64,54 @@ def test_imports_point_one_way():
             assert "zenoh" not in imported_top_level_packages(file), f"{file}: only comms/ imports zenoh"
 
 
+# Inside robot_agent: what each sub-package may import of the others (besides itself). Geometry
+# and control are pure models (no configuration, no hardware, no network); configuration reads
+# files into the settings of safety, run time and control; the formation's roles are built from
+# the configuration; the agent, its command line and the hardware assembly, at the root, use all.
+AGENT_PACKAGES = {
+    "geometry": set(),
+    "control": {"geometry"},
+    "safety": {"geometry"},
+    "runtime": set(),
+    "sim": set(),
+    "config": {"geometry", "control", "safety", "runtime"},
+    "formation": {"geometry", "control", "safety", "runtime", "sim", "config"},
+}
+PURE = {"geometry", "control"}  # no drivers, localization or comms either
+
+
+def agent_imports(file: Path) -> set[str]:
+    """The robot_agent sub-packages and modules ``file`` imports, and the lower folders."""
+    tree = ast.parse(file.read_text(), filename=str(file))
+    names = set()
+    for node in ast.walk(tree):
+        modules = []
+        if isinstance(node, ast.Import):
+            modules = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            modules = [node.module]
+        for module in modules:
+            parts = module.split(".")
+            if parts[0] == "robot_agent" and len(parts) > 1:
+                names.add(parts[1])
+            elif parts[0] in LOWER:
+                names.add(parts[0])
+    return names
+
+
+def test_the_agent_sub_packages_import_down_only():
+    agent = ROOT / "robot_agent"
+    packages = {path.name for path in agent.iterdir() if (path / "__init__.py").exists()}
+    assert packages == set(AGENT_PACKAGES), "a new sub-package of robot_agent needs its row in AGENT_PACKAGES"
+    for package, allowed in AGENT_PACKAGES.items():
+        for file in (agent / package).rglob("*.py"):
+            imported = agent_imports(file) - {package}
+            forbidden = {name for name in imported if name not in LOWER and name not in allowed}
+            if package in PURE:
+                forbidden |= imported & set(LOWER)
+            assert not forbidden, f"{file.relative_to(ROOT)} imports {sorted(forbidden)}"
+
+
 def test_mypy_is_clean():
     """The type checker over the five packages (pyproject's [tool.mypy]), with no cache left behind."""
     result = subprocess.run(

@@ -14,9 +14,9 @@ import pytest
 
 from localization.camera import CameraModel
 from localization.lines import ColorClasses
-from robot_agent.camera_file import camera_file_text
-from robot_agent.config import load_fleet_config
-from robot_agent.toml_reader import ConfigError
+from robot_agent.config.camera_file import camera_file_text
+from robot_agent.config.robot import load_fleet_config
+from robot_agent.config.toml_reader import ConfigError
 from tools import schema
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -164,7 +164,7 @@ def test_a_scenario_file_sets_robots_start_poses_and_faults(tmp_path, capsys):
     follower = rows(out, 1)
     assert np.allclose(follower[0]["true"], [1.7, -0.6, 1.2], atol=1e-3)
     assert any("EMCY 0x2310" in line for line in (out / "logs/robot1.log").read_text().splitlines())
-    # The faulted follower stops the fleet: the leader waits for it (robot_agent.followers).
+    # The faulted follower stops the fleet: the leader waits for it (robot_agent.formation.followers).
     leader_log = (out / "logs/robot0.log").read_text()
     assert "waiting for follower 1 fault" in leader_log or "waiting for follower 1 silent" in leader_log
     assert abs(summary["leader_speed_mean_mps"]) < 0.02
@@ -194,7 +194,7 @@ def test_bad_scenarios_exit_2_with_one_line(tmp_path, capsys, text, argv, messag
 
 
 def test_the_built_in_scenarios_and_a_formation_for_six():
-    from robot_agent.geometry.formation import BUILTIN_FORMATIONS
+    from robot_agent.config.formation_file import BUILTIN_FORMATIONS
     from tools.scenario import load_scenario
 
     paper, six, ten = load_scenario("paper"), load_scenario("six"), load_scenario("ten")
@@ -232,7 +232,7 @@ def test_a_scenario_with_a_waypoint_track_beside_it(tmp_path):
     """Files named in the scenario's [fleet] are relative to the scenario, wherever the agents run."""
     import math
 
-    from robot_agent.config import load_fleet_config
+    from robot_agent.config.robot import load_fleet_config
     from tools.scenario import load_scenario
 
     folder = tmp_path / "scenarios"

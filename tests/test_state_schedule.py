@@ -1,10 +1,10 @@
-"""When a robot's state message goes out (robot_agent/state_schedule.py): pure logic."""
+"""When a robot's state message goes out (robot_agent/runtime/state_schedule.py): pure logic."""
 
 from __future__ import annotations
 
 import pytest
 
-from robot_agent.state_schedule import StateSchedule
+from robot_agent.runtime.state_schedule import StateSchedule
 
 
 def sent(schedule: StateSchedule, cycles: list[tuple[float, str]]) -> list[float]:

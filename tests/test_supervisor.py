@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from robot_agent.supervisor import Inputs, State, Supervisor, SupervisorSettings
+from robot_agent.safety.supervisor import Inputs, State, Supervisor, SupervisorSettings
 
 
 def test_a_follower_goes_through_the_start_sequence():
@@ -120,7 +120,7 @@ def test_a_slow_loop_holds_on_the_time_since_its_last_cycle_not_on_a_count_of_ov
 def test_a_robot_far_from_its_reference_holds_instead_of_crossing_the_field():
     """A reference 3.3 m away (a leader restarted elsewhere on its path) sent two followers
     across the field at full wheel speed, past a third robot at 0.49 m (contact 0.5 m)."""
-    from robot_agent.supervisor import tracking_problem
+    from robot_agent.safety.supervisor import tracking_problem
 
     assert tracking_problem(3.31, SupervisorSettings()) is None  # off by default
     settings = SupervisorSettings(max_tracking_error_m=1.0)

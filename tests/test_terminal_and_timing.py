@@ -14,7 +14,7 @@ from robot_agent.control.terminal import (
     follower_terminal_control,
     leader_terminal_control,
 )
-from robot_agent.timing import SamplingPeriod, SamplingSettings
+from robot_agent.runtime.timing import SamplingPeriod, SamplingSettings
 
 
 def leader_rate(error, command, kappa):

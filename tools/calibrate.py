@@ -24,6 +24,7 @@ only there: lifted, every wheel turns the right way.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -34,15 +35,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drivers.drive_geometry import DIRECTION_TOLERANCE_DEG
-from robot_agent.camera_file import camera_file_text, read_camera_file
 from robot_agent.completion import offer_completions
-from robot_agent.config import load_robot_config, read_field
+from robot_agent.config.camera_file import camera_file_text, read_camera_file
+from robot_agent.config.robot import load_robot_config, read_field
+from robot_agent.config.toml_reader import ConfigError
 from robot_agent.negative_values import join_negative_values
-from robot_agent.toml_reader import ConfigError
 
 if TYPE_CHECKING:  # the simulation is imported only with --sim
-    from drivers.epos import EposBank
     from drivers.sim.plant import SimulatedRobot
+    from drivers.wheel_drives import WheelDrives
 
 POSE_OPTIONS = ("--pose", "--ground", "--inject-turned-drives")  # values that may start with "-"
 POOR_RESIDUAL_M = 0.05  # RMS residual in any band from 0.5 m to 4 m above this: a poor calibration
@@ -193,10 +194,10 @@ def camera_command(args) -> int:
 def wheels_command(args) -> int:
     import canopen
 
-    from drivers import cia402
     from drivers.camera import CameraError
     from drivers.can_bus import open_bus
-    from drivers.epos import DriveError, EposBank
+    from drivers.wheel_drives import DriveError
+    from robot_agent.hardware import wheel_drives
 
     robot = load_robot_config(args.config)
     gearing, drives = robot.drive.gearing, robot.drives
@@ -234,7 +235,7 @@ def wheels_command(args) -> int:
             if args.inject_swap:  # the configuration records the serials as they were before the swap
                 a, b = (int(v) for v in args.inject_swap.split(","))
                 recorded[a - 1], recorded[b - 1] = recorded[b - 1], recorded[a - 1]
-            drives = type(drives)(drives.can, drives.node_ids, (recorded[0], recorded[1], recorded[2]))
+            drives = dataclasses.replace(drives, serial_numbers=(recorded[0], recorded[1], recorded[2]))
         simulated.start()
     if not args.yes:
         # Asked before the drives are enabled: they hold only while setpoints keep coming.
@@ -255,11 +256,10 @@ def wheels_command(args) -> int:
         return 2
     bus = open_bus(spec)
 
-    def new_bank() -> EposBank:
-        # The drive's settings are read and reported here (a wrong resolution is a finding, not a refusal).
-        return EposBank(
-            bus, drives.node_ids, gearing=gearing, max_wheel_speed=robot.drive.max_wheel_speed, check_settings=False
-        )
+    def new_bank() -> WheelDrives:
+        # The drive's settings and serial numbers are read and reported here (a wrong resolution
+        # or a swapped cable is a finding, not a refusal).
+        return wheel_drives(bus, robot, check_settings=False, serial_numbers=None)
 
     bank = new_bank()
     problems = []
@@ -267,19 +267,18 @@ def wheels_command(args) -> int:
         bank.start()
         print("drives (identity 0x1018):")
         serials: dict[int, int] = {}
-        for wheel, node_id in enumerate(drives.node_ids, start=1):
-            node = bank.nodes[node_id]
-            vendor, product, serial = (int(node.sdo[cia402.IDENTITY][sub].raw) for sub in (1, 2, 4))
-            serials[node_id] = serial
-            resolution = int(node.sdo[cia402.AXIS_CONFIGURATION][5].raw)
+        for wheel, drive in enumerate(bank.identities(), start=1):
+            serials[drive.node_id] = drive.serial
+            resolution = drive.increments_per_turn
             print(
-                f"  wheel {wheel}: node {node_id}, vendor 0x{vendor:08X}, product 0x{product:08X}, serial {serial}, "
-                f"main sensor resolution {resolution} increments per turn (0x3000:05)"
+                f"  wheel {wheel}: node {drive.node_id}, vendor 0x{drive.vendor:08X}, product 0x{drive.product:08X}, "
+                f"serial {drive.serial}, {drive.resolution_name} {resolution} increments per turn "
+                f"({drive.resolution_object})"
             )
             if resolution != gearing.encoder_counts_per_turn:
                 problems.append(
-                    f"wheel {wheel}: the drive's 0x3000:05 main sensor resolution is {resolution} increments per "
-                    f"turn, the robot file's [kinematics] says {gearing.encoder_counts_per_turn}"
+                    f"wheel {wheel}: the drive's {drive.resolution_object} {drive.resolution_name} is {resolution} "
+                    f"increments per turn, the robot file's [kinematics] says {gearing.encoder_counts_per_turn}"
                 )
         node_ids = list(drives.node_ids)
         if drives.serial_numbers is not None:
@@ -300,7 +299,7 @@ def wheels_command(args) -> int:
         turn = 0.0
         for wheel, node_id in enumerate(drives.node_ids, start=1):
             print(f"spinning wheel {wheel} (node {node_id}) forward at {args.speed:g} rad/s for {SPIN_S:g} s")
-            before, after, elapsed = _spin(bank, node_id, wheel, args.speed)
+            before, after, elapsed = _spin(bank, wheel, args.speed)
             turned = (after - before) * gearing.signs[wheel - 1]  # as the configuration expects
             expected = args.speed * elapsed / (2 * math.pi) * gearing.gear_ratio * counts
             ratio = turned / expected if expected else 0.0
@@ -366,21 +365,19 @@ SPIN_S = 1.3  # s of a lifted wheel's test spin ...
 RAMP_S = 0.3  # ... the first of which it gets up to speed in (not counted)
 
 
-def _spin(bank: EposBank, node_id: int, wheel: int, speed: float) -> tuple[int, int, float]:
+def _spin(bank: WheelDrives, wheel: int, speed: float) -> tuple[int, int, float]:
     """Spin ``wheel`` alone at ``speed`` [rad/s] for :data:`SPIN_S`, then stop it. Returns its
     encoder position [increments] at the end of the ramp and at the end of the spin, and the time
     between the two readings [s]: at steady speed, so the ramps (the drive's profile acceleration
     and deceleration) and the setpoints' latency do not count, only the wheel at ``speed``. Each
     reading is stamped halfway through its SDO round trip."""
-    from drivers import cia402
-
-    command = np.zeros(3)
+    command = np.zeros(len(bank.node_ids))
     command[wheel - 1] = speed
     readings: list[tuple[int, float]] = []
 
     def read() -> None:
         sent = time.monotonic()
-        position = int(bank.nodes[node_id].sdo[cia402.POSITION_ACTUAL].raw)
+        position = bank.wheel_position(wheel - 1)
         readings.append((position, (sent + time.monotonic()) / 2))
 
     started = time.monotonic()
@@ -553,13 +550,17 @@ def measure_clock(robot, exchanges: int) -> list:
     """The answered ones of ``exchanges`` clock exchanges with the fleet's time master
     (:class:`comms.clock.ClockSample`), from a session beside the robot's agent; SessionError
     when no session can be opened."""
-    from comms.clock import FleetClock
+    from comms.clock import ClockSynchronizer, FleetClock
     from comms.publisher import Identity
     from comms.session import open_session
+    from robot_agent.geometry import LEADER
 
     session = open_session(robot.comms.observer())  # also beside a running agent
     try:
-        sync = robot.fleet.network.clock_synchronizer(session, Identity.new(robot.fleet.name, robot.id), FleetClock())
+        identity = Identity.new(robot.fleet.name, robot.id)
+        sync = ClockSynchronizer(
+            session, identity, FleetClock(), master=LEADER, limits=robot.fleet.network.clock_limits
+        )
         return [sample for _ in range(max(1, exchanges)) if (sample := sync.exchange(timeout=0.5)) is not None]
     finally:
         session.close()

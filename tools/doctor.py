@@ -41,13 +41,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from comms.messages import role_of
 from robot_agent.completion import parse_command_line
-from robot_agent.config import RobotConfig, check_condition_12, load_robot_config, with_role_weights
-from robot_agent.toml_reader import ConfigError
+from robot_agent.config.robot import RobotConfig, check_condition_12, load_robot_config, with_role_weights
+from robot_agent.config.toml_reader import ConfigError
 from tools.fleet import CONFIG_VARIABLE, DEFAULT_CONFIG, default_config
 
 if TYPE_CHECKING:  # the drivers are imported by the checks that use them
-    from drivers.epos import DriveInspection
+    from drivers.wheel_drives import DriveInspection
 
 CHECKS = ("configuration", "can", "drives", "camera", "certificates", "zenoh", "clock")
 MASTER_LISTEN_S = 0.5  # longer than the host heartbeat's and the SYNC's periods of a running agent
@@ -115,8 +116,10 @@ def load_checked(file: FilePath) -> tuple[RobotConfig, str]:
     ConfigError in one line when it is not fit to run."""
     robot = load_robot_config(file)
     formation = robot.fleet.formation
-    role = "leader" if robot.id == 0 else "follower"
-    if role == "follower" and robot.id not in formation.followers:
+    from robot_agent.formation.roles import ROLES
+
+    role = role_of(robot.id)
+    if ROLES[role].slot_problem(robot.id, formation) is not None:
         raise ConfigError(
             file, "robot.id", f"{robot.id} is no slot of formation {formation.name!r} {formation.followers}"
         )
@@ -189,9 +192,9 @@ def _check_can(spec: str) -> Finding:
 
 def _check_drives(robot: RobotConfig, spec: str) -> Iterator[Finding]:
     from drivers.can_bus import BusError, open_bus
-    from drivers.epos import DriveError, EposBank
     from drivers.preflight import master_traffic
-    from robot_agent.hardware import bank_options
+    from drivers.wheel_drives import DriveError
+    from robot_agent.hardware import wheel_drives
 
     drives = robot.drives
     try:
@@ -206,26 +209,26 @@ def _check_drives(robot: RobotConfig, spec: str) -> Iterator[Finding]:
                 "drives", FAIL, f"another master drives {spec} ({traffic} seen): stop omni-agent first; not touched"
             )
             return
-        bank = EposBank(bus, drives.node_ids, **bank_options(robot))
+        bank = wheel_drives(bus, robot)
         try:
             reports = bank.inspect()
         except DriveError as exc:
             yield Finding("drives", FAIL, str(exc))
             return
         for wheel, report in enumerate(reports, start=1):
-            yield _drive_finding(wheel, report, bank.options.drive_heartbeat_ms)
+            yield _drive_finding(wheel, report)
     finally:
         bus.shutdown()
 
 
-def _drive_finding(wheel: int, report: DriveInspection, heartbeat_ms: int) -> Finding:
+def _drive_finding(wheel: int, report: DriveInspection) -> Finding:
     name = f"drive {wheel}"
     if report.identity is None:
         return Finding(name, FAIL, f"node {report.node_id}: {report.problem}")
     vendor, product, revision, serial = report.identity
     parts = [f"node {report.node_id} serial {serial}", report.state.name if report.state else "state unknown"]
     if report.heartbeat_s is not None:
-        parts.append(f"heartbeat {report.heartbeat_s * 1000:.0f} ms at 0x1017 = {heartbeat_ms} ms")
+        parts.append(f"heartbeat {report.heartbeat_s * 1000:.0f} ms at 0x1017 = {report.heartbeat_setting_ms} ms")
     text = ", ".join(parts)
     if report.problem is not None:
         return Finding(name, FAIL, f"{text}: {report.problem}")

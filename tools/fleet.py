@@ -53,7 +53,7 @@ from pathlib import Path as FilePath
 
 from comms import topics
 from comms.access_control import fleet_access_control
-from comms.clock import ClockSyncError, FleetClock
+from comms.clock import ClockSyncError, ClockSynchronizer, FleetClock
 from comms.messages import ALL_ROBOTS, Acknowledgement, Command, RobotState
 from comms.preflight import certificate_subject
 from comms.presence import Presence
@@ -61,7 +61,7 @@ from comms.publisher import COMMAND_QOS, Identity, Publisher
 from comms.receiver import Receiver
 from comms.session import SessionError, SessionSettings, open_session
 from robot_agent.completion import parse_command_line
-from robot_agent.config import (
+from robot_agent.config.robot import (
     FleetConfig,
     FleetNetwork,
     comms_from_table,
@@ -69,9 +69,9 @@ from robot_agent.config import (
     load_robot_config,
     with_access_control,
 )
-from robot_agent.config_files import StationFile
+from robot_agent.config.schemas import StationFile
+from robot_agent.config.toml_reader import ConfigError, Place, decode, read_toml
 from robot_agent.geometry import LEADER
-from robot_agent.toml_reader import ConfigError, Place, decode, read_toml
 from tools import schema
 
 DEFAULT_CONFIG = FilePath("/etc/omniformation/robot.toml")
@@ -151,7 +151,7 @@ def printable(text: str) -> str:
 def synchronized_clock(session, identity: Identity, network: FleetNetwork, timeout: float) -> FleetClock:
     """A fleet clock synchronized with the time master (the leader); ClockSyncError without it."""
     clock = FleetClock()
-    sync = network.clock_synchronizer(session, identity, clock)
+    sync = ClockSynchronizer(session, identity, clock, master=LEADER, limits=network.clock_limits)
     sync.synchronize(exchanges=4, timeout=timeout)
     return clock
 

@@ -17,10 +17,11 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from robot_agent.config import BUILTIN_PATHS, load_fleet_config
+from robot_agent.config.formation_file import BUILTIN_FORMATIONS, read_formation_file
+from robot_agent.config.path_file import read_path_file
+from robot_agent.config.robot import BUILTIN_PATHS, load_fleet_config
+from robot_agent.config.toml_reader import ConfigError
 from robot_agent.geometry import LEADER, Formation, FormationError, Path, SafetyLimits, follower_reference
-from robot_agent.geometry.formation import BUILTIN_FORMATIONS
-from robot_agent.toml_reader import ConfigError
 
 PAPER_SNAPSHOT_TIMES_S = (0.0, 15.4, 23.1, 39.5)
 """The times of the paper's Fig. 6 snapshots [s]."""
@@ -59,9 +60,9 @@ def _load(args: argparse.Namespace) -> tuple[Path, Formation]:
         fleet = load_fleet_config(args.fleet)
         return fleet.path, fleet.formation
     path_file = BUILTIN_PATHS.get(args.path, FilePath(args.path))
-    path = Path.from_file(path_file)
+    path = read_path_file(path_file)
     formation_file = BUILTIN_FORMATIONS.get(args.formation, FilePath(args.formation))
-    return path, Formation.load(formation_file, path, SafetyLimits())
+    return path, read_formation_file(formation_file, path, SafetyLimits())
 
 
 def plot(path: Path, formation: Formation, speed: float, times: list[float], out: FilePath) -> None:

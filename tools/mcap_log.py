@@ -205,8 +205,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     poses = []
     if args.fleet is not None:
-        from robot_agent.config import load_fleet_config
-        from robot_agent.toml_reader import ConfigError
+        from robot_agent.config.robot import load_fleet_config
+        from robot_agent.config.toml_reader import ConfigError
 
         try:
             poses = path_poses(load_fleet_config(args.fleet).path)

@@ -49,10 +49,10 @@ from typing import Annotated, Literal
 
 from msgspec import Meta
 
-from robot_agent.config import FleetConfig, fleet_from_file
-from robot_agent.config_files import FleetFile
+from robot_agent.config.robot import FleetConfig, fleet_from_file
+from robot_agent.config.schemas import FleetFile
+from robot_agent.config.toml_reader import ConfigError, Place, Schema, decode, read_toml
 from robot_agent.geometry import LEADER
-from robot_agent.toml_reader import ConfigError, Place, Schema, decode, read_toml
 
 SCENARIOS = FilePath(__file__).resolve().parent / "data" / "scenarios"
 BUILTIN_SCENARIOS = {path.stem: path for path in sorted(SCENARIOS.glob("*.toml"))}
@@ -223,7 +223,7 @@ def check(scenario: Scenario, place: Place | None = None) -> Scenario:
             raise error("faults", f"robot {fault.robot} does not run (robots 0..{len(scenario.robots) - 1})")
         if fault.at >= scenario.duration:
             raise error("faults", f"a fault at {fault.at:g} s is after the end ({scenario.duration:g} s)")
-    bound = scenario.fleet.network.clock_max_drift
+    bound = scenario.fleet.network.clock_limits.max_drift
     if abs(scenario.clock_drift) > bound:
         raise error(
             "clock_drift",

@@ -16,18 +16,18 @@ import sys
 from pathlib import Path as FilePath
 from typing import Any
 
-from robot_agent.config_files import CameraFile, FieldFile, FleetFile, RobotFile, StationFile
-from robot_agent.geometry.formation_file import FormationTable
-from robot_agent.geometry.path_file import PathTable
-from robot_agent.toml_reader import json_schema
+from robot_agent.config.formation_file import FormationTable
+from robot_agent.config.path_file import PathTable
+from robot_agent.config.schemas import CameraFile, FieldFile, FleetFile, RobotFile, StationFile
+from robot_agent.config.toml_reader import json_schema
 from tools.scenario import ScenarioFile
 
 SCHEMAS: dict[str, tuple[type, str]] = {
     "robot": (RobotFile, "a robot file of omniformation (omni-agent --config)"),
     "station": (StationFile, "an operator station's file (omni-fleet --config)"),
     "fleet": (FleetFile, "a fleet file: the path, formation, safety and network every robot shares"),
-    "path": (PathTable, "a path file (robot_agent.geometry.path_file)"),
-    "formation": (FormationTable, "a formation file (robot_agent.geometry.formation_file)"),
+    "path": (PathTable, "a path file (robot_agent.config.path_file)"),
+    "formation": (FormationTable, "a formation file (robot_agent.config.formation_file)"),
     "scenario": (ScenarioFile, "a scenario file of omni-sim --scenario"),
     "camera": (CameraFile, "a camera file, as omni-calibrate camera writes it"),
     "field": (FieldFile, "a field file: the lines the cameras see"),

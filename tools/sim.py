@@ -52,11 +52,12 @@ from pathlib import Path as FilePath
 import numpy as np
 from tomli_w import dumps
 
+from comms.messages import role_of
 from comms.session import free_loopback_port
 from robot_agent.completion import parse_command_line
+from robot_agent.config.toml_reader import ConfigError
 from robot_agent.control.settings import table_i_column
 from robot_agent.geometry import LEADER, follower_reference
-from robot_agent.toml_reader import ConfigError
 from tools.live_view import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError, RunLogFollower
 from tools.mcap_log import json_safe, path_poses, write_run
 from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
@@ -97,7 +98,7 @@ def robot_table(
     (loopback only, multicast stays off). With ``peer_ports`` (robot id: port, the leader's
     ``port`` among them) the robots form a mesh instead: each listens on its own port and
     connects to every robot of a lower id, so each hears every other's state (the proximity
-    guard: robot_agent.proximity). Every robot also connects to ``watch_port`` when given
+    guard: robot_agent.safety.proximity). Every robot also connects to ``watch_port`` when given
     (omni-sim's own session: Zenoh peers do not relay for each other, so it must hear each robot
     directly). Table I weights by role; ``min_period`` bounds δ_k from below [s]; the simulated
     drives wait ``SIM_HEARTBEAT_TIMEOUT_MS`` for the host's heartbeat.
@@ -170,7 +171,7 @@ def agent_command(scenario: Scenario, robot: int, index: int, file: FilePath, lo
     """The ``omni-agent --sim`` command line of one robot of the scenario. Every value is joined
     to its option (``--start-pose=-1.2,0,0``): a value that starts with "-" and is not a plain
     number would otherwise be taken for an option, and the agent would refuse its command line."""
-    role = "leader" if robot == LEADER else "follower"
+    role = role_of(robot)
     options: dict[str, object] = {
         "role": role,
         "id": robot,
@@ -216,7 +217,7 @@ class FleetWatch:
     def start(self) -> None:
         """The start command: the leader, held still until now, starts; the followers follow."""
         from comms.publisher import Identity
-        from robot_agent.config import FleetNetwork
+        from robot_agent.config.robot import FleetNetwork
         from tools.fleet import OPERATOR_ID, acknowledgements, command_publisher, send_command, synchronized_clock
 
         # As an operator station would: stamped on the fleet clock (the leader is the time master).

@@ -13,9 +13,10 @@ from pathlib import Path as FilePath
 
 import numpy as np
 
-from robot_agent.cpu_usage import CpuUsage
+from comms.messages import role_of
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.geometry.angles import wrap_angles
+from robot_agent.runtime.cpu_usage import CpuUsage
 from tools.scenario import Scenario
 
 SETTLE_S = 5.0  # errors are taken after this
@@ -64,7 +65,7 @@ def largest(values) -> float:
 
 
 def cpu_figures(logs: FilePath, robot: int) -> dict[str, float]:
-    """The agent's CPU over its loop (``robot<N>.cpu.json``, robot_agent.cpu_usage), in % of one
+    """The agent's CPU over its loop (``robot<N>.cpu.json``, robot_agent.runtime.cpu_usage), in % of one
     core: its own threads, and the simulated hardware's beside them; empty if the agent wrote none."""
     try:
         cpu = CpuUsage.read(logs / f"robot{robot}.cpu.json")
@@ -110,9 +111,7 @@ def analyse(out: FilePath, codes: dict[int, int], scenario: Scenario, wall: floa
     positions = {}
     for robot, rows in data.items():
         if not rows:
-            summary_robots.append(
-                {"id": robot, "role": "leader" if robot == LEADER else "follower", "exit_code": codes[robot]}
-            )
+            summary_robots.append({"id": robot, "role": role_of(robot), "exit_code": codes[robot]})
             continue
         t = np.array([row["t"] for row in rows])
         true = np.array([row["true"] for row in rows])
@@ -142,7 +141,7 @@ def analyse(out: FilePath, codes: dict[int, int], scenario: Scenario, wall: floa
         summary_robots.append(
             {
                 "id": robot,
-                "role": "leader" if robot == LEADER else "follower",
+                "role": role_of(robot),
                 "exit_code": codes[robot],
                 "tracking_error_rms_m": rms(tracking[settled]),
                 "tracking_error_max_m": largest(tracking[settled]),

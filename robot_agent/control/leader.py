@@ -20,8 +20,8 @@ The controller owns the virtual vehicle: ``reset(pose)`` puts s at the pose's pr
 s moves at the applied ṡ. Given the time of each solve (``now``, the fleet clock the plans are
 stamped with), s at a solve is the last solve's s moved on along its planned ṡ sequence for the
 time since (ṡ piecewise constant on its δ grid, the last one held beyond the horizon): exactly
-what a follower extrapolates from the last plan (:func:`planned_arc`, which
-``robot_agent.reference.arc_at`` calls too), for gaps up
+what a follower extrapolates from the last plan (:func:`~robot_agent.geometry.planned_arc.planned_arc`,
+which ``robot_agent.formation.reference.arc_at`` calls too), for gaps up
 to ``max_gap_s``, the followers' plan timeout. A stall of the leader's loop (a 150 ms pause of
 its process, of the whole machine) then leaves its s where its followers already put theirs,
 and their references do not jump back when its plans resume. A longer gap is a lost leader for the followers,
@@ -49,6 +49,7 @@ from robot_agent.control.settings import MPCSettings
 from robot_agent.control.terminal import leader_terminal_control
 from robot_agent.geometry import Path
 from robot_agent.geometry.angles import wrap_angle
+from robot_agent.geometry.planned_arc import planned_arc
 
 _CURVATURE_DEGREE = 12
 MAX_GAP_S = 0.5  # default of the most time between two solves that moves s [s]: the plan timeout
@@ -62,15 +63,6 @@ def _clenshaw(t, coefficients):
     for c in reversed(coefficients[1:]):
         b1, b2 = 2.0 * t * b1 - b2 + c, b1
     return t * b1 - b2 + coefficients[0]
-
-
-def planned_arc(s: float, rates, dt: float, elapsed: float) -> float:
-    """Arc length [m] ``elapsed`` [s] after a plan's s: ``rates`` (ṡ [m/s]) piecewise constant on
-    steps of ``dt`` [s], the last one held beyond the horizon. The one rule by which both the
-    leader's virtual vehicle and a follower's reconstruction (``reference.arc_at``) move, so the
-    two agree; plain Python, so a plan check on the network thread costs microseconds."""
-    whole = min(int(elapsed / dt + 1e-9), len(rates) - 1)
-    return s + sum(rates[:whole]) * dt + rates[whole] * (elapsed - whole * dt)
 
 
 @dataclass(frozen=True)

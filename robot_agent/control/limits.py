@@ -22,35 +22,40 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.kinematics import OmniKinematics
 from robot_agent.control.settings import ControlLimitSettings
 
 
 class ControlConstraints:
     """The linear constraint rows ``lba ≤ A z ≤ uba`` and bounds of a horizon of N controls."""
 
-    def __init__(self, limits: ControlLimitSettings, kinematics: OmniKinematics, horizon: int, n_controls: int):
+    def __init__(
+        self,
+        limits: ControlLimitSettings,
+        wheel_matrix: tuple[tuple[float, float, float], ...],
+        horizon: int,
+        n_controls: int,
+    ):
         if n_controls not in (3, 4):
             raise ValueError("controls are (u, v, ω) or (u, v, ω, ṡ)")
         self.limits = limits
         self.horizon = horizon
         self.n_controls = n_controls
-        self.wheel = kinematics.wheel_matrix  # (3, 3): body velocity -> wheel speeds [rad/s]
+        self.wheel = np.array(wheel_matrix, dtype=float)  # (wheels, 3): body velocity -> wheel speeds [rad/s]
         sides = limits.speed_polygon_sides
         angles = np.pi * np.arange(sides // 2) / (sides // 2)
         self.polygon = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(len(angles))])
         self.polygon_bound = limits.max_speed * math.cos(math.pi / sides)
         per_step = np.vstack([self.wheel, self.polygon])  # rows acting on c_k alone
-        self.rows_per_step = len(per_step) + 3  # + the wheel acceleration rows
+        self.rows_per_step = len(per_step) + len(self.wheel)  # + the wheel acceleration rows
         n, m = horizon, n_controls
         a = np.zeros((n * self.rows_per_step, n * m))
         for k in range(n):
             row = k * self.rows_per_step
             a[row : row + len(per_step), k * m : k * m + 3] = per_step
             accel = row + len(per_step)
-            a[accel : accel + 3, k * m : k * m + 3] = self.wheel
+            a[accel : accel + len(self.wheel), k * m : k * m + 3] = self.wheel
             if k > 0:
-                a[accel : accel + 3, (k - 1) * m : (k - 1) * m + 3] = -self.wheel
+                a[accel : accel + len(self.wheel), (k - 1) * m : (k - 1) * m + 3] = -self.wheel
         self.matrix = a
         current = np.zeros((self.rows_per_step, n_controls))
         current[: len(per_step), :3] = per_step
@@ -59,9 +64,11 @@ class ControlConstraints:
         previous[len(per_step) :, :3] = -self.wheel
         self.step_rows = (current, previous)
         """One step's rows as ``current @ c_k + previous @ c_{k-1}`` (the first step has no c_{-1})."""
-        static_upper = np.concatenate([np.full(3, limits.max_wheel_speed), np.full(len(angles), self.polygon_bound)])
+        static_upper = np.concatenate(
+            [np.full(len(self.wheel), limits.max_wheel_speed), np.full(len(angles), self.polygon_bound)]
+        )
         self._static_upper = static_upper
-        per_step_upper = np.concatenate([static_upper, np.zeros(3)])
+        per_step_upper = np.concatenate([static_upper, np.zeros(len(self.wheel))])
         self._upper_template = np.tile(per_step_upper, horizon)
         upper = [limits.max_speed, limits.max_speed, limits.max_yaw_rate]
         lower = [-limits.max_speed, -limits.max_speed, -limits.max_yaw_rate]
@@ -74,9 +81,10 @@ class ControlConstraints:
     def bounds(self, dt: float, last_control: NDArray) -> tuple[NDArray, NDArray]:
         """(lba, uba) for step length ``dt`` [s] after applying ``last_control`` (u, v, ω)."""
         upper = self._upper_template.copy()
-        upper.reshape(-1, self.rows_per_step)[:, -3:] = self.limits.max_wheel_acceleration * dt  # the wheel steps
+        wheels = len(self.wheel)
+        upper.reshape(-1, self.rows_per_step)[:, -wheels:] = self.limits.max_wheel_acceleration * dt  # the wheel steps
         lower = -upper
-        first_accel = slice(self.rows_per_step - 3, self.rows_per_step)
+        first_accel = slice(self.rows_per_step - wheels, self.rows_per_step)
         last_wheels = self.wheel @ np.asarray(last_control, dtype=float)[:3]
         upper[first_accel] += last_wheels
         lower[first_accel] += last_wheels
@@ -120,7 +128,11 @@ class ControlConstraints:
         largest = float(np.max(np.abs(wheels)))
         if largest > self.limits.max_wheel_speed:
             wheels = wheels * (self.limits.max_wheel_speed / largest)
-        body = np.linalg.solve(self.wheel, wheels)
+        body = (
+            np.linalg.lstsq(self.wheel, wheels, rcond=None)[0]
+            if len(wheels) > 3
+            else np.linalg.solve(self.wheel, wheels)
+        )
         speed = float(np.max(np.abs(self.polygon[:, :2] @ body[:2])))
         if speed > self.polygon_bound:
             body[:2] *= self.polygon_bound / speed

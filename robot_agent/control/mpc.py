@@ -104,7 +104,7 @@ class ModelPredictiveController:
     ) -> None:
         self.settings = settings
         self.n_controls = n_controls
-        self.constraints = ControlConstraints(settings.limits, settings.kinematics, settings.horizon, n_controls)
+        self.constraints = ControlConstraints(settings.limits, settings.wheel_matrix, settings.horizon, n_controls)
         self.sqp = CondensedSQP(
             n_states,
             n_controls,

@@ -9,8 +9,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from drivers.kinematics import OmniKinematics
-
 
 @dataclass(frozen=True)
 class Weights:
@@ -97,7 +95,9 @@ class MPCSettings:
         weights: Q and R of eq. 9.
         terminal: α, β, γ of eq. 14 (also the fallback controller).
         limits: constraints.
-        kinematics: eq. 7 of the robot, for the wheel constraints.
+        wheel_matrix: eq. 7 of the robot divided by the wheel radius, one row per wheel: body
+            velocity (u, v, ω) → wheel speeds [rad/s], for the wheel constraints. A model of
+            the robot the drivers read too (:attr:`drivers.kinematics.OmniKinematics.wheel_matrix`).
         path_rate_weight: weight of (ṡ - u_o)² in the leader's stage cost.
         desired_speed: u_o [m/s], the leader's desired speed along the path (0.4 in the paper).
         max_iterations: SQP iterations per solve from a warm start. The default 1 is the
@@ -109,7 +109,7 @@ class MPCSettings:
             controller is unable to control.
     """
 
-    kinematics: OmniKinematics
+    wheel_matrix: tuple[tuple[float, float, float], ...]
     horizon: int = 20
     weights: Weights = field(default_factory=Weights)
     terminal: TerminalGains = field(default_factory=TerminalGains)
@@ -122,6 +122,8 @@ class MPCSettings:
     max_consecutive_failures: int = 5
 
     def __post_init__(self) -> None:
+        if len(self.wheel_matrix) < 3 or any(len(row) != 3 for row in self.wheel_matrix):
+            raise ValueError("wheel_matrix has one row (u, v, ω) per wheel, and at least three wheels")
         if self.horizon < 1:
             raise ValueError(f"horizon must be >= 1 step, got {self.horizon}")
         if not (0.0 <= self.desired_speed <= self.limits.max_path_rate):

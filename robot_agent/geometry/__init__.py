@@ -1,4 +1,6 @@
-"""Path and formation geometry of the paper (eqs. 1-5, 16): pure math, no I/O but file parsing.
+"""Path and formation geometry of the paper (eqs. 1-5, 16): pure math, no I/O.
+
+The path and formation files are read by :mod:`robot_agent.config`.
 
 * :class:`Path`: a curve parameterized by arc length (position, tangent angle, curvature, dk/ds,
   local projection).

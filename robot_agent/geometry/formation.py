@@ -24,7 +24,6 @@ reference points (leader included) may come closer than 2 × robot radius + marg
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path as FilePath
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -33,8 +32,6 @@ from numpy.typing import ArrayLike, NDArray
 if TYPE_CHECKING:
     from robot_agent.geometry.path import Path
 
-_DATA = FilePath(__file__).resolve().parent.parent / "data" / "formations"
-BUILTIN_FORMATIONS = {name: _DATA / f"{name}.toml" for name in ("paper", "six", "ten")}
 """Formations shipped with the package, by name."""
 
 
@@ -147,38 +144,6 @@ class Formation:
         self.shapes = dict(shapes)
         self.schedule = list(schedule)
         self._profiles = self._build_profiles()
-
-    # -- construction -------------------------------------------------------------------------
-    @classmethod
-    def paper(cls) -> Formation:
-        """The paper's experiment (Figs. 2, 6): triangle → column → triangle.
-
-        Triangle: F1 (p, q) = (-0.7, +0.5) m, F2 (-0.7, -0.5) m. Column: F1 (-0.7, 0), F2 (-1.4, 0).
-        Triangle for s_c < 6.2 m; over 6.2-9.2 m to the column, F2 dropping back first
-        (6.2-7.7 m) and then both closing in (7.7-9.2 m); column until 12.7 m; over 12.7-15.8 m
-        back to the triangle, both opening out first (12.7-14.25 m) and then F2 moving up
-        (14.25-15.8 m); triangle afterwards. At 0.4 m/s these are Fig. 6's times.
-
-        It is read from the packaged ``robot_agent/data/formations/paper.toml``, which is also
-        the documented example of the file format.
-        """
-        return cls.load(BUILTIN_FORMATIONS["paper"])
-
-    @classmethod
-    def load(
-        cls,
-        file: str | FilePath,
-        path: Path | None = None,
-        limits: SafetyLimits | None = None,
-    ) -> Formation:
-        """A formation from a TOML file (format: ``robot_agent/data/formations/paper.toml``).
-
-        With ``path`` the formation is also checked on it (:meth:`check`). Every problem raises
-        :class:`robot_agent.toml_reader.ConfigError` naming the file and the key.
-        """
-        from robot_agent.geometry.formation_file import read_formation_file
-
-        return read_formation_file(file, path, limits)
 
     def _build_profiles(self) -> dict[int, dict[str, OffsetProfile]]:
         if not self.schedule:

@@ -32,7 +32,6 @@ import bisect
 import itertools
 import math
 from dataclasses import dataclass
-from pathlib import Path as FilePath
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -127,16 +126,6 @@ class Path:
     def from_waypoints(cls, points: ArrayLike, closed: bool, name: str = "waypoints") -> Path:
         """A C2 cubic spline through (x, y) waypoints [m], closed (periodic) or open."""
         return cls(_curves.SplineCurve(name, _curves.as_points(points), closed))
-
-    @classmethod
-    def from_file(cls, file: str | FilePath) -> Path:
-        """A path from a CSV waypoint file or a TOML path file (see :mod:`path_file`).
-
-        Bad files raise :class:`robot_agent.toml_reader.ConfigError` naming file and key.
-        """
-        from robot_agent.geometry.path_file import read_path_file
-
-        return read_path_file(file)
 
     def _build(self, curve: Curve, spacing: float) -> None:
         breaks = np.asarray(curve.breakpoints, dtype=float)

@@ -26,7 +26,7 @@ import canopen
 
 from drivers import cia402
 from drivers.can_bus import open_bus
-from drivers.epos import DEFAULT_DCF
+from drivers.epos_settings import DEFAULT_DCF
 from drivers.sim import SimulatedDrives
 
 UPLOADS = 100

@@ -110,9 +110,9 @@ def robot_file() -> str:
 
 PREBUILD = """
 import sys
-from drivers.epos import DEFAULT_DCF
+from drivers.epos_settings import DEFAULT_DCF
 from drivers.object_dictionary import load_dictionary
-from robot_agent.config import load_robot_config, with_role_weights
+from robot_agent.config.robot import load_robot_config, with_role_weights
 from robot_agent.control import LeaderMPC
 config = with_role_weights(load_robot_config(sys.argv[1]), 0)
 LeaderMPC(config.fleet.path, config.control)

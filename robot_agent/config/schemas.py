@@ -1,10 +1,10 @@
 """The schemas of the robot, station, fleet, camera and field files: each key, its unit and bounds.
 
-One :class:`~robot_agent.toml_reader.Schema` Struct per TOML table; :func:`robot_agent.toml_reader.decode`
-checks a file against it (types, bounds, unknown keys) and :mod:`robot_agent.config` builds the
+One :class:`~robot_agent.config.toml_reader.Schema` Struct per TOML table; :func:`robot_agent.config.toml_reader.decode`
+checks a file against it (types, bounds, unknown keys) and :mod:`robot_agent.config.robot` builds the
 run-time objects from the result, checking what involves several keys. Defaults are written
 once: those of run-time settings below this module (``SupervisorSettings()``, ``SafetyLimits()``,
-``FieldDimensions()``, …) are read from them, and ``robot_agent.config``'s own dataclasses
+``FieldDimensions()``, …) are read from them, and ``robot_agent.config.robot``'s own dataclasses
 (``FleetNetwork``, ``DrivesConfig``, ``CameraConfig``) read theirs from the Structs here.
 ``omni-fleet schema`` writes these as JSON Schema for editors.
 
@@ -17,14 +17,15 @@ from typing import Annotated, Literal
 
 from msgspec import Meta
 
+from drivers.wheel_drives import BACKENDS
 from localization.field import MAX_RESOLUTION, FieldDimensions
+from robot_agent.config.formation_file import FormationTable
+from robot_agent.config.path_file import PathTable
+from robot_agent.config.toml_reader import Finite, NonNegative, Positive, Schema
 from robot_agent.control.settings import TABLE_I, ControlLimitSettings, MPCSettings, TerminalGains
 from robot_agent.geometry.formation import SafetyLimits
-from robot_agent.geometry.formation_file import FormationTable
-from robot_agent.geometry.path_file import PathTable
-from robot_agent.supervisor import SupervisorSettings
-from robot_agent.timing import SamplingSettings
-from robot_agent.toml_reader import Finite, NonNegative, Positive, Schema
+from robot_agent.runtime.timing import SamplingSettings
+from robot_agent.safety.supervisor import SupervisorSettings
 
 SenderId = Annotated[int, Meta(ge=0, le=255)]
 NodeId = Annotated[int, Meta(ge=1, le=127)]
@@ -228,8 +229,12 @@ class CommsTable(Schema, frozen=True):
 
 
 class DrivesTable(Schema, frozen=True):
-    """``[drives]``: the Maxon EPOS4 wheel drives on CAN."""
+    """``[drives]``: the wheel drives on CAN."""
 
+    backend: Annotated[
+        Literal[tuple(BACKENDS)],  # type: ignore[valid-type]
+        Meta(description="the drives' driver: epos4 (maxon EPOS4)"),
+    ] = "epos4"
     can: Annotated[str, Meta(description="socketcan:IFACE or virtual:NAME")] = "socketcan:can0"
     node_ids: Annotated[tuple[NodeId, NodeId, NodeId], Meta(description="CANopen node ids of wheels 1, 2, 3")] = (
         1,
@@ -255,7 +260,7 @@ class CameraTable(Schema, frozen=True):
 
 
 class SupervisorTable(Schema, frozen=True):
-    """``[supervisor]``: the safety thresholds (robot_agent.supervisor)."""
+    """``[supervisor]``: the safety thresholds (robot_agent.safety.supervisor)."""
 
     min_confidence: Annotated[float, Meta(ge=0.0, le=1.0, description="least localization confidence")] = (
         _SUPERVISOR.min_confidence

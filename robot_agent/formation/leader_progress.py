@@ -2,7 +2,7 @@
 leader goes on from the arc length s its last run reached (cumulative: laps count, and the
 formation's schedule is a function of it), not from s = 0 with the robot somewhere else; and
 which followers had run, so that it waits for each of them even if it never hears one
-(robot_agent.followers). To run on without a follower that is gone for good, stop the leader
+(robot_agent.formation.followers). To run on without a follower that is gone for good, stop the leader
 and remove the file: it then starts a new run from the path's start.
 
 Written at most once a second from the control loop (write, then rename: a crash leaves the old

@@ -20,7 +20,7 @@ network) and decides each cycle how fast its virtual vehicle may go:
 
 A follower never heard is not waited for (a leader alone runs; a follower that starts late joins
 when its plans arrive), except one that ran in the leader's last run (:meth:`FollowerWatch.expect`,
-from robot_agent.leader_progress): a leader restarted while that follower was down waits until it
+from robot_agent.formation.leader_progress): a leader restarted while that follower was down waits until it
 runs again. The speed target changes at most ``brake_m_s2`` per second, so that the
 virtual vehicle, and the followers' references from its plans, stop within the wheels' limits.
 
@@ -35,7 +35,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from comms.messages import RobotState
-from robot_agent.supervisor import State, SupervisorSettings
+from robot_agent.safety.supervisor import State, SupervisorSettings
 
 # States in which a follower that has never run is no reason to wait (it waits for the leader).
 _NO_REASON = {State.RUNNING.value, State.WAITING_FOR_LEADER.value, State.STARTING.value, State.SYNCHRONIZING.value}

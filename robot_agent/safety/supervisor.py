@@ -6,7 +6,7 @@ the supervisor answers with the state, whether the wheels may be driven, and why
 
 The robot stops (zero speed, then quick stop) on: a stop request (SIGTERM/SIGINT: a clean stop,
 final); a commanded stop (an emergency stop or a stop, held until an operator's resume: which
-commands count is :mod:`robot_agent.commands`); a stale or refused leader plan (followers: they
+commands count is :mod:`robot_agent.safety.commands`); a stale or refused leader plan (followers: they
 wait for the leader); a camera without a new frame for ``camera_timeout_s``; lost localization
 confidence; a drive fault or lost drive heartbeat (final: a fault); repeated NMPC failures;
 repeated cycle overruns, or one cycle that started more than ``max_cycle_gap_s`` after the one
@@ -38,7 +38,7 @@ class SupervisorSettings:
             holds [s]: the robot file's ``max_period_s`` twice (a loop slower than that drives on
             setpoints the drives' heartbeat watch still accepts, but that are too old to steer).
         wait_for_followers: (leader) stop the virtual vehicle while a follower is stale, faulted,
-            stopped or holding, or waits again after it ran (robot_agent.followers).
+            stopped or holding, or waits again after it ran (robot_agent.formation.followers).
         slow_down_error_m: (leader) (start, stop): ṡ is scaled down linearly from 1 at the first
             to 0 at the second of the followers' largest position error [m]; None: never.
         brake_m_s2: (leader) how fast the virtual vehicle's speed target may change [m/s²]
@@ -94,12 +94,12 @@ class Inputs:
     localization_confident: bool = True
     drive_fault: str | None = None
     nmpc_unable: bool = False
-    # Why the last command was not applied: it closed on a robot that stands (robot_agent.proximity)
+    # Why the last command was not applied: it closed on a robot that stands (robot_agent.safety.proximity)
     # or it would drive the robot to a reference too far away (tracking_problem).
     command_blocked: str | None = None
     overrun_streak: int = 0
     shutdown_requested: bool = False
-    commanded_stop: str | None = None  # why a command holds this robot (robot_agent.commands)
+    commanded_stop: str | None = None  # why a command holds this robot (robot_agent.safety.commands)
     leader_problem: str | None = None  # why the leader's plans are refused (formation version, ...)
     camera_silent_s: float = 0.0  # how long since the camera's newest frame (inf: none yet) [s]
     cycle_gap_s: float = 0.0  # since the start of the previous cycle [s]
@@ -157,7 +157,7 @@ class Supervisor:
             return self._decide(State.SYNCHRONIZING, "fleet clock not synchronized")
         if self.is_follower and not inputs.leader_plan_fresh:
             # Waiting, at the start or after running: the leader tells this state from a hold
-            # (robot_agent.followers), and does not wait for a follower that waits for it.
+            # (robot_agent.formation.followers), and does not wait for a follower that waits for it.
             problem = inputs.leader_problem or "no fresh leader plan"
             # The kind of problem (its text before ":") is the cause: a hostile peer's stamps
             # change from plan to plan, and must not write a line each.

@@ -1,4 +1,4 @@
-"""Reading a path from a file (``Path.from_file``) or from a ``[path]`` table of a fleet file.
+"""Reading a path from a file (:func:`read_path_file`) or from a ``[path]`` table of a fleet file.
 
 CSV files hold waypoints, one ``x,y`` pair [m] per line (an optional header line, ``#``
 comments). The path is closed when the last point repeats the first, open otherwise.
@@ -27,9 +27,9 @@ from typing import Annotated, Literal
 import numpy as np
 from msgspec import Meta
 
+from robot_agent.config.toml_reader import ConfigError, Place, Schema, decode, given_keys, read_config_bytes, read_toml
 from robot_agent.geometry import curves
 from robot_agent.geometry.path import Path
-from robot_agent.toml_reader import ConfigError, Place, Schema, decode, given_keys, read_config_bytes, read_toml
 
 CURVES = ("lemniscate", "circle", "ellipse", "waypoints")
 BUILTIN_PATHS = {"lemniscate": FilePath(__file__).resolve().parent.parent / "data" / "paths" / "lemniscate.toml"}

@@ -27,7 +27,7 @@ A robot file names the fleet file it belongs to (shared by every robot of the fl
     device = "/dev/video0"
     model = "camera.toml"          # from `omni-calibrate camera` (default: the nominal model)
 
-    [supervisor]                   # optional: the safety thresholds (robot_agent.supervisor)
+    [supervisor]                   # optional: the safety thresholds (robot_agent.safety.supervisor)
     camera_timeout_s = 0.3         # no new frame for longer: not localized, the robot holds
     follower_timeout_s = 0.5       # leader: a follower without a state for longer is stale
     wait_for_followers = true      # leader: stop the virtual vehicle for a stale/held follower
@@ -37,7 +37,7 @@ A robot file names the fleet file it belongs to (shared by every robot of the fl
     name = "lab"
     speed_m_s = 0.4                # u_o, the leader's desired speed along the path
 
-    [path]                         # inline (see robot_agent.geometry.path_file) or file = "..."
+    [path]                         # inline (see robot_agent.config.path_file) or file = "..."
     curve = "lemniscate"
     a = 2.3
 
@@ -68,16 +68,22 @@ import msgspec
 import numpy as np
 
 from comms.access_control import fleet_access_control
-from comms.clock import ClockSynchronizer, FleetClock
-from comms.publisher import Identity
+from comms.clock import ClockLimits
 from comms.session import SessionSettings, TlsSettings
 from drivers.identifiers import identifier_problems
 from drivers.kinematics import OmniKinematics, WheelGearing
 from localization.camera import CameraModel
 from localization.field import Field, FieldDimensions
 from localization.lines import ColorClasses
-from robot_agent.camera_file import read_camera_file
-from robot_agent.config_files import (
+from robot_agent.config.camera_file import read_camera_file
+from robot_agent.config.formation_file import (
+    BUILTIN_FORMATIONS,
+    FormationTable,
+    formation_from_table,
+    read_formation_file,
+)
+from robot_agent.config.path_file import BUILTIN_PATHS, PathTable, path_from_table, read_path_file
+from robot_agent.config.schemas import (
     CameraTable,
     CommsTable,
     ControlTable,
@@ -90,6 +96,7 @@ from robot_agent.config_files import (
     RobotFile,
     SupervisorTable,
 )
+from robot_agent.config.toml_reader import ConfigError, Place, given_keys, load
 from robot_agent.control.settings import (
     TABLE_I,
     ControlLimitSettings,
@@ -98,16 +105,24 @@ from robot_agent.control.settings import (
     Weights,
     table_i_column,
 )
-from robot_agent.geometry import LEADER, Formation, FormationError, Path, SafetyLimits
-from robot_agent.geometry.formation import BUILTIN_FORMATIONS
-from robot_agent.geometry.formation_file import FormationTable, formation_from_table, read_formation_file
-from robot_agent.geometry.path_file import BUILTIN_PATHS, PathTable, path_from_table, read_path_file
-from robot_agent.supervisor import SupervisorSettings
-from robot_agent.timing import SamplingSettings
-from robot_agent.toml_reader import ConfigError, Place, given_keys, load
+from robot_agent.geometry import Formation, FormationError, Path, SafetyLimits
+from robot_agent.runtime.timing import SamplingSettings
+from robot_agent.safety.supervisor import SupervisorSettings
 
 _COMMON_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 _NETWORK, _DRIVES = NetworkTable(), DrivesTable()  # the files' defaults are the run-time defaults
+
+
+def _clock_limits(table: NetworkTable) -> ClockLimits:
+    """The clock keys of a ``[network]`` table, in seconds and s/s."""
+    return ClockLimits(
+        max_round_trip=table.clock_max_round_trip_ms / 1000.0,
+        max_jump=table.clock_max_jump_ms / 1000.0,
+        max_drift=table.clock_max_drift_ppm * 1e-6,
+    )
+
+
+_CLOCK_LIMITS = _clock_limits(_NETWORK)
 
 
 @dataclass(frozen=True)
@@ -126,11 +141,10 @@ class FleetNetwork:
         max_future: a plan or command stamped further ahead of the receiver's fleet clock is
             refused [s].
         command_max_age: a stop or resume older than this is ignored (an emergency stop never) [s].
-        clock_max_round_trip: the longest clock exchange used [s].
-        clock_max_jump: the largest clock offset change taken from one exchange [s].
-        clock_max_drift: the largest rate between the time master's clock and a robot's [s/s];
-            a clock found outside it, or moved further from where it was first synchronized
-            than ``clock_max_jump`` plus this rate over the time since, holds the robot.
+        clock_limits: the longest clock exchange used, the largest offset change taken from one
+            exchange, and the largest rate between the time master's clock and a robot's; a
+            clock found outside that rate, or moved further from where it was first
+            synchronized than the jump plus this rate over the time since, holds the robot.
         robot_names: the mTLS certificate common names of robot 0, 1, …; with ``station_names``
             they define the fleet's access control (empty: none).
         station_names: the common names of the operator stations' certificates.
@@ -145,24 +159,10 @@ class FleetNetwork:
     plan_timeout: float = _NETWORK.plan_timeout_s
     max_future: float = _NETWORK.max_future_s
     command_max_age: float = _NETWORK.command_max_age_s
-    clock_max_round_trip: float = _NETWORK.clock_max_round_trip_ms / 1000.0
-    clock_max_jump: float = _NETWORK.clock_max_jump_ms / 1000.0
-    clock_max_drift: float = _NETWORK.clock_max_drift_ppm * 1e-6
+    clock_limits: ClockLimits = _CLOCK_LIMITS
     robot_names: tuple[str, ...] = ()
     station_names: tuple[str, ...] = ()
     state_rate: float = _NETWORK.state_rate_hz
-
-    def clock_synchronizer(self, session, identity: Identity, clock: FleetClock) -> ClockSynchronizer:
-        """A synchronizer with the fleet's time master (robot 0, the leader) and clock limits."""
-        return ClockSynchronizer(
-            session,
-            identity,
-            clock,
-            master=LEADER,
-            max_round_trip=self.clock_max_round_trip,
-            max_jump=self.clock_max_jump,
-            max_drift=self.clock_max_drift,
-        )
 
 
 @dataclass(frozen=True)
@@ -215,7 +215,8 @@ class DriveTrainConfig:
 
 @dataclass(frozen=True)
 class DrivesConfig:
-    """The wheel drives: CAN bus spec, CANopen node ids of wheels 1-3, expected serial numbers.
+    """The wheel drives: their backend (:data:`drivers.wheel_drives.BACKENDS`), CAN bus spec,
+    CANopen node ids of wheels 1-3, expected serial numbers.
 
     ``heartbeat_timeout_ms`` bounds both directions of the CANopen heartbeat watch: a drive that
     misses the host's heartbeat that long quick-stops by itself (0x1016), and the host faults a
@@ -223,6 +224,7 @@ class DrivesConfig:
     drive's SDO answer (an EPOS4 answers within a millisecond; a slow host's own threads may not).
     """
 
+    backend: str = _DRIVES.backend
     can: str = _DRIVES.can
     node_ids: tuple[int, int, int] = _DRIVES.node_ids
     serial_numbers: tuple[int, int, int] | None = None
@@ -313,9 +315,7 @@ def network_from_table(table: NetworkTable, place: Place) -> FleetNetwork:
         plan_timeout=table.plan_timeout_s,
         max_future=table.max_future_s,
         command_max_age=table.command_max_age_s,
-        clock_max_round_trip=table.clock_max_round_trip_ms / 1000.0,
-        clock_max_jump=table.clock_max_jump_ms / 1000.0,
-        clock_max_drift=table.clock_max_drift_ppm * 1e-6,
+        clock_limits=_clock_limits(table),
         robot_names=members.robots,
         station_names=members.stations,
         state_rate=table.state_rate_hz,
@@ -500,6 +500,7 @@ def drives_from_table(table: DrivesTable, place: Place) -> DrivesConfig:
     if table.serial_numbers is not None and any(value < 0 for value in table.serial_numbers):
         raise place.error("serial_numbers", "serial numbers are non-negative integers")
     return DrivesConfig(
+        backend=table.backend,
         can=table.can,
         node_ids=table.node_ids,
         serial_numbers=table.serial_numbers,
@@ -599,7 +600,7 @@ def control_from_table(table: ControlTable, place: Place, drive: DriveTrainConfi
     )
     try:
         return MPCSettings(
-            kinematics=drive.kinematics,
+            wheel_matrix=drive.kinematics.wheel_rows,
             horizon=table.horizon,
             weights=Weights(base.q if table.q is None else table.q, base.r if table.r is None else table.r),
             terminal=TerminalGains(alpha=table.alpha, beta=table.beta, gamma=table.gamma),

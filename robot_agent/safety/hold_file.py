@@ -5,7 +5,7 @@ While the agent runs, the file always holds a reason: the commanded stop in forc
 stop, a stop, a hold carried over from the last run), or else "the agent did not stop cleanly".
 So a crash, a SIGKILL or a watchdog kill leaves the second, a fault exit writes the fault, and
 only a clean exit with no stop in force removes the file. The next start reads it and begins held
-(robot_agent.commands: as if a stop had come at its first cycle) until an operator's resume sent
+(robot_agent.safety.commands: as if a stop had come at its first cycle) until an operator's resume sent
 after that start.
 
 The file is replaced atomically (write, fsync, rename), so a power cut leaves the old reason or the

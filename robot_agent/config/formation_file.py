@@ -1,4 +1,4 @@
-"""Reading a formation from TOML (``Formation.load``); the format, with the paper's formation::
+"""Reading a formation from TOML (:func:`read_formation_file`); the format, with the paper's formation::
 
     name = "paper"
     version = 1                      # formation version, carried in the leader's plan
@@ -34,15 +34,14 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import msgspec
 from msgspec import Meta
 
+from robot_agent.config.toml_reader import ConfigError, Place, Schema, decode, read_toml
 from robot_agent.geometry.formation import (
-    BUILTIN_FORMATIONS,
     Formation,
     FormationError,
     SafetyLimits,
     ScheduleEntry,
     Shape,
 )
-from robot_agent.toml_reader import ConfigError, Place, Schema, decode, read_toml
 
 if TYPE_CHECKING:
     from robot_agent.geometry.path import Path
@@ -72,6 +71,25 @@ class FormationTable(Schema, frozen=True):
     schedule: list[ScheduleTable] | None = None
     file: Annotated[str, Meta(description="[formation] of a fleet file: a formation file")] | None = None
     builtin: Literal[tuple(BUILTIN_FORMATIONS)] | None = None  # type: ignore[valid-type]
+
+
+_DATA = FilePath(__file__).resolve().parent.parent / "data" / "formations"
+BUILTIN_FORMATIONS = {name: _DATA / f"{name}.toml" for name in ("paper", "six", "ten")}
+
+
+def paper_formation() -> Formation:
+    """The paper's experiment (Figs. 2, 6): triangle → column → triangle.
+
+    Triangle: F1 (p, q) = (-0.7, +0.5) m, F2 (-0.7, -0.5) m. Column: F1 (-0.7, 0), F2 (-1.4, 0).
+    Triangle for s_c < 6.2 m; over 6.2-9.2 m to the column, F2 dropping back first
+    (6.2-7.7 m) and then both closing in (7.7-9.2 m); column until 12.7 m; over 12.7-15.8 m
+    back to the triangle, both opening out first (12.7-14.25 m) and then F2 moving up
+    (14.25-15.8 m); triangle afterwards. At 0.4 m/s these are Fig. 6's times.
+
+    It is read from the packaged ``robot_agent/data/formations/paper.toml``, which is also
+    the documented example of the file format.
+    """
+    return read_formation_file(BUILTIN_FORMATIONS["paper"])
 
 
 def read_formation_file(

@@ -41,9 +41,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comms.messages import LeaderPlan
-from robot_agent.config import FleetNetwork
-from robot_agent.control.leader import planned_arc
+from robot_agent.config.robot import FleetNetwork
 from robot_agent.geometry import FollowerReference, Formation, Path, follower_reference
+from robot_agent.geometry.planned_arc import planned_arc
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """The camera file: the omnidirectional camera's model and colour classes, read and written.
 
 ``omni-calibrate camera`` writes it and the robot file's ``[camera] model`` names it; its schema
-is :class:`robot_agent.config_files.CameraFile` (the format is in :mod:`localization.camera`).
+is :class:`robot_agent.config.schemas.CameraFile` (the format is in :mod:`localization.camera`).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import tomli_w
 
 from localization.camera import CameraModel
 from localization.lines import ColorClasses
-from robot_agent.config_files import CameraFile, ColorsTable, MaskTable, RadialTable
-from robot_agent.toml_reader import load
+from robot_agent.config.schemas import CameraFile, ColorsTable, MaskTable, RadialTable
+from robot_agent.config.toml_reader import load
 
 
 @dataclass(frozen=True)

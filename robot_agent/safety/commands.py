@@ -64,7 +64,7 @@ class CommandLatch:
         start_stopped: bool = False,
         held: str | None = None,
     ) -> None:
-        """``held``: begin held for this reason (a stop carried over a restart, robot_agent.hold_file);
+        """``held``: begin held for this reason (a stop carried over a restart, robot_agent.safety.hold_file);
         ``start_stopped``: the same, for the reason "waiting for the start command"."""
         self.policy, self.robot, self.incarnation = policy, robot, incarnation
         self.reason: str | None = held or ("waiting for the start command" if start_stopped else None)

@@ -2,9 +2,9 @@
 which it runs: a new role is a new class here.
 
 * :class:`LeaderRole`: the fleet's time master; follows the path with the virtual vehicle ṡ in
-  its cost (eq. 13), paced by its followers (:mod:`robot_agent.followers`), and publishes its plan.
+  its cost (eq. 13), paced by its followers (:mod:`robot_agent.formation.followers`), and publishes its plan.
 * :class:`FollowerRole`: synchronizes its fleet clock with the leader, rebuilds its reference from
-  the leader's plans (eqs. 4-5, :mod:`robot_agent.reference`) and tracks it (eq. 15).
+  the leader's plans (eqs. 4-5, :mod:`robot_agent.formation.reference`) and tracks it (eq. 15).
 
 A role is built from the configuration, then :meth:`connect` ed to the session (before the
 drives start), then asked once per cycle for its supervisor inputs (:meth:`inputs`), its control
@@ -19,23 +19,24 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path as FilePath
 from typing import Any, Protocol
 
 from comms import topics
-from comms.clock import ClockServer, FleetClock
+from comms.clock import ClockServer, ClockSynchronizer, FleetClock
 from comms.messages import LeaderPlan, RobotState
 from comms.publisher import PLAN_QOS, Identity, Publisher
 from comms.receiver import Receiver
-from robot_agent.config import RobotConfig
+from robot_agent.config.robot import RobotConfig
 from robot_agent.control import FollowerMPC, LeaderMPC
 from robot_agent.control.follower import FollowerSolution
 from robot_agent.control.leader import LeaderSolution
 from robot_agent.control.mpc import Solution
-from robot_agent.followers import FollowerWatch, SpeedRamp
-from robot_agent.geometry import LEADER
-from robot_agent.impaired_link import ImpairedLink
-from robot_agent.leader_progress import LeaderProgress
-from robot_agent.reference import PlanLimits, ReferenceEstimator
+from robot_agent.formation.followers import FollowerWatch, SpeedRamp
+from robot_agent.formation.leader_progress import LeaderProgress
+from robot_agent.formation.reference import PlanLimits, ReferenceEstimator
+from robot_agent.geometry import LEADER, Formation
+from robot_agent.sim.impaired_link import ImpairedLink
 
 log = logging.getLogger("omni-agent")
 
@@ -76,7 +77,7 @@ class Role(Protocol):
         ...
 
     def operator_resumed(self) -> None:
-        """An operator's resume reached this robot (robot_agent.commands took it)."""
+        """An operator's resume reached this robot (robot_agent.safety.commands took it)."""
         ...
 
     def heard(self, state: RobotState) -> None:
@@ -86,16 +87,44 @@ class Role(Protocol):
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None: ...
 
 
+@dataclass(frozen=True)
+class RoleContext:
+    """What a role is built from besides the configuration, the identity, the clock and the start.
+
+    Attributes:
+        state_dir: where the leader keeps its progress across restarts (None: not kept).
+        sync_timeout: how long a follower waits for the leader's clock at a time [s].
+        plan_loss, plan_latency: a follower's impaired plan link in simulation ([0, 1), [s]).
+        plans_cut: set while the simulated world keeps the plans from a follower.
+    """
+
+    state_dir: FilePath | None = None
+    sync_timeout: float = 10.0
+    plan_loss: float = 0.0
+    plan_latency: float = 0.0
+    plans_cut: threading.Event | None = None
+
+
 class LeaderRole:
     """The leader (robot 0): see the module docstring."""
 
     name = "leader"
     is_follower = False
 
+    @staticmethod
+    def slot_problem(robot_id: int, formation: Formation) -> str | None:
+        """Why robot ``robot_id`` cannot take this role in ``formation`` (None: it can)."""
+        return None if robot_id == LEADER else "the leader is robot 0 (the formation's reference point)"
+
+    @classmethod
+    def build(cls, config: RobotConfig, identity: Identity, clock: FleetClock, start, context: RoleContext):
+        progress = LeaderProgress(context.state_dir) if context.state_dir is not None else None
+        return cls(config, identity, clock, start, progress)
+
     def __init__(
         self, config: RobotConfig, identity: Identity, clock: FleetClock, start, progress: LeaderProgress | None = None
     ) -> None:
-        """``progress``: where the last run's virtual vehicle was (robot_agent.leader_progress);
+        """``progress``: where the last run's virtual vehicle was (robot_agent.formation.leader_progress);
         the virtual vehicle starts at the projection of ``start`` near it, else near s = 0."""
         self.config, self.identity, self.clock = config, identity, clock
         self.fleet = config.fleet
@@ -126,7 +155,7 @@ class LeaderRole:
         return True
 
     def heard(self, state: RobotState) -> None:
-        """A follower's state: the leader's pace waits for it (robot_agent.followers)."""
+        """A follower's state: the leader's pace waits for it (robot_agent.formation.followers)."""
         self.followers.offer(state, self.clock.time())
 
     def deliver(self) -> None:
@@ -187,6 +216,19 @@ class FollowerRole:
     name = "follower"
     is_follower = True
 
+    @staticmethod
+    def slot_problem(robot_id: int, formation: Formation) -> str | None:
+        """Why robot ``robot_id`` cannot take this role in ``formation`` (None: it can)."""
+        if robot_id in formation.followers:
+            return None
+        return f"the formation has followers {formation.followers}"
+
+    @classmethod
+    def build(cls, config: RobotConfig, identity: Identity, clock: FleetClock, start, context: RoleContext):
+        return cls(
+            config, identity, clock, context.sync_timeout, context.plan_loss, context.plan_latency, context.plans_cut
+        )
+
     def __init__(
         self,
         config: RobotConfig,
@@ -215,7 +257,9 @@ class FollowerRole:
 
     def connect(self, session: Any, stop: threading.Event, closers: list[Callable[[], object]]) -> bool:
         """Synchronize the fleet clock with the leader (within ``sync_timeout``), then listen to its plans."""
-        sync = self.fleet.network.clock_synchronizer(session, self.identity, self.clock)
+        sync = ClockSynchronizer(
+            session, self.identity, self.clock, master=LEADER, limits=self.fleet.network.clock_limits
+        )
         deadline = time.monotonic() + self.sync_timeout
         while not stop.is_set():
             try:
@@ -280,3 +324,7 @@ class FollowerRole:
             row["plan_age"] = age
         if solution is not None:
             row["reference"] = list(self.reference)
+
+
+# The roles by the name the command line, the state message and the tools give them.
+ROLES: dict[str, type[LeaderRole] | type[FollowerRole]] = {role.name: role for role in (LeaderRole, FollowerRole)}

@@ -1,0 +1,150 @@
+"""The EPOS4's settings: the driver's options, what bring-up writes, and the check of what the
+drive keeps itself (step 2 of :mod:`drivers.epos`'s bring-up).
+
+Pure: the writes are a table of (index, subindex, value), the check reads through the callable
+it is given, so both are tested without a bus, and the writes against maxon's own dictionary.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from drivers import cia402
+from drivers.epos_pdo import pdo_writes
+from drivers.identifiers import HOST_NODE_ID
+from drivers.kinematics import WheelGearing
+
+DEFAULT_DCF = Path(__file__).resolve().parent / "data" / "epos4_50_15_node1.dcf"
+"""The EPOS4 object dictionary published by maxon (BSD-3, see drivers/data/LICENSE.epos4-dcf)."""
+
+
+@dataclass(frozen=True)
+class EposOptions:
+    """Everything the driver needs besides the bus; every option has a default.
+
+    Attributes:
+        gearing: wheel ↔ motor conversions (gear ratio, encoder increments, per-wheel sign).
+        max_wheel_speed: wheel speed limit [rad/s], written as 0x607F.
+        acceleration: profile acceleration and deceleration of the wheels [rad/s²].
+        quick_stop_deceleration: wheel deceleration on a quick stop [rad/s²].
+        host_id: the host's node id for its heartbeat (0x700 + host_id).
+        host_listen_window: how long a bring-up listens, at the least, for anyone else sending
+            the host's heartbeat before it configures the drives [s] (a sender with a longer
+            period is caught while commanding: a fault).
+        host_heartbeat_period: the shortest time between two host heartbeats [s]; they are sent
+            by ``set_wheel_speeds``, so only while the control loop runs.
+        drive_heartbeat_ms: the drives' heartbeat period (0x1017) [ms].
+        consumer_timeout_ms: how long a drive waits for the host's heartbeat (0x1016) [ms].
+        drive_timeout: how long the host waits for a drive's heartbeat [s].
+        feedback_timeout: the oldest TxPDO of a drive accepted while commanding [s].
+        boot_timeout: wait for boot-up messages and for NMT operational [s].
+        state_timeout: wait for each CiA 402 transition, and for standstill [s].
+        sdo_timeout: SDO response timeout [s].
+        fault_reset_attempts: bounded retries of a drive's fault reset.
+        serial_numbers: 0x1018:04 expected of each drive, in node order (None: not checked).
+        check_settings: check the drive's own settings at start (module docstring, step 2).
+            False only for a commissioning tool that reads and reports them itself
+            (``omni-calibrate wheels``); the agent always checks.
+        dcf: the object dictionary of the drives.
+    """
+
+    gearing: WheelGearing = field(default_factory=lambda: WheelGearing(12.0, 2000))
+    max_wheel_speed: float = 40.0
+    acceleration: float = 100.0
+    quick_stop_deceleration: float = 200.0
+    host_id: int = HOST_NODE_ID
+    host_listen_window: float = 0.3
+    host_heartbeat_period: float = 0.05
+    drive_heartbeat_ms: int = 100
+    consumer_timeout_ms: int = 250
+    drive_timeout: float = 0.25
+    feedback_timeout: float = 0.25
+    boot_timeout: float = 2.0
+    state_timeout: float = 1.0
+    sdo_timeout: float = 0.5
+    fault_reset_attempts: int = 3
+    serial_numbers: tuple[int, ...] | None = None
+    check_settings: bool = True
+    dcf: Path = DEFAULT_DCF
+
+
+def configuration(options: EposOptions) -> list[tuple[int, int, int]]:
+    """(index, subindex, value) of every SDO write of the bring-up, in order.
+
+    The same table drives :meth:`drivers.epos.EposBank.start` and the test that checks each object against the
+    real EPOS4 dictionary (exists, writable, value fits the type). PDO COB-IDs are
+    node-relative (the node id is added per drive).
+    """
+    o, gearing = options, options.gearing
+    rpm_per_rad_s = gearing.gear_ratio * 60.0 / (2.0 * math.pi)
+    writes = [
+        (cia402.MODES_OF_OPERATION, 0, cia402.PROFILE_VELOCITY_MODE),
+        (cia402.MAX_PROFILE_VELOCITY, 0, math.ceil(o.max_wheel_speed * rpm_per_rad_s)),
+        (cia402.PROFILE_ACCELERATION, 0, round(o.acceleration * rpm_per_rad_s)),
+        (cia402.PROFILE_DECELERATION, 0, round(o.acceleration * rpm_per_rad_s)),
+        (cia402.QUICK_STOP_DECELERATION, 0, round(o.quick_stop_deceleration * rpm_per_rad_s)),
+        (cia402.QUICK_STOP_OPTION, 0, cia402.QUICK_STOP_AND_HOLD),
+        (cia402.ABORT_CONNECTION_OPTION, 0, cia402.ABORT_CONNECTION_QUICK_STOP),
+        (cia402.ERROR_BEHAVIOUR, 1, cia402.COMMUNICATION_ERROR_PRE_OPERATIONAL),
+        (cia402.PRODUCER_HEARTBEAT, 0, o.drive_heartbeat_ms),
+        (cia402.CONSUMER_HEARTBEAT, 1, (o.host_id << 16) | o.consumer_timeout_ms),
+    ]
+    return writes + pdo_writes()
+
+
+def settings_problem(
+    options: EposOptions, read: Callable[[int, int], int], position: int, configuration: list[tuple[int, int, int]]
+) -> str | None:
+    """The first of a drive's own settings that does not fit the configuration, in one line
+    (None: all fit). ``read(index, subindex)`` reads the drive's object (and raises when it does
+    not answer); ``position`` is the drive's place in wheel order (for its serial number)."""
+    o = options
+    problem = None
+    unit = read(cia402.SI_UNIT_VELOCITY, 0)
+    resolution = read(cia402.AXIS_CONFIGURATION, 5)
+    numerator, denominator = read(cia402.GEAR_CONFIGURATION, 1), read(cia402.GEAR_CONFIGURATION, 2)
+    writes = {(index, sub): value for index, sub, value in configuration}
+    profile = writes[(cia402.MAX_PROFILE_VELOCITY, 0)]
+    limits = [
+        (cia402.MAX_MOTOR_SPEED, 0, "0x6080 max motor speed"),
+        (cia402.AXIS_CONFIGURATION, 6, "0x3000:06 max system speed"),
+    ]
+    ramps = [
+        (cia402.PROFILE_ACCELERATION, "0x6083 profile acceleration"),
+        (cia402.PROFILE_DECELERATION, "0x6084 profile deceleration"),
+        (cia402.QUICK_STOP_DECELERATION, "0x6085 quick stop deceleration"),
+    ]
+    if unit != cia402.RPM_UNIT:
+        problem = f"0x60A9 SI unit velocity is 0x{unit:08X}; the driver needs 0x{cia402.RPM_UNIT:08X} (rpm)"
+    elif resolution != o.gearing.encoder_counts_per_turn:
+        problem = (
+            f"0x3000:05 main sensor resolution is {resolution} increments per turn; the robot file says "
+            f"encoder_counts_per_turn = {o.gearing.encoder_counts_per_turn}"
+        )
+    elif numerator != denominator:
+        problem = (
+            f"0x3003 gear reduction is {numerator}:{denominator} in the drive; the driver applies the robot "
+            f"file's gear_ratio itself and needs 1:1 there"
+        )
+    for index, sub, name in limits:
+        value = read(index, sub)
+        if problem is None and profile > value:
+            problem = (
+                f"{name} is {value} rpm, below the configured 0x607F max profile velocity {profile} rpm "
+                f"(max_wheel_speed {o.max_wheel_speed:g} rad/s)"
+            )
+    acceleration = read(cia402.MAX_ACCELERATION, 0)
+    too_fast = [f"{name} {writes[(index, 0)]}" for index, name in ramps if writes[(index, 0)] > acceleration]
+    if problem is None and too_fast:
+        problem = f"0x60C5 max acceleration is {acceleration} rpm/s, below the configured {', '.join(too_fast)} rpm/s"
+    if problem is None and o.serial_numbers is not None:
+        serial, expected = read(cia402.IDENTITY, 4), o.serial_numbers[position]
+        if serial != expected:
+            problem = (
+                f"serial number {serial}, the robot file's serial_numbers expect {expected} at this node "
+                "(a swapped cable, a wrong node id or a replaced drive?)"
+            )
+    return problem
