@@ -345,13 +345,12 @@ class Agent:
             may_move = decision.may_move
             wheels = np.zeros(len(self.bank.node_ids))
             solution = None
-            # Holding because the NMPC could not control, or because its command would close on a
-            # robot that stands: keep solving (applying nothing) until it can again, or the hold
-            # would never end.
-            retrying = decision.state is State.HOLDING and (unable or blocked is not None)
+            # The supervisor says whether to solve: whenever the robot may move, and in a hold that
+            # only a solve can end (the NMPC could not control, or its command would close on a
+            # robot that stands): then it solves and applies nothing.
             blocked = None
             applied = False
-            if decision.may_move or retrying:
+            if decision.solve:
                 mark = time.monotonic()
                 solution = self.role.control(estimate.pose, dt, now)
                 phases["nmpc"] = time.monotonic() - mark
@@ -367,6 +366,10 @@ class Agent:
             mark = time.monotonic()
             self.bank.set_wheel_speeds(wheels, sync=False)
             phases["can"] = time.monotonic() - mark
+            if applied and solution is not None:
+                # Only a plan the robot drives goes out: a leader holding on its NMPC publishes
+                # none, and its followers wait for it as in any other hold of the leader.
+                self.role.publish(solution, estimate.pose, dt, now)
             mark = time.monotonic()
             self._telemetry(
                 now, true_pose, estimate, decision, solution, time.monotonic() - cycle, phases, wheels, command

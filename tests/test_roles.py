@@ -58,3 +58,40 @@ def test_a_role_is_built_from_the_registry_with_one_context(tmp_path):
     assert isinstance(follower, FollowerRole) and follower.is_follower
     assert (follower.sync_timeout, follower.plan_loss, follower.plan_latency) == (3.0, 0.1, 0.02)
     assert follower.plans_cut is cut
+
+
+class RecordingPublisher:
+    """Stands in for the plan publisher: keeps what would go out."""
+
+    def __init__(self) -> None:
+        self.puts: list[dict] = []
+        self.seq = 0
+
+    def put(self, **fields) -> None:
+        self.puts.append(fields)
+        self.seq += 1
+
+
+def test_deciding_publishes_nothing_the_leader_publishes_only_a_plan_it_drives(tmp_path):
+    """A leader that holds because its NMPC could not control keeps solving (so the hold can
+    end) but must not tell its followers a plan it does not drive: with no plan, a follower's
+    plans go stale and it waits for its leader, as for any other hold of the leader. Solving
+    and publishing are separate steps; the loop publishes only a solution it applied."""
+    from agent_helpers import configs
+
+    from comms.clock import FleetClock
+    from comms.publisher import Identity
+    from robot_agent.config.robot import load_robot_config, with_role_weights
+
+    leader_file, _ = configs(tmp_path)
+    config = with_role_weights(load_robot_config(leader_file), LEADER)
+    context = RoleContext()
+    leader = ROLES["leader"].build(config, Identity.new("lab", 0), FleetClock(), (0.0, 0.0, 0.0), context)
+    leader._plans = plans = RecordingPublisher()
+    pose = (0.0, 0.0, 0.0)
+    solution = leader.control(pose, 0.02, now=100.0)
+    assert plans.puts == []
+    leader.publish(solution, pose, 0.02, now=100.0)
+    [plan] = plans.puts
+    assert plan["stamp"] == 100.0 and plan["s"] == solution.s and plan["dt"] == 0.02
+    assert plan["s_dot"] == [float(v) for v in solution.s_dot]

@@ -133,3 +133,18 @@ def test_a_robot_far_from_its_reference_holds_instead_of_crossing_the_field():
     assert held.state is State.HOLDING and not held.may_move and held.reason == problem
     assert supervisor.update(Inputs(command_blocked=tracking_problem(3.2, settings))).transition is None  # one line
     assert supervisor.update(Inputs()).state is State.RUNNING
+
+
+def test_the_decision_says_whether_to_solve():
+    """Holding because the NMPC could not control, or because its command was blocked, the robot
+    keeps solving (applying nothing) until it can again; any other hold solves nothing."""
+    supervisor = Supervisor(is_follower=False)
+    running = supervisor.update(Inputs())
+    assert running.may_move and running.solve
+    unable = supervisor.update(Inputs(nmpc_unable=True))
+    assert unable.state is State.HOLDING and not unable.may_move and unable.solve
+    blocked = supervisor.update(Inputs(command_blocked="too close to robot 2 (0.40 m)"))
+    assert blocked.state is State.HOLDING and blocked.solve
+    camera = supervisor.update(Inputs(nmpc_unable=True, camera_silent_s=9.0))
+    assert camera.state is State.HOLDING and not camera.solve
+    assert not supervisor.update(Inputs(shutdown_requested=True)).solve

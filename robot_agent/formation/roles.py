@@ -70,7 +70,13 @@ class Role(Protocol):
 
     def inputs(self, now: float) -> RoleInputs: ...
 
-    def control(self, pose: tuple[float, float, float], dt: float, now: float) -> Solution | None: ...
+    def control(self, pose: tuple[float, float, float], dt: float, now: float) -> Solution | None:
+        """This cycle's solve at fleet time ``now``; it tells no one (see :meth:`publish`)."""
+        ...
+
+    def publish(self, solution: Solution, pose: tuple[float, float, float], dt: float, now: float) -> None:
+        """What the fleet hears of a solution the robot drives (the leader's plan), once it is applied."""
+        ...
 
     def idle(self, now: float) -> None:
         """A cycle in which the robot may not move (its wheels are told zero), at fleet time ``now``."""
@@ -165,22 +171,13 @@ class LeaderRole:
         return RoleInputs(clock_synchronized=True, leader_plan_fresh=True, leader_problem=None)
 
     def control(self, pose: tuple[float, float, float], dt: float, now: float) -> LeaderSolution:
-        """Eq. 13 at the followers' pace, and the plan published with this cycle's fleet time."""
-        assert self._plans is not None, "connect() first"
+        """Eq. 13 at the followers' pace."""
         pace = self.followers.pace(now)
         if pace.reason != self.pace_reason:
             log.info("%s", pace.reason or "followers all running: on at full speed")
             self.pace_reason = pace.reason
         desired = self.speed.toward(self.config.control.desired_speed * pace.scale, dt)
         solution = self.controller.solve(pose, dt, desired_speed=desired, now=now)
-        self._plans.put(
-            stamp=now,  # the fleet time at which s holds: this cycle's
-            s=solution.s,
-            s_dot=[float(v) for v in solution.s_dot],
-            dt=dt,
-            pose=tuple(float(v) for v in pose),
-            formation_version=self.fleet.formation.version,
-        )
         # The virtual vehicle: the point p(s) with the path's heading, which eq. 2's errors are taken in.
         x, y, theta, kappa = self.fleet.path.frame_at(solution.s)
         self.reference = (x, y, theta)
@@ -188,6 +185,20 @@ class LeaderRole:
         if self.progress is not None and self.progress.due():  # the watch is asked only then
             self.progress.record(solution.s, followers=self.followers.ran())
         return solution
+
+    def publish(self, solution: Solution, pose: tuple[float, float, float], dt: float, now: float) -> None:
+        """The plan the followers rebuild their references from, stamped with this cycle's
+        fleet time ``now`` (at which its s holds); only of a solution the leader drives."""
+        assert self._plans is not None, "connect() first"
+        assert isinstance(solution, LeaderSolution)
+        self._plans.put(
+            stamp=now,
+            s=solution.s,
+            s_dot=[float(v) for v in solution.s_dot],
+            dt=dt,
+            pose=tuple(float(v) for v in pose),
+            formation_version=self.fleet.formation.version,
+        )
 
     def idle(self, now: float) -> None:
         """Holding or stopped: the virtual vehicle stops where it is (a long gap between solves
@@ -306,6 +317,9 @@ class FollowerRole:
         self.reference = reference.pose(0)
         self.reference_velocity = reference.velocity(0)
         return self.controller.solve(pose, reference, dt)
+
+    def publish(self, solution: Solution, pose: tuple[float, float, float], dt: float, now: float) -> None:
+        """A follower's solutions are its own: the fleet hears its state, not its plan."""
 
     def idle(self, now: float) -> None:
         """Nothing to do: the reference comes from the leader's plans."""

@@ -116,10 +116,18 @@ class Transition:
 
 @dataclass(frozen=True)
 class Decision:
+    """This cycle's state and what it allows.
+
+    ``may_move``: the wheels may turn. ``solve``: the NMPC is solved this cycle: whenever the
+    robot may move, and in a hold that only a solve can end (the NMPC could not control, or its
+    command was blocked): it solves, applies nothing and publishes nothing, until it can again.
+    """
+
     state: State
     may_move: bool
     reason: str
     transition: Transition | None
+    solve: bool = False
 
 
 class Supervisor:
@@ -168,11 +176,11 @@ class Supervisor:
         if not inputs.localization_confident:
             return self._decide(State.HOLDING, "localization confidence lost")
         if inputs.nmpc_unable:
-            return self._decide(State.HOLDING, "NMPC unable to control")
+            return self._decide(State.HOLDING, "NMPC unable to control", solve=True)
         if inputs.command_blocked is not None:
             blocked = inputs.command_blocked  # its cause: the words before its figures
             cause = "too close" if blocked.startswith("too close") else "tracking error"
-            return self._decide(State.HOLDING, blocked, cause)
+            return self._decide(State.HOLDING, blocked, cause, solve=True)
         if inputs.cycle_gap_s > self.settings.max_cycle_gap_s:
             gap, bound = inputs.cycle_gap_s, self.settings.max_cycle_gap_s
             reason = f"slow loop: {gap:.2f} s since the last cycle (at most {bound:g} s)"
@@ -181,9 +189,10 @@ class Supervisor:
             return self._decide(State.HOLDING, f"{inputs.overrun_streak} cycle overruns in a row", "overruns")
         return self._decide(State.RUNNING, "all checks pass")
 
-    def _decide(self, state: State, reason: str, cause: str | None = None) -> Decision:
+    def _decide(self, state: State, reason: str, cause: str | None = None, solve: bool = False) -> Decision:
         transition = self._go(state, reason, cause)
-        return Decision(self.state, self.state is State.RUNNING, reason, transition)
+        running = self.state is State.RUNNING
+        return Decision(self.state, running, reason, transition, solve=running or solve)
 
     def finish(self) -> Transition | None:
         """The clean stop is complete (drives disabled, bus and session closed)."""
