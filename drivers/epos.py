@@ -331,10 +331,6 @@ class EposBank:
         if problem is not None:
             raise DriveError(f"EPOS node {node_id}: {problem}; refusing to start")
 
-    def configuration(self) -> list[tuple[int, int, int]]:
-        """(index, subindex, value) of every SDO write of this bank's bring-up, in order."""
-        return configuration(self.options)
-
     def _configure(self, node_id: int, configuration: list[tuple[int, int, int]]) -> None:
         for index, subindex, value in configuration:
             if index & 0xFE00 in (cia402.RPDO_PARAMETERS, cia402.TPDO_PARAMETERS) and subindex == 1:

@@ -90,10 +90,11 @@ class Hardware:
         return pose
 
 
-def bank_options(config: RobotConfig) -> dict:
-    """The options of the robot file's drive train and ``[drives]`` for its drive backend."""
+def wheel_drives(bus: can.BusABC, config: RobotConfig, **overrides) -> WheelDrives:
+    """The robot file's drive backend on ``bus`` with the options of its drive train and
+    ``[drives]``, not started yet (``overrides``: options of the backend's own)."""
     drives = config.drives
-    return dict(
+    options = dict(
         gearing=config.drive.gearing,
         max_wheel_speed=config.drive.max_wheel_speed,
         consumer_timeout_ms=drives.heartbeat_timeout_ms,
@@ -102,12 +103,7 @@ def bank_options(config: RobotConfig) -> dict:
         sdo_timeout=drives.sdo_timeout_ms / 1000.0,
         serial_numbers=drives.serial_numbers,
     )
-
-
-def wheel_drives(bus: can.BusABC, config: RobotConfig, **overrides) -> WheelDrives:
-    """The robot file's drive backend on ``bus``, not started yet (``overrides``: its options)."""
-    options = {**bank_options(config), **overrides}
-    return open_wheel_drives(config.drives.backend, bus, config.drives.node_ids, **options)
+    return open_wheel_drives(drives.backend, bus, drives.node_ids, **{**options, **overrides})
 
 
 def real_hardware(config: RobotConfig, camera_device: str | None = None) -> Hardware:

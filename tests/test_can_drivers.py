@@ -20,7 +20,7 @@ from can_helpers import GEARING, VCAN, drive_for, reaches, scaled, standstill, w
 
 from drivers.can_bus import BusError, open_bus, open_logged_bus, parse_spec
 from drivers.epos import EposBank
-from drivers.epos_settings import DEFAULT_DCF
+from drivers.epos_settings import DEFAULT_DCF, EposOptions, configuration
 from drivers.kinematics import OmniKinematics
 from drivers.odometry import WheelOdometry
 from drivers.sim import SimulatedDrives
@@ -140,11 +140,7 @@ def test_every_configuration_write_exists_is_writable_and_fits_its_type():
     """Checked against maxon's EPOS4 object dictionary, for the defaults and for large limits."""
     od = canopen.import_od(str(DEFAULT_DCF), node_id=2)
     for options in ({}, {"max_wheel_speed": 400.0, "acceleration": 5000.0}):
-        bus = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
-        try:
-            writes = EposBank(bus, **options).configuration()
-        finally:
-            bus.shutdown()
+        writes = configuration(EposOptions(**options))
         assert len(writes) > 20
         for index, subindex, value in writes:
             entry = od[index]

@@ -25,6 +25,7 @@ from drivers.can_bus import open_bus
 from drivers.cia402 import State
 from drivers.emcy import encode_emergency
 from drivers.epos import EposBank
+from drivers.epos_settings import EposOptions, configuration
 from drivers.sim import SimulatedDrives
 from drivers.wheel_drives import DriveError
 
@@ -325,7 +326,7 @@ def test_error_frames_bus_off_and_error_passive_stop_the_robot(error_class, data
 def test_the_drive_configuration_writes_no_cyclic_synchronous_mode():
     bus = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
     try:
-        writes = EposBank(bus).configuration()
+        writes = configuration(EposOptions())
         with pytest.raises(TypeError):
             EposBank(bus, cyclic_synchronous=True)
     finally:

@@ -85,7 +85,7 @@ def test_deciding_publishes_nothing_the_leader_publishes_only_a_plan_it_drives(t
 
     leader_file, _ = configs(tmp_path)
     config = with_role_weights(load_robot_config(leader_file), LEADER)
-    context = RoleContext()
+    context = RoleContext(state_dir=None, sync_timeout=10.0, plan_loss=0.0, plan_latency=0.0, plans_cut=None)
     leader = ROLES["leader"].build(config, Identity.new("lab", 0), FleetClock(), (0.0, 0.0, 0.0), context)
     leader._plans = plans = RecordingPublisher()
     pose = (0.0, 0.0, 0.0)

@@ -104,11 +104,11 @@ class RoleContext:
         plans_cut: set while the simulated world keeps the plans from a follower.
     """
 
-    state_dir: FilePath | None = None
-    sync_timeout: float = 10.0
-    plan_loss: float = 0.0
-    plan_latency: float = 0.0
-    plans_cut: threading.Event | None = None
+    state_dir: FilePath | None
+    sync_timeout: float
+    plan_loss: float
+    plan_latency: float
+    plans_cut: threading.Event | None
 
 
 class LeaderRole:
