@@ -5,11 +5,15 @@ Assembly from the robot configuration: the hardware, real or simulated, chosen o
 ``hardware.tick``), and the role, leader or follower (:mod:`robot_agent.formation.roles`). The loop reads
 sense → decide → act → report and never asks which of either it has.
 
-Each cycle, at the adaptive period δ_k (:mod:`robot_agent.runtime.timing`):
-wheel feedback → odometry → localization (with the newest frame, if a new one arrived) →
-supervisor → leader: NMPC, publish the plan / follower: reference from the newest plan, NMPC →
-wheel speeds (eq. 7) → CAN → telemetry. Camera frames arrive on their own thread; the network
-is never waited for.
+Each cycle, at the adaptive period δ_k (:mod:`robot_agent.runtime.timing`), is four named steps
+with a typed record between them (:mod:`robot_agent.cycle`):
+sense (wheel feedback → odometry → localization with the newest frame → the leader's plans and
+the operators' commands: :class:`~robot_agent.cycle.Sensed`) → decide (the command latch and
+the supervisor: :class:`~robot_agent.safety.supervisor.Decision`, which also says whether to
+solve) → act (leader: NMPC / follower: reference from the newest plan, NMPC → wheel speeds
+(eq. 7) → CAN: :class:`~robot_agent.cycle.Action`) → publish the plan (only one the robot
+drives) → report (state message, run log, systemd's watchdog). Camera frames arrive on their
+own thread; the network is never waited for.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path as FilePath
+from typing import Any
 
 import numpy as np
 
@@ -36,6 +41,7 @@ from drivers.odometry import WheelOdometry
 from localization.localizer import Localizer
 from robot_agent.config.robot import RobotConfig
 from robot_agent.control.mpc import Solution
+from robot_agent.cycle import Action, Carried, Sensed
 from robot_agent.formation.roles import ROLES, Role, RoleContext
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
@@ -49,7 +55,7 @@ from robot_agent.runtime.timing import SamplingPeriod
 from robot_agent.safety.commands import EMERGENCY_STOP, CommandLatch, CommandPolicy
 from robot_agent.safety.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
 from robot_agent.safety.proximity import ProximityGuard, ProximitySettings
-from robot_agent.safety.supervisor import Inputs, State, Supervisor, tracking_problem
+from robot_agent.safety.supervisor import Decision, Inputs, State, Supervisor, tracking_problem
 
 log = logging.getLogger("omni-agent")
 
@@ -270,128 +276,148 @@ class Agent:
             self.hold.clear()
 
     def _loop(self, stop: threading.Event, started: float, collector: IdleCollector) -> int:
-        last_frame = 0.0
-        overruns = 0
-        ready = False
-        unable = False
-        may_move = False  # the last cycle's decision (simulated faults count from the first True)
-        comms = 0.0  # telemetry time of the previous cycle (this cycle's is measured after its row)
-        previous: float | None = None  # the previous cycle's start
-        blocked: str | None = None  # why the last command was not applied (supervisor.Inputs)
-        drove = False  # the last cycle applied a command
+        """Cycles of sense → decide → act → report until the supervisor stops the robot."""
+        carried = Carried()
         while True:
-            cycle = time.monotonic()
-            gap, previous = (cycle - previous if previous is not None else 0.0), cycle
-            phases = {"comms": comms}
-            dt = self.sampling.period
-            self.hardware.tick(cycle, may_move)
-            mark = time.monotonic()
-            feedback = self.bank.read()
-            step = self.odometry.update(feedback.angles)
-            self.localizer.predict(step.displacement, stamp=time.monotonic())
-            phases["odometry"] = time.monotonic() - mark
-            mark = time.monotonic()
-            newest = self.camera.latest()  # (FrameResult, capture stamp): used on the camera's thread
-            if newest is not None and newest[1] > last_frame:
-                last_frame = newest[1]
-                phases["frame"] = newest[0].work_s  # that frame's work on the camera's thread
-            camera_silent = time.monotonic() - last_frame if last_frame > 0.0 else math.inf
-            estimate = self.localizer.estimate()
-            phases["localization"] = time.monotonic() - mark
-            self.role.deliver()
-            # The simulation's true pose at `now`: the run log pairs them, and a stall between
-            # the two (the machine's, or this process's) would show as a formation error.
-            true_pose = self.hardware.true_pose()
-            now = self.clock.time()
-            timed_out = self.options.duration is not None and cycle - started >= self.options.duration
-            received = self._take_commands()
-            commanded_stop = self.commands.cycle(received)
-            if self.commands.resumed:
-                self.role.operator_resumed()
-            if self.hold is not None:
-                self.hold.write(commanded_stop or UNCLEAN_EXIT)
-            command = ",".join(c.action for c, _ in received) or None
-            role = self.role.inputs(now)
-            inputs = Inputs(
+            sensed = self._sense(carried)
+            timed_out = self.options.duration is not None and sensed.start - started >= self.options.duration
+            decision = self._decide(sensed, carried, shutdown=stop.is_set() or timed_out)
+            if decision.state in (State.STOPPING, State.FAULT):
+                return self._stop_driving(sensed, decision)
+            action = self._act(sensed, decision, carried)
+            if action.applied and action.solution is not None:
+                # Only a plan the robot drives goes out: a leader holding on its NMPC publishes
+                # none, and its followers wait for it as in any other hold of the leader.
+                self.role.publish(action.solution, sensed.pose, sensed.period, sensed.now)
+            self._report(sensed, decision, action, carried)
+            self._pace(sensed, carried, collector)
+
+    def _sense(self, carried: Carried) -> Sensed:
+        """The sense step: the simulated world's tick, the drives' feedback and odometry, the
+        newest frame's localization, the leader's plans and the operators' commands received."""
+        start = time.monotonic()
+        gap = start - carried.start if carried.start is not None else 0.0
+        carried.start = start
+        phases = {"comms": carried.telemetry_s}
+        period = self.sampling.period
+        self.hardware.tick(start, carried.may_move)
+        mark = time.monotonic()
+        feedback = self.bank.read()
+        step = self.odometry.update(feedback.angles)
+        self.localizer.predict(step.displacement, stamp=time.monotonic())
+        phases["odometry"] = time.monotonic() - mark
+        mark = time.monotonic()
+        newest = self.camera.latest()  # (FrameResult, capture stamp): used on the camera's thread
+        if newest is not None and newest[1] > carried.last_frame:
+            carried.last_frame = newest[1]
+            phases["frame"] = newest[0].work_s  # that frame's work on the camera's thread
+        camera_silent = time.monotonic() - carried.last_frame if carried.last_frame > 0.0 else math.inf
+        estimate = self.localizer.estimate()
+        phases["localization"] = time.monotonic() - mark
+        self.role.deliver()
+        # The simulation's true pose at `now`: the run log pairs them, and a stall between the two
+        # (the machine's, or this process's) would show as a formation error.
+        true_pose = self.hardware.true_pose()
+        now = self.clock.time()
+        received = self._take_commands()
+        return Sensed(start, gap, period, now, feedback, estimate, camera_silent, true_pose, received, phases)
+
+    def _decide(self, sensed: Sensed, carried: Carried, shutdown: bool) -> Decision:
+        """The decide step: the operators' commands latched, then the supervisor's decision on
+        everything sensed and on what the last cycle left (its overruns, a blocked command)."""
+        commanded_stop = self.commands.cycle(sensed.received)
+        if self.commands.resumed:
+            self.role.operator_resumed()
+        if self.hold is not None:
+            self.hold.write(commanded_stop or UNCLEAN_EXIT)
+        role = self.role.inputs(sensed.now)
+        feedback = sensed.feedback
+        decision = self.supervisor.update(
+            Inputs(
                 clock_synchronized=role.clock_synchronized,
                 leader_plan_fresh=role.leader_plan_fresh,
                 leader_problem=role.leader_problem,
-                localization_confident=estimate.confidence >= self.config.supervisor.min_confidence,
-                camera_silent_s=camera_silent,
+                localization_confident=sensed.estimate.confidence >= self.config.supervisor.min_confidence,
+                camera_silent_s=sensed.camera_silent_s,
                 drive_fault="; ".join(f.message for f in feedback.faults) or None,
-                nmpc_unable=unable,
-                command_blocked=blocked,
-                overrun_streak=overruns,
-                cycle_gap_s=gap,
-                shutdown_requested=stop.is_set() or timed_out,
+                nmpc_unable=carried.unable,
+                command_blocked=carried.blocked,
+                overrun_streak=carried.overruns,
+                cycle_gap_s=sensed.gap_s,
+                shutdown_requested=shutdown,
                 commanded_stop=commanded_stop,
             )
-            decision = self.supervisor.update(inputs)
-            if decision.transition is not None:
-                log.info(
-                    "state %s -> %s (%s)", decision.transition.previous.value, decision.state.value, decision.reason
-                )
-                self.notifier.notify(STATUS=decision.state.value)
-            if decision.state in (State.STOPPING, State.FAULT):
-                self._exit_reason = decision.reason
-                self.bank.quick_stop()
-                self.notifier.notify(WATCHDOG="1")  # each step of the stop feeds the watchdog from here
-                # The others hear at once that this robot stops (the leader waits, the robot
-                # behind keeps clear of it), not only when its states stop coming. (The run log's
-                # last row stays the last cycle that ran.)
-                pose = estimate.pose
-                self._publish_state(now, estimate, pose, (0.0, 0.0, 0.0), decision, None, time.monotonic() - cycle, 0.0)
-                return 1 if decision.state is State.FAULT else 0
-            may_move = decision.may_move
-            wheels = np.zeros(len(self.bank.node_ids))
-            solution = None
-            # The supervisor says whether to solve: whenever the robot may move, and in a hold that
-            # only a solve can end (the NMPC could not control, or its command would close on a
-            # robot that stands): then it solves and applies nothing.
-            blocked = None
-            applied = False
-            if decision.solve:
-                mark = time.monotonic()
-                solution = self.role.control(estimate.pose, dt, now)
-                phases["nmpc"] = time.monotonic() - mark
-                unable = solution is not None and solution.unable_to_control
-                if solution is not None and not unable:
-                    blocked = self._blocked(estimate.pose, solution, setting_off=not drove)
-                    applied = decision.may_move and blocked is None
-                    if applied:
-                        wheels = self.kinematics.wheel_speeds(*solution.command)
-            drove = applied
-            if not decision.may_move:
-                self.role.idle(now)
+        )
+        if decision.transition is not None:
+            log.info("state %s -> %s (%s)", decision.transition.previous.value, decision.state.value, decision.reason)
+            self.notifier.notify(STATUS=decision.state.value)
+        carried.may_move = decision.may_move
+        return decision
+
+    def _stop_driving(self, sensed: Sensed, decision: Decision) -> int:
+        """The supervisor stops the robot: quick stop, and one last state so that the others hear
+        at once that it stops (the leader waits, the robot behind keeps clear of it), not only when
+        its states stop coming (the run log's last row stays the last cycle that ran). 1 after a
+        fault, else 0."""
+        self._exit_reason = decision.reason
+        self.bank.quick_stop()
+        self.notifier.notify(WATCHDOG="1")  # each step of the stop feeds the watchdog from here
+        pose = sensed.pose
+        self._publish_state(
+            sensed.now, sensed.estimate, pose, (0.0, 0.0, 0.0), decision, None, time.monotonic() - sensed.start, 0.0
+        )
+        return 1 if decision.state is State.FAULT else 0
+
+    def _act(self, sensed: Sensed, decision: Decision, carried: Carried) -> Action:
+        """The act step: the NMPC solved when the supervisor says so, its command checked (it may
+        not close on a robot that stands, nor set off too far from the reference), eq. 7, and the
+        wheels' setpoints sent (zeros unless applied)."""
+        phases: dict[str, float] = {}
+        wheels = np.zeros(len(self.bank.node_ids))
+        solution, blocked, applied, unable = None, None, False, carried.unable
+        if decision.solve:
             mark = time.monotonic()
-            self.bank.set_wheel_speeds(wheels, sync=False)
-            phases["can"] = time.monotonic() - mark
-            if applied and solution is not None:
-                # Only a plan the robot drives goes out: a leader holding on its NMPC publishes
-                # none, and its followers wait for it as in any other hold of the leader.
-                self.role.publish(solution, estimate.pose, dt, now)
-            mark = time.monotonic()
-            self._telemetry(
-                now, true_pose, estimate, decision, solution, time.monotonic() - cycle, phases, wheels, command
-            )
-            comms = time.monotonic() - mark
-            # systemd: READY once the loop runs (drives enabled, network up, clock synchronized;
-            # a follower may still be waiting for its leader: STATUS says so), then WATCHDOG
-            # after every completed cycle, whatever the state: holding is healthy, a hung loop
-            # (a blocked bus, a solver that never returns) is not.
-            self.notifier.notify(WATCHDOG="1", **({} if ready else {"READY": "1"}))
-            ready = True
-            duration = time.monotonic() - cycle
-            overruns = overruns + 1 if duration > dt else 0
-            self.sampling.record(duration)
-            # The SYNC after the cycle's work: the drives' TxPDOs, and this process's handling of
-            # them, come while the loop idles (the setpoints above acted on arrival).
-            self.bank.sync()
-            collector.collect()  # the loop's garbage, in the time it would sleep
-            wake = max(time.monotonic() + MIN_IDLE_S, cycle + self.sampling.period)
-            self.localizer.loop_idle(until=wake)  # the camera's thread works on frames meanwhile
-            time.sleep(max(0.0, wake - time.monotonic()))
-            self.localizer.loop_busy()
+            solution = self.role.control(sensed.pose, sensed.period, sensed.now)
+            phases["nmpc"] = time.monotonic() - mark
+            unable = solution is not None and solution.unable_to_control
+            if solution is not None and not unable:
+                blocked = self._blocked(sensed.pose, solution, setting_off=not carried.drove)
+                applied = decision.may_move and blocked is None
+                if applied:
+                    wheels = self.kinematics.wheel_speeds(*solution.command)
+        if not decision.may_move:
+            self.role.idle(sensed.now)
+        mark = time.monotonic()
+        self.bank.set_wheel_speeds(wheels, sync=False)
+        phases["can"] = time.monotonic() - mark
+        carried.drove, carried.blocked, carried.unable = applied, blocked, unable
+        return Action(wheels, solution, applied, blocked, unable, phases)
+
+    def _report(self, sensed: Sensed, decision: Decision, action: Action, carried: Carried) -> None:
+        """The report step: the state message when due, the run-log row, and systemd: READY once
+        the loop runs (drives enabled, network up, clock synchronized; a follower may still be
+        waiting for its leader: STATUS says so), then WATCHDOG after every completed cycle,
+        whatever the state: holding is healthy, a hung loop (a blocked bus, a solver that never
+        returns) is not."""
+        mark = time.monotonic()
+        self._telemetry(sensed, decision, action, time.monotonic() - sensed.start)
+        carried.telemetry_s = time.monotonic() - mark
+        self.notifier.notify(WATCHDOG="1", **({} if carried.ready else {"READY": "1"}))
+        carried.ready = True
+
+    def _pace(self, sensed: Sensed, carried: Carried, collector: IdleCollector) -> None:
+        """The cycle's end: its duration to the adaptive period, the SYNC, the garbage, the sleep."""
+        duration = time.monotonic() - sensed.start
+        carried.overruns = carried.overruns + 1 if duration > sensed.period else 0
+        self.sampling.record(duration)
+        # The SYNC after the cycle's work: the drives' TxPDOs, and this process's handling of
+        # them, come while the loop idles (the setpoints above acted on arrival).
+        self.bank.sync()
+        collector.collect()  # the loop's garbage, in the time it would sleep
+        wake = max(time.monotonic() + MIN_IDLE_S, sensed.start + self.sampling.period)
+        self.localizer.loop_idle(until=wake)  # the camera's thread works on frames meanwhile
+        time.sleep(max(0.0, wake - time.monotonic()))
+        self.localizer.loop_busy()
 
     def _blocked(self, pose: tuple[float, float, float], solution: Solution, setting_off: bool) -> str | None:
         """Why this cycle's command may not be applied (supervisor.Inputs.command_blocked): it
@@ -419,12 +445,12 @@ class Agent:
             ran=self.supervisor.has_run,
         )
 
-    def _telemetry(
-        self, now, true_pose, estimate, decision, solution, cycle_s: float, phases: dict, wheels, operator_command
-    ) -> None:
-        """Publish the robot state when due (:mod:`robot_agent.runtime.state_schedule`); with --log-dir,
-        one run-log row (true_pose: the simulation's at ``now``, or None; wheels: the setpoints
-        sent this cycle [rad/s]; operator_command: the command acted on this cycle, if any)."""
+    def _telemetry(self, sensed: Sensed, decision: Decision, action: Action, cycle_s: float) -> None:
+        """Publish the robot state when due (:mod:`robot_agent.runtime.state_schedule`); with
+        --log-dir, one run-log row (``true``: the simulation's pose at ``t``, or None;
+        ``wheel_setpoints``: those sent this cycle [rad/s]; ``operator_command``: the commands
+        acted on this cycle, if any)."""
+        solution, estimate, now = action.solution, sensed.estimate, sensed.now
         reference = self.role.reference
         errors = tuple(float(v) for v in solution.errors[0]) if solution is not None else (0.0, 0.0, 0.0)
         solve_ms = solution.stats.solve_time_s * 1e3 if solution is not None else 0.0
@@ -432,7 +458,8 @@ class Agent:
         if self._state_schedule.due(time.monotonic(), decision.state.value):
             self._publish_state(now, estimate, reference_pose, errors, decision, solution, cycle_s, solve_ms)
         if self._log_file is not None:
-            row = {
+            true_pose = sensed.true_pose
+            row: dict[str, Any] = {
                 "t": now,
                 "state": decision.state.value,
                 "estimate": list(estimate.pose),
@@ -441,11 +468,11 @@ class Agent:
                 "cycle_ms": cycle_s * 1e3,
                 "solve_ms": solve_ms,
                 "dt": self.sampling.period,
-                "phases_ms": {name: value * 1e3 for name, value in phases.items()},
-                "wheel_setpoints": [float(v) for v in wheels],
+                "phases_ms": {name: value * 1e3 for name, value in {**sensed.phases, **action.phases}.items()},
+                "wheel_setpoints": [float(v) for v in action.wheels],
             }
-            if operator_command is not None:
-                row["operator_command"] = operator_command
+            if sensed.operator_command is not None:
+                row["operator_command"] = sensed.operator_command
             if solution is not None:
                 row["command"] = [float(v) for v in solution.command]
                 row["errors"] = list(errors)
