@@ -499,12 +499,15 @@ class ClockSynchronizer:
             self._anchor = (fit.newest, fit.offset_at(fit.newest))
         self.clock.set_estimate(fit.offset, drift, fit.reference)
 
-    def start(self, period: float = 0.5, exchanges: int = 4) -> None:
+    def start(self, period: float = 0.5, exchanges: int = 4, first: float | None = None) -> None:
         """Keep synchronizing in the background: ``exchanges`` every ``period`` seconds, and a
-        burst of them as soon as the clock lost its synchronization (the master restarted)."""
+        burst of them while the clock is not synchronized (not yet, or the master restarted);
+        the first round after ``first`` seconds (default: one period)."""
 
         def run() -> None:
-            while not self._stop.wait(period):
+            wait = period if first is None else first
+            while not self._stop.wait(wait):
+                wait = period
                 burst = 1 if self.clock.synchronized else 4
                 for _ in range(exchanges * burst):
                     self.exchange()

@@ -24,7 +24,10 @@ from typing import Union
 
 import msgspec
 
-SCHEMA_VERSION = 4  # 2: the envelope carries the sender's incarnation; 3: latches and their
+# 2: the envelope carries the sender's incarnation; 3: latches and their acknowledgements; 4: a
+# state says whether its robot ran in this incarnation; 5: a state says whether its clock is
+# synchronized, why a command holds it and its supply voltage, and a command may carry a pose.
+SCHEMA_VERSION = 5
 ROLE_NAMES = ("leader", "follower")  # RobotState.role; robot_agent.formation.roles has a class for each
 
 
@@ -33,7 +36,6 @@ def role_of(robot_id: int) -> str:
     return ROLE_NAMES[0] if robot_id == 0 else ROLE_NAMES[1]
 
 
-# acknowledgements; 4: a state says whether its robot ran in this incarnation
 MAX_PAYLOAD_BYTES = 8192
 MAX_HORIZON = 200
 MAX_PATH_RATE = 10.0  # m/s; a plan beyond this is corrupt, not fast
@@ -45,7 +47,9 @@ MAX_COORDINATE = 1e4  # m: poses lie within ±10 km of the field's origin
 MAX_ROBOT_ID = 255
 MAX_INCARNATION = 2**63 - 1
 MAX_LATCH = 2**31 - 1
-COMMAND_ACTIONS = ("stop", "resume", "emergency_stop")
+COMMAND_ACTIONS = ("stop", "resume", "emergency_stop", "place")
+MAX_REASON = 200  # characters of RobotState.held_for
+MAX_VOLTAGE = 200.0  # V: a supply voltage beyond this is corrupt
 ALL_ROBOTS = -1
 
 
@@ -102,6 +106,10 @@ class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
             this number: robot_agent.safety.commands.
         ran: this incarnation of the robot has been running (a leader that restarted waits for
             a follower that ran and now waits, as for one it saw run: robot_agent.formation.followers).
+        clock_synchronized: its fleet clock is synchronized to the time master (the leader).
+        held_for: why a command holds it ("waiting for the start command", "emergency stop",
+            ...); empty when none does.
+        supply_voltage: its drives' supply (battery) voltage [V]; None when unknown.
     """
 
     version: int
@@ -122,6 +130,9 @@ class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
     safety_state: str
     latch: int = 0
     ran: bool = False
+    clock_synchronized: bool = True
+    held_for: str = ""
+    supply_voltage: float | None = None
 
 
 class Acknowledgement(msgspec.Struct, array_like=True, frozen=True):
@@ -133,13 +144,14 @@ class Acknowledgement(msgspec.Struct, array_like=True, frozen=True):
 
 
 class Command(msgspec.Struct, tag="cmd", array_like=True, frozen=True):
-    """An operator command: stop, resume or emergency stop, for one robot or all (target -1).
+    """An operator command: stop, resume, emergency stop or place, for one robot or all (target -1).
 
     ``stamp`` is the sender's fleet time when it sent the command: robots ignore a stop or a
     resume that is too old. An emergency stop is never ignored for its age or order. A resume
     names in ``acknowledges`` the latch of each robot it resumes, as that robot's state showed
     it to the operator; a robot whose newest stop it does not name stays stopped, whatever the
-    clocks say."""
+    clocks say. A place tells one held robot the ``pose`` it stands at (x, y [m], θ [rad], field
+    frame), as an operator measured it."""
 
     version: int
     fleet: str
@@ -150,6 +162,7 @@ class Command(msgspec.Struct, tag="cmd", array_like=True, frozen=True):
     action: str
     target: int
     acknowledges: tuple[Acknowledgement, ...] = ()
+    pose: tuple[float, float, float] | None = None
 
 
 class ClockRequest(msgspec.Struct, tag="clock?", array_like=True, frozen=True):
@@ -261,6 +274,10 @@ def _validate(message: Message) -> None:
             raise InvalidMessage(f"confidence {message.confidence} outside [0, 1]")
         if not 0 <= message.latch <= MAX_LATCH:
             raise InvalidMessage(f"latch {message.latch} outside 0..2^31-1")
+        if len(message.held_for) > MAX_REASON:
+            raise InvalidMessage(f"held_for of {len(message.held_for)} characters, at most {MAX_REASON}")
+        if message.supply_voltage is not None:
+            _within("supply voltage", 0.0, MAX_VOLTAGE, message.supply_voltage)
     elif isinstance(message, Command):
         if message.action not in COMMAND_ACTIONS:
             raise InvalidMessage(f"unknown command {message.action!r}")
@@ -273,6 +290,13 @@ def _validate(message: Message) -> None:
                 raise InvalidMessage(f"acknowledgement of robot {ack.robot}, incarnation {ack.incarnation}")
             if not 0 <= ack.latch <= MAX_LATCH:
                 raise InvalidMessage(f"acknowledged latch {ack.latch} outside 0..2^31-1")
+        if (message.action == "place") != (message.pose is not None):
+            raise InvalidMessage("a place command carries a pose, and only a place command does")
+        if message.pose is not None:
+            if message.target == ALL_ROBOTS:
+                raise InvalidMessage("a place command is for one robot, not all")
+            _within("pose", -MAX_COORDINATE, MAX_COORDINATE, *message.pose[:2])
+            _finite("pose", message.pose[2])
     elif isinstance(message, ClockReply):
         _within("clock", 0.0, MAX_TIME, message.t1, message.t2, message.t3)
     elif isinstance(message, ClockRequest):

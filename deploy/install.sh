@@ -3,7 +3,7 @@
 # package, the systemd units, the system user, and configuration skeletons under
 # /etc/omniformation (existing configuration is never overwritten).
 #
-#   sudo deploy/install.sh --robot leader|follower1|follower2   # first install on a robot
+#   sudo deploy/install.sh --robot NAME                        # first install: deploy/robots/NAME.toml
 #   sudo deploy/install.sh                                      # update: package and units only
 #   deploy/install.sh --prefix /tmp/stage --robot leader        # staging: everything under DIR
 #   deploy/install.sh --dry-run ...                             # print what it would do
@@ -15,7 +15,7 @@ set -euo pipefail
 usage() {
     sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'
     echo
-    echo "options: --robot NAME   leader, follower1 or follower2 (deploy/robots/NAME.toml)"
+    echo "options: --robot NAME   the robot file deploy/robots/NAME.toml (its [robot] id says which robot)"
     echo "         --prefix DIR   install under DIR instead of /"
     echo "         --python PY    the Python (>= 3.11) that creates the environment (default python3)"
     echo "         --dry-run      print what would change, change nothing"
@@ -25,7 +25,7 @@ prefix="" robot="" python="python3" dry=0
 while [[ $# -gt 0 ]]; do
     case "$1" in
         --prefix) prefix="${2:?--prefix needs a directory}"; shift 2 ;;
-        --robot) robot="${2:?--robot needs leader, follower1 or follower2}"; shift 2 ;;
+        --robot) robot="${2:?--robot needs the name of a robot file in deploy/robots}"; shift 2 ;;
         --python) python="${2:?--python needs an interpreter}"; shift 2 ;;
         --dry-run) dry=1; shift ;;
         -h|--help) usage; exit 0 ;;
@@ -54,8 +54,14 @@ act() {
     if (( dry )); then say "would run: $*"; else "$@"; fi
 }
 
-if [[ -n "$robot" && ! -f "$deploy/robots/$robot.toml" ]]; then
-    echo "install.sh: --robot $robot: expected leader, follower1 or follower2" >&2
+robot_files() {  # the robot files of deploy/robots, by name (the fleet and station files are not robots)
+    local file
+    for file in "$deploy"/robots/*.toml; do
+        grep -q '^\[robot\]' "$file" && basename "$file" .toml
+    done | sort | tr '\n' ' ' | sed 's/ $//'
+}
+if [[ -n "$robot" ]] && { [[ "$robot" == */* ]] || ! grep -qs '^\[robot\]' "$deploy/robots/$robot.toml"; }; then
+    echo "install.sh: --robot $robot: no robot file deploy/robots/$robot.toml (there are: $(robot_files))" >&2
     exit 2
 fi
 if [[ -z "$root" && $EUID -ne 0 && $dry -eq 0 ]]; then
@@ -144,20 +150,12 @@ fi
 
 # 4. Configuration skeletons, never overwritten.
 if [[ ! -e "$etc/robot.toml" && -z "$robot" ]]; then
-    echo "install.sh: first install: say which robot this is: --robot leader|follower1|follower2" >&2
+    echo "install.sh: first install: say which robot this is: --robot NAME, one of: $(robot_files)" >&2
     exit 2
 fi
 if [[ -n "$robot" ]]; then
-    case "$robot" in
-        leader) role=leader id=0 ;;
-        follower1) role=follower id=1 ;;
-        follower2) role=follower id=2 ;;
-    esac
-    env_text="# This robot's part in the formation, read by omni-agent.service.
-# ROLE: leader or follower; ID: 0 for the leader, 1 and 2 for the followers' formation slots.
-# OPTIONS: more omni-agent options, split at spaces (e.g. --camera /dev/video2 --start-stopped).
-ROLE=$role
-ID=$id
+    env_text="# More omni-agent options for omni-agent.service, split at spaces (e.g. --camera /dev/video2).
+# Which robot this is (its id, role and formation slot) is robot.toml's [robot] id.
 OPTIONS="
     put_once <(echo "$env_text") "$etc/agent.env" 644
     put_once "$deploy/robots/$robot.toml" "$etc/robot.toml" 644
@@ -185,5 +183,5 @@ elif (( dry )); then
     say "dry run: $changes change(s) not made"
 else
     say "done: check the configuration with"
-    say "  $opt/bin/omni-agent --role <ROLE> --id <ID> --config $etc/robot.toml --check"
+    say "  $opt/bin/omni-agent --config $etc/robot.toml --check"
 fi

@@ -32,7 +32,7 @@ import numpy as np
 
 from comms import topics
 from comms.clock import FleetClock, SkewedClock
-from comms.messages import Command, RobotState
+from comms.messages import MAX_REASON, Command, RobotState
 from comms.presence import declare_presence
 from comms.publisher import STATE_QOS, Identity, Publisher
 from comms.receiver import Receiver
@@ -42,7 +42,7 @@ from localization.localizer import Localizer
 from robot_agent.config.robot import RobotConfig
 from robot_agent.control.mpc import Solution
 from robot_agent.cycle import Action, Carried, Sensed
-from robot_agent.formation.roles import ROLES, Role, RoleContext
+from robot_agent.formation.roles import ROLES, Role, RoleContext, RoleInputs
 from robot_agent.geometry import LEADER, follower_reference
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
 from robot_agent.runtime.concurrent_localizer import ConcurrentLocalizer
@@ -69,6 +69,10 @@ MIN_IDLE_S = 0.001
 # and a slow step of a stop that goes on (a session close on a loaded machine, well past
 # WatchdogSec=2s) is not taken for a hung loop. systemd takes it as WATCHDOG_USEC= (since v236).
 STOP_WATCHDOG_S = 10.0
+# The localizer's spread around a pose an operator gives (x, y [m], θ [rad]), as at the start:
+# docs/guide/operations.md says how precisely a robot is put down.
+PLACE_SPREAD = (0.02, 0.02, 0.02)
+WAIT_LOG_S = 30.0  # how often a robot that holds says again that it still does [s]
 
 
 @dataclass(frozen=True)
@@ -86,10 +90,9 @@ class AgentOptions:
     clock_drift: float = 0.0  # sim: injected drift of this robot's local clock (1e-4 = 100 ppm)
     camera_device: str | None = None  # None: the robot file's [camera] device
     sim_faults: tuple[Fault, ...] = ()  # sim: the world's scheduled faults (robot_agent.hardware)
-    sync_timeout: float = 10.0  # followers: how long to wait for the time master (the leader) [s]
     plan_loss: float = 0.0  # sim followers: probability that a leader plan is dropped
     plan_latency: float = 0.0  # sim followers: extra delay of every leader plan [s]
-    start_stopped: bool = False  # hold still until a resume command
+    start_stopped: bool = False  # hold still until the start command (omni-fleet start)
     state_dir: FilePath | None = None  # where a stop is kept across restarts (robot_agent.safety.hold_file)
 
 
@@ -115,7 +118,7 @@ class Agent:
         camera_model = config.camera.camera_model
         self.odometry = WheelOdometry(self.kinematics, start)
         localizer = Localizer(field, camera_model, colors=config.camera.colors, seed=options.robot_id)
-        localizer.initialize(start, (0.02, 0.02, 0.02))
+        localizer.initialize(start, PLACE_SPREAD)
         # Each frame is used on the camera's thread as it arrives (lines, then the particles'
         # weights); the loop moves the particles by odometry and reads the estimate.
         self.localizer = ConcurrentLocalizer(localizer)
@@ -150,14 +153,14 @@ class Agent:
         )
         self.session = open_session(config.comms)
         self._closers.insert(0, self.session.close)
-        context = RoleContext(
-            options.state_dir, options.sync_timeout, options.plan_loss, options.plan_latency, self.hardware.plans_cut
-        )
+        context = RoleContext(options.state_dir, options.plan_loss, options.plan_latency, self.hardware.plans_cut)
         self.role: Role = ROLES[options.role].build(config, self.identity, self.clock, start, context)
         self.supervisor = Supervisor(is_follower=self.role.is_follower, settings=config.supervisor)
         self._received: list[tuple[Command, float]] = []  # commands for this robot, with arrival time
         self._received_lock = threading.Lock()
         self._log_file: RunLog | None = None
+        self._wait_logged = -math.inf  # monotonic time of the last line about this state [s]
+        self._role_inputs = RoleInputs(clock_synchronized=False, leader_plan_fresh=False, leader_problem=None)
 
     def _default_start(self) -> tuple[float, float, float]:
         """On the path at s = 0 for the leader, at the follower's formation place otherwise."""
@@ -328,9 +331,13 @@ class Agent:
         commanded_stop = self.commands.cycle(sensed.received)
         if self.commands.resumed:
             self.role.operator_resumed()
+        if self.commands.placed is not None:
+            x, y, theta = self.commands.placed
+            log.warning("placed by an operator at (%.3f m, %.3f m, %.1f°)", x, y, math.degrees(theta))
+            self.localizer.place(self.commands.placed, PLACE_SPREAD)
         if self.hold is not None:
             self.hold.write(commanded_stop or UNCLEAN_EXIT)
-        role = self.role.inputs(sensed.now)
+        role = self._role_inputs = self.role.inputs(sensed.now)
         feedback = sensed.feedback
         decision = self.supervisor.update(
             Inputs(
@@ -351,6 +358,12 @@ class Agent:
         if decision.transition is not None:
             log.info("state %s -> %s (%s)", decision.transition.previous.value, decision.state.value, decision.reason)
             self.notifier.notify(STATUS=decision.state.value)
+            self._wait_logged = sensed.start
+        elif not decision.may_move and sensed.start - self._wait_logged >= WAIT_LOG_S:
+            # A wait for a peer (the leader's clock or plans, the followers, the start command)
+            # goes on as long as the peer is late; the journal says now and then that it still does.
+            log.info("still %s (%s)", decision.state.value, decision.reason)
+            self._wait_logged = sensed.start
         carried.may_move = decision.may_move
         return decision
 
@@ -443,6 +456,8 @@ class Agent:
             safety_state=decision.state.value,
             latch=self.commands.latch,
             ran=self.supervisor.has_run,
+            clock_synchronized=self._role_inputs.clock_synchronized,
+            held_for=(self.commands.reason or "")[:MAX_REASON],
         )
 
     def _telemetry(self, sensed: Sensed, decision: Decision, action: Action, cycle_s: float) -> None:

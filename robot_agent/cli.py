@@ -1,12 +1,20 @@
 """``omni-agent``: the process that runs on each robot (one per robot, started by systemd).
 
-    omni-agent --role leader|follower --id N --config ROBOT.toml [--sim] [--log-dir DIR]
+    omni-agent --config ROBOT.toml [--role leader|follower] [--id N] [--sim | --hil] [--log-dir DIR]
                [--duration S] [--start-pose X,Y,THETA] [--clock-offset S] [--clock-drift FRACTION]
-               [--sim-fault KIND@S:NODE] [--plan-loss P] [--plan-latency MS] [--sync-timeout S]
-               [--camera /dev/videoN] [--start-stopped] [--state-dir DIR] [--lock-memory] [--check]
+               [--sim-fault KIND@S:NODE] [--plan-loss P] [--plan-latency MS]
+               [--camera /dev/videoN] [--start-stopped | --start-running] [--state-dir DIR]
+               [--lock-memory] [--check]
+
+The robot is the robot file's ``[robot] id`` (0 leads, 1.. are the formation's follower slots);
+its role follows from it. ``--id`` and ``--role`` may repeat them; on hardware an ``--id`` other
+than the file's is refused (one robot, one number). Only ``--sim`` runs one file as another robot.
+
+On hardware (and with ``--hil``) the robot comes up held, "waiting for the start command", until
+an operator's ``omni-fleet start`` (or resume); ``--sim`` starts running unless ``--start-stopped``.
 
 ``--check`` validates the arguments and the configuration, prints what would run and exits
-without touching hardware or network (the systemd unit runs it as ExecStartPre).
+without touching hardware or network.
 
 Exit codes: 0 after a clean stop (SIGTERM/SIGINT, or --duration), 2 for bad arguments or
 configuration (one line naming the file and key), 1 for a fault that stopped the robot (one
@@ -24,7 +32,7 @@ import sys
 import threading
 from pathlib import Path as FilePath
 
-from comms.messages import ROLE_NAMES
+from comms.messages import ROLE_NAMES, role_of
 from robot_agent.completion import parse_command_line
 from robot_agent.config.toml_reader import ConfigError
 from robot_agent.negative_values import join_negative_values
@@ -79,11 +87,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="omni-agent", description="Formation control agent of one omnidirectional robot."
     )
-    parser.add_argument("--role", choices=ROLE_NAMES, required=True, help="this robot's role")
     parser.add_argument(
-        "--id", type=int, required=True, help="robot id: 0 the leader, 1.. the followers' formation slots"
+        "--role", choices=ROLE_NAMES, help="this robot's role (default: the one of its id: 0 leads, 1.. follow)"
     )
-    parser.add_argument("--config", type=FilePath, required=True, help="robot TOML file")
+    parser.add_argument(
+        "--id",
+        type=int,
+        help="robot id: 0 the leader, 1.. the followers' formation slots (default: the robot file's [robot] id;"
+        " another one only with --sim)",
+    )
+    parser.add_argument("--config", type=FilePath, required=True, help="the robot file (TOML)")
     hardware = parser.add_mutually_exclusive_group()
     hardware.add_argument("--sim", action="store_true", help="simulated drives, robot and camera in this process")
     hardware.add_argument(
@@ -120,12 +133,18 @@ def build_parser() -> argparse.ArgumentParser:
         " this robot for OUTAGE_S seconds, plans@4:2, or this robot's clock jumping by STEP_S, clock@4:0.5"
         " (repeatable)",
     )
-    parser.add_argument("--sync-timeout", type=float, default=10.0, help="followers: wait for the leader's clock [s]")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
-    parser.add_argument(
+    start = parser.add_mutually_exclusive_group()
+    start.add_argument(
         "--start-stopped",
         action="store_true",
-        help="hold still until a resume command (omni-fleet resume), so that a fleet starts together",
+        help="hold still until the start command (omni-fleet start), so that a fleet starts together;"
+        " the default except with --sim",
+    )
+    start.add_argument(
+        "--start-running",
+        action="store_true",
+        help="(--sim, --hil) move without waiting for the start command (a bench's drives, lifted)",
     )
     parser.add_argument(
         "--state-dir",
@@ -148,6 +167,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def starts_held(args: argparse.Namespace) -> bool:
+    """Whether the agent comes up held for the start command: always on hardware, with --hil
+    unless --start-running, with --sim only with --start-stopped."""
+    return args.start_stopped or not (args.start_running or args.sim)
+
+
+def identity_problem(args: argparse.Namespace, file_id: int) -> str | None:
+    """Why ``--id`` and the robot file's ``[robot] id`` (``file_id``) disagree, where they may not."""
+    if args.id is None or args.id == file_id or args.sim:
+        return None
+    return (
+        f"--id {args.id}, but the robot file says [robot] id = {file_id}: one robot has one id"
+        " (leave out --id, or correct the file; only --sim runs one file as another robot)"
+    )
+
+
 def describe(config, args) -> str:
     """What ``--check`` prints: the robot, its role, and every device and endpoint it would use."""
     drives = config.drives
@@ -157,8 +192,8 @@ def describe(config, args) -> str:
     where = "simulated" if args.sim else f"{drives.can} (hardware in the loop)" if args.hil else drives.can
     lines = [
         f"{config.file}: OK",
-        f"  robot {config.name} (robot id {config.id}) as {args.role} in formation slot {args.id},"
-        f" fleet {config.fleet.name!r}",
+        f"  robot {config.name} (robot id {args.id}) as {args.role}, fleet {config.fleet.name!r},"
+        f" {'held until the start command' if starts_held(args) else 'running from the start'}",
         f"  path {config.fleet.path.name} ({config.fleet.path.length:.2f} m),"
         f" formation {config.fleet.formation.name!r}, speed {config.fleet.speed:g} m/s",
         f"  drives {where}, node ids {list(drives.node_ids)}, heartbeat {drives.heartbeat_timeout_ms} ms",
@@ -189,6 +224,17 @@ def main(argv: list[str] | None = None) -> int:
         config = load_robot_config(args.config)
     except ConfigError as exc:
         print(f"omni-agent: {exc}", file=sys.stderr)
+        return 2
+    problem = identity_problem(args, config.id)
+    if problem is not None:
+        print(f"omni-agent: {problem}", file=sys.stderr)
+        return 2
+    if args.id is None:
+        args.id = config.id
+    if args.role is None:
+        args.role = role_of(args.id)
+    if args.start_running and not (args.sim or args.hil):
+        print("omni-agent: --start-running needs --sim or --hil: on its hardware a robot starts held", file=sys.stderr)
         return 2
     problem = ROLES[args.role].slot_problem(args.id, config.fleet.formation)
     if problem is not None:
@@ -232,10 +278,9 @@ def main(argv: list[str] | None = None) -> int:
         clock_drift=args.clock_drift,
         camera_device=args.camera,
         sim_faults=tuple(sorted(args.sim_fault)),
-        sync_timeout=args.sync_timeout,
         plan_loss=args.plan_loss,
         plan_latency=args.plan_latency / 1000.0,
-        start_stopped=args.start_stopped,
+        start_stopped=starts_held(args),
         state_dir=args.state_dir,
     )
     try:

@@ -14,7 +14,7 @@ from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
-from agent_helpers import configs, finish, kill_all, listen_port, rows, sim_agent
+from agent_helpers import configs, finish, kill_all, listen_port, read_until, rows, sim_agent
 
 from robot_agent import cli
 from robot_agent.geometry import Path
@@ -202,10 +202,29 @@ def test_without_hardware_the_real_paths_fail_in_one_line(tmp_path, capsys):
     assert "socketcan:can0" in error or "camera /dev/video0" in error
 
 
-def test_a_leader_that_never_appears_and_a_port_in_use_are_one_line_each(tmp_path):
+def test_a_follower_up_long_before_its_leader_waits_for_it_then_follows(tmp_path):
+    """Any boot order: a follower powered before its leader waits, held and synchronizing, for as
+    long as the leader is late (here longer than the 10 s after which it used to exit 1, which
+    under systemd's start limit left it failed), then follows once the leader is up."""
     leader, follower = configs(tmp_path)
-    code, output = finish(sim_agent("follower", 1, follower, "--sync-timeout", "1"))
-    assert code == 1 and "fleet clock: no time master answered within 1 s" in output
+    seen: list[str] = []
+    waiting = sim_agent("follower", 1, follower, "--duration", "90")
+    lead = None
+    try:
+        read_until(waiting, "-> synchronizing (fleet clock not synchronized)", seen)
+        time.sleep(12.0)
+        assert waiting.poll() is None, "".join(seen) + waiting.stdout.read()
+        lead = sim_agent("leader", 0, leader, "--duration", "60")
+        read_until(waiting, "-> running", seen)
+        waiting.send_signal(signal.SIGTERM)
+        code, output = finish(waiting)
+        assert code == 0, "".join(seen) + output
+    finally:
+        kill_all([process for process in (waiting, lead) if process is not None])
+
+
+def test_a_port_in_use_is_one_line(tmp_path):
+    leader, _ = configs(tmp_path)
     first = sim_agent("leader", 0, leader, "--duration", "6")
     try:
         for line in first.stdout:
@@ -216,6 +235,42 @@ def test_a_leader_that_never_appears_and_a_port_in_use_are_one_line_each(tmp_pat
         assert "Address already in use" in output
     finally:
         finish(first)
+
+
+def test_one_robot_has_one_id_and_its_role_follows_from_it(tmp_path, capsys):
+    leader, follower = configs(tmp_path)
+    # The file says which robot it is; --id and --role are not needed.
+    assert cli.main(["--config", str(follower), "--check"]) == 0
+    assert "(robot id 1) as follower" in capsys.readouterr().out
+    assert cli.main(["--config", str(leader), "--check"]) == 0
+    assert "(robot id 0) as leader" in capsys.readouterr().out
+    # On hardware, an --id that is not the file's is refused: it would give one robot two numbers
+    # (another's certificate name, clock-sync id and formation slot).
+    assert cli.main(["--id", "0", "--config", str(follower), "--check"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error == (
+        "omni-agent: --id 0, but the robot file says [robot] id = 1: one robot has one id (leave out --id, or"
+        " correct the file; only --sim runs one file as another robot)"
+    )
+    assert cli.main(["--id", "0", "--config", str(follower), "--hil", "--check"]) == 2
+    assert cli.main(["--id", "2", "--config", str(follower), "--sim", "--check"]) == 0  # the simulation's fleets
+    assert "(robot id 2) as follower" in capsys.readouterr().out
+    assert cli.main(["--role", "leader", "--config", str(follower), "--check"]) == 2
+    assert "the leader is robot 0" in capsys.readouterr().err
+
+
+def test_on_hardware_a_robot_always_comes_up_held_for_the_start_command(tmp_path, capsys):
+    """Only an operator's start moves a robot on its hardware (and a bench's, --hil), whatever
+    the last run left behind; --start-running is for benches and the simulation only."""
+    leader, _ = configs(tmp_path)
+    for extra, held in (([], True), (["--hil"], True), (["--hil", "--start-running"], False), (["--sim"], False),
+                        (["--sim", "--start-stopped"], True)):  # fmt: skip
+        assert cli.main(["--config", str(leader), *extra, "--check"]) == 0, extra
+        out = capsys.readouterr().out
+        assert ("held until the start command" if held else "running from the start") in out, (extra, out)
+    assert cli.main(["--config", str(leader), "--start-running", "--check"]) == 2
+    assert "--start-running needs --sim or --hil" in capsys.readouterr().err
+    assert cli.main(["--config", str(leader), "--start-running", "--start-stopped", "--sim", "--check"]) == 2
 
 
 def test_systemd_is_told_ready_watchdog_and_status(tmp_path):

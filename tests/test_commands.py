@@ -108,3 +108,25 @@ def test_a_resume_while_running_that_saw_this_robot_counts_as_the_operators_word
     assert latch.cycle([(resume(10.0, latch=0), 10.0)]) is None and latch.resumed
     assert latch.cycle([]) is None and not latch.resumed
     assert latch.cycle([(resume(10.1, latch=0, robot=2), 10.1)]) is None and not latch.resumed
+
+
+def place(stamp: float, pose=(1.0, -0.5, 0.25), sender: int = 200) -> Command:
+    return Command(
+        version=SCHEMA_VERSION, fleet="lab", sender=sender, incarnation=1, seq=9, stamp=stamp, action="place",
+        target=ROBOT, pose=pose,
+    )  # fmt: skip
+
+
+def test_a_place_moves_only_a_held_robots_estimate_and_neither_latches_nor_clears():
+    held = new_latch(start_stopped=True)
+    assert held.cycle([(place(10.0), 10.0)]) == "waiting for the start command"
+    assert held.placed == (1.0, -0.5, 0.25) and held.latch == 1  # the start's hold stays, and its number
+    assert held.cycle([]) == "waiting for the start command" and held.placed is None  # taken once
+    # A robot that drives is not re-localized under its own wheels.
+    running = new_latch()
+    assert running.cycle([(place(10.0), 10.0)]) is None and running.placed is None
+    assert running.refused["place while not held"] == 1
+    # The rules of a stop: only an operator, only a fresh one.
+    assert held.cycle([(place(10.0, sender=3), 10.0)]) and held.placed is None
+    assert held.cycle([(place(10.0), 30.0)]) and held.placed is None
+    assert held.refused["not from an operator"] == 1 and held.refused["too old"] == 1

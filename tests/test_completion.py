@@ -12,7 +12,7 @@ import pytest
 @pytest.mark.parametrize(
     ("module", "line", "expected"),
     [
-        ("tools.fleet", "omni-fleet st", {"status", "stop"}),
+        ("tools.fleet", "omni-fleet st", {"start", "status", "stop"}),
         ("tools.fleet", "omni-fleet status --j", {"--json"}),
         ("tools.sim", "omni-sim --expect", {"--expect-failure"}),
         ("tools.calibrate", "omni-calibrate w", {"wheels"}),

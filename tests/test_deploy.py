@@ -130,7 +130,8 @@ def test_install_creates_the_environment_units_and_configuration(staged):
     for unit in ("system/omni-agent.service", "system/omni-can@.service", "network/80-can0.network"):
         assert (prefix / "etc/systemd" / unit).is_file(), unit
     etc = prefix / "etc/omniformation"
-    assert read_env_file(etc / "agent.env") == {"ROLE": "follower", "ID": "1", "OPTIONS": ""}
+    # Which robot it is lives in robot.toml alone: agent.env carries only more options.
+    assert read_env_file(etc / "agent.env") == {"OPTIONS": ""}
     example = (DEPLOY / "robots/follower1.toml").read_text()
     staged_paths = example.replace("/etc/omniformation", str(etc)).replace("/opt/", f"{prefix}/opt/")
     assert (etc / "robot.toml").read_text() == staged_paths
@@ -179,7 +180,7 @@ def test_the_configuration_of_the_lab_is_never_overwritten(staged):
     result = install(source, prefix, "--robot", "leader")
     assert result.returncode == 0, result.stderr
     assert robot.read_text() == edited
-    assert read_env_file(prefix / "etc/omniformation/agent.env")["ROLE"] == "follower"
+    assert "[robot]\nid = 1 " in robot.read_text()  # still follower1's file
     assert f"kept {robot}" in result.stdout
 
 
@@ -194,7 +195,12 @@ def test_a_dry_run_changes_nothing(tmp_path):
 @pytest.mark.parametrize(
     ("arguments", "message"),
     [
-        (["--robot", "follower7"], "--robot follower7: expected leader, follower1 or follower2"),
+        (
+            ["--robot", "follower7"],
+            "--robot follower7: no robot file deploy/robots/follower7.toml (there are: follower1 follower2 leader)",
+        ),
+        (["--robot", "fleet"], "--robot fleet: no robot file deploy/robots/fleet.toml"),
+        (["--robot", "../robots/leader"], "--robot ../robots/leader: no robot file"),
         (["--frobnicate"], "unknown argument '--frobnicate'"),
         ([], "first install: say which robot this is"),
     ],
@@ -243,7 +249,8 @@ def test_the_installed_unit_command_lines_are_accepted_by_the_agent(staged):
     assert start[0] == str(prefix / "opt/omniformation/bin/omni-agent")
     result = run([*start, "--check"], timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "omni-2 (robot id 2) as follower in formation slot 1" in result.stdout
+    # The unit's robot: the file's id, its role from it, held until the operator's start.
+    assert "omni-2 (robot id 1) as follower, fleet 'lab', held until the start command" in result.stdout
     assert "socketcan:can0" in result.stdout and "TLS mutual" in result.stdout
 
 
@@ -255,8 +262,8 @@ def test_the_agent_refuses_to_start_without_its_camera_calibration(staged, tmp_p
     make_certificates(folder / "tls", "omni-2=192.168.50.12")  # everything but camera.toml
     result = run(
         [
-            *(str(prefix / "opt/omniformation/bin/omni-agent"), "--role", "follower", "--id", "1"),
-            *("--config", str(folder / "follower1.toml"), "--check"),
+            *(str(prefix / "opt/omniformation/bin/omni-agent"), "--config", str(folder / "follower1.toml")),
+            "--check",
         ],
         timeout=120,
     )
@@ -295,6 +302,16 @@ def test_every_example_robot_configuration_loads_and_validates(tmp_path, robot):
     assert (config.control.weights.q, config.control.weights.r) == table_i[robot]
     assert config.camera.model_file == folder / "camera.toml"
     assert (slot == 0) == (role == "leader")
+    # One number per robot: the file's id is its slot, and every tool takes that one.
+    assert config.id == slot
+    from tools import doctor
+
+    checked, detail = doctor.load_checked(folder / f"{robot}.toml")
+    assert checked.id == slot
+    assert f"{role} in slot {slot}" in detail
+    from robot_agent import cli
+
+    assert cli.main(["--config", str(folder / f"{robot}.toml"), "--check"]) == 0
 
 
 @needs_openssl

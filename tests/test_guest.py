@@ -126,11 +126,13 @@ def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
     print(f"systemd guest: {result.wall_s:.0f} s", json.dumps({k: v for k, v in checks.items() if k != "journal_tail"}))
     assert checks.get("done") and "error" not in checks, checks.get("error", "the guest stopped early") + context
 
-    # READY once the loop runs; under emulation the slow loop goes in and out of holding.
+    # READY once the loop runs, held for the operator's start: nothing turns until it comes.
     start = checks["start"]
     assert start["returncode"] == 0 and start["ActiveState"] == "active", start
-    assert start["StatusText"] in ("running", "holding"), start
+    assert start["StatusText"] == "stopped_by_command", start
+    assert checks["held"]["StatusText"] == "stopped_by_command" and not checks["held"]["wheels_turned"], checks
     assert checks["watchdog"]["watchdog_moved"] and checks["watchdog"]["NRestarts"] == "0", checks["watchdog"]
+    assert checks["operator_start"]["returncode"] == 0, checks["operator_start"]
 
     # systemctl stop while the wheels turn: the agent quick-stops, disables the drives and exits 0
     # within TimeoutStopSec (else systemd would have killed it: Result timeout, not success).
@@ -138,8 +140,11 @@ def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
     assert stop["moving_before"], stop
     assert (stop["returncode"], stop["Result"], stop["ExecMainStatus"]) == (0, "success", "0"), (stop, context)
     assert stop["drive_states"], f"drives not operational, SWITCH_ON_DISABLED and still: {stop}"
-    restart = checks["restart"]  # a clean stop holds nothing over (a crash would: stopped_by_command)
-    assert restart["returncode"] == 0 and restart["StatusText"] in ("running", "holding"), restart
+    # Started again after a clean stop: held again until the operator's start (any stop, clean or not).
+    restart = checks["restart"]
+    assert restart["returncode"] == 0 and restart["StatusText"] == "stopped_by_command", restart
+    assert not checks["held_again"]["wheels_turned"], checks["held_again"]
+    assert checks["operator_start_again"]["returncode"] == 0, checks["operator_start_again"]
 
     # SIGSTOP at speed: the drives stop by themselves, the watchdog kills the agent, a restart.
     hung = checks["sigstop"]

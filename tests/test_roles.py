@@ -53,10 +53,10 @@ def test_a_role_is_built_from_the_registry_with_one_context(tmp_path):
     _, follower_file = configs(tmp_path)
     config = load_robot_config(follower_file)
     cut = threading.Event()
-    context = RoleContext(state_dir=tmp_path, sync_timeout=3.0, plan_loss=0.1, plan_latency=0.02, plans_cut=cut)
+    context = RoleContext(state_dir=tmp_path, plan_loss=0.1, plan_latency=0.02, plans_cut=cut)
     follower = ROLES["follower"].build(config, Identity.new("lab", 1), FleetClock(), (0.0, 0.0, 0.0), context)
     assert isinstance(follower, FollowerRole) and follower.is_follower
-    assert (follower.sync_timeout, follower.plan_loss, follower.plan_latency) == (3.0, 0.1, 0.02)
+    assert (follower.plan_loss, follower.plan_latency) == (0.1, 0.02)
     assert follower.plans_cut is cut
 
 
@@ -85,7 +85,7 @@ def test_deciding_publishes_nothing_the_leader_publishes_only_a_plan_it_drives(t
 
     leader_file, _ = configs(tmp_path)
     config = with_role_weights(load_robot_config(leader_file), LEADER)
-    context = RoleContext(state_dir=None, sync_timeout=10.0, plan_loss=0.0, plan_latency=0.0, plans_cut=None)
+    context = RoleContext(state_dir=None, plan_loss=0.0, plan_latency=0.0, plans_cut=None)
     leader = ROLES["leader"].build(config, Identity.new("lab", 0), FleetClock(), (0.0, 0.0, 0.0), context)
     leader._plans = plans = RecordingPublisher()
     pose = (0.0, 0.0, 0.0)

@@ -79,7 +79,11 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
         assert before, f"robot {robot} was not running before the start"
         moved = np.hypot(*(np.array(before[-1]["true"][:2]) - np.array(before[0]["true"][:2])))
         assert moved < 0.01, robot
-    assert [row["state"] for row in logs[1] if row["t"] < t0][-1] == "waiting_for_leader"
+    # Each held for the start, as on a robot, until omni-sim's go/no-go started them all (a
+    # follower may take the start a cycle before the leader: then it waits for its plan).
+    for robot, log in logs.items():
+        states = [row["state"] for row in log if row["t"] < t0]
+        assert "stopped_by_command" in states and "running" not in states, (robot, states[-5:])
     # The run log for Foxglove: every robot's poses and telemetry, and the path.
     topics = mcap_topics(out / "run.mcap")
     assert topics["/path"] == ("foxglove.PosesInFrame", 1)

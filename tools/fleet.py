@@ -1,6 +1,9 @@
 """``omni-fleet``: watch the fleet and command it (stop, resume, emergency stop) over Zenoh.
 
     omni-fleet [--config FILE] status [--once] [--json] [--wait S]
+    omni-fleet [--config FILE] start [--robot ID ...] [--tolerance M] [--heading-tolerance DEG]
+                                     [--min-confidence C] [--wait S]
+    omni-fleet [--config FILE] place ROBOT X,Y,THETA [--wait S]
     omni-fleet [--config FILE] stop|resume|estop [--robot ID] [--wait S]
     omni-fleet [--config FILE] live [--live-host ADDR] [--live-port N] [--duration S]
     omni-fleet [--config FILE] access-control
@@ -28,6 +31,14 @@ omni-sim's ``run.mcap``; ws://127.0.0.1:8765 unless ``--live-host``/``--live-por
 ``schema`` prints the JSON Schema of a configuration file kind (robot, station, fleet, path,
 formation, scenario, camera, field) for editors, or writes them all into ``--out DIR``
 (``tools/schema.py``); it needs no configuration.
+
+``start`` is the fleet's go/no-go (``tools/readiness.py``): every robot of the formation present,
+held for the start, its clock synchronized, localized with confidence and within a tolerance of
+its formation start pose, no emergency stop latched; it prints one line per robot that is not
+ready and exits 1, else resumes them all with one command and waits for each to confirm. Every
+agent on a robot comes up held for it. ``place`` tells one held robot the pose it stands at
+(x, y [m], θ [rad], field frame), as an operator measured it: its localization starts again
+there.
 
 ``estop`` is sent at once, to the emergency-stop topic that every fleet member may use, and
 holds the robots until a resume. ``stop`` and ``resume`` come from the station's operator id
@@ -73,6 +84,7 @@ from robot_agent.config.schemas import StationFile
 from robot_agent.config.toml_reader import ConfigError, Place, decode, read_toml
 from robot_agent.geometry import LEADER
 from tools import schema
+from tools.readiness import StartTolerance, go_no_go, start_poses
 
 DEFAULT_CONFIG = FilePath("/etc/omniformation/robot.toml")
 CONFIG_VARIABLE = "OMNIFORMATION_CONFIG"
@@ -157,7 +169,7 @@ def synchronized_clock(session, identity: Identity, network: FleetNetwork, timeo
 
 
 def command_publisher(session, identity: Identity, action: str, stamp) -> Publisher:
-    """The publisher for ``action``: emergency stops on their own topic, stop/resume on the operators'."""
+    """The publisher for ``action``: emergency stops on their own topic, the others on the operators'."""
     key = topics.emergency_stop(identity.fleet) if action == "emergency_stop" else topics.command(identity.fleet)
     return Publisher(session, key, Command, identity, stamp, COMMAND_QOS)
 
@@ -192,11 +204,45 @@ def build_parser() -> argparse.ArgumentParser:
     schema.add_arguments(
         commands.add_parser("schema", help="print the JSON Schema of a configuration file kind, or --out DIR for all")
     )
+    default = StartTolerance()
+    start = commands.add_parser(
+        "start",
+        help="check that every robot is ready (go/no-go), then start them all together",
+        parents=[common],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    start.add_argument("--tolerance", type=float, default=default.position_m, metavar="M",
+                       help="the farthest a robot may stand from its formation start pose [m]")  # fmt: skip
+    start.add_argument("--heading-tolerance", type=float, default=math.degrees(default.heading_rad), metavar="DEG",
+                       help="the largest heading difference from its start pose [°]")  # fmt: skip
+    start.add_argument("--min-confidence", type=float, default=default.min_confidence, metavar="C",
+                       help="the least localization confidence (0..1)")  # fmt: skip
+    start.add_argument("--max-state-age", type=float, default=default.max_age_s, metavar="S",
+                       help="the oldest a robot's newest state may be (a slow link, a slow computer) [s]")  # fmt: skip
+    start.add_argument("--robot", type=int, action="append", metavar="ID",
+                       help="start only this robot (repeatable; default: every robot of the formation)")  # fmt: skip
+    start.add_argument("--wait", type=float, default=3.0, help="wait this long for states and confirmations [s]")
+    place = commands.add_parser(
+        "place", help="tell a held robot the pose it stands at (its localization starts again there)", parents=[common]
+    )
+    place.add_argument("robot", type=int, metavar="ROBOT", help="the robot's id")
+    place.add_argument("pose", type=_pose, metavar="X,Y,THETA", help="where it stands: x, y [m], θ [rad], field frame")
+    place.add_argument("--wait", type=float, default=3.0, help="wait this long for the robot to confirm [s]")
     for name, action in ACTIONS.items():
         command = commands.add_parser(name, help=f"send {action} and wait for the robots to confirm", parents=[common])
         command.add_argument("--robot", type=int, default=ALL_ROBOTS, help="one robot's id (default: all)")
         command.add_argument("--wait", type=float, default=3.0, help="wait this long for confirmations [s]")
     return parser
+
+
+def _pose(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (m, m, rad), got {text!r}")
+    return values[0], values[1], values[2]
 
 
 def format_state(state: RobotState, age: float) -> str:
@@ -328,7 +374,11 @@ def acknowledgements(states: Receiver, target: int = ALL_ROBOTS) -> tuple[Acknow
 
 
 def send_command(
-    publisher: Publisher, action: str, target: int = ALL_ROBOTS, acknowledges: tuple[Acknowledgement, ...] = ()
+    publisher: Publisher,
+    action: str,
+    target: int = ALL_ROBOTS,
+    acknowledges: tuple[Acknowledgement, ...] = (),
+    pose: tuple[float, float, float] | None = None,
 ) -> Command:
     """Publish an operator command for ``target`` (a robot id, or all robots); a resume names
     the stops it ``acknowledges`` (:func:`acknowledgements`).
@@ -337,7 +387,7 @@ def send_command(
     seq once, so the repeats only cover a lost sample. The publisher's incarnation is new for
     every run of the tool, so robots never drop its seq as old.
     """
-    message = publisher.message(action=action, target=target, acknowledges=acknowledges)
+    message = publisher.message(action=action, target=target, acknowledges=acknowledges, pose=pose)
     for _ in range(3):
         publisher.resend(message)
         time.sleep(0.02)
@@ -417,6 +467,106 @@ def command_command(session, station: StationConfig, args) -> int:
         states.close()
 
 
+def newest_states(states: Receiver) -> dict[int, tuple[RobotState, float]]:
+    """Each robot's newest state and its age [s]."""
+    now = time.monotonic()
+    return {robot: (latest[0], now - latest[1]) for robot in states.senders() if (latest := states.latest(robot))}
+
+
+def start_command(session, station: StationConfig, args) -> int:
+    """``start``: the go/no-go over the whole formation, then one resume for all (see the module
+    docstring); 1 with one line per robot that is not ready, or that did not confirm."""
+    fleet = station.fleet_config
+    tolerance = StartTolerance(
+        args.tolerance, math.radians(args.heading_tolerance), args.min_confidence, args.max_state_age
+    )
+    formation = (LEADER, *fleet.formation.followers)
+    robots = tuple(sorted(set(args.robot))) if args.robot else formation
+    strangers = [robot for robot in robots if robot not in formation]
+    if strangers:
+        print(f"omni-fleet: --robot {strangers[0]}: the formation has robots {list(formation)}", file=sys.stderr)
+        return 2
+    identity = Identity.new(station.fleet, station.operator_id)
+    try:
+        clock = synchronized_clock(session, identity, station.network, timeout=max(1.0, min(args.wait, 3.0)))
+    except ClockSyncError as exc:
+        print(f"omni-fleet: start refused: {exc}", file=sys.stderr)
+        return 1
+    states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
+    publisher = command_publisher(session, identity, "resume", clock.time)
+    try:
+        listen = time.monotonic() + max(1.0, min(args.wait, 3.0))  # a held robot publishes its state at 1 Hz or more
+        while time.monotonic() < listen and set(states.senders()) < set(robots):
+            time.sleep(0.05)
+        time.sleep(0.2)  # every robot's newest state, not its first
+        problems = go_no_go(robots, newest_states(states), start_poses(fleet.path, fleet.formation), tolerance)
+        if problems:
+            for robot, problem in problems.items():
+                print(f"omni-fleet: robot {robot}: {printable(problem)}", file=sys.stderr)
+            print(f"omni-fleet: start refused: {len(problems)} of {len(robots)} robots not ready", file=sys.stderr)
+            return 1
+        sent = time.monotonic()
+        target = robots[0] if len(robots) == 1 else ALL_ROBOTS
+        # A resume for all acknowledges only the robots started: any other stays held.
+        acknowledged = tuple(ack for ack in acknowledgements(states, ALL_ROBOTS) if ack.robot in robots)
+        send_command(publisher, "resume", target, acknowledged)
+        late = _confirmations(states, "resume", set(robots), sent, args.wait)
+        for robot in sorted(late):
+            print(f"omni-fleet: robot {robot} did not confirm the start within {args.wait:g} s", file=sys.stderr)
+        return 1 if late else 0
+    finally:
+        publisher.close()
+        states.close()
+
+
+PLACED_M = 0.05  # a placed robot's estimate within this of the pose it was given confirms the place [m]
+
+
+def place_command(session, station: StationConfig, args) -> int:
+    """``place ROBOT X,Y,THETA``: sent, then confirmed by the robot's estimate moving there."""
+    identity = Identity.new(station.fleet, station.operator_id)
+    try:
+        clock = synchronized_clock(session, identity, station.network, timeout=max(1.0, min(args.wait, 3.0)))
+    except ClockSyncError as exc:
+        print(f"omni-fleet: place not sent: {exc}", file=sys.stderr)
+        return 1
+    states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
+    publisher = command_publisher(session, identity, "place", clock.time)
+    x, y, _ = args.pose
+    try:
+        sent = time.monotonic()
+        send_command(publisher, "place", args.robot, pose=args.pose)
+        while time.monotonic() < sent + args.wait:
+            latest = states.latest(args.robot)
+            if latest is not None and latest[1] > sent:
+                px, py, _ = latest[0].pose
+                if math.hypot(px - x, py - y) <= PLACED_M:
+                    print(f"robot {args.robot}: placed at ({px:.3f}, {py:.3f}) m")
+                    return 0
+            time.sleep(0.02)
+        latest = states.latest(args.robot)
+        why = "it was not heard" if latest is None else f"it is {latest[0].safety_state} (only a held robot is placed)"
+        print(f"omni-fleet: robot {args.robot} did not take the place within {args.wait:g} s: {why}", file=sys.stderr)
+        return 1
+    finally:
+        publisher.close()
+        states.close()
+
+
+def _confirmations(states: Receiver, action: str, expected: set[int], sent: float, wait: float) -> set[int]:
+    """Wait up to ``wait`` seconds after ``sent`` for each robot of ``expected`` to show in a
+    newer state that it acted on ``action`` (printing one line each); those that did not."""
+    done: set[int] = set()
+    while time.monotonic() < sent + wait and expected - done:
+        for robot in sorted(expected - done):
+            latest = states.latest(robot)
+            if latest is not None and latest[1] > sent and confirmed(action, latest[0]):
+                print(f"robot {robot}: {latest[0].safety_state} after {(latest[1] - sent) * 1e3:.0f} ms")
+                done.add(robot)
+        time.sleep(0.01)
+    return expected - done
+
+
 def _seen(states: Receiver, robot: int) -> set[int]:
     senders = set(states.senders())
     return senders if robot == ALL_ROBOTS else senders & {robot}
@@ -482,6 +632,10 @@ def main(argv: list[str] | None = None) -> int:
             return status_command(session, station, args)
         if args.command == "live":
             return live_command(session, station, args)
+        if args.command == "start":
+            return start_command(session, station, args)
+        if args.command == "place":
+            return place_command(session, station, args)
         return command_command(session, station, args)
     finally:
         session.close()

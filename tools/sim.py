@@ -48,11 +48,12 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path as FilePath
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tomli_w import dumps
 
-from comms.messages import role_of
+from comms.messages import ALL_ROBOTS, role_of
 from comms.session import free_loopback_port
 from robot_agent.completion import parse_command_line
 from robot_agent.config.toml_reader import ConfigError
@@ -60,9 +61,13 @@ from robot_agent.control.settings import table_i_column
 from robot_agent.geometry import LEADER, follower_reference
 from tools.live_view import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError, RunLogFollower
 from tools.mcap_log import json_safe, path_poses, write_run
+from tools.readiness import StartTolerance, go_no_go, start_poses
 from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
 from tools.sim_analysis import analyse, load, start_time
 from tools.sim_figures import FIGURES, FORMATS, figures
+
+if TYPE_CHECKING:
+    from comms.messages import RobotState
 
 READY_TIMEOUT_S = 60.0  # for every agent to start (the first run compiles the NMPC code)
 BACKSTOP_S = 120.0  # agents stop by themselves this long after the planned end, if omni-sim died
@@ -186,10 +191,8 @@ def agent_command(scenario: Scenario, robot: int, index: int, file: FilePath, lo
         options["clock-drift"] = sign * scenario.clock_drift
         if scenario.plan_loss or scenario.plan_latency_ms:
             options["plan-loss"], options["plan-latency"] = scenario.plan_loss, scenario.plan_latency_ms
-    command = [sys.executable, "-m", "robot_agent.cli", "--sim"]
+    command = [sys.executable, "-m", "robot_agent.cli", "--sim", "--start-stopped"]  # as on a robot: held
     command += [f"--{name}={value}" for name, value in options.items()]
-    if robot == LEADER:
-        command.append("--start-stopped")
     for fault in scenario.faults:
         if fault.robot == robot and fault.kind != "kill":
             command.append(f"--sim-fault={fault.kind}@{fault.at:g}:{fault.node}")
@@ -210,22 +213,24 @@ class FleetWatch:
         self.session = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
         self.states = Receiver(self.session, topics.robot_state(fleet), RobotState, fleet)
 
-    def state_of(self, robot: int) -> str | None:
-        latest = self.states.latest(robot)
-        return latest[0].safety_state if latest is not None else None
+    def newest(self) -> dict[int, tuple[RobotState, float]]:
+        """Each robot's newest state and its age [s]."""
+        from tools.fleet import newest_states
 
-    def start(self) -> None:
-        """The start command: the leader, held still until now, starts; the followers follow."""
+        return newest_states(self.states)
+
+    def start(self, robots: tuple[int, ...]) -> None:
+        """The start command, as an operator's station sends it (``omni-fleet start``): one
+        resume for every robot, stamped on the fleet clock (the leader is the time master)."""
         from comms.publisher import Identity
         from robot_agent.config.robot import FleetNetwork
         from tools.fleet import OPERATOR_ID, acknowledgements, command_publisher, send_command, synchronized_clock
 
-        # As an operator station would: stamped on the fleet clock (the leader is the time master).
         identity = Identity.new(self.fleet, OPERATOR_ID)
         clock = synchronized_clock(self.session, identity, FleetNetwork(), timeout=5.0)
         publisher = command_publisher(self.session, identity, "resume", clock.time)
         try:
-            send_command(publisher, "resume", LEADER, acknowledgements(self.states, LEADER))
+            send_command(publisher, "resume", ALL_ROBOTS, acknowledgements(self.states, ALL_ROBOTS))
         finally:
             publisher.close()
 
@@ -234,10 +239,26 @@ class FleetWatch:
         self.session.close()
 
 
-def _ready(watch: FleetWatch, robots: tuple[int, ...]) -> list[int]:
-    """The robots not ready yet: the leader runs its loop held still, each follower waits for plans."""
-    wanted = {robot: ("stopped_by_command" if robot == LEADER else "waiting_for_leader") for robot in robots}
-    return [robot for robot, state in wanted.items() if watch.state_of(robot) != state]
+def start_tolerance(scenario: Scenario) -> StartTolerance:
+    """The go/no-go's tolerance of the scenario: its robots start off their formation places on
+    purpose (the paper's spread, or poses it gives), so a robot may stand as far off as the
+    scenario puts it, and a little more for its localization's own error."""
+    spread = math.hypot(scenario.start_spread_m, scenario.start_spread_m)
+    heading = scenario.start_spread_rad
+    starts = start_poses(scenario.fleet.path, scenario.fleet.formation)
+    for robot, (x, y, theta) in scenario.start_poses.items():
+        sx, sy, stheta = starts[robot]
+        spread = max(spread, math.hypot(x - sx, y - sy))
+        heading = max(heading, abs(math.atan2(math.sin(theta - stheta), math.cos(theta - stheta))))
+    return StartTolerance(position_m=spread + 0.05, heading_rad=min(math.pi, heading + math.radians(5.0)))
+
+
+def _not_ready(watch: FleetWatch, scenario: Scenario) -> dict[int, str]:
+    """The fleet's go/no-go (tools/readiness.py): every robot held for the start, synchronized,
+    localized and where the scenario put it; the robots not ready yet, with why."""
+    fleet = scenario.fleet
+    starts = start_poses(fleet.path, fleet.formation)
+    return go_no_go(scenario.robots, watch.newest(), starts, start_tolerance(scenario))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -278,7 +299,7 @@ def run_agents(
             )
         if _wait_until_ready(watch, scenario, processes):
             started = time.time()
-            watch.start()
+            watch.start(scenario.robots)
             _run(scenario, processes, show_progress)
     except KeyboardInterrupt:
         print("\nomni-sim: interrupted; stopping the agents", file=sys.stderr)
@@ -309,11 +330,11 @@ def _wait_until_ready(watch: FleetWatch, scenario: Scenario, processes: dict[int
         if exited:
             print(f"omni-sim: agents {exited} exited before the start; see their logs", file=sys.stderr)
             return False
-        if not _ready(watch, scenario.robots):
+        if not _not_ready(watch, scenario):
             return True
         time.sleep(0.1)
-    waiting = {robot: watch.state_of(robot) or "not heard from" for robot in _ready(watch, scenario.robots)}
-    print(f"omni-sim: agents not ready after {READY_TIMEOUT_S:g} s: {waiting}", file=sys.stderr)
+    for robot, problem in _not_ready(watch, scenario).items():
+        print(f"omni-sim: robot {robot} not ready after {READY_TIMEOUT_S:g} s: {problem}", file=sys.stderr)
     return False
 
 

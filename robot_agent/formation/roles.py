@@ -16,7 +16,6 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path as FilePath
@@ -99,13 +98,11 @@ class RoleContext:
 
     Attributes:
         state_dir: where the leader keeps its progress across restarts (None: not kept).
-        sync_timeout: how long a follower waits for the leader's clock at a time [s].
         plan_loss, plan_latency: a follower's impaired plan link in simulation ([0, 1), [s]).
         plans_cut: set while the simulated world keeps the plans from a follower.
     """
 
     state_dir: FilePath | None
-    sync_timeout: float
     plan_loss: float
     plan_latency: float
     plans_cut: threading.Event | None
@@ -236,16 +233,13 @@ class FollowerRole:
 
     @classmethod
     def build(cls, config: RobotConfig, identity: Identity, clock: FleetClock, start, context: RoleContext):
-        return cls(
-            config, identity, clock, context.sync_timeout, context.plan_loss, context.plan_latency, context.plans_cut
-        )
+        return cls(config, identity, clock, context.plan_loss, context.plan_latency, context.plans_cut)
 
     def __init__(
         self,
         config: RobotConfig,
         identity: Identity,
         clock: FleetClock,
-        sync_timeout: float,
         plan_loss: float = 0.0,
         plan_latency: float = 0.0,
         plans_cut: threading.Event | None = None,
@@ -259,7 +253,6 @@ class FollowerRole:
         self.estimator = ReferenceEstimator(
             self.fleet.path, self.fleet.formation, identity.sender, network.plan_timeout, limits
         )
-        self.sync_timeout = sync_timeout
         self.plan_loss, self.plan_latency = plan_loss, plan_latency
         self.link: ImpairedLink | None = None
         self.reference: tuple[float, float, float] = (math.nan,) * 3
@@ -267,20 +260,13 @@ class FollowerRole:
         self._plans: Receiver[LeaderPlan] | None = None
 
     def connect(self, session: Any, stop: threading.Event, closers: list[Callable[[], object]]) -> bool:
-        """Synchronize the fleet clock with the leader (within ``sync_timeout``), then listen to its plans."""
+        """Listen to the leader's plans, and synchronize the fleet clock with the leader in the
+        background: a follower that is up before its leader (any boot order) runs its loop held,
+        "synchronizing", until the leader answers; it never gives up on a leader that is late."""
         sync = ClockSynchronizer(
             session, self.identity, self.clock, master=LEADER, limits=self.fleet.network.clock_limits
         )
-        deadline = time.monotonic() + self.sync_timeout
-        while not stop.is_set():
-            try:
-                sync.synchronize(exchanges=8, timeout=1.0)
-                break
-            except Exception:
-                if time.monotonic() > deadline:
-                    log.error("fleet clock: no time master answered within %g s", self.sync_timeout)
-                    return False
-        sync.start()
+        sync.start(first=0.0)
         closers.insert(0, sync.close)
 
         def judge(plan: LeaderPlan) -> str | None:  # judged on this robot's fleet clock when it arrives

@@ -101,6 +101,12 @@ class ConcurrentLocalizer:
         with self._lock:
             self.localizer.predict(displacement, stamp=stamp)
 
+    def place(self, pose: tuple[float, float, float], std: tuple[float, float, float]) -> None:
+        """Start the filter again around ``pose`` (x, y [m], θ [rad], field frame) with ``std``
+        (:meth:`Localizer.initialize`): an operator said where the robot stands."""
+        with self._lock:
+            self.localizer.initialize(pose, std)
+
     def estimate(self) -> PoseEstimate:
         """The newest estimate, carried by odometry to the last step."""
         with self._lock:

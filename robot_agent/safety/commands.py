@@ -19,6 +19,9 @@ The rules (an emergency stop is never lost):
   number).
 * ``start_stopped`` (or ``held``, a stop carried over a restart): the robot begins held, as
   latch 1 of its new incarnation, so only a resume that saw this incarnation moves it.
+* A **place** (an operator telling the robot the pose it stands at) is taken, under the rules of
+  a stop, only while a command holds the robot: a robot that drives is not re-localized under
+  its own wheels. It neither latches nor clears a stop.
 
 Each refusal is counted by reason in ``refused``.
 """
@@ -37,6 +40,7 @@ log = logging.getLogger(__name__)
 EMERGENCY_STOP = "emergency_stop"
 STOP = "stop"
 RESUME = "resume"
+PLACE = "place"
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,7 @@ class CommandLatch:
         self.latch = 1 if self.reason else 0  # the newest stop's number (0: none yet)
         self.refused: Counter[str] = Counter()
         self.resumed = False  # the last cycle took a resume that acknowledged this robot's state
+        self.placed: tuple[float, float, float] | None = None  # the last cycle's place, if it took one
 
     @property
     def holding(self) -> bool:
@@ -79,7 +84,7 @@ class CommandLatch:
     def cycle(self, received: Iterable[tuple[Command, float]]) -> str | None:
         """Apply this cycle's commands, in order, each with this robot's fleet time when it
         arrived; returns the reason the robot is held (None: not held by a command)."""
-        self.resumed = False
+        self.resumed, self.placed = False, None
         for command, arrived in received:
             if command.action == EMERGENCY_STOP:
                 self._latch("emergency stop", command)
@@ -89,6 +94,11 @@ class CommandLatch:
                 self._latch("stop command" if self.reason != "emergency stop" else self.reason, command)
             elif command.action == RESUME:
                 self._resume(command)
+            elif command.action == PLACE and command.pose is not None:
+                if self.reason is None:
+                    self._refuse("not held: only a held robot is placed", command, "place while not held")
+                else:
+                    self.placed = command.pose
         return self.reason
 
     def _latch(self, reason: str, command: Command) -> None:

@@ -11,10 +11,12 @@ Each start of the agent takes about two minutes under emulation, so the steps ar
 need two full starts:
 
 1. ``start``: READY (``systemctl start`` of a Type=notify unit returns after it), the status
-   text, and the watchdog pinged (its timestamp moves) without a restart;
+   text: held, "waiting for the start command", the wheels still; the watchdog pinged (its
+   timestamp moves) without a restart; then the operator's ``omni-fleet start --robot 0``;
 2. ``stop`` while the wheels turn: the unit stops within TimeoutStopSec with exit status 0
    (``Result=success``: systemd did not have to kill it) and the drives disabled;
-3. ``restart``: started again, READY again; a clean stop leaves no hold behind, so it drives;
+3. ``restart``: started again, READY again, and held again (a clean stop too: only an
+   operator's start moves a robot), until the next ``omni-fleet start``;
 4. ``sigstop`` while the wheels turn: the watchdog fires and systemd kills the hung agent and
    schedules a restart; the drives stop by themselves (pre-operational, quick stop);
 5. ``sigkill`` of that restarted agent once its main process runs: systemd restarts it again;
@@ -37,6 +39,7 @@ UNIT = "omni-agent.service"
 DRIVES_LOG = Path("/scratch/omni-drives.log")
 RESULTS = Path("/scratch/systemd-checks.json")
 ROBOT_FILE = Path("/etc/omniformation/robot.toml")
+STATION_FILE = Path("/etc/omniformation/station.toml")  # written by tests/vm/systemd_guest.py
 STATUS = re.compile(r"node (\d+): (\S+) (\S+) (-?\d+) rpm")
 START_TIMEOUT_S = 600.0  # a start under emulation takes about 2 minutes
 MOVING_TIMEOUT_S = 150.0  # from READY to wheels at speed
@@ -126,6 +129,30 @@ def start_unit() -> dict:
     return observed
 
 
+def held_still(drives: DriveWatch, seconds: float = 5.0) -> dict:
+    """What a robot that just came up shows: its status, and its wheels still for ``seconds``."""
+    deadline = time.monotonic() + seconds
+    turned = False
+    while time.monotonic() < deadline:
+        drives.read()
+        turned = turned or any(abs(rpm) > 5 for _, nodes in drives.lines[-3:] for _, _, rpm in nodes)
+        time.sleep(0.1)
+    return {**show("StatusText"), "wheels_turned": turned}
+
+
+def operator_start() -> dict:
+    """``omni-fleet start --robot 0`` from a station on the guest's loopback, as an operator types it."""
+    started = time.monotonic()
+    command = [sys.executable, "-m", "tools.fleet", "--config", str(STATION_FILE), "start", "--robot", "0"]
+    command += ["--max-state-age", "10"]  # the emulated loop takes up to a second a cycle
+    result = subprocess.run([*command, "--wait", "60"], capture_output=True, text=True, timeout=400)
+    return {
+        "returncode": result.returncode,
+        "output": (result.stdout + result.stderr)[-2000:],
+        "after_s": round(time.monotonic() - started, 1),
+    }
+
+
 def main_pid() -> int:
     pid = int(show("MainPID")["MainPID"])
     if pid <= 1:  # not running (kill 0 would hit this script's own process group)
@@ -207,9 +234,13 @@ def main() -> int:
     drives = DriveWatch(DRIVES_LOG)
     steps = (
         ("start", start_unit),
+        ("held", lambda: held_still(drives)),
         ("watchdog", lambda: watchdog(3.0)),
+        ("operator_start", operator_start),
         ("stop", lambda: stop_at_speed(drives)),
         ("restart", start_unit),
+        ("held_again", lambda: held_still(drives)),
+        ("operator_start_again", operator_start),
         ("sigstop", lambda: {"pid": main_pid(), **hang_at_speed(drives)}),
         ("sigkill", lambda: kill_restarted(drives, results["sigstop"]["pid"])),
         ("stopped", lambda: {"returncode": systemctl("stop", UNIT, timeout=120.0).returncode}),

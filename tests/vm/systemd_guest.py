@@ -13,7 +13,8 @@ which runs in the guest's root (a tmpfs, with a writable copy of the host's ``/e
 * ``/opt/omniformation/bin``: the running virtual environment's (where ``install.sh`` puts it);
 * ``/etc/omniformation``: a leader's robot file on ``socketcan:can0`` (a vcan interface named as
   on the robot, so the unit's ``BindsTo=`` its device works unchanged), Zenoh on loopback, alone
-  (``wait_for_followers = false``), and ``agent.env`` with ``OPTIONS=--hil``;
+  (``wait_for_followers = false``), ``agent.env`` with ``OPTIONS=--hil``, and ``station.toml``
+  for the operator's ``omni-fleet start`` on loopback;
 * ``omni-drives.service``: the simulated EPOS4 drives on can0 (``python -m drivers.sim``), their
   status lines (and their log) in ``/scratch/omni-drives.log``, on the second CPU (the agent
   has the first);
@@ -102,6 +103,10 @@ WantedBy=multi-user.target
 """
 
 
+# The operator's station on the guest's loopback (omni-fleet start), beside the agent's listen port.
+STATION_FILE = 'fleet = "fleet.toml"\noperator_id = 200\n[comms]\nconnect = ["tcp/127.0.0.1:7447"]\n'
+
+
 def robot_file() -> str:
     return bench_leader_text(
         "socketcan:can0", HEARTBEAT_TIMEOUT_MS, SDO_TIMEOUT_MS, listen=("tcp/127.0.0.1:7447",), slowness=GUEST_SLOWNESS
@@ -152,7 +157,8 @@ ln -s $systemd/omni-drives.service $systemd/multi-user.target.wants/
 ln -s $systemd/omni-guest-checks.service $systemd/multi-user.target.wants/
 cp /scratch/robot.toml /etc/omniformation/robot.toml
 cp {fleet} /etc/omniformation/fleet.toml
-printf 'ROLE=leader\\nID=0\\nOPTIONS=--hil\\n' > /etc/omniformation/agent.env
+cp /scratch/station.toml /etc/omniformation/station.toml
+printf 'OPTIONS=--hil\\n' > /etc/omniformation/agent.env
 : > /etc/machine-id
 ln -sf /lib/systemd/system/multi-user.target $systemd/default.target
 test -x {python}
@@ -180,6 +186,7 @@ def files() -> dict[str, str]:
         "omni-drives.service": DRIVES_UNIT.format(**values),
         "omni-guest-checks.service": CHECKS_UNIT.format(**values),
         "robot.toml": robot_file(),
+        "station.toml": STATION_FILE,
     }
 
 
