@@ -1,4 +1,5 @@
-"""Frame sources: the real omnidirectional camera (V4L2) and the simulated one, behind one interface.
+"""Frame sources: the real omnidirectional camera (V4L2), recorded frames (a file) and the
+simulated camera, behind one interface (the robot file picks one by name: :mod:`drivers.cameras`).
 
 A source is started, grabs frames at its own rate on its own thread, and hands the newest one
 out with ``latest()`` — (frame BGR uint8, monotonic stamp [s]) or None — so the control loop
@@ -22,6 +23,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path as FilePath
 from typing import Any
 
 import cv2
@@ -128,6 +130,42 @@ def _below_real_time() -> None:
         return
     if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+def file_camera(device: str, rate: float = RATE_HZ) -> FrameSource:
+    """Recorded frames as a camera: ``device`` is a video file (anything OpenCV reads) or a
+    folder of images (read in name order), played in a loop at ``rate`` Hz; CameraError when
+    there is nothing to play."""
+    path = FilePath(device)
+    if not path.exists():
+        raise CameraError(f"camera file {device}: not found")
+    if path.is_dir():
+        images = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not images:
+            raise CameraError(f"camera file {device}: a folder without images ({', '.join(IMAGE_SUFFIXES)})")
+        position = [0]
+
+        def next_image() -> np.ndarray | None:
+            image = cv2.imread(str(images[position[0] % len(images)]), cv2.IMREAD_COLOR)
+            position[0] += 1
+            return image
+
+        return FrameSource(next_image, rate, name=f"camera {device}")
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise CameraError(f"camera file {device}: not a video OpenCV reads")
+
+    def next_frame() -> np.ndarray | None:
+        ok, frame = capture.read()
+        if not ok:  # the end: from the start again
+            capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
+            ok, frame = capture.read()
+        return frame if ok else None
+
+    return FrameSource(next_frame, rate, name=f"camera {device}")
 
 
 def v4l2_camera(device: str, rate: float = RATE_HZ) -> FrameSource:

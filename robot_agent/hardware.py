@@ -2,7 +2,7 @@
 
 :class:`Hardware` is what the agent's loop uses: the CAN bus and the EPOS drives on it, the
 camera, and :meth:`Hardware.tick`, called once per cycle. Real hardware (:func:`real_hardware`):
-SocketCAN (the robot file's ``[drives] can``) and the V4L2 camera; ``tick`` does nothing.
+SocketCAN (the robot file's ``[drives] can``) and its camera (``[camera] source``); ``tick`` does nothing.
 Simulated hardware (:class:`SimulatedHardware`): a python-can virtual bus with strict simulated
 EPOS4 drives (:mod:`drivers.sim`), a rigid-body robot moved by those drives, and the simulated
 omnidirectional camera rendering from its true pose; ``true_pose`` steps the robot (once per
@@ -26,7 +26,8 @@ from typing import TYPE_CHECKING
 
 import can
 
-from drivers.camera import FrameSource, v4l2_camera
+from drivers.camera import FrameSource
+from drivers.cameras import open_camera
 from drivers.can_bus import open_bus
 from drivers.wheel_drives import WheelDrives, open_wheel_drives
 from robot_agent.config.robot import RobotConfig
@@ -107,8 +108,9 @@ def wheel_drives(bus: can.BusABC, config: RobotConfig, **overrides) -> WheelDriv
 
 
 def real_hardware(config: RobotConfig, camera_device: str | None = None) -> Hardware:
-    """SocketCAN and the V4L2 camera of the robot file (``camera_device`` overrides its device)."""
-    camera = v4l2_camera(camera_device or config.camera.device)
+    """SocketCAN and the camera of the robot file (``[camera] source``: drivers.cameras;
+    ``camera_device`` overrides its device)."""
+    camera = open_camera(config.camera.source, camera_device or config.camera.device)
     bus = open_bus(config.drives.can)
     return Hardware(bus, wheel_drives(bus, config), camera, [bus.shutdown])
 

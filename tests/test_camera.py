@@ -140,3 +140,70 @@ def test_frames_processed_on_the_cameras_thread_keep_their_stamps_and_a_failing_
             failing.close()
     assert failing.latest() is None and failing.failures >= 5
     assert len([r for r in caplog.records if "processing a frame failed" in r.getMessage()]) == 1
+
+
+# -- the robot file's camera sources (drivers.cameras) --------------------------------------------
+def _newest(source, timeout: float = 5.0):
+    deadline = time.monotonic() + timeout
+    while (newest := source.latest()) is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return newest
+
+
+def test_recorded_frames_play_as_a_camera_in_a_loop(tmp_path):
+    """``[camera] source = "file"``: a folder of images in name order, or a video, played at the
+    camera's rate and from the start again at the end (a bench or a replay without a camera)."""
+    import cv2
+
+    from drivers.cameras import open_camera
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for index in range(3):
+        cv2.imwrite(str(folder / f"frame{index}.png"), np.full((48, 64, 3), 10 * (index + 1), np.uint8))
+    (folder / "notes.txt").write_text("not a frame")
+    source = open_camera("file", str(folder), rate=200.0).start()
+    try:
+        deadline = time.monotonic() + 5.0
+        seen = set()
+        while (len(seen) < 3 or source.frames <= 3) and time.monotonic() < deadline:
+            newest = source.latest()
+            if newest is not None:
+                seen.add(int(newest[0][0, 0, 0]))
+            time.sleep(0.002)
+        assert seen == {10, 20, 30} and source.frames > 3  # every image, and round again
+        assert newest[0].shape == (48, 64, 3)
+    finally:
+        source.close()
+    video = tmp_path / "run.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (64, 48))
+    for index in range(4):
+        writer.write(np.full((48, 64, 3), 50 * index, np.uint8))
+    writer.release()
+    played = open_camera("file", str(video), rate=200.0).start()
+    try:
+        assert _newest(played)[0].shape == (48, 64, 3)
+        deadline = time.monotonic() + 5.0
+        while played.frames < 10 and time.monotonic() < deadline:  # past its end: looped
+            time.sleep(0.01)
+        assert played.frames >= 10 and played.failures == 0
+    finally:
+        played.close()
+
+
+def test_a_camera_source_that_cannot_open_says_which_in_one_line(tmp_path):
+    from drivers.camera import CameraError
+    from drivers.cameras import open_camera
+
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "broken.avi").write_text("not a video")
+    for device, says in (
+        (tmp_path / "none", "not found"),
+        (tmp_path / "empty", "a folder without images"),
+        (tmp_path / "broken.avi", "not a video OpenCV reads"),
+    ):
+        with pytest.raises(CameraError, match=says) as raised:
+            open_camera("file", str(device))
+        assert str(device) in str(raised.value)
+    with pytest.raises(ValueError, match="no camera source 'usb'; there are file, v4l2"):
+        open_camera("usb", "/dev/video0")

@@ -200,6 +200,22 @@ def test_a_camera_that_does_not_open_or_has_the_wrong_size_fails(robot, capsys):
     assert code == 1 and "320×240 px" in lines["camera"][0] and "480×480 px" in lines["camera"][0]
 
 
+def test_recorded_frames_are_checked_as_the_camera_they_stand_for(robot, capsys):
+    skip = ("--skip", "clock", "--skip", "zenoh", "--skip", "drives", "--skip", "certificates", "--skip", "can")
+    frames = robot.folder / "frames"
+    frames.mkdir()
+    cv2.imwrite(str(frames / "0001.png"), np.zeros((480, 480, 3), np.uint8))
+    code, lines = run_doctor(
+        capsys, "--config", str(robot.file(camera={"source": "file", "device": str(frames)})), *skip
+    )
+    assert code == 0 and lines["camera"] == [f"ok    camera: recorded frames {frames}: 480×480 px"], lines
+    cv2.imwrite(str(frames / "0001.png"), np.zeros((240, 320, 3), np.uint8))
+    code, lines = run_doctor(
+        capsys, "--config", str(robot.file(camera={"source": "file", "device": str(frames)})), *skip
+    )
+    assert code == 1 and "320×240 px: the camera model is 480×480 px" in lines["camera"][0], lines
+
+
 def test_certificates_a_readable_key_a_foreign_ca_and_a_near_expiry_fail(robot, tmp_path):
     assert certificate_problems(robot.tls).problems == ()
     robot.tls.key.chmod(0o644)

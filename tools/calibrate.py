@@ -431,9 +431,9 @@ class _GroundCamera:
 
             self._renderer = SimulatedCamera(robot.fleet.field_map, robot.camera.camera_model, seed=1)
         else:
-            from drivers.camera import v4l2_camera
+            from drivers.cameras import open_camera
 
-            self._source = v4l2_camera(args.camera or robot.camera.device).start()
+            self._source = open_camera(robot.camera.source, args.camera or robot.camera.device).start()
             self._last = 0.0
 
     def place(self) -> None:

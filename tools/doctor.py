@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -250,6 +251,8 @@ def _check_camera(robot: RobotConfig, args: argparse.Namespace) -> Finding:
         text = f"simulated, {size[1]}×{size[0]} px"
         return Finding("camera", FAIL if problem else OK, f"{text}: {problem}" if problem else text)
     device = args.camera or robot.camera.device
+    if robot.camera.source == "file":
+        return _check_recorded_frames(device, (height, width))
     try:
         probe = probe_camera(device, (height, width), RATE_HZ, CAMERA_PROBE_S)
     except CameraError as exc:
@@ -263,6 +266,30 @@ def _check_camera(robot: RobotConfig, args: argparse.Namespace) -> Finding:
         return Finding("camera", FAIL, f"{text}: the camera model ({model_name}) is {width}×{height} px")
     if probe.rate_hz < MIN_RATE_FRACTION * RATE_HZ:
         return Finding("camera", FAIL, f"{text}: slower than the {RATE_HZ:g} Hz the agent reads it at")
+    return Finding("camera", OK, text)
+
+
+def _check_recorded_frames(device: str, size: tuple[int, int]) -> Finding:
+    """``[camera] source = "file"``: the recorded frames open and have the camera model's size."""
+    from drivers.camera import CameraError
+    from drivers.cameras import open_camera
+
+    try:
+        source = open_camera("file", device).start()
+    except CameraError as exc:
+        return Finding("camera", FAIL, str(exc))
+    try:
+        deadline = time.monotonic() + CAMERA_PROBE_S
+        while (newest := source.latest()) is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        source.close()
+    if newest is None:
+        return Finding("camera", FAIL, f"recorded frames {device}: no frame could be read")
+    got = (int(newest[0].shape[0]), int(newest[0].shape[1]))
+    text = f"recorded frames {device}: {got[1]}×{got[0]} px"
+    if got != size:
+        return Finding("camera", FAIL, f"{text}: the camera model is {size[1]}×{size[0]} px")
     return Finding("camera", OK, text)
 
 

@@ -187,8 +187,8 @@ class FleetConfig:
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """The omnidirectional camera: its V4L2 device, and its model and colour classes from the
-    camera file ``model_file`` (``omni-calibrate camera``).
+    """The omnidirectional camera: its source (``v4l2`` or ``file``: drivers.cameras) and device,
+    and its model and colour classes from the camera file ``model_file`` (``omni-calibrate camera``).
 
     ``model_file`` is None when the robot uses the nominal model (an uncalibrated camera);
     ``colors`` is None when the file has no ``[colors]`` (the defaults, fit for the simulation).
@@ -198,6 +198,7 @@ class CameraConfig:
     model: CameraModel | None = None
     model_file: FilePath | None = None
     colors: ColorClasses | None = None
+    source: str = CameraTable().source
 
     @property
     def camera_model(self) -> CameraModel:
@@ -344,15 +345,16 @@ def read_field(file: FilePath) -> Field:
 
 
 def camera_from_table(table: CameraTable, place: Place) -> CameraConfig:
-    """``[camera]``: the V4L2 ``device`` and the ``model`` camera file (absent: the nominal model)."""
+    """``[camera]``: the ``source`` and its ``device``, and the ``model`` camera file (absent: the
+    nominal model)."""
     if table.model is None:
-        return CameraConfig(device=table.device)
+        return CameraConfig(device=table.device, source=table.source)
     model_file = place.file_path(table.model)
     try:
         calibration = read_camera_file(model_file)
     except ConfigError as exc:
         raise place.error("model", exc.args[0]) from None
-    return CameraConfig(table.device, calibration.model, model_file, calibration.colors)
+    return CameraConfig(table.device, calibration.model, model_file, calibration.colors, table.source)
 
 
 def _path(table: PathTable, place: Place) -> Path:

@@ -17,6 +17,7 @@ from typing import Annotated, Literal
 
 from msgspec import Meta
 
+from drivers.cameras import CAMERAS
 from drivers.wheel_drives import BACKENDS
 from localization.field import MAX_RESOLUTION, FieldDimensions
 from robot_agent.config.formation_file import FormationTable
@@ -253,7 +254,13 @@ class DrivesTable(Schema, frozen=True):
 class CameraTable(Schema, frozen=True):
     """``[camera]``: the omnidirectional camera."""
 
-    device: Annotated[str, Meta(min_length=1, description="the V4L2 device")] = "/dev/video0"
+    source: Annotated[
+        Literal[tuple(CAMERAS)],  # type: ignore[valid-type]
+        Meta(description="v4l2 (the camera at device) or file (recorded frames: a video, or a folder of images)"),
+    ] = "v4l2"
+    device: Annotated[str, Meta(min_length=1, description="the V4L2 device, or the file or folder of frames")] = (
+        "/dev/video0"
+    )
     model: Annotated[str, Meta(description="the camera file of `omni-calibrate camera` (default: nominal)")] | None = (
         None
     )
