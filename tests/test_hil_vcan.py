@@ -125,7 +125,7 @@ def bench(tmp_path):
         with (tmp_path / "agent.log").open("w") as log:  # a file: a full pipe would stall the agent
             agent = subprocess.Popen(
                 [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--id", "0", "--config", str(config),
-                 "--hil", "--log-dir", str(tmp_path)],
+                 "--hil", "--start-running", "--log-dir", str(tmp_path)],  # a bench: no operator's start
                 stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
             )  # fmt: skip
         yield drives, agent, tmp_path / "agent.log"
