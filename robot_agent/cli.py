@@ -35,7 +35,7 @@ from pathlib import Path as FilePath
 from comms.messages import ROLE_NAMES, role_of
 from robot_agent.completion import parse_command_line
 from robot_agent.config.toml_reader import ConfigError
-from robot_agent.negative_values import join_negative_values
+from robot_agent.negative_values import join_negative_values, pose_argument
 from robot_agent.runtime.log_setup import configure_logging
 
 # The agent's matrices are small, and a multi-threaded BLAS only adds threads that spin between
@@ -43,17 +43,6 @@ from robot_agent.runtime.log_setup import configure_logging
 # numpy is first imported, which is why it sits here, in the entry point, and nowhere else.
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
-
-
-def _pose(text: str) -> tuple[float, float, float]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (m, m, rad), got {text!r}")
-    x, y, theta = values
-    return x, y, theta
 
 
 def _fault(text: str) -> tuple[float, str, float]:
@@ -108,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--log-dir", type=FilePath, help="write a run log (JSON lines) here")
     parser.add_argument("--duration", type=float, help="stop cleanly after this many seconds")
-    parser.add_argument("--start-pose", type=_pose, help="X,Y,THETA start pose (default: the formation place)")
+    parser.add_argument("--start-pose", type=pose_argument, help="X,Y,THETA start pose (default: the formation place)")
     parser.add_argument("--clock-offset", type=float, default=0.0, help="(--sim) offset of the local clock [s]")
     parser.add_argument("--clock-drift", type=float, default=0.0, help="(--sim) local clock drift (1e-4: 100 ppm)")
     parser.add_argument(

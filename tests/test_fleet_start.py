@@ -107,3 +107,12 @@ def test_the_fleet_starts_only_on_a_go_from_every_robot(tmp_path):
         read_until(agents[2], "-> running", seen)
     finally:
         kill_all(agents.values())
+
+
+def test_a_pose_at_negative_x_is_a_value_wherever_it_stands():
+    from robot_agent.negative_values import negative_positionals
+    from tools import fleet
+
+    args = fleet.build_parser().parse_args(negative_positionals(["place", "2", "-1.2,0.5,-0.3", "--wait", "1"]))
+    assert (args.robot, args.pose, args.wait) == (2, (-1.2, 0.5, -0.3), 1.0)
+    assert negative_positionals(["--wait", "-1"]) == ["--wait", "-1"]  # a plain number argparse reads itself

@@ -39,7 +39,7 @@ from robot_agent.completion import offer_completions
 from robot_agent.config.camera_file import camera_file_text, read_camera_file
 from robot_agent.config.robot import load_robot_config, read_field
 from robot_agent.config.toml_reader import ConfigError
-from robot_agent.negative_values import join_negative_values
+from robot_agent.negative_values import join_negative_values, pose_argument
 
 if TYPE_CHECKING:  # the simulation is imported only with --sim
     from drivers.sim.plant import SimulatedRobot
@@ -49,22 +49,14 @@ POSE_OPTIONS = ("--pose", "--ground", "--inject-turned-drives")  # values that m
 POOR_RESIDUAL_M = 0.05  # RMS residual in any band from 0.5 m to 4 m above this: a poor calibration
 
 
-def _pose(text: str) -> tuple[float, float, float]:
-    try:
-        x, y, theta = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (metres, radians), got {text!r}") from None
-    if not all(math.isfinite(v) for v in (x, y, theta)):
-        raise argparse.ArgumentTypeError(f"pose {text!r} is not finite")
-    return (x, y, theta)
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="omni-calibrate", description="Field calibration: camera, wheels, clock.")
     commands = parser.add_subparsers(dest="command", required=True)
     camera = commands.add_parser("camera", help="fit the camera model from frames at known poses")
     camera.add_argument("--from", dest="source", required=True, help="an image file, /dev/videoN, or sim")
-    camera.add_argument("--pose", type=_pose, action="append", required=True, help="X,Y,THETA of a frame (repeat)")
+    camera.add_argument(
+        "--pose", type=pose_argument, action="append", required=True, help="X,Y,THETA of a frame (repeat)"
+    )
     camera.add_argument("--field", type=FilePath, help="field TOML (default: RoboCup MSL)")
     camera.add_argument("--initial", type=FilePath, help="camera TOML to start from (default: the nominal model)")
     camera.add_argument("--sim-camera", type=FilePath, help="with --from sim: the true camera of the simulation")
@@ -77,7 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
     wheels.add_argument("--yes", action="store_true", help="do not ask before moving the wheels")
     wheels.add_argument("--speed", type=float, default=1.0, help="wheel speed of the test spin [rad/s]")
     wheels.add_argument(
-        "--ground", type=_pose, metavar="X,Y,THETA", help="then drive +x, +y, +ω on the floor from this field pose"
+        "--ground",
+        type=pose_argument,
+        metavar="X,Y,THETA",
+        help="then drive +x, +y, +ω on the floor from this field pose",
     )
     wheels.add_argument("--camera", help="with --ground: the camera device (default: the robot file's)")
     wheels.add_argument("--inject-wrong-sign", type=int, metavar="WHEEL", help="(--sim) reverse one encoder")

@@ -83,6 +83,7 @@ from robot_agent.config.robot import (
 from robot_agent.config.schemas import StationFile
 from robot_agent.config.toml_reader import ConfigError, Place, decode, read_toml
 from robot_agent.geometry import LEADER
+from robot_agent.negative_values import negative_positionals, pose_argument
 from tools import schema
 from tools.readiness import StartTolerance, go_no_go, start_poses
 
@@ -226,23 +227,15 @@ def build_parser() -> argparse.ArgumentParser:
         "place", help="tell a held robot the pose it stands at (its localization starts again there)", parents=[common]
     )
     place.add_argument("robot", type=int, metavar="ROBOT", help="the robot's id")
-    place.add_argument("pose", type=_pose, metavar="X,Y,THETA", help="where it stands: x, y [m], θ [rad], field frame")
+    place.add_argument(
+        "pose", type=pose_argument, metavar="X,Y,THETA", help="where it stands: x, y [m], θ [rad], field frame"
+    )
     place.add_argument("--wait", type=float, default=3.0, help="wait this long for the robot to confirm [s]")
     for name, action in ACTIONS.items():
         command = commands.add_parser(name, help=f"send {action} and wait for the robots to confirm", parents=[common])
         command.add_argument("--robot", type=int, default=ALL_ROBOTS, help="one robot's id (default: all)")
         command.add_argument("--wait", type=float, default=3.0, help="wait this long for confirmations [s]")
     return parser
-
-
-def _pose(text: str) -> tuple[float, float, float]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (m, m, rad), got {text!r}")
-    return values[0], values[1], values[2]
 
 
 def format_state(state: RobotState, age: float) -> str:
@@ -467,6 +460,20 @@ def command_command(session, station: StationConfig, args) -> int:
         states.close()
 
 
+def _operator_link(session, station: StationConfig, action: str, wait: float, refusal: str):
+    """(the robots' states, a publisher of ``action`` stamped on a fleet clock synchronized with
+    the leader), or None when the clock cannot be synchronized (said in one line after
+    ``refusal``)."""
+    identity = Identity.new(station.fleet, station.operator_id)
+    try:
+        clock = synchronized_clock(session, identity, station.network, timeout=max(1.0, min(wait, 3.0)))
+    except ClockSyncError as exc:
+        print(f"omni-fleet: {refusal}: {exc}", file=sys.stderr)
+        return None
+    states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
+    return states, command_publisher(session, identity, action, clock.time)
+
+
 def newest_states(states: Receiver) -> dict[int, tuple[RobotState, float]]:
     """Each robot's newest state and its age [s]."""
     now = time.monotonic()
@@ -486,14 +493,10 @@ def start_command(session, station: StationConfig, args) -> int:
     if strangers:
         print(f"omni-fleet: --robot {strangers[0]}: the formation has robots {list(formation)}", file=sys.stderr)
         return 2
-    identity = Identity.new(station.fleet, station.operator_id)
-    try:
-        clock = synchronized_clock(session, identity, station.network, timeout=max(1.0, min(args.wait, 3.0)))
-    except ClockSyncError as exc:
-        print(f"omni-fleet: start refused: {exc}", file=sys.stderr)
+    link = _operator_link(session, station, "resume", args.wait, "start refused")
+    if link is None:
         return 1
-    states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
-    publisher = command_publisher(session, identity, "resume", clock.time)
+    states, publisher = link
     try:
         listen = time.monotonic() + max(1.0, min(args.wait, 3.0))  # a held robot publishes its state at 1 Hz or more
         while time.monotonic() < listen and set(states.senders()) < set(robots):
@@ -524,14 +527,10 @@ PLACED_M = 0.05  # a placed robot's estimate within this of the pose it was give
 
 def place_command(session, station: StationConfig, args) -> int:
     """``place ROBOT X,Y,THETA``: sent, then confirmed by the robot's estimate moving there."""
-    identity = Identity.new(station.fleet, station.operator_id)
-    try:
-        clock = synchronized_clock(session, identity, station.network, timeout=max(1.0, min(args.wait, 3.0)))
-    except ClockSyncError as exc:
-        print(f"omni-fleet: place not sent: {exc}", file=sys.stderr)
+    link = _operator_link(session, station, "place", args.wait, "place not sent")
+    if link is None:
         return 1
-    states = Receiver(session, topics.robot_state(station.fleet), RobotState, station.fleet)
-    publisher = command_publisher(session, identity, "place", clock.time)
+    states, publisher = link
     x, y, _ = args.pose
     try:
         sent = time.monotonic()
@@ -600,7 +599,8 @@ def default_config(environ: Mapping[str, str]) -> FilePath | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse_command_line(build_parser(), argv)
+    given = sys.argv[1:] if argv is None else list(argv)
+    args = parse_command_line(build_parser(), negative_positionals(given))
     if isinstance(args, int):
         return args
     if getattr(args, "wait", 0.0) < 0 or getattr(args, "wait", 0.0) > 600:
