@@ -17,6 +17,7 @@ does not pay for it.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import os
 import threading
@@ -146,14 +147,8 @@ def file_camera(device: str, rate: float = RATE_HZ) -> FrameSource:
         images = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         if not images:
             raise CameraError(f"camera file {device}: a folder without images ({', '.join(IMAGE_SUFFIXES)})")
-        position = [0]
-
-        def next_image() -> np.ndarray | None:
-            image = cv2.imread(str(images[position[0] % len(images)]), cv2.IMREAD_COLOR)
-            position[0] += 1
-            return image
-
-        return FrameSource(next_image, rate, name=f"camera {device}")
+        names = itertools.cycle(images)
+        return FrameSource(lambda: cv2.imread(str(next(names)), cv2.IMREAD_COLOR), rate, name=f"camera {device}")
     capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
         raise CameraError(f"camera file {device}: not a video OpenCV reads")

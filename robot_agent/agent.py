@@ -43,7 +43,7 @@ from robot_agent.config.robot import RobotConfig
 from robot_agent.control.mpc import Solution
 from robot_agent.cycle import Action, Carried, Sensed
 from robot_agent.formation.roles import ROLES, Role, RoleContext, RoleInputs
-from robot_agent.geometry import LEADER, follower_reference
+from robot_agent.geometry import LEADER, start_pose
 from robot_agent.hardware import Fault, Hardware, HilHardware, SimulatedHardware, real_hardware
 from robot_agent.runtime.concurrent_localizer import ConcurrentLocalizer
 from robot_agent.runtime.cpu_usage import CpuMeter, CpuUsage
@@ -165,7 +165,7 @@ class Agent:
     def _default_start(self) -> tuple[float, float, float]:
         """On the path at s = 0 for the leader, at the follower's formation place otherwise."""
         robot = LEADER if self.leader else self.options.robot_id
-        return follower_reference(self.fleet.path, self.fleet.formation, robot, 0.0, 0.0).pose()
+        return start_pose(self.fleet.path, self.fleet.formation, robot)
 
     # -- network --------------------------------------------------------------------------------
     def _connect(self, stop: threading.Event) -> bool:

@@ -18,7 +18,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from comms.messages import RobotState
-from robot_agent.geometry import LEADER, Formation, Path, follower_reference
+from robot_agent.geometry import LEADER, Formation, Path, start_pose
+from robot_agent.geometry.angles import wrap_angle
 
 Pose = tuple[float, float, float]  # x [m], y [m], θ [rad], field frame
 
@@ -46,14 +47,7 @@ class StartTolerance:
 def start_poses(path: Path, formation: Formation) -> dict[int, Pose]:
     """Each robot's formation start pose (the leader: the path's start; follower i: its offsets
     (p_i, q_i) at s = 0, eqs. 4-5), by robot id."""
-    return {
-        robot: follower_reference(path, formation, robot, 0.0, 0.0).pose() for robot in (LEADER, *formation.followers)
-    }
-
-
-def _angle(value: float) -> float:
-    """``value`` [rad] wrapped to (-π, π]."""
-    return math.atan2(math.sin(value), math.cos(value))
+    return {robot: start_pose(path, formation, robot) for robot in (LEADER, *formation.followers)}
 
 
 def not_ready(state: RobotState | None, age_s: float, start: Pose, tolerance: StartTolerance) -> str | None:
@@ -78,7 +72,7 @@ def not_ready(state: RobotState | None, age_s: float, start: Pose, tolerance: St
         )
     x, y, theta = state.pose
     distance = math.hypot(x - start[0], y - start[1])
-    heading = abs(_angle(theta - start[2]))
+    heading = abs(wrap_angle(theta - start[2]))
     if distance > tolerance.position_m or heading > tolerance.heading_rad:
         return (
             f"at ({x:.2f}, {y:.2f}) m, {math.degrees(theta):.0f}°: {distance:.2f} m and {math.degrees(heading):.0f}° "

@@ -58,7 +58,9 @@ from comms.session import free_loopback_port
 from robot_agent.completion import parse_command_line
 from robot_agent.config.toml_reader import ConfigError
 from robot_agent.control.settings import table_i_column
-from robot_agent.geometry import LEADER, follower_reference
+from robot_agent.geometry import LEADER
+from robot_agent.geometry import start_pose as formation_start
+from robot_agent.geometry.angles import wrap_angle
 from tools.live_view import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError, RunLogFollower
 from tools.mcap_log import json_safe, path_poses, write_run
 from tools.readiness import StartTolerance, go_no_go, start_poses
@@ -166,10 +168,10 @@ def start_pose(scenario: Scenario, robot: int, rng: np.random.Generator) -> tupl
     (uniformly within the scenario's spread, as in the paper)."""
     if robot in scenario.start_poses:
         return scenario.start_poses[robot]
-    reference = follower_reference(scenario.fleet.path, scenario.fleet.formation, robot, 0.0, 0.0)
+    x, y, theta = formation_start(scenario.fleet.path, scenario.fleet.formation, robot)
     dx, dy = rng.uniform(-scenario.start_spread_m, scenario.start_spread_m, 2)
     dtheta = rng.uniform(-scenario.start_spread_rad, scenario.start_spread_rad)
-    return (float(reference.x + dx), float(reference.y + dy), float(reference.theta + dtheta))
+    return (float(x + dx), float(y + dy), float(theta + dtheta))
 
 
 def agent_command(scenario: Scenario, robot: int, index: int, file: FilePath, logs: FilePath, pose) -> list[str]:
@@ -219,7 +221,7 @@ class FleetWatch:
 
         return newest_states(self.states)
 
-    def start(self, robots: tuple[int, ...]) -> None:
+    def start(self) -> None:
         """The start command, as an operator's station sends it (``omni-fleet start``): one
         resume for every robot, stamped on the fleet clock (the leader is the time master)."""
         from comms.publisher import Identity
@@ -249,7 +251,7 @@ def start_tolerance(scenario: Scenario) -> StartTolerance:
     for robot, (x, y, theta) in scenario.start_poses.items():
         sx, sy, stheta = starts[robot]
         spread = max(spread, math.hypot(x - sx, y - sy))
-        heading = max(heading, abs(math.atan2(math.sin(theta - stheta), math.cos(theta - stheta))))
+        heading = max(heading, abs(wrap_angle(theta - stheta)))
     return StartTolerance(position_m=spread + 0.05, heading_rad=min(math.pi, heading + math.radians(5.0)))
 
 
@@ -299,7 +301,7 @@ def run_agents(
             )
         if _wait_until_ready(watch, scenario, processes):
             started = time.time()
-            watch.start(scenario.robots)
+            watch.start()
             _run(scenario, processes, show_progress)
     except KeyboardInterrupt:
         print("\nomni-sim: interrupted; stopping the agents", file=sys.stderr)

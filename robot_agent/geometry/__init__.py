@@ -6,10 +6,11 @@ The path and formation files are read by :mod:`robot_agent.config`.
   local projection).
 * :class:`Formation`: the followers' curvilinear offsets (p_i(s_c), q_i(s_c)) with quintic
   transitions (eqs. 1-3), and its safety check on a path.
-* :func:`follower_reference`: a follower's reference pose and velocities (eqs. 4-5).
+* :func:`follower_reference`: a follower's reference pose and velocities (eqs. 4-5), and
+  :func:`start_pose`: each robot's at s_c = 0.
 """
 
-from robot_agent.geometry.follower_reference import LEADER, FollowerReference, follower_reference
+from robot_agent.geometry.follower_reference import LEADER, FollowerReference, follower_reference, start_pose
 from robot_agent.geometry.formation import (
     Formation,
     FormationError,
@@ -29,4 +30,5 @@ __all__ = [
     "Projection",
     "SafetyLimits",
     "follower_reference",
+    "start_pose",
 ]

@@ -130,3 +130,9 @@ def follower_reference(
         p=out(np.asarray(offset.p)),
         q=out(np.asarray(q)),
     )
+
+
+def start_pose(path: Path, formation: Formation, robot: int) -> tuple[float, float, float]:
+    """Where ``robot`` starts: its reference at s_c = 0, at rest (the leader: the path's start;
+    follower i: its offsets (p_i, q_i) there, eqs. 4-5). x, y [m], θ [rad], field frame."""
+    return follower_reference(path, formation, robot, 0.0, 0.0).pose()
