@@ -42,6 +42,13 @@ CONSUMER_HEARTBEAT = 0x1016
 PRODUCER_HEARTBEAT = 0x1017
 IDENTITY = 0x1018
 AXIS_CONFIGURATION = 0x3000  # EPOS4 :05 main sensor resolution [inc/turn], :06 max system speed [rpm]
+POWER_SUPPLY = 0x2200  # EPOS4 :01 power supply voltage, UNSIGNED16, ro, not PDO-mappable (SUPPLY_VOLTAGE_UNIT_V)
+# The unit of 0x2200:01. maxon's DCF gives none; its firmware specification gives 0.1 V, which
+# this machine cannot confirm: the driver takes 0.1 V and refuses, as implausible, a reading above
+# the highest overvoltage limit the DCF allows (0x2201:02 HighLimit 58000 mV), which a drive that
+# reported in mV would give at any supply above 5.8 V.
+SUPPLY_VOLTAGE_UNIT_V = 0.1
+MAX_SUPPLY_V = 58.0
 GEAR_CONFIGURATION = 0x3003  # EPOS4 :01 reduction numerator, :02 denominator
 ENCODER_1 = 0x3010  # EPOS4 digital incremental encoder 1, :01 number of pulses
 RPDO_PARAMETERS = 0x1400

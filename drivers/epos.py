@@ -123,6 +123,9 @@ class EposBank:
         self._faults: list[DriveFault] = []
         self._warnings: list[str] = []
         self._lock = threading.Lock()
+        # One SDO transfer at a time: canopen's SDO client has no lock of its own, and the supply
+        # voltage is read from another thread than the loop's (robot_agent.runtime.supply_monitor).
+        self._sdo_lock = threading.Lock()
         self._started = False
         self._commanding = False  # bring-up done: the per-cycle checks apply
         self._stopped = True  # wheels held quick-stopped after a fault, until the next bring-up
@@ -452,6 +455,30 @@ class EposBank:
             )
         return found
 
+    def supply_voltage(self) -> float | None:
+        """The drives' supply voltage [V]: the lowest 0x2200:01 (:data:`drivers.cia402.
+        SUPPLY_VOLTAGE_UNIT_V`) of the drives whose heartbeat is alive, each by SDO; None when none
+        answers with a plausible value. Blocks for up to one SDO timeout per drive: for a thread
+        beside the loop (:mod:`robot_agent.runtime.supply_monitor`), never the loop itself."""
+        readings = []
+        for node_id in self.node_ids:
+            if not self._alive(node_id):
+                continue
+            try:
+                volts = self._sdo_read(node_id, cia402.POWER_SUPPLY, 1) * cia402.SUPPLY_VOLTAGE_UNIT_V
+            except DriveError as exc:
+                log.debug("%s", exc)
+                continue
+            if volts > cia402.MAX_SUPPLY_V:
+                log.warning(
+                    "EPOS node %d: supply voltage reads %.1f V (0x2200:01 taken in 0.1 V), above the EPOS4's "
+                    "%g V: ignored",
+                    node_id, volts, cia402.MAX_SUPPLY_V,
+                )  # fmt: skip
+                continue
+            readings.append(volts)
+        return min(readings) if readings else None
+
     def wheel_position(self, wheel: int) -> int:
         """Wheel ``wheel``'s (0-based) motor position now [increments], by SDO (0x6064)."""
         return self._sdo_read(self.node_ids[wheel], cia402.POSITION_ACTUAL, 0)
@@ -480,7 +507,8 @@ class EposBank:
 
     def _sdo_write(self, node_id: int, index: int, subindex: int, value: int, what: str) -> None:
         try:
-            self._variable(node_id, index, subindex).raw = value
+            with self._sdo_lock:
+                self._variable(node_id, index, subindex).raw = value
         except (canopen.SdoCommunicationError, canopen.SdoAbortedError, can.CanError, OSError) as exc:
             raise DriveError(
                 f"EPOS node {node_id}: {what}, 0x{index:04X}:{subindex:02X} = {value} failed: {exc}"
@@ -488,7 +516,8 @@ class EposBank:
 
     def _sdo_read(self, node_id: int, index: int, subindex: int) -> int:
         try:
-            return int(self._variable(node_id, index, subindex).raw)
+            with self._sdo_lock:
+                return int(self._variable(node_id, index, subindex).raw)
         except (canopen.SdoCommunicationError, canopen.SdoAbortedError, can.CanError, OSError) as exc:
             raise DriveError(f"EPOS node {node_id}: reading 0x{index:04X}:{subindex:02X} failed: {exc}") from None
 

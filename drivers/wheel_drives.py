@@ -140,6 +140,10 @@ class WheelDrives(Protocol):
     def identities(self) -> list[DriveIdentity]:
         """Who each started drive is, in wheel order; DriveError when one does not answer."""
 
+    def supply_voltage(self) -> float | None:
+        """The drives' supply (battery) voltage [V], None when unknown; may block for SDO
+        answers: never called from the loop's thread."""
+
     def wheel_position(self, wheel: int) -> int:
         """Wheel ``wheel``'s (0-based) encoder position now [increments], read from the drive."""
 

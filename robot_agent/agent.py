@@ -51,11 +51,13 @@ from robot_agent.runtime.memory_lock import IdleCollector, freeze_start_up_objec
 from robot_agent.runtime.run_log import RunLog
 from robot_agent.runtime.sdnotify import Notifier
 from robot_agent.runtime.state_schedule import StateSchedule
+from robot_agent.runtime.supply_monitor import SupplyMonitor
 from robot_agent.runtime.timing import SamplingPeriod
 from robot_agent.safety.commands import EMERGENCY_STOP, CommandLatch, CommandPolicy
 from robot_agent.safety.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
 from robot_agent.safety.proximity import ProximityGuard, ProximitySettings
 from robot_agent.safety.supervisor import Decision, Inputs, State, Supervisor, tracking_problem
+from robot_agent.safety.supply import SupplyWatch
 
 log = logging.getLogger("omni-agent")
 
@@ -139,6 +141,8 @@ class Agent:
             options.start_stopped,
             held=carried_over(self._carried),
         )
+        self.supply = SupplyWatch(config.drives.supply)
+        self._supply_monitor: SupplyMonitor | None = None  # from the drives' start on
         self._exit_reason = ""
         self.notifier = Notifier()
         stepped = any(kind == "clock" for _, kind, _ in options.sim_faults)
@@ -243,6 +247,7 @@ class Agent:
             # The drives last, right before the loop: from here on only the loop's own heartbeat
             # keeps them enabled (a follower may wait seconds above for the fleet clock).
             self.bank.start()
+            self._supply_monitor = SupplyMonitor(self.bank.supply_voltage).start()
             self.odometry.reset(self.odometry.pose, self.bank.read().angles)
             meter = CpuMeter(
                 self.hardware.is_simulation, self.hardware.agent_on_simulation, self.hardware.simulation_on_agent
@@ -328,7 +333,13 @@ class Agent:
     def _decide(self, sensed: Sensed, carried: Carried, shutdown: bool) -> Decision:
         """The decide step: the operators' commands latched, then the supervisor's decision on
         everything sensed and on what the last cycle left (its overruns, a blocked command)."""
-        commanded_stop = self.commands.cycle(sensed.received)
+        self.commands.cycle(sensed.received)
+        supply = self.supply.check(self.supply_voltage)
+        if supply.warning is not None:
+            log.warning("%s", supply.warning)
+        if supply.hold is not None:
+            self.commands.hold_for(supply.hold)
+        commanded_stop = self.commands.reason
         if self.commands.resumed:
             self.role.operator_resumed()
         if self.commands.placed is not None:
@@ -440,6 +451,11 @@ class Agent:
             blocked = tracking_problem(math.hypot(*solution.errors[0][:2]), self.config.supervisor)
         return blocked
 
+    @property
+    def supply_voltage(self) -> float | None:
+        """The drives' newest supply voltage [V] (None: not read yet, or no drive answered)."""
+        return self._supply_monitor.volts if self._supply_monitor is not None else None
+
     def _publish_state(self, now, estimate, reference_pose, errors, decision, solution, cycle_s, solve_ms) -> None:
         """This cycle's state message (:class:`comms.messages.RobotState`), stamped ``now``."""
         self._states.put(
@@ -458,6 +474,7 @@ class Agent:
             ran=self.supervisor.has_run,
             clock_synchronized=self._role_inputs.clock_synchronized,
             held_for=(self.commands.reason or "")[:MAX_REASON],
+            supply_voltage=self.supply_voltage,
         )
 
     def _telemetry(self, sensed: Sensed, decision: Decision, action: Action, cycle_s: float) -> None:
@@ -485,6 +502,7 @@ class Agent:
                 "dt": self.sampling.period,
                 "phases_ms": {name: value * 1e3 for name, value in {**sensed.phases, **action.phases}.items()},
                 "wheel_setpoints": [float(v) for v in action.wheels],
+                "supply_v": self.supply_voltage,
             }
             if sensed.operator_command is not None:
                 row["operator_command"] = sensed.operator_command
@@ -509,6 +527,8 @@ class Agent:
         watchdog mid-way, so the stop also lengthens the watchdog to ``STOP_WATCHDOG_S``); one that
         hangs is TimeoutStopSec's."""
         self.notifier.notify(STOPPING="1", WATCHDOG="1", WATCHDOG_USEC=str(round(STOP_WATCHDOG_S * 1e6)))
+        if self._supply_monitor is not None:
+            self._supply_monitor.close()  # its SDO reads end before the drives are disabled
         try:
             self.bank.close()
         except Exception:

@@ -46,20 +46,21 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 
 def _fault(text: str) -> tuple[float, str, float]:
-    """(seconds, kind, the drive's node id, the camera's or plans' outage [s] or the clock's step [s])."""
+    """(seconds, kind, the drive's node id, the camera's or plans' outage [s], the clock's step [s]
+    or the battery's open-circuit voltage [V])."""
     try:
         kind, rest = text.split("@")
         seconds, node = rest.split(":")
-        if kind not in ("overcurrent", "silence", "camera", "plans", "clock"):
+        if kind not in ("overcurrent", "silence", "camera", "plans", "clock", "supply"):
             raise ValueError
-        value = float(node) if kind in ("camera", "plans", "clock") else int(node)
+        value = float(node) if kind in ("camera", "plans", "clock", "supply") else int(node)
         if not (math.isfinite(float(seconds)) and math.isfinite(value)):
             raise ValueError
         return float(seconds), kind, value
     except ValueError:
         raise argparse.ArgumentTypeError(
             "expected overcurrent@SECONDS:NODE, silence@SECONDS:NODE, camera@SECONDS:OUTAGE_S, "
-            f"plans@SECONDS:OUTAGE_S or clock@SECONDS:STEP_S, got {text!r}"
+            f"plans@SECONDS:OUTAGE_S, clock@SECONDS:STEP_S or supply@SECONDS:VOLTS, got {text!r}"
         ) from None
 
 
@@ -119,8 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KIND@SECONDS:N",
         help="(--sim) inject a fault SECONDS after the robot first runs: a drive's overcurrent@3:2 or silence@5:1,"
         " or a camera without frames for OUTAGE_S seconds (0: for good), camera@4:2, or no leader plans reaching"
-        " this robot for OUTAGE_S seconds, plans@4:2, or this robot's clock jumping by STEP_S, clock@4:0.5"
-        " (repeatable)",
+        " this robot for OUTAGE_S seconds, plans@4:2, or this robot's clock jumping by STEP_S, clock@4:0.5,"
+        " or its battery going flat to VOLTS (open circuit), supply@4:19 (repeatable)",
     )
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     start = parser.add_mutually_exclusive_group()

@@ -173,6 +173,8 @@ class SimulatedHardware(Hardware):
             self.drives.inject_overcurrent(int(value), persistent=True)
         elif kind == "silence":
             self.drives.silence(int(value))
+        elif kind == "supply":  # value: the battery's open-circuit voltage [V]
+            self.drives.set_supply(value)
         elif kind in ("camera", "plans"):  # value: the outage [s], 0 for good
             outage = self.camera_dead if kind == "camera" else self.plans_cut
             outage.set()

@@ -440,3 +440,24 @@ def test_a_start_pose_at_negative_x_is_a_pose_not_an_option():
     assert args.start_pose == pytest.approx((-1.2, 0.5, -3.0)) and args.clock_drift == pytest.approx(-1e-5)
     assert join_negative_values(["--start-pose", "--sim"], ("--start-pose",)) == ["--start-pose", "--sim"]
     assert join_negative_values(["--start-pose", "-.5,0,0"], ("--start-pose",)) == ["--start-pose=-.5,0,0"]
+
+
+def test_a_flat_battery_holds_the_robot_and_it_stays_held_when_the_voltage_recovers(tmp_path):
+    """The pack goes to 21.6 V open circuit 2 s into the run: under load it sags below the hold
+    level (21.5 V), at rest it is back above it. The robot holds, and stays held: a battery that
+    recovers once the wheels stop must not set the robot off again by itself."""
+    leader, _ = configs(tmp_path)
+    process = sim_agent(
+        "leader", 0, leader, "--duration", "9", "--log-dir", str(tmp_path), "--sim-fault", "supply@2:21.6"
+    )
+    code, output = finish(process)
+    assert code == 0, output
+    assert "below the warning level 22.5 V" in output
+    assert re.search(r"supply 2\d\.\d V below 21\.5 V: charge or swap the battery \(stop 1\)", output), output
+    log = rows(tmp_path, 0)
+    running = [row for row in log if row["state"] == "running"]
+    assert running and all(row["supply_v"] is None or row["supply_v"] > 22.5 for row in running[:50])
+    held = next(i for i, row in enumerate(log) if row["state"] == "stopped_by_command")
+    assert all(row["state"] == "stopped_by_command" for row in log[held:])
+    assert all(row["wheel_setpoints"] == [0.0, 0.0, 0.0] for row in log[held + 2 :])
+    assert log[-1]["supply_v"] > 21.5  # recovered at rest, and still held

@@ -328,3 +328,30 @@ def test_the_sync_can_be_sent_after_the_setpoints(rig, monkeypatch):
     sent.clear()
     bank.set_wheel_speeds(np.zeros(3))
     assert 0x080 in sent and sent.index(0x080) > max(sent.index(i) for i in (0x201, 0x202, 0x203))
+
+
+def test_the_supply_voltage_is_read_from_the_drives_and_sags_with_load(rig):
+    drives, bank = rig
+    at_rest = bank.supply_voltage()
+    assert at_rest is not None and 23.9 <= at_rest <= 24.0  # 24 V behind 0.2 Ω at the idle 0.2 A
+    target = np.array([30.0, 30.0, 30.0])  # rad/s: 3440 rpm per motor at the rig's gearing
+    assert wait_until(
+        lambda: np.allclose(drives.motor_velocities(), GEARING.motor_rpm(target), rtol=0.01),
+        1.0,
+        action=lambda: bank.set_wheel_speeds(target),
+    )
+    loaded = bank.supply_voltage()
+    assert loaded is not None and loaded < at_rest - 1.0
+    drives.set_supply(19.0)  # a flat pack
+    flat = bank.supply_voltage()
+    assert flat is not None and flat < 19.0
+    bank.set_wheel_speeds(np.zeros(3))
+
+
+def test_a_supply_reading_in_another_unit_is_refused_not_taken(rig):
+    """0x2200:01 is read in 0.1 V; a drive that reported mV would read 240 V for a 24 V supply:
+    above the EPOS4's highest overvoltage limit (58 V) it is no reading at all."""
+    drives, bank = rig
+    for node in drives.nodes.values():
+        node._supply_voltage = lambda: 2400.0  # 24 000 in 0.1 V units: what 24 V in mV would look like
+    assert bank.supply_voltage() is None

@@ -112,6 +112,8 @@ VALUES: dict[tuple[str, str, str], str] = {
     ("robot", "drives", "serial_numbers"): "[11, 12, 13]",
     ("robot", "drives", "heartbeat_timeout_ms"): "300",
     ("robot", "drives", "sdo_timeout_ms"): "600",
+    ("robot", "drives", "low_supply_warning_v"): "22.0",
+    ("robot", "drives", "low_supply_hold_v"): "20.0",
     ("robot", "camera", "source"): '"file"',
     ("robot", "camera", "device"): '"/dev/video2"',
     ("robot", "camera", "model"): '"camera.toml"',

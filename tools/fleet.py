@@ -241,11 +241,14 @@ def build_parser() -> argparse.ArgumentParser:
 def format_state(state: RobotState, age: float) -> str:
     x, y, theta = state.pose
     ex, ey, etheta = state.errors
+    supply = f"{state.supply_voltage:4.1f} V" if state.supply_voltage is not None else "  ? V"
+    held = f"  held: {state.held_for}" if state.held_for else ""
     return printable(
         f"robot {state.sender}  {state.role:8s} {state.safety_state:18s} "
         f"pose ({x:+6.2f}, {y:+6.2f}, {theta:+5.2f})  error ({ex * 100:+5.1f} cm, {ey * 100:+5.1f} cm, "
         f"{etheta:+5.2f} rad)  confidence {state.confidence:.2f}  solve {state.solve_ms:4.1f} ms  "
-        f"cycle {state.cycle_ms:4.1f} ms  {state.solver_status}  stop {state.latch}  seen {age:.1f} s ago"
+        f"cycle {state.cycle_ms:4.1f} ms  {state.solver_status}  battery {supply}  stop {state.latch}  "
+        f"seen {age:.1f} s ago{held}"
     )
 
 

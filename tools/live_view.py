@@ -202,12 +202,22 @@ def layout(robots: Sequence[int] = (0, 1, 2)) -> foxglove.layouts.Layout:
             ]
         ),
     )
+    battery = fl.PlotPanel(
+        title="battery [V]",
+        config=fl.PlotConfig(
+            paths=[
+                fl.PlotSeries(value=f"/robot{robot}/telemetry.supply_v", label=f"robot {robot}") for robot in robots
+            ],
+            show_legend=True,
+        ),
+    )
     graphs = fl.SplitContainer(
         direction="column",
         items=[
             fl.SplitItem(proportion=2, content=plot("pose errors (Fig. 7)", "errors", ("x_e", "y_e", "θ_e"))),
             fl.SplitItem(proportion=2, content=plot("commands (Fig. 8)", "command", ("u", "v", "ω"))),
             fl.SplitItem(proportion=1, content=states),
+            fl.SplitItem(proportion=1, content=battery),
         ],
     )
     content = fl.SplitContainer(
@@ -241,6 +251,8 @@ def state_row(state) -> dict:
         "errors": list(state.errors),
         "cycle_ms": state.cycle_ms,
         "solve_ms": state.solve_ms,
+        "confidence": state.confidence,
+        "supply_v": state.supply_voltage,
     }
 
 

@@ -57,6 +57,8 @@ SCHEMAS = {
             "dt": {"type": "number", "description": "the sampling period δ_k [s]"},
             "clock_error_ms": {"type": "number"},
             "s": {"type": "number", "description": "the leader's path parameter [m]"},
+            "confidence": {"type": "number", "description": "the localization's confidence (0..1)"},
+            "supply_v": {"type": ["number", "null"], "description": "the drives' supply voltage [V]"},
         },
     },
 }

@@ -132,7 +132,12 @@ def robot_table(
             "connect": connect + watch,
             "multicast_scouting": False,
         },
-        "drives": {"node_ids": [1, 2, 3], "heartbeat_timeout_ms": SIM_HEARTBEAT_TIMEOUT_MS},
+        "drives": {
+            "node_ids": [1, 2, 3],
+            "heartbeat_timeout_ms": SIM_HEARTBEAT_TIMEOUT_MS,
+            "low_supply_warning_v": 22.5,
+            "low_supply_hold_v": 21.5,
+        },
     }
 
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import can
 import numpy as np
 
+from drivers.sim.battery import SimulatedBattery
 from drivers.sim.epos import DEFAULT_DCF, MotorSettings, SimulatedEpos, SimulatedNetwork
 
 log = logging.getLogger(__name__)
@@ -49,6 +50,8 @@ class SimulatedDrives:
             Every frame and every read steps them anyway, so a SYNC samples the motors at the
             SYNC and a new target acts from its frame's arrival.
         seed: seed of the random faults (dropped frames, encoder noise).
+        battery: the pack all the drives run on (:mod:`drivers.sim.battery`); its voltage sags
+            as their motors turn, and :meth:`set_supply` makes it low.
     """
 
     def __init__(
@@ -61,15 +64,20 @@ class SimulatedDrives:
         clock_period: float = 0.02,
         seed: int = 0,
         dcf: Path = DEFAULT_DCF,
+        battery: SimulatedBattery | None = None,
     ) -> None:
         self.bus = bus
+        self.battery = battery or SimulatedBattery()
         self.step_period = step_period
         self.clock_period = clock_period
         self._rng = np.random.default_rng(seed)
         self.network = SimulatedNetwork(bus, self._passes, self._step_for_frame)
         self.network.NOTIFIER_CYCLE = 0.1
         motor = motor or MotorSettings()
-        self.nodes = {node_id: SimulatedEpos(self.network, node_id, motor, self._rng, dcf) for node_id in node_ids}
+        self.nodes = {
+            node_id: SimulatedEpos(self.network, node_id, motor, self._rng, dcf, self._supply_voltage)
+            for node_id in node_ids
+        }
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._step_lock = threading.Lock()
@@ -168,7 +176,14 @@ class SimulatedDrives:
         """True motor speeds [rpm], in node order."""
         return np.array([node.velocity_rpm for node in self.nodes.values()])
 
+    def _supply_voltage(self) -> float:
+        return self.battery.voltage(node.velocity_rpm for node in self.nodes.values())
+
     # -- fault injection ---------------------------------------------------------------------------
+    def set_supply(self, volts: float) -> None:
+        """The battery's open-circuit voltage [V]: a low value is a flat battery."""
+        self.battery.set_open_circuit(volts)
+
     def inject_error(self, node_id: int, code: int, persistent: bool = False) -> None:
         """EPOS4 error ``code`` on ``node_id``, with maxon's reaction (:mod:`drivers.epos4_errors`);
         ``persistent`` keeps its cause until :meth:`clear_error` (fault resets fail until then)."""

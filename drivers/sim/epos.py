@@ -45,6 +45,7 @@ import math
 import struct
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -120,8 +121,11 @@ class SimulatedEpos:
         motor: MotorSettings,
         rng: np.random.Generator,
         dcf: Path = DEFAULT_DCF,
+        supply_voltage: Callable[[], float] = lambda: 24.0,
     ) -> None:
+        """``supply_voltage``: the voltage at the drive's power input now [V] (0x2200:01)."""
         self.node_id = node_id
+        self._supply_voltage = supply_voltage
         self.motor = motor
         self._rng = rng
         self._lock = threading.RLock()
@@ -288,6 +292,8 @@ class SimulatedEpos:
             return self.motor.encoder_counts_per_turn
         if index == cia402.AXIS_CONFIGURATION and subindex == 6:
             return self.max_system_speed_rpm
+        if index == cia402.POWER_SUPPLY and subindex == 1:
+            return min(0xFFFF, round(self._supply_voltage() / cia402.SUPPLY_VOLTAGE_UNIT_V))
         if index == cia402.ENCODER_1 and subindex == 1:
             return self.motor.encoder_counts_per_turn // 4
         return None

@@ -108,6 +108,7 @@ from robot_agent.control.settings import (
 from robot_agent.geometry import Formation, FormationError, Path, SafetyLimits
 from robot_agent.runtime.timing import SamplingSettings
 from robot_agent.safety.supervisor import SupervisorSettings
+from robot_agent.safety.supply import SupplyLimits
 
 _COMMON_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 _NETWORK, _DRIVES = NetworkTable(), DrivesTable()  # the files' defaults are the run-time defaults
@@ -223,6 +224,7 @@ class DrivesConfig:
     misses the host's heartbeat that long quick-stops by itself (0x1016), and the host faults a
     drive whose heartbeat is missing that long. ``sdo_timeout_ms``: how long the host waits for a
     drive's SDO answer (an EPOS4 answers within a millisecond; a slow host's own threads may not).
+    ``supply``: the battery's thresholds (:class:`robot_agent.safety.supply.SupplyLimits`).
     """
 
     backend: str = _DRIVES.backend
@@ -231,6 +233,7 @@ class DrivesConfig:
     serial_numbers: tuple[int, int, int] | None = None
     heartbeat_timeout_ms: int = _DRIVES.heartbeat_timeout_ms
     sdo_timeout_ms: int = _DRIVES.sdo_timeout_ms
+    supply: SupplyLimits = field(default_factory=SupplyLimits)
 
 
 @dataclass(frozen=True)
@@ -501,6 +504,11 @@ def drives_from_table(table: DrivesTable, place: Place) -> DrivesConfig:
         raise place.error("node_ids", problems[0])
     if table.serial_numbers is not None and any(value < 0 for value in table.serial_numbers):
         raise place.error("serial_numbers", "serial numbers are non-negative integers")
+    warning, hold = table.low_supply_warning_v, table.low_supply_hold_v
+    if warning is not None and hold is not None and hold >= warning:
+        raise place.error(
+            "low_supply_hold_v", f"{hold:g} V: must be below low_supply_warning_v ({warning:g} V), or it never warns"
+        )
     return DrivesConfig(
         backend=table.backend,
         can=table.can,
@@ -508,6 +516,7 @@ def drives_from_table(table: DrivesTable, place: Place) -> DrivesConfig:
         serial_numbers=table.serial_numbers,
         heartbeat_timeout_ms=table.heartbeat_timeout_ms,
         sdo_timeout_ms=table.sdo_timeout_ms,
+        supply=SupplyLimits(warning_v=warning, hold_v=hold),
     )
 
 

@@ -249,6 +249,12 @@ class DrivesTable(Schema, frozen=True):
         int, Meta(ge=100, le=5000, description="a drive without the host's heartbeat this long stops by itself")
     ] = 250
     sdo_timeout_ms: Annotated[int, Meta(ge=50, le=10_000, description="how long to wait for an SDO answer")] = 500
+    low_supply_warning_v: (
+        Annotated[float, Meta(gt=0.0, le=58.0, description="a supply voltage below this is warned about [V]")] | None
+    ) = None
+    low_supply_hold_v: (
+        Annotated[float, Meta(gt=0.0, le=58.0, description="below this the robot holds until a resume [V]")] | None
+    ) = None
 
 
 class CameraTable(Schema, frozen=True):

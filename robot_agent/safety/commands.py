@@ -19,6 +19,8 @@ The rules (an emergency stop is never lost):
   number).
 * ``start_stopped`` (or ``held``, a stop carried over a restart): the robot begins held, as
   latch 1 of its new incarnation, so only a resume that saw this incarnation moves it.
+* A **hold of the robot's own** (:meth:`CommandLatch.hold_for`: a flat battery) latches as a
+  stop does, and is cleared the same way: by a resume that acknowledges it.
 * A **place** (an operator telling the robot the pose it stands at) is taken, under the rules of
   a stop, only while a command holds the robot: a robot that drives is not re-localized under
   its own wheels. It neither latches nor clears a stop.
@@ -100,6 +102,14 @@ class CommandLatch:
                 else:
                     self.placed = command.pose
         return self.reason
+
+    def hold_for(self, reason: str) -> None:
+        """A stop the robot latches itself (``reason``, for the state and the log): an emergency
+        stop in force stays the reason shown."""
+        log.warning("%s (stop %d)", reason, self.latch + 1)
+        if self.reason != "emergency stop":
+            self.reason = reason
+        self.latch += 1
 
     def _latch(self, reason: str, command: Command) -> None:
         if self.reason != reason:
