@@ -26,8 +26,9 @@ import msgspec
 
 # 2: the envelope carries the sender's incarnation; 3: latches and their acknowledgements; 4: a
 # state says whether its robot ran in this incarnation; 5: a state says whether its clock is
-# synchronized, why a command holds it and its supply voltage, and a command may carry a pose.
-SCHEMA_VERSION = 5
+# synchronized, why a command holds it and its supply voltage, and a command may carry a pose;
+# 6: a command may carry a body velocity (an operator driving a held robot).
+SCHEMA_VERSION = 6
 ROLE_NAMES = ("leader", "follower")  # RobotState.role; robot_agent.formation.roles has a class for each
 
 
@@ -47,7 +48,9 @@ MAX_COORDINATE = 1e4  # m: poses lie within ±10 km of the field's origin
 MAX_ROBOT_ID = 255
 MAX_INCARNATION = 2**63 - 1
 MAX_LATCH = 2**31 - 1
-COMMAND_ACTIONS = ("stop", "resume", "emergency_stop", "place")
+COMMAND_ACTIONS = ("stop", "resume", "emergency_stop", "place", "drive", "home")
+MAX_DRIVE_SPEED = 2.0  # m/s: a drive command's |u|, |v| beyond this is corrupt (the robot bounds it far lower)
+MAX_DRIVE_YAW_RATE = 10.0  # rad/s: the same for its |ω|
 MAX_REASON = 200  # characters of RobotState.held_for
 MAX_VOLTAGE = 200.0  # V: a supply voltage beyond this is corrupt
 ALL_ROBOTS = -1
@@ -151,7 +154,9 @@ class Command(msgspec.Struct, tag="cmd", array_like=True, frozen=True):
     names in ``acknowledges`` the latch of each robot it resumes, as that robot's state showed
     it to the operator; a robot whose newest stop it does not name stays stopped, whatever the
     clocks say. A place tells one held robot the ``pose`` it stands at (x, y [m], θ [rad], field
-    frame), as an operator measured it."""
+    frame), as an operator measured it. A drive moves one held robot at the ``velocity`` (u, v
+    [m/s], ω [rad/s], body frame) for a moment (robot_agent.control.manual: a dead-man); a home
+    sends a held robot to its formation start pose, which it knows."""
 
     version: int
     fleet: str
@@ -163,6 +168,7 @@ class Command(msgspec.Struct, tag="cmd", array_like=True, frozen=True):
     target: int
     acknowledges: tuple[Acknowledgement, ...] = ()
     pose: tuple[float, float, float] | None = None
+    velocity: tuple[float, float, float] | None = None
 
 
 class ClockRequest(msgspec.Struct, tag="clock?", array_like=True, frozen=True):
@@ -297,6 +303,13 @@ def _validate(message: Message) -> None:
                 raise InvalidMessage("a place command is for one robot, not all")
             _within("pose", -MAX_COORDINATE, MAX_COORDINATE, *message.pose[:2])
             _finite("pose", message.pose[2])
+        if (message.action == "drive") != (message.velocity is not None):
+            raise InvalidMessage("a drive command carries a velocity, and only a drive command does")
+        if message.velocity is not None:
+            if message.target == ALL_ROBOTS:
+                raise InvalidMessage("a drive command is for one robot, not all")
+            _within("velocity", -MAX_DRIVE_SPEED, MAX_DRIVE_SPEED, *message.velocity[:2])
+            _within("yaw rate", -MAX_DRIVE_YAW_RATE, MAX_DRIVE_YAW_RATE, message.velocity[2])
     elif isinstance(message, ClockReply):
         _within("clock", 0.0, MAX_TIME, message.t1, message.t2, message.t3)
     elif isinstance(message, ClockRequest):

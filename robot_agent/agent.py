@@ -40,6 +40,7 @@ from comms.session import open_session
 from drivers.odometry import WheelOdometry
 from localization.localizer import Localizer
 from robot_agent.config.robot import RobotConfig
+from robot_agent.control.manual import ManualMotion
 from robot_agent.control.mpc import Solution
 from robot_agent.cycle import Action, Carried, Sensed
 from robot_agent.formation.roles import ROLES, Role, RoleContext, RoleInputs
@@ -53,7 +54,7 @@ from robot_agent.runtime.sdnotify import Notifier
 from robot_agent.runtime.state_schedule import StateSchedule
 from robot_agent.runtime.supply_monitor import SupplyMonitor
 from robot_agent.runtime.timing import SamplingPeriod
-from robot_agent.safety.commands import EMERGENCY_STOP, CommandLatch, CommandPolicy
+from robot_agent.safety.commands import DRIVE, EMERGENCY_STOP, CommandLatch, CommandPolicy
 from robot_agent.safety.hold_file import UNCLEAN_EXIT, HoldFile, carried_over
 from robot_agent.safety.proximity import ProximityGuard, ProximitySettings
 from robot_agent.safety.supervisor import Decision, Inputs, State, Supervisor, tracking_problem
@@ -142,6 +143,8 @@ class Agent:
             held=carried_over(self._carried),
         )
         self.supply = SupplyWatch(config.drives.supply)
+        self.manual = ManualMotion()  # an operator's drive or home of the held robot
+        self._home = self._default_start()
         self._supply_monitor: SupplyMonitor | None = None  # from the drives' start on
         self._exit_reason = ""
         self.notifier = Notifier()
@@ -339,6 +342,7 @@ class Agent:
             log.warning("%s", supply.warning)
         if supply.hold is not None:
             self.commands.hold_for(supply.hold)
+        self._take_motion(supply.hold is not None, sensed.start)
         commanded_stop = self.commands.reason
         if self.commands.resumed:
             self.role.operator_resumed()
@@ -364,6 +368,7 @@ class Agent:
                 cycle_gap_s=sensed.gap_s,
                 shutdown_requested=shutdown,
                 commanded_stop=commanded_stop,
+                operator_motion=self.manual.kind,
             )
         )
         if decision.transition is not None:
@@ -377,6 +382,21 @@ class Agent:
             self._wait_logged = sensed.start
         carried.may_move = decision.may_move
         return decision
+
+    def _take_motion(self, latched: bool, now: float) -> None:
+        """An operator's drive or home taken this cycle starts (or renews) the motion; any stop,
+        resume or hold of the robot's own ends one under way."""
+        if self.commands.changed or latched or not self.commands.holding:
+            self.manual.cancel()
+        moved = self.commands.moved
+        if moved is None or latched:
+            return
+        if moved.action == DRIVE and moved.velocity is not None:
+            self.manual.drive(moved.velocity, now)
+        elif moved.action != DRIVE and self.manual.kind != "home":
+            x, y, theta = self._home
+            log.warning("home: to the start pose (%.3f m, %.3f m, %.1f°)", x, y, math.degrees(theta))
+            self.manual.home(self._home)
 
     def _stop_driving(self, sensed: Sensed, decision: Decision) -> int:
         """The supervisor stops the robot: quick stop, and one last state so that the others hear
@@ -398,6 +418,8 @@ class Agent:
         wheels' setpoints sent (zeros unless applied)."""
         phases: dict[str, float] = {}
         wheels = np.zeros(len(self.bank.node_ids))
+        if decision.state is State.MANUAL:
+            return self._act_manual(sensed, carried, wheels, phases)
         solution, blocked, applied, unable = None, None, False, carried.unable
         if decision.solve:
             mark = time.monotonic()
@@ -416,6 +438,28 @@ class Agent:
         phases["can"] = time.monotonic() - mark
         carried.drove, carried.blocked, carried.unable = applied, blocked, unable
         return Action(wheels, solution, applied, blocked, unable, phases)
+
+    def _act_manual(self, sensed: Sensed, carried: Carried, wheels, phases: dict[str, float]) -> Action:
+        """The act step of an operator's motion (robot_agent.control.manual): its velocity, unless
+        it closes on a robot that stands, through eq. 7; the NMPC rests and the leader's virtual
+        vehicle stands."""
+        velocity = self.manual.command(sensed.pose, time.monotonic())
+        blocked = None
+        if self.manual.arrived:
+            log.warning("home: at the start pose, held for the start")
+            self.role.homed(sensed.pose)
+            self.manual.arrived = False
+        if velocity is not None:
+            blocked = self.proximity.blocks(sensed.pose, velocity, time.monotonic())
+            if blocked is None:
+                wheels = self.kinematics.wheel_speeds(*velocity)
+        self.role.idle(sensed.now)
+        mark = time.monotonic()
+        self.bank.set_wheel_speeds(wheels, sync=False)
+        phases["can"] = time.monotonic() - mark
+        carried.drove, carried.blocked, carried.unable = False, None, False
+        manual = velocity if velocity is not None and blocked is None else None
+        return Action(wheels, None, False, blocked, False, phases, manual=manual)
 
     def _report(self, sensed: Sensed, decision: Decision, action: Action, carried: Carried) -> None:
         """The report step: the state message when due, the run-log row, and systemd: READY once
@@ -506,6 +550,8 @@ class Agent:
             }
             if sensed.operator_command is not None:
                 row["operator_command"] = sensed.operator_command
+            if action.manual is not None:
+                row["manual_command"] = [float(v) for v in action.manual]
             if solution is not None:
                 row["command"] = [float(v) for v in solution.command]
                 row["errors"] = list(errors)

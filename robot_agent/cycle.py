@@ -71,6 +71,7 @@ class Action:
         blocked: why a solution's command was not applied (supervisor.Inputs.command_blocked).
         unable: the NMPC could not control (supervisor.Inputs.nmpc_unable).
         phases: the act step's parts [s] (``nmpc`` when it solved, ``can``).
+        manual: the operator's body velocity sent instead (u, v [m/s], ω [rad/s]), if one was.
     """
 
     wheels: NDArray
@@ -79,6 +80,7 @@ class Action:
     blocked: str | None
     unable: bool
     phases: dict[str, float]
+    manual: tuple[float, float, float] | None = None
 
 
 @dataclass

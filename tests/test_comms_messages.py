@@ -85,6 +85,8 @@ MESSAGES = [
     state(latch=3),
     command(),
     command(action="resume", acknowledges=(Acknowledgement(1, 77, 3), Acknowledgement(2, 78, 0))),
+    command(action="drive", target=2, velocity=(0.1, -0.2, 0.5)),
+    command(action="home", target=1),
     ClockRequest(version=SCHEMA_VERSION, fleet="lab", sender=1, incarnation=11, seq=5, t1=100.25),
     ClockReply(version=SCHEMA_VERSION, fleet="lab", sender=0, incarnation=7, seq=5, t1=100.25, t2=100.5, t3=100.5001),
 ]
@@ -133,6 +135,11 @@ def raw(message) -> bytes:
         (raw(command(action="self_destruct")), "unknown command"),
         (raw(command(action="stop", target=-5)), "command target -5"),
         (raw(command(stamp=math.inf)), "stamp inf outside"),
+        (raw(command(action="drive", target=1)), "a drive command carries a velocity"),
+        (raw(command(action="stop", target=1, velocity=(0.0, 0.0, 0.0))), "only a drive command does"),
+        (raw(command(action="drive", velocity=(0.1, 0.0, 0.0))), "a drive command is for one robot"),
+        (raw(command(action="drive", target=1, velocity=(math.nan, 0.0, 0.0))), "velocity nan outside"),
+        (raw(command(action="drive", target=1, velocity=(0.0, 0.0, 50.0))), "yaw rate 50.0 outside"),
         (encode(plan())[:-3], "malformed"),
         (encode(plan()) + b"\x00", "malformed"),
         (b"", "malformed"),
@@ -283,6 +290,17 @@ WIRE_BYTES = {
         "Command": "9ba3636d6405a36c6162ccc80905cb4029000000000000a6726573756d65ff9193020802c0",
         "ClockRequest": "97a6636c6f636b3f05a36c6162010a06cb400c000000000000",
         "ClockReply": "99a6636c6f636b2105a36c6162000706cb400c000000000000cb4028800000000000cb4029000000000000",
+    },
+    6: {
+        "LeaderPlan": "9ca4706c616e06a36c6162000703cb4029000000000000cb3ff400000000000092cb3fd999999999999acb3fd8000000"
+        "000000cb3fa999999999999a93cb3fe0000000000000cbbfd0000000000000cb3ff000000000000002",
+        "RobotState": "dc0016a5737461746506a36c6162020804cb4029000000000000a8666f6c6c6f77657293cb3fe0000000000000cbbfd"
+        "0000000000000cb3ff000000000000093cb3fe0000000000000cbbfd0000000000000cb3ff000000000000093cb00000000000000"
+        "00cb3fc0000000000000cb0000000000000000cb3fe8000000000000cb4020000000000000cb3fe0000000000000a76f7074696d61"
+        "6c01a772756e6e696e6702c3c2ae656d657267656e63792073746f70cb4038800000000000",
+        "Command": "9ca3636d6406a36c6162ccc80905cb4029000000000000a6726573756d65ff9193020802c0c0",
+        "ClockRequest": "97a6636c6f636b3f06a36c6162010a06cb400c000000000000",
+        "ClockReply": "99a6636c6f636b2106a36c6162000706cb400c000000000000cb4028800000000000cb4029000000000000",
     },
 }
 

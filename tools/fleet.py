@@ -4,6 +4,8 @@
     omni-fleet [--config FILE] start [--robot ID ...] [--tolerance M] [--heading-tolerance DEG]
                                      [--min-confidence C] [--wait S]
     omni-fleet [--config FILE] place ROBOT X,Y,THETA [--wait S]
+    omni-fleet [--config FILE] home [--wait S]
+    omni-fleet [--config FILE] drive ROBOT [--speed M_S] [--yaw-rate RAD_S]
     omni-fleet [--config FILE] stop|resume|estop [--robot ID] [--wait S]
     omni-fleet [--config FILE] live [--live-host ADDR] [--live-port N] [--duration S]
     omni-fleet [--config FILE] access-control
@@ -38,7 +40,8 @@ its formation start pose, no emergency stop latched; it prints one line per robo
 ready and exits 1, else resumes them all with one command and waits for each to confirm. Every
 agent on a robot comes up held for it. ``place`` tells one held robot the pose it stands at
 (x, y [m], θ [rad], field frame), as an operator measured it: its localization starts again
-there.
+there. ``home`` drives every held robot back to its formation start pose, and ``drive ROBOT``
+moves one held robot from the keyboard, with a dead-man (``tools/fleet_motion.py``).
 
 ``estop`` is sent at once, to the emergency-stop topic that every fleet member may use, and
 holds the robots until a resume. ``stop`` and ``resume`` come from the station's operator id
@@ -231,6 +234,23 @@ def build_parser() -> argparse.ArgumentParser:
         "pose", type=pose_argument, metavar="X,Y,THETA", help="where it stands: x, y [m], θ [rad], field frame"
     )
     place.add_argument("--wait", type=float, default=3.0, help="wait this long for the robot to confirm [s]")
+    home = commands.add_parser(
+        "home",
+        help="drive every held robot to its formation start pose, keeping the robots apart",
+        parents=[common],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    home.add_argument("--wait", type=float, default=3.0, help="wait this long for the robots' states [s]")
+    drive = commands.add_parser(
+        "drive",
+        help="move one held robot from the keyboard (w/s, a/d, q/e; a key moves it for 0.3 s)",
+        parents=[common],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    drive.add_argument("robot", type=int, metavar="ROBOT", help="the robot's id")
+    drive.add_argument("--speed", type=float, default=0.2, metavar="M_S", help="the speed of w/s/a/d [m/s]")
+    drive.add_argument("--yaw-rate", type=float, default=0.5, metavar="RAD_S", help="the turn rate of q/e [rad/s]")
+    drive.add_argument("--wait", type=float, default=3.0, help="wait this long for the robot's state [s]")
     for name, action in ACTIONS.items():
         command = commands.add_parser(name, help=f"send {action} and wait for the robots to confirm", parents=[common])
         command.add_argument("--robot", type=int, default=ALL_ROBOTS, help="one robot's id (default: all)")
@@ -639,6 +659,12 @@ def main(argv: list[str] | None = None) -> int:
             return start_command(session, station, args)
         if args.command == "place":
             return place_command(session, station, args)
+        if args.command in ("home", "drive"):
+            from tools import fleet_motion  # it builds on this module's helpers
+
+            return (fleet_motion.home_command if args.command == "home" else fleet_motion.drive_command)(
+                session, station, args
+            )
         return command_command(session, station, args)
     finally:
         session.close()

@@ -66,11 +66,11 @@ class LeaderProgress:
         """A write is due: the last one is at least ``PERIOD_S`` old at monotonic ``now``."""
         return (time.monotonic() if now is None else now) - self._written_at >= PERIOD_S
 
-    def record(self, s: float, now: float | None = None, followers: Iterable[int] = ()) -> None:
+    def record(self, s: float, now: float | None = None, followers: Iterable[int] = (), force: bool = False) -> None:
         """Keep ``s`` [m] and the ``followers`` that have run for the next start, if a write is
-        :meth:`due`; never raises."""
+        :meth:`due` (or ``force``: a new run from the start, written now); never raises."""
         now = time.monotonic() if now is None else now
-        if not self.due(now) or not math.isfinite(s):
+        if not (force or self.due(now)) or not math.isfinite(s):
             return
         self._written_at = now
         temporary = self.path.with_suffix(".tmp")

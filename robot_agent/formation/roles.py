@@ -81,6 +81,11 @@ class Role(Protocol):
         """A cycle in which the robot may not move (its wheels are told zero), at fleet time ``now``."""
         ...
 
+    def homed(self, pose: tuple[float, float, float]) -> None:
+        """The robot arrived at its start pose by an operator's home (the leader's next run
+        starts from the path's start)."""
+        ...
+
     def operator_resumed(self) -> None:
         """An operator's resume reached this robot (robot_agent.safety.commands took it)."""
         ...
@@ -205,6 +210,14 @@ class LeaderRole:
     def operator_resumed(self) -> None:
         pass
 
+    def homed(self, pose: tuple[float, float, float]) -> None:
+        """Back at the start pose: the next run starts from the path's start (s near 0), as the
+        next start of the leader's process would, and its progress file says so."""
+        s = self.controller.reset(pose, s_guess=0.0)
+        log.info("home: the virtual vehicle starts again from s = %.2f m", s)
+        if self.progress is not None:
+            self.progress.record(s, followers=self.followers.ran(), force=True)
+
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None:
         row["desired_speed"] = self.speed.speed
         if self.pace_reason is not None:
@@ -309,6 +322,9 @@ class FollowerRole:
 
     def idle(self, now: float) -> None:
         """Nothing to do: the reference comes from the leader's plans."""
+
+    def homed(self, pose: tuple[float, float, float]) -> None:
+        """Nothing: its reference comes from the leader's plans, wherever the leader is."""
 
     def operator_resumed(self) -> None:
         """The operator vouches for the leader: its next incarnation is followed wherever it starts."""

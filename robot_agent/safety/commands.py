@@ -24,6 +24,10 @@ The rules (an emergency stop is never lost):
 * A **place** (an operator telling the robot the pose it stands at) is taken, under the rules of
   a stop, only while a command holds the robot: a robot that drives is not re-localized under
   its own wheels. It neither latches nor clears a stop.
+* A **drive** or a **home** (an operator moving a held robot: robot_agent.control.manual) is taken
+  under the same rules, only while a command other than an emergency stop holds the robot, and a
+  drive only when it is at most ``max_drive_age`` old (a drive that waited in a queue is not
+  driven on). Neither latches nor clears a stop; any stop or resume taken ends the motion.
 
 Each refusal is counted by reason in ``refused``.
 """
@@ -43,6 +47,8 @@ EMERGENCY_STOP = "emergency_stop"
 STOP = "stop"
 RESUME = "resume"
 PLACE = "place"
+DRIVE = "drive"
+HOME = "home"
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,7 @@ class CommandPolicy:
     operators: frozenset[int]
     max_age: float = 5.0
     max_future: float = 0.2
+    max_drive_age: float = 0.3  # the dead-man of robot_agent.control.manual [s]
 
     @staticmethod
     def of(operators: Collection[int], max_age: float = 5.0, max_future: float = 0.2) -> CommandPolicy:
@@ -78,6 +85,8 @@ class CommandLatch:
         self.refused: Counter[str] = Counter()
         self.resumed = False  # the last cycle took a resume that acknowledged this robot's state
         self.placed: tuple[float, float, float] | None = None  # the last cycle's place, if it took one
+        self.moved: Command | None = None  # the last cycle's newest drive or home taken
+        self.changed = False  # the last cycle took a stop or a resume (a motion under way ends)
 
     @property
     def holding(self) -> bool:
@@ -86,7 +95,8 @@ class CommandLatch:
     def cycle(self, received: Iterable[tuple[Command, float]]) -> str | None:
         """Apply this cycle's commands, in order, each with this robot's fleet time when it
         arrived; returns the reason the robot is held (None: not held by a command)."""
-        self.resumed, self.placed = False, None
+        self.resumed, self.placed, self.moved = False, None, None
+        latch, reason = self.latch, self.reason
         for command, arrived in received:
             if command.action == EMERGENCY_STOP:
                 self._latch("emergency stop", command)
@@ -101,7 +111,23 @@ class CommandLatch:
                     self._refuse("not held: only a held robot is placed", command, "place while not held")
                 else:
                     self.placed = command.pose
+            elif command.action in (DRIVE, HOME):
+                self._take_motion(command, arrived)
+        self.changed = self.latch != latch or self.reason != reason or self.resumed
+        if self.changed:
+            self.moved = None
         return self.reason
+
+    def _take_motion(self, command: Command, arrived: float) -> None:
+        if self.reason is None:
+            why = "not held: only a held robot is moved by an operator"
+            self._refuse(why, command, f"{command.action} while not held")
+        elif self.reason == "emergency stop":
+            self._refuse("an emergency stop holds it", command, f"{command.action} under an emergency stop")
+        elif command.action == DRIVE and arrived - command.stamp > self.policy.max_drive_age:
+            self._refuse(f"older than {self.policy.max_drive_age:g} s", command, "drive too old")
+        else:
+            self.moved = command
 
     def hold_for(self, reason: str) -> None:
         """A stop the robot latches itself (``reason``, for the state and the log): an emergency

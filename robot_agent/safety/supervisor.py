@@ -12,7 +12,9 @@ confidence; a drive fault or lost drive heartbeat (final: a fault); repeated NMP
 repeated cycle overruns, or one cycle that started more than ``max_cycle_gap_s`` after the one
 before (a slow loop holds on elapsed time, not on a count). It resumes by itself when a
 transient cause is gone (stale plan, confidence, overruns, the gap), and after a commanded stop
-only when it is cleared. Every transition is returned as a
+only when it is cleared; while held by a command (not an emergency stop), an operator's motion
+(a drive by hand, or home: robot_agent.control.manual) runs in the state ``manual``, on a loop
+that keeps its pace, and home only while the robot is localized. Every transition is returned as a
 :class:`Transition` for the log and the robot state.
 
 Pure logic: no clocks, no I/O; the agent passes in what it measured.
@@ -80,6 +82,7 @@ class State(enum.Enum):
     RUNNING = "running"
     HOLDING = "holding"  # stopped for a transient cause; resumes by itself
     STOPPED_BY_COMMAND = "stopped_by_command"  # stop or emergency stop: resumes when told
+    MANUAL = "manual"  # held by a command, and moved by an operator (robot_agent.control.manual)
     STOPPING = "stopping"  # a clean shutdown is under way
     STOPPED = "stopped"
     FAULT = "fault"
@@ -100,6 +103,7 @@ class Inputs:
     overrun_streak: int = 0
     shutdown_requested: bool = False
     commanded_stop: str | None = None  # why a command holds this robot (robot_agent.safety.commands)
+    operator_motion: str | None = None  # a held robot's motion by an operator: "drive", "home" or None
     leader_problem: str | None = None  # why the leader's plans are refused (formation version, ...)
     camera_silent_s: float = 0.0  # how long since the camera's newest frame (inf: none yet) [s]
     cycle_gap_s: float = 0.0  # since the start of the previous cycle [s]
@@ -160,6 +164,9 @@ class Supervisor:
         if inputs.drive_fault:
             return self._decide(State.FAULT, f"drive fault: {inputs.drive_fault}")
         if inputs.commanded_stop is not None:
+            problem = self._manual_problem(inputs)
+            if inputs.operator_motion is not None and problem is None:
+                return self._decide(State.MANUAL, f"{inputs.operator_motion} by an operator", inputs.operator_motion)
             return self._decide(State.STOPPED_BY_COMMAND, inputs.commanded_stop)
         if not inputs.clock_synchronized:
             return self._decide(State.SYNCHRONIZING, "fleet clock not synchronized")
@@ -188,6 +195,21 @@ class Supervisor:
         if inputs.overrun_streak >= self.settings.max_overrun_streak:
             return self._decide(State.HOLDING, f"{inputs.overrun_streak} cycle overruns in a row", "overruns")
         return self._decide(State.RUNNING, "all checks pass")
+
+    def _manual_problem(self, inputs: Inputs) -> str | None:
+        """Why an operator's motion of a held robot may not run (None: it may). A drive needs a
+        loop that keeps its pace; home also a robot that knows where it is; an emergency stop
+        ends both."""
+        if inputs.commanded_stop == "emergency stop":
+            return "emergency stop"
+        settings = self.settings
+        if inputs.cycle_gap_s > settings.max_cycle_gap_s or inputs.overrun_streak >= settings.max_overrun_streak:
+            return "slow loop"
+        if inputs.operator_motion == "home" and (
+            inputs.camera_silent_s > self.settings.camera_timeout_s or not inputs.localization_confident
+        ):
+            return "not localized"
+        return None
 
     def _decide(self, state: State, reason: str, cause: str | None = None, solve: bool = False) -> Decision:
         transition = self._go(state, reason, cause)

@@ -1,0 +1,116 @@
+"""An operator moves a held robot: the dead-man of a drive, the line home, who may, and in which
+order the robots go home (pure: robot_agent.control.manual, the command latch, the supervisor,
+tools/homing.py)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from comms.messages import SCHEMA_VERSION, Command
+from robot_agent.control.manual import ManualLimits, ManualMotion, bounded_velocity, toward
+from robot_agent.safety.commands import CommandLatch, CommandPolicy
+from robot_agent.safety.supervisor import Inputs, State, Supervisor
+from tools.homing import NoSafeOrder, plan_home
+
+LIMITS = ManualLimits()
+
+
+def test_a_drive_moves_for_the_dead_man_time_after_its_command_only():
+    motion = ManualMotion()
+    motion.drive((0.1, 0.0, 0.2), now=10.0)
+    assert motion.command((0.0, 0.0, 0.0), 10.29) == (0.1, 0.0, 0.2)
+    assert motion.command((0.0, 0.0, 0.0), 10.31) is None  # no new key within 0.3 s: it stands
+    assert motion.kind is None and motion.command((0.0, 0.0, 0.0), 10.32) is None
+
+
+def test_a_drive_is_bounded_in_speed_and_turn_rate_keeping_its_direction():
+    u, v, omega = bounded_velocity((3.0, 4.0, -9.0), LIMITS)
+    assert math.hypot(u, v) == pytest.approx(LIMITS.max_speed) and u / v == pytest.approx(0.75)
+    assert omega == -LIMITS.max_yaw_rate
+
+
+def test_home_drives_a_straight_line_in_the_body_frame_and_arrives():
+    # Facing +y, the goal 1 m along +x: in the body frame that is to the right (-v).
+    u, v, omega = toward((0.0, 0.0, math.pi / 2), (1.0, 0.0, math.pi / 2), LIMITS)
+    assert u == pytest.approx(0.0, abs=1e-12) and v == pytest.approx(-LIMITS.home_speed) and omega == 0.0
+    assert toward((0.995, 0.0, 0.01), (1.0, 0.0, 0.0), LIMITS) is None
+    pose, motion = (0.0, 0.0, 0.0), ManualMotion()
+    motion.home((1.0, 0.5, 1.0))
+    for _ in range(2000):  # 20 s in 10 ms steps
+        velocity = motion.command(pose, 0.0)
+        if velocity is None:
+            break
+        x, y, theta = pose
+        u, v, omega = velocity
+        pose = (
+            x + 0.01 * (u * math.cos(theta) - v * math.sin(theta)),
+            y + 0.01 * (u * math.sin(theta) + v * math.cos(theta)),
+            theta + 0.01 * omega,
+        )
+    assert motion.arrived and math.dist(pose[:2], (1.0, 0.5)) <= LIMITS.arrive_m
+
+
+def command(action: str, stamp: float = 10.0, sender: int = 200, **fields) -> Command:
+    return Command(SCHEMA_VERSION, "lab", sender, 1, 1, stamp, action, 0, **fields)
+
+
+def test_only_a_held_robot_without_an_emergency_stop_takes_a_fresh_drive():
+    latch = CommandLatch(CommandPolicy.of([200]), robot=0, incarnation=7)
+    drive = command("drive", velocity=(0.1, 0.0, 0.0))
+    latch.cycle([(drive, 10.0)])
+    assert latch.moved is None and latch.refused["drive while not held"] == 1
+    latch = CommandLatch(CommandPolicy.of([200]), robot=0, incarnation=7, start_stopped=True)
+    latch.cycle([(drive, 10.05)])
+    assert latch.moved == drive
+    latch.cycle([(drive, 10.5)])  # it waited 0.5 s somewhere: not driven on
+    assert latch.moved is None and latch.refused["drive too old"] == 1
+    latch.cycle([(command("home"), 11.0)])
+    assert latch.moved is not None and latch.moved.action == "home"
+    latch.cycle([(command("emergency_stop", sender=5), 12.0), (command("home", stamp=12.0), 12.0)])
+    assert latch.moved is None and latch.refused["home under an emergency stop"] == 1
+
+
+def test_a_stop_in_the_same_cycle_ends_the_motion():
+    latch = CommandLatch(CommandPolicy.of([200]), robot=0, incarnation=7, start_stopped=True)
+    latch.cycle([(command("home"), 10.0), (command("stop"), 10.0)])
+    assert latch.changed and latch.moved is None
+
+
+def test_the_supervisor_runs_a_motion_only_while_held_and_home_only_localized():
+    held = Inputs(commanded_stop="waiting for the start command")
+    supervisor = Supervisor(is_follower=False)
+    assert supervisor.update(Inputs(commanded_stop="stop command", operator_motion="drive")).state is State.MANUAL
+    decision = supervisor.update(Inputs(commanded_stop="emergency stop", operator_motion="drive"))
+    assert decision.state is State.STOPPED_BY_COMMAND and not decision.may_move
+    lost = Inputs(commanded_stop=held.commanded_stop, operator_motion="home", localization_confident=False)
+    assert supervisor.update(lost).state is State.STOPPED_BY_COMMAND
+    driven_lost = Inputs(commanded_stop=held.commanded_stop, operator_motion="drive", localization_confident=False)
+    assert supervisor.update(driven_lost).state is State.MANUAL
+    slow = Inputs(commanded_stop=held.commanded_stop, operator_motion="drive", cycle_gap_s=1.0)
+    assert supervisor.update(slow).state is State.STOPPED_BY_COMMAND
+    assert not supervisor.update(Inputs(commanded_stop="stop", operator_motion="home")).may_move  # never the NMPC's
+
+
+def test_robots_go_home_in_waves_that_keep_their_distance():
+    # Robot 1 stands on robot 0's start pose; robot 0 must wait until robot 1 has left.
+    goals = {0: (0.0, 0.0, 0.0), 1: (2.0, 0.0, 0.0), 2: (0.0, 3.0, 0.0)}
+    poses = {0: (-3.0, 0.0, 0.0), 1: (0.0, 0.0, 0.0), 2: (0.0, 4.0, 0.0)}
+    plan = plan_home(poses, goals, distance_m=0.6, speed=0.2)
+    assert plan.waves[0] == (1, 2) and plan.waves[1] == (0,)
+    assert plan.duration(poses, goals, 0.2) == pytest.approx(10.0 + 15.0)
+
+
+def test_robots_already_home_stay_and_a_swap_is_refused():
+    goals = {0: (0.0, 0.0, 0.0), 1: (2.0, 0.0, 0.0)}
+    assert plan_home(goals, goals, 0.6, 0.2).waves == ()
+    with pytest.raises(NoSafeOrder, match="robots 0, 1"):
+        plan_home({0: (2.0, 0.0, 0.0), 1: (0.0, 0.0, 0.0)}, goals, 0.6, 0.2)
+
+
+def test_two_robots_crossing_at_once_are_sent_one_after_the_other():
+    goals = {0: (2.0, 0.0, 0.0), 1: (0.0, 2.0, 0.0)}
+    poses = {0: (-2.0, 0.0, 0.0), 1: (0.0, -2.0, 0.0)}  # both lines through the origin, at the same time
+    plan = plan_home(poses, goals, 0.6, 0.2)
+    assert len(plan.waves) == 2
