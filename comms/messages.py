@@ -156,7 +156,8 @@ class Command(msgspec.Struct, tag="cmd", array_like=True, frozen=True):
     clocks say. A place tells one held robot the ``pose`` it stands at (x, y [m], θ [rad], field
     frame), as an operator measured it. A drive moves one held robot at the ``velocity`` (u, v
     [m/s], ω [rad/s], body frame) for a moment (robot_agent.control.manual: a dead-man); a home
-    sends a held robot to its formation start pose, which it knows."""
+    sends a held robot to its formation start pose, which it knows, or with a ``pose`` to that
+    waypoint on its way there."""
 
     version: int
     fleet: str
@@ -296,11 +297,13 @@ def _validate(message: Message) -> None:
                 raise InvalidMessage(f"acknowledgement of robot {ack.robot}, incarnation {ack.incarnation}")
             if not 0 <= ack.latch <= MAX_LATCH:
                 raise InvalidMessage(f"acknowledged latch {ack.latch} outside 0..2^31-1")
-        if (message.action == "place") != (message.pose is not None):
-            raise InvalidMessage("a place command carries a pose, and only a place command does")
+        if message.action == "place" and message.pose is None:
+            raise InvalidMessage("a place command carries a pose")
+        if message.pose is not None and message.action not in ("place", "home"):
+            raise InvalidMessage("only a place command and a home command (its waypoint) carry a pose")
         if message.pose is not None:
             if message.target == ALL_ROBOTS:
-                raise InvalidMessage("a place command is for one robot, not all")
+                raise InvalidMessage(f"a {message.action} command with a pose is for one robot, not all")
             _within("pose", -MAX_COORDINATE, MAX_COORDINATE, *message.pose[:2])
             _finite("pose", message.pose[2])
         if (message.action == "drive") != (message.velocity is not None):

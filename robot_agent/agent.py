@@ -393,10 +393,13 @@ class Agent:
             return
         if moved.action == DRIVE and moved.velocity is not None:
             self.manual.drive(moved.velocity, now)
-        elif moved.action != DRIVE and self.manual.kind != "home":
-            x, y, theta = self._home
-            log.warning("home: to the start pose (%.3f m, %.3f m, %.1f°)", x, y, math.degrees(theta))
-            self.manual.home(self._home)
+        elif moved.action != DRIVE:
+            goal, final = (moved.pose, False) if moved.pose is not None else (self._home, True)
+            if self.manual.kind != "home" or self.manual.final != final:
+                x, y, theta = goal
+                to = "the start pose" if final else "a waypoint"
+                log.warning("home: to %s (%.3f m, %.3f m, %.1f°)", to, x, y, math.degrees(theta))
+                self.manual.home(goal, final)
 
     def _stop_driving(self, sensed: Sensed, decision: Decision) -> int:
         """The supervisor stops the robot: quick stop, and one last state so that the others hear
@@ -445,7 +448,10 @@ class Agent:
         vehicle stands."""
         velocity = self.manual.command(sensed.pose, time.monotonic())
         blocked = None
-        if self.manual.arrived:
+        if self.manual.arrived and not self.manual.final:
+            log.info("home: at the waypoint")
+            self.manual.arrived = False
+        elif self.manual.arrived:
             log.warning("home: at the start pose, held for the start")
             self.role.homed(sensed.pose)
             self.manual.arrived = False

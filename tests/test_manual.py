@@ -114,3 +114,14 @@ def test_two_robots_crossing_at_once_are_sent_one_after_the_other():
     poses = {0: (-2.0, 0.0, 0.0), 1: (0.0, -2.0, 0.0)}  # both lines through the origin, at the same time
     plan = plan_home(poses, goals, 0.6, 0.2)
     assert len(plan.waves) == 2
+
+
+def test_a_robot_whose_line_home_passes_another_goes_by_a_waypoint_on_the_field():
+    goals = {0: (0.0, 0.0, 0.0), 1: (2.0, 0.0, 0.0)}
+    poses = {0: (4.0, 0.0, 0.0), 1: (2.0, 0.0, 0.0)}  # robot 1 home already, on robot 0's line
+    plan = plan_home(poses, goals, 0.6, 0.2)
+    assert plan.waves == ((0,),) and plan.at_home == (1,)
+    x, y = plan.via[0]
+    assert x == pytest.approx(2.0) and abs(y) == pytest.approx(0.8)
+    with pytest.raises(NoSafeOrder):  # a field too narrow for any waypoint
+        plan_home(poses, goals, 0.6, 0.2, bounds=(5.0, 0.5))

@@ -195,3 +195,21 @@ def test_a_plan_beyond_the_ends_of_an_open_path_is_refused(paper):
     assert estimator.offer(plan(5.0, 3.0, [0.4], 0.05), now=5.0) is None
     far = plan(5.05, 1.0e7, [0.4], 0.05, seq=2, incarnation=2)
     assert estimator.offer(far, now=5.05, local=100.0).startswith("off the path: s = 10000000.000 m")
+
+
+def test_a_leader_that_starts_a_new_run_is_followed_only_after_a_pause_and_a_resume():
+    """After ``omni-fleet home`` the leader's next run starts at s = 0 in the same incarnation:
+    a jump back by the whole last run. While it drives, such a jump is refused; after it stood
+    (no plan for longer than the timeout) it is refused too, until an operator's resume."""
+    estimator = ReferenceEstimator(path=None, formation=None, follower_id=1, limits=PlanLimits())
+    for p in live_plans(100.0, 10, s=12.0):
+        assert estimator.offer(p, now=p.stamp, local=p.stamp) is None
+    jump = plan(100.55, 0.0, [0.4], 0.05, seq=11)
+    assert estimator.offer(jump, now=100.55, local=100.55).startswith("discontinuous")  # no pause
+    later = plan(101.6, 0.0, [0.4], 0.05, seq=12)  # 1.15 s later: within reach of 12.2 m it is not
+    assert estimator.offer(later, now=101.6, local=101.6).startswith("discontinuous")  # no resume
+    estimator.confirm_restart()
+    assert estimator.offer(plan(101.65, 0.02, [0.4], 0.05, seq=13), now=101.65, local=101.65) is None
+    assert float(estimator.s_c(101.7)) == pytest.approx(0.04)
+    # One resume lets one new run on: a jump while it drives again is refused.
+    assert estimator.offer(plan(101.7, 5.0, [0.4], 0.05, seq=14), now=101.7, local=101.7).startswith("discontinuous")

@@ -103,6 +103,25 @@ def test_six_robots_start_together_and_keep_their_formation(tmp_path):
         assert robot["plans_received"] > 100 and robot["localization_error_rms_m"] <= 0.05
 
 
+def test_a_run_then_home_then_a_second_run_from_the_start_poses(tmp_path, capsys):
+    """``--runs 2``: after the first run the fleet is stopped, driven home and started again;
+    the second run keeps the formation as the first (its followers refused the leader's new
+    run from s = 0 as a jump, before a jump after a pause and a resume was taken)."""
+    out = tmp_path / "run"
+    assert sim.main(["--runs", "2", "--duration", "12", "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "home: all 3 robots at their start poses" in printed
+    runs = summary_of(out)["runs"]
+    assert len(runs) == 2
+    for run in runs:
+        assert run["formation_error_rms_m"] <= 0.03 and run["min_robot_distance_m"] >= 0.5
+        assert run["leader_speed_mean_mps"] >= 0.3
+    leader = rows(out, 0)
+    homed = max(i for i, row in enumerate(leader) if row["state"] == "manual")
+    second = next(row for row in leader[homed:] if row["state"] == "running")
+    assert abs(second["s"]) < 0.1  # the leader's virtual vehicle starts again at s = 0
+
+
 def test_a_killed_leader_makes_the_followers_hold_and_omni_sim_fail(tmp_path, capsys):
     """Over a bad link (20 % plan loss, 50 ms latency) the leader is killed after 6 s."""
     out = tmp_path / "run"

@@ -29,6 +29,7 @@ from collections.abc import Iterator
 
 from comms.messages import RobotState
 from comms.receiver import Receiver
+from robot_agent.config.robot import FleetConfig
 from robot_agent.control.manual import ManualLimits
 from robot_agent.geometry import LEADER
 from tools.fleet import StationConfig, _operator_link, newest_states, printable, send_command
@@ -77,46 +78,67 @@ def home_command(session, station: StationConfig, args) -> int:
         while time.monotonic() < listen and set(states.senders()) < set(robots):
             time.sleep(0.05)
         time.sleep(0.2)
-        newest = newest_states(states)
-        problems = {r: p for r in robots if (p := _held_problem(*newest.get(r, (None, math.inf))))}
-        for robot, problem in problems.items():
-            print(f"omni-fleet: robot {robot}: {printable(problem)}", file=sys.stderr)
-        if problems:
-            print(f"omni-fleet: home refused: {len(problems)} of {len(robots)} robots cannot move", file=sys.stderr)
-            return 1
-        goals = start_poses(fleet.path, fleet.formation)
-        poses = {robot: newest[robot][0].pose for robot in robots}
-        limits = fleet.limits
-        distance = 2.0 * limits.robot_radius + limits.clearance
-        speed = ManualLimits().home_speed
-        try:
-            plan = plan_home(poses, goals, distance, speed)
-        except NoSafeOrder as exc:
-            print(f"omni-fleet: home refused: {exc}", file=sys.stderr)
-            return 1
-        for robot in plan.at_home:
-            print(f"robot {robot}: at its start pose already")
-        for wave in plan.waves:
-            longest = max(math.dist(poses[r][:2], goals[r][:2]) for r in wave)
-            late = _drive_wave(states, publisher, wave, goals, longest / speed + HOME_MARGIN_S)
-            if late:
-                for robot, why in late.items():
-                    print(f"omni-fleet: robot {robot}: {printable(why)}", file=sys.stderr)
-                print("omni-fleet: home stopped: the robots stand where they are, held", file=sys.stderr)
-                return 1
-        print(f"home: all {len(robots)} robots at their start poses, held for omni-fleet start")
-        return 0
+        return home_fleet(states, publisher, fleet)
     finally:
         publisher.close()
         states.close()
 
 
-def _drive_wave(states: Receiver, publisher, wave: tuple[int, ...], goals, timeout: float) -> dict[int, str]:
-    """Send the robots of ``wave`` home and wait for each to be back held at its start pose;
-    the robots that were not, with why."""
+def home_fleet(states: Receiver, publisher, fleet: FleetConfig) -> int:
+    """Every robot of ``fleet``'s formation home, from the states heard on ``states``, with
+    commands on ``publisher`` (an operator's, on the fleet clock); 0 when all are home, else 1
+    with one line per robot that is not (``omni-fleet home``, and ``omni-sim`` between runs)."""
+    robots = (LEADER, *fleet.formation.followers)
+    newest = newest_states(states)
+    problems = {r: p for r in robots if (p := _held_problem(*newest.get(r, (None, math.inf))))}
+    for robot, problem in problems.items():
+        print(f"omni-fleet: robot {robot}: {printable(problem)}", file=sys.stderr)
+    if problems:
+        print(f"omni-fleet: home refused: {len(problems)} of {len(robots)} robots cannot move", file=sys.stderr)
+        return 1
+    goals = start_poses(fleet.path, fleet.formation)
+    poses = {robot: newest[robot][0].pose for robot in robots}
+    limits = fleet.limits
+    distance = 2.0 * limits.robot_radius + limits.clearance
+    speed = ManualLimits().home_speed
+    field = fleet.field_map.dimensions
+    bounds = (field.length / 2.0 - limits.robot_radius, field.width / 2.0 - limits.robot_radius)
+    try:
+        plan = plan_home(poses, goals, distance, speed, bounds=bounds)
+    except NoSafeOrder as exc:
+        print(f"omni-fleet: home refused: {exc}", file=sys.stderr)
+        return 1
+    for robot in plan.at_home:
+        print(f"robot {robot}: at its start pose already")
+    for wave in plan.waves:
+        late: dict[int, str] = {}
+        if len(wave) == 1 and wave[0] in plan.via:  # by its waypoint, alone
+            robot = wave[0]
+            waypoint = (*plan.via[robot], goals[robot][2])
+            print(f"robot {robot}: by the waypoint ({waypoint[0]:.2f}, {waypoint[1]:.2f}) m, clear of the others")
+            timeout = math.dist(poses[robot][:2], waypoint[:2]) / speed + HOME_MARGIN_S
+            late = _drive_wave(states, publisher, wave, {robot: waypoint}, timeout, waypoint=True)
+            poses = {**poses, robot: waypoint}
+        if not late:
+            longest = max(math.dist(poses[r][:2], goals[r][:2]) for r in wave)
+            late = _drive_wave(states, publisher, wave, goals, longest / speed + HOME_MARGIN_S)
+        if late:
+            for robot, why in late.items():
+                print(f"omni-fleet: robot {robot}: {printable(why)}", file=sys.stderr)
+            print("omni-fleet: home stopped: the robots stand where they are, held", file=sys.stderr)
+            return 1
+    print(f"home: all {len(robots)} robots at their start poses, held for omni-fleet start")
+    return 0
+
+
+def _drive_wave(
+    states: Receiver, publisher, wave: tuple[int, ...], goals, timeout: float, waypoint: bool = False
+) -> dict[int, str]:
+    """Send the robots of ``wave`` home (``waypoint``: to their ``goals`` as waypoints) and wait
+    for each to be back held there; the robots that were not, with why."""
     sent = time.monotonic()
     for robot in wave:
-        send_command(publisher, "home", robot)
+        send_command(publisher, "home", robot, pose=goals[robot] if waypoint else None)
     moved: set[int] = set()
     done: dict[int, float] = {}
     while time.monotonic() < sent + timeout and set(wave) - set(done):
@@ -131,7 +153,8 @@ def _drive_wave(states: Receiver, publisher, wave: tuple[int, ...], goals, timeo
             elif state.safety_state == HELD and (robot in moved or gap <= HOME_ARRIVED_M):
                 if gap <= HOME_ARRIVED_M:
                     done[robot] = latest[1] - sent
-                    print(f"robot {robot}: home after {done[robot]:.1f} s ({gap * 100:.1f} cm from its start pose)")
+                    if not waypoint:
+                        print(f"robot {robot}: home after {done[robot]:.1f} s ({gap * 100:.1f} cm from its start pose)")
                 elif state.held_for == "emergency stop" or robot in moved:
                     return {robot: f"stopped {gap:.2f} m from its start pose ({state.held_for or state.safety_state})"}
             elif state.safety_state != HELD:

@@ -3,7 +3,7 @@ and a summary.
 
     omni-sim [--scenario paper|six|ten|FILE.toml] [--robots N] [--formation FILE.toml]
              [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--loss P] [--latency MS]
-             [--kill-leader-at S] [--expect-failure ROBOT ...]
+             [--kill-leader-at S] [--expect-failure ROBOT ...] [--runs N]
              [--format png,svg,pdf] [--quiet] [--live [--live-host ADDR] [--live-port N]]
 
 Starts one ``omni-agent --sim`` process per robot, each in its own process group, on free
@@ -28,6 +28,11 @@ It writes into ``--out`` (default ``runs/<timestamp>/``):
 
 With ``--live`` the run is also served to Foxglove while it lasts (``tools/live_view.py``: the
 topics of ``run.mcap``, on ws://127.0.0.1:8765 unless ``--live-host``/``--live-port`` say otherwise).
+
+With ``--runs N`` the fleet runs N times: after each run but the last it is stopped, driven home
+(``omni-fleet home``: tools/fleet_motion.py) and started again from its start poses through the
+same go/no-go; ``summary.json`` then also has ``runs``, each run's own figures (the figures and
+the top-level keys are the first run's).
 
 Exit code 0 when every agent stopped cleanly (exit 0), 1 naming the agents that did not, 2 for
 bad arguments or a bad scenario (one line). A fault-injection run names the agents its faults
@@ -56,6 +61,7 @@ from tomli_w import dumps
 from comms.messages import ALL_ROBOTS, role_of
 from comms.session import free_loopback_port
 from robot_agent.completion import parse_command_line
+from robot_agent.config.robot import FleetConfig
 from robot_agent.config.toml_reader import ConfigError
 from robot_agent.control.settings import table_i_column
 from robot_agent.geometry import LEADER
@@ -73,6 +79,7 @@ if TYPE_CHECKING:
 
 READY_TIMEOUT_S = 60.0  # for every agent to start (the first run compiles the NMPC code)
 BACKSTOP_S = 120.0  # agents stop by themselves this long after the planned end, if omni-sim died
+HOME_ALLOWANCE_S = 120.0  # between two runs: the stop, the drive home and the go/no-go [s]
 
 
 # Several robots share this machine's CPU, which real robots do not: a host heartbeat can be a
@@ -179,7 +186,9 @@ def start_pose(scenario: Scenario, robot: int, rng: np.random.Generator) -> tupl
     return (float(x + dx), float(y + dy), float(theta + dtheta))
 
 
-def agent_command(scenario: Scenario, robot: int, index: int, file: FilePath, logs: FilePath, pose) -> list[str]:
+def agent_command(
+    scenario: Scenario, robot: int, index: int, file: FilePath, logs: FilePath, pose, runs: int = 1
+) -> list[str]:
     """The ``omni-agent --sim`` command line of one robot of the scenario. Every value is joined
     to its option (``--start-pose=-1.2,0,0``): a value that starts with "-" and is not a plain
     number would otherwise be taken for an option, and the agent would refuse its command line."""
@@ -190,7 +199,7 @@ def agent_command(scenario: Scenario, robot: int, index: int, file: FilePath, lo
         "config": file,
         "log-dir": logs,
         "start-pose": ",".join(f"{value:.4f}" for value in pose),
-        "duration": scenario.duration + READY_TIMEOUT_S + BACKSTOP_S,
+        "duration": runs * scenario.duration + (runs - 1) * HOME_ALLOWANCE_S + READY_TIMEOUT_S + BACKSTOP_S,
     }
     if robot != LEADER:
         sign = 1 if index % 2 else -1
@@ -219,6 +228,7 @@ class FleetWatch:
         self.fleet = fleet
         self.session = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
         self.states = Receiver(self.session, topics.robot_state(fleet), RobotState, fleet)
+        self._link = None  # (fleet clock, command publisher), once the first command needs them
 
     def newest(self) -> dict[int, tuple[RobotState, float]]:
         """Each robot's newest state and its age [s]."""
@@ -226,22 +236,51 @@ class FleetWatch:
 
         return newest_states(self.states)
 
-    def start(self) -> None:
-        """The start command, as an operator's station sends it (``omni-fleet start``): one
-        resume for every robot, stamped on the fleet clock (the leader is the time master)."""
-        from comms.publisher import Identity
-        from robot_agent.config.robot import FleetNetwork
-        from tools.fleet import OPERATOR_ID, acknowledgements, command_publisher, send_command, synchronized_clock
+    def _commands(self):
+        """(the fleet clock, synchronized with the leader, and the operator's command publisher)."""
+        if self._link is None:
+            from comms.publisher import Identity
+            from robot_agent.config.robot import FleetNetwork
+            from tools.fleet import OPERATOR_ID, command_publisher, synchronized_clock
 
-        identity = Identity.new(self.fleet, OPERATOR_ID)
-        clock = synchronized_clock(self.session, identity, FleetNetwork(), timeout=5.0)
-        publisher = command_publisher(self.session, identity, "resume", clock.time)
-        try:
-            send_command(publisher, "resume", ALL_ROBOTS, acknowledgements(self.states, ALL_ROBOTS))
-        finally:
-            publisher.close()
+            identity = Identity.new(self.fleet, OPERATOR_ID)
+            clock = synchronized_clock(self.session, identity, FleetNetwork(), timeout=5.0)
+            self._link = clock, command_publisher(self.session, identity, "resume", clock.time)
+        return self._link
+
+    def start(self) -> float:
+        """The start command, as an operator's station sends it (``omni-fleet start``): one
+        resume for every robot, stamped on the fleet clock (the leader is the time master);
+        the fleet time it went out [s]."""
+        from tools.fleet import acknowledgements, send_command
+
+        clock, publisher = self._commands()
+        sent = clock.time()
+        send_command(publisher, "resume", ALL_ROBOTS, acknowledgements(self.states, ALL_ROBOTS))
+        return sent
+
+    def stop(self) -> None:
+        """Every robot stopped (``omni-fleet stop``), and a moment for each to say so."""
+        from tools.fleet import send_command
+
+        send_command(self._commands()[1], "stop", ALL_ROBOTS)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            newest = self.newest()
+            if all(robot in newest and newest[robot][0].safety_state == "stopped_by_command" for robot in newest):
+                break
+            time.sleep(0.1)
+        time.sleep(0.5)  # the robots' newest states, standing
+
+    def home(self, fleet: FleetConfig) -> int:
+        """Every robot driven to its start pose (``omni-fleet home``); 0 when all are there."""
+        from tools.fleet_motion import home_fleet
+
+        return home_fleet(self.states, self._commands()[1], fleet)
 
     def close(self) -> None:
+        if self._link is not None:
+            self._link[1].close()
         self.states.close()
         self.session.close()
 
@@ -270,18 +309,21 @@ def _not_ready(watch: FleetWatch, scenario: Scenario) -> dict[int, str]:
 
 @dataclasses.dataclass(frozen=True)
 class RunResult:
-    """The agents' exit codes by robot, and the wall-clock time of the start command [s since
-    the epoch] (None when the run never started: an agent was not ready)."""
+    """The agents' exit codes by robot, the wall-clock time of the first start command [s since
+    the epoch] (None when the run never started: an agent was not ready), and the fleet time of
+    each run's start command [s]."""
 
     codes: dict[int, int]
     started_wall: float | None
+    starts: tuple[float, ...] = ()
 
 
 def run_agents(
-    scenario: Scenario, out: FilePath, show_progress: bool = True, live: LiveView | None = None
+    scenario: Scenario, out: FilePath, show_progress: bool = True, live: LiveView | None = None, runs: int = 1
 ) -> RunResult:
-    """Start, synchronize, start together, watch and stop the agents; with ``live``, their run
-    logs are shown there as they are written."""
+    """Start, synchronize, start together, watch and stop the agents, ``runs`` times with the
+    fleet driven home between two; with ``live``, their run logs are shown there as they are
+    written."""
     watch_port = free_loopback_port()
     files = write_configs(
         out / "config", list(scenario.robots), scenario.fleet_table, watch_port, scenario.min_period_s
@@ -293,20 +335,29 @@ def run_agents(
     outputs = {}
     watch = None
     started = None
+    starts: list[float] = []
     follower = None
     if live is not None:
         follower = RunLogFollower({robot: logs / f"robot{robot}.jsonl" for robot in scenario.robots}, _live_feed(live))
     try:
         watch = FleetWatch(scenario.fleet.name, watch_port)
         for index, robot in enumerate(scenario.robots):
-            command = agent_command(scenario, robot, index, files[robot], logs, start_pose(scenario, robot, rng))
+            pose = start_pose(scenario, robot, rng)
+            command = agent_command(scenario, robot, index, files[robot], logs, pose, runs)
             outputs[robot] = open(logs / f"robot{robot}.log", "w")  # noqa: SIM115
             processes[robot] = subprocess.Popen(
                 command, stdout=outputs[robot], stderr=subprocess.STDOUT, start_new_session=True
             )
-        if _wait_until_ready(watch, scenario, processes):
-            started = time.time()
-            watch.start()
+        for run in range(runs):
+            if run > 0:
+                print(f"omni-sim: run {run} done: stopping the fleet and driving it home", file=sys.stderr)
+                watch.stop()
+                if watch.home(scenario.fleet) != 0:
+                    break
+            if not _wait_until_ready(watch, scenario, processes):
+                break
+            started = started or time.time()
+            starts.append(watch.start())
             _run(scenario, processes, show_progress)
     except KeyboardInterrupt:
         print("\nomni-sim: interrupted; stopping the agents", file=sys.stderr)
@@ -314,7 +365,7 @@ def run_agents(
         codes = _stop(processes, outputs, watch)
         if follower is not None:
             follower.close()
-    return RunResult(codes, started)
+    return RunResult(codes, started, tuple(starts))
 
 
 def _live_feed(live: LiveView):
@@ -443,6 +494,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--live-port", type=int, default=DEFAULT_PORT, help=f"with --live: the port (default {DEFAULT_PORT})"
     )
     parser.add_argument(
+        "--runs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="run N times, the fleet driven home (omni-fleet home) and started again between two (default 1)",
+    )
+    parser.add_argument(
         "--expect-failure",
         type=int,
         action="append",
@@ -452,6 +510,16 @@ def build_parser() -> argparse.ArgumentParser:
         "injected fault should make them; every other agent must still stop cleanly",
     )
     return parser
+
+
+def run_windows(starts: Sequence[float], duration: float) -> list[tuple[float, float]]:
+    """Each run's span of fleet time [s]: from its start command for ``duration`` (a moment
+    more for the last one's stop), and never into the next run; one unbounded span when no run
+    started, or only one."""
+    if len(starts) < 2:
+        return [(-math.inf, math.inf)]
+    ends = [*(start - 0.5 for start in starts[1:]), math.inf]
+    return [(start - 0.5, min(end, start + duration + 0.5)) for start, end in zip(starts, ends, strict=True)]
 
 
 def verdict(codes: dict[int, int], expected: Sequence[int], started: bool) -> tuple[int, str | None]:
@@ -529,15 +597,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"omni-sim: live view on {live.url} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
     started = time.monotonic()
     try:
-        result = run_agents(scenario, out, show_progress=not args.quiet, live=live)
+        result = run_agents(scenario, out, show_progress=not args.quiet, live=live, runs=args.runs)
     finally:
         if live is not None:
             live.close()
     codes = result.codes
     wall = time.monotonic() - started
-    summary = analyse(out, codes, scenario, wall)
+    windows = run_windows(result.starts, scenario.duration)
+    summary = analyse(out, codes, scenario, wall, windows[0])
+    if args.runs > 1:
+        summary["runs"] = [analyse(out, codes, scenario, wall, window) for window in windows]
     (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2))  # NaN (no data) is null
-    figures(out, scenario, args.format)
+    figures(out, scenario, args.format, windows[0])
     write_mcap(out, scenario, result.started_wall or time.time())
     kinds = args.format[0] if len(args.format) == 1 else "{" + ",".join(args.format) + "}"
     shown = ", ".join(f"{name}.{kinds}" for name in FIGURES)
@@ -550,7 +621,13 @@ def main(argv: list[str] | None = None) -> int:
             f"closest robots {summary['min_robot_distance_m']:.2f} m, "
             f"leader speed {summary['leader_speed_mean_mps']:.3f} m/s"
         )
+    for index, run in enumerate(summary.get("runs", [])):
+        if "formation_error_rms_m" in run:
+            rms, worst = run["formation_error_rms_m"] * 100, run["formation_error_max_m"] * 100
+            print(f"run {index + 1}: formation error RMS {rms:.1f} cm (max {worst:.1f} cm)")
     code, why = verdict(codes, args.expect_failure, result.started_wall is not None)
+    if code == 0 and len(result.starts) < args.runs:
+        code, why = 1, f"{len(result.starts)} of {args.runs} runs started"
     if why is not None:
         print(f"omni-sim: {why}; see {out / 'logs'}", file=sys.stderr)
     return code

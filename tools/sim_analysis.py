@@ -82,11 +82,19 @@ def start_time(leader: list[dict]) -> float:
     return next((row["t"] for row in leader if row["state"] == "running"), leader[0]["t"])
 
 
-def analyse(out: FilePath, codes: dict[int, int], scenario: Scenario, wall: float) -> dict:
+def analyse(
+    out: FilePath,
+    codes: dict[int, int],
+    scenario: Scenario,
+    wall: float,
+    window: tuple[float, float] = (-math.inf, math.inf),
+) -> dict:
+    """The summary of the run whose rows lie in ``window`` (fleet time [s]; omni-sim --runs
+    gives each run its own)."""
     path, formation, speed_o = scenario.fleet.path, scenario.fleet.formation, scenario.fleet.speed
     duration = scenario.duration
     logs = out / "logs"
-    data = {robot: load(logs, robot) for robot in codes}
+    data = {robot: [row for row in load(logs, robot) if window[0] <= row["t"] < window[1]] for robot in codes}
     leader = data[LEADER]
     if not leader:
         return {

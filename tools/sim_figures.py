@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path as FilePath
 
@@ -36,8 +37,14 @@ FORMATS = ("png", "svg", "pdf")  # what --format may ask for
 FIGURES = ("fig6_snapshots", "fig7_pose_errors", "fig8_velocities")  # the files' names, without suffix
 
 
-def figures(out: FilePath, scenario: Scenario, formats: Sequence[str] = ("png",)) -> None:
-    """Figs. 6, 7 and 8 into ``out``, each in every one of ``formats`` (of :data:`FORMATS`).
+def figures(
+    out: FilePath,
+    scenario: Scenario,
+    formats: Sequence[str] = ("png",),
+    window: tuple[float, float] = (-math.inf, math.inf),
+) -> None:
+    """Figs. 6, 7 and 8 of the run in ``window`` (fleet time [s]) into ``out``, each in every
+    one of ``formats`` (of :data:`FORMATS`).
     Figs. 7 and 8 have one y-scale per row, across the robots, and the formation changes shaded."""
     import matplotlib
 
@@ -47,7 +54,7 @@ def figures(out: FilePath, scenario: Scenario, formats: Sequence[str] = ("png",)
     path = scenario.fleet.path
     logs = out / "logs"
     robots = list(scenario.robots)
-    data = {robot: load(logs, robot) for robot in robots}
+    data = {robot: [row for row in load(logs, robot) if window[0] <= row["t"] < window[1]] for robot in robots}
     if not data[LEADER]:
         return
     t0 = start_time(data[LEADER])

@@ -9,7 +9,8 @@ commands; the supervisor's state ``manual`` says one runs; an emergency stop end
 * **home** (``omni-fleet home``): a straight line to the robot's formation start pose at
   ``home_speed`` at most, turning at ``home_yaw_rate`` at most on the way, slowing to a stop
   within the last ``home_speed / home_gain`` metres; it ends when the robot is within
-  ``arrive_m`` and ``arrive_rad`` of the pose (:attr:`ManualMotion.arrived`).
+  ``arrive_m`` and ``arrive_rad`` of the pose (:attr:`ManualMotion.arrived`); or, the same way,
+  to a waypoint on its way there (``final`` False).
 
 Times are monotonic seconds of this robot; poses are (x, y [m], θ [rad]) in the field frame.
 """
@@ -74,6 +75,7 @@ class ManualMotion:
         self._until = -math.inf
         self._goal: Pose | None = None
         self.arrived = False  # the last home ended at its goal (cleared by the next motion)
+        self.final = True  # the home under way (or the last) goes to the start pose, not a waypoint
 
     def drive(self, velocity: Velocity, now: float) -> None:
         """A drive command arrived at ``now``: its velocity, bounded, until ``now + dead_man_s``."""
@@ -81,8 +83,9 @@ class ManualMotion:
         self._velocity = bounded_velocity(velocity, self.limits)
         self._until = now + self.limits.dead_man_s
 
-    def home(self, goal: Pose) -> None:
-        self.kind, self.arrived, self._goal = "home", False, goal
+    def home(self, goal: Pose, final: bool = True) -> None:
+        """Drive to ``goal``: the start pose (``final``), or a waypoint on the way there."""
+        self.kind, self.arrived, self._goal, self.final = "home", False, goal, final
 
     def cancel(self) -> None:
         self.kind = None

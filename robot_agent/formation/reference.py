@@ -17,7 +17,10 @@ that it decodes and comes from the leader, in order), whatever its incarnation: 
 ``max_future`` ahead of this follower's fleet clock and at most ``timeout`` behind it, δ within
 the fleet's bounds, 0 ≤ ṡ ≤ 1.05 ṡ_max, the follower's own formation version, and on an open
 path an s within its ends. From the same leader incarnation it must also have a newer stamp and
-an s that continues the previous plan (within what ṡ_max allows over the time between them).
+an s that continues the previous plan (within what ṡ_max allows over the time between them),
+unless the leader fell silent (no plan taken for ``timeout``) and an operator's resume came
+since: then it is followed wherever it goes on (a new run from the path's start, after the fleet
+was driven home: ``omni-fleet home``).
 
 A plan of a new incarnation (the leader restarted, or a forger) replaces the leader only once the
 live incarnation has gone silent (no plan taken for ``timeout`` on this computer's monotonic
@@ -192,6 +195,10 @@ class ReferenceEstimator:
         expected = arc_at(previous, plan.stamp)
         allowed = CONTINUITY_M + RATE_TOLERANCE * limits.max_path_rate * (plan.stamp - previous.stamp)
         if abs(plan.s - expected) > allowed:
+            if self._restart_confirmed and local - self._taken_at > self.timeout:
+                log.warning("the leader goes on at s = %.3f m after a pause and an operator's resume", plan.s)
+                self._restart_confirmed = False
+                return None
             return f"discontinuous: s = {plan.s:.3f} m where the last plan leads to {expected:.3f} m"
         return None
 
