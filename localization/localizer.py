@@ -79,8 +79,16 @@ class Localizer:
     def initialize(self, pose: tuple[float, float, float], std=(0.1, 0.1, 0.1)) -> None:
         self.filter.initialize(pose, std)
 
-    def initialize_global(self, half: float | None = None) -> None:
-        self.filter.initialize_global(half)
+    def initialize_global(
+        self,
+        toward: tuple[float, float] | None = None,
+        within: float | None = None,
+        heading: tuple[float, float] | None = None,
+    ) -> None:
+        """A search of the field, its half towards ``toward`` (the symmetry hint), or the disc of
+        radius ``within`` about it, headings near ``heading`` (θ, tolerance [rad]) if given
+        (:meth:`MonteCarloLocalization.initialize_global`)."""
+        self.filter.initialize_global(toward, within, heading)
 
     def predict(self, displacement: ArrayLike, stamp: float | None = None) -> None:
         """Odometry since the last call: (Δx, Δy, Δθ) in the body frame [m, m, rad], measured

@@ -100,7 +100,7 @@ class MonteCarloLocalization:
         self.weights = np.full(n, 1.0 / n)
         self._w_slow = 0.0
         self._w_fast = 0.0
-        self._hint: float | None = None
+        self._hint: tuple[float, float] | None = None  # the symmetry hint of initialize_global
         self.last_likelihood = 0.0
         self._estimate: PoseEstimate | None = None  # the last one, carried by odometry since
         # Odometry steps predicted, not yet applied to the particles (see predict).
@@ -138,11 +138,36 @@ class MonteCarloLocalization:
         self._estimate = None
         self._forget_motion()
 
-    def initialize_global(self, half: float | None = None) -> None:
-        """Uniform over the carpet; ``half`` = +1 or -1 keeps x on that side (the symmetry hint)."""
-        self._hint = half
-        self.particles = self._random_particles(self.settings.particles)
-        self.weights = np.full(self.settings.particles, 1.0 / self.settings.particles)
+    def initialize_global(
+        self,
+        toward: tuple[float, float] | None = None,
+        within: float | None = None,
+        heading: tuple[float, float] | None = None,
+    ) -> None:
+        """A search: particles uniform over the carpet, any heading. ``toward`` (x, y [m]) is the
+        symmetry hint: the field looks the same turned by 180° about its centre, so only the
+        half on the side of ``toward`` (the robot's formation place, say) is searched, then and
+        whenever particles are injected. ``within`` [m]: search only the disc of that radius
+        about ``toward`` (a robot put down near its place; a standing robot's view alone does not
+        tell places of the field apart that look alike, some metres apart), and with ``heading``
+        (θ, tolerance [rad]) only headings within the tolerance of θ (near the centre circle every
+        place along it looks alike, turned: the heading tells them apart)."""
+        self._hint = toward
+        n = self.settings.particles
+        if toward is not None and within is not None:
+            radius = within * np.sqrt(self._rng.uniform(0.0, 1.0, n))
+            bearing = self._rng.uniform(-math.pi, math.pi, n)
+            theta = (
+                self._rng.uniform(-math.pi, math.pi, n)
+                if heading is None
+                else _wrap(heading[0] + self._rng.uniform(-heading[1], heading[1], n))
+            )
+            self.particles = np.column_stack(
+                [toward[0] + radius * np.cos(bearing), toward[1] + radius * np.sin(bearing), theta]
+            )
+        else:
+            self.particles = self._random_particles(n)
+        self.weights = np.full(n, 1.0 / n)
         self._w_slow = self._w_fast = 0.0
         self._estimate = None
         self._forget_motion()
@@ -152,9 +177,10 @@ class MonteCarloLocalization:
         field's 180° symmetry for a robot that was moved but not turned)."""
         d = self.field.dimensions
         x = self._rng.uniform(-d.length / 2, d.length / 2, count)
-        if self._hint is not None:
-            x = np.abs(x) * math.copysign(1.0, self._hint)
         y = self._rng.uniform(-d.width / 2, d.width / 2, count)
+        if self._hint is not None:  # the other half, turned by 180° about the centre, is this one
+            flip = np.where(x * self._hint[0] + y * self._hint[1] < 0.0, -1.0, 1.0)
+            x, y = x * flip, y * flip
         if heading is None:
             theta = self._rng.uniform(-math.pi, math.pi, count)
         else:

@@ -75,6 +75,10 @@ STOP_WATCHDOG_S = 10.0
 # The localizer's spread around a pose an operator gives (x, y [m], θ [rad]), as at the start:
 # docs/guide/operations.md says how precisely a robot is put down.
 PLACE_SPREAD = (0.02, 0.02, 0.02)
+# A robot that was not told where it stands searches this far about its formation place [m], with
+# headings this close to the place's [rad]: how it must be put down (docs/guide/operations.md).
+SEARCH_RADIUS_M = 1.5
+SEARCH_HEADING_RAD = 0.6
 WAIT_LOG_S = 30.0  # how often a robot that holds says again that it still does [s]
 
 
@@ -97,6 +101,7 @@ class AgentOptions:
     plan_latency: float = 0.0  # sim followers: extra delay of every leader plan [s]
     start_stopped: bool = False  # hold still until the start command (omni-fleet start)
     state_dir: FilePath | None = None  # where a stop is kept across restarts (robot_agent.safety.hold_file)
+    search: bool = False  # not told where it stands: the localization searches about the formation place
 
 
 class Agent:
@@ -121,7 +126,16 @@ class Agent:
         camera_model = config.camera.camera_model
         self.odometry = WheelOdometry(self.kinematics, start)
         localizer = Localizer(field, camera_model, colors=config.camera.colors, seed=options.robot_id)
-        localizer.initialize(start, PLACE_SPREAD)
+        if options.search:
+            place = self._default_start()
+            log.info(
+                "localization: searching %.1f m about the formation place (%.2f m, %.2f m), headings "
+                "within %.0f° of %.0f°",
+                SEARCH_RADIUS_M, place[0], place[1], math.degrees(SEARCH_HEADING_RAD), math.degrees(place[2]),
+            )  # fmt: skip
+            localizer.initialize_global(place[:2], SEARCH_RADIUS_M, (place[2], SEARCH_HEADING_RAD))
+        else:
+            localizer.initialize(start, PLACE_SPREAD)
         # Each frame is used on the camera's thread as it arrives (lines, then the particles'
         # weights); the loop moves the particles by odometry and reads the estimate.
         self.localizer = ConcurrentLocalizer(localizer)

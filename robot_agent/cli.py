@@ -123,6 +123,13 @@ def build_parser() -> argparse.ArgumentParser:
         " this robot for OUTAGE_S seconds, plans@4:2, or this robot's clock jumping by STEP_S, clock@4:0.5,"
         " or its battery going flat to VOLTS (open circuit), supply@4:19 (repeatable)",
     )
+    parser.add_argument(
+        "--localize",
+        choices=("told", "search"),
+        help="told: the localization starts at the start pose (--start-pose, or the formation place); search:"
+        " it searches 1.5 m about the formation place, headings within 35° of it. Default: search on the"
+        " robot's hardware without --start-pose, told with --sim, --hil or --start-pose",
+    )
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     start = parser.add_mutually_exclusive_group()
     start.add_argument(
@@ -155,6 +162,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="lock the process in RAM (mlockall) so page faults cannot stall a cycle; a warning if not permitted",
     )
     return parser
+
+
+def searches(args: argparse.Namespace) -> bool:
+    """Whether the localization searches about the formation place (``--localize``): by default
+    only a robot on its own hardware that was not told where it stands."""
+    if args.localize is not None:
+        return args.localize == "search"
+    return not (args.sim or args.hil or args.start_pose is not None)
 
 
 def starts_held(args: argparse.Namespace) -> bool:
@@ -272,6 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         plan_latency=args.plan_latency / 1000.0,
         start_stopped=starts_held(args),
         state_dir=args.state_dir,
+        search=searches(args),
     )
     try:
         agent = Agent(config, options)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import json
+import math
 import os
 import re
 import signal
@@ -461,3 +463,45 @@ def test_a_flat_battery_holds_the_robot_and_it_stays_held_when_the_voltage_recov
     assert all(row["state"] == "stopped_by_command" for row in log[held:])
     assert all(row["wheel_setpoints"] == [0.0, 0.0, 0.0] for row in log[held + 2 :])
     assert log[-1]["supply_v"] > 21.5  # recovered at rest, and still held
+
+
+def test_a_robot_not_told_where_it_stands_finds_itself_about_its_formation_place(tmp_path):
+    """Put down 0.5 m and 20° off its formation place and not told (``--localize search``, the
+    default on a robot's hardware; the simulated body stands at ``--start-pose``), the leader's
+    estimate comes to where it stands, confident, while it waits for the start."""
+    from test_fleet_tool import omni_fleet
+
+    from robot_agent.config.robot import load_robot_config
+    from robot_agent.geometry import LEADER, start_pose
+
+    leader, _ = configs(tmp_path)
+    fleet = load_robot_config(leader).fleet
+    x, y, theta = start_pose(fleet.path, fleet.formation, LEADER)
+    truth = (x - 0.4, y + 0.3, theta + math.radians(20))
+    station = tmp_path / "station.toml"
+    station.write_text(
+        f'fleet = "fleet.toml"\noperator_id = 200\n[comms]\nconnect = ["tcp/127.0.0.1:{listen_port(leader)}"]\n'
+    )
+    pose = ",".join(f"{v:.4f}" for v in truth)
+    process = sim_agent(
+        "leader", 0, leader, "--start-stopped", "--duration", "30", "--start-pose", pose, "--localize", "search"
+    )
+    seen: list[str] = []
+    try:
+        read_until(process, "-> stopped_by_command", seen)
+        time.sleep(6.0)
+        status = json.loads(omni_fleet(station, "status", "--json", "--wait", "1").stdout)
+    finally:
+        kill_all([process])
+    assert any("localization: searching 1.5 m about the formation place" in line for line in seen)
+    state = status["robots"][0]["state"]
+    assert state["confidence"] >= 0.5, state
+    assert math.hypot(state["pose"][0] - truth[0], state["pose"][1] - truth[1]) < 0.1, (state["pose"], truth)
+
+
+def test_only_a_robot_on_its_hardware_that_was_not_told_searches():
+    parser = cli.build_parser()
+    assert cli.searches(parser.parse_args(["--config", "r.toml"]))
+    assert not cli.searches(parser.parse_args(["--config", "r.toml", "--start-pose", "1,2,0"]))
+    assert not cli.searches(parser.parse_args(["--config", "r.toml", "--sim"]))
+    assert cli.searches(parser.parse_args(["--config", "r.toml", "--sim", "--localize", "search"]))

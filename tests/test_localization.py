@@ -55,7 +55,7 @@ def run(field, path, *, true_camera=None, model=None, seconds=20.0, kidnap_at=No
     if start == "known":
         localizer.initialize(previous)
     else:
-        localizer.initialize_global(half=1.0)  # the hint: the robot starts in the x > 0 half
+        localizer.initialize_global(toward=(1.0, 0.0))  # the hint: the robot starts in the x > 0 half
     rows = []
     for k in range(1, int(seconds * FPS)):
         t = k / FPS
@@ -450,3 +450,40 @@ def test_a_frame_taken_after_the_last_odometry_step_is_carried_back_to_it(field,
                 localizer.correct(camera.render(pose_on(path, SPEED * next_capture)), stamp=next_capture)
             next_capture += 1.0 / FPS
     assert abs(float(np.mean(along))) < 0.001
+
+
+def search_standing(field, pose, toward, within=None, heading=None, seconds=6.0, seed=0):
+    """A robot standing at ``pose`` searches the field from a global start with the hint
+    ``toward``; its estimate after ``seconds`` of frames."""
+    model = CameraModel()
+    camera = SimulatedCamera(field, model, seed=seed + 1)
+    localizer = Localizer(field, model, MCLSettings(particles=1000), seed=seed + 2)
+    localizer.initialize_global(toward=toward, within=within, heading=heading)
+    rng = np.random.default_rng(seed + 3)
+    for _ in range(int(seconds * FPS)):
+        localizer.predict(rng.normal(0, [0.002, 0.002, 0.003]))
+        localizer.correct(camera.render(pose))
+    return localizer.estimate().pose
+
+
+@pytest.mark.parametrize(
+    ("truth", "place"),
+    [
+        ((-0.2, 3.0, 0.3), (0.1, 3.0, 0.0)),  # across the halfway line from its place
+        ((2.3, 0.3, 1.2), (2.3, 0.0, 1.57)),  # the paper's leader, by the centre circle, turned 21°
+        ((2.0, -1.0, 0.9), (2.32, -1.0, 0.68)),  # the paper's follower 2
+        ((1.2, 0.3, 0.2), (1.69, -0.22, 0.68)),  # follower 1, 0.7 m and 27° off
+    ],
+)
+def test_a_standing_robot_put_down_near_its_place_is_found_by_a_search_about_it(truth, place):
+    """Not told where it stands, a robot searches the disc of 1.5 m about its formation place
+    with headings within 0.6 rad of its place's. Measured before: a search of the field's half
+    towards the place found, for a robot standing at (-0.2, 3.0), places 4-7 m away that look
+    alike (3 seeds of 3), and one of the disc without the heading found places round the centre
+    circle for (1.5, -0.5) (2 seeds of 4). And the old hint, the half x > 0 of a place at
+    x = 0.1, excluded the robot's own pose at x = -0.2."""
+    field = Field()
+    for seed in (0, 1):
+        x, y, theta = search_standing(field, truth, place[:2], within=1.5, heading=(place[2], 0.6), seed=seed)
+        assert math.hypot(x - truth[0], y - truth[1]) < 0.1, (seed, (x, y, theta))
+        assert abs(math.remainder(theta - truth[2], math.tau)) < 0.1
