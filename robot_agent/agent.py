@@ -29,6 +29,7 @@ from pathlib import Path as FilePath
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from comms import topics
 from comms.clock import FleetClock, SkewedClock
@@ -113,7 +114,9 @@ class Agent:
         self.fleet = config.fleet
         self._state_schedule = StateSchedule(config.fleet.network.state_rate)
         self.kinematics = config.drive.kinematics
-        start = options.start_pose or self._default_start()
+        # Its formation start pose: where the localization searches, and where home is.
+        self._home = self._default_start()
+        start = options.start_pose or self._home
         if options.sim:
             self.hardware: Hardware = SimulatedHardware(config, options.robot_id, start, options.sim_faults)
         elif options.hil:
@@ -127,7 +130,7 @@ class Agent:
         self.odometry = WheelOdometry(self.kinematics, start)
         localizer = Localizer(field, camera_model, colors=config.camera.colors, seed=options.robot_id)
         if options.search:
-            place = self._default_start()
+            place = self._home
             log.info(
                 "localization: searching %.1f m about the formation place (%.2f m, %.2f m), headings "
                 "within %.0f° of %.0f°",
@@ -158,7 +161,6 @@ class Agent:
         )
         self.supply = SupplyWatch(config.drives.supply)
         self.manual = ManualMotion()  # an operator's drive or home of the held robot
-        self._home = self._default_start()
         self._supply_monitor: SupplyMonitor | None = None  # from the drives' start on
         self._exit_reason = ""
         self.notifier = Notifier()
@@ -356,7 +358,7 @@ class Agent:
             log.warning("%s", supply.warning)
         if supply.hold is not None:
             self.commands.hold_for(supply.hold)
-        self._take_motion(supply.hold is not None, sensed.start)
+        self._take_motion(sensed.start)
         commanded_stop = self.commands.reason
         if self.commands.resumed:
             self.role.operator_resumed()
@@ -397,13 +399,13 @@ class Agent:
         carried.may_move = decision.may_move
         return decision
 
-    def _take_motion(self, latched: bool, now: float) -> None:
+    def _take_motion(self, now: float) -> None:
         """An operator's drive or home taken this cycle starts (or renews) the motion; any stop,
         resume or hold of the robot's own ends one under way."""
-        if self.commands.changed or latched or not self.commands.holding:
+        if self.commands.changed:
             self.manual.cancel()
         moved = self.commands.moved
-        if moved is None or latched:
+        if moved is None:
             return
         if moved.action == DRIVE and moved.velocity is not None:
             self.manual.drive(moved.velocity, now)
@@ -431,14 +433,16 @@ class Agent:
 
     def _act(self, sensed: Sensed, decision: Decision, carried: Carried) -> Action:
         """The act step: the NMPC solved when the supervisor says so, its command checked (it may
-        not close on a robot that stands, nor set off too far from the reference), eq. 7, and the
-        wheels' setpoints sent (zeros unless applied)."""
+        not close on a robot that stands, nor set off too far from the reference), or in the state
+        ``manual`` an operator's motion instead; eq. 7, and the wheels' setpoints sent (zeros
+        unless applied)."""
         phases: dict[str, float] = {}
         wheels = np.zeros(len(self.bank.node_ids))
+        solution, blocked, applied, unable, manual = None, None, False, carried.unable, None
         if decision.state is State.MANUAL:
-            return self._act_manual(sensed, carried, wheels, phases)
-        solution, blocked, applied, unable = None, None, False, carried.unable
-        if decision.solve:
+            wheels, blocked, manual = self._manual_wheels(sensed, wheels)
+            unable = False
+        elif decision.solve:
             mark = time.monotonic()
             solution = self.role.control(sensed.pose, sensed.period, sensed.now)
             phases["nmpc"] = time.monotonic() - mark
@@ -453,33 +457,27 @@ class Agent:
         mark = time.monotonic()
         self.bank.set_wheel_speeds(wheels, sync=False)
         phases["can"] = time.monotonic() - mark
-        carried.drove, carried.blocked, carried.unable = applied, blocked, unable
-        return Action(wheels, solution, applied, blocked, unable, phases)
+        carried.drove, carried.unable = applied, unable
+        # An operator's motion blocked by the proximity guard is no blocked NMPC command.
+        carried.blocked = None if decision.state is State.MANUAL else blocked
+        return Action(wheels, solution, applied, blocked, unable, phases, manual=manual)
 
-    def _act_manual(self, sensed: Sensed, carried: Carried, wheels, phases: dict[str, float]) -> Action:
-        """The act step of an operator's motion (robot_agent.control.manual): its velocity, unless
-        it closes on a robot that stands, through eq. 7; the NMPC rests and the leader's virtual
-        vehicle stands."""
+    def _manual_wheels(self, sensed: Sensed, zeros: NDArray) -> tuple[NDArray, str | None, tuple | None]:
+        """An operator's motion (robot_agent.control.manual) this cycle: (the wheel speeds, why
+        its velocity was blocked, the velocity sent): its velocity through eq. 7 unless it closes
+        on a robot that stands; the NMPC rests and the leader's virtual vehicle stands."""
         velocity = self.manual.command(sensed.pose, time.monotonic())
-        blocked = None
-        if self.manual.arrived and not self.manual.final:
-            log.info("home: at the waypoint")
-            self.manual.arrived = False
-        elif self.manual.arrived:
+        if self.manual.arrived and self.manual.final:
             log.warning("home: at the start pose, held for the start")
             self.role.homed(sensed.pose)
-            self.manual.arrived = False
-        if velocity is not None:
-            blocked = self.proximity.blocks(sensed.pose, velocity, time.monotonic())
-            if blocked is None:
-                wheels = self.kinematics.wheel_speeds(*velocity)
-        self.role.idle(sensed.now)
-        mark = time.monotonic()
-        self.bank.set_wheel_speeds(wheels, sync=False)
-        phases["can"] = time.monotonic() - mark
-        carried.drove, carried.blocked, carried.unable = False, None, False
-        manual = velocity if velocity is not None and blocked is None else None
-        return Action(wheels, None, False, blocked, False, phases, manual=manual)
+        elif self.manual.arrived:
+            log.info("home: at the waypoint")
+        if velocity is None:
+            return zeros, None, None
+        blocked = self.proximity.blocks(sensed.pose, velocity, time.monotonic())
+        if blocked is not None:
+            return zeros, blocked, None
+        return self.kinematics.wheel_speeds(*velocity), None, velocity
 
     def _report(self, sensed: Sensed, decision: Decision, action: Action, carried: Carried) -> None:
         """The report step: the state message when due, the run-log row, and systemd: READY once

@@ -61,7 +61,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 
@@ -503,6 +503,17 @@ def newest_states(states: Receiver) -> dict[int, tuple[RobotState, float]]:
     return {robot: (latest[0], now - latest[1]) for robot in states.senders() if (latest := states.latest(robot))}
 
 
+def hear_robots(states: Receiver, robots: Iterable[int], wait: float) -> dict[int, tuple[RobotState, float]]:
+    """Listen until every robot of ``robots`` was heard (a held robot publishes its state at
+    1 Hz or more; between 1 and 3 s, ``wait`` within them), then a moment more for each robot's
+    newest state, not its first: :func:`newest_states`."""
+    listen = time.monotonic() + max(1.0, min(wait, 3.0))
+    while time.monotonic() < listen and not set(robots) <= set(states.senders()):
+        time.sleep(0.05)
+    time.sleep(0.2)
+    return newest_states(states)
+
+
 def start_command(session, station: StationConfig, args) -> int:
     """``start``: the go/no-go over the whole formation, then one resume for all (see the module
     docstring); 1 with one line per robot that is not ready, or that did not confirm."""
@@ -521,11 +532,8 @@ def start_command(session, station: StationConfig, args) -> int:
         return 1
     states, publisher = link
     try:
-        listen = time.monotonic() + max(1.0, min(args.wait, 3.0))  # a held robot publishes its state at 1 Hz or more
-        while time.monotonic() < listen and set(states.senders()) < set(robots):
-            time.sleep(0.05)
-        time.sleep(0.2)  # every robot's newest state, not its first
-        problems = go_no_go(robots, newest_states(states), start_poses(fleet.path, fleet.formation), tolerance)
+        newest = hear_robots(states, robots, args.wait)
+        problems = go_no_go(robots, newest, start_poses(fleet.path, fleet.formation), tolerance)
         if problems:
             for robot, problem in problems.items():
                 print(f"omni-fleet: robot {robot}: {printable(problem)}", file=sys.stderr)

@@ -32,7 +32,7 @@ from comms.receiver import Receiver
 from robot_agent.config.robot import FleetConfig
 from robot_agent.control.manual import ManualLimits
 from robot_agent.geometry import LEADER
-from tools.fleet import StationConfig, _operator_link, newest_states, printable, send_command
+from tools.fleet import StationConfig, _operator_link, hear_robots, newest_states, printable, send_command
 from tools.homing import NoSafeOrder, plan_home
 from tools.readiness import HELD, start_poses
 
@@ -74,10 +74,7 @@ def home_command(session, station: StationConfig, args) -> int:
         return 1
     states, publisher = link
     try:
-        listen = time.monotonic() + max(1.0, min(args.wait, 3.0))
-        while time.monotonic() < listen and set(states.senders()) < set(robots):
-            time.sleep(0.05)
-        time.sleep(0.2)
+        hear_robots(states, robots, args.wait)
         return home_fleet(states, publisher, fleet)
     finally:
         publisher.close()
@@ -196,10 +193,7 @@ def drive_command(session, station: StationConfig, args) -> int:
     states, publisher = link
     dead_man = ManualLimits().dead_man_s
     try:
-        listen = time.monotonic() + max(1.0, min(args.wait, 3.0))
-        while time.monotonic() < listen and states.latest(args.robot) is None:
-            time.sleep(0.05)
-        latest = newest_states(states).get(args.robot, (None, math.inf))
+        latest = hear_robots(states, (args.robot,), args.wait).get(args.robot, (None, math.inf))
         problem = _held_problem(*latest)
         if problem is not None:
             print(f"omni-fleet: robot {args.robot}: {printable(problem)}", file=sys.stderr)

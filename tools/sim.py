@@ -71,7 +71,7 @@ from tools.live_view import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError,
 from tools.mcap_log import json_safe, path_poses, write_run
 from tools.readiness import StartTolerance, go_no_go, start_poses
 from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
-from tools.sim_analysis import analyse, load, start_time
+from tools.sim_analysis import WHOLE, Window, analyse, load, start_time
 from tools.sim_figures import FIGURES, FORMATS, figures
 
 if TYPE_CHECKING:
@@ -512,12 +512,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def run_windows(starts: Sequence[float], duration: float) -> list[tuple[float, float]]:
+def run_windows(starts: Sequence[float], duration: float) -> list[Window]:
     """Each run's span of fleet time [s]: from its start command for ``duration`` (a moment
     more for the last one's stop), and never into the next run; one unbounded span when no run
     started, or only one."""
     if len(starts) < 2:
-        return [(-math.inf, math.inf)]
+        return [WHOLE]
     ends = [*(start - 0.5 for start in starts[1:]), math.inf]
     return [(start - 0.5, min(end, start + duration + 0.5)) for start, end in zip(starts, ends, strict=True)]
 

@@ -22,11 +22,17 @@ from tools.scenario import Scenario
 SETTLE_S = 5.0  # errors are taken after this
 
 
-def load(logs: FilePath, robot: int) -> list[dict]:
+Window = tuple[float, float]  # a span of fleet time [s), one run's of omni-sim --runs
+WHOLE: Window = (-math.inf, math.inf)
+
+
+def load(logs: FilePath, robot: int, window: Window = WHOLE) -> list[dict]:
+    """Robot ``robot``'s run-log rows whose fleet time lies in ``window``."""
     file = logs / f"robot{robot}.jsonl"
     if not file.exists():
         return []
-    return [json.loads(line) for line in file.read_text().splitlines() if line.strip()]
+    rows = (json.loads(line) for line in file.read_text().splitlines() if line.strip())
+    return [row for row in rows if window[0] <= row["t"] < window[1]]
 
 
 def plan_counts(rows: list[dict], leader: list[dict]) -> tuple[int, int]:
@@ -87,14 +93,14 @@ def analyse(
     codes: dict[int, int],
     scenario: Scenario,
     wall: float,
-    window: tuple[float, float] = (-math.inf, math.inf),
+    window: Window = WHOLE,
 ) -> dict:
     """The summary of the run whose rows lie in ``window`` (fleet time [s]; omni-sim --runs
     gives each run its own)."""
     path, formation, speed_o = scenario.fleet.path, scenario.fleet.formation, scenario.fleet.speed
     duration = scenario.duration
     logs = out / "logs"
-    data = {robot: [row for row in load(logs, robot) if window[0] <= row["t"] < window[1]] for robot in codes}
+    data = {robot: load(logs, robot, window) for robot in codes}
     leader = data[LEADER]
     if not leader:
         return {

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from pathlib import Path as FilePath
 
@@ -10,7 +9,7 @@ import numpy as np
 
 from robot_agent.geometry import LEADER
 from tools.scenario import Scenario
-from tools.sim_analysis import load, start_time
+from tools.sim_analysis import WHOLE, Window, load, start_time
 
 
 def convex_hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -41,7 +40,7 @@ def figures(
     out: FilePath,
     scenario: Scenario,
     formats: Sequence[str] = ("png",),
-    window: tuple[float, float] = (-math.inf, math.inf),
+    window: Window = WHOLE,
 ) -> None:
     """Figs. 6, 7 and 8 of the run in ``window`` (fleet time [s]) into ``out``, each in every
     one of ``formats`` (of :data:`FORMATS`).
@@ -54,7 +53,7 @@ def figures(
     path = scenario.fleet.path
     logs = out / "logs"
     robots = list(scenario.robots)
-    data = {robot: [row for row in load(logs, robot) if window[0] <= row["t"] < window[1]] for robot in robots}
+    data = {robot: load(logs, robot, window) for robot in robots}
     if not data[LEADER]:
         return
     t0 = start_time(data[LEADER])

@@ -86,7 +86,7 @@ class CommandLatch:
         self.resumed = False  # the last cycle took a resume that acknowledged this robot's state
         self.placed: tuple[float, float, float] | None = None  # the last cycle's place, if it took one
         self.moved: Command | None = None  # the last cycle's newest drive or home taken
-        self.changed = False  # the last cycle took a stop or a resume (a motion under way ends)
+        self.changed = False  # the last cycle took a stop or a resume, or latched one (a motion under way ends)
 
     @property
     def holding(self) -> bool:
@@ -130,12 +130,14 @@ class CommandLatch:
             self.moved = command
 
     def hold_for(self, reason: str) -> None:
-        """A stop the robot latches itself (``reason``, for the state and the log): an emergency
-        stop in force stays the reason shown."""
+        """A stop the robot latches itself (``reason``, for the state and the log), after this
+        cycle's commands: like a stop taken among them, it ends a motion (:attr:`changed`, no
+        :attr:`moved`). An emergency stop in force stays the reason shown."""
         log.warning("%s (stop %d)", reason, self.latch + 1)
         if self.reason != "emergency stop":
             self.reason = reason
         self.latch += 1
+        self.changed, self.moved = True, None
 
     def _latch(self, reason: str, command: Command) -> None:
         if self.reason != reason:

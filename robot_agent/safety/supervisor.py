@@ -164,8 +164,7 @@ class Supervisor:
         if inputs.drive_fault:
             return self._decide(State.FAULT, f"drive fault: {inputs.drive_fault}")
         if inputs.commanded_stop is not None:
-            problem = self._manual_problem(inputs)
-            if inputs.operator_motion is not None and problem is None:
+            if inputs.operator_motion is not None and self._manual_problem(inputs) is None:
                 return self._decide(State.MANUAL, f"{inputs.operator_motion} by an operator", inputs.operator_motion)
             return self._decide(State.STOPPED_BY_COMMAND, inputs.commanded_stop)
         if not inputs.clock_synchronized:
@@ -206,7 +205,7 @@ class Supervisor:
         if inputs.cycle_gap_s > settings.max_cycle_gap_s or inputs.overrun_streak >= settings.max_overrun_streak:
             return "slow loop"
         if inputs.operator_motion == "home" and (
-            inputs.camera_silent_s > self.settings.camera_timeout_s or not inputs.localization_confident
+            inputs.camera_silent_s > settings.camera_timeout_s or not inputs.localization_confident
         ):
             return "not localized"
         return None
