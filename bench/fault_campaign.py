@@ -185,7 +185,7 @@ class Campaign:
     # --- the run ---------------------------------------------------------------------------
 
     def station(self, *command: str) -> subprocess.CompletedProcess:
-        argv = [sys.executable, "-m", "tools.fleet", "--config", str(self.folder / "station.toml"), *command]
+        argv = [sys.executable, "-m", "tools.fleet", "--config", str(self.folder / "base.toml"), *command]
         return subprocess.run(self.lan.command("base", argv), capture_output=True, text=True, timeout=60)
 
     def wait_all_running(self, timeout: float) -> bool:

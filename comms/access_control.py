@@ -19,7 +19,7 @@ that protects a fleet without TLS.
 
 Zenoh applies these rules per link, to the certificate of the instance at the other end: in the
 robots' peer mesh that is the sender itself. Behind a router every message arrives from the
-router, so there the router enforces them (``deploy/robots/zenoh-router.json5``) and the robots,
+router, so there the router enforces them (the station's ``zenoh-router.json5``) and the robots,
 in client mode, do not.
 """
 

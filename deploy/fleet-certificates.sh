@@ -4,18 +4,31 @@
 # connects to against the certificate). Run it once, on the base station, then copy to each robot
 # its own files plus the CA certificate (never the CA key):
 #
-#   deploy/fleet-certificates.sh OUT_DIR omni-1=192.168.50.11 omni-2=192.168.50.12 \
-#       omni-3=192.168.50.13 base=192.168.50.1
-#   scp OUT_DIR/fleet-ca.pem OUT_DIR/omni-1.pem OUT_DIR/omni-1.key omni-1:/etc/omniformation/tls/
+#   deploy/fleet-certificates.sh --inventory deploy/inventory.toml OUT_DIR   # every member listed there
+#   deploy/fleet-certificates.sh OUT_DIR NAME=IP [NAME=IP ...]                # or by hand
+#   scp OUT_DIR/fleet-ca.pem OUT_DIR/NAME.pem OUT_DIR/NAME.key NAME:/etc/omniformation/tls/
 #
-# Existing files are kept (a second run adds only members that are new). Needs openssl.
+# Existing files are kept (a second run adds only members that are new). Needs openssl, and for
+# --inventory Python 3.11 (python3, or $PYTHON).
 set -euo pipefail
-if [[ $# -lt 2 || "$1" == -h || "$1" == --help ]]; then
-    echo "usage: $0 OUT_DIR NAME=IP [NAME=IP ...]" >&2
+usage="usage: $0 [--inventory FILE] OUT_DIR [NAME=IP ...]"
+inventory=""
+if [[ "${1:-}" == --inventory ]]; then
+    inventory="${2:?--inventory needs the inventory file}"; shift 2
+fi
+if [[ $# -lt 1 || "$1" == -h || "$1" == --help ]] || [[ -z "$inventory" && $# -lt 2 ]]; then
+    echo "$usage" >&2
     exit 2
 fi
 command -v openssl >/dev/null || { echo "fleet-certificates.sh: openssl not found" >&2; exit 1; }
 out="$1"; shift
+if [[ -n "$inventory" ]]; then
+    source_dir="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+    listed="$(PYTHONPATH="$source_dir" "${PYTHON:-python3}" -m tools.inventory --inventory "$inventory" members)" \
+        || exit 2  # omni-inventory said why, in one line
+    # shellcheck disable=SC2206  # NAME=IP words, no spaces in them
+    set -- $listed "$@"
+fi
 days=3650
 mkdir -p "$out"
 umask 077
@@ -43,13 +56,8 @@ for member in "$@"; do
     rm -f "$out/$name.csr"
     echo "fleet-certificates.sh: made $out/$name.pem for $name ($address)"
 done
-# The common names are the fleet's access control (who may send plans, commands, states): the
-# fleet file must list them, robot 0 (the leader) first, the stations apart.
-names=()
-for member in "$@"; do names+=("\"${member%%=*}\""); done
-joined=$(IFS=,; echo "${names[*]}")
-echo "fleet-certificates.sh: the common names are ${joined//,/, }; list them in fleet.toml:"
-echo "  [network.members]"
-echo "  robots = [...]    # robot 0 (the leader) first"
-echo "  stations = [...]"
-echo "  then regenerate a router's access_control: omni-fleet --config station.toml access-control"
+# The common names are the fleet's access control: the inventory lists them (omni-inventory puts
+# them into every fleet file's [network.members]); a member added here by hand needs its entry there.
+if [[ -z "$inventory" ]]; then
+    echo "fleet-certificates.sh: add each new member to the fleet inventory (deploy/inventory.toml) as well"
+fi

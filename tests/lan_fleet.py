@@ -2,15 +2,16 @@
 hosts and a stand-in for its router, for ``tests/test_fleet_netns.py`` and
 ``bench/fault_campaign.py``.
 
-Each robot and the base station is a host of its own, at the address the deployment gives it
-(``deploy/robots/``: 192.168.50.11-13, the station at .1), and every agent runs with the
-deployment's robot file: mutual TLS with certificates made by ``deploy/fleet-certificates.sh``
-and the peer mesh of those files (or the router's clients). The hardware is swapped (``--sim``),
-the camera model file the robot file names is written as the nominal model (``omni-calibrate
-camera`` would write it on a robot), and the drives' host-heartbeat timeout is raised from the
-files' 250 ms to :data:`HEARTBEAT_TIMEOUT_MS`: here three robots and their simulated hardware
-share one two-core computer at normal priority, where each robot has a computer of its own and
-the unit's SCHED_FIFO (a 130 ms stall of all three agents at the same instant was seen here).
+Each robot and the base station is a host of its own, at the address its fleet inventory gives it
+(``deploy/inventory.toml``: 192.168.50.11-13, the station at .1), and every agent runs with the
+robot file the inventory makes for it (``omni-inventory``): mutual TLS with certificates made by
+``deploy/fleet-certificates.sh --inventory`` and the peer mesh (or the router's clients). The
+hardware is swapped (``--sim``), the camera model file the robot file names is written as the
+nominal model (``omni-calibrate camera`` would write it on a robot), and the drives'
+host-heartbeat timeout is raised from the files' 250 ms to :data:`HEARTBEAT_TIMEOUT_MS`: here
+three robots and their simulated hardware share one two-core computer at normal priority, where
+each robot has a computer of its own and the unit's SCHED_FIFO (a 130 ms stall of all three
+agents at the same instant was seen here).
 """
 
 from __future__ import annotations
@@ -19,56 +20,57 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from inventory_helpers import DEPLOY, INVENTORY, made_files
+
 from localization.camera import CameraModel
 from robot_agent.config.camera_file import camera_file_text
+from tools.inventory import read_inventory
 
-DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
-HOSTS = {"omni-1": "192.168.50.11", "omni-2": "192.168.50.12", "omni-3": "192.168.50.13", "base": "192.168.50.1"}
+_SHIPPED = read_inventory(INVENTORY)
+HOSTS = {member.name: member.address for member in (*_SHIPPED.robots, *_SHIPPED.stations)}
 # (host, role, formation slot, robot file)
-AGENTS = (
-    ("omni-1", "leader", 0, "leader.toml"),
-    ("omni-2", "follower", 1, "follower1.toml"),
-    ("omni-3", "follower", 2, "follower2.toml"),
-)
-ROUTER = "tls/192.168.50.1:7447"
+AGENTS = tuple((robot.name, robot.role, robot.id, f"{robot.name}.toml") for robot in _SHIPPED.robots)
+ROUTER = f"tls/{_SHIPPED.stations[0].address}:{_SHIPPED.port}"
 DEPLOYED_HEARTBEAT = "heartbeat_timeout_ms = 250"
 HEARTBEAT_TIMEOUT_MS = 1000
 
 
-def deployment(folder: Path, router: bool = False) -> Path:
-    """The deployment's files in ``folder``: robot, station and fleet files as shipped (the drives'
-    heartbeat timeout raised, see above), the fleet's
-    certificates, and the nominal camera model. With ``router`` the robots and the station are
-    switched to client mode against the base station's router, as the files' comments say."""
-    for file in (DEPLOY / "robots").iterdir():
-        shutil.copy(file, folder / file.name)
-    for name in ("leader.toml", "follower1.toml", "follower2.toml"):
-        path = folder / name
+def lab_inventory(folder: Path, text: str | None = None, network: str | None = None) -> Path:
+    """An inventory in ``folder/inventory`` beside the shipped fleet file and templates: the
+    shipped one, or ``text``; ``network`` ("router") switches its network."""
+    place = folder / "inventory"
+    shutil.copytree(DEPLOY / "templates", place / "templates")
+    shutil.copy(DEPLOY / "fleet.toml", place / "fleet.toml")
+    inventory = text if text is not None else INVENTORY.read_text()
+    if network is not None:
+        assert 'network = "mesh"' in inventory
+        inventory = inventory.replace('network = "mesh"', f'network = "{network}"')
+    (place / "inventory.toml").write_text(inventory)
+    return place / "inventory.toml"
+
+
+def deployment(folder: Path, router: bool = False, inventory: Path | None = None) -> Path:
+    """The files of a fleet in ``folder``, made from ``inventory`` (by default the shipped one;
+    with ``router`` switched to the base station's router): robot, station and fleet files (the
+    drives' heartbeat timeout raised, see above), the fleet's certificates, and the nominal
+    camera model."""
+    if inventory is None:
+        inventory = lab_inventory(folder, network="router" if router else None)
+    made_files(folder, inventory)
+    for robot in read_inventory(inventory).robots:
+        path = folder / f"{robot.name}.toml"
         text = path.read_text()
-        assert DEPLOYED_HEARTBEAT in text, f"{name} no longer says {DEPLOYED_HEARTBEAT!r}"
+        assert DEPLOYED_HEARTBEAT in text, f"{path.name} no longer says {DEPLOYED_HEARTBEAT!r}"
         path.write_text(text.replace(DEPLOYED_HEARTBEAT, f"heartbeat_timeout_ms = {HEARTBEAT_TIMEOUT_MS}"))
     subprocess.run(
-        [
-            "bash",
-            str(DEPLOY / "fleet-certificates.sh"),
-            str(folder / "tls"),
-            *(f"{name}={address}" for name, address in HOSTS.items()),
-        ],
+        ["bash", str(DEPLOY / "fleet-certificates.sh"), "--inventory", str(inventory), str(folder / "tls")],
         check=True,
         capture_output=True,
         timeout=60,
     )
     (folder / "camera.toml").write_text(camera_file_text(CameraModel()))
-    if router:
-        for name in ("leader.toml", "follower1.toml", "follower2.toml", "station.toml"):
-            path = folder / name
-            text = path.read_text()
-            start = text.index("[comms]")
-            end = text.index("[comms.tls]")
-            client = f'[comms]\nmode = "client"\nconnect = ["{ROUTER}"]\nmulticast_scouting = false\n\n'
-            path.write_text(text[:start] + client + text[end:])
-        router_file = folder / "zenoh-router.json5"
-        router_file.write_text(router_file.read_text().replace("/etc/omniformation/tls", str(folder / "tls")))
+    router_file = folder / "zenoh-router.json5"
+    router_file.write_text(router_file.read_text().replace("/etc/omniformation/tls", str(folder / "tls")))
     return folder
 
 

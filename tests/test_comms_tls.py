@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import time
-from pathlib import Path
 
 import pytest
 from tls_helpers import make_ca, make_certificate
@@ -15,8 +14,6 @@ from comms.access_control import fleet_access_control
 from comms.messages import SCHEMA_VERSION, LeaderPlan, encode
 from comms.receiver import Receiver
 from comms.session import SessionError, SessionSettings, TlsSettings, open_session, zenoh_config
-
-DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
 
 
 def plan(seq: int, s: float) -> LeaderPlan:
@@ -148,11 +145,14 @@ def without_nulls(value):
 
 
 def test_the_deployment_files_carry_the_access_control(tmp_path):
+    from inventory_helpers import made_files
+
     from robot_agent.config.robot import load_fleet_config
 
-    fleet = load_fleet_config(DEPLOY / "robots/fleet.toml")
+    folder = made_files(tmp_path)
+    fleet = load_fleet_config(folder / "fleet.toml")
     assert fleet.network.robot_names == ("omni-1", "omni-2", "omni-3") and fleet.network.station_names == ("base",)
-    router = zenoh_config(SessionSettings(config_file=DEPLOY / "robots/zenoh-router.json5"))
+    router = zenoh_config(SessionSettings(config_file=folder / "zenoh-router.json5"))
     expected = fleet_access_control(fleet.name, fleet.network.robot_names, fleet.network.station_names)
     assert without_nulls(json.loads(router.get_json("access_control"))) == expected
-    assert "max_message_size: 65536" in (DEPLOY / "robots/zenoh-router.json5").read_text()
+    assert "max_message_size: 65536" in (folder / "zenoh-router.json5").read_text()

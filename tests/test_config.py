@@ -185,6 +185,9 @@ def replace(file: FilePath, old: str, new: str) -> None:
         ("fleet.toml", 'builtin = "paper"', 'builtin = "paper"\nfile = "x.toml"', "formation", "either file, builtin"),
         ("fleet.toml", "robot_radius_m = 0.25", "robot_radius_m = -0.25", "safety.robot_radius_m", "must be > 0"),
         ("fleet.toml", "state_rate_hz = 10", "state_rate_hz = 0.5", "network.state_rate_hz", "must be >= 1"),
+        # A station's sender id that is a robot's: that robot's messages and the station's stop and
+        # resume could not be told apart (and, without TLS, the robot could resume the fleet).
+        ("fleet.toml", "operators = [200]", "operators = [2]", "network.operators", "2 is robot 2's id in formation"),
         (
             "fleet.toml",
             "robot_radius_m = 0.25",

@@ -1,4 +1,5 @@
-"""deploy/: the systemd units, the install script, the example robot configurations, CAN bring-up.
+"""deploy/: the systemd units, the install script, the fleet inventory and the files it makes,
+CAN bring-up.
 
 The install tests stage a whole installation under a temporary prefix. They never download:
 the staged virtual environment sees this test environment's packages through a .pth file
@@ -9,6 +10,7 @@ PIP_NO_INDEX (the network rule: no traffic off loopback).
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shlex
 import shutil
@@ -19,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+from inventory_helpers import INVENTORY, made_files
 from zenoh_helpers import free_port
 
 from comms.session import SessionSettings, TlsSettings, open_session
@@ -28,11 +31,7 @@ from robot_agent.config.robot import load_robot_config
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy"
-ROBOTS = {
-    "leader": ("leader", 0, "omni-1"),
-    "follower1": ("follower", 1, "omni-2"),
-    "follower2": ("follower", 2, "omni-3"),
-}
+ROBOTS = {"omni-1": ("leader", 0), "omni-2": ("follower", 1), "omni-3": ("follower", 2)}
 ADDRESSES = {"omni-1": "192.168.50.11", "omni-2": "192.168.50.12", "omni-3": "192.168.50.13"}
 needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not installed")
 
@@ -93,12 +92,12 @@ def provide_robot_files(etc: Path, name: str) -> None:
 
 @pytest.fixture(scope="module")
 def staged(tmp_path_factory):
-    """(source, prefix, output of the first run) of an installation of follower1 under a prefix."""
+    """(source, prefix, output of the first run) of an installation of omni-2 under a prefix."""
     base = tmp_path_factory.mktemp("deploy")
     source = copy_source(base / "source")
     prefix = base / "stage"
     seed_environment(prefix)
-    result = install(source, prefix, "--robot", "follower1")
+    result = install(source, prefix, "--robot", "omni-2")
     assert result.returncode == 0, result.stdout + result.stderr
     return source, prefix, result.stdout
 
@@ -132,9 +131,13 @@ def test_install_creates_the_environment_units_and_configuration(staged):
     etc = prefix / "etc/omniformation"
     # Which robot it is lives in robot.toml alone: agent.env carries only more options.
     assert read_env_file(etc / "agent.env") == {"OPTIONS": ""}
-    example = (DEPLOY / "robots/follower1.toml").read_text()
-    staged_paths = example.replace("/etc/omniformation", str(etc)).replace("/opt/", f"{prefix}/opt/")
-    assert (etc / "robot.toml").read_text() == staged_paths
+    # The inventory's robot file of omni-2 and its fleet file, as omni-inventory makes them.
+    made = made_files(prefix.parent / "made")
+    for installed, source_file in (("robot.toml", "omni-2.toml"), ("fleet.toml", "fleet.toml")):
+        example = (made / source_file).read_text()
+        staged_paths = example.replace("/etc/omniformation", str(etc)).replace("/opt/", f"{prefix}/opt/")
+        assert (etc / installed).read_text() == staged_paths, installed
+    assert not (etc / "station.toml").exists() and not (etc / "zenoh-router.json5").exists()
     assert (etc / "tls").is_dir()
     # The staged unit points into the prefix, not at the real /opt and /etc.
     unit = (prefix / "etc/systemd/system/omni-agent.service").read_text()
@@ -177,16 +180,36 @@ def test_the_configuration_of_the_lab_is_never_overwritten(staged):
     robot = prefix / "etc/omniformation/robot.toml"
     edited = robot.read_text() + "# edited by the lab\n"
     robot.write_text(edited)
-    result = install(source, prefix, "--robot", "leader")
+    result = install(source, prefix, "--robot", "omni-1")
     assert result.returncode == 0, result.stderr
     assert robot.read_text() == edited
-    assert "[robot]\nid = 1 " in robot.read_text()  # still follower1's file
+    assert "[robot]\nid = 1 " in robot.read_text()  # still omni-2's file
     assert f"kept {robot}" in result.stdout
+
+
+def test_reconfigure_puts_the_inventorys_files_over_the_installed_ones_and_keeps_them(tmp_path):
+    """The inventory changed (a robot added: every peer's connect list and the members change):
+    --reconfigure installs the files made now; the ones before stay beside them as FILE.old."""
+    source = copy_source(tmp_path / "source")
+    prefix = tmp_path / "stage"
+    seed_environment(prefix)
+    assert install(source, prefix, "--robot", "omni-2").returncode == 0
+    etc = prefix / "etc/omniformation"
+    made = (etc / "robot.toml").read_text()
+    (etc / "robot.toml").write_text(made + "# edited by the lab\n")
+    result = install(source, prefix, "--robot", "omni-2", "--reconfigure")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert (etc / "robot.toml").read_text() == made
+    assert (etc / "robot.toml.old").read_text() == made + "# edited by the lab\n"
+    assert f"replace {etc / 'robot.toml'} (the one before: {etc / 'robot.toml'}.old)" in result.stdout
+    assert not (etc / "fleet.toml.old").exists()  # unchanged: nothing to keep
+    refused = install(source, prefix, "--reconfigure")
+    assert refused.returncode == 2 and "--reconfigure: say which robot" in refused.stderr
 
 
 def test_a_dry_run_changes_nothing(tmp_path):
     prefix = tmp_path / "stage"
-    result = install(ROOT, prefix, "--robot", "leader", "--dry-run")
+    result = install(ROOT, prefix, "--robot", "omni-1", "--dry-run")
     assert result.returncode == 0, result.stderr
     assert "would run:" in result.stdout and "would install" in result.stdout
     assert not prefix.exists()
@@ -196,19 +219,44 @@ def test_a_dry_run_changes_nothing(tmp_path):
     ("arguments", "message"),
     [
         (
-            ["--robot", "follower7"],
-            "--robot follower7: no robot file deploy/robots/follower7.toml (there are: follower1 follower2 leader)",
+            ["--robot", "omni-7"],
+            f"--robot omni-7: {INVENTORY}: no robot 'omni-7' (the robots: omni-1, omni-2, omni-3)",
         ),
-        (["--robot", "fleet"], "--robot fleet: no robot file deploy/robots/fleet.toml"),
-        (["--robot", "../robots/leader"], "--robot ../robots/leader: no robot file"),
+        (["--robot", "base"], "--robot base: " + f"{INVENTORY}: no robot 'base'"),
+        (["--robot", "../deploy/fleet"], "no robot '../deploy/fleet'"),
+        (["--station", "basement"], f"--station basement: {INVENTORY}: no station 'basement' (the stations: base)"),
+        (["--robot", "omni-1", "--inventory", "/nowhere/inventory.toml"], "/nowhere/inventory.toml: file not found"),
+        (["--robot", "omni-1", "--station", "base"], "a computer is one robot or a station, not both"),
         (["--frobnicate"], "unknown argument '--frobnicate'"),
-        ([], "first install: say which robot this is"),
+        ([], "first install: say which robot this is: --robot NAME, one of: omni-1 omni-2 omni-3 (or --station NAME)"),
     ],
 )
 def test_install_rejects_bad_arguments_in_one_line(tmp_path, arguments, message):
     result = install(ROOT, tmp_path / "stage", *arguments, *([] if arguments else ["--dry-run"]))
     assert result.returncode == 2
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_a_station_install_gives_omni_fleet_its_station_file(tmp_path):
+    """--station: the package, the station's files from the inventory, no agent units, and an
+    omni-fleet that finds the station file without --config."""
+    source = copy_source(tmp_path / "source")
+    prefix = tmp_path / "stage"
+    seed_environment(prefix)
+    result = install(source, prefix, "--station", "base")
+    assert result.returncode == 0, result.stdout + result.stderr
+    etc = prefix / "etc/omniformation"
+    assert sorted(path.name for path in etc.iterdir()) == ["fleet.toml", "station.toml", "tls", "zenoh-router.json5"]
+    assert not (prefix / "etc/systemd").exists() and not (prefix / "etc/sysusers.d").exists()
+    assert f"{etc}/tls/base.pem" in (etc / "zenoh-router.json5").read_text()  # the staged paths
+    environment = {key: value for key, value in os.environ.items() if key != "OMNIFORMATION_CONFIG"}
+    listed = run([str(prefix / "usr/local/bin/omni-fleet"), "access-control"], env=environment, timeout=120)
+    assert listed.returncode == 0, listed.stdout + listed.stderr
+    subjects = [subject["id"] for subject in json.loads(listed.stdout)["subjects"]]
+    assert subjects == ["omni-1", "omni-2", "omni-3", "base"]
+    assert (prefix / "opt/omniformation/share/foxglove-layout.json").is_file()
+    again = install(source, prefix)  # an update of a station stays a station's
+    assert again.returncode == 0 and "nothing to change" in again.stdout, again.stdout + again.stderr
 
 
 # -- the units ----------------------------------------------------------------------------------
@@ -257,19 +305,15 @@ def test_the_installed_unit_command_lines_are_accepted_by_the_agent(staged):
 @needs_openssl
 def test_the_agent_refuses_to_start_without_its_camera_calibration(staged, tmp_path):
     _, prefix, _ = staged
-    folder = tmp_path / "etc"
-    shutil.copytree(DEPLOY / "robots", folder)
+    folder = made_files(tmp_path / "etc")
     make_certificates(folder / "tls", "omni-2=192.168.50.12")  # everything but camera.toml
     result = run(
-        [
-            *(str(prefix / "opt/omniformation/bin/omni-agent"), "--config", str(folder / "follower1.toml")),
-            "--check",
-        ],
+        [*(str(prefix / "opt/omniformation/bin/omni-agent"), "--config", str(folder / "omni-2.toml")), "--check"],
         timeout=120,
     )
     assert result.returncode == 2
     assert result.stderr.strip() == (
-        f"omni-agent: {folder / 'follower1.toml'}: camera.model: {folder / 'camera.toml'}: file not found"
+        f"omni-agent: {folder / 'omni-2.toml'}: camera.model: {folder / 'camera.toml'}: file not found"
     )
 
 
@@ -282,55 +326,58 @@ def test_the_can_network_files_set_the_bitrate_and_the_restart():
     assert "bitrate 1000000 restart-ms 100" in oneshot and "txqueuelen 10 up" in oneshot
 
 
-# -- the example robots -------------------------------------------------------------------------
+# -- the inventory's robots ---------------------------------------------------------------------
 @needs_openssl
-@pytest.mark.parametrize("robot", sorted(ROBOTS))
-def test_every_example_robot_configuration_loads_and_validates(tmp_path, robot):
-    folder = tmp_path / "etc"
-    shutil.copytree(DEPLOY / "robots", folder)
-    role, slot, name = ROBOTS[robot]
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_every_robot_file_the_inventory_makes_loads_and_validates(tmp_path, name):
+    folder = made_files(tmp_path / "etc")
+    role, slot = ROBOTS[name]
     provide_robot_files(folder, name)
-    config = load_robot_config(folder / f"{robot}.toml")
+    config = load_robot_config(folder / f"{name}.toml")
     assert config.name == name and config.fleet.formation.name == "paper"
     assert config.comms.tls is not None and config.comms.tls.mutual and not config.comms.multicast_scouting
     assert config.comms.listen == (f"tls/{ADDRESSES[name]}:7447",)
     others = {f"tls/{address}:7447" for other, address in ADDRESSES.items() if other != name}
     assert set(config.comms.connect) == others
     assert config.drives.can == "socketcan:can0" and config.drives.node_ids == (1, 2, 3)
-    table_i = {"leader": ((1.0,) * 3, (0.1,) * 3), "follower1": ((1.0,) * 3, (0.2,) * 3)}
-    table_i["follower2"] = ((0.5,) * 3, (0.1,) * 3)
-    assert (config.control.weights.q, config.control.weights.r) == table_i[robot]
+    # Table I's column of its role, the file naming none (the agent takes it from the id).
+    from robot_agent.config.robot import with_role_weights
+
+    table_i = {0: ((1.0,) * 3, (0.1,) * 3), 1: ((1.0,) * 3, (0.2,) * 3), 2: ((0.5,) * 3, (0.1,) * 3)}
+    weights = with_role_weights(config, slot).control.weights
+    assert (weights.q, weights.r) == table_i[slot]
     assert config.camera.model_file == folder / "camera.toml"
     assert (slot == 0) == (role == "leader")
     # One number per robot: the file's id is its slot, and every tool takes that one.
     assert config.id == slot
     from tools import doctor
 
-    checked, detail = doctor.load_checked(folder / f"{robot}.toml")
+    checked, detail = doctor.load_checked(folder / f"{name}.toml")
     assert checked.id == slot
     assert f"{role} in slot {slot}" in detail
     from robot_agent import cli
 
-    assert cli.main(["--config", str(folder / f"{robot}.toml"), "--check"]) == 0
+    assert cli.main(["--config", str(folder / f"{name}.toml"), "--check"]) == 0
 
 
 @needs_openssl
 def test_the_station_file_joins_every_robot(tmp_path):
     from tools.fleet import load_station_config
 
-    folder = tmp_path / "etc"
-    shutil.copytree(DEPLOY / "robots", folder)
+    folder = made_files(tmp_path / "etc")
     make_certificates(folder / "tls", "base=192.168.50.1")
-    station = load_station_config(folder / "station.toml")
+    station = load_station_config(folder / "base.toml")
     assert station.fleet == "lab" and station.comms.listen == ()
     assert set(station.comms.connect) == {f"tls/{address}:7447" for address in ADDRESSES.values()}
 
 
-def test_the_zenoh_router_file_is_a_valid_zenoh_configuration():
+def test_the_zenoh_router_file_is_a_valid_zenoh_configuration(tmp_path):
     from comms.session import zenoh_config
 
     # Read through the agent's own loader (which then sets peer mode and the endpoints itself).
-    config = zenoh_config(SessionSettings(config_file=DEPLOY / "robots/zenoh-router.json5"))
+    router = made_files(tmp_path) / "zenoh-router.json5"
+    config = zenoh_config(SessionSettings(config_file=router))
+    assert '["tls/192.168.50.1:7447"]' in router.read_text()  # the first station's address
     assert config.get_json("transport/link/tls/enable_mtls") == "true"
     assert config.get_json("transport/link/tls/root_ca_certificate") == '"/etc/omniformation/tls/fleet-ca.pem"'
     assert config.get_json("scouting/multicast/enabled") == "false"

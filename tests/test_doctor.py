@@ -271,7 +271,7 @@ def test_a_robot_id_without_a_formation_slot_is_one_line_and_exit_2(robot, capsy
 
 def test_no_configuration_at_all_is_one_line(capsys, monkeypatch):
     monkeypatch.setenv("OMNIFORMATION_CONFIG", "")
-    monkeypatch.setattr(doctor, "default_config", lambda environ: None)
+    monkeypatch.setattr(doctor, "default_config", lambda environ, installed: None)
     assert doctor.main([]) == 2
     assert "no configuration" in capsys.readouterr().err
 

@@ -71,7 +71,7 @@ def stop_fleet(processes: dict[int, subprocess.Popen]) -> dict[int, str]:
 
 
 def station(lan: Lan, folder: Path, *command: str) -> subprocess.CompletedProcess:
-    argv = [sys.executable, "-m", "tools.fleet", "--config", str(folder / "station.toml"), *command]
+    argv = [sys.executable, "-m", "tools.fleet", "--config", str(folder / "base.toml"), *command]
     return subprocess.run(lan.command("base", argv), capture_output=True, text=True, timeout=60)
 
 

@@ -21,12 +21,12 @@ from tools import schema
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = {
-    "robot": ["examples/robot.toml", "deploy/robots/leader.toml", "deploy/robots/follower1.toml"],
-    "station": ["deploy/robots/station.toml"],
-    "fleet": ["examples/fleet.toml", "deploy/robots/fleet.toml"],
+    "robot": ["examples/robot.toml"],
+    "fleet": ["examples/fleet.toml", "deploy/fleet.toml"],
     "path": ["robot_agent/data/paths/lemniscate.toml"],
     "formation": [
         "robot_agent/data/formations/paper.toml",
+        "robot_agent/data/formations/four.toml",
         "robot_agent/data/formations/six.toml",
         "robot_agent/data/formations/ten.toml",
         "tests/data/own_track/abreast.toml",
@@ -60,6 +60,16 @@ def test_every_shipped_file_passes_its_schema(kind, file):
     if text.startswith("#:schema "):  # the editors' directive names this kind's shipped schema
         target = (ROOT / file).parent / text.splitlines()[0].removeprefix("#:schema ").strip()
         assert target.resolve() == (ROOT / "docs" / "schema" / f"{kind}.schema.json").resolve()
+
+
+def test_every_file_the_inventory_makes_passes_its_schema(tmp_path):
+    from inventory_helpers import made_files
+
+    folder = made_files(tmp_path)
+    kinds = {"omni-1.toml": "robot", "omni-2.toml": "robot", "omni-3.toml": "robot", "base.toml": "station"}
+    for name, kind in {**kinds, "fleet.toml": "fleet"}.items():
+        errors = [error.message for error in validator(kind).iter_errors(tomllib.loads((folder / name).read_text()))]
+        assert not errors, (name, errors)
 
 
 def test_a_camera_file_as_the_calibration_writes_it_passes_its_schema():

@@ -46,7 +46,7 @@ from comms.messages import role_of
 from robot_agent.completion import parse_command_line
 from robot_agent.config.robot import RobotConfig, check_condition_12, load_robot_config, with_role_weights
 from robot_agent.config.toml_reader import ConfigError
-from tools.fleet import CONFIG_VARIABLE, DEFAULT_CONFIG, default_config
+from tools.fleet import CONFIG_VARIABLE, ROBOT_CONFIG, default_config
 
 if TYPE_CHECKING:  # the drivers are imported by the checks that use them
     from drivers.wheel_drives import DriveInspection
@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Preflight check of a robot: CAN, drives, camera, certificates, network, clock.",
     )
     parser.add_argument(
-        "--config", type=FilePath, help=f"robot TOML (default: ${CONFIG_VARIABLE}, else {DEFAULT_CONFIG})"
+        "--config", type=FilePath, help=f"robot TOML (default: ${CONFIG_VARIABLE}, else {ROBOT_CONFIG})"
     )
     parser.add_argument("--sim", action="store_true", help="check simulated drives and a simulated camera")
     parser.add_argument("--can", help="CAN spec instead of the robot file's [drives] can")
@@ -89,10 +89,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_command_line(build_parser(), argv)
     if isinstance(args, int):
         return args
-    file = args.config or default_config(os.environ)
+    file = args.config or default_config(os.environ, (ROBOT_CONFIG,))
     if file is None:
         print(
-            f"omni-doctor: no configuration: give --config FILE, set ${CONFIG_VARIABLE}, or install {DEFAULT_CONFIG}",
+            f"omni-doctor: no configuration: give --config FILE, set ${CONFIG_VARIABLE}, or install {ROBOT_CONFIG}",
             file=sys.stderr,
         )
         return 2

@@ -12,8 +12,9 @@
     omni-fleet schema [KIND] [--out DIR]
 
 Options go anywhere on the line (``omni-fleet status --config FILE`` works too). Without
-``--config``: ``$OMNIFORMATION_CONFIG``, else ``/etc/omniformation/robot.toml`` (where
-``deploy/install.sh`` puts a robot's file). FILE is a robot file (on a robot: the tool joins
+``--config``: ``$OMNIFORMATION_CONFIG``, else ``/etc/omniformation/robot.toml`` or
+``/etc/omniformation/station.toml`` (where ``deploy/install.sh`` puts a robot's or a station's
+file). FILE is a robot file (on a robot: the tool joins
 the fleet beside the running agent, listening on nothing and connecting to the agent and to the
 robots it connects to) or a station file (``fleet = "fleet.toml"`` and a ``[comms]`` table, for
 the base station).
@@ -61,7 +62,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 
@@ -90,7 +91,9 @@ from robot_agent.negative_values import negative_positionals, pose_argument
 from tools import schema
 from tools.readiness import StartTolerance, go_no_go, start_poses
 
-DEFAULT_CONFIG = FilePath("/etc/omniformation/robot.toml")
+# Where deploy/install.sh puts a robot's file (--robot) and a station's (--station).
+ROBOT_CONFIG = FilePath("/etc/omniformation/robot.toml")
+DEFAULT_CONFIGS = (ROBOT_CONFIG, FilePath("/etc/omniformation/station.toml"))
 CONFIG_VARIABLE = "OMNIFORMATION_CONFIG"
 OPERATOR_ID = 200  # the fleet file's operator unless it says otherwise (robots are 0..)
 ACTIONS = {"stop": "stop", "resume": "resume", "estop": "emergency_stop"}
@@ -186,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--config",
         type=FilePath,
         default=argparse.SUPPRESS,
-        help=f"a robot file or a station file (default: ${CONFIG_VARIABLE}, else {DEFAULT_CONFIG})",
+        help=f"a robot or station file (default: ${CONFIG_VARIABLE}, else {' or '.join(map(str, DEFAULT_CONFIGS))})",
     )
     parser = argparse.ArgumentParser(
         prog="omni-fleet", description="Watch and command the fleet over Zenoh.", parents=[common]
@@ -621,12 +624,13 @@ def print_access_control(file: FilePath) -> int:
     return 0
 
 
-def default_config(environ: Mapping[str, str]) -> FilePath | None:
+def default_config(environ: Mapping[str, str], installed: Sequence[FilePath] = DEFAULT_CONFIGS) -> FilePath | None:
     """The configuration without --config: ``$OMNIFORMATION_CONFIG`` (whether it exists or not:
-    the error then names it), else the installed robot file if there is one."""
+    the error then names it), else the first of the ``installed`` files there is (the robot
+    file, else the station file)."""
     if environ.get(CONFIG_VARIABLE):
         return FilePath(environ[CONFIG_VARIABLE])
-    return DEFAULT_CONFIG if DEFAULT_CONFIG.exists() else None
+    return next((file for file in installed if file.exists()), None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -642,7 +646,8 @@ def main(argv: list[str] | None = None) -> int:
     config = getattr(args, "config", None) or default_config(os.environ)
     if config is None:
         print(
-            f"omni-fleet: no configuration: give --config FILE, set ${CONFIG_VARIABLE}, or install {DEFAULT_CONFIG}",
+            f"omni-fleet: no configuration: give --config FILE, set ${CONFIG_VARIABLE}, or install "
+            f"{' or '.join(str(file) for file in DEFAULT_CONFIGS)} (deploy/install.sh)",
             file=sys.stderr,
         )
         return 2

@@ -30,7 +30,7 @@ COLUMNS = "100"
 def _parsers() -> list[tuple[str, Callable[[], argparse.ArgumentParser]]]:
     """(title, parser factory) of every command line, in the order of the page."""
     from robot_agent import cli
-    from tools import calibrate, doctor, fleet, formation_plot, sim
+    from tools import calibrate, doctor, fleet, formation_plot, inventory, sim
 
     return [
         ("omni-agent", cli.build_parser),
@@ -38,6 +38,7 @@ def _parsers() -> list[tuple[str, Callable[[], argparse.ArgumentParser]]]:
         ("omni-fleet", fleet.build_parser),
         ("omni-doctor", doctor.build_parser),
         ("omni-calibrate", calibrate.build_parser),
+        ("omni-inventory", inventory.build_parser),
         ("python -m tools.formation_plot", formation_plot.build_parser),
     ]
 

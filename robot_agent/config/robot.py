@@ -105,7 +105,7 @@ from robot_agent.control.settings import (
     Weights,
     table_i_column,
 )
-from robot_agent.geometry import Formation, FormationError, Path, SafetyLimits
+from robot_agent.geometry import LEADER, Formation, FormationError, Path, SafetyLimits
 from robot_agent.runtime.timing import SamplingSettings
 from robot_agent.safety.supervisor import SupervisorSettings
 from robot_agent.safety.supply import SupplyLimits
@@ -278,6 +278,13 @@ def fleet_from_file(table: FleetFile, place: Place) -> FleetConfig:
         formation.check(path, limits)
     except FormationError as exc:
         raise place.error("formation", f"formation {formation.name!r} on path {path.name}: {exc}") from None
+    for operator in network.operators:
+        if operator == LEADER or operator in formation.followers:
+            raise place.at("network").error(
+                "operators",
+                f"{operator} is robot {operator}'s id in formation {formation.name!r}: a station's stop and "
+                "resume and that robot's messages could not be told apart (take an id above the robots', 200)",
+            )
     return FleetConfig(
         name=table.name,
         path=path,
