@@ -194,6 +194,8 @@ else
 export OMNIFORMATION_CONFIG
 exec /opt/omniformation/bin/omni-fleet \"\$@\""
     put <(echo "$wrapper") "$root/usr/local/bin/omni-fleet" 755
+    put <(printf '#!/bin/sh\n# omni-inventory of this station (deploy/install.sh --station)\nexec /opt/omniformation/bin/omni-inventory "$@"\n') \
+        "$root/usr/local/bin/omni-inventory" 755
     put "$source_dir/docs/foxglove-layout.json" "$opt/share/foxglove-layout.json" 644
 fi
 

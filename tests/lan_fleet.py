@@ -35,12 +35,15 @@ DEPLOYED_HEARTBEAT = "heartbeat_timeout_ms = 250"
 HEARTBEAT_TIMEOUT_MS = 1000
 
 
-def lab_inventory(folder: Path, text: str | None = None, network: str | None = None) -> Path:
-    """An inventory in ``folder/inventory`` beside the shipped fleet file and templates: the
-    shipped one, or ``text``; ``network`` ("router") switches its network."""
+def lab_inventory(folder: Path, text: str | None = None, network: str | None = None, formation: str = "paper") -> Path:
+    """An inventory in ``folder/inventory`` beside the shipped templates and fleet file (that
+    with the built-in ``formation``): the shipped inventory, or ``text``; ``network`` ("router")
+    switches its network."""
     place = folder / "inventory"
     shutil.copytree(DEPLOY / "templates", place / "templates")
-    shutil.copy(DEPLOY / "fleet.toml", place / "fleet.toml")
+    fleet = (DEPLOY / "fleet.toml").read_text()
+    assert 'builtin = "paper"' in fleet
+    (place / "fleet.toml").write_text(fleet.replace('builtin = "paper"', f'builtin = "{formation}"'))
     inventory = text if text is not None else INVENTORY.read_text()
     if network is not None:
         assert 'network = "mesh"' in inventory

@@ -255,6 +255,8 @@ def test_a_station_install_gives_omni_fleet_its_station_file(tmp_path):
     subjects = [subject["id"] for subject in json.loads(listed.stdout)["subjects"]]
     assert subjects == ["omni-1", "omni-2", "omni-3", "base"]
     assert (prefix / "opt/omniformation/share/foxglove-layout.json").is_file()
+    checked = run([str(prefix / "usr/local/bin/omni-inventory"), "--inventory", str(INVENTORY), "check"], timeout=120)
+    assert checked.returncode == 0 and "3 robots, formation 'paper'" in checked.stdout, checked.stdout + checked.stderr
     again = install(source, prefix)  # an update of a station stays a station's
     assert again.returncode == 0 and "nothing to change" in again.stdout, again.stdout + again.stderr
 

@@ -165,3 +165,25 @@ def test_no_robot_count_or_address_is_written_in_deploy_but_in_the_inventory():
         text = file.read_text()
         assert not re.search(r"\b\d{1,3}\.\d{1,3}\.\d{1,3}\.\d{1,3}\b", text), file
         assert not re.search(r"\bomni-\d\b|\bfollower[12]\b", text), file
+
+
+def test_check_without_the_package_says_so_in_one_line(tmp_path):
+    """install.sh and fleet-certificates.sh run the module with the system's Python, which may
+    lack the package's dependencies: ``write`` works there, ``check`` says what it needs."""
+    import subprocess
+    import sys
+
+    blocked = tmp_path / "blocked"
+    blocked.mkdir()
+    (blocked / "msgspec.py").write_text("raise ImportError('not installed here', name='msgspec')\n")
+    environment = {"PYTHONPATH": f"{blocked}:{DEPLOY.parent}", "PATH": "/usr/bin:/bin"}
+    command = [sys.executable, "-I", "-c", "import sys; sys.path[:0] = sys.argv[1].split(':');"
+               "from tools.inventory import main; sys.exit(main(sys.argv[2:]))", environment["PYTHONPATH"]]  # fmt: skip
+    wrote = subprocess.run([*command, "--inventory", str(INVENTORY), "write", "--out", str(tmp_path / "out")],
+                           capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert wrote.returncode == 0, wrote.stderr
+    checked = subprocess.run(
+        [*command, "--inventory", str(INVENTORY), "check"], capture_output=True, text=True, timeout=60
+    )
+    assert checked.returncode == 2 and len(checked.stderr.strip().splitlines()) == 1, checked.stderr
+    assert "check loads the fleet with the package, which this Python lacks (msgspec)" in checked.stderr

@@ -491,9 +491,14 @@ def check_against_fleet(inventory: Inventory, out: Path) -> str:
     """Load every made robot and station file the way the agent and omni-fleet do (the fleet
     file's formation must have exactly the inventory's robots as its slots); a summary line per
     robot. Needs the package installed (not only the standard library)."""
-    from robot_agent.config.robot import load_fleet_config
-    from robot_agent.config.toml_reader import ConfigError
-
+    try:
+        from robot_agent.config.robot import load_fleet_config
+        from robot_agent.config.toml_reader import ConfigError
+    except ImportError as exc:  # the standard library's Python of a fresh checkout
+        raise InventoryError(
+            f"check loads the fleet with the package, which this Python lacks ({exc.name}): run the installed "
+            "omni-inventory (deploy/install.sh --station NAME) or pip install . first; write needs no package"
+        ) from None
     files = fleet_files(inventory)
     write_files({"fleet.toml": files["fleet.toml"]}, out)
     try:
