@@ -18,6 +18,7 @@ import shutil
 import signal
 import subprocess
 import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 PREFIX_LENGTH = 24
@@ -114,3 +115,17 @@ class Lan:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@contextlib.contextmanager
+def lan_or_skip(addresses: dict[str, str]) -> Iterator[Lan]:
+    """A pytest fixture's LAN of ``addresses``: the test skips, saying why, where namespaces
+    cannot be made (no root, no ``ip``); removed afterwards."""
+    import pytest
+
+    try:
+        check_available()
+    except LanUnavailable as exc:
+        pytest.skip(str(exc))
+    with Lan(addresses) as made:
+        yield made

@@ -25,18 +25,14 @@ from pathlib import Path
 import pytest
 from agent_helpers import finish, kill_all, read_until, rows, start
 from lan_fleet import AGENTS, HOSTS, ROUTER_SCRIPT, deployment
-from netns_helpers import Lan, LanUnavailable, check_available
+from netns_helpers import Lan, lan_or_skip
 
 pytestmark = [pytest.mark.netns, pytest.mark.timeout(240)]
 
 
 @pytest.fixture
 def lan():
-    try:
-        check_available()
-    except LanUnavailable as exc:
-        pytest.skip(str(exc))
-    with Lan(HOSTS) as made:
+    with lan_or_skip(HOSTS) as made:
         yield made
 
 

@@ -27,7 +27,7 @@ import pytest
 from agent_helpers import kill_all, read_until, rows
 from inventory_helpers import inventory_text
 from lan_fleet import DEPLOYED_HEARTBEAT, HEARTBEAT_TIMEOUT_MS, lab_inventory
-from netns_helpers import Lan, LanUnavailable, check_available
+from netns_helpers import Lan, lan_or_skip
 from test_deploy import copy_source, install, read_env_file, seed_environment, unit_command
 
 from localization.camera import CameraModel
@@ -46,11 +46,7 @@ HELD = "-> stopped_by_command (waiting for the start command)"
 
 @pytest.fixture
 def lan():
-    try:
-        check_available()
-    except LanUnavailable as exc:
-        pytest.skip(str(exc))
-    with Lan(HOSTS) as made:
+    with lan_or_skip(HOSTS) as made:
         yield made
 
 
