@@ -252,7 +252,11 @@ def leader_later() -> dict:
     started = time.monotonic()
     command = [
         "systemd-run", f"--unit={LEADER_UNIT}", "--property=Type=notify", "--property=NotifyAccess=main",
-        "--property=CPUAffinity=1", "--property=TimeoutStartSec=900", "--property=KillSignal=SIGTERM",
+        # Beside the simulated drives, at the lowest priority: in CI its start-up on their CPU
+        # starved them until their SDO answers and the heartbeat watch failed (EMCY 0x8130),
+        # which on a robot are hardware of their own.
+        "--property=CPUAffinity=1", "--property=Nice=19", "--property=TimeoutStartSec=900",
+        "--property=KillSignal=SIGTERM",
         "--setenv=OMNIFORMATION_CACHE=/var/cache/omniformation", "--setenv=PYTHONUNBUFFERED=1",
         "/opt/omniformation/bin/omni-agent", "--config", str(LEADER_FILE), "--sim", "--start-stopped",
         "--log-dir", "/var/log/omni-leader",
@@ -277,14 +281,15 @@ def fleet_start(drives: DriveWatch, follower: int) -> dict:
             break
         time.sleep(10.0)
     started = bool(attempts) and attempts[-1]["returncode"] == 0
-    running = started and wait_for(lambda: "-> running" in journal_of(follower), 240.0, drives, period=2.0)
+    # The unit's process now (a restart since the follower's start shows as NRestarts).
+    running = started and wait_for(lambda: "-> running" in journal_of(main_pid()), 240.0, drives, period=2.0)
     observed = {
         "tries": len(attempts),
         "attempts": attempts[-3:],
         "started": started,
         "follower_running": bool(running),
         **show("NRestarts", "StatusText"),
-        "journal": journal_of(follower, 30),
+        "journal": journal_of(follower, 30) if follower == main_pid() else journal(60),
         "leader_journal": journal(30, LEADER_UNIT),
     }
     observed["stop_follower"] = systemctl("stop", UNIT, timeout=120.0).returncode
