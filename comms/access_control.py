@@ -25,10 +25,13 @@ in client mode, do not.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 from comms import topics
 
+# A certificate's common name as the fleet writes them down (also a member's host name).
+COMMON_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 LISTEN = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
 
 

@@ -466,7 +466,8 @@ class Agent:
         """An operator's motion (robot_agent.control.manual) this cycle: (the wheel speeds, why
         its velocity was blocked, the velocity sent): its velocity through eq. 7 unless it closes
         on a robot that stands; the NMPC rests and the leader's virtual vehicle stands."""
-        velocity = self.manual.command(sensed.pose, time.monotonic())
+        now = time.monotonic()
+        velocity = self.manual.command(sensed.pose, now)
         if self.manual.arrived and self.manual.final:
             log.warning("home: at the start pose, held for the start")
             self.role.homed(sensed.pose)
@@ -474,7 +475,7 @@ class Agent:
             log.info("home: at the waypoint")
         if velocity is None:
             return zeros, None, None
-        blocked = self.proximity.blocks(sensed.pose, velocity, time.monotonic())
+        blocked = self.proximity.blocks(sensed.pose, velocity, now)
         if blocked is not None:
             return zeros, blocked, None
         return self.kinematics.wheel_speeds(*velocity), None, velocity

@@ -17,8 +17,9 @@ from comms.access_control import fleet_access_control
 from robot_agent.config.robot import load_fleet_config
 from tools import inventory as inv
 
-FOUR = [("omni-1", "10.0.7.11"), ("omni-2", "10.0.7.12"), ("omni-3", "10.0.7.13"), ("omni-4", "10.0.7.14")]
-BASE = [("base", "10.0.7.1", 200)]
+# Documentation addresses (RFC 5737): written into files, never contacted.
+FOUR = [("omni-1", "192.0.2.11"), ("omni-2", "192.0.2.12"), ("omni-3", "192.0.2.13"), ("omni-4", "192.0.2.14")]
+BASE = [("base", "192.0.2.1", 200)]
 
 
 def lab(tmp_path, robots=FOUR, stations=BASE, formation="four", **top):
@@ -66,14 +67,14 @@ def test_each_made_file_has_its_members_endpoints_and_the_fleet_its_members(tmp_
     start = router.index("access_control: ") + len("access_control: ")
     table = json.JSONDecoder().raw_decode(router[start:])[0]
     assert table == fleet_access_control("lab", [name for name, _ in FOUR], ["base"])
-    assert '"tls/10.0.7.1:7447"' in router and "/etc/omniformation/tls/base.pem" in router
+    assert '"tls/192.0.2.1:7447"' in router and "/etc/omniformation/tls/base.pem" in router
 
 
 def test_behind_a_router_every_member_is_its_client(tmp_path):
     folder = made_files(tmp_path / "made", lab(tmp_path, network='"router"'))
     for name in ("omni-1", "omni-4", "base"):
         comms = tomllib.loads((folder / f"{name}.toml").read_text())["comms"]
-        assert comms["mode"] == "client" and comms["connect"] == ["tls/10.0.7.1:7447"], name
+        assert comms["mode"] == "client" and comms["connect"] == ["tls/192.0.2.1:7447"], name
         assert "listen" not in comms
 
 
@@ -101,9 +102,9 @@ def test_robots_that_are_not_the_formations_are_refused_at_the_check(tmp_path, c
         (lambda text: text.replace("id = 3", "id = 5"), "robot: the robots' ids are 0 (the leader), 1, ... 3"),
         (lambda text: text.replace("id = 0", "id = 1", 1), "each once; got [1, 1, 2, 3]"),
         (lambda text: text.replace('"omni-4"', '"omni-3"'), "the name 'omni-3' is given twice"),
-        (lambda text: text.replace("10.0.7.14", "10.0.7.13"), "omni-3 and omni-4 have the same address 10.0.7.13"),
-        (lambda text: text.replace("10.0.7.14", "10.0.7"), "robot[3].address: expected an IP address"),
-        (lambda text: text.replace("10.0.7.14", "224.0.0.1"), "robot[3].address: 224.0.0.1 is not one host's"),
+        (lambda text: text.replace("192.0.2.14", "192.0.2.13"), "omni-3 and omni-4 have the same address 192.0.2.13"),
+        (lambda text: text.replace("192.0.2.14", "10.0.7"), "robot[3].address: expected an IP address"),
+        (lambda text: text.replace("192.0.2.14", "224.0.0.1"), "robot[3].address: 224.0.0.1 is not one host's"),
         (lambda text: text.replace("operator_id = 200", "operator_id = 2"), "base: operator_id 2 is robot 2's id"),
         (lambda text: text.replace('"omni-2"', '"fleet"'), "robot[1].name: expected a host name"),
         (lambda text: text.replace("node_ids = [1, 2, 3]", "node_ids = [1, 1, 3]", 1), "each drive's node id once"),

@@ -94,6 +94,7 @@ from tools.readiness import StartTolerance, go_no_go, start_poses
 # Where deploy/install.sh puts a robot's file (--robot) and a station's (--station).
 ROBOT_CONFIG = FilePath("/etc/omniformation/robot.toml")
 DEFAULT_CONFIGS = (ROBOT_CONFIG, FilePath("/etc/omniformation/station.toml"))
+_DEFAULTS_TEXT = " or ".join(str(file) for file in DEFAULT_CONFIGS)
 CONFIG_VARIABLE = "OMNIFORMATION_CONFIG"
 OPERATOR_ID = 200  # the fleet file's operator unless it says otherwise (robots are 0..)
 ACTIONS = {"stop": "stop", "resume": "resume", "estop": "emergency_stop"}
@@ -189,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--config",
         type=FilePath,
         default=argparse.SUPPRESS,
-        help=f"a robot or station file (default: ${CONFIG_VARIABLE}, else {' or '.join(map(str, DEFAULT_CONFIGS))})",
+        help=f"a robot or station file (default: ${CONFIG_VARIABLE}, else {_DEFAULTS_TEXT})",
     )
     parser = argparse.ArgumentParser(
         prog="omni-fleet", description="Watch and command the fleet over Zenoh.", parents=[common]
@@ -647,7 +648,7 @@ def main(argv: list[str] | None = None) -> int:
     if config is None:
         print(
             f"omni-fleet: no configuration: give --config FILE, set ${CONFIG_VARIABLE}, or install "
-            f"{' or '.join(str(file) for file in DEFAULT_CONFIGS)} (deploy/install.sh)",
+            f"{_DEFAULTS_TEXT} (deploy/install.sh)",
             file=sys.stderr,
         )
         return 2

@@ -34,9 +34,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from comms.access_control import fleet_access_control
+from comms.access_control import COMMON_NAME, fleet_access_control
 
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")  # a certificate common name, a host name
 _RESERVED_NAMES = {"fleet", "zenoh-router", "robot", "station", "fleet-ca"}  # the files' own names
 _CAN = re.compile(r"^[a-z0-9_]+:[A-Za-z0-9_.-]+$")  # interface:channel, as robot files take it
 NETWORKS = ("mesh", "router")
@@ -262,7 +261,7 @@ class _Where:
 
     def name(self, table: dict, where: str) -> str:
         name = self.text(table, "name", where)
-        if not _NAME.fullmatch(name) or name in _RESERVED_NAMES:
+        if not COMMON_NAME.fullmatch(name) or name in _RESERVED_NAMES:
             raise self.error(
                 where + "name",
                 f"expected a host name (letters, digits, '.', '-', '_'; not {', '.join(sorted(_RESERVED_NAMES))}), "

@@ -60,14 +60,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 
 import msgspec
 import numpy as np
 
-from comms.access_control import fleet_access_control
+from comms.access_control import COMMON_NAME, fleet_access_control
 from comms.clock import ClockLimits
 from comms.session import SessionSettings, TlsSettings
 from drivers.identifiers import identifier_problems
@@ -110,7 +109,6 @@ from robot_agent.runtime.timing import SamplingSettings
 from robot_agent.safety.supervisor import SupervisorSettings
 from robot_agent.safety.supply import SupplyLimits
 
-_COMMON_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 _NETWORK, _DRIVES = NetworkTable(), DrivesTable()  # the files' defaults are the run-time defaults
 
 
@@ -304,7 +302,7 @@ def network_from_table(table: NetworkTable, place: Place) -> FleetNetwork:
         minimum, maximum = table.min_period_s, table.max_period_s
         raise place.error("max_period_s", f"must be >= min_period_s ({minimum:g}), got {maximum:g}")
     for key in ("robots", "stations"):
-        if not all(_COMMON_NAME.fullmatch(name) for name in getattr(members, key)):
+        if not all(COMMON_NAME.fullmatch(name) for name in getattr(members, key)):
             raise place.at("members").error(
                 key, "expected an array of certificate common names (letters, digits, '.', '-', '_')"
             )
