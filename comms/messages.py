@@ -28,7 +28,7 @@ import msgspec
 # state says whether its robot ran in this incarnation; 5: a state says whether its clock is
 # synchronized, why a command holds it and its supply voltage, and a command may carry a pose;
 # 6: a command may carry a body velocity (an operator driving a held robot).
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 ROLE_NAMES = ("leader", "follower")  # RobotState.role; robot_agent.formation.roles has a class for each
 
 
@@ -49,6 +49,7 @@ MAX_ROBOT_ID = 255
 MAX_INCARNATION = 2**63 - 1
 MAX_LATCH = 2**31 - 1
 COMMAND_ACTIONS = ("stop", "resume", "emergency_stop", "place", "drive", "home")
+MOTIONS = ("", "drive", "home")  # RobotState.motion: none, or robot_agent.control.manual's two
 MAX_DRIVE_SPEED = 2.0  # m/s: a drive command's |u|, |v| beyond this is corrupt (the robot bounds it far lower)
 MAX_DRIVE_YAW_RATE = 10.0  # rad/s: the same for its |ω|
 MAX_REASON = 200  # characters of RobotState.held_for
@@ -113,6 +114,9 @@ class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
         held_for: why a command holds it ("waiting for the start command", "emergency stop",
             ...); empty when none does.
         supply_voltage: its drives' supply (battery) voltage [V]; None when unknown.
+        motion: an operator's motion of the held robot under way: "drive", "home" (to its start
+            pose or a waypoint), or empty. It stays under way while it pauses (safety_state is then
+            not "manual": a slow loop, lost localization) and goes on when the cause has gone.
     """
 
     version: int
@@ -136,6 +140,7 @@ class RobotState(msgspec.Struct, tag="state", array_like=True, frozen=True):
     clock_synchronized: bool = True
     held_for: str = ""
     supply_voltage: float | None = None
+    motion: str = ""
 
 
 class Acknowledgement(msgspec.Struct, array_like=True, frozen=True):
@@ -285,6 +290,8 @@ def _validate(message: Message) -> None:
             raise InvalidMessage(f"held_for of {len(message.held_for)} characters, at most {MAX_REASON}")
         if message.supply_voltage is not None:
             _within("supply voltage", 0.0, MAX_VOLTAGE, message.supply_voltage)
+        if message.motion not in MOTIONS:
+            raise InvalidMessage(f"unknown motion {message.motion!r}")
     elif isinstance(message, Command):
         if message.action not in COMMAND_ACTIONS:
             raise InvalidMessage(f"unknown command {message.action!r}")

@@ -538,6 +538,7 @@ class Agent:
             clock_synchronized=self._role_inputs.clock_synchronized,
             held_for=(self.commands.reason or "")[:MAX_REASON],
             supply_voltage=self.supply_voltage,
+            motion=self.manual.kind or "",
         )
 
     def _telemetry(self, sensed: Sensed, decision: Decision, action: Action, cycle_s: float) -> None:

@@ -132,6 +132,7 @@ def raw(message) -> bytes:
         (raw(plan(fleet="")), "fleet name empty"),
         (raw(state(role="boss")), "unknown role"),
         (raw(state(confidence=1.5)), "confidence 1.5"),
+        (raw(state(motion="dance")), "unknown motion 'dance'"),
         (raw(command(action="self_destruct")), "unknown command"),
         (raw(command(action="stop", target=-5)), "command target -5"),
         (raw(command(stamp=math.inf)), "stamp inf outside"),
@@ -302,6 +303,17 @@ WIRE_BYTES = {
         "ClockRequest": "97a6636c6f636b3f06a36c6162010a06cb400c000000000000",
         "ClockReply": "99a6636c6f636b2106a36c6162000706cb400c000000000000cb4028800000000000cb4029000000000000",
     },
+    7: {
+        "LeaderPlan": "9ca4706c616e07a36c6162000703cb4029000000000000cb3ff400000000000092cb3fd999999999999acb3fd8000000"
+        "000000cb3fa999999999999a93cb3fe0000000000000cbbfd0000000000000cb3ff000000000000002",
+        "RobotState": "dc0017a5737461746507a36c6162020804cb4029000000000000a8666f6c6c6f77657293cb3fe0000000000000cbbfd0"
+        "000000000000cb3ff000000000000093cb3fe0000000000000cbbfd0000000000000cb3ff000000000000093cb00000000000000"
+        "00cb3fc0000000000000cb0000000000000000cb3fe8000000000000cb4020000000000000cb3fe0000000000000a76f7074696d"
+        "616c01a772756e6e696e6702c3c2ae656d657267656e63792073746f70cb4038800000000000a4686f6d65",
+        "Command": "9ca3636d6407a36c6162ccc80905cb4029000000000000a6726573756d65ff9193020802c0c0",
+        "ClockRequest": "97a6636c6f636b3f07a36c6162010a06cb400c000000000000",
+        "ClockReply": "99a6636c6f636b2107a36c6162000706cb400c000000000000cb4028800000000000cb4029000000000000",
+    },
 }
 
 
@@ -327,6 +339,7 @@ def fixed_messages() -> dict[str, object]:
             clock_synchronized=False,
             held_for="emergency stop",
             supply_voltage=24.5,
+            motion="home",
         ),
         "Command": command(
             sender=200,

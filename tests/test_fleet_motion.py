@@ -156,3 +156,41 @@ def drive_refused(station, robot: int) -> str:
     )  # fmt: skip
     assert result.returncode == 1, result.stdout + result.stderr
     return result.stderr
+
+
+@pytest.mark.timeout(300)
+def test_home_waits_for_a_robot_whose_loop_stalls_on_its_way(displaced_fleet):
+    """A loop that stalls (a slow phase of the machine, a stolen CPU) pauses a robot's home: it
+    stands held until its loop keeps its pace again, then goes on. The station waits for it
+    rather than calling the robot stopped. (The pause is a cycle or two: whether the station
+    sees it is chance; test_manual shows what it prints when it does.)"""
+    agents, station, _ = displaced_fleet
+    home = subprocess.Popen(
+        [sys.executable, "-m", "tools.fleet", "--config", str(station), "home", "--wait", "5"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and home.poll() is None:
+            status = json.loads(omni_fleet(station, "status", "--json", "--wait", "1").stdout)
+            moving = [entry["id"] for entry in status["robots"] if entry["state"]["safety_state"] == "manual"]
+            if moving:
+                break
+        else:
+            raise AssertionError("no robot set off for home")
+        for agent in agents.values():  # every loop stalls for 0.5 s, mid-way
+            os.kill(agent.pid, signal.SIGSTOP)
+        time.sleep(0.5)
+        for agent in agents.values():
+            os.kill(agent.pid, signal.SIGCONT)
+        output = ended(home)
+    finally:
+        for agent in agents.values():
+            os.kill(agent.pid, signal.SIGCONT)
+        if home.poll() is None:
+            os.killpg(home.pid, signal.SIGKILL)
+    assert home.returncode == 0, output
+    kill_all(agents.values())
+    journal = agents[moving[0]].stdout.read()
+    assert "manual -> stopped_by_command (home paused: slow loop" in journal, journal
+    assert output.strip().endswith("home: all 3 robots at their start poses, held for omni-fleet start"), output

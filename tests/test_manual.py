@@ -5,13 +5,15 @@ tools/homing.py)."""
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 
-from comms.messages import SCHEMA_VERSION, Command
+from comms.messages import SCHEMA_VERSION, Command, RobotState
 from robot_agent.control.manual import ManualLimits, ManualMotion, bounded_velocity, toward
 from robot_agent.safety.commands import CommandLatch, CommandPolicy
 from robot_agent.safety.supervisor import Inputs, State, Supervisor
+from tools.fleet_motion import _drive_wave
 from tools.homing import NoSafeOrder, plan_home
 
 LIMITS = ManualLimits()
@@ -93,6 +95,20 @@ def test_the_supervisor_runs_a_motion_only_while_held_and_home_only_localized():
     assert not supervisor.update(Inputs(commanded_stop="stop", operator_motion="home")).may_move  # never the NMPC's
 
 
+def test_a_motion_paused_by_its_loop_says_so_and_goes_on_when_the_loop_keeps_its_pace():
+    supervisor = Supervisor(is_follower=False)
+    held = "waiting for the start command"
+    assert supervisor.update(Inputs(commanded_stop=held, operator_motion="home")).state is State.MANUAL
+    decision = supervisor.update(Inputs(commanded_stop=held, operator_motion="home", cycle_gap_s=0.6))
+    assert decision.state is State.STOPPED_BY_COMMAND and not decision.may_move
+    assert decision.reason == "home paused: slow loop (waiting for the start command)"
+    assert decision.transition is not None  # the journal says why the robot stands
+    assert supervisor.update(Inputs(commanded_stop=held, operator_motion="home", cycle_gap_s=0.6)).transition is None
+    assert supervisor.update(Inputs(commanded_stop=held, operator_motion="home")).state is State.MANUAL
+    estop = supervisor.update(Inputs(commanded_stop="emergency stop", operator_motion="home"))
+    assert estop.reason == "emergency stop"  # not a pause: the motion ends
+
+
 def test_robots_go_home_in_waves_that_keep_their_distance():
     # Robot 1 stands on robot 0's start pose; robot 0 must wait until robot 1 has left.
     goals = {0: (0.0, 0.0, 0.0), 1: (2.0, 0.0, 0.0), 2: (0.0, 3.0, 0.0)}
@@ -125,3 +141,63 @@ def test_a_robot_whose_line_home_passes_another_goes_by_a_waypoint_on_the_field(
     assert x == pytest.approx(2.0) and abs(y) == pytest.approx(0.8)
     with pytest.raises(NoSafeOrder):  # a field too narrow for any waypoint
         plan_home(poses, goals, 0.6, 0.2, bounds=(5.0, 0.5))
+
+
+class ScriptedStates:
+    """A receiver whose robot 1 goes through ``script`` (one state per look, the last one kept),
+    each heard just now."""
+
+    def __init__(self, script: list[RobotState]) -> None:
+        self.script = script
+
+    def latest(self, robot: int):
+        state = self.script.pop(0) if len(self.script) > 1 else self.script[0]
+        return state, time.monotonic() + 1.0
+
+
+class Publisher:
+    def __init__(self) -> None:
+        self.sent: list[dict] = []
+
+    def message(self, **fields):
+        return fields
+
+    def resend(self, message) -> None:
+        self.sent.append(message)
+
+
+def robot_state(safety_state: str, x: float, motion: str = "") -> RobotState:
+    return RobotState(
+        version=SCHEMA_VERSION, fleet="lab", sender=1, incarnation=3, seq=1, stamp=1.0, role="follower",
+        pose=(x, 0.0, 0.0), reference=(0.0, 0.0, 0.0), errors=(0.0, 0.0, 0.0), confidence=0.9, cycle_ms=1.0,
+        solve_ms=0.0, solver_status="idle", fallbacks=0, safety_state=safety_state, held_for="stop command",
+        motion=motion,
+    )  # fmt: skip
+
+
+def test_home_waits_for_a_robot_paused_on_its_way_and_says_so(capsys):
+    goal = {1: (0.0, 0.0, 0.0)}
+    script = [
+        robot_state("manual", 2.0, "home"),
+        robot_state("stopped_by_command", 1.5, "home"),  # its loop stalled: paused, the home goes on
+        robot_state("manual", 1.4, "home"),
+        robot_state("stopped_by_command", 0.01),  # arrived: the motion has ended
+    ]
+    publisher = Publisher()
+    assert _drive_wave(ScriptedStates(script), publisher, (1,), goal, timeout=5.0) == {}
+    assert [m["action"] for m in publisher.sent] == ["home"] * 3
+    printed = capsys.readouterr().out
+    assert "robot 1: paused on its way home (stopped_by_command), waiting for it to go on" in printed, printed
+    assert "robot 1: home after" in printed, printed
+
+
+def test_home_stops_for_a_robot_whose_motion_ended_away_from_its_goal():
+    script = [robot_state("manual", 2.0, "home"), robot_state("stopped_by_command", 1.5)]  # a stop ended it
+    late = _drive_wave(ScriptedStates(script), Publisher(), (1,), {1: (0.0, 0.0, 0.0)}, timeout=5.0)
+    assert late == {1: "stopped 1.50 m from its start pose (stop command)"}
+
+
+def test_a_paused_home_that_does_not_go_on_runs_out_of_time_as_paused():
+    script = [robot_state("manual", 2.0, "home"), robot_state("stopped_by_command", 1.5, "home")]
+    late = _drive_wave(ScriptedStates(script), Publisher(), (1,), {1: (0.0, 0.0, 0.0)}, timeout=0.3)
+    assert late == {1: "not home within 0 s (paused on its way)"}

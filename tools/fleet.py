@@ -267,6 +267,8 @@ def format_state(state: RobotState, age: float) -> str:
     ex, ey, etheta = state.errors
     supply = f"{state.supply_voltage:4.1f} V" if state.supply_voltage is not None else "  ? V"
     held = f"  held: {state.held_for}" if state.held_for else ""
+    if state.motion:  # an operator's motion, under way or paused (comms.messages.RobotState.motion)
+        held += f"  {state.motion}{'' if state.safety_state == 'manual' else ' paused'}"
     return printable(
         f"robot {state.sender}  {state.role:8s} {state.safety_state:18s} "
         f"pose ({x:+6.2f}, {y:+6.2f}, {theta:+5.2f})  error ({ex * 100:+5.1f} cm, {ey * 100:+5.1f} cm, "

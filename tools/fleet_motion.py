@@ -137,6 +137,7 @@ def _drive_wave(
     for robot in wave:
         send_command(publisher, "home", robot, pose=goals[robot] if waypoint else None)
     moved: set[int] = set()
+    paused: set[int] = set()  # on its way, standing until its loop keeps its pace (RobotState.motion)
     done: dict[int, float] = {}
     while time.monotonic() < sent + timeout and set(wave) - set(done):
         for robot in sorted(set(wave) - set(done)):
@@ -147,6 +148,11 @@ def _drive_wave(
             gap = math.dist(state.pose[:2], goals[robot][:2])
             if state.safety_state == MANUAL:
                 moved.add(robot)
+                paused.discard(robot)
+            elif state.safety_state == HELD and state.motion == "home":
+                if robot not in paused:
+                    print(f"robot {robot}: paused on its way home ({state.safety_state}), waiting for it to go on")
+                paused.add(robot)
             elif state.safety_state == HELD and (robot in moved or gap <= HOME_ARRIVED_M):
                 if gap <= HOME_ARRIVED_M:
                     done[robot] = latest[1] - sent
@@ -157,11 +163,11 @@ def _drive_wave(
             elif state.safety_state != HELD:
                 return {robot: f"{state.safety_state} on its way home"}
         time.sleep(0.02)
-    return {
-        robot: f"not home within {timeout:.0f} s ({'moving' if robot in moved else 'it did not set off'})"
+    how = {
+        robot: "paused on its way" if robot in paused else "moving" if robot in moved else "it did not set off"
         for robot in wave
-        if robot not in done
     }
+    return {robot: f"not home within {timeout:.0f} s ({how[robot]})" for robot in wave if robot not in done}
 
 
 @contextlib.contextmanager

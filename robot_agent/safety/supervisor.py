@@ -164,8 +164,14 @@ class Supervisor:
         if inputs.drive_fault:
             return self._decide(State.FAULT, f"drive fault: {inputs.drive_fault}")
         if inputs.commanded_stop is not None:
-            if inputs.operator_motion is not None and self._manual_problem(inputs) is None:
-                return self._decide(State.MANUAL, f"{inputs.operator_motion} by an operator", inputs.operator_motion)
+            motion = inputs.operator_motion
+            problem = self._manual_problem(inputs) if motion is not None else None
+            if motion is not None and problem is None:
+                return self._decide(State.MANUAL, f"{motion} by an operator", motion)
+            if motion is not None and problem != "emergency stop":
+                # Paused: it goes on by itself when the cause has gone (RobotState.motion says so).
+                paused = f"{motion} paused: {problem}"
+                return self._decide(State.STOPPED_BY_COMMAND, f"{paused} ({inputs.commanded_stop})", paused)
             return self._decide(State.STOPPED_BY_COMMAND, inputs.commanded_stop)
         if not inputs.clock_synchronized:
             return self._decide(State.SYNCHRONIZING, "fleet clock not synchronized")
