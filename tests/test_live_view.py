@@ -1,5 +1,6 @@
 """The live view as a Foxglove client sees it: a WebSocket client speaking the Foxglove WebSocket
-protocol (``foxglove.websocket.v1``, which foxglove-sdk now names ``foxglove.sdk.v1``) gets
+protocol (``foxglove.websocket.v1``, which foxglove-sdk now names ``foxglove.sdk.v1``; the
+protocol's reference client under Node offers either) gets
 serverInfo, every robot's channels advertised at once, the path on subscribing, and the robots'
 messages: from a live view fed by hand and from ``omni-fleet live`` (omni-sim ``--live``: in the
 short paper run of ``tests/test_sim.py``)."""
@@ -13,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from agent_helpers import EXAMPLES
@@ -24,6 +26,7 @@ from comms.messages import RobotState
 from comms.publisher import STATE_QOS, Identity, Publisher
 from comms.session import SessionSettings, open_session
 from robot_agent.geometry import Path as FleetPath
+from tools.foxglove_relay import PROTOCOL, SDK_PROTOCOL, offered, renamed_request, renamed_response
 from tools.live_view import LiveView, LiveViewError, RunLogFollower
 from tools.mcap_log import path_poses
 
@@ -56,6 +59,84 @@ def test_a_client_gets_server_info_every_channel_the_path_and_the_rows():
     finally:
         client.close()
         view.close()
+
+
+NODE_CLIENT = Path(__file__).parent / "node" / "foxglove_client.mjs"
+
+
+def node_client(url: str, topics: set[str], protocol: str) -> subprocess.Popen:
+    """``@foxglove/ws-protocol``'s FoxgloveClient under Node (tests/node/), offering ``protocol``
+    only and subscribing to ``topics``; it prints what it got as one JSON object."""
+    if shutil.which("node") is None or not (NODE_CLIENT.parent / "node_modules" / "@foxglove").is_dir():
+        pytest.skip("needs node and tests/node/node_modules: run tests/node/install.sh (.ci/run does)")
+    return subprocess.Popen(
+        ["node", str(NODE_CLIENT), url, ",".join(sorted(topics)), "30", protocol],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("protocol", [PROTOCOL, SDK_PROTOCOL])
+def test_the_protocols_reference_client_gets_every_channel_and_message_by_either_name(protocol):
+    """Lichtblick's client library offers the protocol's name of its specification,
+    foxglove.websocket.v1, which foxglove-sdk alone refuses (HTTP 400); the live view takes it,
+    and the SDK's own name too."""
+    view = LiveView((0, 1, 2), path_poses(FleetPath.lemniscate()), port=free_port())
+    wanted = {"/path", "/robot2/estimate", "/robot2/telemetry"}
+    client = node_client(view.url, wanted, protocol)
+    try:
+        row = {"t": 12.5, "estimate": [1.0, 2.0, 0.5], "state": "running", "errors": [0.01, -0.02, 0.0]}
+        deadline = time.monotonic() + 40.0
+        while client.poll() is None and time.monotonic() < deadline:
+            view.log_row(2, row, t0=10.0, wall0=1_700_000_000.0)  # until its subscriptions have had one
+            time.sleep(0.1)
+        output, errors = client.communicate(timeout=10)
+    finally:
+        if client.poll() is None:
+            os.killpg(client.pid, signal.SIGKILL)
+            client.wait(5)
+        view.close()
+    report = json.loads(output)
+    assert client.returncode == 0, (report, errors)
+    assert report["protocol"] == protocol
+    assert report["serverInfo"]["name"] == "omniformation"
+    assert {channel["topic"] for channel in report["channels"]} == fleet_topics((0, 1, 2))
+    assert report["messages"]["/robot2/estimate"]["logTime"] == "1700000002500000000"
+    assert report["messages"]["/robot2/estimate"]["message"]["pose"]["position"] == {"x": 1.0, "y": 2.0, "z": 0.0}
+    assert report["messages"]["/robot2/telemetry"]["message"]["state"] == "running"
+    assert len(report["messages"]["/path"]["message"]["poses"]) > 100
+
+
+def test_the_sdk_alone_refuses_the_protocols_older_name_which_is_why_the_relay_is_there():
+    """If foxglove-sdk learns the older name, the relay (tools/foxglove_relay.py) can go."""
+    view = LiveView((0,), [], port=free_port())
+    client = node_client(f"ws://127.0.0.1:{view._server.port}", {"/robot0/estimate"}, PROTOCOL)
+    try:
+        output, _ = client.communicate(timeout=40)
+    finally:
+        if client.poll() is None:
+            os.killpg(client.pid, signal.SIGKILL)
+            client.wait(5)
+        view.close()
+    assert client.returncode == 2 and "400" in json.loads(output)["error"], output
+
+
+def test_the_relay_renames_only_a_request_that_offers_the_older_name_alone():
+    head = (
+        b"GET / HTTP/1.1\r\nHost: 127.0.0.1:8765\r\nsec-websocket-protocol:  foxglove.websocket.v1 \r\n"
+        b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n"
+    )
+    assert offered(head) == ["foxglove.websocket.v1"]
+    renamed = renamed_request(head)
+    assert renamed is not None and offered(renamed) == ["foxglove.sdk.v1"]
+    assert renamed.endswith(b"\r\n\r\n") and renamed.count(b"\r\n\r\n") == 1
+    assert b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n" in renamed and renamed.startswith(b"GET / HTTP/1.1\r\n")
+    both = head.replace(b"foxglove.websocket.v1", b"foxglove.websocket.v1, foxglove.sdk.v1")
+    assert renamed_request(both) is None  # the SDK picks its own name
+    assert renamed_request(head.replace(b"foxglove.websocket.v1", b"chat")) is None
+    answer = (
+        b"HTTP/1.1 101 Switching Protocols\r\nSec-WebSocket-Protocol: foxglove.sdk.v1\r\nUpgrade: websocket\r\n\r\n"
+    )
+    assert renamed_response(answer) == answer.replace(b"foxglove.sdk.v1", b"foxglove.websocket.v1")
 
 
 def test_a_taken_port_is_one_line():

@@ -6,7 +6,9 @@ every robot of the fleet ``/robotN/true`` (omni-sim only), ``/robotN/estimate``,
 ``/robotN/reference`` and ``/robotN/telemetry``. Every channel is made when the view starts, so
 a client that connects sees all of them advertised at once, before the first message; the path
 is sent again to each client that subscribes to it (it is sent once, not every cycle). Messages
-are JSON; their log time is the wall clock.
+are JSON; their log time is the wall clock. A client may offer either name of the protocol,
+``foxglove.sdk.v1`` (the SDK's) or ``foxglove.websocket.v1`` (its specification's, which
+``@foxglove/ws-protocol`` and Lichtblick offer): :mod:`tools.foxglove_relay`.
 
 The server listens on 127.0.0.1:8765 unless told otherwise: anyone who reaches the port sees
 the fleet, so another address is the user's explicit choice (``--live-host``). Open it in
@@ -29,6 +31,7 @@ import foxglove
 import foxglove.layouts
 from foxglove.websocket import ServerListener
 
+from tools.foxglove_relay import RelayError, SubprotocolRelay
 from tools.mcap_log import PATH_TOPIC, SCHEMAS, path_message, robot_topics, row_messages
 
 DEFAULT_HOST = "127.0.0.1"
@@ -72,13 +75,18 @@ class LiveView:
         }
         self._path = path_samples
         self._lock = threading.Lock()
-        try:
+        try:  # the SDK's server on a loopback port of its own, behind the relay (tools.foxglove_relay)
             self._server = foxglove.start_server(
-                name=name, host=host, port=port, context=self._context, server_listener=_ResendPath(self)
+                name=name, host="127.0.0.1", port=0, context=self._context, server_listener=_ResendPath(self)
             )
-        except Exception as exc:  # foxglove-sdk raises its own error type for a taken port
-            raise LiveViewError(f"live view on {host}:{port}: {exc}") from None
-        self.host, self.port = host, self._server.port
+        except Exception as exc:  # foxglove-sdk raises its own error type
+            raise LiveViewError(f"live view: the Foxglove server did not start: {exc}") from None
+        try:
+            self._relay = SubprotocolRelay(host, port, self._server.port)
+        except RelayError as exc:
+            self._server.stop()
+            raise LiveViewError(f"live view on {host}:{port}: {exc.strerror}") from None
+        self.host, self.port = host, self._relay.port
 
     @property
     def url(self) -> str:
@@ -102,6 +110,7 @@ class LiveView:
             self._channels[topic].log(message, log_time=int(seconds * 1e9))
 
     def close(self) -> None:
+        self._relay.close()
         self._server.stop()
 
 
