@@ -30,7 +30,7 @@ def test_a_robot_log_folder_becomes_one_mcap_file(tmp_path, capsys):
     (tmp_path / "robot1.20261216T063400Z.jsonl").write_text("not json\n")  # an earlier run: left out
     out = tmp_path / "run.mcap"
     assert mcap_log.main([str(tmp_path), "--fleet", str(EXAMPLES / "fleet.toml")]) == 0
-    assert "messages from robots [0, 1]" in capsys.readouterr().out
+    assert "messages from robots 0, 1 (run newest)" in capsys.readouterr().out
     with open(out, "rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
@@ -47,4 +47,4 @@ def test_a_robot_log_folder_becomes_one_mcap_file(tmp_path, capsys):
 
 def test_an_empty_folder_is_one_line(tmp_path, capsys):
     assert mcap_log.main([str(tmp_path)]) == 2
-    assert capsys.readouterr().err.strip() == f"mcap_log: no robotN.jsonl run logs in {tmp_path}"
+    assert capsys.readouterr().err.strip() == f"python -m tools.mcap_log: {tmp_path}: no robotN.jsonl run logs"

@@ -16,8 +16,8 @@ topic                      schema                  content
 
 All poses are in the frame ``field`` (x, y [m], heading θ [rad] about z). Log times are the
 wall-clock time of the start command plus the fleet time elapsed since it. omni-sim writes the
-file after each run; ``python -m tools.mcap_log LOGDIR [--fleet fleet.toml]`` converts the run
-logs of a robot (``/var/log/omniformation``) the same way.
+file after each run; ``omni-log LOGDIR [--fleet fleet.toml]`` (:mod:`tools.log_export`) converts
+the run logs of a robot (``/var/log/omniformation``) the same way.
 """
 
 from __future__ import annotations
@@ -124,20 +124,17 @@ def write_run(
 
         if path_samples:
             put(PATH_TOPIC, "foxglove.PosesInFrame", wall0, path_message(path_samples, wall0))
-        rows = sorted(
-            (
-                (row["t"], robot, row)
-                for robot, robot_rows in rows_by_robot.items()
-                for row in robot_rows
-                if row["t"] >= t0
-            ),
-            key=lambda item: (item[0], item[1]),
-        )
-        for _, robot, row in rows:
+        for _, robot, row in ordered_rows(rows_by_robot, t0):
             for message in row_messages(robot, row, t0, wall0):
                 put(*message)
         writer.finish()
     return count
+
+
+def ordered_rows(rows_by_robot: dict[int, list[dict]], t0: float) -> list[tuple[float, int, dict]]:
+    """(t, robot, row) of every row from ``t0`` on, in time order (robots in id order at a tie)."""
+    rows = ((row["t"], robot, row) for robot, robot_rows in rows_by_robot.items() for row in robot_rows)
+    return sorted((item for item in rows if item[0] >= t0), key=lambda item: (item[0], item[1]))
 
 
 def robot_topics(robot: int, true_pose: bool = True) -> dict[str, str]:
@@ -180,48 +177,11 @@ def json_safe(value):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m tools.mcap_log LOGDIR [--out run.mcap] [--fleet fleet.toml]``: the run logs
-    (``robotN.jsonl``) of a robot or a simulation as one MCAP file, e.g. after a field run."""
-    import argparse
-    import sys
+    """``python -m tools.mcap_log LOGDIR``: the older spelling of ``omni-log LOGDIR``
+    (:mod:`tools.log_export`), kept for a while."""
+    from tools.log_export import main as omni_log
 
-    parser = argparse.ArgumentParser(prog="python -m tools.mcap_log", description=(main.__doc__ or "").split("\n\n")[0])
-    parser.add_argument("logs", type=FilePath, help="a folder with robotN.jsonl run logs")
-    parser.add_argument("--out", type=FilePath, help="the MCAP file (default LOGDIR/run.mcap)")
-    parser.add_argument("--fleet", type=FilePath, help="a fleet file, to draw its path as /path")
-    args = parser.parse_args(argv)
-    rows_by_robot = {}
-    for file in sorted(args.logs.glob("robot*.jsonl")):
-        name = file.name.removeprefix("robot").removesuffix(".jsonl")
-        if not name.isdigit():
-            continue  # robotN.<end time>.jsonl: an earlier run
-        try:
-            rows = [json.loads(line) for line in file.read_text().splitlines() if line.strip()]
-        except (OSError, ValueError) as exc:
-            print(f"mcap_log: {file}: {exc}", file=sys.stderr)
-            return 2
-        if rows:
-            rows_by_robot[int(name)] = rows
-    if not rows_by_robot:
-        print(f"mcap_log: no robotN.jsonl run logs in {args.logs}", file=sys.stderr)
-        return 2
-    poses = []
-    if args.fleet is not None:
-        from robot_agent.config.robot import load_fleet_config
-        from robot_agent.config.toml_reader import ConfigError
-
-        try:
-            poses = path_poses(load_fleet_config(args.fleet).path)
-        except ConfigError as exc:
-            print(f"mcap_log: {exc}", file=sys.stderr)
-            return 2
-    t0 = min(rows[0]["t"] for rows in rows_by_robot.values())
-    t1 = max(rows[-1]["t"] for rows in rows_by_robot.values())
-    newest = max((args.logs / f"robot{robot}.jsonl").stat().st_mtime for robot in rows_by_robot)
-    out = args.out or args.logs / "run.mcap"
-    count = write_run(out, rows_by_robot, poses, t0, newest - (t1 - t0))  # the last line was written last
-    print(f"{out}: {count} messages from robots {sorted(rows_by_robot)}")
-    return 0
+    return omni_log(argv, prog="python -m tools.mcap_log")
 
 
 if __name__ == "__main__":

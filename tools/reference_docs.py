@@ -30,7 +30,7 @@ COLUMNS = "100"
 def _parsers() -> list[tuple[str, Callable[[], argparse.ArgumentParser]]]:
     """(title, parser factory) of every command line, in the order of the page."""
     from robot_agent import cli
-    from tools import calibrate, doctor, fleet, formation_plot, inventory, sim
+    from tools import calibrate, doctor, fleet, formation_plot, inventory, log_export, sim
 
     return [
         ("omni-agent", cli.build_parser),
@@ -39,6 +39,7 @@ def _parsers() -> list[tuple[str, Callable[[], argparse.ArgumentParser]]]:
         ("omni-doctor", doctor.build_parser),
         ("omni-calibrate", calibrate.build_parser),
         ("omni-inventory", inventory.build_parser),
+        ("omni-log", log_export.build_parser),
         ("python -m tools.formation_plot", formation_plot.build_parser),
     ]
 
