@@ -180,3 +180,27 @@ def test_a_missing_v4l2_camera_is_one_line(tmp_path, capsys):
     argv = ["camera", "--from", "/dev/video9", "--pose", "1,1,0", "--out", str(tmp_path / "c.toml")]
     assert calibrate.main(argv) == 2
     assert "cannot open camera /dev/video9" in capsys.readouterr().err
+
+
+def test_a_drive_that_stops_during_a_floor_move_ends_the_check_without_a_verdict(monkeypatch, capsys):
+    """A drive that stops mid-move (here an overcurrent in the first move or the second; on a
+    loaded machine its lost heartbeat) leaves a move that never happened: no verdict on the
+    geometry from it (it said "commanded +ω: ... 0.54 × the turn")."""
+    ticks = {"n": 0}
+    tick = calibrate._GroundCamera.tick
+
+    def tick_with_a_fault(camera) -> None:
+        ticks["n"] += 1
+        if ticks["n"] == 60:  # a move is 1.65 s of 10 ms ticks and their work
+            camera._simulated.inject_overcurrent(2)
+        tick(camera)
+
+    monkeypatch.setattr(calibrate._GroundCamera, "tick", tick_with_a_fault)
+    argv = ["wheels", "--config", str(EXAMPLES / "robot.toml"), "--sim", "--yes", "--ground", "-2,1,0.3"]
+    assert calibrate.main(argv) == 1
+    output = capsys.readouterr()
+    assert "on the floor" in output.out and "problems found" not in output.out, output.out
+    line = output.err.strip()
+    assert line.startswith("omni-calibrate wheels: a drive stopped during +"), line
+    assert "(EPOS node 2: EMCY 0x2310 overcurrent" in line, line
+    assert line.endswith("nothing is concluded from it: run the check again"), line

@@ -316,7 +316,7 @@ def wheels_command(args) -> int:
             report = _ground_check(args, robot, bank, camera)
             problems.extend(report.problems)
             turn = report.drive_frame_turn_deg
-    except (DriveError, GroundCheckError) as exc:
+    except (DriveError, CheckError) as exc:
         print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
         return 1
     except (canopen.SdoCommunicationError, canopen.SdoAbortedError) as exc:
@@ -384,6 +384,7 @@ def _spin(bank: WheelDrives, wheel: int, speed: float) -> tuple[int, int, float]
     for _ in range(30):
         bank.set_wheel_speeds(np.zeros(3))
         time.sleep(0.01)
+    _stop_on_fault(bank, f"wheel {wheel}'s spin")
     (before, before_at), (after, after_at) = readings
     return before, after, after_at - before_at
 
@@ -399,8 +400,20 @@ REFINE_SPREAD = (0.02, 0.02, 0.02)  # m, m, rad: ... with this spread
 GROUND_PARTICLES = 3000  # three times the agent's: the wide look must not settle on a near miss
 
 
-class GroundCheckError(RuntimeError):
-    """The floor check could not measure (the camera does not see the robot where it should be)."""
+class CheckError(RuntimeError):
+    """A check that cannot conclude: the camera does not see the robot where it should be, or a
+    drive stopped during a motion (which then did not happen as commanded)."""
+
+
+def _stop_on_fault(bank: WheelDrives, during: str) -> None:
+    """A drive fault (a stop of its own, or the driver's) ends the check: whatever the wheels and
+    the camera measured of ``during`` is no measure of the robot's build."""
+    faults = bank.read().faults
+    if faults:
+        causes = "; ".join(fault.message for fault in faults)
+        raise CheckError(
+            f"a drive stopped during {during} ({causes}): nothing is concluded from it: run the check again"
+        )
 
 
 class _GroundCamera:
@@ -483,7 +496,7 @@ def _localize_at_rest(bank, camera: _GroundCamera, around, min_confidence: float
     found = look(around, REST_SPREAD, FRAMES_AT_REST)  # wide: a move may have gone anywhere
     estimate = look(found.pose, REFINE_SPREAD, FRAMES_TO_REFINE)  # then narrow, around what it found
     if estimate.confidence < min_confidence:
-        raise GroundCheckError(
+        raise CheckError(
             f"the camera cannot localize the robot near {around[0]:.2f}, {around[1]:.2f}, {around[2]:.2f} "
             f"(confidence {estimate.confidence:.2f}): is it on the field at the --ground pose?"
         )
@@ -529,6 +542,7 @@ def _ground_check(args, robot, bank, camera: _GroundCamera):
             camera.tick()
             odometry.update(bank.read().angles)
             time.sleep(0.01)
+        _stop_on_fault(bank, name)
         end = _localize_at_rest(bank, camera, pose, min_confidence)
         moves.append(Move(name, odometry.pose, body_displacement(pose, end)))
         wheels_said, seen = moves[-1].odometry, moves[-1].seen
