@@ -35,8 +35,10 @@ from pathlib import Path as FilePath
 from comms.messages import ROLE_NAMES, role_of
 from robot_agent.completion import parse_command_line
 from robot_agent.config.toml_reader import ConfigError
+from robot_agent.entry_point import guarded
 from robot_agent.negative_values import join_negative_values, pose_argument
 from robot_agent.runtime.log_setup import configure_logging
+from robot_agent.version import add_version_option
 
 # The agent's matrices are small, and a multi-threaded BLAS only adds threads that spin between
 # calls (OpenBLAS busy-waits: about one whole core per agent, measured). This must happen before
@@ -161,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="lock the process in RAM (mlockall) so page faults cannot stall a cycle; a warning if not permitted",
     )
+    add_version_option(parser)
     return parser
 
 
@@ -212,6 +215,7 @@ def describe(config, args) -> str:
     return "\n".join(lines)
 
 
+@guarded("omni-agent")
 def main(argv: list[str] | None = None) -> int:
     given = sys.argv[1:] if argv is None else list(argv)
     args = parse_command_line(build_parser(), join_negative_values(given, NEGATIVE_VALUED))

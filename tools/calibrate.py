@@ -39,7 +39,9 @@ from robot_agent.completion import offer_completions
 from robot_agent.config.camera_file import camera_file_text, read_camera_file
 from robot_agent.config.robot import load_robot_config, read_field
 from robot_agent.config.toml_reader import ConfigError
+from robot_agent.entry_point import guarded
 from robot_agent.negative_values import join_negative_values, pose_argument
+from robot_agent.version import add_version_option
 
 if TYPE_CHECKING:  # the simulation is imported only with --sim
     from drivers.sim.plant import SimulatedRobot
@@ -87,9 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
     clock = commands.add_parser("clock", help="offset and round trip to the fleet's time master")
     clock.add_argument("--config", type=FilePath, required=True, help="robot TOML")
     clock.add_argument("--exchanges", type=int, default=20, help="number of exchanges (default 20)")
+    add_version_option(parser)
     return parser
 
 
+@guarded("omni-calibrate")
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     offer_completions(parser)
@@ -190,7 +194,7 @@ def wheels_command(args) -> int:
     import canopen
 
     from drivers.camera import CameraError
-    from drivers.can_bus import open_bus
+    from drivers.can_bus import BusError, open_bus
     from drivers.wheel_drives import DriveError
     from robot_agent.hardware import wheel_drives
 
@@ -232,24 +236,33 @@ def wheels_command(args) -> int:
                 recorded[a - 1], recorded[b - 1] = recorded[b - 1], recorded[a - 1]
             drives = dataclasses.replace(drives, serial_numbers=(recorded[0], recorded[1], recorded[2]))
         simulated.start()
-    if not args.yes:
-        # Asked before the drives are enabled: they hold only while setpoints keep coming.
-        answer = input("The wheels will spin one after the other. Is the robot lifted? [y/N] ")
-        if answer.strip().lower() not in ("y", "yes"):
-            print("not moving the wheels", file=sys.stderr)
-            if simulated is not None:
-                simulated.close()
-                simulated.bus.shutdown()
-            return 1
-    try:
-        camera = _GroundCamera(args, robot, simulated) if args.ground is not None else None
-    except CameraError as exc:
+
+    def close_simulated() -> None:
         if simulated is not None:
             simulated.close()
             simulated.bus.shutdown()
+
+    try:
+        camera = _GroundCamera(args, robot, simulated) if args.ground is not None else None
+    except CameraError as exc:
+        close_simulated()
         print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
         return 2
-    bus = open_bus(spec)
+    try:
+        bus = open_bus(spec)  # before anyone is asked anything: a robot without its bus is no question
+    except BusError as exc:
+        if camera is not None:
+            camera.close()
+        close_simulated()
+        print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
+        return 1
+    # Asked before the drives are enabled: they hold only while setpoints keep coming.
+    if not _confirm(args, "The wheels will spin one after the other. Is the robot lifted?", "not moving the wheels"):
+        bus.shutdown()
+        if camera is not None:
+            camera.close()
+        close_simulated()
+        return 1
 
     def new_bank() -> WheelDrives:
         # The drive's settings and serial numbers are read and reported here (a wrong resolution
@@ -503,19 +516,31 @@ def _localize_at_rest(bank, camera: _GroundCamera, around, min_confidence: float
     return estimate.pose
 
 
-def _confirm_ground(args) -> bool:
-    """Asked with the drives disabled (they hold only while setpoints keep coming)."""
+def _confirm(args, question: str, refused: str) -> bool:
+    """Whether the operator says yes to ``question`` (``--yes``: without asking); no answer, or
+    no terminal to ask on, is no (one line: ``refused``, or how to go on without one)."""
     if args.yes:
         return True
-    x, y, theta = args.ground
-    answer = input(
-        f"The robot will drive 0.25 m forward, 0.25 m left and turn 36° on the spot. Is it on the floor at "
-        f"{x:g}, {y:g}, {theta:g} with 0.5 m clear around it? [y/N] "
-    )
+    try:
+        answer = input(f"{question} [y/N] ")
+    except EOFError:
+        print()  # the question's line end
+        print("omni-calibrate wheels: no answer (no terminal): give --yes to go on without one", file=sys.stderr)
+        return False
     if answer.strip().lower() in ("y", "yes"):
         return True
-    print("not driving on the floor", file=sys.stderr)
+    print(refused, file=sys.stderr)
     return False
+
+
+def _confirm_ground(args) -> bool:
+    """Asked with the drives disabled (they hold only while setpoints keep coming)."""
+    x, y, theta = args.ground
+    question = (
+        f"The robot will drive 0.25 m forward, 0.25 m left and turn 36° on the spot. Is it on the floor at "
+        f"{x:g}, {y:g}, {theta:g} with 0.5 m clear around it?"
+    )
+    return _confirm(args, question, "not driving on the floor")
 
 
 def _ground_check(args, robot, bank, camera: _GroundCamera):

@@ -46,6 +46,8 @@ from comms.messages import role_of
 from robot_agent.completion import parse_command_line
 from robot_agent.config.robot import RobotConfig, check_condition_12, load_robot_config, with_role_weights
 from robot_agent.config.toml_reader import ConfigError
+from robot_agent.entry_point import guarded
+from robot_agent.version import add_version_option
 from tools.fleet import CONFIG_VARIABLE, ROBOT_CONFIG, default_config
 
 if TYPE_CHECKING:  # the drivers are imported by the checks that use them
@@ -82,9 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--can", help="CAN spec instead of the robot file's [drives] can")
     parser.add_argument("--camera", help="camera device instead of the robot file's [camera] device")
     parser.add_argument("--skip", action="append", default=[], choices=CHECKS[1:], help="leave a check out (repeat)")
+    add_version_option(parser)
     return parser
 
 
+@guarded("omni-doctor")
 def main(argv: list[str] | None = None) -> int:
     args = parse_command_line(build_parser(), argv)
     if isinstance(args, int):

@@ -86,8 +86,10 @@ from robot_agent.config.robot import (
 )
 from robot_agent.config.schemas import StationFile
 from robot_agent.config.toml_reader import ConfigError, Place, decode, read_toml
+from robot_agent.entry_point import guarded
 from robot_agent.geometry import LEADER
 from robot_agent.negative_values import negative_positionals, pose_argument
+from robot_agent.version import add_version_option
 from tools import schema
 from tools.readiness import StartTolerance, go_no_go, start_poses
 
@@ -259,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
         command = commands.add_parser(name, help=f"send {action} and wait for the robots to confirm", parents=[common])
         command.add_argument("--robot", type=int, default=ALL_ROBOTS, help="one robot's id (default: all)")
         command.add_argument("--wait", type=float, default=3.0, help="wait this long for confirmations [s]")
+    add_version_option(parser)
     return parser
 
 
@@ -636,6 +639,7 @@ def default_config(environ: Mapping[str, str], installed: Sequence[FilePath] = D
     return next((file for file in installed if file.exists()), None)
 
 
+@guarded("omni-fleet")
 def main(argv: list[str] | None = None) -> int:
     given = sys.argv[1:] if argv is None else list(argv)
     args = parse_command_line(build_parser(), negative_positionals(given))

@@ -21,7 +21,9 @@ from robot_agent.config.formation_file import BUILTIN_FORMATIONS, read_formation
 from robot_agent.config.path_file import read_path_file
 from robot_agent.config.robot import BUILTIN_PATHS, load_fleet_config
 from robot_agent.config.toml_reader import ConfigError
+from robot_agent.entry_point import guarded
 from robot_agent.geometry import LEADER, Formation, FormationError, Path, SafetyLimits, follower_reference
+from robot_agent.version import add_version_option
 
 PAPER_SNAPSHOT_TIMES_S = (0.0, 15.4, 23.1, 39.5)
 """The times of the paper's Fig. 6 snapshots [s]."""
@@ -52,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated times [s] of the formation snapshots (default: Fig. 6's 0,15.4,23.1,39.5)",
     )
     parser.add_argument("--out", type=FilePath, default=FilePath("formation.png"), help="PNG to write")
+    add_version_option(parser)
     return parser
 
 
@@ -131,6 +134,7 @@ def plot(path: Path, formation: Formation, speed: float, times: list[float], out
     plt.close(fig)
 
 
+@guarded("python -m tools.formation_plot")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:

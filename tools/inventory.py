@@ -35,6 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from comms.access_control import COMMON_NAME, fleet_access_control
+from robot_agent.entry_point import guarded
+from robot_agent.version import add_version_option
 
 _RESERVED_NAMES = {"fleet", "zenoh-router", "robot", "station", "fleet-ca"}  # the files' own names
 _CAN = re.compile(r"^[a-z0-9_]+:[A-Za-z0-9_.-]+$")  # interface:channel, as robot files take it
@@ -555,9 +557,11 @@ def build_parser() -> argparse.ArgumentParser:
     names = commands.add_parser("names", help="the robots' (or stations') names, one per line")
     names.add_argument("--stations", action="store_true", help="the stations' names instead")
     commands.add_parser("members", help="NAME=ADDRESS of every member (for fleet-certificates.sh)")
+    add_version_option(parser)
     return parser
 
 
+@guarded("omni-inventory")
 def main(argv: list[str] | None = None) -> int:
     from robot_agent.completion import parse_command_line
 
@@ -587,6 +591,8 @@ def main(argv: list[str] | None = None) -> int:
     except InventoryError as exc:
         print(f"omni-inventory: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        raise  # its reader has gone (robot_agent.entry_point)
     except OSError as exc:
         print(f"omni-inventory: {exc.filename or ''}: {exc.strerror}", file=sys.stderr)
         return 1

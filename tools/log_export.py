@@ -26,6 +26,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 
+from robot_agent.entry_point import guarded
+from robot_agent.version import add_version_option
 from tools.mcap_log import path_poses, write_run
 
 FORMATS = ("mcap", "rosbag2")
@@ -142,9 +144,11 @@ def build_parser(prog: str = "omni-log") -> argparse.ArgumentParser:
     parser.add_argument("--fleet", type=FilePath, help="a fleet file, to add its path (a results folder has one)")
     parser.add_argument("--run", default=NEWEST, help="which run: newest, or a kept run's end time (see --list)")
     parser.add_argument("--list", action="store_true", help="list the runs in the folder, and write nothing")
+    add_version_option(parser)
     return parser
 
 
+@guarded("omni-log")
 def main(argv: list[str] | None = None, prog: str = "omni-log") -> int:
     args = build_parser(prog).parse_args(argv)
 
@@ -156,6 +160,8 @@ def main(argv: list[str] | None = None, prog: str = "omni-log") -> int:
     except LogError as exc:
         warn(str(exc))
         return 2
+    except BrokenPipeError:
+        raise  # its reader has gone (robot_agent.entry_point)
     except OSError as exc:
         warn(f"{exc.filename or ''}: {exc.strerror or exc}")
         return 1

@@ -64,9 +64,11 @@ from robot_agent.completion import parse_command_line
 from robot_agent.config.robot import FleetConfig
 from robot_agent.config.toml_reader import ConfigError
 from robot_agent.control.settings import table_i_column
+from robot_agent.entry_point import guarded
 from robot_agent.geometry import LEADER
 from robot_agent.geometry import start_pose as formation_start
 from robot_agent.geometry.angles import wrap_angle
+from robot_agent.version import add_version_option
 from tools.live_view import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError, RunLogFollower
 from tools.mcap_log import json_safe, path_poses, write_run
 from tools.readiness import StartTolerance, go_no_go, start_poses
@@ -509,6 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the run passes (exit 0) only if exactly these agents fail (repeat for several), as an "
         "injected fault should make them; every other agent must still stop cleanly",
     )
+    add_version_option(parser)
     return parser
 
 
@@ -572,6 +575,7 @@ def scenario_from_arguments(args) -> Scenario:
     return check(scenario)
 
 
+@guarded("omni-sim")
 def main(argv: list[str] | None = None) -> int:
     args = parse_command_line(build_parser(), argv)
     if isinstance(args, int):
