@@ -47,15 +47,24 @@ def one_line(result: subprocess.CompletedProcess, code: int, start: str) -> None
     """``result`` ended with exit ``code`` and exactly one line on stderr, starting ``start``."""
     lines = result.stderr.strip().splitlines()
     assert "Traceback" not in result.stderr, result.stderr
-    assert result.returncode == code and len(lines) == 1 and lines[0].startswith(start), (result.returncode, result.stderr)
+    assert result.returncode == code and len(lines) == 1 and lines[0].startswith(start), (
+        result.returncode,
+        result.stderr,
+    )
 
 
 BAD = [
     # (command line, exit code, the line's start)
-    (["omni-calibrate", "wheels", "--config", "examples/robot.toml", "--can", "socketcan:nocan0"], 1,
-     "omni-calibrate wheels: CAN bus socketcan:nocan0: cannot open"),
-    (["omni-calibrate", "wheels", "--config", "examples/robot.toml", "--sim"], 1,
-     "omni-calibrate wheels: no answer (no terminal): give --yes to go on without one"),
+    (
+        ["omni-calibrate", "wheels", "--config", "examples/robot.toml", "--can", "socketcan:nocan0"],
+        1,
+        "omni-calibrate wheels: CAN bus socketcan:nocan0: cannot open",
+    ),
+    (
+        ["omni-calibrate", "wheels", "--config", "examples/robot.toml", "--sim"],
+        1,
+        "omni-calibrate wheels: no answer (no terminal): give --yes to go on without one",
+    ),
     (["omni-log", "/nonexistent/logs"], 2, "omni-log: /nonexistent/logs: no such folder"),
     (["omni-log", "examples", "--format", "bag"], 2, "usage: omni-log"),
     (["omni-sim", "--robots", "0"], 2, "omni-sim: --robots: from 1 to 32 robots"),
