@@ -91,9 +91,7 @@ def test_the_protocols_reference_client_gets_every_channel_and_message_by_either
             time.sleep(0.1)
         output, errors = client.communicate(timeout=10)
     finally:
-        if client.poll() is None:
-            os.killpg(client.pid, signal.SIGKILL)
-            client.wait(5)
+        _kill_group(client)
         view.close()
     report = json.loads(output)
     assert client.returncode == 0, (report, errors)
@@ -113,9 +111,7 @@ def test_the_sdk_alone_refuses_the_protocols_older_name_which_is_why_the_relay_i
     try:
         output, _ = client.communicate(timeout=40)
     finally:
-        if client.poll() is None:
-            os.killpg(client.pid, signal.SIGKILL)
-            client.wait(5)
+        _kill_group(client)
         view.close()
     assert client.returncode == 2 and "400" in json.loads(output)["error"], output
 

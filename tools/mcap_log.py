@@ -81,7 +81,8 @@ def pose(x: float, y: float, theta: float) -> dict:
     }
 
 
-def _finite(values) -> bool:
+def finite_pose(values) -> bool:
+    """A run-log pose that is known: three finite numbers (not null, not NaN)."""
     return isinstance(values, list | tuple) and len(values) == 3 and all(math.isfinite(v) for v in values)
 
 
@@ -156,7 +157,7 @@ def row_messages(robot: int, row: dict, t0: float, wall0: float) -> list[tuple[s
     seconds = wall0 + (row["t"] - t0)
     messages = []
     for kind in POSE_KINDS:
-        if _finite(row.get(kind)):
+        if finite_pose(row.get(kind)):
             message = {"timestamp": stamp(seconds), "frame_id": FRAME, "pose": pose(*row[kind])}
             messages.append((f"/robot{robot}/{kind}", "foxglove.PoseInFrame", seconds, message))
     telemetry = {key: row[key] for key in TELEMETRY_KEYS if key in row and key != "t"}

@@ -32,7 +32,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from tools.mcap_log import FRAME, PATH_TOPIC, POSE_KINDS, TELEMETRY_KEYS, ordered_rows
+from tools.mcap_log import FRAME, PATH_TOPIC, POSE_KINDS, TELEMETRY_KEYS, finite_pose, ordered_rows
 
 TELEMETRY = "omniformation_msgs/msg/Telemetry"
 PATH = "nav_msgs/msg/Path"
@@ -107,10 +107,6 @@ class _Messages:
         )
 
 
-def _finite_pose(values) -> bool:
-    return isinstance(values, list | tuple) and len(values) == 3 and all(math.isfinite(v) for v in values)
-
-
 def write_rosbag(
     folder: FilePath,
     rows_by_robot: dict[int, list[dict]],
@@ -139,7 +135,7 @@ def write_rosbag(
         for _, robot, row in ordered_rows(rows_by_robot, t0):
             nanoseconds = int(round((wall0 + (row["t"] - t0)) * 1e9))
             for kind in POSE_KINDS:
-                if _finite_pose(row.get(kind)):
+                if finite_pose(row.get(kind)):
                     put(f"/robot{robot}/{kind}", POSE, nanoseconds, build.pose_stamped(nanoseconds, row[kind]))
             command = row.get("command")
             if isinstance(command, list) and len(command) == 3 and all(isinstance(v, int | float) for v in command):
