@@ -24,6 +24,7 @@ only there: lifted, every wheel turns the right way.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import math
 import sys
@@ -191,12 +192,10 @@ def camera_command(args) -> int:
 
 # -- wheels -----------------------------------------------------------------------------------
 def wheels_command(args) -> int:
-    import canopen
-
+    """``wheels``: the arguments checked, the simulation (--sim), the camera (--ground) and the
+    bus opened, the operator asked; then :func:`_check_wheels`."""
     from drivers.camera import CameraError
     from drivers.can_bus import BusError, open_bus
-    from drivers.wheel_drives import DriveError
-    from robot_agent.hardware import wheel_drives
 
     robot = load_robot_config(args.config)
     gearing, drives = robot.drive.gearing, robot.drives
@@ -237,32 +236,40 @@ def wheels_command(args) -> int:
             drives = dataclasses.replace(drives, serial_numbers=(recorded[0], recorded[1], recorded[2]))
         simulated.start()
 
-    def close_simulated() -> None:
+    with contextlib.ExitStack() as opened:  # closed in reverse: the bus, the camera, the simulation
         if simulated is not None:
-            simulated.close()
-            simulated.bus.shutdown()
+            opened.callback(simulated.bus.shutdown)
+            opened.callback(simulated.close)
+        try:
+            camera = _GroundCamera(args, robot, simulated) if args.ground is not None else None
+        except CameraError as exc:
+            print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
+            return 2
+        if camera is not None:
+            opened.callback(camera.close)
+        try:
+            bus = open_bus(spec)  # before anyone is asked anything: a robot without its bus is no question
+        except BusError as exc:
+            print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
+            return 1
+        opened.callback(bus.shutdown)
+        # Asked before the drives are enabled: they hold only while setpoints keep coming.
+        if not _confirm(
+            args, "The wheels will spin one after the other. Is the robot lifted?", "not moving the wheels"
+        ):
+            return 1
+        return _check_wheels(args, robot, drives, bus, camera)
 
-    try:
-        camera = _GroundCamera(args, robot, simulated) if args.ground is not None else None
-    except CameraError as exc:
-        close_simulated()
-        print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
-        return 2
-    try:
-        bus = open_bus(spec)  # before anyone is asked anything: a robot without its bus is no question
-    except BusError as exc:
-        if camera is not None:
-            camera.close()
-        close_simulated()
-        print(f"omni-calibrate wheels: {exc}", file=sys.stderr)
-        return 1
-    # Asked before the drives are enabled: they hold only while setpoints keep coming.
-    if not _confirm(args, "The wheels will spin one after the other. Is the robot lifted?", "not moving the wheels"):
-        bus.shutdown()
-        if camera is not None:
-            camera.close()
-        close_simulated()
-        return 1
+
+def _check_wheels(args, robot, drives, bus, camera: _GroundCamera | None) -> int:
+    """The lifted spins, then (``camera``: --ground) the floor moves, with the drives ``drives``
+    on ``bus``; the report, and 0 when nothing is wrong."""
+    import canopen
+
+    from drivers.wheel_drives import DriveError
+    from robot_agent.hardware import wheel_drives
+
+    gearing = robot.drive.gearing
 
     def new_bank() -> WheelDrives:
         # The drive's settings and serial numbers are read and reported here (a wrong resolution
@@ -337,12 +344,6 @@ def wheels_command(args) -> int:
         return 1
     finally:
         bank.close()
-        bus.shutdown()
-        if camera is not None:
-            camera.close()
-        if simulated is not None:
-            simulated.close()
-            simulated.bus.shutdown()
     if not problems:
         print("wheels: identities, signs and encoder counts match the configuration")
         if args.ground is not None:

@@ -27,12 +27,14 @@ import math
 from importlib import resources
 from pathlib import Path as FilePath
 
+import numpy as np
 from rosbags.interfaces import Connection
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from tools.mcap_log import FRAME, PATH_TOPIC, POSE_KINDS, TELEMETRY_KEYS, finite_pose, ordered_rows
+from tools.mcap_log import pose as field_pose
 
 TELEMETRY = "omniformation_msgs/msg/Telemetry"
 PATH = "nav_msgs/msg/Path"
@@ -57,7 +59,6 @@ class _Messages:
     """Builds the bag's messages from run-log values (``store``'s classes)."""
 
     def __init__(self, store: Typestore) -> None:
-        self.store = store
         types = store.types
         self._time, self._header = types["builtin_interfaces/msg/Time"], types["std_msgs/msg/Header"]
         self._pose, self._pose_stamped = types["geometry_msgs/msg/Pose"], types[POSE]
@@ -71,9 +72,11 @@ class _Messages:
         return self._header(stamp=self._time(sec=sec, nanosec=nanosec), frame_id=FRAME)
 
     def pose(self, x: float, y: float, theta: float):
-        """The field-plane pose: the heading as a rotation about z."""
-        orientation = self._quaternion(x=0.0, y=0.0, z=math.sin(theta / 2.0), w=math.cos(theta / 2.0))
-        return self._pose(position=self._point(x=float(x), y=float(y), z=0.0), orientation=orientation)
+        """The field-plane pose, as run.mcap's (:func:`tools.mcap_log.pose`)."""
+        plane = field_pose(float(x), float(y), float(theta))
+        return self._pose(
+            position=self._point(**plane["position"]), orientation=self._quaternion(**plane["orientation"])
+        )
 
     def pose_stamped(self, nanoseconds: int, values):
         return self._pose_stamped(header=self.header(nanoseconds), pose=self.pose(*values))
@@ -87,8 +90,6 @@ class _Messages:
         return self._twist(linear=self._vector(x=u, y=v, z=0.0), angular=self._vector(x=0.0, y=0.0, z=omega))
 
     def telemetry(self, nanoseconds: int, row: dict, t0: float):
-        import numpy as np
-
         def number(key: str) -> float:
             value = row.get(key)
             return float(value) if isinstance(value, int | float) else math.nan

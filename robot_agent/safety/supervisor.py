@@ -166,13 +166,13 @@ class Supervisor:
         if inputs.commanded_stop is not None:
             motion = inputs.operator_motion
             problem = self._manual_problem(inputs) if motion is not None else None
-            if motion is not None and problem is None:
+            if motion is None or problem == "emergency stop":
+                return self._decide(State.STOPPED_BY_COMMAND, inputs.commanded_stop)
+            if problem is None:
                 return self._decide(State.MANUAL, f"{motion} by an operator", motion)
-            if motion is not None and problem != "emergency stop":
-                # Paused: it goes on by itself when the cause has gone (RobotState.motion says so).
-                paused = f"{motion} paused: {problem}"
-                return self._decide(State.STOPPED_BY_COMMAND, f"{paused} ({inputs.commanded_stop})", paused)
-            return self._decide(State.STOPPED_BY_COMMAND, inputs.commanded_stop)
+            # Paused: it goes on by itself when the cause has gone (RobotState.motion says so).
+            paused = f"{motion} paused: {problem}"
+            return self._decide(State.STOPPED_BY_COMMAND, f"{paused} ({inputs.commanded_stop})", paused)
         if not inputs.clock_synchronized:
             return self._decide(State.SYNCHRONIZING, "fleet clock not synchronized")
         if self.is_follower and not inputs.leader_plan_fresh:
