@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     results = baseline(0.02)
     with tempfile.TemporaryDirectory() as folder:
         leader = write_configs(Path(folder), [0], load_scenario("paper").fleet_table)[0]  # omni-sim's leader file
-        command = [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--id", "0", "--config", str(leader),
+        command = [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--robot", "0", "--config", str(leader),
                    "--sim", "--duration", str(args.seconds), "--log-dir", folder, "--log-level", "WARNING"]  # fmt: skip
         subprocess.run(command, check=True, timeout=args.seconds + 60)
         rows = [json.loads(line) for line in (Path(folder) / "robot0.jsonl").read_text().splitlines()]

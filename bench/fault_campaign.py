@@ -141,7 +141,7 @@ class Campaign:
         host, role, _, file = AGENTS[slot]
         remaining = max(60.0, self.end - time.monotonic() + 120.0)
         argv = [
-            sys.executable, "-m", "robot_agent.cli", "--role", role, "--id", str(slot),
+            sys.executable, "-m", "robot_agent.cli", "--role", role, "--robot", str(slot),
             "--config", str(self.folder / file), "--sim", "--log-dir", str(self.folder / "logs"),
             "--state-dir", str(self.folder / f"state{slot}"), "--duration", f"{remaining:.0f}", *extra,
         ]  # fmt: skip

@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as folder:
         leader = write_configs(Path(folder), [0], load_scenario("paper").fleet_table)[0]  # omni-sim's leader file
-        agent = [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--id", "0", "--config", str(leader),
+        agent = [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--robot", "0", "--config", str(leader),
                  "--sim", "--duration", "30", "--log-level", "INFO"]  # fmt: skip
         until_running(agent)  # fills the caches
         runs = {

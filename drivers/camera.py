@@ -4,10 +4,18 @@ simulated camera, behind one interface (the robot file picks one by name: :mod:`
 A source is started, grabs frames at its own rate on its own thread, and hands the newest one
 out with ``latest()`` — (frame BGR uint8, monotonic stamp [s]) or None — so the control loop
 never waits for the camera. The stamp is the frame's capture time as well as the source knows
-it: when ``grab`` returned, for a V4L2 camera (its ``read`` waits for the next exposure to
-end), or when it was called, for one that renders the scene as it is at the call (the
-simulated camera: ``captured_at_call=True``). The localizer uses it to carry the frame's line
-points to the present.
+it: the driver's own time stamp of the frame, for a V4L2 camera whose driver gives one (on
+CLOCK_MONOTONIC, which ``time.monotonic`` reads); else when ``grab`` returned (a V4L2 ``read``
+waits for the next exposure to end); or when it was called, for one that renders the scene as
+it is at the call (the simulated camera: ``captured_at_call=True``). The localizer uses it to
+carry the frame's line points to the present.
+
+A V4L2 camera is opened one way by everyone (:func:`open_v4l2`: the agent, ``omni-doctor``,
+``omni-calibrate``): OpenCV's V4L2 backend, the robot file's pixel format and rate and the
+camera model's size (:class:`CaptureSettings`), one driver buffer, each setting read back and
+a device that does not take it refused in one line. With one buffer a frame is at most one
+period old when it is read; a driver that keeps more buffers anyway has its queued frames
+dropped (:class:`V4l2Capture`), by their driver stamps.
 
 A source may also process each frame on its thread as it arrives (:meth:`FrameSource.process_with`;
 the agent's localization works there: robot_agent/runtime/concurrent_localizer.py): ``latest()`` then
@@ -17,12 +25,13 @@ does not pay for it.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 from typing import Any
@@ -30,10 +39,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-log = logging.getLogger(__name__)
+from drivers.cameras import RATE_HZ, CaptureSettings
 
-RATE_HZ = 30.0
-"""The rate at which a camera is read [Hz]."""
+log = logging.getLogger(__name__)
 
 
 class CameraError(RuntimeError):
@@ -49,9 +57,15 @@ class FrameSource:
         rate: float = RATE_HZ,
         name: str = "camera",
         captured_at_call: bool = False,
+        stamp_of_last: Callable[[], float | None] | None = None,
+        on_close: Callable[[], None] | None = None,
     ) -> None:
+        """``stamp_of_last()``, called after each grab, gives that frame's capture time as its
+        driver stamped it (monotonic [s]), or None where the driver gives none; ``on_close``
+        releases the device once the thread has stopped."""
         self._grab, self._period, self.name = grab, 1.0 / rate, name
         self._captured_at_call = captured_at_call
+        self._stamp_of_last, self._on_close = stamp_of_last, on_close
         self._process: Callable[[np.ndarray, float], object] | None = None
         self._lock = threading.Lock()
         self._newest: tuple[Any, float] | None = None
@@ -84,7 +98,7 @@ class FrameSource:
                 frame = self._grab()
             except Exception:  # a camera glitch is a missing frame, never a dead thread
                 frame = None
-            captured = called if self._captured_at_call else time.monotonic()
+            captured = called if self._captured_at_call else self._capture_time()
             result: Any = frame
             if frame is not None and self._process is not None:
                 started = time.thread_time()
@@ -107,6 +121,11 @@ class FrameSource:
             next_frame = max(next_frame + self._period, time.monotonic() + self._period)
             self._stop.wait(next_frame - time.monotonic())
 
+    def _capture_time(self) -> float:
+        """The last grab's frame's capture time: its driver's stamp, else now."""
+        stamped = self._stamp_of_last() if self._stamp_of_last is not None else None
+        return time.monotonic() if stamped is None else stamped
+
     def latest(self) -> tuple[Any, float] | None:
         """(the newest frame, or what processing made of it; its capture stamp [s]) or None."""
         with self._lock:
@@ -116,6 +135,9 @@ class FrameSource:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(2.0)
+        if self._on_close is not None and (self._thread is None or not self._thread.is_alive()):
+            self._on_close()
+            self._on_close = None
 
 
 def _below_real_time() -> None:
@@ -133,13 +155,141 @@ def _below_real_time() -> None:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
+MAX_STAMP_AGE_S = 1.0
+"""A driver stamp older than this, or later than now, is not on this computer's monotonic clock
+(a driver that stamps on another clock, or not at all): the frame is stamped when it is read."""
+
+
+@contextlib.contextmanager
+def _opencv_quiet() -> Iterator[None]:
+    """OpenCV's own warnings off (they are printed, not raised): what went wrong is said once,
+    in a :class:`CameraError`."""
+    opencv_log = cv2.utils.logging
+    before = opencv_log.getLogLevel()
+    opencv_log.setLogLevel(opencv_log.LOG_LEVEL_ERROR)
+    try:
+        yield
+    finally:
+        opencv_log.setLogLevel(before)
+
+
+def _fourcc_code(text: str) -> int:
+    """A FOURCC (``YUYV``) as V4L2 numbers it: its characters' bytes, the first one lowest."""
+    return sum(ord(char) << (8 * i) for i, char in enumerate(text))
+
+
+def _fourcc_text(code: float) -> str:
+    value = int(code)
+    text = "".join(chr((value >> (8 * i)) & 0xFF) for i in range(4))
+    return text if text.isprintable() and value > 0 else f"format {value}"
+
+
+class V4l2Capture:
+    """A V4L2 camera opened at :class:`CaptureSettings` (:func:`open_v4l2`).
+
+    :meth:`read` gives the newest frame: frames the driver queued while nobody read (more than
+    one period old by its stamps) are dropped, as many as it keeps buffers. ``stamp`` is the
+    driver's capture time of the frame last read (monotonic [s]), or None where it gives none.
+    """
+
+    def __init__(self, device: str, settings: CaptureSettings, capture: Any, buffers: int) -> None:
+        self.device, self.settings, self._capture, self.buffers = device, settings, capture, buffers
+        self.stamp: float | None = None
+        self.dropped = 0
+        self._period = 1.0 / settings.rate_hz
+
+    def read(self) -> np.ndarray | None:
+        for _ in range(self.buffers + 1):  # the last grab waits for an exposure: never stale
+            if not self._capture.grab():
+                self.stamp = None
+                return None
+            now = time.monotonic()
+            self.stamp = _driver_stamp(self._capture.get(cv2.CAP_PROP_POS_MSEC), now)
+            if self.stamp is None or now - self.stamp <= self._period:
+                break
+            self.dropped += 1
+        ok, frame = self._capture.retrieve()
+        return frame if ok else None
+
+    def release(self) -> None:
+        self._capture.release()
+
+
+def _driver_stamp(msec: float, now: float) -> float | None:
+    """``CAP_PROP_POS_MSEC`` of a V4L2 capture (the buffer's time stamp [ms]) as a monotonic
+    time [s], or None when it is none or not on this clock (:data:`MAX_STAMP_AGE_S`)."""
+    stamp = msec / 1000.0
+    return stamp if msec > 0 and now - MAX_STAMP_AGE_S <= stamp <= now else None
+
+
+def open_v4l2(device: str, settings: CaptureSettings) -> V4l2Capture:
+    """The V4L2 camera at ``device`` (``/dev/videoN``) through OpenCV's V4L2 backend, set to
+    ``settings`` with one driver buffer; CameraError, in one line naming the device, when it
+    cannot be opened or does not take a setting (each one is read back)."""
+    with _opencv_quiet():
+        capture = cv2.VideoCapture(device, cv2.CAP_V4L2)
+        if not capture.isOpened():
+            raise CameraError(f"camera {device}: cannot open (no V4L2 device there, or no permission)")
+        try:
+            capture.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+            capture.set(cv2.CAP_PROP_FOURCC, _fourcc_code(settings.pixel_format))
+            capture.set(cv2.CAP_PROP_FRAME_WIDTH, settings.width)
+            capture.set(cv2.CAP_PROP_FRAME_HEIGHT, settings.height)
+            capture.set(cv2.CAP_PROP_FPS, settings.rate_hz)
+            width, height = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
+            pixel_format, rate = _fourcc_text(capture.get(cv2.CAP_PROP_FOURCC)), capture.get(cv2.CAP_PROP_FPS)
+            buffers = max(1, int(capture.get(cv2.CAP_PROP_BUFFERSIZE)))
+        except BaseException:
+            capture.release()
+            raise
+    given = f"{width}×{height} {pixel_format} at {rate:g} Hz" if rate > 0 else f"{width}×{height} {pixel_format}"
+    wrong = (
+        (width, height) != (settings.width, settings.height)
+        or pixel_format != settings.pixel_format
+        or not abs(rate - settings.rate_hz) <= 0.05 * settings.rate_hz
+    )
+    if wrong:
+        capture.release()
+        unsaid = "" if rate > 0 else " (it does not say its rate)"
+        raise CameraError(f"camera {device}: asked for {settings}, it gives {given}{unsaid}")
+    return V4l2Capture(device, settings, capture, buffers)
+
+
+def v4l2_camera(device: str, settings: CaptureSettings | None = None) -> FrameSource:
+    """The robot's camera at ``device`` (e.g. /dev/video0) opened at ``settings``
+    (:func:`open_v4l2`) and read at their rate, each frame stamped by its driver where it can."""
+    settings = settings or CaptureSettings()
+    camera = open_v4l2(device, settings)
+    return FrameSource(
+        camera.read,
+        settings.rate_hz,
+        name=f"camera {device}",
+        stamp_of_last=lambda: camera.stamp,
+        on_close=camera.release,
+    )
+
+
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
-def file_camera(device: str, rate: float = RATE_HZ) -> FrameSource:
+def read_image(file: str | FilePath) -> np.ndarray:
+    """The image ``file`` as BGR uint8; CameraError, in one line (not OpenCV's warning), when it
+    is missing or not an image OpenCV reads."""
+    path = FilePath(file)
+    if not path.is_file():
+        raise CameraError(f"image {file}: not found")
+    with _opencv_quiet():
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise CameraError(f"image {file}: not an image OpenCV reads")
+    return image
+
+
+def file_camera(device: str, settings: CaptureSettings | None = None) -> FrameSource:
     """Recorded frames as a camera: ``device`` is a video file (anything OpenCV reads) or a
-    folder of images (read in name order), played in a loop at ``rate`` Hz; CameraError when
-    there is nothing to play."""
+    folder of images (read in name order), played in a loop at the settings' rate; CameraError
+    when there is nothing to play."""
+    rate = (settings or CaptureSettings()).rate_hz
     path = FilePath(device)
     if not path.exists():
         raise CameraError(f"camera file {device}: not found")
@@ -148,8 +298,9 @@ def file_camera(device: str, rate: float = RATE_HZ) -> FrameSource:
         if not images:
             raise CameraError(f"camera file {device}: a folder without images ({', '.join(IMAGE_SUFFIXES)})")
         names = itertools.cycle(images)
-        return FrameSource(lambda: cv2.imread(str(next(names)), cv2.IMREAD_COLOR), rate, name=f"camera {device}")
-    capture = cv2.VideoCapture(str(path))
+        return FrameSource(lambda: read_image(next(names)), rate, name=f"camera {device}")
+    with _opencv_quiet():
+        capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
         raise CameraError(f"camera file {device}: not a video OpenCV reads")
 
@@ -160,58 +311,48 @@ def file_camera(device: str, rate: float = RATE_HZ) -> FrameSource:
             ok, frame = capture.read()
         return frame if ok else None
 
-    return FrameSource(next_frame, rate, name=f"camera {device}")
-
-
-def v4l2_camera(device: str, rate: float = RATE_HZ) -> FrameSource:
-    """The robot's camera at ``device`` (e.g. /dev/video0); CameraError if it cannot be opened."""
-    capture = cv2.VideoCapture(device)
-    if not capture.isOpened():
-        raise CameraError(f"camera {device}: cannot open")
-
-    def grab() -> np.ndarray | None:
-        ok, frame = capture.read()
-        return frame if ok else None
-
-    return FrameSource(grab, rate, name=f"camera {device}")
+    return FrameSource(next_frame, rate, name=f"camera {device}", on_close=capture.release)
 
 
 @dataclass(frozen=True)
 class CameraProbe:
-    """What a camera delivered when opened at a requested size and rate (:func:`probe_camera`).
+    """What a camera delivered when opened at its settings (:func:`probe_camera`).
 
     Attributes:
         device: what was opened.
+        settings: what it was opened at (and took).
         frames: frames read.
         size: (height, width) of the last frame [px]; None when no frame came.
         rate_hz: frames per second over the probe.
+        driver_stamps: whether every frame came with a driver stamp on this computer's clock.
+        dropped: queued frames dropped (more than one period old when read).
     """
 
     device: str
+    settings: CaptureSettings
     frames: int
     size: tuple[int, int] | None
     rate_hz: float
+    driver_stamps: bool
+    dropped: int
 
 
-def probe_camera(device: str, size: tuple[int, int], rate: float, seconds: float = 1.0) -> CameraProbe:
-    """Open ``device`` (a V4L2 device such as /dev/video0, or anything OpenCV opens) asking for
-    ``size`` (height, width) [px] and ``rate`` [Hz], and read frames for ``seconds`` (at least
-    three); CameraError if it cannot be opened. Nothing else uses the camera meanwhile."""
-    capture = cv2.VideoCapture(device)
-    if not capture.isOpened():
-        raise CameraError(f"camera {device}: cannot open")
+def probe_camera(device: str, settings: CaptureSettings, seconds: float = 1.0) -> CameraProbe:
+    """Open ``device`` as the agent does (:func:`open_v4l2`) and read frames for ``seconds`` (at
+    least three); CameraError if it cannot be opened or refuses the settings. Nothing else uses
+    the camera meanwhile."""
+    camera = open_v4l2(device, settings)
     try:
-        capture.set(cv2.CAP_PROP_FRAME_HEIGHT, size[0])
-        capture.set(cv2.CAP_PROP_FRAME_WIDTH, size[1])
-        capture.set(cv2.CAP_PROP_FPS, rate)
-        frames, shape = 0, None
+        frames, shape, stamped = 0, None, True
         started = time.monotonic()
         while frames < 3 or time.monotonic() - started < seconds:
-            ok, frame = capture.read()
-            if not ok:
+            frame = camera.read()
+            if frame is None:
                 break
             frames, shape = frames + 1, (int(frame.shape[0]), int(frame.shape[1]))
+            stamped = stamped and camera.stamp is not None
         elapsed = time.monotonic() - started
     finally:
-        capture.release()
-    return CameraProbe(device, frames, shape, frames / elapsed if elapsed > 0 else 0.0)
+        camera.release()
+    rate = frames / elapsed if elapsed > 0 else 0.0
+    return CameraProbe(device, settings, frames, shape, rate, stamped and frames > 0, camera.dropped)

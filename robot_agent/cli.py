@@ -1,13 +1,13 @@
 """``omni-agent``: the process that runs on each robot (one per robot, started by systemd).
 
-    omni-agent --config ROBOT.toml [--role leader|follower] [--id N] [--sim | --hil] [--log-dir DIR]
+    omni-agent --config ROBOT.toml [--role leader|follower] [--robot ID] [--sim | --hil] [--log-dir DIR]
                [--duration S] [--start-pose X,Y,THETA] [--clock-offset S] [--clock-drift FRACTION]
                [--sim-fault KIND@S:NODE] [--plan-loss P] [--plan-latency MS]
                [--camera /dev/videoN] [--start-stopped | --start-running] [--state-dir DIR]
                [--lock-memory] [--check]
 
 The robot is the robot file's ``[robot] id`` (0 leads, 1.. are the formation's follower slots);
-its role follows from it. ``--id`` and ``--role`` may repeat them; on hardware an ``--id`` other
+its role follows from it. ``--robot`` and ``--role`` may repeat them; on hardware a ``--robot`` other
 than the file's is refused (one robot, one number). Only ``--sim`` runs one file as another robot.
 
 On hardware (and with ``--hil``) the robot comes up held, "waiting for the start command", until
@@ -33,6 +33,7 @@ import threading
 from pathlib import Path as FilePath
 
 from comms.messages import ROLE_NAMES, role_of
+from robot_agent.command_line import comma_list, current_spellings, new_parser
 from robot_agent.completion import parse_command_line
 from robot_agent.config.toml_reader import ConfigError
 from robot_agent.entry_point import guarded
@@ -72,23 +73,30 @@ def _state_directory() -> FilePath | None:
     return FilePath(value) if value else None
 
 
+RENAMED = {"--id": "--robot"}  # earlier names of options, still read
 NEGATIVE_VALUED = ("--start-pose", "--clock-offset", "--clock-drift")  # options whose value may start with "-"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="omni-agent", description="Formation control agent of one omnidirectional robot."
+    parser = new_parser(
+        "omni-agent",
+        "Formation control agent of one omnidirectional robot.",
+        "omni-agent --config /etc/omniformation/robot.toml",
+        "omni-agent --config examples/robot.toml --sim --duration 20 --log-dir logs",
+        "omni-agent --config examples/robot.toml --check",
     )
     parser.add_argument(
         "--role", choices=ROLE_NAMES, help="this robot's role (default: the one of its id: 0 leads, 1.. follow)"
     )
     parser.add_argument(
-        "--id",
+        "--robot",
+        dest="id",
         type=int,
+        metavar="ID",
         help="robot id: 0 the leader, 1.. the followers' formation slots (default: the robot file's [robot] id;"
         " another one only with --sim)",
     )
-    parser.add_argument("--config", type=FilePath, required=True, help="the robot file (TOML)")
+    parser.add_argument("--config", type=FilePath, required=True, help="the robot file (TOML; required)")
     hardware = parser.add_mutually_exclusive_group()
     hardware.add_argument("--sim", action="store_true", help="simulated drives, robot and camera in this process")
     hardware.add_argument(
@@ -98,8 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
         " `python -m drivers.sim --can ...` in another process), a simulated body moved by their encoders,"
         " and the simulated camera",
     )
-    parser.add_argument("--log-dir", type=FilePath, help="write a run log (JSON lines) here")
-    parser.add_argument("--duration", type=float, help="stop cleanly after this many seconds")
+    parser.add_argument("--log-dir", type=FilePath, help="write a run log (JSON lines) here (default: none)")
+    parser.add_argument("--duration", type=float, help="stop cleanly after this many seconds (default: run on)")
     parser.add_argument("--start-pose", type=pose_argument, help="X,Y,THETA start pose (default: the formation place)")
     parser.add_argument("--clock-offset", type=float, default=0.0, help="(--sim) offset of the local clock [s]")
     parser.add_argument("--clock-drift", type=float, default=0.0, help="(--sim) local clock drift (1e-4: 100 ppm)")
@@ -116,14 +124,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--camera", help="camera device (default: the robot file's [camera] device)")
     parser.add_argument(
         "--sim-fault",
-        type=_fault,
-        action="append",
+        type=comma_list(_fault),
+        action="extend",
         default=[],
         metavar="KIND@SECONDS:N",
         help="(--sim) inject a fault SECONDS after the robot first runs: a drive's overcurrent@3:2 or silence@5:1,"
         " or a camera without frames for OUTAGE_S seconds (0: for good), camera@4:2, or no leader plans reaching"
         " this robot for OUTAGE_S seconds, plans@4:2, or this robot's clock jumping by STEP_S, clock@4:0.5,"
-        " or its battery going flat to VOLTS (open circuit), supply@4:19 (repeatable)",
+        " or its battery going flat to VOLTS (open circuit), supply@4:19 (a comma list, or repeat; default: none)",
     )
     parser.add_argument(
         "--localize",
@@ -132,7 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
         " it searches 1.5 m about the formation place, headings within 35° of it. Default: search on the"
         " robot's hardware without --start-pose, told with --sim, --hil or --start-pose",
     )
-    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    parser.add_argument(
+        "--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="the least level logged"
+    )
     start = parser.add_mutually_exclusive_group()
     start.add_argument(
         "--start-stopped",
@@ -182,12 +192,12 @@ def starts_held(args: argparse.Namespace) -> bool:
 
 
 def identity_problem(args: argparse.Namespace, file_id: int) -> str | None:
-    """Why ``--id`` and the robot file's ``[robot] id`` (``file_id``) disagree, where they may not."""
+    """Why ``--robot`` and the robot file's ``[robot] id`` (``file_id``) disagree, where they may not."""
     if args.id is None or args.id == file_id or args.sim:
         return None
     return (
-        f"--id {args.id}, but the robot file says [robot] id = {file_id}: one robot has one id"
-        " (leave out --id, or correct the file; only --sim runs one file as another robot)"
+        f"--robot {args.id}, but the robot file says [robot] id = {file_id}: one robot has one id"
+        " (leave out --robot, or correct the file; only --sim runs one file as another robot)"
     )
 
 
@@ -218,6 +228,7 @@ def describe(config, args) -> str:
 @guarded("omni-agent")
 def main(argv: list[str] | None = None) -> int:
     given = sys.argv[1:] if argv is None else list(argv)
+    given = current_spellings(given, RENAMED, "omni-agent")
     args = parse_command_line(build_parser(), join_negative_values(given, NEGATIVE_VALUED))
     if isinstance(args, int):  # argparse: --help is 0, bad arguments are 2
         return args
@@ -247,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     problem = ROLES[args.role].slot_problem(args.id, config.fleet.formation)
     if problem is not None:
-        print(f"omni-agent: --id {args.id}: {problem}", file=sys.stderr)
+        print(f"omni-agent: --robot {args.id}: {problem}", file=sys.stderr)
         return 2
     if (args.plan_loss or args.plan_latency) and not args.sim:
         print("omni-agent: --plan-loss and --plan-latency simulate a bad link; they need --sim", file=sys.stderr)

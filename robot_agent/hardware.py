@@ -107,10 +107,18 @@ def wheel_drives(bus: can.BusABC, config: RobotConfig, **overrides) -> WheelDriv
     return open_wheel_drives(drives.backend, bus, drives.node_ids, **{**options, **overrides})
 
 
+def robot_camera(config: RobotConfig, device: str | None = None) -> FrameSource:
+    """The robot file's camera (``[camera] source``: drivers.cameras) at its capture settings,
+    not started yet; ``device`` overrides ``[camera] device``. The agent, ``omni-doctor`` and
+    ``omni-calibrate`` all open the camera here, so they open it the same way."""
+    camera = config.camera
+    return open_camera(camera.source, device or camera.device, camera.capture_settings)
+
+
 def real_hardware(config: RobotConfig, camera_device: str | None = None) -> Hardware:
-    """SocketCAN and the camera of the robot file (``[camera] source``: drivers.cameras;
-    ``camera_device`` overrides its device)."""
-    camera = open_camera(config.camera.source, camera_device or config.camera.device)
+    """SocketCAN and the camera of the robot file (:func:`robot_camera`; ``camera_device``
+    overrides its device)."""
+    camera = robot_camera(config, camera_device)
     bus = open_bus(config.drives.can)
     return Hardware(bus, wheel_drives(bus, config), camera, [bus.shutdown])
 

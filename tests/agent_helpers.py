@@ -85,7 +85,7 @@ def sim_agent(
 ) -> subprocess.Popen:
     """``omni-agent --sim`` with a role, an id and a robot file, plus ``extra`` options."""
     return start(
-        "--role", role, "--id", str(robot), "--config", str(config), "--sim", *extra, file_size_limit=file_size_limit
+        "--role", role, "--robot", str(robot), "--config", str(config), "--sim", *extra, file_size_limit=file_size_limit
     )
 
 

@@ -84,15 +84,15 @@ def test_a_follower_tracks_and_stops_when_its_leader_disappears(tmp_path):
 
 def test_help_and_bad_input_exit_codes(tmp_path, capsys):
     assert cli.main(["--help"]) == 0
-    assert cli.main(["--role", "boss", "--id", "0", "--config", "x.toml"]) == 2
+    assert cli.main(["--role", "boss", "--robot", "0", "--config", "x.toml"]) == 2
     broken = tmp_path / "robot.toml"
     broken.write_text("[robot]\nid = 1\n")
-    assert cli.main(["--role", "leader", "--id", "0", "--config", str(broken)]) == 2
+    assert cli.main(["--role", "leader", "--robot", "0", "--config", str(broken)]) == 2
     assert "fleet: missing" in capsys.readouterr().err
     leader, _ = configs(tmp_path)
-    assert cli.main(["--role", "follower", "--id", "7", "--config", str(leader), "--sim"]) == 2
+    assert cli.main(["--role", "follower", "--robot", "7", "--config", str(leader), "--sim"]) == 2
     assert "followers [1, 2]" in capsys.readouterr().err
-    assert cli.main(["--role", "leader", "--id", "0", "--config", str(leader), "--plan-loss", "0.2"]) == 2
+    assert cli.main(["--role", "leader", "--robot", "0", "--config", str(leader), "--plan-loss", "0.2"]) == 2
     assert "they need --sim" in capsys.readouterr().err
 
 
@@ -198,7 +198,7 @@ def test_the_state_goes_out_at_its_rate_and_at_once_on_a_change_of_safety_state(
 def test_without_hardware_the_real_paths_fail_in_one_line(tmp_path, capsys):
     """No CAN interface and no camera on this machine: the real assembly says so and moves nothing."""
     leader, _ = configs(tmp_path)
-    assert cli.main(["--role", "leader", "--id", "0", "--config", str(leader)]) == 1
+    assert cli.main(["--role", "leader", "--robot", "0", "--config", str(leader)]) == 1
     error = capsys.readouterr().err.strip()
     assert error.startswith("omni-agent: cannot start:") and len(error.splitlines()) == 1
     assert "socketcan:can0" in error or "camera /dev/video0" in error
@@ -241,21 +241,21 @@ def test_a_port_in_use_is_one_line(tmp_path):
 
 def test_one_robot_has_one_id_and_its_role_follows_from_it(tmp_path, capsys):
     leader, follower = configs(tmp_path)
-    # The file says which robot it is; --id and --role are not needed.
+    # The file says which robot it is; --robot and --role are not needed.
     assert cli.main(["--config", str(follower), "--check"]) == 0
     assert "(robot id 1) as follower" in capsys.readouterr().out
     assert cli.main(["--config", str(leader), "--check"]) == 0
     assert "(robot id 0) as leader" in capsys.readouterr().out
-    # On hardware, an --id that is not the file's is refused: it would give one robot two numbers
+    # On hardware, a --robot that is not the file's is refused: it would give one robot two numbers
     # (another's certificate name, clock-sync id and formation slot).
-    assert cli.main(["--id", "0", "--config", str(follower), "--check"]) == 2
+    assert cli.main(["--robot", "0", "--config", str(follower), "--check"]) == 2
     error = capsys.readouterr().err.strip()
     assert error == (
-        "omni-agent: --id 0, but the robot file says [robot] id = 1: one robot has one id (leave out --id, or"
+        "omni-agent: --robot 0, but the robot file says [robot] id = 1: one robot has one id (leave out --robot, or"
         " correct the file; only --sim runs one file as another robot)"
     )
-    assert cli.main(["--id", "0", "--config", str(follower), "--hil", "--check"]) == 2
-    assert cli.main(["--id", "2", "--config", str(follower), "--sim", "--check"]) == 0  # the simulation's fleets
+    assert cli.main(["--robot", "0", "--config", str(follower), "--hil", "--check"]) == 2
+    assert cli.main(["--robot", "2", "--config", str(follower), "--sim", "--check"]) == 0  # the simulation's fleets
     assert "(robot id 2) as follower" in capsys.readouterr().out
     assert cli.main(["--role", "leader", "--config", str(follower), "--check"]) == 2
     assert "the leader is robot 0" in capsys.readouterr().err
@@ -291,7 +291,7 @@ def test_systemd_is_told_ready_watchdog_and_status(tmp_path):
             "robot_agent.cli",
             "--role",
             "leader",
-            "--id",
+            "--robot",
             "0",
             "--config",
             str(leader),
@@ -436,7 +436,7 @@ def test_a_start_pose_at_negative_x_is_a_pose_not_an_option():
     from robot_agent.cli import NEGATIVE_VALUED, build_parser
     from robot_agent.negative_values import join_negative_values
 
-    argv = ["--role", "leader", "--id", "0", "--config", "robot.toml", "--start-pose", "-1.2,0.5,-3"]
+    argv = ["--role", "leader", "--robot", "0", "--config", "robot.toml", "--start-pose", "-1.2,0.5,-3"]
     argv += ["--clock-drift", "-1e-05", "--sim"]
     args = build_parser().parse_args(join_negative_values(argv, NEGATIVE_VALUED))
     assert args.start_pose == pytest.approx((-1.2, 0.5, -3.0)) and args.clock_drift == pytest.approx(-1e-5)

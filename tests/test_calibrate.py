@@ -15,10 +15,12 @@ from zenoh_helpers import free_port
 from comms.clock import ClockServer, FleetClock, SkewedClock
 from comms.publisher import Identity
 from comms.session import SessionSettings, open_session
+from drivers.sim.camera import SimulatedCamera
 from localization.camera import CameraModel
 from localization.field import Field
 from robot_agent.config.camera_file import camera_file_text, read_camera_file
 from robot_agent.geometry import Path
+from robot_agent.negative_values import pose_argument
 from tools import calibrate
 from tools.sim import robot_file_text
 
@@ -45,7 +47,7 @@ def fitted(tmp_path_factory):
     truth = folder / "true.toml"
     truth.write_text(camera_file_text(true_camera()))
     out, picture = folder / "camera.toml", folder / "overlay.png"
-    argv = ["camera", "--from", "sim", "--sim-camera", str(truth), "--out", str(out), "--overlay", str(picture)]
+    argv = ["camera", "--camera", "sim", "--sim-camera", str(truth), "--out", str(out), "--overlay", str(picture)]
     for pose in POSES:
         argv += ["--pose", pose]
     assert calibrate.main(argv) == 0
@@ -75,13 +77,53 @@ def test_bad_camera_inputs_give_one_line_and_a_non_zero_exit(tmp_path, capsys):
     black = tmp_path / "black.png"
     cv2.imwrite(str(black), np.zeros((480, 480, 3), np.uint8))
     out = str(tmp_path / "camera.toml")
-    assert calibrate.main(["camera", "--from", str(black), "--pose", "1,1,0", "--out", out]) == 1
-    assert calibrate.main(["camera", "--from", "sim", "--pose", "30,0,0", "--out", out]) == 1
-    assert calibrate.main(["camera", "--from", str(tmp_path / "missing.png"), "--pose", "1,1,0", "--out", out]) == 2
+    assert calibrate.main(["camera", "--camera", str(black), "--pose", "1,1,0", "--out", out]) == 1
+    assert calibrate.main(["camera", "--camera", "sim", "--pose", "30,0,0", "--out", out]) == 1
+    assert calibrate.main(["camera", "--camera", str(tmp_path / "missing.png"), "--pose", "1,1,0", "--out", out]) == 2
     lines = [line for line in capsys.readouterr().err.splitlines() if line]
     assert len(lines) == 3 and "Traceback" not in "".join(lines)
     assert "body" in lines[0] or "no field lines" in lines[0] or "crossings" in lines[0]
-    assert "off the field" in lines[1] and "cannot read image" in lines[2]
+    assert "off the field" in lines[1] and lines[2].endswith("missing.png: not found")  # no OpenCV warning
+    assert not (tmp_path / "camera.toml").exists()
+
+
+def test_saved_frames_listed_with_their_poses_calibrate_the_camera(tmp_path, capsys):
+    """A views file (IMAGE X,Y,THETA per line, paths beside it): the frames a lab saved on the
+    field, several per run, fitted as the live camera's would be."""
+    truth = true_camera()
+    camera = SimulatedCamera(Field(), truth, seed=7)
+    lines = ["# saved on the field", ""]
+    for number, pose in enumerate(POSES):
+        cv2.imwrite(str(tmp_path / f"frame{number}.png"), camera.render(pose_argument(pose)))
+        lines.append(f"frame{number}.png   {pose}  # pose {number}")
+    (tmp_path / "views.txt").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "camera.toml"
+    assert calibrate.main(["camera", "--views", str(tmp_path / "views.txt"), "--out", str(out)]) == 0
+    assert f"in {len(POSES)} frame(s)" in capsys.readouterr().out
+    assert math.dist(read_camera_file(out).model.center_px, truth.center_px) <= 1.0
+
+
+def test_a_views_file_line_that_is_not_a_view_names_its_line(tmp_path, capsys):
+    (tmp_path / "views.txt").write_text("frame0.png 1,1,0\nframe1.png 1,1\n")
+    argv = ["camera", "--views", str(tmp_path / "views.txt"), "--out", str(tmp_path / "camera.toml")]
+    assert calibrate.main(argv) == 2
+    assert "views.txt line 2: expected X,Y,THETA" in capsys.readouterr().err
+
+
+def test_a_calibration_that_fails_its_check_leaves_the_camera_file_as_it_was(tmp_path, capsys, monkeypatch):
+    """A fit whose residuals fail the check (here a check made strict enough that one frame
+    fails it): the robot's camera file (``--out``) keeps the calibration it had; the poor one goes
+    beside it, saying so."""
+    monkeypatch.setattr(calibrate, "POOR_RESIDUAL_M", 0.001)
+    out = tmp_path / "camera.toml"
+    out.write_text(camera_file_text(CameraModel()))
+    before = out.read_text()
+    argv = ["camera", "--camera", "sim", "--pose", "-8.5,-5.5,0.3", "--out", str(out)]
+    assert calibrate.main(argv) == 1
+    errors = capsys.readouterr().err
+    rejected = tmp_path / "camera.rejected.toml"
+    assert out.read_text() == before and rejected.exists(), errors
+    assert f"{out} not written, the fit is in {rejected}" in errors
 
 
 def test_wheels_pass_on_correct_wiring_lifted_and_on_the_ground(capsys):
@@ -177,9 +219,10 @@ def test_clock_offset_and_round_trip_to_the_master(tmp_path, capsys):
 
 def test_a_missing_v4l2_camera_is_one_line(tmp_path, capsys):
     """The real-camera path, as far as this machine allows (it has no /dev/video9)."""
-    argv = ["camera", "--from", "/dev/video9", "--pose", "1,1,0", "--out", str(tmp_path / "c.toml")]
+    argv = ["camera", "--camera", "/dev/video9", "--pose", "1,1,0", "--out", str(tmp_path / "c.toml")]
     assert calibrate.main(argv) == 2
-    assert "cannot open camera /dev/video9" in capsys.readouterr().err
+    errors = capsys.readouterr().err
+    assert errors.startswith("omni-calibrate camera: camera /dev/video9: cannot open") and len(errors.splitlines()) == 1
 
 
 def test_a_drive_that_stops_during_a_floor_move_ends_the_check_without_a_verdict(monkeypatch, capsys):

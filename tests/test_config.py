@@ -343,7 +343,7 @@ def test_follower_1_at_the_former_upper_bound_of_delta_is_refused_with_its_margi
 
 def test_the_agent_refuses_weights_that_break_condition_12_in_one_line(config_dir):
     replace(config_dir / "robot.toml", 'table_i = "follower1"', "q = [1.0, 1.0, 1.0]\nr = [1.0, 1.0, 1.0]")
-    command = ["--role", "follower", "--id", "1", "--config", str(config_dir / "robot.toml"), "--check"]
+    command = ["--role", "follower", "--robot", "1", "--config", str(config_dir / "robot.toml"), "--check"]
     result = subprocess.run(
         [sys.executable, "-m", "robot_agent.cli", *command], capture_output=True, text=True, timeout=120
     )
@@ -355,7 +355,7 @@ def test_the_agent_refuses_weights_that_break_condition_12_in_one_line(config_di
 
 def check_in_a_process(robot_file: FilePath) -> subprocess.CompletedProcess:
     """``omni-agent --check`` on ``robot_file`` in its own process group, killed after 60 s."""
-    command = [sys.executable, "-m", "robot_agent.cli", "--role", "follower", "--id", "1"]
+    command = [sys.executable, "-m", "robot_agent.cli", "--role", "follower", "--robot", "1"]
     process = subprocess.Popen(
         [*command, "--config", str(robot_file), "--check"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import pytest
 from can_helpers import NO_VCAN, SLOWNESS, scaled, wait_until
+from fake_v4l2 import FakeV4l2Device, install
 from tls_helpers import make_ca, make_certificate
 from tomli_w import dumps
 from zenoh_helpers import free_port
@@ -34,17 +35,6 @@ from tools.sim import robot_table
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 pytestmark = pytest.mark.timeout(120)
-
-
-def write_video(path: Path, size: tuple[int, int], frames: int = 40) -> Path:
-    """A video file of ``size`` (height, width) that OpenCV's VideoCapture opens as it opens a
-    V4L2 device: the real capture path of the camera check, on a machine without a camera."""
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (size[1], size[0]))
-    assert writer.isOpened()
-    for i in range(frames):
-        writer.write(np.full((*size, 3), (i * 5) % 255, np.uint8))
-    writer.release()
-    return path
 
 
 @dataclass
@@ -100,7 +90,7 @@ def statuses(lines: dict[str, list[str]]) -> dict[str, list[str]]:
 
 
 @pytest.fixture
-def robot(tmp_path):
+def robot(tmp_path, monkeypatch):
     shutil.copy(EXAMPLES / "fleet.toml", tmp_path / "fleet.toml")
     ca = make_ca(tmp_path, "fleet-ca", days=365)
     tls = TlsSettings(ca[2], *make_certificate(tmp_path, ca, "omni-1", days=365))
@@ -111,9 +101,10 @@ def robot(tmp_path):
     can = f"virtual:doctor-{uuid.uuid4().hex}"
     drive_bus = open_bus(can)
     drives = SimulatedDrives(drive_bus, motor=MotorSettings(2000))
-    world = Robot(
-        tmp_path, can, drives, tls, master_port, listen_port, write_video(tmp_path / "camera.avi", (480, 480))
-    )
+    camera = tmp_path / "video0"  # a V4L2 camera of the nominal model's size (tests/fake_v4l2.py)
+    small = FakeV4l2Device(modes=((320, 240, "YUYV", 30.0),))  # one that has no 480×480
+    install(monkeypatch, {str(camera): FakeV4l2Device(), str(tmp_path / "small-video"): small})
+    world = Robot(tmp_path, can, drives, tls, master_port, listen_port, camera)
     world.serials = [drives.nodes[n].serial_number for n in (1, 2, 3)]
     world.closers = [drives.close, drive_bus.shutdown, server.close, master.close]
     yield world
@@ -195,9 +186,9 @@ def test_a_camera_that_does_not_open_or_has_the_wrong_size_fails(robot, capsys):
     missing = robot.file(camera={"device": str(robot.folder / "video9")})
     code, lines = run_doctor(capsys, "--config", str(missing), *skip)
     assert code == 1 and "cannot open" in lines["camera"][0] and lines["camera"][0].startswith("FAIL")
-    small = write_video(robot.folder / "small.avi", (240, 320))
+    small = robot.folder / "small-video"
     code, lines = run_doctor(capsys, "--config", str(robot.file(camera={"device": str(small)})), *skip)
-    assert code == 1 and "320×240 px" in lines["camera"][0] and "480×480 px" in lines["camera"][0]
+    assert code == 1 and "it gives 320×240 YUYV" in lines["camera"][0] and "480×480" in lines["camera"][0]
 
 
 def test_recorded_frames_are_checked_as_the_camera_they_stand_for(robot, capsys):

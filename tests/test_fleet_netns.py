@@ -39,7 +39,7 @@ def lan():
 def start_agent(lan: Lan, folder: Path, host: str, role: str, slot: int, file: str, *extra: str) -> subprocess.Popen:
     """``omni-agent --sim`` with a deployment's robot file, inside ``host``'s namespace."""
     config = ("--config", str(folder / file), "--sim", "--log-dir", str(folder / "logs"))
-    return start("--role", role, "--id", str(slot), *config, *extra, wrapper=tuple(lan.command(host, [])))
+    return start("--role", role, "--robot", str(slot), *config, *extra, wrapper=tuple(lan.command(host, [])))
 
 
 def start_fleet(lan: Lan, folder: Path, duration: float) -> dict[int, subprocess.Popen]:

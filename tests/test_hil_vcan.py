@@ -124,7 +124,7 @@ def bench(tmp_path):
         config = leader_file(tmp_path)
         with (tmp_path / "agent.log").open("w") as log:  # a file: a full pipe would stall the agent
             agent = subprocess.Popen(
-                [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--id", "0", "--config", str(config),
+                [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--robot", "0", "--config", str(config),
                  "--hil", "--start-running", "--log-dir", str(tmp_path)],  # a bench: no operator's start
                 stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
             )  # fmt: skip

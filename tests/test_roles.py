@@ -36,9 +36,9 @@ def test_the_command_line_refuses_a_robot_its_role_has_no_place_for(role, tmp_pa
 
     leader, _ = configs(tmp_path)
     wrong = 1 if role == "leader" else 7
-    code = cli.main(["--role", role, "--id", str(wrong), "--config", str(leader), "--sim", "--duration", "1"])
+    code = cli.main(["--role", role, "--robot", str(wrong), "--config", str(leader), "--sim", "--duration", "1"])
     assert code == 2
-    assert capsys.readouterr().err.startswith(f"omni-agent: --id {wrong}: ")
+    assert capsys.readouterr().err.startswith(f"omni-agent: --robot {wrong}: ")
 
 
 def test_a_role_is_built_from_the_registry_with_one_context(tmp_path):

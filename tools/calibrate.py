@@ -1,7 +1,8 @@
 """``omni-calibrate``: field calibration of the omnidirectional camera, the wheels and the clock.
 
-    omni-calibrate camera --from FILE.png|/dev/videoN|sim --pose X,Y,THETA [--pose ...]
-                          [--field FIELD.toml] [--initial camera.toml] [--sim-camera TRUE.toml]
+    omni-calibrate camera (--views VIEWS.txt | --camera FILE.png|/dev/videoN|sim --pose X,Y,THETA
+                          [--pose ...]) [--config ROBOT.toml] [--field FIELD.toml]
+                          [--initial camera.toml] [--sim-camera TRUE.toml]
                           --out camera.toml [--overlay overlay.png]
     omni-calibrate wheels --config ROBOT.toml [--can SPEC] [--sim] [--yes] [--ground X,Y,THETA]
                           [--camera DEVICE] [--inject-wrong-sign N] [--inject-swap A,B]
@@ -9,7 +10,9 @@
     omni-calibrate clock --config ROBOT.toml [--exchanges 20]
 
 Each prints a short report and exits 0 when the calibration is good, 1 when it failed or is
-poor, 2 for bad arguments or configuration (one line, no traceback). ``wheels`` never moves a
+poor, 2 for bad arguments or configuration (one line, no traceback). ``camera`` writes ``--out``
+only for a calibration that passes its check; a poor one goes beside it (``NAME.rejected.toml``),
+saying so. A live camera is opened as the agent opens it (``--config``'s capture settings). ``wheels`` never moves a
 wheel without saying so first, and asks for confirmation unless ``--yes`` is given.
 
 ``wheels`` checks the drive train in two stages. Lifted, it spins one wheel at a time: drive
@@ -36,6 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drivers.drive_geometry import DIRECTION_TOLERANCE_DEG
+from robot_agent.command_line import add_command, current_spellings, new_parser
 from robot_agent.completion import offer_completions
 from robot_agent.config.camera_file import camera_file_text, read_camera_file
 from robot_agent.config.robot import load_robot_config, read_field
@@ -53,20 +57,63 @@ POOR_RESIDUAL_M = 0.05  # RMS residual in any band from 0.5 m to 4 m above this:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="omni-calibrate", description="Field calibration: camera, wheels, clock.")
-    commands = parser.add_subparsers(dest="command", required=True)
-    camera = commands.add_parser("camera", help="fit the camera model from frames at known poses")
-    camera.add_argument("--from", dest="source", required=True, help="an image file, /dev/videoN, or sim")
-    camera.add_argument(
-        "--pose", type=pose_argument, action="append", required=True, help="X,Y,THETA of a frame (repeat)"
+    parser = new_parser(
+        "omni-calibrate",
+        "Field calibration: camera, wheels, clock.",
+        "omni-calibrate camera --views views.txt --out camera.toml",
+        "omni-calibrate wheels --config /etc/omniformation/robot.toml --ground 1,0.5,0",
+        "omni-calibrate clock --config /etc/omniformation/robot.toml",
     )
-    camera.add_argument("--field", type=FilePath, help="field TOML (default: RoboCup MSL)")
-    camera.add_argument("--initial", type=FilePath, help="camera TOML to start from (default: the nominal model)")
-    camera.add_argument("--sim-camera", type=FilePath, help="with --from sim: the true camera of the simulation")
-    camera.add_argument("--out", type=FilePath, required=True, help="camera TOML to write")
-    camera.add_argument("--overlay", type=FilePath, help="PNG with the field lines projected by the fitted model")
-    wheels = commands.add_parser("wheels", help="check drive identities, wheel signs and encoder counts")
-    wheels.add_argument("--config", type=FilePath, required=True, help="robot TOML")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="{camera,wheels,clock}")
+    camera = add_command(
+        commands,
+        "camera",
+        "fit the camera model from frames at known poses",
+        "omni-calibrate camera --views views.txt --out camera.toml --overlay overlay.png",
+        "omni-calibrate camera --camera /dev/video0 --config robot.toml --pose 1,1,0 --pose -2,0.5,1.57"
+        " --out camera.toml",
+        "omni-calibrate camera --camera sim --pose 1,1,0 --pose 2,-1,0.5 --pose -1,0.5,1 --out camera.toml",
+        description="Fit the camera model from frames at known poses: saved images listed in a views file"
+        " (lines of IMAGE X,Y,THETA), one image, the camera live (a --pose per frame; it asks for each"
+        " placement), or the simulation. A calibration that fails its check is not written to --out but"
+        " beside it, as NAME.rejected.toml.",
+    )
+    camera.add_argument(
+        "--camera", help="an image file, /dev/videoN, or sim, with a --pose per frame (default: give --views)"
+    )
+    camera.add_argument(
+        "--views", type=FilePath, metavar="FILE", help="saved frames and their poses: lines of IMAGE X,Y,THETA"
+    )
+    camera.add_argument(
+        "--pose",
+        type=pose_argument,
+        action="append",
+        default=[],
+        help="X,Y,THETA of a frame of --camera (repeat: a pose is itself a comma list)",
+    )
+    camera.add_argument(
+        "--config", type=FilePath, help="robot TOML: its field, camera model and capture settings (default: none)"
+    )
+    camera.add_argument("--field", type=FilePath, help="field TOML (default: --config's, else RoboCup MSL)")
+    camera.add_argument(
+        "--initial", type=FilePath, help="camera TOML to start from (default: --config's, else the nominal model)"
+    )
+    camera.add_argument(
+        "--sim-camera", type=FilePath, help="with --camera sim: the true camera of the simulation (default: --initial)"
+    )
+    camera.add_argument("--out", type=FilePath, required=True, help="camera TOML to write (required)")
+    camera.add_argument(
+        "--overlay", type=FilePath, help="PNG with the field lines projected by the fitted model (default: none)"
+    )
+    wheels = add_command(
+        commands,
+        "wheels",
+        "check drive identities, wheel signs and encoder counts",
+        "omni-calibrate wheels --config /etc/omniformation/robot.toml",
+        "omni-calibrate wheels --config /etc/omniformation/robot.toml --ground 1,0.5,0",
+        "omni-calibrate wheels --config examples/robot.toml --sim --yes --inject-swap 1,2",
+    )
+    wheels.add_argument("--config", type=FilePath, required=True, help="robot TOML (required)")
     wheels.add_argument("--can", help="CAN spec (default: the robot file's [drives] can)")
     wheels.add_argument("--sim", action="store_true", help="against simulated drives on a virtual bus")
     wheels.add_argument("--yes", action="store_true", help="do not ask before moving the wheels")
@@ -75,30 +122,43 @@ def build_parser() -> argparse.ArgumentParser:
         "--ground",
         type=pose_argument,
         metavar="X,Y,THETA",
-        help="then drive +x, +y, +ω on the floor from this field pose",
+        help="then drive +x, +y, +ω on the floor from this field pose (default: lifted only)",
     )
     wheels.add_argument("--camera", help="with --ground: the camera device (default: the robot file's)")
-    wheels.add_argument("--inject-wrong-sign", type=int, metavar="WHEEL", help="(--sim) reverse one encoder")
-    wheels.add_argument("--inject-swap", metavar="A,B", help="(--sim) swap the drives of two wheels")
-    wheels.add_argument("--inject-counts", metavar="WHEEL:COUNTS", help="(--sim) another encoder resolution")
+    wheels.add_argument(
+        "--inject-wrong-sign", type=int, metavar="WHEEL", help="(--sim) reverse one encoder (default: none)"
+    )
+    wheels.add_argument("--inject-swap", metavar="A,B", help="(--sim) swap the drives of two wheels (default: none)")
+    wheels.add_argument(
+        "--inject-counts", metavar="WHEEL:COUNTS", help="(--sim) another encoder resolution (default: none)"
+    )
     wheels.add_argument(
         "--inject-turned-drives",
         type=float,
         metavar="DEG",
-        help="(--sim) wheels mounted turned by DEG about the centre",
+        help="(--sim) wheels mounted turned by DEG about the centre (default: none)",
     )
-    clock = commands.add_parser("clock", help="offset and round trip to the fleet's time master")
-    clock.add_argument("--config", type=FilePath, required=True, help="robot TOML")
-    clock.add_argument("--exchanges", type=int, default=20, help="number of exchanges (default 20)")
+    clock = add_command(
+        commands,
+        "clock",
+        "offset and round trip to the fleet's time master",
+        "omni-calibrate clock --config /etc/omniformation/robot.toml --exchanges 50",
+    )
+    clock.add_argument("--config", type=FilePath, required=True, help="robot TOML (required)")
+    clock.add_argument("--exchanges", type=int, default=20, help="number of exchanges")
     add_version_option(parser)
     return parser
+
+
+RENAMED = {"--from": "--camera"}  # earlier names of options, still read
 
 
 @guarded("omni-calibrate")
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     offer_completions(parser)
-    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else list(argv), POSE_OPTIONS))
+    given = current_spellings(sys.argv[1:] if argv is None else list(argv), RENAMED, "omni-calibrate")
+    args = parser.parse_args(join_negative_values(given, POSE_OPTIONS))
     try:
         if args.command == "camera":
             return camera_command(args)
@@ -111,57 +171,126 @@ def main(argv: list[str] | None = None) -> int:
 
 
 # -- camera -----------------------------------------------------------------------------------
-def _frames(args, field, initial) -> list:
-    import cv2
+def read_views(file: FilePath) -> list[tuple[FilePath, tuple[float, float, float]]]:
+    """A views file: one saved frame per line, ``IMAGE X,Y,THETA`` (the image's path, relative to
+    the file, and the field pose the robot stood at: m, m, rad); ``#`` starts a comment. A
+    ValueError names the line that is not one."""
+    try:
+        text = file.read_text()
+    except OSError as exc:
+        raise ValueError(f"views file {file}: {exc.strerror}") from None
+    views = []
+    for number, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.rsplit(None, 1)
+        try:
+            if len(parts) != 2:
+                raise argparse.ArgumentTypeError("expected IMAGE X,Y,THETA")
+            views.append((file.parent / parts[0], pose_argument(parts[1])))
+        except argparse.ArgumentTypeError as exc:
+            raise ValueError(f"views file {file} line {number}: {exc}") from None
+    if not views:
+        raise ValueError(f"views file {file}: no views in it (lines of IMAGE X,Y,THETA)")
+    return views
 
-    if args.source == "sim":
+
+def _views(args, field, initial, settings) -> tuple[list, list]:
+    """The frames and their poses: a views file, the simulation, a live camera, or one image."""
+    from drivers.camera import read_image
+
+    if args.views is not None:
+        if args.pose or args.camera:
+            raise ValueError("--views names the frames and their poses: give no --camera or --pose with it")
+        listed = read_views(args.views)
+        return [read_image(image) for image, _ in listed], [pose for _, pose in listed]
+    if args.camera is None or not args.pose:
+        raise ValueError("give --views FILE, or --camera with a --pose for each frame")
+    if args.camera == "sim":
         from drivers.sim.camera import SimulatedCamera
 
         true_model = read_camera_file(args.sim_camera).model if args.sim_camera else initial
         camera = SimulatedCamera(field, true_model, seed=7)
-        return [camera.render(pose) for pose in args.pose]
-    if args.source.startswith("/dev/video"):
-        capture = cv2.VideoCapture(args.source)
-        if not capture.isOpened():
-            raise OSError(f"cannot open camera {args.source}")
-        frames = []
-        try:
-            for pose in args.pose:
-                input(f"Place the robot at {pose} and press Enter ")
-                ok, frame = capture.read()
-                if not ok:
-                    raise OSError(f"no frame from {args.source}")
-                frames.append(frame)
-        finally:
-            capture.release()
-        return frames
-    image = cv2.imread(args.source, cv2.IMREAD_COLOR)
-    if image is None:
-        raise OSError(f"cannot read image {args.source}")
+        return [camera.render(pose) for pose in args.pose], args.pose
+    if args.camera.startswith("/dev/video"):
+        return _live_frames(args, settings), args.pose
     if len(args.pose) != 1:
-        raise ValueError("an image file is one frame: give exactly one --pose")
-    return [image]
+        raise ValueError("an image file is one frame: give exactly one --pose (or a --views file)")
+    return [read_image(args.camera)], args.pose
+
+
+def _live_frames(args, settings) -> list:
+    """One frame at each ``--pose`` from the camera, opened as the agent opens it."""
+    from drivers.camera import CameraError, open_v4l2
+
+    camera = open_v4l2(args.camera, settings)
+    frames = []
+    try:
+        for pose in args.pose:
+            x, y, theta = pose
+            try:
+                input(f"Place the robot at x {x:+.3f} m, y {y:+.3f} m, θ {theta:+.3f} rad and press Enter ")
+            except EOFError:
+                print()
+                raise CameraError("no terminal to say when the robot stands there: use --views FILE") from None
+            frame = None
+            for _ in range(camera.buffers + 1):  # what the driver queued while the robot moved: gone
+                frame = camera.read()
+            if frame is None:
+                raise CameraError(f"camera {args.camera}: no frame")
+            frames.append(frame)
+    finally:
+        camera.release()
+    return frames
+
+
+def _camera_inputs(args):
+    """(field, initial model, capture settings) from ``--config``, ``--field`` and ``--initial``."""
+    from drivers.cameras import CaptureSettings
+    from localization.camera import CameraModel
+    from localization.field import Field
+
+    robot = load_robot_config(args.config) if args.config else None
+    field = read_field(args.field) if args.field else robot.fleet.field_map if robot else Field()
+    if args.initial:
+        initial = read_camera_file(args.initial).model
+    else:
+        initial = robot.camera.camera_model if robot else CameraModel()
+    height, width = initial.image_size
+    if robot is not None:
+        settings = dataclasses.replace(robot.camera.capture_settings, width=int(width), height=int(height))
+    else:
+        settings = CaptureSettings(int(width), int(height))
+    return field, initial, settings
+
+
+def rejected_path(out: FilePath) -> FilePath:
+    """Where a calibration that fails its check is written instead of ``out``."""
+    return out.with_name(f"{out.stem}.rejected{out.suffix or '.toml'}")
 
 
 def camera_command(args) -> int:
     import cv2
 
+    from drivers.camera import CameraError
     from localization.calibration import BANDS, CalibrationError, View, calibrate_camera, overlay
-    from localization.camera import CameraModel
-    from localization.field import Field
 
-    field = read_field(args.field) if args.field else Field()
-    initial = read_camera_file(args.initial).model if args.initial else CameraModel()
-    frames = _frames(args, field, initial)
+    field, initial, settings = _camera_inputs(args)
+    try:
+        frames, poses = _views(args, field, initial, settings)
+    except CameraError as exc:
+        raise ValueError(str(exc)) from None
     for frame in frames:
         if frame.shape[:2] != tuple(initial.image_size):
             raise ValueError(
-                f"frame size {frame.shape[1]}×{frame.shape[0]} differs from the model's {initial.image_size}"
+                f"frame size {frame.shape[1]}×{frame.shape[0]} differs from the model's "
+                f"{initial.image_size[1]}×{initial.image_size[0]}"
             )
     try:
-        result = calibrate_camera([View(f, p) for f, p in zip(frames, args.pose, strict=True)], field, initial)
+        result = calibrate_camera([View(f, p) for f, p in zip(frames, poses, strict=True)], field, initial)
     except CalibrationError as exc:
-        print(f"omni-calibrate camera: failed: {exc}", file=sys.stderr)
+        print(f"omni-calibrate camera: failed: {exc}; {args.out} not written", file=sys.stderr)
         return 1
     model = result.model
     offset = math.degrees(model.angle_offset_rad)
@@ -179,13 +308,18 @@ def camera_command(args) -> int:
             if math.isfinite(value)
             else f"  {band[0]:.1f}-{band[1]:.1f} m: no data{flag}"
         )
-    args.out.write_text(camera_file_text(model, result.colors))
-    print(f"wrote {args.out}")
+    written = rejected_path(args.out) if poor else args.out
+    written.write_text(camera_file_text(model, result.colors))
+    print(f"wrote {written}")
     if args.overlay:
-        cv2.imwrite(str(args.overlay), overlay(frames[0], field, args.pose[0], model))
+        cv2.imwrite(str(args.overlay), overlay(frames[0], field, poses[0], model))
         print(f"wrote {args.overlay}")
     if poor:
-        print("calibration is poor: add frames from poses with more lines in view", file=sys.stderr)
+        print(
+            f"omni-calibrate camera: the calibration is poor (add frames from poses with more lines in view): "
+            f"{args.out} not written, the fit is in {written}",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -453,9 +587,9 @@ class _GroundCamera:
 
             self._renderer = SimulatedCamera(robot.fleet.field_map, robot.camera.camera_model, seed=1)
         else:
-            from drivers.cameras import open_camera
+            from robot_agent.hardware import robot_camera
 
-            self._source = open_camera(robot.camera.source, args.camera or robot.camera.device).start()
+            self._source = robot_camera(robot, args.camera).start()
             self._last = 0.0
 
     def place(self) -> None:
@@ -526,7 +660,9 @@ def _confirm(args, question: str, refused: str) -> bool:
         answer = input(f"{question} [y/N] ")
     except EOFError:
         print()  # the question's line end
-        print("omni-calibrate wheels: no answer (no terminal): give --yes to go on without one", file=sys.stderr)
+        print(
+            f"omni-calibrate {args.command}: no answer (no terminal): give --yes to go on without one", file=sys.stderr
+        )
         return False
     if answer.strip().lower() in ("y", "yes"):
         return True

@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from comms.messages import role_of
+from robot_agent.command_line import comma_list, new_parser
 from robot_agent.completion import parse_command_line
 from robot_agent.config.robot import RobotConfig, check_condition_12, load_robot_config, with_role_weights
 from robot_agent.config.toml_reader import ConfigError
@@ -73,17 +74,27 @@ class Finding:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="omni-doctor",
-        description="Preflight check of a robot: CAN, drives, camera, certificates, network, clock.",
+    parser = new_parser(
+        "omni-doctor",
+        "Preflight check of a robot: CAN, drives, camera, certificates, network, clock.",
+        "omni-doctor",
+        "omni-doctor --config examples/robot.toml --sim --skip zenoh,clock",
+        "omni-doctor --camera /dev/video1 --skip can,drives",
     )
     parser.add_argument(
         "--config", type=FilePath, help=f"robot TOML (default: ${CONFIG_VARIABLE}, else {ROBOT_CONFIG})"
     )
     parser.add_argument("--sim", action="store_true", help="check simulated drives and a simulated camera")
-    parser.add_argument("--can", help="CAN spec instead of the robot file's [drives] can")
-    parser.add_argument("--camera", help="camera device instead of the robot file's [camera] device")
-    parser.add_argument("--skip", action="append", default=[], choices=CHECKS[1:], help="leave a check out (repeat)")
+    parser.add_argument("--can", help="CAN spec (default: the robot file's [drives] can)")
+    parser.add_argument("--camera", help="camera device (default: the robot file's [camera] device)")
+    parser.add_argument(
+        "--skip",
+        type=comma_list(choices=CHECKS[1:]),
+        action="extend",
+        default=[],
+        metavar="CHECKS",
+        help=f"leave checks out: a comma list of {','.join(CHECKS[1:])}, or repeat (default: none)",
+    )
     add_version_option(parser)
     return parser
 
@@ -242,7 +253,7 @@ def _drive_finding(wheel: int, report: DriveInspection) -> Finding:
 
 
 def _check_camera(robot: RobotConfig, args: argparse.Namespace) -> Finding:
-    from drivers.camera import RATE_HZ, CameraError, probe_camera
+    from drivers.camera import CameraError, probe_camera
 
     model = robot.camera.camera_model
     height, width = model.image_size
@@ -256,30 +267,33 @@ def _check_camera(robot: RobotConfig, args: argparse.Namespace) -> Finding:
         return Finding("camera", FAIL if problem else OK, f"{text}: {problem}" if problem else text)
     device = args.camera or robot.camera.device
     if robot.camera.source == "file":
-        return _check_recorded_frames(device, (height, width))
-    try:
-        probe = probe_camera(device, (height, width), RATE_HZ, CAMERA_PROBE_S)
+        return _check_recorded_frames(robot, device, (height, width))
+    settings = robot.camera.capture_settings
+    try:  # as the agent opens it (drivers.camera.open_v4l2), for a second
+        probe = probe_camera(device, settings, CAMERA_PROBE_S)
     except CameraError as exc:
         return Finding("camera", FAIL, str(exc))
     if probe.size is None:
-        return Finding("camera", FAIL, f"{device} opens but delivers no frame")
+        return Finding("camera", FAIL, f"{device} opens at {settings} but delivers no frame")
     got_h, got_w = probe.size
-    text = f"{device}: {probe.frames} frames of {got_w}×{got_h} px at {probe.rate_hz:.1f} Hz"
+    stamps = "driver time stamps" if probe.driver_stamps else "no driver time stamps (stamped when read)"
+    text = f"{device}: {probe.frames} frames of {got_w}×{got_h} px {settings.pixel_format} at {probe.rate_hz:.1f} Hz"
+    text += f", {stamps}"
     model_name = robot.camera.model_file or "the nominal model"
     if probe.size != (height, width):
         return Finding("camera", FAIL, f"{text}: the camera model ({model_name}) is {width}×{height} px")
-    if probe.rate_hz < MIN_RATE_FRACTION * RATE_HZ:
-        return Finding("camera", FAIL, f"{text}: slower than the {RATE_HZ:g} Hz the agent reads it at")
+    if probe.rate_hz < MIN_RATE_FRACTION * settings.rate_hz:
+        return Finding("camera", FAIL, f"{text}: slower than the {settings.rate_hz:g} Hz the agent reads it at")
     return Finding("camera", OK, text)
 
 
-def _check_recorded_frames(device: str, size: tuple[int, int]) -> Finding:
+def _check_recorded_frames(robot: RobotConfig, device: str, size: tuple[int, int]) -> Finding:
     """``[camera] source = "file"``: the recorded frames open and have the camera model's size."""
     from drivers.camera import CameraError
-    from drivers.cameras import open_camera
+    from robot_agent.hardware import robot_camera
 
     try:
-        source = open_camera("file", device).start()
+        source = robot_camera(robot, device).start()
     except CameraError as exc:
         return Finding("camera", FAIL, str(exc))
     try:

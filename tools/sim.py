@@ -2,8 +2,8 @@
 and a summary.
 
     omni-sim [--scenario paper|six|ten|FILE.toml] [--robots N] [--formation FILE.toml]
-             [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--loss P] [--latency MS]
-             [--kill-leader-at S] [--expect-failure ROBOT ...] [--runs N]
+             [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--plan-loss P]
+             [--plan-latency MS] [--kill-leader-at S] [--expect-failure ROBOT,...] [--runs N]
              [--format png,svg,pdf] [--quiet] [--live [--live-host ADDR] [--live-port N]]
 
 Starts one ``omni-agent --sim`` process per robot, each in its own process group, on free
@@ -60,6 +60,7 @@ from tomli_w import dumps
 
 from comms.messages import ALL_ROBOTS, role_of
 from comms.session import free_loopback_port
+from robot_agent.command_line import comma_list, current_spellings, new_parser
 from robot_agent.completion import parse_command_line
 from robot_agent.config.robot import FleetConfig
 from robot_agent.config.toml_reader import ConfigError
@@ -461,55 +462,78 @@ def _formats(text: str) -> tuple[str, ...]:
     return formats
 
 
+RENAMED = {"--loss": "--plan-loss", "--latency": "--plan-latency"}  # earlier names of options, still read
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="omni-sim", description="The paper's formation experiment (or another scenario) on simulated hardware."
+    parser = new_parser(
+        "omni-sim",
+        "The paper's formation experiment (or another scenario) on simulated hardware.",
+        "omni-sim",
+        "omni-sim --scenario ten --duration 20 --out runs/ten",
+        "omni-sim --plan-loss 0.2 --plan-latency 50 --format png,svg",
     )
-    parser.add_argument("--scenario", default="paper", help="paper (default), six, ten, or a scenario FILE.toml")
-    parser.add_argument("--robots", type=int, help="how many robots (the formation must define that many)")
-    parser.add_argument("--formation", type=FilePath, help="a formation file instead of the scenario's")
-    parser.add_argument("--duration", type=float, help="simulated (= real) seconds after the start (paper: 45)")
-    parser.add_argument("--out", type=FilePath, help="results folder (default runs/<timestamp>)")
-    parser.add_argument("--seed", type=int, help="seed of the start poses")
-    parser.add_argument("--clock-offset", type=float, help="followers' injected clock offsets ±S [s] (paper: 0.3)")
-    parser.add_argument("--loss", type=float, metavar="P", help="followers drop leader plans with probability P")
-    parser.add_argument("--latency", type=float, metavar="MS", help="leader plans arrive MS ms late")
+    parser.add_argument("--scenario", default="paper", help="paper, six, ten, or a scenario FILE.toml")
+    parser.add_argument(
+        "--robots", type=int, help="how many robots (the formation must define that many; default: the scenario's)"
+    )
+    parser.add_argument("--formation", type=FilePath, help="a formation file (default: the scenario's)")
+    parser.add_argument(
+        "--duration", type=float, help="simulated (= real) seconds after the start (default: the scenario's; paper 45)"
+    )
+    parser.add_argument("--out", type=FilePath, help="results folder (default: runs/<timestamp>)")
+    parser.add_argument("--seed", type=int, help="seed of the start poses (default: the scenario's)")
+    parser.add_argument(
+        "--clock-offset",
+        type=float,
+        help="followers' injected clock offsets ±S [s] (default: the scenario's; paper 0.3)",
+    )
+    parser.add_argument(
+        "--plan-loss",
+        type=float,
+        metavar="P",
+        help="followers drop leader plans with probability P (default: the scenario's; paper 0)",
+    )
+    parser.add_argument(
+        "--plan-latency",
+        type=float,
+        metavar="MS",
+        help="leader plans arrive MS ms late (default: the scenario's; paper 0)",
+    )
     parser.add_argument(
         "--kill-leader-at",
         type=float,
         metavar="S",
-        help="fault injection: SIGKILL the leader S seconds after the start",
+        help="fault injection: SIGKILL the leader S seconds after the start (default: no fault)",
     )
     parser.add_argument(
         "--format",
         type=_formats,
         default=("png",),
         metavar="png,svg,pdf",
-        help="the figures' file formats, comma-separated (default png)",
+        help="the figures' file formats, a comma list (default: png)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress (it goes to stderr) while the run lasts")
     parser.add_argument(
         "--live", action="store_true", help="serve the run to Foxglove as it happens (docs/foxglove-layout.json)"
     )
-    parser.add_argument("--live-host", default=DEFAULT_HOST, help=f"with --live: the address (default {DEFAULT_HOST})")
-    parser.add_argument(
-        "--live-port", type=int, default=DEFAULT_PORT, help=f"with --live: the port (default {DEFAULT_PORT})"
-    )
+    parser.add_argument("--live-host", default=DEFAULT_HOST, help="with --live: the address")
+    parser.add_argument("--live-port", type=int, default=DEFAULT_PORT, help="with --live: the port")
     parser.add_argument(
         "--runs",
         type=int,
         default=1,
         metavar="N",
-        help="run N times, the fleet driven home (omni-fleet home) and started again between two (default 1)",
+        help="run N times, the fleet driven home (omni-fleet home) and started again between two",
     )
     parser.add_argument(
         "--expect-failure",
-        type=int,
-        action="append",
+        type=comma_list(int),
+        action="extend",
         default=[],
-        metavar="ROBOT",
-        help="the run passes (exit 0) only if exactly these agents fail (repeat for several), as an "
-        "injected fault should make them; every other agent must still stop cleanly",
+        metavar="ROBOTS",
+        help="the run passes (exit 0) only if exactly these agents fail (a comma list of ids, or repeat), as an "
+        "injected fault should make them; every other agent must still stop cleanly (default: none may fail)",
     )
     add_version_option(parser)
     return parser
@@ -552,10 +576,10 @@ def scenario_from_arguments(args) -> Scenario:
     for name, field in (("duration", "duration"), ("seed", "seed"), ("clock_offset", "clock_offset")):
         if getattr(args, name) is not None:
             changes[field] = getattr(args, name)
-    if args.loss is not None:
-        changes["plan_loss"] = args.loss
-    if args.latency is not None:
-        changes["plan_latency_ms"] = args.latency
+    if args.plan_loss is not None:
+        changes["plan_loss"] = args.plan_loss
+    if args.plan_latency is not None:
+        changes["plan_latency_ms"] = args.plan_latency
     if args.robots is not None:
         changes["robots"] = tuple(range(args.robots))
     if args.kill_leader_at is not None:
@@ -566,7 +590,7 @@ def scenario_from_arguments(args) -> Scenario:
     if not scenario.duration > 0:
         raise ConfigError(None, "--duration", "must be > 0 s")
     if not 0.0 <= scenario.plan_loss < 1.0 or not 0.0 <= scenario.plan_latency_ms <= 5000.0:
-        raise ConfigError(None, None, "--loss is in [0, 1) and --latency in [0, 5000] ms")
+        raise ConfigError(None, None, "--plan-loss is in [0, 1) and --plan-latency in [0, 5000] ms")
     if not 1 <= len(scenario.robots) <= 32:
         raise ConfigError(None, "--robots", "from 1 to 32 robots")
     for robot in args.expect_failure:
@@ -577,7 +601,8 @@ def scenario_from_arguments(args) -> Scenario:
 
 @guarded("omni-sim")
 def main(argv: list[str] | None = None) -> int:
-    args = parse_command_line(build_parser(), argv)
+    given = current_spellings(sys.argv[1:] if argv is None else list(argv), RENAMED, "omni-sim")
+    args = parse_command_line(build_parser(), given)
     if isinstance(args, int):
         return args
     try:

@@ -69,6 +69,7 @@ import numpy as np
 from comms.access_control import COMMON_NAME, fleet_access_control
 from comms.clock import ClockLimits
 from comms.session import SessionSettings, TlsSettings
+from drivers.cameras import CaptureSettings
 from drivers.identifiers import identifier_problems
 from drivers.kinematics import OmniKinematics, WheelGearing
 from localization.camera import CameraModel
@@ -198,10 +199,19 @@ class CameraConfig:
     model_file: FilePath | None = None
     colors: ColorClasses | None = None
     source: str = CameraTable().source
+    rate_hz: float = CameraTable().rate_hz
+    pixel_format: str = CameraTable().pixel_format
 
     @property
     def camera_model(self) -> CameraModel:
         return self.model if self.model is not None else CameraModel()
+
+    @property
+    def capture_settings(self) -> CaptureSettings:
+        """How the agent, ``omni-doctor`` and ``omni-calibrate`` open the camera: the camera
+        model's size, the file's rate and pixel format."""
+        height, width = self.camera_model.image_size
+        return CaptureSettings(int(width), int(height), self.rate_hz, self.pixel_format)
 
 
 @dataclass(frozen=True)
@@ -355,14 +365,22 @@ def read_field(file: FilePath) -> Field:
 def camera_from_table(table: CameraTable, place: Place) -> CameraConfig:
     """``[camera]``: the ``source`` and its ``device``, and the ``model`` camera file (absent: the
     nominal model)."""
-    if table.model is None:
-        return CameraConfig(device=table.device, source=table.source)
-    model_file = place.file_path(table.model)
-    try:
-        calibration = read_camera_file(model_file)
-    except ConfigError as exc:
-        raise place.error("model", exc.args[0]) from None
-    return CameraConfig(table.device, calibration.model, model_file, calibration.colors, table.source)
+    model_file = calibration = None
+    if table.model is not None:
+        model_file = place.file_path(table.model)
+        try:
+            calibration = read_camera_file(model_file)
+        except ConfigError as exc:
+            raise place.error("model", exc.args[0]) from None
+    return CameraConfig(
+        device=table.device,
+        model=calibration.model if calibration else None,
+        model_file=model_file,
+        colors=calibration.colors if calibration else None,
+        source=table.source,
+        rate_hz=table.rate_hz,
+        pixel_format=table.pixel_format,
+    )
 
 
 def _path(table: PathTable, place: Place) -> Path:

@@ -270,6 +270,16 @@ class CameraTable(Schema, frozen=True):
     model: Annotated[str, Meta(description="the camera file of `omni-calibrate camera` (default: nominal)")] | None = (
         None
     )
+    rate_hz: Annotated[
+        float, Meta(ge=1.0, le=120.0, description="frames per second asked of the camera and read [Hz]")
+    ] = 30.0
+    pixel_format: Annotated[
+        str,
+        Meta(
+            pattern="^[0-9A-Z]{4}$",
+            description="v4l2: the pixel format, a FOURCC (YUYV, MJPG); the size is the camera model's",
+        ),
+    ] = "YUYV"
 
 
 class SupervisorTable(Schema, frozen=True):
