@@ -42,23 +42,26 @@ def examples(*lines: str) -> str:
     return "examples:\n" + "\n".join(f"  {line}" for line in lines)
 
 
-def new_parser(prog: str, description: str, *example_lines: str) -> argparse.ArgumentParser:
-    """A command's parser: its help in :class:`HelpFormatter`, ending in ``example_lines``."""
+def new_parser(prog: str, description: str, *example_lines: str, **options: Any) -> argparse.ArgumentParser:
+    """A command's parser: its help in :class:`HelpFormatter`, ending in ``example_lines``
+    (``options``: more of ``ArgumentParser``'s, such as ``parents``)."""
     return argparse.ArgumentParser(
-        prog=prog, description=description, epilog=examples(*example_lines), formatter_class=HelpFormatter
+        prog=prog, description=description, epilog=examples(*example_lines), formatter_class=HelpFormatter, **options
     )
 
 
 def add_command(
-    commands: Any, name: str, summary: str, *example_lines: str, description: str | None = None
+    commands: Any, name: str, summary: str, *example_lines: str, description: str | None = None, **options: Any
 ) -> argparse.ArgumentParser:
-    """A sub-command of ``commands`` (``add_subparsers()``), helped as its command is."""
+    """A sub-command of ``commands`` (``add_subparsers()``), helped as its command is
+    (``options``: more of ``add_parser``'s, such as ``parents``)."""
     parser: argparse.ArgumentParser = commands.add_parser(
         name,
         help=summary,
         description=description or summary[:1].upper() + summary[1:] + ".",
         epilog=examples(*example_lines),
         formatter_class=HelpFormatter,
+        **options,
     )
     return parser
 
@@ -75,13 +78,30 @@ def comma_list(item: Callable[[str], Any] = str, choices: Collection[str] | None
             unknown = [part for part in parts if part not in choices]
             if unknown:
                 raise argparse.ArgumentTypeError(f"{', '.join(unknown)}: not one of {', '.join(sorted(choices))}")
-        try:
-            return [item(part) for part in parts]
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+        converted = []
+        for part in parts:
+            try:
+                converted.append(item(part))
+            except ValueError:
+                name = {"int": "an integer", "float": "a number"}.get(getattr(item, "__name__", ""), "valid")
+                raise argparse.ArgumentTypeError(f"{part!r} in {text!r} is not {name}") from None
+        return converted
 
     parse.__name__ = f"comma list of {getattr(item, '__name__', 'item')}"
     return parse
+
+
+def comma_completer(choices: Collection[str]) -> Callable[..., list[str]]:
+    """A shell completer (argcomplete's ``action.completer``) of a comma list of ``choices``:
+    ``can,c`` completes to ``can,camera``, ``can,clock``, … (no choice twice)."""
+
+    def complete(prefix: str, **_options: Any) -> list[str]:
+        head, _, last = prefix.rpartition(",")
+        given = set(head.split(",")) if head else set()
+        start = f"{head}," if head else ""
+        return [start + choice for choice in choices if choice.startswith(last) and choice not in given]
+
+    return complete
 
 
 def current_spellings(argv: list[str], renamed: Mapping[str, str], prog: str, said: TextIO | None = None) -> list[str]:

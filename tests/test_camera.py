@@ -155,14 +155,14 @@ def test_recorded_frames_play_as_a_camera_in_a_loop(tmp_path):
     camera's rate and from the start again at the end (a bench or a replay without a camera)."""
     import cv2
 
-    from drivers.cameras import open_camera
+    from drivers.cameras import CaptureSettings, open_camera
 
     folder = tmp_path / "frames"
     folder.mkdir()
     for index in range(3):
         cv2.imwrite(str(folder / f"frame{index}.png"), np.full((48, 64, 3), 10 * (index + 1), np.uint8))
     (folder / "notes.txt").write_text("not a frame")
-    source = open_camera("file", str(folder), rate=200.0).start()
+    source = open_camera("file", str(folder), CaptureSettings(rate_hz=200.0)).start()
     try:
         deadline = time.monotonic() + 5.0
         seen = set()
@@ -180,7 +180,7 @@ def test_recorded_frames_play_as_a_camera_in_a_loop(tmp_path):
     for index in range(4):
         writer.write(np.full((48, 64, 3), 50 * index, np.uint8))
     writer.release()
-    played = open_camera("file", str(video), rate=200.0).start()
+    played = open_camera("file", str(video), CaptureSettings(rate_hz=200.0)).start()
     try:
         assert _newest(played)[0].shape == (48, 64, 3)
         deadline = time.monotonic() + 5.0

@@ -4,7 +4,10 @@ the right exit code."""
 
 from __future__ import annotations
 
+import argparse
+import importlib
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -14,12 +17,15 @@ from pathlib import Path
 
 import pytest
 
+from robot_agent.negative_values import join_negative_values, negative_positionals
 from robot_agent.version import version
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
 BIN = Path(sys.executable).parent
-SCRIPTS = sorted(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"])
+ENTRY_POINTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+SCRIPTS = sorted(ENTRY_POINTS)
+OPTIONS_OF_POSES = ("--pose", "--ground", "--start-pose", "--inject-turned-drives", "--clock-offset")
 
 
 def run(*command: str, stdin=subprocess.DEVNULL, timeout: float = 60.0) -> subprocess.CompletedProcess:
@@ -41,6 +47,83 @@ def test_every_command_says_its_version_and_helps(script):
     assert (said.returncode, said.stdout, said.stderr) == (0, f"{script} {version()}\n", "")
     helped = run(script, "--help")
     assert helped.returncode == 0 and helped.stdout.startswith(f"usage: {script}") and not helped.stderr
+
+
+def parsers() -> list[tuple[str, argparse.ArgumentParser]]:
+    """Every command's parser and every sub-command's, by its command line ("omni-fleet start")."""
+    found = []
+
+    def walk(name: str, parser: argparse.ArgumentParser) -> None:
+        found.append((name, parser))
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for command, sub in action.choices.items():
+                    walk(f"{name} {command}", sub)
+
+    for script in SCRIPTS:
+        module = importlib.import_module(ENTRY_POINTS[script].split(":")[0])
+        walk(script, module.build_parser())
+    return found
+
+
+PARSERS = parsers()
+
+
+@pytest.mark.parametrize("name, parser", PARSERS, ids=[name for name, _ in PARSERS])
+def test_every_help_shows_the_defaults_and_examples_that_work(name, parser):
+    """Each option that takes a value says its default (or that it is required); each help ends in
+    examples, and each example is a command line the command takes."""
+    text = parser.format_help()
+    formatter = parser._get_formatter()
+    for action in parser._actions:
+        if not action.option_strings or action.nargs == 0 or action.required or action.help == argparse.SUPPRESS:
+            continue
+        said = formatter._get_help_string(action) % {"default": action.default}
+        assert "default" in said.lower(), f"{name} {action.option_strings[0]}: {said!r}"
+    assert "examples:" in text, name
+    script = name.split()[0]
+    examples = text.split("examples:\n", 1)[1].splitlines()
+    assert any(set(name.split()) <= set(line.split()) for line in examples), (name, examples)
+    top = dict(PARSERS)[script]
+    for line in examples:
+        words = shlex.split(line.split(" > ")[0])
+        if not words or words[0] != script:
+            continue  # another program's line (deploy/fleet-certificates.sh)
+        argv = join_negative_values(negative_positionals(words[1:]), OPTIONS_OF_POSES)
+        try:
+            top.parse_args(argv)
+        except SystemExit as exc:
+            pytest.fail(f"{name}: the example {line.strip()!r} does not parse (exit {exc.code})")
+
+
+@pytest.mark.parametrize(
+    "command, old, new",
+    [
+        (["omni-sim", "--loss", "1.5"], "--loss", "--plan-loss"),
+        (["omni-agent", "--id", "7", "--config", "examples/robot.toml", "--sim", "--check"], "--id", "--robot"),
+        (["omni-calibrate", "camera", "--from", "/dev/video9", "--pose", "1,1,0", "--out", "c.toml"],
+         "--from", "--camera"),
+    ],
+)  # fmt: skip
+def test_an_earlier_name_of_an_option_still_works_and_says_the_current_one(command, old, new):
+    result = run(*command)
+    lines = result.stderr.strip().splitlines()
+    assert lines[0] == f"{command[0]}: {old} is now {new} (the old name still works, for a while)", result.stderr
+    assert len(lines) == 2 and "Traceback" not in result.stderr and result.returncode == 2, result.stderr
+    assert new in lines[1] or "/dev/video9" in lines[1] or "robot 7" in lines[1] or "--robot 7" in lines[1], lines
+
+
+def test_lists_are_comma_lists_and_repeats_alike():
+    doctor = dict(PARSERS)["omni-doctor"]
+    assert (
+        doctor.parse_args(["--skip", "can,camera"]).skip
+        == doctor.parse_args(["--skip", "can", "--skip", "camera"]).skip
+    )
+    start = dict(PARSERS)["omni-fleet"]
+    assert start.parse_args(["start", "--robot", "1,2"]).robot == [1, 2]
+    sim = dict(PARSERS)["omni-sim"]
+    assert sim.parse_args(["--expect-failure", "1,2"]).expect_failure == [1, 2]
+    assert sim.parse_args(["--format", "png,svg"]).format == ("png", "svg")
 
 
 def one_line(result: subprocess.CompletedProcess, code: int, start: str) -> None:
@@ -65,6 +148,23 @@ BAD = [
         1,
         "omni-calibrate wheels: no answer (no terminal): give --yes to go on without one",
     ),
+    (
+        ["omni-agent", "--config", "examples/robot.toml", "--camera", "/dev/video9"],
+        1,
+        "omni-agent: cannot start: camera /dev/video9: cannot open (no V4L2 device there, or no permission)",
+    ),
+    (
+        ["omni-calibrate", "camera", "--camera", "/nonexistent/frame.png", "--pose", "1,1,0", "--out", "/tmp/c.toml"],
+        2,
+        "omni-calibrate camera: image /nonexistent/frame.png: not found",  # not OpenCV's warning line
+    ),
+    (
+        ["omni-calibrate", "camera", "--views", "/nonexistent/views.txt", "--out", "/tmp/c.toml"],
+        2,
+        "omni-calibrate camera: views file /nonexistent/views.txt: No such file or directory",
+    ),
+    (["omni-doctor", "--skip", "can,wheels"], 2, "usage: omni-doctor"),
+    (["omni-fleet", "start", "--robot", "1,x"], 2, "usage: omni-fleet"),
     (["omni-log", "/nonexistent/logs"], 2, "omni-log: /nonexistent/logs: no such folder"),
     (["omni-log", "examples", "--format", "bag"], 2, "usage: omni-log"),
     (["omni-sim", "--robots", "0"], 2, "omni-sim: --robots: from 1 to 32 robots"),
@@ -78,7 +178,8 @@ def test_a_bad_invocation_is_one_line_and_its_exit_code(command, code, start):
     result = run(*command)
     if start.startswith("usage:"):  # argparse's own: usage, then the error
         assert result.returncode == code and result.stderr.startswith(start) and "Traceback" not in result.stderr
-        assert result.stderr.strip().splitlines()[-1].startswith(f"{command[0]}: error: "), result.stderr
+        last = result.stderr.strip().splitlines()[-1]
+        assert last.startswith(command[0]) and ": error: argument " in last, result.stderr
         return
     one_line(result, code, start)
 

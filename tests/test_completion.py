@@ -17,6 +17,7 @@ import pytest
         ("tools.sim", "omni-sim --expect", {"--expect-failure"}),
         ("tools.calibrate", "omni-calibrate w", {"wheels"}),
         ("tools.doctor", "omni-doctor --skip c", {"can", "camera", "certificates", "clock"}),
+        ("tools.doctor", "omni-doctor --skip can,c", {"can,camera", "can,certificates", "can,clock"}),
         ("robot_agent.cli", "omni-agent --start-p", {"--start-pose"}),
     ],
 )

@@ -117,6 +117,8 @@ VALUES: dict[tuple[str, str, str], str] = {
     ("robot", "camera", "source"): '"file"',
     ("robot", "camera", "device"): '"/dev/video2"',
     ("robot", "camera", "model"): '"camera.toml"',
+    ("robot", "camera", "rate_hz"): "25.0",
+    ("robot", "camera", "pixel_format"): '"MJPG"',
     ("robot", "supervisor", "min_confidence"): "0.3",
     ("robot", "supervisor", "camera_timeout_s"): "0.4",
     ("robot", "supervisor", "max_overrun_streak"): "12",

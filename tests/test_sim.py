@@ -125,7 +125,18 @@ def test_a_run_then_home_then_a_second_run_from_the_start_poses(tmp_path, capsys
 def test_a_killed_leader_makes_the_followers_hold_and_omni_sim_fail(tmp_path, capsys):
     """Over a bad link (20 % plan loss, 50 ms latency) the leader is killed after 6 s."""
     out = tmp_path / "run"
-    argv = ["--duration", "10", "--kill-leader-at", "6", "--plan-loss", "0.2", "--plan-latency", "50", "--out", str(out)]
+    argv = [
+        "--duration",
+        "10",
+        "--kill-leader-at",
+        "6",
+        "--plan-loss",
+        "0.2",
+        "--plan-latency",
+        "50",
+        "--out",
+        str(out),
+    ]
     assert sim.main(argv) == 1
     err = capsys.readouterr().err
     assert "killed agent 0 at 6" in err and "agents [0] did not stop cleanly" in err

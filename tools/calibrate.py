@@ -82,14 +82,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--camera", help="an image file, /dev/videoN, or sim, with a --pose per frame (default: give --views)"
     )
     camera.add_argument(
-        "--views", type=FilePath, metavar="FILE", help="saved frames and their poses: lines of IMAGE X,Y,THETA"
+        "--views",
+        type=FilePath,
+        metavar="FILE",
+        help="saved frames and their poses: lines of IMAGE X,Y,THETA (default: none; give --camera instead)",
     )
     camera.add_argument(
         "--pose",
         type=pose_argument,
         action="append",
         default=[],
-        help="X,Y,THETA of a frame of --camera (repeat: a pose is itself a comma list)",
+        help="X,Y,THETA of a frame of --camera (repeat: a pose is itself a comma list; default: none)",
     )
     camera.add_argument(
         "--config", type=FilePath, help="robot TOML: its field, camera model and capture settings (default: none)"

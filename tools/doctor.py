@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from comms.messages import role_of
-from robot_agent.command_line import comma_list, new_parser
+from robot_agent.command_line import comma_completer, comma_list, new_parser
 from robot_agent.completion import parse_command_line
 from robot_agent.config.robot import RobotConfig, check_condition_12, load_robot_config, with_role_weights
 from robot_agent.config.toml_reader import ConfigError
@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--sim", action="store_true", help="check simulated drives and a simulated camera")
     parser.add_argument("--can", help="CAN spec (default: the robot file's [drives] can)")
     parser.add_argument("--camera", help="camera device (default: the robot file's [camera] device)")
-    parser.add_argument(
+    skip = parser.add_argument(
         "--skip",
         type=comma_list(choices=CHECKS[1:]),
         action="extend",
@@ -95,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="CHECKS",
         help=f"leave checks out: a comma list of {','.join(CHECKS[1:])}, or repeat (default: none)",
     )
+    skip.completer = comma_completer(CHECKS[1:])  # type: ignore[attr-defined]  # argcomplete's
     add_version_option(parser)
     return parser
 

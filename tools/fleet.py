@@ -75,6 +75,7 @@ from comms.presence import Presence
 from comms.publisher import COMMAND_QOS, Identity, Publisher
 from comms.receiver import Receiver
 from comms.session import SessionError, SessionSettings, open_session
+from robot_agent.command_line import add_command, comma_list, new_parser
 from robot_agent.completion import parse_command_line
 from robot_agent.config.robot import (
     FleetConfig,
@@ -194,32 +195,62 @@ def build_parser() -> argparse.ArgumentParser:
         default=argparse.SUPPRESS,
         help=f"a robot or station file (default: ${CONFIG_VARIABLE}, else {_DEFAULTS_TEXT})",
     )
-    parser = argparse.ArgumentParser(
-        prog="omni-fleet", description="Watch and command the fleet over Zenoh.", parents=[common]
+    parser = new_parser(
+        "omni-fleet",
+        "Watch and command the fleet over Zenoh.",
+        "omni-fleet status",
+        "omni-fleet start",
+        "omni-fleet --config /etc/omniformation/station.toml stop --robot 2",
+        parents=[common],
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    status = commands.add_parser("status", help="each robot's state, pose, errors and timings", parents=[common])
-    status.add_argument("--once", action="store_true", help="print one table and exit")
+    status = add_command(
+        commands,
+        "status",
+        "each robot's state, pose, errors and timings",
+        "omni-fleet status",
+        "omni-fleet status --once --wait 5",
+        "omni-fleet status --json > fleet.json",
+        parents=[common],
+    )
+    status.add_argument("--once", action="store_true", help="print one table and exit (default: a watch, to Ctrl-C)")
     status.add_argument("--json", action="store_true", help="print one JSON document (after --wait) and exit")
     status.add_argument("--wait", type=float, default=2.0, help="with --once or --json: listen this long first [s]")
-    live = commands.add_parser("live", help="serve the fleet to Foxglove (WebSocket) until Ctrl-C", parents=[common])
-    live.add_argument("--live-host", default="127.0.0.1", help="the address to listen on (default 127.0.0.1)")
-    live.add_argument("--live-port", type=int, default=8765, help="the port (default 8765)")
+    live = add_command(
+        commands,
+        "live",
+        "serve the fleet to Foxglove (WebSocket) until Ctrl-C",
+        "omni-fleet live",
+        "omni-fleet live --live-host 0.0.0.0 --live-port 8765",
+        parents=[common],
+    )
+    live.add_argument("--live-host", default="127.0.0.1", help="the address to listen on")
+    live.add_argument("--live-port", type=int, default=8765, help="the port")
     live.add_argument("--duration", type=float, help="stop after this long [s] (default: until Ctrl-C)")
-    commands.add_parser(
+    add_command(
+        commands,
         "access-control",
-        help="print the fleet's Zenoh access_control table (JSON) for a router's json5 file, from [network.members]",
+        "print the fleet's Zenoh access_control table (JSON) for a router's json5 file, from [network.members]",
+        "omni-fleet --config /etc/omniformation/station.toml access-control > access-control.json",
         parents=[common],
     )
     schema.add_arguments(
-        commands.add_parser("schema", help="print the JSON Schema of a configuration file kind, or --out DIR for all")
+        add_command(
+            commands,
+            "schema",
+            "print the JSON Schema of a configuration file kind, or --out DIR for all",
+            "omni-fleet schema robot > robot.schema.json",
+            "omni-fleet schema --out docs/schema",
+        )
     )
     default = StartTolerance()
-    start = commands.add_parser(
+    start = add_command(
+        commands,
         "start",
-        help="check that every robot is ready (go/no-go), then start them all together",
+        "check that every robot is ready (go/no-go), then start them all together",
+        "omni-fleet start",
+        "omni-fleet start --robot 1,2 --tolerance 0.05",
         parents=[common],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     start.add_argument("--tolerance", type=float, default=default.position_m, metavar="M",
                        help="the farthest a robot may stand from its formation start pose [m]")  # fmt: skip
@@ -229,37 +260,52 @@ def build_parser() -> argparse.ArgumentParser:
                        help="the least localization confidence (0..1)")  # fmt: skip
     start.add_argument("--max-state-age", type=float, default=default.max_age_s, metavar="S",
                        help="the oldest a robot's newest state may be (a slow link, a slow computer) [s]")  # fmt: skip
-    start.add_argument("--robot", type=int, action="append", metavar="ID",
-                       help="start only this robot (repeatable; default: every robot of the formation)")  # fmt: skip
+    start.add_argument("--robot", type=comma_list(int), action="extend", metavar="IDS",
+                       help="start only these robots, a comma list of ids (or repeat; default: every robot of the"
+                       " formation)")  # fmt: skip
     start.add_argument("--wait", type=float, default=3.0, help="wait this long for states and confirmations [s]")
-    place = commands.add_parser(
-        "place", help="tell a held robot the pose it stands at (its localization starts again there)", parents=[common]
+    place = add_command(
+        commands,
+        "place",
+        "tell a held robot the pose it stands at (its localization starts again there)",
+        "omni-fleet place 1 -1.5,0.5,0",
+        parents=[common],
     )
     place.add_argument("robot", type=int, metavar="ROBOT", help="the robot's id")
     place.add_argument(
         "pose", type=pose_argument, metavar="X,Y,THETA", help="where it stands: x, y [m], θ [rad], field frame"
     )
     place.add_argument("--wait", type=float, default=3.0, help="wait this long for the robot to confirm [s]")
-    home = commands.add_parser(
+    home = add_command(
+        commands,
         "home",
-        help="drive every held robot to its formation start pose, keeping the robots apart",
+        "drive every held robot to its formation start pose, keeping the robots apart",
+        "omni-fleet home",
         parents=[common],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     home.add_argument("--wait", type=float, default=3.0, help="wait this long for the robots' states [s]")
-    drive = commands.add_parser(
+    drive = add_command(
+        commands,
         "drive",
-        help="move one held robot from the keyboard (w/s, a/d, q/e; a key moves it for 0.3 s)",
+        "move one held robot from the keyboard (w/s, a/d, q/e; a key moves it for 0.3 s)",
+        "omni-fleet drive 2 --speed 0.1",
         parents=[common],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     drive.add_argument("robot", type=int, metavar="ROBOT", help="the robot's id")
     drive.add_argument("--speed", type=float, default=0.2, metavar="M_S", help="the speed of w/s/a/d [m/s]")
     drive.add_argument("--yaw-rate", type=float, default=0.5, metavar="RAD_S", help="the turn rate of q/e [rad/s]")
     drive.add_argument("--wait", type=float, default=3.0, help="wait this long for the robot's state [s]")
     for name, action in ACTIONS.items():
-        command = commands.add_parser(name, help=f"send {action} and wait for the robots to confirm", parents=[common])
-        command.add_argument("--robot", type=int, default=ALL_ROBOTS, help="one robot's id (default: all)")
+        command = add_command(
+            commands,
+            name,
+            f"send {action} and wait for the robots to confirm",
+            f"omni-fleet {name}",
+            f"omni-fleet {name} --robot 2",
+            parents=[common],
+        )
+        command.add_argument("--robot", type=int, default=ALL_ROBOTS, metavar="ID",
+                             help="one robot's id (default: all)")  # fmt: skip
         command.add_argument("--wait", type=float, default=3.0, help="wait this long for confirmations [s]")
     add_version_option(parser)
     return parser

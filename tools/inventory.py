@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from comms.access_control import COMMON_NAME, fleet_access_control
+from robot_agent.command_line import add_command, new_parser
 from robot_agent.entry_point import guarded
 from robot_agent.version import add_version_option
 
@@ -530,33 +531,53 @@ def check_against_fleet(inventory: Inventory, out: Path) -> str:
 
 # -- the command line ---------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="omni-inventory",
-        description="The fleet's files made from its one inventory: robot files, station files, the fleet "
+    parser = new_parser(
+        "omni-inventory",
+        "The fleet's files made from its one inventory: robot files, station files, the fleet "
         "file's members, the router's access control, the certificates' names.",
-        epilog="examples:\n"
-        "  omni-inventory --inventory deploy/inventory.toml check\n"
-        "  omni-inventory --inventory deploy/inventory.toml write --out /tmp/fleet-files\n"
-        "  omni-inventory --inventory deploy/inventory.toml robot omni-2 --out /tmp/omni-2\n"
-        "  deploy/fleet-certificates.sh --inventory deploy/inventory.toml fleet-tls",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        "omni-inventory --inventory deploy/inventory.toml check",
+        "omni-inventory --inventory deploy/inventory.toml write --out /tmp/fleet-files",
+        "omni-inventory --inventory deploy/inventory.toml robot omni-2 --out /tmp/omni-2",
+        "deploy/fleet-certificates.sh --inventory deploy/inventory.toml fleet-tls",
     )
-    parser.add_argument(
-        "--inventory", type=Path, default=Path("deploy/inventory.toml"), help="the inventory (default: %(default)s)"
-    )
+    parser.add_argument("--inventory", type=Path, default=Path("deploy/inventory.toml"), help="the inventory")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    commands.add_parser("check", help="check the inventory and its fleet file; one line per member")
-    write = commands.add_parser("write", help="every robot's and station's file, the fleet file, the router's")
-    write.add_argument("--out", type=Path, required=True, help="the folder to write them into")
-    robot = commands.add_parser("robot", help="one robot's robot.toml and fleet.toml")
+    add_command(
+        commands,
+        "check",
+        "check the inventory and its fleet file; one line per member",
+        "omni-inventory --inventory deploy/inventory.toml check",
+    )
+    write = add_command(
+        commands,
+        "write",
+        "every robot's and station's file, the fleet file, the router's",
+        "omni-inventory write --out /tmp/fleet-files",
+    )
+    write.add_argument("--out", type=Path, required=True, help="the folder to write them into (required)")
+    robot = add_command(
+        commands, "robot", "one robot's robot.toml and fleet.toml", "omni-inventory robot omni-2 --out /tmp/omni-2"
+    )
     robot.add_argument("name", help="the robot's name in the inventory")
-    robot.add_argument("--out", type=Path, required=True, help="the folder to write them into")
-    station = commands.add_parser("station", help="one station's station.toml, fleet.toml, zenoh-router.json5")
+    robot.add_argument("--out", type=Path, required=True, help="the folder to write them into (required)")
+    station = add_command(
+        commands,
+        "station",
+        "one station's station.toml, fleet.toml, zenoh-router.json5",
+        "omni-inventory station base --out /tmp/base",
+    )
     station.add_argument("name", help="the station's name in the inventory")
-    station.add_argument("--out", type=Path, required=True, help="the folder to write them into")
-    names = commands.add_parser("names", help="the robots' (or stations') names, one per line")
-    names.add_argument("--stations", action="store_true", help="the stations' names instead")
-    commands.add_parser("members", help="NAME=ADDRESS of every member (for fleet-certificates.sh)")
+    station.add_argument("--out", type=Path, required=True, help="the folder to write them into (required)")
+    names = add_command(
+        commands, "names", "the robots' (or stations') names, one per line", "omni-inventory names --stations"
+    )
+    names.add_argument("--stations", action="store_true", help="the stations' names instead (default: the robots')")
+    add_command(
+        commands,
+        "members",
+        "NAME=ADDRESS of every member (for fleet-certificates.sh)",
+        "omni-inventory --inventory deploy/inventory.toml members",
+    )
     add_version_option(parser)
     return parser
 

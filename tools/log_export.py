@@ -26,6 +26,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 
+from robot_agent.command_line import new_parser
 from robot_agent.entry_point import guarded
 from robot_agent.version import add_version_option
 from tools.mcap_log import path_poses, write_run
@@ -132,17 +133,20 @@ def export(args: argparse.Namespace, warn) -> str:
 
 
 def build_parser(prog: str = "omni-log") -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog=prog,
-        description="A run's logs as one MCAP file (Foxglove) or a ROS 2 bag (rosbag2, MCAP storage).",
-        epilog="example: omni-log /var/log/omniformation --fleet /etc/omniformation/fleet.toml --format rosbag2",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    parser = new_parser(
+        prog,
+        "A run's logs as one MCAP file (Foxglove) or a ROS 2 bag (rosbag2, MCAP storage).",
+        f"{prog} runs/20261224-101500",
+        f"{prog} /var/log/omniformation --fleet /etc/omniformation/fleet.toml --format rosbag2",
+        f"{prog} /var/log/omniformation --list",
     )
     parser.add_argument("target", type=FilePath, metavar="RUN_DIR_OR_LOG_DIR", help="omni-sim's results or run logs")
     parser.add_argument("--format", choices=FORMATS, default="mcap", help="what to write")
     parser.add_argument("--out", type=FilePath, help="the file or bag folder (default: run.mcap or rosbag2/ there)")
-    parser.add_argument("--fleet", type=FilePath, help="a fleet file, to add its path (a results folder has one)")
-    parser.add_argument("--run", default=NEWEST, help="which run: newest, or a kept run's end time (see --list)")
+    parser.add_argument(
+        "--fleet", type=FilePath, help="a fleet file, to add its path (default: a results folder's own)"
+    )
+    parser.add_argument("--run", default=NEWEST, help="which run: newest, or a kept run's end time (--list shows them)")
     parser.add_argument("--list", action="store_true", help="list the runs in the folder, and write nothing")
     add_version_option(parser)
     return parser

@@ -61,7 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "kind", nargs="?", choices=tuple(SCHEMAS), help="one file kind to print (default: all, with --out)"
     )
-    parser.add_argument("--out", type=FilePath, help="write KIND.schema.json of every kind into this folder")
+    parser.add_argument(
+        "--out", type=FilePath, help="write KIND.schema.json of every kind into this folder (default: print one)"
+    )
 
 
 def run(args: argparse.Namespace, program: str) -> int:
