@@ -71,6 +71,21 @@ def commands_page() -> str:
         "Generated from the argparse parsers by `python -m tools.reference_docs`; a test keeps it in",
         "step with the code. What each tool is for: the [guides](../guide/).",
         "",
+        "Every command reads its command line the same way (`robot_agent/command_line.py`):",
+        "",
+        "- each help shows the defaults and ends in examples (a test parses every example);",
+        "- a list is a comma list, and the option may also be repeated: `omni-doctor --skip can,camera`",
+        "  is `--skip can --skip camera`; a pose is itself a comma list, `X,Y,THETA`, so `--pose`",
+        "  repeats;",
+        "- one name for one thing: `--robot` is a robot's id, `--camera` a camera device (or frames),",
+        "  `--config` a robot or station file, `--plan-loss`/`--plan-latency` what happens to leader",
+        "  plans. The earlier names (`omni-agent --id`, `omni-calibrate camera --from`, `omni-sim",
+        "  --loss`/`--latency`) still work and say the current one;",
+        "- `--version` everywhere; a mistake a user can make (a missing file, interface or device, no",
+        "  terminal, a closed pipe, Ctrl-C) ends in one line and an exit code, never a traceback:",
+        "  0 done, 1 failed (or not ready), 2 bad arguments or configuration, 130 Ctrl-C, 141 a closed",
+        "  pipe.",
+        "",
     ]
     with _columns():
         for title, factory in _parsers():
