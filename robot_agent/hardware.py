@@ -126,13 +126,16 @@ def real_hardware(config: RobotConfig, camera_device: str | None = None) -> Hard
 def _simulated_camera(
     config: RobotConfig, robot_id: int, pose: Callable[[], tuple[float, float, float]], dead: threading.Event
 ) -> FrameSource:
-    """The simulated omnidirectional camera, rendering the field from ``pose()``; no frames while
-    ``dead`` is set."""
+    """The simulated omnidirectional camera, rendering the field from ``pose()`` at the robot
+    file's ``[camera] rate_hz``; no frames while ``dead`` is set."""
     from drivers.sim.camera import SimulatedCamera
 
     renderer = SimulatedCamera(config.fleet.field_map, config.camera.camera_model, seed=robot_id)
     return FrameSource(
-        lambda: None if dead.is_set() else renderer.render(pose()), name=SIMULATED_CAMERA_THREAD, captured_at_call=True
+        lambda: None if dead.is_set() else renderer.render(pose()),
+        config.camera.rate_hz,
+        name=SIMULATED_CAMERA_THREAD,
+        captured_at_call=True,
     )
 
 

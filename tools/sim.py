@@ -198,7 +198,7 @@ def agent_command(
     role = role_of(robot)
     options: dict[str, object] = {
         "role": role,
-        "id": robot,
+        "robot": robot,
         "config": file,
         "log-dir": logs,
         "start-pose": ",".join(f"{value:.4f}" for value in pose),

@@ -271,7 +271,10 @@ class CameraTable(Schema, frozen=True):
         None
     )
     rate_hz: Annotated[
-        float, Meta(ge=1.0, le=120.0, description="frames per second asked of the camera and read [Hz]")
+        float,
+        Meta(
+            ge=1.0, le=120.0, description="frames per second asked of the camera and read (the simulated one too) [Hz]"
+        ),
     ] = 30.0
     pixel_format: Annotated[
         str,
