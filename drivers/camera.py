@@ -173,12 +173,8 @@ def _opencv_quiet() -> Iterator[None]:
         opencv_log.setLogLevel(before)
 
 
-def _fourcc_code(text: str) -> int:
-    """A FOURCC (``YUYV``) as V4L2 numbers it: its characters' bytes, the first one lowest."""
-    return sum(ord(char) << (8 * i) for i, char in enumerate(text))
-
-
-def _fourcc_text(code: float) -> str:
+def fourcc_text(code: float) -> str:
+    """A FOURCC as ``CAP_PROP_FOURCC`` gives it (the first character in the lowest byte) as text."""
     value = int(code)
     text = "".join(chr((value >> (8 * i)) & 0xFF) for i in range(4))
     return text if text.isprintable() and value > 0 else f"format {value}"
@@ -192,11 +188,10 @@ class V4l2Capture:
     driver's capture time of the frame last read (monotonic [s]), or None where it gives none.
     """
 
-    def __init__(self, device: str, settings: CaptureSettings, capture: Any, buffers: int) -> None:
-        self.device, self.settings, self._capture, self.buffers = device, settings, capture, buffers
+    def __init__(self, capture: Any, rate_hz: float, buffers: int) -> None:
+        self._capture, self._period, self.buffers = capture, 1.0 / rate_hz, buffers
         self.stamp: float | None = None
         self.dropped = 0
-        self._period = 1.0 / settings.rate_hz
 
     def read(self) -> np.ndarray | None:
         for _ in range(self.buffers + 1):  # the last grab waits for an exposure: never stale
@@ -210,6 +205,14 @@ class V4l2Capture:
             self.dropped += 1
         ok, frame = self._capture.retrieve()
         return frame if ok else None
+
+    def read_exposed_from_now(self) -> np.ndarray | None:
+        """A frame exposed after this call, stamps or not: whatever the driver's buffers hold is
+        read and left (for a camera read now and then, such as a calibration's)."""
+        frame = None
+        for _ in range(self.buffers + 1):
+            frame = self.read()
+        return frame
 
     def release(self) -> None:
         self._capture.release()
@@ -232,12 +235,12 @@ def open_v4l2(device: str, settings: CaptureSettings) -> V4l2Capture:
             raise CameraError(f"camera {device}: cannot open (no V4L2 device there, or no permission)")
         try:
             capture.set(cv2.CAP_PROP_BUFFERSIZE, 1)
-            capture.set(cv2.CAP_PROP_FOURCC, _fourcc_code(settings.pixel_format))
+            capture.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*settings.pixel_format))
             capture.set(cv2.CAP_PROP_FRAME_WIDTH, settings.width)
             capture.set(cv2.CAP_PROP_FRAME_HEIGHT, settings.height)
             capture.set(cv2.CAP_PROP_FPS, settings.rate_hz)
             width, height = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
-            pixel_format, rate = _fourcc_text(capture.get(cv2.CAP_PROP_FOURCC)), capture.get(cv2.CAP_PROP_FPS)
+            pixel_format, rate = fourcc_text(capture.get(cv2.CAP_PROP_FOURCC)), capture.get(cv2.CAP_PROP_FPS)
             buffers = max(1, int(capture.get(cv2.CAP_PROP_BUFFERSIZE)))
         except BaseException:
             capture.release()
@@ -252,13 +255,12 @@ def open_v4l2(device: str, settings: CaptureSettings) -> V4l2Capture:
         capture.release()
         unsaid = "" if rate > 0 else " (it does not say its rate)"
         raise CameraError(f"camera {device}: asked for {settings}, it gives {given}{unsaid}")
-    return V4l2Capture(device, settings, capture, buffers)
+    return V4l2Capture(capture, settings.rate_hz, buffers)
 
 
-def v4l2_camera(device: str, settings: CaptureSettings | None = None) -> FrameSource:
+def v4l2_camera(device: str, settings: CaptureSettings) -> FrameSource:
     """The robot's camera at ``device`` (e.g. /dev/video0) opened at ``settings``
     (:func:`open_v4l2`) and read at their rate, each frame stamped by its driver where it can."""
-    settings = settings or CaptureSettings()
     camera = open_v4l2(device, settings)
     return FrameSource(
         camera.read,
@@ -285,11 +287,11 @@ def read_image(file: str | FilePath) -> np.ndarray:
     return image
 
 
-def file_camera(device: str, settings: CaptureSettings | None = None) -> FrameSource:
+def file_camera(device: str, settings: CaptureSettings) -> FrameSource:
     """Recorded frames as a camera: ``device`` is a video file (anything OpenCV reads) or a
     folder of images (read in name order), played in a loop at the settings' rate; CameraError
     when there is nothing to play."""
-    rate = (settings or CaptureSettings()).rate_hz
+    rate = settings.rate_hz
     path = FilePath(device)
     if not path.exists():
         raise CameraError(f"camera file {device}: not found")
@@ -320,21 +322,17 @@ class CameraProbe:
 
     Attributes:
         device: what was opened.
-        settings: what it was opened at (and took).
         frames: frames read.
         size: (height, width) of the last frame [px]; None when no frame came.
         rate_hz: frames per second over the probe.
         driver_stamps: whether every frame came with a driver stamp on this computer's clock.
-        dropped: queued frames dropped (more than one period old when read).
     """
 
     device: str
-    settings: CaptureSettings
     frames: int
     size: tuple[int, int] | None
     rate_hz: float
     driver_stamps: bool
-    dropped: int
 
 
 def probe_camera(device: str, settings: CaptureSettings, seconds: float = 1.0) -> CameraProbe:
@@ -355,4 +353,4 @@ def probe_camera(device: str, settings: CaptureSettings, seconds: float = 1.0) -
     finally:
         camera.release()
     rate = frames / elapsed if elapsed > 0 else 0.0
-    return CameraProbe(device, settings, frames, shape, rate, stamped and frames > 0, camera.dropped)
+    return CameraProbe(device, frames, shape, rate, stamped and frames > 0)

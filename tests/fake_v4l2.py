@@ -26,16 +26,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from drivers.camera import fourcc_text
+
 Mode = tuple[int, int, str, float]  # width, height, FOURCC, rate [Hz]
-
-
-def fourcc_text(code: float) -> str:
-    value = int(code)
-    return "".join(chr((value >> (8 * i)) & 0xFF) for i in range(4))
-
-
-def fourcc_code(text: str) -> int:
-    return sum(ord(char) << (8 * i) for i, char in enumerate(text))
 
 
 @dataclass
@@ -93,7 +86,7 @@ class FakeV4l2Camera:
             wanted = (
                 int(self._asked.get(cv2.CAP_PROP_FRAME_WIDTH, width)),
                 int(self._asked.get(cv2.CAP_PROP_FRAME_HEIGHT, height)),
-                fourcc_text(self._asked.get(cv2.CAP_PROP_FOURCC, fourcc_code(pixel_format))),
+                fourcc_text(self._asked.get(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*pixel_format))),
                 float(self._asked.get(cv2.CAP_PROP_FPS, rate)),
             )
             if wanted in self.device.modes:
@@ -113,7 +106,7 @@ class FakeV4l2Camera:
         values = {
             cv2.CAP_PROP_FRAME_WIDTH: width,
             cv2.CAP_PROP_FRAME_HEIGHT: height,
-            cv2.CAP_PROP_FOURCC: fourcc_code(pixel_format),
+            cv2.CAP_PROP_FOURCC: cv2.VideoWriter.fourcc(*pixel_format),
             cv2.CAP_PROP_FPS: rate,
             cv2.CAP_PROP_BUFFERSIZE: self.buffers,
         }

@@ -237,9 +237,7 @@ def _live_frames(args, settings) -> list:
             except EOFError:
                 print()
                 raise CameraError("no terminal to say when the robot stands there: use --views FILE") from None
-            frame = None
-            for _ in range(camera.buffers + 1):  # what the driver queued while the robot moved: gone
-                frame = camera.read()
+            frame = camera.read_exposed_from_now()  # not one queued while the robot was carried
             if frame is None:
                 raise CameraError(f"camera {args.camera}: no frame")
             frames.append(frame)
@@ -261,11 +259,8 @@ def _camera_inputs(args):
     else:
         initial = robot.camera.camera_model if robot else CameraModel()
     height, width = initial.image_size
-    if robot is not None:
-        settings = dataclasses.replace(robot.camera.capture_settings, width=int(width), height=int(height))
-    else:
-        settings = CaptureSettings(int(width), int(height))
-    return field, initial, settings
+    settings = robot.camera.capture_settings if robot else CaptureSettings()
+    return field, initial, dataclasses.replace(settings, width=int(width), height=int(height))
 
 
 def rejected_path(out: FilePath) -> FilePath:

@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
         "live",
         "serve the fleet to Foxglove (WebSocket) until Ctrl-C",
         "omni-fleet live",
-        "omni-fleet live --live-host 0.0.0.0 --live-port 8765",
+        "omni-fleet live --live-port 8766 --duration 600",
         parents=[common],
     )
     live.add_argument("--live-host", default="127.0.0.1", help="the address to listen on")
