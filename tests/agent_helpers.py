@@ -44,8 +44,22 @@ def bench_leader_text(
     thresholds are that much longer: the camera's frame age, the overrun streak and the gap
     between cycles, which a loop 15-35 times slower exceeds all the time (it held from its first
     cycle to the test's end)."""
-    table = robot_table(LEADER, 7447)
-    table["comms"] = {"mode": "peer", "listen": list(listen), "connect": [], "multicast_scouting": False}
+    return bench_robot_text(LEADER, can, heartbeat_timeout_ms, sdo_timeout_ms, listen, (), slowness)
+
+
+def bench_robot_text(
+    robot: int,
+    can: str,
+    heartbeat_timeout_ms: int,
+    sdo_timeout_ms: int,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    slowness: float,
+) -> str:
+    """Robot ``robot``'s file for a bench (see :func:`bench_leader_text`; a leader waits for no
+    follower), Zenoh listening on ``listen`` and connecting to ``connect``."""
+    table = robot_table(robot, 7447)
+    table["comms"] = {"mode": "peer", "listen": list(listen), "connect": list(connect), "multicast_scouting": False}
     table["drives"] = {
         "can": can,
         "node_ids": [1, 2, 3],
@@ -53,7 +67,7 @@ def bench_leader_text(
         "sdo_timeout_ms": sdo_timeout_ms,
     }
     table["supervisor"] = {
-        "wait_for_followers": False,
+        **({"wait_for_followers": False} if robot == LEADER else {}),
         "camera_timeout_s": min(5.0, round(0.3 * slowness, 2)),  # the robot file's bounds
         "max_overrun_streak": min(1000, round(10 * slowness)),
         "max_cycle_gap_s": min(5.0, round(0.15 * slowness, 2)),

@@ -7,7 +7,8 @@ runs with pytest inside the guest; none may skip there.
 The agent's unit under Debian's systemd boots in the same kind of guest
 (``tests/vm/systemd_guest.py`` sets it up, ``tests/vm/systemd_checks.py`` drives ``systemctl`` in
 it): READY and the watchdog, a clean stop at speed, a hung agent killed by the watchdog and
-restarted, a killed one restarted, a bad configuration not retried (marked ``systemd``:
+restarted, a killed one restarted, any boot order (a follower up a minute before its leader
+waits, and the fleet starts on the operator's command), a bad configuration not retried (marked ``systemd``:
 ``pytest -m systemd tests/test_guest.py`` runs it alone).
 
 Both run first, one after the other on one of the suite's two workers, while the other worker
@@ -32,7 +33,7 @@ from vm import guest, systemd_guest
 
 from robot_agent.control.compiled import cache_dir
 
-pytestmark = [pytest.mark.guest, pytest.mark.timeout(1200), pytest.mark.xdist_group("qemu")]
+pytestmark = [pytest.mark.guest, pytest.mark.timeout(2100), pytest.mark.xdist_group("qemu")]
 
 
 @pytest.fixture(scope="module")
@@ -112,11 +113,11 @@ def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
     systemd_guest.prebuild(tmp_path)
     result = guest.run(
         "",
-        guest=guest.Guest(kernel=kernel, copies=(Path("/etc"),)),
+        guest=guest.Guest(kernel=kernel, cpus=systemd_guest.GUEST_CPUS, copies=(Path("/etc"),)),
         mode="systemd",
         files=systemd_guest.files(),
         scratch=tmp_path,
-        timeout=900,
+        timeout=1800,
     )
     report = tmp_path / "systemd-checks.json"
     assert report.exists(), f"no checks after {result.wall_s:.0f} s:\n{result.tail(80)}"
@@ -158,6 +159,18 @@ def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
     killed = checks["sigkill"]
     assert killed["restart_scheduled"], (killed, context)
     assert any("Failed with result 'signal'" in line for line in said), context
+
+    # Any boot order: the follower first, alone for a minute: up, waiting, saying so, never restarted.
+    alone = checks["follower_first"]
+    assert alone["start"]["returncode"] == 0 and alone["ActiveState"] == "active", (alone, context)
+    assert alone["same_process"] and alone["NRestarts"] == "0", (alone, context)
+    assert "still " in alone["journal"], alone["journal"]
+    # Its leader a minute later; the fleet starts on the operator's command, and the follower runs.
+    assert checks["leader_later"]["returncode"] == 0, checks["leader_later"]
+    fleet = checks["fleet_start"]
+    assert fleet["started"], (fleet, context)
+    assert fleet["follower_running"] and fleet["NRestarts"] == "0", (fleet, context)
+    assert (fleet["stop_follower"], fleet["stop_leader"]) == (0, 0), fleet
 
     # A bad robot file: exit 2, not retried.
     bad = checks["bad_config"]

@@ -8,7 +8,7 @@ step, so a guest that dies early still tells how far it got); the host test make
 Then it powers the guest off.
 
 Each start of the agent takes about two minutes under emulation, so the steps are ordered to
-need two full starts:
+need few full starts:
 
 1. ``start``: READY (``systemctl start`` of a Type=notify unit returns after it), the status
    text: held, "waiting for the start command", the wheels still; the watchdog pinged (its
@@ -21,7 +21,15 @@ need two full starts:
    schedules a restart; the drives stop by themselves (pre-operational, quick stop);
 5. ``sigkill`` of that restarted agent once its main process runs: systemd restarts it again;
    then the unit is stopped;
-6. ``bad_config``: a broken robot file: the agent exits 2 before it touches anything, and the
+6. ``follower_first``: the unit's robot made follower 1 (``/scratch/follower.toml``), started
+   with no leader up: READY, and for a minute it waits (synchronizing), saying so in the
+   journal now and then, with the same process and no restart;
+7. ``leader_later``: the leader started beside it a minute later (``systemd-run``, ``--sim``:
+   the can0 drives are the follower's);
+8. ``fleet_start``: the operator's ``omni-fleet start --robot 0 --robot 1``, tried again while
+   it says a robot is not ready yet (the follower synchronizing, then waiting for plans), until
+   it starts both; the follower then runs; both are stopped;
+9. ``bad_config``: a broken robot file: the agent exits 2 before it touches anything, and the
    unit is not restarted.
 """
 
@@ -40,14 +48,19 @@ DRIVES_LOG = Path("/scratch/omni-drives.log")
 RESULTS = Path("/scratch/systemd-checks.json")
 ROBOT_FILE = Path("/etc/omniformation/robot.toml")
 STATION_FILE = Path("/etc/omniformation/station.toml")  # written by tests/vm/systemd_guest.py
+FOLLOWER_FILE = Path("/scratch/follower.toml")  # likewise: follower 1 on can0, the leader on loopback
+LEADER_FILE = Path("/etc/omniformation/leader.toml")
+LEADER_UNIT = "omni-leader.service"
+PEER_WAIT_S = 60.0  # how long the follower waits alone before its leader comes
+FLEET_START_S = 600.0  # from the leader's READY to a start that both robots take
 STATUS = re.compile(r"node (\d+): (\S+) (\S+) (-?\d+) rpm")
 START_TIMEOUT_S = 600.0  # a start under emulation takes about 2 minutes
 MOVING_TIMEOUT_S = 150.0  # from READY to wheels at speed
 
 
-def show(*properties: str) -> dict[str, str]:
+def show(*properties: str, unit: str = UNIT) -> dict[str, str]:
     output = subprocess.run(
-        ["systemctl", "show", UNIT, *(f"--property={name}" for name in properties)],
+        ["systemctl", "show", unit, *(f"--property={name}" for name in properties)],
         capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
     return dict(line.split("=", 1) for line in output.splitlines() if "=" in line)
@@ -108,10 +121,16 @@ def wait_for(condition, timeout: float, drives: DriveWatch, period: float = 0.05
     return None
 
 
-def journal(lines: int) -> str:
+def journal(lines: int, unit: str = UNIT) -> str:
     """The unit's last ``lines`` journal lines: the agent's own output. systemd's messages about
     the unit go to the guest's console (its log target there), where the host test reads them."""
-    command = ["journalctl", "-u", UNIT, "-o", "short-monotonic", "--no-pager", "-n", str(lines)]
+    command = ["journalctl", "-u", unit, "-o", "short-monotonic", "--no-pager", "-n", str(lines)]
+    return subprocess.run(command, capture_output=True, text=True).stdout
+
+
+def journal_of(pid: int, lines: int = 200) -> str:
+    """The last ``lines`` journal lines of process ``pid`` (one run of a unit, not the ones before)."""
+    command = ["journalctl", f"_PID={pid}", "-o", "short-monotonic", "--no-pager", "-n", str(lines)]
     return subprocess.run(command, capture_output=True, text=True).stdout
 
 
@@ -140,10 +159,11 @@ def held_still(drives: DriveWatch, seconds: float = 5.0) -> dict:
     return {**show("StatusText"), "wheels_turned": turned}
 
 
-def operator_start() -> dict:
+def operator_start(robots: tuple[int, ...] = (0,)) -> dict:
     """``omni-fleet start --robot 0`` from a station on the guest's loopback, as an operator types it."""
     started = time.monotonic()
-    command = [sys.executable, "-m", "tools.fleet", "--config", str(STATION_FILE), "start", "--robot", "0"]
+    command = [sys.executable, "-m", "tools.fleet", "--config", str(STATION_FILE), "start"]
+    command += [word for robot in robots for word in ("--robot", str(robot))]
     command += ["--max-state-age", "10"]  # the emulated loop takes up to a second a cycle
     result = subprocess.run([*command, "--wait", "60"], capture_output=True, text=True, timeout=400)
     return {
@@ -214,6 +234,70 @@ def kill_restarted(drives: DriveWatch, old_pid: int) -> dict:
     return {"killed_pid": pid, "restart_scheduled": again}
 
 
+def follower_first() -> dict:
+    """The unit's robot made follower 1 and started with no leader: READY, then a minute of
+    waiting in the same process, without a restart, saying so in the journal."""
+    ROBOT_FILE.write_text(FOLLOWER_FILE.read_text())
+    observed: dict = {"start": start_unit(), "pid": main_pid()}
+    process = show("ExecMainStartTimestampMonotonic")["ExecMainStartTimestampMonotonic"]
+    time.sleep(PEER_WAIT_S)
+    later = show("ActiveState", "SubState", "NRestarts", "StatusText", "ExecMainStartTimestampMonotonic")
+    same = later["ExecMainStartTimestampMonotonic"] == process and main_pid() == observed["pid"]
+    observed.update(later, same_process=same, journal=journal_of(observed["pid"], 30))
+    return observed
+
+
+def leader_later() -> dict:
+    """The leader, started a minute after its follower (a transient unit; simulated hardware)."""
+    started = time.monotonic()
+    command = [
+        "systemd-run", f"--unit={LEADER_UNIT}", "--property=Type=notify", "--property=NotifyAccess=main",
+        # On a CPU of its own (the guest's third): beside the simulated drives, in CI, its
+        # start-up starved them until their SDO answers and the heartbeat watch failed (EMCY
+        # 0x8130), and at Nice=19 there it answered the fleet clock too late. On a robot the
+        # leader is a computer of its own.
+        "--property=CPUAffinity=2", "--property=TimeoutStartSec=900",
+        "--property=KillSignal=SIGTERM",
+        "--setenv=OMNIFORMATION_CACHE=/var/cache/omniformation", "--setenv=PYTHONUNBUFFERED=1",
+        "/opt/omniformation/bin/omni-agent", "--config", str(LEADER_FILE), "--sim", "--start-stopped",
+        "--log-dir", "/var/log/omni-leader",
+    ]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True, timeout=START_TIMEOUT_S)
+    return {
+        "returncode": result.returncode,
+        "stderr": result.stderr[-2000:],
+        "ready_after_s": round(time.monotonic() - started, 1),
+        **show("ActiveState", "StatusText", unit=LEADER_UNIT),
+    }
+
+
+def fleet_start(drives: DriveWatch, follower: int) -> dict:
+    """The operator's start of both robots, tried again while a robot is not ready yet; then the
+    follower runs (its journal says so); then both are stopped."""
+    attempts: list[dict] = []
+    deadline = time.monotonic() + FLEET_START_S
+    while time.monotonic() < deadline:
+        attempts.append(operator_start((0, 1)))
+        if attempts[-1]["returncode"] == 0:
+            break
+        time.sleep(10.0)
+    started = bool(attempts) and attempts[-1]["returncode"] == 0
+    # The unit's process now (a restart since the follower's start shows as NRestarts).
+    running = started and wait_for(lambda: "-> running" in journal_of(main_pid()), 240.0, drives, period=2.0)
+    observed = {
+        "tries": len(attempts),
+        "attempts": attempts[-3:],
+        "started": started,
+        "follower_running": bool(running),
+        **show("NRestarts", "StatusText"),
+        "journal": journal_of(follower, 30) if follower == main_pid() else journal(60),
+        "leader_journal": journal(30, LEADER_UNIT),
+    }
+    observed["stop_follower"] = systemctl("stop", UNIT, timeout=120.0).returncode
+    observed["stop_leader"] = systemctl("stop", LEADER_UNIT, timeout=120.0).returncode
+    return observed
+
+
 def bad_config() -> dict:
     text = ROBOT_FILE.read_text()
     assert "horizon = 20" in text, text
@@ -244,6 +328,9 @@ def main() -> int:
         ("sigstop", lambda: {"pid": main_pid(), **hang_at_speed(drives)}),
         ("sigkill", lambda: kill_restarted(drives, results["sigstop"]["pid"])),
         ("stopped", lambda: {"returncode": systemctl("stop", UNIT, timeout=120.0).returncode}),
+        ("follower_first", follower_first),
+        ("leader_later", leader_later),
+        ("fleet_start", lambda: fleet_start(drives, results["follower_first"]["pid"])),
         ("bad_config", bad_config),
     )
     try:

@@ -13,21 +13,26 @@ which runs in the guest's root (a tmpfs, with a writable copy of the host's ``/e
 * ``/opt/omniformation/bin``: the running virtual environment's (where ``install.sh`` puts it);
 * ``/etc/omniformation``: a leader's robot file on ``socketcan:can0`` (a vcan interface named as
   on the robot, so the unit's ``BindsTo=`` its device works unchanged), Zenoh on loopback, alone
-  (``wait_for_followers = false``), ``agent.env`` with ``OPTIONS=--hil``, and ``station.toml``
-  for the operator's ``omni-fleet start`` on loopback;
+  (``wait_for_followers = false``), also as ``leader.toml`` with its camera at
+  :data:`LEADER_CAMERA_HZ` (the boot-order check runs it beside the unit, ``--sim``, on the
+  guest's third CPU); ``agent.env`` with ``OPTIONS=--hil``; ``station.toml`` for the operator's
+  ``omni-fleet start`` on loopback; and the fleet file, whose network limits are loosened for a
+  computer this slow (:data:`SLOW_NETWORK`);
+* ``/scratch/follower.toml``: follower 1's robot file on can0, connecting to the leader on
+  loopback, which the boot-order check makes the unit's robot;
 * ``omni-drives.service``: the simulated EPOS4 drives on can0 (``python -m drivers.sim``), their
   status lines (and their log) in ``/scratch/omni-drives.log``, on the second CPU (the agent
-  has the first);
+  has the first, the boot-order check's leader the third);
 * ``omni-guest-checks.service``: ``tests/vm/systemd_checks.py`` after boot, then poweroff;
-* ``/var/cache/omniformation``: the leader's NMPC code, compiled on the host, and its drives'
-  parsed dictionaries (:func:`prebuild`).
+* ``/var/cache/omniformation``: the leader's and the follower's NMPC code, compiled on the host,
+  and the drives' parsed dictionaries (:func:`prebuild`).
   The agent's first start compiles it (about 2 s on a robot's computer); under emulation that
   took longer than the unit's TimeoutStartSec (60 s), and systemd killed the compiler.
 
 The host's units that a robot would not run in a test (timers, getty, postgresql, ...) are left out
 of the copy's ``*.wants`` so the guest boots quickly.
 
-By hand (about 3 minutes under emulation; prints what the checks saw, as JSON)::
+By hand (about 10 minutes under emulation; prints what the checks saw, as JSON)::
 
     python tests/vm/systemd_guest.py [--keep]
 """
@@ -40,11 +45,14 @@ import shlex
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
+
+import tomli_w
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # the tests' helpers, when run as a script
-from agent_helpers import bench_leader_text  # noqa: E402
+from agent_helpers import bench_leader_text, bench_robot_text  # noqa: E402
 
 PROJECT = HERE.parent.parent
 HEARTBEAT_TIMEOUT_MS = 5000  # the most a robot file may say: the guest's loop is about 15 times slower
@@ -95,7 +103,7 @@ CPUAffinity=1
 ExecStart={python} {project}/tests/vm/systemd_checks.py
 ExecStopPost=/usr/bin/systemctl --no-block poweroff
 WorkingDirectory={project}
-TimeoutStartSec=1500
+TimeoutStartSec=2700
 StandardOutput=journal+console
 
 [Install]
@@ -103,14 +111,54 @@ WantedBy=multi-user.target
 """
 
 
-# The operator's station on the guest's loopback (omni-fleet start), beside the agent's listen port.
-STATION_FILE = 'fleet = "fleet.toml"\noperator_id = 200\n[comms]\nconnect = ["tcp/127.0.0.1:7447"]\n'
+LEADER_CAMERA_HZ = 3.0
+GUEST_CPUS = 3  # the unit's agent, the simulated drives (and the checks), the boot-order check's leader
+LEADER_LISTEN = "tcp/127.0.0.1:7447"
+FOLLOWER_LISTEN = "tcp/127.0.0.1:7448"
+# The operator's station on the guest's loopback (omni-fleet start), connecting to each robot
+# (Zenoh peers do not relay for each other).
+STATION_FILE = f'fleet = "fleet.toml"\noperator_id = 200\n[comms]\nconnect = ["{LEADER_LISTEN}", "{FOLLOWER_LISTEN}"]\n'
+# The fleet's network limits on a computer 15-35 times slower than a robot's, where a leader's
+# cycle (and so its plans) comes about once a second and one clock exchange between two Python
+# processes takes longer than the 50 ms a robot allows: the boot-order check is about waiting
+# for a late peer, not about a slow link, whose limits tests/test_impaired_link.py checks.
+SLOW_NETWORK = {
+    "plan_timeout_s": 10.0,
+    "max_future_s": 2.0,
+    "command_max_age_s": 60.0,
+    "clock_max_round_trip_ms": 1000.0,
+    "clock_max_jump_ms": 5000.0,
+    "clock_max_drift_ppm": 100_000.0,
+}
 
 
 def robot_file() -> str:
     return bench_leader_text(
-        "socketcan:can0", HEARTBEAT_TIMEOUT_MS, SDO_TIMEOUT_MS, listen=("tcp/127.0.0.1:7447",), slowness=GUEST_SLOWNESS
+        "socketcan:can0", HEARTBEAT_TIMEOUT_MS, SDO_TIMEOUT_MS, listen=(LEADER_LISTEN,), slowness=GUEST_SLOWNESS
     )
+
+
+def leader_file() -> str:
+    """The unit's leader file for the boot-order check's leader (``--sim``), its simulated camera at
+    :data:`LEADER_CAMERA_HZ`: its render and extraction at 30 Hz alone would take more than the
+    guest's CPU (the step is about waiting for a late peer, not about localization)."""
+    table = tomllib.loads(robot_file())
+    table["camera"] = {**table.get("camera", {}), "rate_hz": LEADER_CAMERA_HZ}
+    return tomli_w.dumps(table)
+
+
+def follower_file() -> str:
+    """Follower 1 on the unit's can0 drives, connecting to the leader on loopback."""
+    return bench_robot_text(
+        1, "socketcan:can0", HEARTBEAT_TIMEOUT_MS, SDO_TIMEOUT_MS, (FOLLOWER_LISTEN,), (LEADER_LISTEN,), GUEST_SLOWNESS
+    )
+
+
+def fleet_file() -> str:
+    """``examples/fleet.toml`` with :data:`SLOW_NETWORK`."""
+    table = tomllib.loads((PROJECT / "examples/fleet.toml").read_text())
+    table["network"] = {**table.get("network", {}), **SLOW_NETWORK}
+    return tomli_w.dumps(table)
 
 
 PREBUILD = """
@@ -118,22 +166,25 @@ import sys
 from drivers.epos_settings import DEFAULT_DCF
 from drivers.object_dictionary import load_dictionary
 from robot_agent.config.robot import load_robot_config, with_role_weights
-from robot_agent.control import LeaderMPC
-config = with_role_weights(load_robot_config(sys.argv[1]), 0)
-LeaderMPC(config.fleet.path, config.control)
-for node in config.drives.node_ids:
+from robot_agent.control import FollowerMPC, LeaderMPC
+leader = with_role_weights(load_robot_config(sys.argv[1]), 0)
+LeaderMPC(leader.fleet.path, leader.control)
+FollowerMPC(with_role_weights(load_robot_config(sys.argv[2]), 1).control)
+for node in leader.drives.node_ids:
     load_dictionary(DEFAULT_DCF, node)
 """
 
 
 def prebuild(folder: Path) -> Path:
-    """Compile the guest leader's NMPC code and parse its drives' dictionaries into ``folder/cache``
-    (its cache root) on this host."""
+    """Compile the guest leader's and follower's NMPC code and parse the drives' dictionaries
+    into ``folder/cache`` (its cache root) on this host."""
     (folder / "prebuild").mkdir(exist_ok=True)
     (folder / "prebuild/robot.toml").write_text(robot_file())
-    shutil.copy(PROJECT / "examples/fleet.toml", folder / "prebuild/fleet.toml")
+    (folder / "prebuild/follower.toml").write_text(follower_file())
+    (folder / "prebuild/fleet.toml").write_text(fleet_file())
     cache = folder / "cache"
-    subprocess.run([sys.executable, "-c", PREBUILD, str(folder / "prebuild/robot.toml")],
+    files = [str(folder / "prebuild/robot.toml"), str(folder / "prebuild/follower.toml")]
+    subprocess.run([sys.executable, "-c", PREBUILD, *files],
                    env={**os.environ, "OMNIFORMATION_CACHE": str(cache)}, check=True, timeout=300)  # fmt: skip
     return cache
 
@@ -142,7 +193,6 @@ def prepare_root() -> str:
     python = shlex.quote(sys.executable)
     venv_bin = shlex.quote(str(Path(sys.executable).parent))
     unit = shlex.quote(str(PROJECT / "deploy/systemd/omni-agent.service"))
-    fleet = shlex.quote(str(PROJECT / "examples/fleet.toml"))
     return f"""set -eu
 systemd=/etc/systemd/system
 rm -f $systemd/*.wants/* $systemd/dbus-org.freedesktop.timesync1.service
@@ -156,7 +206,8 @@ cp /scratch/omni-drives.service /scratch/omni-guest-checks.service $systemd/
 ln -s $systemd/omni-drives.service $systemd/multi-user.target.wants/
 ln -s $systemd/omni-guest-checks.service $systemd/multi-user.target.wants/
 cp /scratch/robot.toml /etc/omniformation/robot.toml
-cp {fleet} /etc/omniformation/fleet.toml
+cp /scratch/leader.toml /etc/omniformation/leader.toml
+cp /scratch/fleet.toml /etc/omniformation/fleet.toml
 cp /scratch/station.toml /etc/omniformation/station.toml
 printf 'OPTIONS=--hil\\n' > /etc/omniformation/agent.env
 : > /etc/machine-id
@@ -186,6 +237,9 @@ def files() -> dict[str, str]:
         "omni-drives.service": DRIVES_UNIT.format(**values),
         "omni-guest-checks.service": CHECKS_UNIT.format(**values),
         "robot.toml": robot_file(),
+        "leader.toml": leader_file(),
+        "follower.toml": follower_file(),
+        "fleet.toml": fleet_file(),
         "station.toml": STATION_FILE,
     }
 
@@ -212,7 +266,7 @@ def main() -> int:
     args = parser.parse_args()
     scratch = Path(tempfile.mkdtemp(prefix="omni-systemd-guest-"))
     prebuild(scratch)
-    result = guest.run("", guest=guest.Guest(copies=(Path("/etc"),)), mode="systemd", files=files(),
+    result = guest.run("", guest=guest.Guest(cpus=GUEST_CPUS, copies=(Path("/etc"),)), mode="systemd", files=files(),
                        scratch=scratch, timeout=1800, echo=True)  # fmt: skip
     report = scratch / "systemd-checks.json"
     print(report.read_text() if report.exists() else f"no checks after {result.wall_s:.0f} s")
