@@ -28,13 +28,13 @@ import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench
 import casadi
 import numpy as np
 
-from drivers.kinematics import OmniKinematics, integrate_body_velocity
+from drivers.kinematics import integrate_body_velocity, paper_layout
 from robot_agent.config.formation_file import paper_formation
 from robot_agent.control import TABLE_I, FollowerMPC, LeaderMPC, MPCSettings
 from robot_agent.control.sqp import SQPResult
 from robot_agent.geometry import Path, follower_reference
 
-KINEMATICS = OmniKinematics(delta=math.pi / 6, wheel_distance=0.185, wheel_radius=0.04)
+KINEMATICS = paper_layout(30.0, 0.185, 0.04)
 DT = 0.05
 U_O = 0.4
 

@@ -1,4 +1,4 @@
-"""The driver of the three Maxon EPOS4 wheel drives, over CANopen (``canopen`` on python-can).
+"""The driver of the Maxon EPOS4 wheel drives (one per wheel), over CANopen (``canopen`` on python-can).
 
 The invariant it keeps: **a wheel turns only on a setpoint that a running control loop sent just
 now** — not after a restart, not during a hang, not after a drive left OPERATION ENABLED.
@@ -35,7 +35,7 @@ long after the loop's last setpoint. ``read()`` returns the TxPDOs as wheel angl
 Units: wheel rad and rad/s here, motor rpm and encoder increments on the bus
 (:class:`drivers.kinematics.WheelGearing`).
 
-Faults stop all three wheels (quick stop, held) and are named in ``read().faults``: an error
+Faults stop all wheels (quick stop, held) and are named in ``read().faults``: an error
 EMCY (warnings are only logged; :mod:`drivers.epos4_errors`), a malformed EMCY or heartbeat from
 a drive, and, while commanding, a drive whose heartbeat is missing, that is not NMT operational
 (its PDOs are dead, so it is quick-stopped by SDO), whose TxPDOs are older than
@@ -108,17 +108,17 @@ class _DriveState:
 
 
 class EposBank:
-    """The three wheel drives of one robot, as one object."""
+    """The wheel drives of one robot (one per wheel, in wheel order), as one object."""
 
     def __init__(self, bus: can.BusABC, node_ids: Sequence[int] = (1, 2, 3), **options) -> None:
         self.options = EposOptions(**options)
-        if len(node_ids) != 3:
-            raise ValueError(f"an omni robot has three wheel drives, got node ids {list(node_ids)}")
+        if len(node_ids) != self.options.gearing.count:
+            raise ValueError(f"one drive per wheel: {self.options.gearing.count} wheels, got node ids {list(node_ids)}")
         problems = identifier_problems(node_ids, self.options.host_id)
         if problems:
             raise ValueError(f"CAN identifiers: {problems[0]}")
-        if self.options.serial_numbers is not None and len(self.options.serial_numbers) != 3:
-            raise ValueError(f"three serial numbers, one per drive, got {list(self.options.serial_numbers)}")
+        if self.options.serial_numbers is not None and len(self.options.serial_numbers) != len(node_ids):
+            raise ValueError(f"one serial number per drive, got {list(self.options.serial_numbers)}")
         self.node_ids = tuple(node_ids)
         self._faults: list[DriveFault] = []
         self._warnings: list[str] = []
@@ -197,7 +197,7 @@ class EposBank:
             (self._drives[node_id].velocity_rpm,) = struct.unpack(TX_PDO2.format, bytes(data))
 
     def _record(self, fault: DriveFault) -> None:
-        """A fault: recorded once, and all three wheels quick-stopped at once."""
+        """A fault: recorded once, and all wheels quick-stopped at once."""
         with self._lock:
             if fault in self._faults:
                 return
@@ -270,12 +270,12 @@ class EposBank:
         for node_id in self.node_ids:
             self._make_safe(node_id)
         self._refuse_a_second_host(began)
-        writes = configuration(self.options)
+        writes = [configuration(self.options, position) for position in range(len(self.node_ids))]
         for position, node_id in enumerate(self.node_ids):
             if self.options.check_settings:
-                self._check_settings(position, node_id, writes)
-        for node_id in self.node_ids:
-            self._configure(node_id, writes)
+                self._check_settings(position, node_id, writes[position])
+        for position, node_id in enumerate(self.node_ids):
+            self._configure(node_id, writes[position])
         for node_id in self.node_ids:
             self._send_nmt(cia402.NMT_START, node_id)
         # A zero RxPDO before the enable sequence: the first RxPDO a drive sees is zero speed.
@@ -289,7 +289,7 @@ class EposBank:
             self._warnings.clear()
         self._sdo_stopped.clear()
         self._stopped = False
-        self._send_setpoints(np.zeros(3, dtype=int))
+        self._send_setpoints(np.zeros(len(self.node_ids), dtype=int))
         self._wait_for_feedback()
         self._commanding = True
 
@@ -413,13 +413,12 @@ class EposBank:
         found: dict[int, DriveInspection] = {}
         try:
             silent = self._reset_communication()
-            writes = configuration(self.options)
             for position, node_id in enumerate(self.node_ids):
                 if node_id in silent:
                     found[node_id] = DriveInspection(node_id, booted=False, problem=self._no_boot_up())
                     continue
                 try:
-                    found[node_id] = self._inspect_one(position, node_id, writes)
+                    found[node_id] = self._inspect_one(position, node_id, configuration(self.options, position))
                     beats[node_id].clear()
                     self._sdo_write(
                         node_id, cia402.PRODUCER_HEARTBEAT, 0, self.options.drive_heartbeat_ms, "producer heartbeat"
@@ -576,7 +575,7 @@ class EposBank:
             log.info("quick stop by RxPDO failed: %s", exc)
 
     def set_wheel_speeds(self, speeds: ArrayLike, sync: bool = True) -> None:
-        """Command three wheel angular speeds [rad/s]: one RxPDO per drive, a SYNC, and the host
+        """Command the wheel angular speeds [rad/s]: one RxPDO per drive, a SYNC, and the host
         heartbeat (which proves to the drives that this loop runs).
 
         ``sync=False`` leaves the SYNC to a later :meth:`sync` in the same cycle: the RxPDOs act
@@ -593,13 +592,13 @@ class EposBank:
         self._check_drives()
         limit = self.options.max_wheel_speed
         values = [float(v) for v in np.asarray(speeds, float).ravel()]
-        if len(values) != 3:
-            raise ValueError(f"expected three wheel speeds, got {len(values)}")
+        if len(values) != len(self.node_ids):
+            raise ValueError(f"expected {len(self.node_ids)} wheel speeds, got {len(values)}")
         if all(math.isfinite(v) for v in values):
             wheels = [min(max(v, -limit), limit) for v in values]
         else:  # garbage from the controller: no wheel may act on any part of it
             self._record(DriveFault(None, "setpoint", f"non-finite wheel speed in {values} rad/s: all wheels stopped"))
-            wheels = [0.0, 0.0, 0.0]
+            wheels = [0.0] * len(values)
         self._send_setpoints([round(float(rpm)) for rpm in self.options.gearing.motor_rpm(wheels)])
         if sync:
             self.sync()
@@ -715,7 +714,7 @@ class EposBank:
     def fault_reset(self) -> bool:
         """The whole bring-up again (NMT reset communication, checks, configuration, fault reset,
         enable), so PDOs and heartbeats lost to a communication error come back; True when all
-        three are enabled again. Bounded: every step has its timeout or attempt count."""
+        are enabled again. Bounded: every step has its timeout or attempt count."""
         try:
             self._bring_up()
         except DriveError as exc:

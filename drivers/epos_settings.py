@@ -51,7 +51,7 @@ class EposOptions:
         dcf: the object dictionary of the drives.
     """
 
-    gearing: WheelGearing = field(default_factory=lambda: WheelGearing(12.0, 2000))
+    gearing: WheelGearing = field(default_factory=lambda: WheelGearing.uniform(12.0, 2000))
     max_wheel_speed: float = 40.0
     acceleration: float = 100.0
     quick_stop_deceleration: float = 200.0
@@ -71,15 +71,16 @@ class EposOptions:
     dcf: Path = DEFAULT_DCF
 
 
-def configuration(options: EposOptions) -> list[tuple[int, int, int]]:
-    """(index, subindex, value) of every SDO write of the bring-up, in order.
+def configuration(options: EposOptions, position: int = 0) -> list[tuple[int, int, int]]:
+    """(index, subindex, value) of every SDO write of the bring-up of the drive at ``position`` in
+    wheel order (its gear ratio sets the rpm of the limits), in order.
 
     The same table drives :meth:`drivers.epos.EposBank.start` and the test that checks each object against the
     real EPOS4 dictionary (exists, writable, value fits the type). PDO COB-IDs are
     node-relative (the node id is added per drive).
     """
     o, gearing = options, options.gearing
-    rpm_per_rad_s = gearing.gear_ratio * 60.0 / (2.0 * math.pi)
+    rpm_per_rad_s = gearing.gear_ratios[position] * 60.0 / (2.0 * math.pi)
     writes = [
         (cia402.MODES_OF_OPERATION, 0, cia402.PROFILE_VELOCITY_MODE),
         (cia402.MAX_PROFILE_VELOCITY, 0, math.ceil(o.max_wheel_speed * rpm_per_rad_s)),
@@ -119,10 +120,10 @@ def settings_problem(
     ]
     if unit != cia402.RPM_UNIT:
         problem = f"0x60A9 SI unit velocity is 0x{unit:08X}; the driver needs 0x{cia402.RPM_UNIT:08X} (rpm)"
-    elif resolution != o.gearing.encoder_counts_per_turn:
+    elif resolution != o.gearing.encoder_counts[position]:
         problem = (
             f"0x3000:05 main sensor resolution is {resolution} increments per turn; the robot file says "
-            f"encoder_counts_per_turn = {o.gearing.encoder_counts_per_turn}"
+            f"encoder_counts_per_turn = {o.gearing.encoder_counts[position]}"
         )
     elif numerator != denominator:
         problem = (

@@ -1,28 +1,31 @@
-"""Kinematics of a three-wheeled omnidirectional robot (paper, section III).
+"""Kinematics of an omnidirectional robot on n omni wheels (paper, section III, eq. 7 for n).
 
 Frames and units
 ----------------
 * World frame: pose (x, y, θ) in m, m, rad; θ is the angle of the body axis X_m (eq. 6).
-* Body frame: velocity (u, v, ω) in m/s, m/s, rad/s, with u along X_m, v along Y_m.
+* Body frame: velocity (u, v, ω) in m/s, m/s, rad/s, with u along X_m (the robot's front and
+  the camera's 0°), v along Y_m (its left).
 * Wheels: rim speeds q̇ in m/s (eq. 7: wheel radius × wheel angular speed) and wheel angular
   speeds in rad/s. Motor rpm and encoder counts are the job of :class:`WheelGearing`.
 
-Eq. 7 maps body velocity to rim speeds::
+One wheel, one row
+------------------
+A wheel whose contact point is at distance d in direction α from the robot's centre and which,
+turning forwards, drives the robot along the direction ρ (its rolling direction) has the rim speed
+
+    q̇ = cos ρ · u + sin ρ · v + d sin(ρ - α) · ω
+
+(the velocity of the contact point, (u - ω y, v + ω x), projected on the rolling direction).
+Stacking one row per wheel gives eq. 7 as an n × 3 matrix W. For the paper's robot, three
+wheels at distance L_w rolling at δ, 180° - δ and -90° (mounted 90° clockwise of that), the
+rows are eq. 7 as the paper writes it::
 
     [q̇1]   [ cos δ   sin δ   L_w ] [u]
     [q̇2] = [-cos δ   sin δ   L_w ] [v]
     [q̇3]   [   0      -1     L_w ] [ω]
 
-with δ the wheel orientation in the body frame and L_w the distance of each wheel from the
-robot's centre. Its determinant is 2 L_w cos δ (1 + sin δ), so the matrix is invertible for
-L_w > 0, cos δ ≠ 0 and sin δ ≠ -1.
-
-Where the wheels are
---------------------
-Row i of eq. 7 is q̇_i = n_i · (u, v) + L_w ω: wheel i rolls along the unit vector n_i (its
-rolling direction: the way a positive wheel speed drives the robot at that wheel), and its ω term is
-+L_w, so n_i is the tangent of a counter-clockwise turn at the wheel's mounting position, which
-therefore lies 90° clockwise of n_i. For δ = 30° (:meth:`OmniKinematics.wheel_mounts`):
+(:func:`paper_layout`; the angles are evaluated in degrees so that 90°, 180° and their kin are
+exact, and the matrix is the paper's formula to the last bit). For δ = 30°:
 
 =====  =========================  ======================================
 wheel  mounted at (body frame)    rolls towards, for a positive speed
@@ -32,10 +35,14 @@ wheel  mounted at (body frame)    rolls towards, for a positive speed
 3      180° (rear)                -90° (to the right)
 =====  =========================  ======================================
 
-The body x axis X_m is the robot's front and the camera's 0°; y is to its left. A robot built
-with wheel 1 *at* +30° has its drive frame turned by 90° and drives sideways when told to go
-forward: ``docs/wheel-geometry.md`` has the drawing, and ``omni-calibrate wheels --ground``
-measures the turn with the camera.
+The layout must produce every body motion: W has rank 3, checked at construction (the ω column
+scaled by the largest wheel distance, so the test does not depend on the robot's size). With more
+than three wheels, W⁻¹ becomes a least-squares inverse, and what the wheels did that no rigid
+motion explains (their residual) means that some of them slip (:meth:`OmniKinematics.fit`).
+
+A robot built with wheel 1 *at* +30° has its drive frame turned by 90° and drives sideways when
+told to go forward: ``docs/wheel-geometry.md`` has the drawings (the paper's three wheels, the
+four-wheel X and + layouts), and ``omni-calibrate wheels --ground`` measures the turn with the camera.
 """
 
 from __future__ import annotations
@@ -47,9 +54,10 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-# Smallest |det| of eq. 7's matrix divided by L_w we accept: below it the wheels cannot
-# produce every body motion with bounded speeds.
-_MIN_NORMALISED_DETERMINANT = 1e-3
+# Smallest ratio of eq. 7's smallest to largest singular value (its ω column scaled by the
+# largest wheel distance) we accept: below it the wheels cannot produce every body motion with
+# bounded speeds.
+_MIN_SINGULAR_RATIO = 1e-3
 
 
 def body_to_world(theta: ArrayLike, u: ArrayLike, v: ArrayLike) -> tuple[NDArray, NDArray]:
@@ -94,7 +102,7 @@ class WheelMount:
     """Where one wheel sits and which way it rolls, in the body frame (see the module docstring).
 
     Attributes:
-        wheel: 1, 2 or 3 (the row of eq. 7).
+        wheel: 1 ... n (the row of eq. 7).
         position_deg: direction of the wheel's contact point from the robot centre [deg, (-180, 180]].
         rolling_deg: direction a positive wheel speed drives the robot at that wheel [deg, (-180, 180]].
     """
@@ -109,62 +117,149 @@ def _read_only(array: NDArray) -> NDArray:
     return array
 
 
-def _degrees(angle: float) -> float:
-    """``angle`` [rad] as degrees in (-180, 180], rounded to 1e-9 so 180 stays 180."""
-    degrees = round(math.degrees(math.atan2(math.sin(angle), math.cos(angle))), 9)
+def _wrapped_degrees(angle_deg: float) -> float:
+    """``angle_deg`` in (-180, 180], rounded to 1e-9 so 180 stays 180."""
+    degrees = round(math.degrees(math.atan2(math.sin(math.radians(angle_deg)), math.cos(math.radians(angle_deg)))), 9)
     return 180.0 if degrees == -180.0 else degrees + 0.0
+
+
+def cos_sin_degrees(angle_deg: float) -> tuple[float, float]:
+    """(cos, sin) of ``angle_deg`` [deg], exact at multiples of 90° and symmetric about them: the
+    angle is folded into (-90°, 90°) before it becomes radians, so cos 150° is -cos 30° to the
+    bit (eq. 7's rows for the paper's layout are its formula exactly)."""
+    a = angle_deg % 360.0
+    exact = {0.0: (1.0, 0.0), 90.0: (0.0, 1.0), 180.0: (-1.0, 0.0), 270.0: (0.0, -1.0)}
+    if a in exact:
+        return exact[a]
+    if a < 90.0:
+        r = math.radians(a)
+        return math.cos(r), math.sin(r)
+    if a < 270.0:  # cos a = -cos(180° - a), sin a = sin(180° - a)
+        c, s = cos_sin_degrees(180.0 - a)
+        return -c, s
+    r = math.radians(360.0 - a)  # cos a = cos(360° - a), sin a = -sin(360° - a)
+    return math.cos(r), -math.sin(r)
+
+
+@dataclass(frozen=True)
+class Wheel:
+    """One omni wheel in the body frame.
+
+    Attributes:
+        angle_deg: direction of its contact point from the robot's centre [deg] (α).
+        distance: its contact point's distance from the robot's centre [m] (d, ≥ 0).
+        rolling_deg: the direction a positive wheel speed drives the robot at the wheel [deg] (ρ);
+            90° counter-clockwise of ``angle_deg`` for a wheel whose axle points at the centre.
+        radius: the wheel's radius [m].
+    """
+
+    angle_deg: float
+    distance: float
+    rolling_deg: float
+    radius: float
+
+    def __post_init__(self) -> None:
+        for name in ("angle_deg", "distance", "rolling_deg", "radius"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+        if self.distance < 0.0:
+            raise ValueError(f"distance must be >= 0 m, got {self.distance}")
+        if self.radius <= 0.0:
+            raise ValueError(f"radius must be > 0 m, got {self.radius}")
+
+    @classmethod
+    def at(cls, x: float, y: float, rolling_deg: float, radius: float) -> Wheel:
+        """A wheel whose contact point is at (x, y) [m] in the body frame."""
+        return cls(math.degrees(math.atan2(y, x)), math.hypot(x, y), rolling_deg, radius)
+
+    @property
+    def position(self) -> tuple[float, float]:
+        """Its contact point (x, y) in the body frame [m]."""
+        c, s = cos_sin_degrees(self.angle_deg)
+        return self.distance * c, self.distance * s
+
+    @property
+    def rim_row(self) -> tuple[float, float, float]:
+        """Its row of eq. 7: rim speed [m/s] = row · (u, v, ω)."""
+        c, s = cos_sin_degrees(self.rolling_deg)
+        return c, s, self.distance * cos_sin_degrees(self.rolling_deg - self.angle_deg)[1]
+
+
+def paper_layout(delta_deg: float, wheel_distance: float, wheel_radius: float) -> OmniKinematics:
+    """The paper's robot (eq. 7): three wheels at ``wheel_distance`` [m] rolling towards δ,
+    180° - δ and -90° [deg], each mounted 90° clockwise of its rolling direction."""
+    rolling = (delta_deg, 180.0 - delta_deg, -90.0)
+    return OmniKinematics(tuple(Wheel(r - 90.0, wheel_distance, r, wheel_radius) for r in rolling))
+
+
+@dataclass(frozen=True)
+class Fit:
+    """Wheel motion read as a rigid body motion (:meth:`OmniKinematics.fit`).
+
+    Attributes:
+        body: (u, v, ω) [m/s, m/s, rad/s], or a displacement (Δx, Δy, Δθ) [m, m, rad] for wheel turns.
+        residual: root mean square over the wheels of the rim speed [m/s] (or rim distance [m])
+            that no rigid motion explains: 0 for three wheels, above the encoders' noise for more
+            when some wheels slip.
+    """
+
+    body: NDArray
+    residual: float
 
 
 @dataclass(frozen=True)
 class OmniKinematics:
-    """Eq. 7 and its inverse for one robot.
+    """Eq. 7 and its inverse for one robot: ``wheels`` in wheel order (the drives' order).
 
-    Attributes:
-        delta: wheel orientation δ in the body frame [rad] (π/6 for wheels 120° apart).
-        wheel_distance: L_w, distance from the robot centre to each wheel [m].
-        wheel_radius: radius of the omni wheels [m].
+    Raises ``ValueError`` (one line) for fewer than three wheels or a layout that cannot produce
+    every body motion.
     """
 
-    delta: float
-    wheel_distance: float
-    wheel_radius: float
+    wheels: tuple[Wheel, ...]
 
     def __post_init__(self) -> None:
-        for name in ("delta", "wheel_distance", "wheel_radius"):
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                raise ValueError(f"{name} must be a finite number, got {value!r}")
-        if self.wheel_distance <= 0.0:
-            raise ValueError(f"wheel_distance must be > 0 m, got {self.wheel_distance}")
-        if self.wheel_radius <= 0.0:
-            raise ValueError(f"wheel_radius must be > 0 m, got {self.wheel_radius}")
-        normalised = 2.0 * math.cos(self.delta) * (1.0 + math.sin(self.delta))
-        if abs(normalised) < _MIN_NORMALISED_DETERMINANT:
+        object.__setattr__(self, "wheels", tuple(self.wheels))
+        if len(self.wheels) < 3:
+            raise ValueError(f"an omnidirectional robot needs at least three wheels, got {len(self.wheels)}")
+        reach = max(wheel.distance for wheel in self.wheels)
+        if reach == 0.0:
+            raise ValueError("every wheel is at the centre: the wheels cannot turn the robot")
+        scaled = np.array(self.rim_matrix) / np.array([1.0, 1.0, reach])
+        _, sigma, rows = np.linalg.svd(scaled)
+        if sigma[-1] < _MIN_SINGULAR_RATIO * sigma[0]:
+            motion = rows[-1] / np.array([1.0, 1.0, reach])  # back to (u, v, ω)
+            motion = motion / motion[np.argmax(np.abs(motion))] + 0.0  # its largest part +1
+            u, v, omega = motion
+            rank = int(np.sum(sigma > _MIN_SINGULAR_RATIO * sigma[0]))
             raise ValueError(
-                f"delta = {self.delta} rad makes eq. 7 singular (cos δ (1 + sin δ) ≈ 0): "
-                "the wheels cannot produce every body motion"
+                "the wheels cannot produce every body motion: no wheel speeds drive the body at "
+                f"(u, v, ω) ∝ ({u:+.2f}, {v:+.2f}, {omega:+.2f}) (eq. 7's matrix has rank {rank}, not 3)"
             )
+
+    @property
+    def count(self) -> int:
+        """The number of wheels (n)."""
+        return len(self.wheels)
 
     @cached_property
     def rim_matrix(self) -> NDArray:
-        """Eq. 7's matrix: rim speeds [m/s] = matrix @ (u, v, ω) (read-only, built once)."""
-        c, s, lw = math.cos(self.delta), math.sin(self.delta), self.wheel_distance
-        return _read_only(np.array([[c, s, lw], [-c, s, lw], [0.0, -1.0, lw]]))
+        """Eq. 7's n × 3 matrix: rim speeds [m/s] = matrix @ (u, v, ω) (read-only, built once)."""
+        return _read_only(np.array([wheel.rim_row for wheel in self.wheels]))
 
-    def wheel_mounts(self) -> tuple[WheelMount, WheelMount, WheelMount]:
-        """Each wheel's mounting direction and rolling direction, read off eq. 7's rows: the
-        rolling direction is the row's (u, v) part, the mount 90° clockwise of it (the ω term is
-        +L_w for every wheel, so a positive speed turns the robot counter-clockwise)."""
-        mounts = []
-        for wheel, (cu, cv, _) in enumerate(self.rim_matrix, start=1):
-            rolling = math.atan2(cv, cu)
-            mounts.append(WheelMount(wheel, _degrees(rolling - math.pi / 2), _degrees(rolling)))
-        return (mounts[0], mounts[1], mounts[2])
+    def wheel_mounts(self) -> tuple[WheelMount, ...]:
+        """Each wheel's mounting direction and rolling direction, in degrees in (-180, 180]."""
+        return tuple(
+            WheelMount(number, _wrapped_degrees(wheel.angle_deg), _wrapped_degrees(wheel.rolling_deg))
+            for number, wheel in enumerate(self.wheels, start=1)
+        )
 
     @cached_property
     def wheel_matrix(self) -> NDArray:
-        """Body velocity (u, v, ω) → wheel angular speeds [rad/s]: eq. 7 divided by the radius."""
-        return _read_only(self.rim_matrix / self.wheel_radius)
+        """Body velocity (u, v, ω) → wheel angular speeds [rad/s]: eq. 7, row by row divided by
+        each wheel's radius (n × 3)."""
+        radii = np.array([[wheel.radius] for wheel in self.wheels])
+        return _read_only(self.rim_matrix / radii)
 
     @cached_property
     def wheel_rows(self) -> tuple[tuple[float, float, float], ...]:
@@ -174,66 +269,101 @@ class OmniKinematics:
 
     @cached_property
     def _inverse_wheel_matrix(self) -> NDArray:
-        return _read_only(np.linalg.inv(self.wheel_matrix))
+        # Three wheels: the inverse itself (the paper's figures stay those of eq. 7 inverted);
+        # more: the least-squares inverse (the matrix has rank 3, checked at construction).
+        matrix = self.wheel_matrix
+        return _read_only(np.linalg.inv(matrix) if self.count == 3 else np.linalg.pinv(matrix))
 
     def wheel_speeds(self, u: float, v: float, omega: float) -> NDArray:
-        """Eq. 7: body velocity (u, v [m/s], ω [rad/s]) → three wheel angular speeds [rad/s]."""
+        """Eq. 7: body velocity (u, v [m/s], ω [rad/s]) → n wheel angular speeds [rad/s]."""
         return self.wheel_matrix @ np.array([u, v, omega], dtype=float)
 
     def body_velocity(self, wheel_speeds: ArrayLike) -> NDArray:
-        """Inverse of eq. 7: three wheel angular speeds [rad/s] → (u, v, ω) in the body frame."""
+        """Eq. 7 inverted (least squares for more than three wheels): n wheel angular speeds
+        [rad/s] → (u, v, ω) in the body frame (or wheel turns [rad] → a body displacement)."""
         speeds = np.asarray(wheel_speeds, dtype=float)
-        if speeds.shape != (3,):
-            raise ValueError(f"expected three wheel speeds, got shape {speeds.shape}")
-        return self._inverse_wheel_matrix @ speeds  # the matrix is regular (checked at construction)
+        if speeds.shape != (self.count,):
+            raise ValueError(f"expected {self.count} wheel speeds, got shape {speeds.shape}")
+        return self._inverse_wheel_matrix @ speeds
+
+    def fit(self, wheel_speeds: ArrayLike) -> Fit:
+        """:meth:`body_velocity` and what of the wheels' motion it leaves unexplained
+        (:attr:`Fit.residual`, at the rims)."""
+        speeds = np.asarray(wheel_speeds, dtype=float)
+        body = self.body_velocity(speeds)
+        if self.count == 3:
+            return Fit(body, 0.0)
+        radii = np.array([wheel.radius for wheel in self.wheels])
+        rims = (speeds - self.wheel_matrix @ body) * radii
+        return Fit(body, float(np.sqrt(np.mean(rims * rims))))
 
     def wheel_speed_constraints(self, max_wheel_speed: float) -> tuple[NDArray, NDArray]:
         """Wheel speed limit |wheel angular speed| ≤ ``max_wheel_speed`` [rad/s] as ``A x ≤ b``.
 
-        ``x`` is the body velocity (u, v, ω); ``A`` has shape (6, 3) and ``b`` shape (6,). The
+        ``x`` is the body velocity (u, v, ω); ``A`` has shape (2n, 3) and ``b`` shape (2n,). The
         constraint is linear in x because eq. 7 is, which is what the NMPC needs.
         """
         if not max_wheel_speed > 0.0:
             raise ValueError(f"max_wheel_speed must be > 0 rad/s, got {max_wheel_speed}")
         m = self.wheel_matrix
-        return np.vstack([m, -m]), np.full(6, float(max_wheel_speed))
+        return np.vstack([m, -m]), np.full(2 * self.count, float(max_wheel_speed))
 
 
 @dataclass(frozen=True)
 class WheelGearing:
-    """Conversions between wheel quantities (SI) and motor quantities at the drive.
+    """Conversions between wheel quantities (SI) and motor quantities at the drives, per wheel.
 
     Attributes:
-        gear_ratio: motor turns per wheel turn (> 0).
-        encoder_counts_per_turn: encoder increments per *motor* turn, after quadrature (> 0).
+        gear_ratios: per wheel, motor turns per wheel turn (> 0).
+        encoder_counts: per wheel, encoder increments per *motor* turn, after quadrature (> 0).
         signs: per wheel, +1 or -1: the sign of a positive motor speed seen as wheel speed, so a
             motor mounted the other way round is corrected here and nowhere else.
     """
 
-    gear_ratio: float
-    encoder_counts_per_turn: int
-    signs: tuple[int, int, int] = (1, 1, 1)
+    gear_ratios: tuple[float, ...]
+    encoder_counts: tuple[int, ...]
+    signs: tuple[int, ...]
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.gear_ratio) and self.gear_ratio > 0.0):
-            raise ValueError(f"gear_ratio must be > 0, got {self.gear_ratio!r}")
-        if self.encoder_counts_per_turn <= 0:
-            raise ValueError(f"encoder_counts_per_turn must be > 0, got {self.encoder_counts_per_turn!r}")
-        if len(self.signs) != 3 or any(sign not in (-1, 1) for sign in self.signs):
-            raise ValueError(f"signs must be three values of +1 or -1, got {self.signs!r}")
+        for name in ("gear_ratios", "encoder_counts", "signs"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        n = len(self.signs)
+        if n < 3 or len(self.gear_ratios) != n or len(self.encoder_counts) != n:
+            raise ValueError(
+                f"one gear ratio, encoder resolution and sign per wheel, got {len(self.gear_ratios)}, "
+                f"{len(self.encoder_counts)} and {n}"
+            )
+        if not all(math.isfinite(ratio) and ratio > 0.0 for ratio in self.gear_ratios):
+            raise ValueError(f"gear ratios must be > 0, got {list(self.gear_ratios)}")
+        if not all(isinstance(counts, int) and counts > 0 for counts in self.encoder_counts):
+            raise ValueError(f"encoder_counts_per_turn must be > 0, got {list(self.encoder_counts)}")
+        if any(sign not in (-1, 1) for sign in self.signs):
+            raise ValueError(f"signs must be +1 or -1, got {list(self.signs)}")
+
+    @classmethod
+    def uniform(
+        cls, gear_ratio: float, encoder_counts_per_turn: int, signs: tuple[int, ...] = (1, 1, 1)
+    ) -> WheelGearing:
+        """The same gear and encoder on every wheel (one wheel per sign)."""
+        n = len(signs)
+        return cls((gear_ratio,) * n, (encoder_counts_per_turn,) * n, signs)
+
+    @property
+    def count(self) -> int:
+        return len(self.signs)
 
     def motor_rpm(self, wheel_speeds: ArrayLike) -> NDArray:
         """Wheel angular speeds [rad/s] → motor speeds [rpm], with the per-wheel sign."""
         speeds = np.asarray(wheel_speeds, dtype=float)
-        return speeds * np.asarray(self.signs) * self.gear_ratio * 60.0 / (2.0 * math.pi)
+        return speeds * np.asarray(self.signs) * np.asarray(self.gear_ratios) * 60.0 / (2.0 * math.pi)
 
     def wheel_speeds(self, motor_rpm: ArrayLike) -> NDArray:
         """Motor speeds [rpm] → wheel angular speeds [rad/s], with the per-wheel sign."""
         rpm = np.asarray(motor_rpm, dtype=float)
-        return rpm * np.asarray(self.signs) * 2.0 * math.pi / (60.0 * self.gear_ratio)
+        return rpm * np.asarray(self.signs) * 2.0 * math.pi / (60.0 * np.asarray(self.gear_ratios))
 
     def wheel_angles(self, encoder_counts: ArrayLike) -> NDArray:
         """Motor encoder positions [increments] → wheel angles [rad], with the per-wheel sign."""
         counts = np.asarray(encoder_counts, dtype=float)
-        turns = counts / (self.encoder_counts_per_turn * self.gear_ratio)
+        turns = counts / (np.asarray(self.encoder_counts, dtype=float) * np.asarray(self.gear_ratios))
         return turns * np.asarray(self.signs) * 2.0 * math.pi

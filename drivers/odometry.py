@@ -2,7 +2,8 @@
 
 Between two readings each wheel turned by Δφ_i [rad]; with constant body velocity over the
 interval, the body-frame displacement is (Δx_b, Δy_b, Δθ) = W⁻¹ Δφ (eq. 7 inverted, W the wheel
-matrix), and the world pose moves along the corresponding arc, integrated exactly
+matrix; a least-squares inverse for more than three wheels, whose residual says how much the
+wheels disagreed: slip), and the world pose moves along the corresponding arc, integrated exactly
 (:func:`drivers.kinematics.integrate_body_velocity`). The motion model of the localization uses
 the body displacement; a dead-reckoned pose is kept too.
 """
@@ -26,10 +27,13 @@ class OdometryStep:
         displacement: (Δx, Δy, Δθ) in the body frame at the start of the interval [m, m, rad],
             for a constant body velocity over it.
         pose: the dead-reckoned world pose after the step (x, y, θ) [m, m, rad].
+        slip: the root mean square over the wheels of the rim distance [m] that no rigid motion
+            explains (:meth:`drivers.kinematics.OmniKinematics.fit`): 0 on three wheels.
     """
 
     displacement: NDArray
     pose: tuple[float, float, float]
+    slip: float = 0.0
 
 
 class WheelOdometry:
@@ -47,7 +51,7 @@ class WheelOdometry:
 
     def update(self, angles: ArrayLike) -> OdometryStep:
         """Wheel angles now [rad] → the motion since the previous call (zero on the first)."""
-        angles = np.asarray(angles, dtype=float).reshape(3)
+        angles = np.asarray(angles, dtype=float).reshape(self.kinematics.count)
         finite = all(math.isfinite(value) for value in angles.tolist())
         if self._angles is None or not finite:
             if finite:
@@ -56,7 +60,8 @@ class WheelOdometry:
         turned = angles - self._angles
         self._angles = angles.copy()
         # Eq. 7 inverted for a displacement: the same linear map as for velocities (dt = 1).
-        u, v, omega = self.kinematics.body_velocity(turned)
+        fit = self.kinematics.fit(turned)
+        u, v, omega = fit.body
         displacement = np.array(integrate_body_velocity((0.0, 0.0, 0.0), u, v, omega, 1.0))
         self.pose = integrate_body_velocity(self.pose, u, v, omega, 1.0)
-        return OdometryStep(displacement, self.pose)
+        return OdometryStep(displacement, self.pose, fit.residual)

@@ -347,7 +347,9 @@ class Agent:
         true_pose = self.hardware.true_pose()
         now = self.clock.time()
         received = self._take_commands()
-        return Sensed(start, gap, period, now, feedback, estimate, camera_silent, true_pose, received, phases)
+        return Sensed(
+            start, gap, period, now, feedback, estimate, camera_silent, true_pose, received, phases, step.slip
+        )
 
     def _decide(self, sensed: Sensed, carried: Carried, shutdown: bool) -> Decision:
         """The decide step: the operators' commands latched, then the supervisor's decision on
@@ -544,7 +546,8 @@ class Agent:
     def _telemetry(self, sensed: Sensed, decision: Decision, action: Action, cycle_s: float) -> None:
         """Publish the robot state when due (:mod:`robot_agent.runtime.state_schedule`); with
         --log-dir, one run-log row (``true``: the simulation's pose at ``t``, or None;
-        ``wheel_setpoints``: those sent this cycle [rad/s]; ``operator_command``: the commands
+        ``wheel_setpoints``: those sent this cycle [rad/s]; ``wheel_slip_mm``: on more than three
+        wheels, what of their turns no rigid motion explains [mm]; ``operator_command``: the commands
         acted on this cycle, if any)."""
         solution, estimate, now = action.solution, sensed.estimate, sensed.now
         reference = self.role.reference
@@ -568,6 +571,8 @@ class Agent:
                 "wheel_setpoints": [float(v) for v in action.wheels],
                 "supply_v": self.supply_voltage,
             }
+            if self.kinematics.count > 3:  # wheels that disagree with each other slip
+                row["wheel_slip_mm"] = sensed.wheel_slip * 1e3
             if sensed.operator_command is not None:
                 row["operator_command"] = sensed.operator_command
             if action.manual is not None:

@@ -37,6 +37,8 @@ class Sensed:
         true_pose: the simulation's true pose at ``now``, for the run log (None on a robot).
         received: the commands for this robot since the last cycle, with their fleet arrival time.
         phases: the sense step's parts, and the previous cycle's telemetry, [s].
+        wheel_slip: what of the wheels' turns since the last cycle no rigid motion explains [m]
+            (:attr:`drivers.odometry.OdometryStep.slip`: 0 on three wheels).
     """
 
     start: float
@@ -49,6 +51,7 @@ class Sensed:
     true_pose: Pose | None
     received: list[tuple[Command, float]]
     phases: dict[str, float]
+    wheel_slip: float = 0.0
 
     @property
     def pose(self) -> Pose:

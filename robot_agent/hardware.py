@@ -145,14 +145,12 @@ class SimulatedHardware(Hardware):
     def __init__(
         self, config: RobotConfig, robot_id: int, start: tuple[float, float, float], faults: tuple[Fault, ...] = ()
     ) -> None:
-        from drivers.sim import MotorSettings, SimulatedDrives
+        from drivers.sim import SimulatedDrives, motors_of
         from drivers.sim.plant import SimulatedRobot
 
         spec = f"virtual:omni-{robot_id}-{uuid.uuid4().hex}"
         drive_bus = open_bus(spec)
-        self.drives = SimulatedDrives(
-            drive_bus, config.drives.node_ids, motor=MotorSettings(config.drive.gearing.encoder_counts_per_turn)
-        ).start()
+        self.drives = SimulatedDrives(drive_bus, config.drives.node_ids, motor=motors_of(config.drive.gearing)).start()
         self.plant = SimulatedRobot(self.drives, config.drive.kinematics, config.drive.gearing, start)
         self.camera_dead = threading.Event()
         # The camera sees the body where its wheels have brought it by the time of the frame.

@@ -31,7 +31,7 @@ from drivers.kinematics import WheelGearing
 
 VCAN = Path("/sys/class/net/vcan0").exists()
 SLOWNESS = max(1.0, float(os.environ.get("OMNI_SLOWNESS", "1")))
-GEARING = WheelGearing(gear_ratio=12.0, encoder_counts_per_turn=2000)
+GEARING = WheelGearing.uniform(12.0, 2000)
 NO_VCAN = pytest.mark.skipif(
     not VCAN, reason="needs SocketCAN vcan0: runs in the QEMU guest of tests/test_guest.py (this kernel has no CAN)"
 )

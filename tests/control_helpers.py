@@ -7,12 +7,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.kinematics import OmniKinematics, integrate_body_velocity
+from drivers.kinematics import integrate_body_velocity, paper_layout
 from robot_agent.control import FollowerMPC, LeaderMPC, MPCSettings
 from robot_agent.control.limits import ControlConstraints
 from robot_agent.geometry import Formation, Path, follower_reference
 
-KINEMATICS = OmniKinematics(delta=math.pi / 6, wheel_distance=0.185, wheel_radius=0.04)
+KINEMATICS = paper_layout(30.0, 0.185, 0.04)
 U_O = 0.4
 
 

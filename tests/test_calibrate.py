@@ -185,6 +185,9 @@ def test_a_robot_built_90_degrees_off_is_caught_on_the_ground_and_only_there(cap
         (["--ground", "1,0.5,0.3", "--inject-turned-drives", "-90", "--no-sim"], "--inject-turned-drives needs --sim"),
         (["--ground", "1,x,0.3"], "expected X,Y,THETA"),
         (["--ground", "30,0,0"], "--ground 30,0: off the 18 × 12 m field"),
+        (["--inject-wrong-sign", "4"], "--inject-wrong-sign: '4' is no wheel of this robot (wheels 1 to 3)"),
+        (["--inject-swap", "1"], "--inject-swap: expected two wheels A,B, got '1'"),
+        (["--inject-counts", "0:4000"], "--inject-counts: '0' is no wheel of this robot"),
         # The real camera's path, as far as this machine allows (it has no /dev/video9).
         (["--ground", "1,0.5,0.3", "--camera", "/dev/video9", "--no-sim"], "camera /dev/video9: cannot open"),
     ],

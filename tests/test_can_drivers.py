@@ -8,7 +8,6 @@ speed, a hung loop, a drive that leaves OPERATION ENABLED, ...) are in ``test_dr
 
 from __future__ import annotations
 
-import math
 import time
 import uuid
 
@@ -21,7 +20,7 @@ from can_helpers import GEARING, VCAN, drive_for, reaches, scaled, standstill, w
 from drivers.can_bus import BusError, open_bus, open_logged_bus, parse_spec
 from drivers.epos import EposBank
 from drivers.epos_settings import DEFAULT_DCF, EposOptions, configuration
-from drivers.kinematics import OmniKinematics
+from drivers.kinematics import paper_layout
 from drivers.odometry import WheelOdometry
 from drivers.sim import SimulatedDrives
 from drivers.wheel_drives import DriveError
@@ -168,7 +167,7 @@ def test_commands_before_start_are_refused():
     try:
         with pytest.raises(DriveError, match="start"):
             EposBank(bus).set_wheel_speeds([0, 0, 0])
-        with pytest.raises(ValueError, match="three wheel drives"):
+        with pytest.raises(ValueError, match=r"one drive per wheel: 3 wheels, got node ids \[1, 2\]"):
             EposBank(bus, node_ids=(1, 2))
     finally:
         bus.shutdown()
@@ -176,7 +175,7 @@ def test_commands_before_start_are_refused():
 
 def test_odometry_from_the_drives_matches_the_commanded_motion(rig):
     drives, bank = rig
-    kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
+    kinematics = paper_layout(30.0, 0.185, 0.04)
     odometry = WheelOdometry(kinematics)
     odometry.update(bank.read().angles)
     body = np.array([0.3, 0.1, 0.5])  # u, v, ω
@@ -196,11 +195,11 @@ def test_odometry_from_the_drives_matches_the_commanded_motion(rig):
 
 
 def test_odometry_is_exact_for_constant_body_velocity():
-    kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
+    kinematics = paper_layout(30.0, 0.185, 0.04)
     odometry = WheelOdometry(kinematics, pose=(1.0, 2.0, 0.3))
     odometry.update(np.zeros(3))
     # Pure rotation: every wheel turns by L_w Δθ / r.
-    angle = kinematics.wheel_distance * 1.0 / kinematics.wheel_radius
+    angle = 0.185 * 1.0 / 0.04
     step = odometry.update(np.full(3, angle))
     assert step.pose == pytest.approx((1.0, 2.0, 1.3))
     np.testing.assert_allclose(step.displacement, [0.0, 0.0, 1.0], atol=1e-12)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import signal
@@ -30,7 +29,7 @@ def config_dir(tmp_path) -> FilePath:
 def test_examples_load():
     robot = load_robot_config(EXAMPLES / "robot.toml")
     assert robot.id == 1 and robot.name == "omni-1"
-    assert robot.drive.kinematics.delta == pytest.approx(math.pi / 6)
+    assert [m.rolling_deg for m in robot.drive.kinematics.wheel_mounts()] == [30.0, 150.0, -90.0]
     assert robot.drive.gearing.signs == (1, 1, 1)
     assert robot.fleet.name == "lab"
     assert robot.fleet.path.length == pytest.approx(12.061, abs=5e-4)
@@ -120,7 +119,13 @@ def replace(file: FilePath, old: str, new: str) -> None:
         ("robot.toml", "id = 1", 'id = "one"', "robot.id", "expected an integer"),
         ("robot.toml", "wheel_radius_m = 0.04", "wheel_radius_m = -0.04", "kinematics.wheel_radius_m", "must be > 0"),
         ("robot.toml", "wheel_radius_m = 0.04", "wheel_radius_m = nan", "kinematics.wheel_radius_m", "finite"),
-        ("robot.toml", "wheel_angle_deg = 30.0", "wheel_angle_deg = 90.0", "kinematics.wheel_angle_deg", "singular"),
+        (
+            "robot.toml",
+            "wheel_angle_deg = 30.0",
+            "wheel_angle_deg = 90.0",
+            "kinematics.wheel_angle_deg",
+            "cannot produce every body motion",
+        ),
         (
             "robot.toml",
             "wheel_signs = [1, 1, 1]",

@@ -78,6 +78,10 @@ VALUES: dict[tuple[str, str, str], str] = {
     ("robot", "kinematics", "max_wheel_speed_rad_s"): "30.0",
     ("robot", "kinematics", "wheel_angle_deg"): "25.0",
     ("robot", "kinematics", "wheel_signs"): "[1, -1, 1]",
+    # Each wheel's own keys reach the configuration in tests/test_wheel_layouts.py.
+    ("robot", "kinematics", "wheels"): "["
+    + ", ".join(f"{{ angle_deg = {angle}, distance_m = 0.2 }}" for angle in (45.0, 135.0, -135.0, -45.0))
+    + "]",
     ("robot", "control", "table_i"): '"leader"',
     ("robot", "control", "q"): "[2.0, 2.0, 2.0]",
     ("robot", "control", "r"): "[0.5, 0.5, 0.5]",
@@ -181,6 +185,7 @@ WIDE = "{ line = { 1 = [-0.7, 0.5], 2 = [-0.7, -0.5] }, wide = { 1 = [-0.8, 0.6]
 INLINE = {**NO_BUILTIN, "name": '"inline"', "shapes": LINE, "schedule": '[{ shape = "line" }]'}
 CONTEXT: dict[tuple[str, str, str], tuple[dict[str, str | None], dict[str, str | None]]] = {
     ("robot", "comms", "mode"): ({}, {"connect": '["tcp/127.0.0.1:7447"]'}),
+    ("robot", "kinematics", "wheels"): ({}, {"wheel_distance_m": None}),
     ("robot", "control", "q"): ({"q": "[1.0, 1.0, 1.0]", "r": "[0.5, 0.5, 0.5]"}, {}),
     ("robot", "control", "r"): ({"q": "[2.0, 2.0, 2.0]", "r": "[1.0, 1.0, 1.0]"}, {}),
     ("robot", "comms.tls", "ca"): (TLS, {}),

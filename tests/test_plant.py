@@ -13,7 +13,7 @@ import pytest
 
 from drivers.can_bus import open_bus
 from drivers.epos import EposBank
-from drivers.kinematics import OmniKinematics, WheelGearing
+from drivers.kinematics import WheelGearing, paper_layout
 from drivers.sim import SimulatedDrives
 from drivers.sim.plant import SimulatedRobot, TurnedDriveFrame
 from robot_agent.config.robot import load_robot_config
@@ -26,8 +26,8 @@ def test_the_true_pose_follows_the_commanded_body_velocity():
     channel = f"virtual:{uuid.uuid4().hex}"
     drive_bus, host_bus = open_bus(channel), open_bus(channel)
     drives = SimulatedDrives(drive_bus).start()
-    gearing = WheelGearing(12.0, 2000)
-    kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
+    gearing = WheelGearing.uniform(12.0, 2000)
+    kinematics = paper_layout(30.0, 0.185, 0.04)
     robot = SimulatedRobot(drives, kinematics, gearing, pose=(1.0, 2.0, 0.0))
     bank = EposBank(host_bus, gearing=gearing)
     try:
@@ -61,8 +61,8 @@ def test_the_drives_true_positions_are_those_of_the_instant_they_are_read():
     channel = f"virtual:{uuid.uuid4().hex}"
     drive_bus, host_bus = open_bus(channel), open_bus(channel)
     drives = SimulatedDrives(drive_bus, clock_period=0.25).start()
-    gearing = WheelGearing(12.0, 2000)
-    kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
+    gearing = WheelGearing.uniform(12.0, 2000)
+    kinematics = paper_layout(30.0, 0.185, 0.04)
     bank = EposBank(host_bus, gearing=gearing)
     try:
         bank.start()
@@ -88,7 +88,7 @@ def test_the_drives_true_positions_are_those_of_the_instant_they_are_read():
 def test_a_turned_drive_frame_is_a_robot_with_its_wheels_mounted_turned():
     """TurnedDriveFrame against a rim matrix built from wheels physically turned by ψ: each
     rolling direction turned by ψ, the ω term unchanged (eq. 7's rows, see drivers.kinematics)."""
-    kinematics = OmniKinematics(math.pi / 6, 0.185, 0.04)
+    kinematics = paper_layout(30.0, 0.185, 0.04)
     for psi in (math.pi / 2, -0.3, math.pi):
         c, s = math.cos(psi), math.sin(psi)
         turned = kinematics.rim_matrix.copy()
@@ -96,7 +96,7 @@ def test_a_turned_drive_frame_is_a_robot_with_its_wheels_mounted_turned():
         frame = TurnedDriveFrame(kinematics, psi)
         for body in np.random.default_rng(3).uniform(-1, 1, (10, 3)):
             wheels = kinematics.wheel_speeds(*body)  # what the robot file's eq. 7 commands
-            truth = np.linalg.solve(turned / kinematics.wheel_radius, wheels)
+            truth = np.linalg.solve(turned / 0.04, wheels)
             np.testing.assert_allclose(frame.body_velocity(wheels), truth, atol=1e-12)
     # Built 90° off, told to go forward, it goes left.
     forward = TurnedDriveFrame(kinematics, math.pi / 2).body_velocity(kinematics.wheel_speeds(0.2, 0.0, 0.0))

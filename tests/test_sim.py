@@ -11,6 +11,7 @@ from foxglove_helpers import BackgroundClient, fleet_topics
 from zenoh_helpers import free_port
 
 from tools import sim
+from tools.sim_robots import kinematics_table
 
 
 def mcap_topics(file: FilePath) -> dict[str, tuple[str, int]]:
@@ -209,6 +210,12 @@ def test_a_scenario_file_sets_robots_start_poses_and_faults(tmp_path, capsys):
     [
         (SCENARIO.replace("count = 2", "count = 4"), [], "robots.count: 4 robots need followers 1..3"),
         (SCENARIO.replace('kind = "overcurrent"', 'kind = "meltdown"'), [], "faults[0].kind"),
+        (SCENARIO.replace("count = 2", 'count = 2\nbuild = "tricycle"'), [], "robots.build: unknown value"),
+        (
+            SCENARIO.replace("count = 2", 'count = 2\n[[robots.build_of]]\nid = 5\nbuild = "four-x"'),
+            [],
+            "robots.build_of: robot 5 does not run",
+        ),
         (SCENARIO.replace("duration_s = 8.0", "duration_s = 8.0\ncolour = 1"), [], "colour: unknown key"),
         (SCENARIO, ["--robots", "6"], "robots.count: 6 robots need followers 1..5"),
         (SCENARIO.replace("at_s = 4.0", "at_s = 9.0"), [], "after the end"),
@@ -240,6 +247,15 @@ def test_the_built_in_scenarios_and_a_formation_for_six():
     assert (paper.clock_offset, paper.clock_drift, paper.fleet.speed) == (0.3, 1e-4, 0.4)
     assert six.robots == tuple(range(6)) and six.fleet.formation.followers == [1, 2, 3, 4, 5]
     assert six.min_period_s == 0.05
+    # The paper's experiment on four-wheel X robots: the same in everything but the robots.
+    four_wheel = load_scenario("four-wheel")
+    assert four_wheel.builds == {0: "four-x", 1: "four-x", 2: "four-x"} and paper.builds == {
+        0: "paper",
+        1: "paper",
+        2: "paper",
+    }
+    same = ("duration", "seed", "clock_offset", "clock_drift", "start_spread_m", "start_spread_rad", "fleet_table")
+    assert all(getattr(four_wheel, name) == getattr(paper, name) for name in same)
     args = sim.build_parser().parse_args(["--robots", "4", "--formation", str(BUILTIN_FORMATIONS["six"])])
     four = sim.scenario_from_arguments(args)
     assert four.robots == (0, 1, 2, 3) and four.fleet.formation.name == "six"
@@ -252,7 +268,7 @@ def test_the_built_in_scenarios_and_a_formation_for_six():
         (["--duration", "-3"], "--duration: must be > 0 s"),
         (["--plan-loss", "1.5"], "--plan-loss is in [0, 1)"),
         (["--latency", "-5"], "--plan-latency in [0, 5000] ms"),
-        (["--scenario", "marathon"], "expected a built-in scenario (paper, six, ten) or a .toml file"),
+        (["--scenario", "marathon"], "expected a built-in scenario (four-wheel, paper, six, ten) or a .toml file"),
         (["--scenario", "missing.toml"], "missing.toml: file not found"),
         (["--robots", "0"], "--robots: from 1 to 32 robots"),
     ],
@@ -291,7 +307,7 @@ def test_the_simulated_robot_is_the_example_robot():
     import tomllib
 
     example = tomllib.loads((FilePath(__file__).resolve().parent.parent / "examples/robot.toml").read_text())
-    assert example["kinematics"] == sim.SIM_KINEMATICS
+    assert example["kinematics"] == kinematics_table("paper")
     assert sim.robot_table(1, 7447)["drives"]["node_ids"] == example["drives"]["node_ids"]
 
 

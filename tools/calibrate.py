@@ -323,6 +323,22 @@ def camera_command(args) -> int:
 
 
 # -- wheels -----------------------------------------------------------------------------------
+def _check_wheel_numbers(args, wheels: int) -> None:
+    """The --inject options' wheel numbers are wheels of this robot (1 ... ``wheels``)."""
+    named: list[tuple[str, str]] = []
+    if args.inject_wrong_sign is not None:
+        named.append(("--inject-wrong-sign", str(args.inject_wrong_sign)))
+    if args.inject_swap:
+        if len(args.inject_swap.split(",")) != 2:
+            raise ValueError(f"--inject-swap: expected two wheels A,B, got {args.inject_swap!r}")
+        named += [("--inject-swap", part) for part in args.inject_swap.split(",")]
+    if args.inject_counts:
+        named.append(("--inject-counts", args.inject_counts.split(":")[0]))
+    for option, text in named:
+        if not (text.strip().isdigit() and 1 <= int(text) <= wheels):
+            raise ValueError(f"{option}: {text!r} is no wheel of this robot (wheels 1 to {wheels})")
+
+
 def wheels_command(args) -> int:
     """``wheels``: the arguments checked, the simulation (--sim), the camera (--ground) and the
     bus opened, the operator asked; then :func:`_check_wheels`."""
@@ -334,6 +350,7 @@ def wheels_command(args) -> int:
     injected = [name for name in ("wrong_sign", "swap", "counts", "turned_drives") if getattr(args, f"inject_{name}")]
     if injected and not args.sim:
         raise ValueError(f"--inject-{injected[0].replace('_', '-')} needs --sim")
+    _check_wheel_numbers(args, len(drives.node_ids))
     if args.inject_turned_drives is not None and args.ground is None:
         raise ValueError("--inject-turned-drives shows only on the floor: add --ground X,Y,THETA")
     if args.ground is not None:
@@ -345,12 +362,10 @@ def wheels_command(args) -> int:
     spec = args.can or drives.can
     simulated = None
     if args.sim:
-        from drivers.sim import MotorSettings, SimulatedDrives
+        from drivers.sim import SimulatedDrives, motors_of
 
         spec = f"virtual:calibrate-{uuid.uuid4().hex}"
-        simulated = SimulatedDrives(
-            open_bus(spec), node_ids=drives.node_ids, motor=MotorSettings(gearing.encoder_counts_per_turn)
-        )
+        simulated = SimulatedDrives(open_bus(spec), node_ids=drives.node_ids, motor=motors_of(gearing))
         if args.inject_wrong_sign:
             simulated.invert_encoder(drives.node_ids[args.inject_wrong_sign - 1])
         if args.inject_swap:
@@ -360,12 +375,11 @@ def wheels_command(args) -> int:
             wheel, counts = (int(v) for v in args.inject_counts.split(":"))
             simulated.set_encoder_resolution(drives.node_ids[wheel - 1], counts)
         if drives.serial_numbers is None:
-            first, second, third = (simulated.nodes[n].serial_number for n in drives.node_ids)
-            recorded = [first, second, third]
+            recorded = [simulated.nodes[n].serial_number for n in drives.node_ids]
             if args.inject_swap:  # the configuration records the serials as they were before the swap
                 a, b = (int(v) for v in args.inject_swap.split(","))
                 recorded[a - 1], recorded[b - 1] = recorded[b - 1], recorded[a - 1]
-            drives = dataclasses.replace(drives, serial_numbers=(recorded[0], recorded[1], recorded[2]))
+            drives = dataclasses.replace(drives, serial_numbers=tuple(recorded))
         simulated.start()
 
     with contextlib.ExitStack() as opened:  # closed in reverse: the bus, the camera, the simulation
@@ -422,10 +436,10 @@ def _check_wheels(args, robot, drives, bus, camera: _GroundCamera | None) -> int
                 f"serial {drive.serial}, {drive.resolution_name} {resolution} increments per turn "
                 f"({drive.resolution_object})"
             )
-            if resolution != gearing.encoder_counts_per_turn:
+            if resolution != gearing.encoder_counts[wheel - 1]:
                 problems.append(
                     f"wheel {wheel}: the drive's {drive.resolution_object} {drive.resolution_name} is {resolution} "
-                    f"increments per turn, the robot file's [kinematics] says {gearing.encoder_counts_per_turn}"
+                    f"increments per turn, the robot file's [kinematics] says {gearing.encoder_counts[wheel - 1]}"
                 )
         node_ids = list(drives.node_ids)
         if drives.serial_numbers is not None:
@@ -441,14 +455,15 @@ def _check_wheels(args, robot, drives, bus, camera: _GroundCamera | None) -> int
                     )
                     if owner:
                         node_ids[wheel - 1] = owner[0]
-        signs, counts = list(gearing.signs), gearing.encoder_counts_per_turn
+        signs = list(gearing.signs)
         measured_counts = []
         turn = 0.0
         for wheel, node_id in enumerate(drives.node_ids, start=1):
             print(f"spinning wheel {wheel} (node {node_id}) forward at {args.speed:g} rad/s for {SPIN_S:g} s")
             before, after, elapsed = _spin(bank, wheel, args.speed)
             turned = (after - before) * gearing.signs[wheel - 1]  # as the configuration expects
-            expected = args.speed * elapsed / (2 * math.pi) * gearing.gear_ratio * counts
+            counts = gearing.encoder_counts[wheel - 1]
+            expected = args.speed * elapsed / (2 * math.pi) * gearing.gear_ratios[wheel - 1] * counts
             ratio = turned / expected if expected else 0.0
             if ratio < 0:
                 problems.append(f"wheel {wheel}: the encoder counts backwards")
@@ -493,10 +508,17 @@ def _check_wheels(args, robot, drives, bus, camera: _GroundCamera | None) -> int
     corrections = []
     if node_ids != list(drives.node_ids):
         corrections.append(f"  [drives] node_ids = {node_ids}")
-    if signs != list(gearing.signs):
-        corrections.append(f"  [kinematics] wheel_signs = {signs}")
-    for wheel, value in measured_counts:
-        corrections.append(f"  [kinematics] encoder_counts_per_turn = {value}   # measured on wheel {wheel}")
+    if robot.drive.per_wheel:  # [[kinematics.wheels]]: each wheel's own lines
+        for wheel, (sign, configured) in enumerate(zip(signs, gearing.signs, strict=True), start=1):
+            if sign != configured:
+                corrections.append(f"  [[kinematics.wheels]] number {wheel}: sign = {sign}")
+        for wheel, value in measured_counts:
+            corrections.append(f"  [[kinematics.wheels]] number {wheel}: encoder_counts_per_turn = {value}")
+    else:
+        if signs != list(gearing.signs):
+            corrections.append(f"  [kinematics] wheel_signs = {signs}")
+        for wheel, value in measured_counts:
+            corrections.append(f"  [kinematics] encoder_counts_per_turn = {value}   # measured on wheel {wheel}")
     if corrections:
         print("corrected configuration lines:", *corrections, sep="\n")
     return 1
@@ -528,7 +550,7 @@ def _spin(bank: WheelDrives, wheel: int, speed: float) -> tuple[int, int, float]
             time.sleep(0.01)
         read()
     for _ in range(30):
-        bank.set_wheel_speeds(np.zeros(3))
+        bank.set_wheel_speeds(np.zeros(len(bank.node_ids)))
         time.sleep(0.01)
     _stop_on_fault(bank, f"wheel {wheel}'s spin")
     (before, before_at), (after, after_at) = readings
@@ -634,7 +656,7 @@ def _localize_at_rest(bank, camera: _GroundCamera, around, min_confidence: float
     def look(guess, spread, frames: int):
         localizer.initialize(guess, spread)
         for _ in range(frames):
-            bank.set_wheel_speeds(np.zeros(3))
+            bank.set_wheel_speeds(np.zeros(len(bank.node_ids)))
             localizer.predict(np.zeros(3))  # standing still, with the filter's least noise
             localizer.correct(camera.frame())
         return localizer.estimate()
@@ -698,7 +720,7 @@ def _ground_check(args, robot, bank, camera: _GroundCamera):
         started = time.monotonic()
         while time.monotonic() - started < MOVE_S + SETTLE_S:
             moving = time.monotonic() - started < MOVE_S
-            bank.set_wheel_speeds(wheels if moving else np.zeros(3))
+            bank.set_wheel_speeds(wheels if moving else np.zeros(len(wheels)))
             camera.tick()
             odometry.update(bank.read().angles)
             time.sleep(0.01)

@@ -143,8 +143,10 @@ def load_checked(file: FilePath) -> tuple[RobotConfig, str]:
     robot = with_role_weights(robot, robot.id)
     check_condition_12(robot, role)
     sampling = robot.sampling
+    wheels = robot.drive.kinematics.count
     return robot, (
-        f"{robot.file} and {robot.fleet.file} load; {role} in slot {robot.id}; condition (12) holds for "
+        f"{robot.file} and {robot.fleet.file} load; {role} in slot {robot.id}; {wheels} wheels on nodes "
+        f"{', '.join(str(n) for n in robot.drives.node_ids)}; condition (12) holds for "
         f"δ {sampling.minimum:.3f}-{sampling.maximum:.3f} s"
     )
 
@@ -176,13 +178,12 @@ class _SimulatedDrives:
 
     def __init__(self, robot: RobotConfig) -> None:
         from drivers.can_bus import open_bus
-        from drivers.sim import MotorSettings, SimulatedDrives
+        from drivers.sim import SimulatedDrives, motors_of
 
         drives = robot.drives
         self.spec = f"virtual:doctor-{uuid.uuid4().hex}"
         self.bus = open_bus(self.spec)
-        motor = MotorSettings(robot.drive.gearing.encoder_counts_per_turn)
-        self.drives = SimulatedDrives(self.bus, drives.node_ids, motor=motor)
+        self.drives = SimulatedDrives(self.bus, drives.node_ids, motor=motors_of(robot.drive.gearing))
         for node_id, serial in zip(drives.node_ids, drives.serial_numbers or (), strict=False):
             self.drives.nodes[node_id].serial_number = serial
         self.drives.start()

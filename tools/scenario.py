@@ -26,6 +26,10 @@ A scenario file (``omni-sim --scenario FILE.toml``; the built-in ``paper`` is
     start_spread_m = 0.12        # each robot starts near its formation place at s = 0, off by up
     start_spread_rad = 0.25      # to this much (uniform, seeded), as in the paper
     min_period_s = 0.05          # optional: every robot's lower bound of the sampling period δ_k
+    build = "paper"              # every robot's wheels (tools/sim_robots.py): paper, four-x, four-plus
+    [[robots.build_of]]          # or one robot's
+    id = 0
+    build = "paper"
     [[robots.start]]             # or exactly here (any robot)
     id = 1
     pose = [-0.5, 0.4, 0.7]      # x [m], y [m], θ [rad]
@@ -53,6 +57,7 @@ from robot_agent.config.robot import FleetConfig, fleet_from_file
 from robot_agent.config.schemas import FleetFile
 from robot_agent.config.toml_reader import ConfigError, Place, Schema, decode, read_toml
 from robot_agent.geometry import LEADER
+from tools.sim_robots import BUILDS
 
 SCENARIOS = FilePath(__file__).resolve().parent / "data" / "scenarios"
 BUILTIN_SCENARIOS = {path.stem: path for path in sorted(SCENARIOS.glob("*.toml"))}
@@ -68,6 +73,13 @@ class StartTable(Schema, frozen=True):
     pose: Annotated[tuple[float, float, float], Meta(description="x [m], y [m], θ [rad]")]
 
 
+class BuildTable(Schema, frozen=True):
+    """One ``[[robots.build_of]]``: how one robot is built."""
+
+    id: Annotated[int, Meta(ge=0)]
+    build: Annotated[Literal[tuple(BUILDS)], Meta(description="its wheels (tools/sim_robots.py)")]  # type: ignore[valid-type]
+
+
 class RobotsTable(Schema, frozen=True):
     """``[robots]``: how many robots run, and where they start."""
 
@@ -75,6 +87,8 @@ class RobotsTable(Schema, frozen=True):
     start_spread_m: Annotated[float, Meta(ge=0.0, le=1.0, description="start off the formation place by up to")] = 0.12
     start_spread_rad: Annotated[float, Meta(ge=0.0, le=3.2, description="start heading off by up to")] = 0.25
     min_period_s: Annotated[float, Meta(gt=0.0, le=1.0, description="every robot's least δ_k [s]")] | None = None
+    build: Annotated[Literal[tuple(BUILDS)], Meta(description="every robot's wheels (tools/sim_robots.py)")] = "paper"  # type: ignore[valid-type]
+    build_of: tuple[BuildTable, ...] = ()
     start: tuple[StartTable, ...] = ()
 
 
@@ -138,6 +152,13 @@ class Scenario:
     faults: tuple[Fault, ...] = ()
     file: FilePath | None = None
     snapshots_s: tuple[float, ...] | None = None  # Fig. 6's moments [s]; None: from the formation
+    build: str = "paper"  # every robot's wheels (tools.sim_robots.BUILDS) ...
+    build_of: dict[int, str] = dataclasses.field(default_factory=dict)  # ... but these robots'
+
+    @property
+    def builds(self) -> dict[int, str]:
+        """Each robot's build (tools.sim_robots.BUILDS)."""
+        return {robot: self.build_of.get(robot, self.build) for robot in self.robots}
 
     @property
     def snapshot_times(self) -> tuple[float, ...]:
@@ -193,6 +214,8 @@ def scenario_from_table(data: dict, place: Place) -> Scenario:
         start_spread_m=robots.start_spread_m,
         start_spread_rad=robots.start_spread_rad,
         min_period_s=robots.min_period_s,
+        build=robots.build,
+        build_of={entry.id: entry.build for entry in robots.build_of},
         faults=tuple(
             sorted((Fault(f.robot, f.at_s, f.kind, f.node) for f in table.faults), key=lambda fault: fault.at)
         ),
@@ -215,6 +238,9 @@ def check(scenario: Scenario, place: Place | None = None) -> Scenario:
             f"{len(scenario.robots)} robots need followers 1..{len(scenario.robots) - 1}; formation "
             f"{scenario.fleet.formation.name!r} defines {list(defined)} (give a formation for that many)",
         )
+    for robot in scenario.build_of:
+        if robot not in scenario.robots:
+            raise error("robots.build_of", f"robot {robot} does not run (robots 0..{len(scenario.robots) - 1})")
     for robot in scenario.start_poses:
         if robot not in scenario.robots:
             raise error("robots.start", f"robot {robot} does not run (robots 0..{len(scenario.robots) - 1})")

@@ -1,7 +1,7 @@
 """``omni-sim``: the paper's experiment (or another scenario) on simulated hardware, with figures
 and a summary.
 
-    omni-sim [--scenario paper|six|ten|FILE.toml] [--robots N] [--formation FILE.toml]
+    omni-sim [--scenario paper|four-wheel|six|ten|FILE.toml] [--robots N] [--formation FILE.toml]
              [--duration S] [--out DIR] [--seed N] [--clock-offset S] [--plan-loss P]
              [--plan-latency MS] [--kill-leader-at S] [--expect-failure ROBOT,...] [--runs N]
              [--format png,svg,pdf] [--quiet] [--live [--live-host ADDR] [--live-port N]]
@@ -73,9 +73,10 @@ from robot_agent.version import add_version_option
 from tools.live_view import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError, RunLogFollower
 from tools.mcap_log import json_safe, path_poses, write_run
 from tools.readiness import StartTolerance, go_no_go, start_poses
-from tools.scenario import Fault, Scenario, check, load_scenario, with_formation
+from tools.scenario import BUILTIN_SCENARIOS, Fault, Scenario, check, load_scenario, with_formation
 from tools.sim_analysis import WHOLE, Window, analyse, load, start_time
 from tools.sim_figures import FIGURES, FORMATS, figures
+from tools.sim_robots import kinematics_table, wheel_count
 
 if TYPE_CHECKING:
     from comms.messages import RobotState
@@ -89,17 +90,6 @@ HOME_ALLOWANCE_S = 120.0  # between two runs: the stop, the drive home and the g
 # few hundred milliseconds late without anything being wrong, so the simulated drives wait 1 s.
 SIM_HEARTBEAT_TIMEOUT_MS = 1000
 
-# The simulated robot: the geometry and drive train of examples/robot.toml.
-SIM_KINEMATICS = {
-    "wheel_angle_deg": 30.0,
-    "wheel_distance_m": 0.185,
-    "wheel_radius_m": 0.04,
-    "gear_ratio": 12.0,
-    "encoder_counts_per_turn": 2000,
-    "wheel_signs": [1, 1, 1],
-    "max_wheel_speed_rad_s": 40.0,
-}
-
 
 def robot_table(
     robot: int,
@@ -108,6 +98,7 @@ def robot_table(
     watch_port: int | None = None,
     min_period: float | None = None,
     peer_ports: dict[int, int] | None = None,
+    build: str = "paper",
 ) -> dict:
     """Robot ``robot``'s file for a fleet on this one machine, as a table.
 
@@ -118,7 +109,8 @@ def robot_table(
     guard: robot_agent.safety.proximity). Every robot also connects to ``watch_port`` when given
     (omni-sim's own session: Zenoh peers do not relay for each other, so it must hear each robot
     directly). Table I weights by role; ``min_period`` bounds δ_k from below [s]; the simulated
-    drives wait ``SIM_HEARTBEAT_TIMEOUT_MS`` for the host's heartbeat.
+    drives wait ``SIM_HEARTBEAT_TIMEOUT_MS`` for the host's heartbeat; ``build``: the robot's
+    wheels and drive train (:data:`tools.sim_robots.BUILDS`), one drive per wheel.
     """
     watch = [f"tcp/127.0.0.1:{watch_port}"] if watch_port is not None else []
     if peer_ports is None:
@@ -130,7 +122,7 @@ def robot_table(
     return {
         "fleet": fleet_file,
         "robot": {"id": robot, "name": f"omni-{robot}"},
-        "kinematics": dict(SIM_KINEMATICS),
+        "kinematics": kinematics_table(build),
         "control": {
             "table_i": table_i_column(robot),
             "horizon": 20,
@@ -143,7 +135,7 @@ def robot_table(
             "multicast_scouting": False,
         },
         "drives": {
-            "node_ids": [1, 2, 3],
+            "node_ids": list(range(1, wheel_count(build) + 1)),
             "heartbeat_timeout_ms": SIM_HEARTBEAT_TIMEOUT_MS,
             "low_supply_warning_v": 22.5,
             "low_supply_hold_v": 21.5,
@@ -162,17 +154,19 @@ def write_configs(
     fleet_table: dict,
     watch_port: int | None = None,
     min_period: float | None = None,
+    builds: dict[int, str] | None = None,
 ) -> dict[int, FilePath]:
     """A fleet file and one robot file per robot, in a mesh on free loopback ports (see
-    :func:`robot_table`)."""
+    :func:`robot_table`); ``builds``: robot id → its build (default: the paper's)."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "fleet.toml").write_text(dumps(fleet_table))
     ports = {robot: free_loopback_port() for robot in robots}
     files = {}
     for robot in robots:
         files[robot] = folder / f"robot{robot}.toml"
+        build = (builds or {}).get(robot, "paper")
         text = robot_file_text(
-            robot, ports[LEADER], watch_port=watch_port, min_period=min_period, peer_ports=ports
+            robot, ports[LEADER], watch_port=watch_port, min_period=min_period, peer_ports=ports, build=build
         )  # fmt: skip
         files[robot].write_text(text)
     return files
@@ -329,7 +323,7 @@ def run_agents(
     written."""
     watch_port = free_loopback_port()
     files = write_configs(
-        out / "config", list(scenario.robots), scenario.fleet_table, watch_port, scenario.min_period_s
+        out / "config", list(scenario.robots), scenario.fleet_table, watch_port, scenario.min_period_s, scenario.builds
     )
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -473,7 +467,7 @@ def build_parser() -> argparse.ArgumentParser:
         "omni-sim --scenario ten --duration 20 --out runs/ten",
         "omni-sim --plan-loss 0.2 --plan-latency 50 --format png,svg",
     )
-    parser.add_argument("--scenario", default="paper", help="paper, six, ten, or a scenario FILE.toml")
+    parser.add_argument("--scenario", default="paper", help=f"{', '.join(BUILTIN_SCENARIOS)}, or a scenario FILE.toml")
     parser.add_argument(
         "--robots", type=int, help="how many robots (the formation must define that many; default: the scenario's)"
     )

@@ -1,7 +1,8 @@
 """Simulated hardware: Maxon EPOS4 drives on a CAN bus (the robot plant and the camera are beside).
 
-``SimulatedDrives(bus)`` puts three simulated EPOS4 nodes (:mod:`drivers.sim.epos`) on a
-python-can bus, boots them and steps their motors up to the instant of every frame they receive
+``SimulatedDrives(bus, node_ids)`` puts simulated EPOS4 nodes (:mod:`drivers.sim.epos`; three
+by default, one per wheel) on a python-can bus, boots them and steps their motors up to the
+instant of every frame they receive
 (a new target acts from its arrival, a SYNC samples the motors as they are at the SYNC), of every
 read of their true positions, and of every host heartbeat deadline, with a clock thread for the
 time between: the world does not wait for the thread that simulates it (after a stall of the
@@ -23,12 +24,13 @@ from pathlib import Path
 import can
 import numpy as np
 
+from drivers.kinematics import WheelGearing
 from drivers.sim.battery import SimulatedBattery
 from drivers.sim.epos import DEFAULT_DCF, MotorSettings, SimulatedEpos, SimulatedNetwork
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_DCF", "FRAME_STEP_S", "MotorSettings", "SimulatedDrives", "SimulatedEpos"]
+__all__ = ["DEFAULT_DCF", "FRAME_STEP_S", "MotorSettings", "SimulatedDrives", "SimulatedEpos", "motors_of"]
 
 
 MAX_STEP_S = 1.0  # longest motor step [s]: longer gaps are a stopped simulation, not a slow one
@@ -59,7 +61,7 @@ class SimulatedDrives:
         bus: can.BusABC,
         node_ids: Sequence[int] = (1, 2, 3),
         *,
-        motor: MotorSettings | None = None,
+        motor: MotorSettings | Sequence[MotorSettings] | None = None,
         step_period: float = 0.004,
         clock_period: float = 0.02,
         seed: int = 0,
@@ -73,10 +75,10 @@ class SimulatedDrives:
         self._rng = np.random.default_rng(seed)
         self.network = SimulatedNetwork(bus, self._passes, self._step_for_frame)
         self.network.NOTIFIER_CYCLE = 0.1
-        motor = motor or MotorSettings()
+        motors = _motors(motor, len(node_ids))
         self.nodes = {
-            node_id: SimulatedEpos(self.network, node_id, motor, self._rng, dcf, self._supply_voltage)
-            for node_id in node_ids
+            node_id: SimulatedEpos(self.network, node_id, motors[i], self._rng, dcf, self._supply_voltage)
+            for i, node_id in enumerate(node_ids)
         }
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -230,3 +232,17 @@ class SimulatedDrives:
     def invert_encoder(self, node_id: int, inverted: bool = True) -> None:
         """The encoder of ``node_id`` wired the wrong way round: position and velocity negated."""
         self.nodes[node_id].encoder_inverted = inverted
+
+
+def _motors(motor: MotorSettings | Sequence[MotorSettings] | None, count: int) -> list[MotorSettings]:
+    """One motor per node: ``motor`` for every node, or one each."""
+    if motor is None or isinstance(motor, MotorSettings):
+        return [motor or MotorSettings()] * count
+    if len(motor) != count:
+        raise ValueError(f"one motor per node: {count} nodes, {len(motor)} motors")
+    return list(motor)
+
+
+def motors_of(gearing: WheelGearing) -> list[MotorSettings]:
+    """The simulated motors of a drive train: each wheel's encoder resolution."""
+    return [MotorSettings(encoder_counts_per_turn=counts) for counts in gearing.encoder_counts]

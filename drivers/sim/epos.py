@@ -112,7 +112,7 @@ class SimulatedNetwork(canopen.Network):
 
 
 class SimulatedEpos:
-    """One node; :class:`drivers.sim.SimulatedDrives` builds three and steps them."""
+    """One node; :class:`drivers.sim.SimulatedDrives` builds one per wheel and steps them."""
 
     def __init__(
         self,

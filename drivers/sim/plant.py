@@ -30,8 +30,9 @@ class MotorEncoders(Protocol):
 
 
 class BodyKinematics(Protocol):
-    """How the body really moves for given wheel turns: eq. 7 inverted (:class:`OmniKinematics`),
-    or a robot built otherwise (:class:`TurnedDriveFrame`)."""
+    """How the body really moves for given wheel turns: eq. 7 inverted (:class:`OmniKinematics`;
+    with more than three wheels, the rigid motion nearest to what the wheels did), or a robot
+    built otherwise (:class:`TurnedDriveFrame`)."""
 
     def body_velocity(self, wheel_speeds: ArrayLike) -> NDArray: ...
 
@@ -85,7 +86,7 @@ class SimulatedRobot:
             turned = angles - self._angles
             self._angles = angles
             if self.slip:
-                turned = turned * (1.0 - self.slip * self._rng.random(3))
+                turned = turned * (1.0 - self.slip * self._rng.random(turned.shape[0]))
             u, v, omega = self.kinematics.body_velocity(turned)  # a displacement: dt = 1
             self._pose = integrate_body_velocity(self._pose, u, v, omega, 1.0)
             return self._pose

@@ -71,7 +71,7 @@ from comms.clock import ClockLimits
 from comms.session import SessionSettings, TlsSettings
 from drivers.cameras import CaptureSettings
 from drivers.identifiers import identifier_problems
-from drivers.kinematics import OmniKinematics, WheelGearing
+from drivers.kinematics import OmniKinematics, Wheel, WheelGearing, paper_layout
 from localization.camera import CameraModel
 from localization.field import Field, FieldDimensions
 from localization.lines import ColorClasses
@@ -95,6 +95,7 @@ from robot_agent.config.schemas import (
     NetworkTable,
     RobotFile,
     SupervisorTable,
+    WheelTable,
 )
 from robot_agent.config.toml_reader import ConfigError, Place, given_keys, load
 from robot_agent.control.settings import (
@@ -216,17 +217,19 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class DriveTrainConfig:
-    """Kinematics (eq. 7), gearing and the wheel speed limit [rad/s] of one robot."""
+    """Kinematics (eq. 7), gearing and the wheel speed limit [rad/s] of one robot; ``per_wheel``:
+    the file describes each wheel (``[[kinematics.wheels]]``), not the paper's layout."""
 
     kinematics: OmniKinematics
     gearing: WheelGearing
     max_wheel_speed: float
+    per_wheel: bool = False
 
 
 @dataclass(frozen=True)
 class DrivesConfig:
     """The wheel drives: their backend (:data:`drivers.wheel_drives.BACKENDS`), CAN bus spec,
-    CANopen node ids of wheels 1-3, expected serial numbers.
+    CANopen node ids of wheels 1 ... n, expected serial numbers.
 
     ``heartbeat_timeout_ms`` bounds both directions of the CANopen heartbeat watch: a drive that
     misses the host's heartbeat that long quick-stops by itself (0x1016), and the host faults a
@@ -237,8 +240,8 @@ class DrivesConfig:
 
     backend: str = _DRIVES.backend
     can: str = _DRIVES.can
-    node_ids: tuple[int, int, int] = _DRIVES.node_ids
-    serial_numbers: tuple[int, int, int] | None = None
+    node_ids: tuple[int, ...] = (1, 2, 3)
+    serial_numbers: tuple[int, ...] | None = None
     heartbeat_timeout_ms: int = _DRIVES.heartbeat_timeout_ms
     sdo_timeout_ms: int = _DRIVES.sdo_timeout_ms
     supply: SupplyLimits = field(default_factory=SupplyLimits)
@@ -424,7 +427,7 @@ def load_robot_config(file: str | FilePath) -> RobotConfig:
         control=control,
         comms=comms,
         fleet=fleet,
-        drives=drives_from_table(table.drives, place.at("drives")),
+        drives=drives_from_table(table.drives, place.at("drives"), drive.kinematics.count),
         camera=camera_from_table(table.camera, place.at("camera")),
         sampling=sampling,
         supervisor=supervisor,
@@ -515,16 +518,23 @@ def _check_follower_timeout(place: Place, supervisor: SupervisorSettings, fleet:
         )
 
 
-def drives_from_table(table: DrivesTable, place: Place) -> DrivesConfig:
-    """``[drives]`` (see :class:`DrivesTable`)."""
+def drives_from_table(table: DrivesTable, place: Place, wheels: int = 3) -> DrivesConfig:
+    """``[drives]`` (see :class:`DrivesTable`) of a robot on ``wheels`` wheels, one drive each."""
     interface, _, channel = table.can.partition(":")
     if interface not in ("socketcan", "virtual") or not channel:
         raise place.error("can", f"expected socketcan:IFACE or virtual:NAME, got {table.can!r}")
-    if len(set(table.node_ids)) != 3:
-        raise place.error("node_ids", f"three different CANopen node ids, got {list(table.node_ids)}")
-    problems = identifier_problems(table.node_ids)
+    node_ids = tuple(range(1, wheels + 1)) if table.node_ids is None else table.node_ids
+    if len(node_ids) != wheels or len(set(node_ids)) != wheels:
+        raise place.error(
+            "node_ids", f"{wheels} different CANopen node ids, one per wheel of [kinematics], got {list(node_ids)}"
+        )
+    problems = identifier_problems(node_ids)
     if problems:
         raise place.error("node_ids", problems[0])
+    if table.serial_numbers is not None and len(table.serial_numbers) != wheels:
+        raise place.error(
+            "serial_numbers", f"one per wheel of [kinematics] ({wheels}), got {len(table.serial_numbers)}"
+        )
     if table.serial_numbers is not None and any(value < 0 for value in table.serial_numbers):
         raise place.error("serial_numbers", "serial numbers are non-negative integers")
     warning, hold = table.low_supply_warning_v, table.low_supply_hold_v
@@ -535,7 +545,7 @@ def drives_from_table(table: DrivesTable, place: Place) -> DrivesConfig:
     return DrivesConfig(
         backend=table.backend,
         can=table.can,
-        node_ids=table.node_ids,
+        node_ids=node_ids,
         serial_numbers=table.serial_numbers,
         heartbeat_timeout_ms=table.heartbeat_timeout_ms,
         sdo_timeout_ms=table.sdo_timeout_ms,
@@ -649,14 +659,65 @@ def control_from_table(table: ControlTable, place: Place, drive: DriveTrainConfi
         raise place.error(None, str(exc)) from None
 
 
+PAPER_WHEEL_ANGLE_DEG = 30.0  # δ of the paper's robot: its wheels 120° apart
+
+
 def drive_train_from_table(table: KinematicsTable, place: Place) -> DriveTrainConfig:
-    """Kinematics and gearing from a ``[kinematics]`` table (see :class:`KinematicsTable`)."""
+    """Kinematics and gearing from a ``[kinematics]`` table (see :class:`KinematicsTable`): the
+    paper's three wheels, or the layout ``[[kinematics.wheels]]`` describes."""
+    if table.wheels is None:
+        if table.wheel_distance_m is None:
+            raise place.error(
+                "wheel_distance_m",
+                "missing: the paper's three wheels need L_w (or describe each wheel in [[kinematics.wheels]])",
+            )
+        delta = PAPER_WHEEL_ANGLE_DEG if table.wheel_angle_deg is None else table.wheel_angle_deg
+        try:
+            kinematics = paper_layout(delta, table.wheel_distance_m, table.wheel_radius_m)
+        except ValueError as exc:
+            raise place.error("wheel_angle_deg", str(exc)) from None
+        signs = table.wheel_signs or (1, 1, 1)
+        gearing = WheelGearing.uniform(table.gear_ratio, table.encoder_counts_per_turn, signs)
+        return DriveTrainConfig(kinematics=kinematics, gearing=gearing, max_wheel_speed=table.max_wheel_speed_rad_s)
+    both = [key for key in ("wheel_distance_m", "wheel_angle_deg", "wheel_signs") if getattr(table, key) is not None]
+    if both:
+        raise place.error(
+            both[0], "describes the paper's three wheels; this file describes its wheels in [[kinematics.wheels]]"
+        )
+    wheels = tuple(_wheel(wheel, table, place.at(f"wheels[{i}]")) for i, wheel in enumerate(table.wheels))
     try:
-        kinematics = OmniKinematics(math.radians(table.wheel_angle_deg), table.wheel_distance_m, table.wheel_radius_m)
+        kinematics = OmniKinematics(wheels)
     except ValueError as exc:
-        raise place.error("wheel_angle_deg", str(exc)) from None
-    gearing = WheelGearing(table.gear_ratio, table.encoder_counts_per_turn, table.wheel_signs)
-    return DriveTrainConfig(kinematics=kinematics, gearing=gearing, max_wheel_speed=table.max_wheel_speed_rad_s)
+        raise place.error("wheels", str(exc)) from None
+    gearing = WheelGearing(
+        tuple(table.gear_ratio if wheel.gear_ratio is None else wheel.gear_ratio for wheel in table.wheels),
+        tuple(
+            table.encoder_counts_per_turn if wheel.encoder_counts_per_turn is None else wheel.encoder_counts_per_turn
+            for wheel in table.wheels
+        ),
+        tuple(wheel.sign for wheel in table.wheels),
+    )
+    return DriveTrainConfig(kinematics, gearing, table.max_wheel_speed_rad_s, per_wheel=True)
+
+
+def _wheel(table: WheelTable, kinematics: KinematicsTable, place: Place) -> Wheel:
+    """One ``[[kinematics.wheels]]`` entry: placed by angle and distance or by x and y."""
+    polar = (table.angle_deg, table.distance_m)
+    cartesian = (table.x_m, table.y_m)
+    radius = kinematics.wheel_radius_m if table.radius_m is None else table.radius_m
+    if all(value is not None for value in polar) and all(value is None for value in cartesian):
+        angle, distance = float(table.angle_deg), float(table.distance_m)  # type: ignore[arg-type]
+    elif all(value is not None for value in cartesian) and all(value is None for value in polar):
+        x, y = float(table.x_m), float(table.y_m)  # type: ignore[arg-type]
+        angle, distance = math.degrees(math.atan2(y, x)), math.hypot(x, y)
+    else:
+        given = [key for key in ("angle_deg", "distance_m", "x_m", "y_m") if getattr(table, key) is not None]
+        raise place.error(
+            None,
+            f"place the wheel with angle_deg and distance_m, or with x_m and y_m (given: {', '.join(given) or 'none'})",
+        )
+    rolling = angle + 90.0 if table.rolling_deg is None else table.rolling_deg
+    return Wheel(angle, distance, rolling, radius)
 
 
 __all__ = [

@@ -153,22 +153,67 @@ class RobotTable(Schema, frozen=True):
     name: Annotated[str, Meta(description="default: omni-<id>")] | None = None
 
 
-class KinematicsTable(Schema, frozen=True):
-    """``[kinematics]``: eq. 7 and the drive train (docs/wheel-geometry.md)."""
+class WheelTable(Schema, frozen=True):
+    """``[[kinematics.wheels]]``: one omni wheel, in the drives' order (docs/wheel-geometry.md).
+    Its place: ``angle_deg`` and ``distance_m``, or ``x_m`` and ``y_m``; the rest defaults to
+    ``[kinematics]``'s."""
 
-    wheel_distance_m: Annotated[float, Meta(gt=0.0, description="L_w, robot centre to each wheel [m]")]
+    angle_deg: (
+        Annotated[float, Meta(ge=-360.0, le=360.0, description="direction of its contact point [deg]")] | None
+    ) = None
+    distance_m: (
+        Annotated[float, Meta(ge=0.0, description="its contact point's distance from the centre [m]")] | None
+    ) = None
+    x_m: Annotated[float, Meta(description="its contact point, forward of the centre [m]")] | None = None
+    y_m: Annotated[float, Meta(description="its contact point, left of the centre [m]")] | None = None
+    rolling_deg: (
+        Annotated[
+            float,
+            Meta(
+                ge=-360.0,
+                le=360.0,
+                description="where a positive wheel speed drives the robot at the wheel (default: angle + 90°) [deg]",
+            ),
+        ]
+        | None
+    ) = None
+    radius_m: Annotated[float, Meta(gt=0.0, description="default: [kinematics] wheel_radius_m [m]")] | None = None
+    gear_ratio: Annotated[float, Meta(gt=0.0, description="default: [kinematics] gear_ratio")] | None = None
+    encoder_counts_per_turn: Annotated[int, Meta(ge=1, description="default: [kinematics]'s")] | None = None
+    sign: Annotated[Sign, Meta(description="-1 for a motor mounted the other way")] = 1
+
+
+class KinematicsTable(Schema, frozen=True):
+    """``[kinematics]``: eq. 7 and the drive train (docs/wheel-geometry.md): the paper's three
+    wheels (``wheel_distance_m``, ``wheel_angle_deg``, ``wheel_signs``) or any layout of n wheels
+    (``[[kinematics.wheels]]``)."""
+
     wheel_radius_m: Positive
     gear_ratio: Annotated[float, Meta(gt=0.0, description="motor turns per wheel turn")]
     encoder_counts_per_turn: Annotated[int, Meta(ge=1, description="per motor turn, after quadrature")]
     max_wheel_speed_rad_s: Positive
-    wheel_angle_deg: Annotated[
-        float, Meta(ge=-90.0, le=90.0, description="δ: wheel 1 rolls towards +δ, mounted at δ - 90° [deg]")
-    ] = 30.0
-    wheel_signs: Annotated[tuple[Sign, Sign, Sign], Meta(description="-1 for a motor mounted the other way")] = (
-        1,
-        1,
-        1,
-    )
+    wheel_distance_m: (
+        Annotated[float, Meta(gt=0.0, description="the paper's layout: L_w, robot centre to each wheel [m]")] | None
+    ) = None
+    wheel_angle_deg: (
+        Annotated[
+            float,
+            Meta(
+                ge=-90.0,
+                le=90.0,
+                description="the paper's layout: δ, wheel 1 rolls towards +δ, mounted at δ - 90° (default 30) [deg]",
+            ),
+        ]
+        | None
+    ) = None
+    wheel_signs: (
+        Annotated[tuple[Sign, Sign, Sign], Meta(description="the paper's layout: -1 for a motor mounted the other way")]
+        | None
+    ) = None
+    wheels: (
+        Annotated[tuple[WheelTable, ...], Meta(min_length=3, max_length=8, description="any layout, in drive order")]
+        | None
+    ) = None
 
 
 class ControlTable(Schema, frozen=True):
@@ -237,13 +282,19 @@ class DrivesTable(Schema, frozen=True):
         Meta(description="the drives' driver: epos4 (maxon EPOS4)"),
     ] = "epos4"
     can: Annotated[str, Meta(description="socketcan:IFACE or virtual:NAME")] = "socketcan:can0"
-    node_ids: Annotated[tuple[NodeId, NodeId, NodeId], Meta(description="CANopen node ids of wheels 1, 2, 3")] = (
-        1,
-        2,
-        3,
-    )
+    node_ids: (
+        Annotated[
+            tuple[NodeId, ...],
+            Meta(min_length=3, max_length=8, description="CANopen node ids of wheels 1 ... n (default: 1 ... n)"),
+        ]
+        | None
+    ) = None
     serial_numbers: (
-        Annotated[tuple[int, int, int], Meta(description="0x1018:4 of each drive, so swapped wiring is found")] | None
+        Annotated[
+            tuple[int, ...],
+            Meta(min_length=3, max_length=8, description="0x1018:4 of each drive, so swapped wiring is found"),
+        ]
+        | None
     ) = None
     heartbeat_timeout_ms: Annotated[
         int, Meta(ge=100, le=5000, description="a drive without the host's heartbeat this long stops by itself")
