@@ -55,6 +55,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import can
 import canopen
@@ -64,6 +65,7 @@ from numpy.typing import ArrayLike, NDArray
 from drivers import cia402
 from drivers.bus_monitor import BusMonitor
 from drivers.cia402 import State, state_of
+from drivers.cia402_requirements import requirement_problem
 from drivers.emcy import EmcyHistory, Emergency
 from drivers.epos_pdo import RX_PDO1, TX_PDO1, TX_PDO2
 from drivers.epos_settings import EposOptions, configuration, settings_problem
@@ -119,6 +121,9 @@ class EposBank:
             raise ValueError(f"CAN identifiers: {problems[0]}")
         if self.options.serial_numbers is not None and len(self.options.serial_numbers) != len(node_ids):
             raise ValueError(f"one serial number per drive, got {list(self.options.serial_numbers)}")
+        problem = requirement_problem(load_dictionary(self.options.dcf, node_ids[0]))
+        if problem is not None:  # before anything is sent
+            raise DriveError(f"drive dictionary {Path(self.options.dcf).name}: {problem}; refusing the drives")
         self.node_ids = tuple(node_ids)
         self._faults: list[DriveFault] = []
         self._warnings: list[str] = []
