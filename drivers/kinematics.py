@@ -352,18 +352,25 @@ class WheelGearing:
     def count(self) -> int:
         return len(self.signs)
 
+    @cached_property
+    def _arrays(self) -> tuple[NDArray, NDArray, NDArray]:
+        # (signs, gear ratios, increments per wheel turn), built once: these conversions run
+        # several times a cycle, and the tuples' conversion to arrays was most of their time.
+        gears = np.array(self.gear_ratios, dtype=float)
+        counts = np.array(self.encoder_counts, dtype=float) * gears
+        return _read_only(np.array(self.signs, dtype=float)), _read_only(gears), _read_only(counts)
+
     def motor_rpm(self, wheel_speeds: ArrayLike) -> NDArray:
         """Wheel angular speeds [rad/s] → motor speeds [rpm], with the per-wheel sign."""
-        speeds = np.asarray(wheel_speeds, dtype=float)
-        return speeds * np.asarray(self.signs) * np.asarray(self.gear_ratios) * 60.0 / (2.0 * math.pi)
+        signs, gears, _ = self._arrays
+        return np.asarray(wheel_speeds, dtype=float) * signs * gears * 60.0 / (2.0 * math.pi)
 
     def wheel_speeds(self, motor_rpm: ArrayLike) -> NDArray:
         """Motor speeds [rpm] → wheel angular speeds [rad/s], with the per-wheel sign."""
-        rpm = np.asarray(motor_rpm, dtype=float)
-        return rpm * np.asarray(self.signs) * 2.0 * math.pi / (60.0 * np.asarray(self.gear_ratios))
+        signs, gears, _ = self._arrays
+        return np.asarray(motor_rpm, dtype=float) * signs * 2.0 * math.pi / (60.0 * gears)
 
     def wheel_angles(self, encoder_counts: ArrayLike) -> NDArray:
         """Motor encoder positions [increments] → wheel angles [rad], with the per-wheel sign."""
-        counts = np.asarray(encoder_counts, dtype=float)
-        turns = counts / (np.asarray(self.encoder_counts, dtype=float) * np.asarray(self.gear_ratios))
-        return turns * np.asarray(self.signs) * 2.0 * math.pi
+        signs, _, per_wheel_turn = self._arrays
+        return np.asarray(encoder_counts, dtype=float) / per_wheel_turn * signs * 2.0 * math.pi

@@ -201,6 +201,10 @@ def test_gearing_round_trips_and_signs():
     rpm = gearing.motor_rpm(wheels)
     np.testing.assert_allclose(rpm, wheels * np.array([1, -1, 1]) * 12.0 * 60 / (2 * math.pi))
     np.testing.assert_allclose(gearing.wheel_speeds(rpm), wheels)
+    # The same arithmetic, in the same order, as the one-gear formula: the same bits.
+    assert np.array_equal(rpm, wheels * np.array([1.0, -1.0, 1.0]) * 12.0 * 60.0 / (2.0 * math.pi))
+    counts = np.array([12345.0, -2345.0, 7.0])
+    assert np.array_equal(gearing.wheel_angles(counts), counts / (2000 * 12.0) * np.array([1, -1, 1]) * 2.0 * math.pi)
     # One wheel turn is gear_ratio × counts increments.
     np.testing.assert_allclose(gearing.wheel_angles([24000, 24000, -12000]), [2 * math.pi, -2 * math.pi, -math.pi])
 
