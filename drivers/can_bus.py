@@ -6,7 +6,10 @@ Specs:
   policy belong to the operating system (``ip link`` or systemd-networkd, see ``deploy/``),
   not to this program.
 * ``virtual:<name>``: python-can's in-process virtual bus; every bus opened on the same name in
-  one process sees the others' frames (how the simulated drives and the driver meet).
+  one process sees the others' frames (how the simulated drives and the driver meet). Opened as
+  :class:`CopyingVirtualBus`: each receiver gets its own copy of a frame, made without
+  ``copy.deepcopy`` (7.5 µs a frame there, 1.6 µs here; a simulated robot sends about 500
+  frames a second).
 * ``None`` or ``""``: python-can's own configuration (``CAN_INTERFACE``/``CAN_CHANNEL``
   environment variables, ``~/.canrc``, ``can.ini``), as python-can documents it.
 
@@ -17,10 +20,14 @@ format python-can knows by extension.
 
 from __future__ import annotations
 
+import copy
 import logging
+import queue
+import time
 from pathlib import Path
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +48,32 @@ def parse_spec(spec: str) -> tuple[str, str]:
     return interface, channel
 
 
+class CopyingVirtualBus(VirtualBus):
+    """python-can's virtual bus whose :meth:`send` copies a frame for each receiver as python-can
+    does (its own data buffer, timestamp, channel and ``is_rx``), but with ``copy.copy`` and a
+    new ``bytearray`` instead of ``copy.deepcopy``. It shares python-can's channels: a plain
+    ``can.Bus(interface="virtual")`` on the same name sees its frames and it theirs."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        all_sent = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            msg_copy = copy.copy(msg)
+            msg_copy.data = bytearray(msg.data)
+            msg_copy.timestamp = timestamp
+            msg_copy.channel = self.channel_id
+            msg_copy.is_rx = bus_queue is not self.queue
+            try:
+                bus_queue.put(msg_copy, block=True, timeout=timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
+
+
 def open_bus(spec: str | None, *, receive_own_messages: bool = False) -> can.BusABC:
     """A python-can bus for ``spec`` (see the module docstring)."""
     try:
@@ -48,7 +81,7 @@ def open_bus(spec: str | None, *, receive_own_messages: bool = False) -> can.Bus
             return can.Bus()
         interface, channel = parse_spec(spec)
         if interface == "virtual":
-            return can.Bus(interface="virtual", channel=channel, receive_own_messages=receive_own_messages)
+            return CopyingVirtualBus(channel=channel, receive_own_messages=receive_own_messages)
         return can.Bus(interface="socketcan", channel=channel, receive_own_messages=receive_own_messages)
     except BusError:
         raise

@@ -225,6 +225,34 @@ def test_bus_specs():
             open_bus("socketcan:vcan0")
 
 
+def test_a_virtual_bus_gives_each_receiver_its_own_frame_as_python_can_does():
+    """open_bus's virtual bus copies without deepcopy: each receiver's frame has its own data
+    (the sender may reuse its buffer), the sending bus's channel, a fresh timestamp and is_rx; a
+    plain python-can virtual bus on the same channel exchanges frames with it both ways."""
+    channel = uuid.uuid4().hex
+    ours, other, third = open_bus(f"virtual:{channel}"), open_bus(f"virtual:{channel}"), None
+    try:
+        third = can.Bus(interface="virtual", channel=channel)
+        frame = can.Message(arbitration_id=0x181, data=bytearray(b"\x01\x02\x03"), is_extended_id=False)
+        before = time.time()
+        ours.send(frame)
+        frame.data[0] = 0xFF  # the sender reuses its buffer at once
+        received = [bus.recv(timeout=1.0) for bus in (other, third)]
+        for message in received:
+            assert message is not None and message is not frame
+            assert bytes(message.data) == b"\x01\x02\x03" and message.arbitration_id == 0x181
+            assert message.is_rx and message.channel == channel and message.timestamp >= before
+        assert received[0].data is not received[1].data
+        assert ours.recv(timeout=0.05) is None  # not its own frames (receive_own_messages off)
+        third.send(can.Message(arbitration_id=0x701, data=b"\x05", is_extended_id=False))
+        back = ours.recv(timeout=1.0)
+        assert back is not None and back.arbitration_id == 0x701 and bytes(back.data) == b"\x05"
+    finally:
+        for bus in (ours, other, third):
+            if bus is not None:
+                bus.shutdown()
+
+
 def test_traffic_can_be_recorded_in_a_candump_log(tmp_path):
     channel = uuid.uuid4().hex
     log_file = tmp_path / "traffic.log"
