@@ -121,9 +121,6 @@ class EposBank:
             raise ValueError(f"CAN identifiers: {problems[0]}")
         if self.options.serial_numbers is not None and len(self.options.serial_numbers) != len(node_ids):
             raise ValueError(f"one serial number per drive, got {list(self.options.serial_numbers)}")
-        problem = requirement_problem(load_dictionary(self.options.dcf, node_ids[0]))
-        if problem is not None:  # before anything is sent
-            raise DriveError(f"drive dictionary {Path(self.options.dcf).name}: {problem}; refusing the drives")
         self.node_ids = tuple(node_ids)
         self._faults: list[DriveFault] = []
         self._warnings: list[str] = []
@@ -137,6 +134,10 @@ class EposBank:
         self._sdo_stopped: set[int] = set()
         self._last_heartbeat = 0.0
         self._rebuild(bus)
+        # The dictionary the nodes were just given, checked before anything is sent.
+        problem = requirement_problem(self.nodes[self.node_ids[0]].object_dictionary)
+        if problem is not None:
+            raise DriveError(f"drive dictionary {Path(self.options.dcf).name}: {problem}; refusing the drives")
 
     # -- bus callbacks ------------------------------------------------------------------------
     def _on_heartbeat(self, node_id: int, state: int) -> None:
