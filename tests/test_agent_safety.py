@@ -172,8 +172,12 @@ def leader_waits_while_the_follower_stops(tmp_path, fault: str, state: str, leas
     output, _ = run_with_a_follower_fault(tmp_path, 16.0, fault)
     assert f"waiting for follower 1 {state}" in output, output
     follower_log = rows(tmp_path, 1)
-    ran = next(row["t"] for row in follower_log if row["state"] == "running")
-    stopped = [row["t"] for row in follower_log if row["state"] == state and row["t"] > ran]
+    ran = next(i for i, row in enumerate(follower_log) if row["state"] == "running")
+    # The first stretch in ``state`` after it ran: the follower's run may end after the leader's,
+    # waiting for it again in its last rows, which belong to no fault.
+    start = next(i for i in range(ran, len(follower_log)) if follower_log[i]["state"] == state)
+    end = next((i for i in range(start, len(follower_log)) if follower_log[i]["state"] != state), len(follower_log))
+    stopped = [row["t"] for row in follower_log[start:end]]
     assert stopped and stopped[-1] - stopped[0] > least_s, stopped
     log = rows(tmp_path, 0)
     during = [row for row in log if stopped[0] + 1.0 <= row["t"] <= stopped[-1]]
