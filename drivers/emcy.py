@@ -3,7 +3,8 @@
 An EMCY frame (COB-ID 0x80 + node id) carries the error code (2 bytes, little endian), the error
 register 0x1001 (1 byte) and 5 manufacturer-specific bytes, 8 bytes in all (CiA 301). Error code
 0x0000 means "error reset or no error". The driver receives them through canopen's EMCY
-consumer; what each code means and whether it is a warning is :mod:`drivers.epos4_errors`.
+consumer; what each code means and whether it is a warning is the drive's error table
+(:mod:`drivers.epos4_errors` for the EPOS4, :mod:`drivers.cia301_errors` for any other drive).
 """
 
 from __future__ import annotations
@@ -11,25 +12,30 @@ from __future__ import annotations
 import math
 import struct
 from collections import Counter
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
-from drivers.epos4_errors import lookup
+from drivers import epos4_errors
+from drivers.cia301_errors import DeviceError
 
 EMCY_LENGTH = 8
 
 
 @dataclass(frozen=True)
 class Emergency:
-    """One EMCY message from a node."""
+    """One EMCY message from a node; ``table`` names its codes (the drive's own error table) and
+    ``device`` what the node is called in messages ("EPOS node")."""
 
     node_id: int
     code: int
     register: int
     data: bytes
+    table: Callable[[int], DeviceError] = field(default=epos4_errors.lookup, compare=False)
+    device: str = field(default="EPOS node", compare=False)
 
     @property
     def name(self) -> str:
-        return "no error" if self.is_reset else lookup(self.code).name
+        return "no error" if self.is_reset else self.table(self.code).name
 
     @property
     def is_reset(self) -> bool:
@@ -37,10 +43,11 @@ class Emergency:
 
     @property
     def is_warning(self) -> bool:
-        return not self.is_reset and lookup(self.code).is_warning
+        return not self.is_reset and self.table(self.code).is_warning
 
     def __str__(self) -> str:
-        return f"EPOS node {self.node_id}: EMCY 0x{self.code:04X} {self.name} (error register 0x{self.register:02X})"
+        code, register = f"0x{self.code:04X}", f"0x{self.register:02X}"
+        return f"{self.device} {self.node_id}: EMCY {code} {self.name} (error register {register})"
 
 
 def encode_emergency(code: int, register: int, data: bytes = b"") -> bytes:

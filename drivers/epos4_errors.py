@@ -18,36 +18,25 @@ same table for their reactions, so both read one source.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from drivers.cia301_errors import (  # the row and its letters are CiA 301's, shared with other drives
+    ABORT_CONNECTION,
+    COMMUNICATION,
+    CURRENT,
+    DEVICE_PROFILE,
+    FAULT_REACTION,
+    GENERIC,
+    MOTION,
+    NO_SECURE_MOVEMENT,
+    TEMPERATURE,
+    VOLTAGE,
+    WARNING,
+    DeviceError,
+)
 
-# Error register 0x1001 bits (CiA 301).
-GENERIC = 0x01
-CURRENT = 0x02
-VOLTAGE = 0x04
-TEMPERATURE = 0x08
-COMMUNICATION = 0x10
-DEVICE_PROFILE = 0x20
-MOTION = 0x80
-
-NO_SECURE_MOVEMENT = "d"
-FAULT_REACTION = "f"
-ABORT_CONNECTION = "a"
-WARNING = "w"
-
-
-@dataclass(frozen=True)
-class DeviceError:
-    """One row of maxon's table; ``first``..``last`` is a range of codes with one meaning."""
-
-    first: int
-    last: int
-    name: str
-    register: int
-    reaction: str
-
-    @property
-    def is_warning(self) -> bool:
-        return self.reaction == WARNING
+__all__ = [
+    "ABORT_CONNECTION", "COMMUNICATION", "CURRENT", "DEVICE_ERRORS", "DEVICE_PROFILE", "FAULT_REACTION",
+    "GENERIC", "MOTION", "NO_SECURE_MOVEMENT", "TEMPERATURE", "VOLTAGE", "WARNING", "DeviceError", "lookup",
+]  # fmt: skip
 
 
 def _rows() -> tuple[DeviceError, ...]:

@@ -1,5 +1,6 @@
 """The EPOS4's settings: the driver's options, what bring-up writes, and the check of what the
-drive keeps itself (step 2 of :mod:`drivers.epos`'s bring-up).
+drive keeps itself (step 2 of :mod:`drivers.epos`'s bring-up), on maxon's objects beside the
+standard ones (:mod:`drivers.cia402_settings` is the same for any CiA 402 drive).
 
 Pure: the writes are a table of (index, subindex, value), the check reads through the callable
 it is given, so both are tested without a bus, and the writes against maxon's own dictionary.
@@ -9,66 +10,29 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from drivers import cia402
+from drivers.cia402_settings import DriveOptions, serial_problem
 from drivers.epos_pdo import pdo_writes
-from drivers.identifiers import HOST_NODE_ID
-from drivers.kinematics import WheelGearing
 
 DEFAULT_DCF = Path(__file__).resolve().parent / "data" / "epos4_50_15_node1.dcf"
 """The EPOS4 object dictionary published by maxon (BSD-3, see drivers/data/LICENSE.epos4-dcf)."""
 
 
 @dataclass(frozen=True)
-class EposOptions:
-    """Everything the driver needs besides the bus; every option has a default.
+class EposOptions(DriveOptions):
+    """The options of :class:`drivers.cia402_settings.DriveOptions` (every one has a default
+    here): the drives' dictionary is maxon's DCF unless the robot file names another, and the
+    velocity unit is rpm, which the bring-up checks in 0x60A9."""
 
-    Attributes:
-        gearing: wheel ↔ motor conversions (gear ratio, encoder increments, per-wheel sign).
-        max_wheel_speed: wheel speed limit [rad/s], written as 0x607F.
-        acceleration: profile acceleration and deceleration of the wheels [rad/s²].
-        quick_stop_deceleration: wheel deceleration on a quick stop [rad/s²].
-        host_id: the host's node id for its heartbeat (0x700 + host_id).
-        host_listen_window: how long a bring-up listens, at the least, for anyone else sending
-            the host's heartbeat before it configures the drives [s] (a sender with a longer
-            period is caught while commanding: a fault).
-        host_heartbeat_period: the shortest time between two host heartbeats [s]; they are sent
-            by ``set_wheel_speeds``, so only while the control loop runs.
-        drive_heartbeat_ms: the drives' heartbeat period (0x1017) [ms].
-        consumer_timeout_ms: how long a drive waits for the host's heartbeat (0x1016) [ms].
-        drive_timeout: how long the host waits for a drive's heartbeat [s].
-        feedback_timeout: the oldest TxPDO of a drive accepted while commanding [s].
-        boot_timeout: wait for boot-up messages and for NMT operational [s].
-        state_timeout: wait for each CiA 402 transition, and for standstill [s].
-        sdo_timeout: SDO response timeout [s].
-        fault_reset_attempts: bounded retries of a drive's fault reset.
-        serial_numbers: 0x1018:04 expected of each drive, in node order (None: not checked).
-        check_settings: check the drive's own settings at start (module docstring, step 2).
-            False only for a commissioning tool that reads and reports them itself
-            (``omni-calibrate wheels``); the agent always checks.
-        dcf: the object dictionary of the drives.
-    """
+    dcf: Path | None = DEFAULT_DCF
 
-    gearing: WheelGearing = field(default_factory=lambda: WheelGearing.uniform(12.0, 2000))
-    max_wheel_speed: float = 40.0
-    acceleration: float = 100.0
-    quick_stop_deceleration: float = 200.0
-    host_id: int = HOST_NODE_ID
-    host_listen_window: float = 0.3
-    host_heartbeat_period: float = 0.05
-    drive_heartbeat_ms: int = 100
-    consumer_timeout_ms: int = 250
-    drive_timeout: float = 0.25
-    feedback_timeout: float = 0.25
-    boot_timeout: float = 2.0
-    state_timeout: float = 1.0
-    sdo_timeout: float = 0.5
-    fault_reset_attempts: int = 3
-    serial_numbers: tuple[int, ...] | None = None
-    check_settings: bool = True
-    dcf: Path = DEFAULT_DCF
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.velocity_unit != "rpm":
+            raise ValueError(f"the EPOS4 backend works in rpm (0x60A9), not velocity_unit {self.velocity_unit!r}")
 
 
 def configuration(options: EposOptions, position: int = 0) -> list[tuple[int, int, int]]:
@@ -141,11 +105,4 @@ def settings_problem(
     too_fast = [f"{name} {writes[(index, 0)]}" for index, name in ramps if writes[(index, 0)] > acceleration]
     if problem is None and too_fast:
         problem = f"0x60C5 max acceleration is {acceleration} rpm/s, below the configured {', '.join(too_fast)} rpm/s"
-    if problem is None and o.serial_numbers is not None:
-        serial, expected = read(cia402.IDENTITY, 4), o.serial_numbers[position]
-        if serial != expected:
-            problem = (
-                f"serial number {serial}, the robot file's serial_numbers expect {expected} at this node "
-                "(a swapped cable, a wrong node id or a replaced drive?)"
-            )
-    return problem
+    return problem if problem is not None else serial_problem(o, read, position)

@@ -1,7 +1,8 @@
 """The seam between the agent and its wheel drives: one protocol, its records, the backends by name.
 
 The agent, ``omni-doctor`` and ``omni-calibrate`` talk to :class:`WheelDrives` only; a backend
-(today the maxon EPOS4, :class:`drivers.epos.EposBank`) is chosen by the robot file's
+(the maxon EPOS4, :class:`drivers.epos.EposBank`, or any CiA 402 drive described by its own
+EDS, :class:`drivers.cia402_drives.Cia402Bank`) is chosen by the robot file's
 ``[drives] backend`` from :data:`BACKENDS`, as python-can picks an interface by name. The
 simulated drives (:mod:`drivers.sim`) are not a backend: they stand on the other side of the
 bus, and the agent's backend talks to them as it would to real drives.
@@ -89,16 +90,18 @@ class DriveIdentity:
     Attributes:
         node_id: its CANopen node id.
         vendor, product, serial: 0x1018:01, :02 and :04.
-        increments_per_turn: its encoder's increments per motor turn.
+        increments_per_turn: its encoder's increments per motor turn; None when the drive has no
+            object that says (then only the turning wheel checks it).
         resolution_object, resolution_name: the object the drive keeps that in, and its name
-            (the EPOS4's "0x3000:05", "main sensor resolution").
+            (the EPOS4's "0x3000:05", "main sensor resolution"; CiA 402's "0x608F", "position
+            encoder resolution").
     """
 
     node_id: int
     vendor: int
     product: int
     serial: int
-    increments_per_turn: int
+    increments_per_turn: int | None
     resolution_object: str
     resolution_name: str
 
@@ -153,7 +156,7 @@ class WheelDrives(Protocol):
 
 
 # The backends by the name the robot file gives them: "module:class", imported when chosen.
-BACKENDS = {"epos4": "drivers.epos:EposBank"}
+BACKENDS = {"epos4": "drivers.epos:EposBank", "cia402": "drivers.cia402_drives:Cia402Bank"}
 
 
 def open_wheel_drives(backend: str, bus: can.BusABC, node_ids: Sequence[int], **options) -> WheelDrives:

@@ -431,12 +431,16 @@ def _check_wheels(args, robot, drives, bus, camera: _GroundCamera | None) -> int
         for wheel, drive in enumerate(bank.identities(), start=1):
             serials[drive.node_id] = drive.serial
             resolution = drive.increments_per_turn
+            said = (
+                f"{drive.resolution_name} {resolution} increments per turn ({drive.resolution_object})"
+                if resolution is not None
+                else "no encoder resolution in its dictionary (the spin below measures it)"
+            )
             print(
                 f"  wheel {wheel}: node {drive.node_id}, vendor 0x{drive.vendor:08X}, product 0x{drive.product:08X}, "
-                f"serial {drive.serial}, {drive.resolution_name} {resolution} increments per turn "
-                f"({drive.resolution_object})"
+                f"serial {drive.serial}, {said}"
             )
-            if resolution != gearing.encoder_counts[wheel - 1]:
+            if resolution is not None and resolution != gearing.encoder_counts[wheel - 1]:
                 problems.append(
                     f"wheel {wheel}: the drive's {drive.resolution_object} {drive.resolution_name} is {resolution} "
                     f"increments per turn, the robot file's [kinematics] says {gearing.encoder_counts[wheel - 1]}"
