@@ -73,6 +73,9 @@ _CLASSES = (
 )
 # The few codes CiA 301 and 402 name one by one (their classes say the rest).
 _NAMED = {
+    0x2310: "continuous overcurrent",
+    0x3210: "DC link overvoltage",
+    0x3220: "DC link undervoltage",
     0x8110: "CAN overrun (objects lost)",
     0x8120: "CAN in error passive mode",
     0x8130: "life guard or heartbeat error",

@@ -77,6 +77,7 @@ from drivers.epos_pdo import RX_PDO1, TX_PDO1, TX_PDO2
 from drivers.faults import DriveFault
 from drivers.identifiers import identifier_problems
 from drivers.object_dictionary import load_dictionary
+from drivers.velocity_check import FACTOR, WINDOW_S, VelocityAgreement
 from drivers.wheel_drives import DriveError, DriveIdentity, DriveInspection, WheelFeedback
 
 log = logging.getLogger(__name__)
@@ -103,7 +104,8 @@ def _without_node(exc: DriveError, device: str, node_id: int) -> str:
 class _DriveState:
     """What the host knows of one drive (updated from the bus thread)."""
 
-    def __init__(self) -> None:
+    def __init__(self, agreement: VelocityAgreement) -> None:
+        self.agreement = agreement  # its reported speed against its encoder
         self.statusword = 0
         self.counts = 0  # cumulative, unwrapped
         self.raw_counts: int | None = None
@@ -143,6 +145,8 @@ class Cia402Bank:
         # The drives' velocity units per motor rpm, in wheel order (1.0 for drives in rpm).
         self._units_per_rpm = np.array([self.options.units_per_rpm(i) for i in range(len(self.node_ids))])
         self._per_rpm = dict(zip(self.node_ids, self._units_per_rpm.tolist(), strict=True))
+        counts = self.options.gearing.encoder_counts
+        self._increments_per_rpm_s = {node_id: counts[i] / 60.0 for i, node_id in enumerate(self.node_ids)}
         self._faults: list[DriveFault] = []
         self._warnings: list[str] = []
         self._lock = threading.Lock()
@@ -220,8 +224,24 @@ class Cia402Bank:
             drive.stamp = time.monotonic()
 
     def _on_tpdo2(self, node_id: int, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) == TX_PDO2.size:
-            (self._drives[node_id].velocity,) = struct.unpack(TX_PDO2.format, bytes(data))
+        if len(data) != TX_PDO2.size:
+            return
+        drive = self._drives[node_id]
+        (drive.velocity,) = struct.unpack(TX_PDO2.format, bytes(data))
+        if not self._commanding or self._stopped:
+            drive.agreement.reset()
+            return
+        increments_per_s = drive.velocity / self._per_rpm[node_id] * self._increments_per_rpm_s[node_id]
+        ratio = drive.agreement.sample(time.monotonic(), drive.counts, increments_per_s)
+        if ratio is not None:
+            self._record(DriveFault(node_id, "velocity", self._disagreement_text(node_id, ratio)))
+
+    def _disagreement_text(self, node_id: int, ratio: float) -> str:
+        unit = self.options.velocity_unit
+        return (
+            f"{self.DEVICE} {node_id}: its speed 0x606C says {ratio:.3g} × what its encoder 0x6064 turned over "
+            f"{WINDOW_S:g} s (more than {FACTOR:g}× apart): is velocity_unit = {unit!r} the drive's unit?"
+        )
 
     def _record(self, fault: DriveFault) -> None:
         """A fault: recorded once, and all wheels quick-stopped at once."""
@@ -824,7 +844,11 @@ class Cia402Bank:
         self.bus = bus
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1
-        self._drives = {node_id: _DriveState() for node_id in self.node_ids}
+        counts = self.options.gearing.encoder_counts
+        self._drives = {
+            node_id: _DriveState(VelocityAgreement(min_increments=counts[i] / 8.0))
+            for i, node_id in enumerate(self.node_ids)
+        }
         self.nodes = {}
         for node_id in self.node_ids:
             node = self.network.add_node(node_id, load_dictionary(self.dcf, node_id))

@@ -12,7 +12,8 @@ class DriveFault:
     Attributes:
         node_id: the drive's node id, or None for the bus itself.
         kind: "emcy", "fault", "state", "nmt", "feedback", "heartbeat", "malformed", "bus",
-            "identifier" (someone else sends the host's heartbeat) or "setpoint" (a non-finite one).
+            "identifier" (someone else sends the host's heartbeat), "setpoint" (a non-finite one) or
+            "velocity" (its reported speed disagrees with its encoder: a wrong velocity unit).
         message: one line naming the drive and the cause.
         code: the EMCY error code, for kind "emcy".
     """

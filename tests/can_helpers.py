@@ -25,9 +25,11 @@ import pytest
 
 from drivers import cia402
 from drivers.can_bus import open_bus
+from drivers.cia402_drives import Cia402Bank
 from drivers.epos import EposBank
 from drivers.epos_settings import DEFAULT_DCF
 from drivers.kinematics import WheelGearing
+from drivers.sim import GENERIC_EDS, SimulatedDrives
 
 VCAN = Path("/sys/class/net/vcan0").exists()
 SLOWNESS = max(1.0, float(os.environ.get("OMNI_SLOWNESS", "1")))
@@ -56,6 +58,25 @@ RIG_TIMEOUTS = dict(
 )
 
 
+# The drive backends every drive hazard runs on: maxon's EPOS4 (its DCF, rpm), and a generic CiA
+# 402 drive (the generic EDS of drivers/data/, velocities in encoder increments per second, so
+# that the unit conversion is exercised too).
+DRIVE_MODELS = ("epos4", "cia402")
+GENERIC_UNIT = "increments_per_s"
+
+
+def new_bank(model: str, bus: can.BusABC, **options) -> Cia402Bank:
+    """The driver of drive ``model`` (a key of :data:`DRIVE_MODELS`) on ``bus``, not started."""
+    if model == "epos4":
+        return EposBank(bus, **options)
+    return Cia402Bank(bus, **{"dcf": GENERIC_EDS, "velocity_unit": GENERIC_UNIT, **options})
+
+
+def new_drives(model: str, bus: can.BusABC, **options) -> SimulatedDrives:
+    """Simulated drives of ``model`` on ``bus``, not started."""
+    return SimulatedDrives(bus, model=model, velocity_unit=GENERIC_UNIT, **options)
+
+
 def new_spec(kind: str) -> str:
     return f"virtual:{uuid.uuid4().hex}" if kind == "virtual" else "socketcan:vcan0"
 
@@ -73,7 +94,7 @@ def wait_until(condition, timeout: float = 2.0, period: float = 0.01, action=Non
     return condition()
 
 
-def drive_for(bank: EposBank, speeds, seconds: float, period: float = 0.01) -> None:
+def drive_for(bank: Cia402Bank, speeds, seconds: float, period: float = 0.01) -> None:
     """A control loop: ``read()`` and ``set_wheel_speeds(speeds)`` every ``period`` for ``seconds``."""
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -82,7 +103,7 @@ def drive_for(bank: EposBank, speeds, seconds: float, period: float = 0.01) -> N
         time.sleep(period)
 
 
-def reaches(bank: EposBank, speeds, timeout: float = 1.0) -> bool:
+def reaches(bank: Cia402Bank, speeds, timeout: float = 1.0) -> bool:
     """Drive at ``speeds`` [rad/s] until the feedback is within 2 % of them (True), for at most
     ``timeout`` (times :data:`SLOWNESS`): a fixed time at speed would depend on the loop's pace."""
 
@@ -96,7 +117,7 @@ def standstill(drives, threshold_rpm: float = 5.0) -> bool:
     return bool(np.all(np.abs(drives.motor_velocities()) < threshold_rpm))
 
 
-def crash(bank: EposBank) -> None:
+def crash(bank: Cia402Bank) -> None:
     """The host process dies: no close(), nothing more on the bus from it (periodic tasks included)."""
     bank.bus.stop_all_periodic_tasks()
     if bank.network.notifier is not None:
@@ -115,9 +136,11 @@ class ForeignMaster:
         self.network.connect()
         self._nodes: dict[int, canopen.RemoteNode] = {}
 
-    def node(self, node_id: int) -> canopen.RemoteNode:
+    def node(self, node_id: int, dcf: Path = DEFAULT_DCF) -> canopen.RemoteNode:
+        """A RemoteNode for ``node_id`` described by ``dcf`` (maxon's unless told another; the
+        first call for a node decides)."""
         if node_id not in self._nodes:
-            node = self.network.add_node(node_id, str(DEFAULT_DCF))
+            node = self.network.add_node(node_id, str(dcf))
             node.sdo.RESPONSE_TIMEOUT = scaled(0.5)  # canopen's default: 0.3 s
             self._nodes[node_id] = node
         return self._nodes[node_id]

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import pytest
-from can_helpers import BUS_KINDS, GEARING, RIG_TIMEOUTS, ForeignMaster, new_spec
+from can_helpers import BUS_KINDS, DRIVE_MODELS, GEARING, RIG_TIMEOUTS, ForeignMaster, new_bank, new_drives, new_spec
 from vm import guest
 
 from drivers.can_bus import open_bus
-from drivers.epos import EposBank
-from drivers.sim import SimulatedDrives
 from robot_agent.config.formation_file import paper_formation
 from robot_agent.geometry import Formation, Path
 
@@ -40,13 +38,33 @@ def buses(bus_spec):
     host_bus.shutdown()
 
 
-@pytest.fixture
-def rig(buses):
-    """Simulated drives and a started driver; everything closed afterwards."""
+@pytest.fixture(params=DRIVE_MODELS)
+def drive_model(request) -> str:
+    """A drive backend and its simulated drive: the maxon EPOS4, or a generic CiA 402 drive."""
+    return request.param
+
+
+def _rig(buses, model: str):
     drive_bus, host_bus = buses
-    drives = SimulatedDrives(drive_bus).start()
-    bank = EposBank(host_bus, gearing=GEARING, **RIG_TIMEOUTS)
+    drives = new_drives(model, drive_bus).start()
+    bank = new_bank(model, host_bus, gearing=GEARING, **RIG_TIMEOUTS)
     bank.start()
+    return drives, bank
+
+
+@pytest.fixture
+def rig(buses, drive_model):
+    """Simulated drives and a started driver, of each backend; everything closed afterwards."""
+    drives, bank = _rig(buses, drive_model)
+    yield drives, bank
+    bank.close()
+    drives.close()
+
+
+@pytest.fixture
+def epos_rig(buses):
+    """The rig with EPOS4 drives only: for what only maxon's drives have (0x2200, warning EMCYs)."""
+    drives, bank = _rig(buses, "epos4")
     yield drives, bank
     bank.close()
     drives.close()

@@ -15,7 +15,18 @@ import can
 import canopen
 import numpy as np
 import pytest
-from can_helpers import GEARING, VCAN, drive_for, reaches, scaled, standstill, wait_until
+from can_helpers import (
+    GEARING,
+    RIG_TIMEOUTS,
+    VCAN,
+    drive_for,
+    new_bank,
+    new_drives,
+    reaches,
+    scaled,
+    standstill,
+    wait_until,
+)
 
 from drivers.can_bus import BusError, open_bus, open_logged_bus, parse_spec
 from drivers.epos import EposBank
@@ -81,7 +92,7 @@ def test_overcurrent_emcy_stops_all_wheels_and_is_reported(rig):
     drives.inject_overcurrent(2)
     assert wait_until(lambda: any(f.code == 0x2310 for f in bank.read().faults), 1.0)
     fault = next(f for f in bank.read().faults if f.code == 0x2310)
-    assert fault.node_id == 2 and "overcurrent" in fault.message
+    assert fault.node_id == 2 and "EMCY 0x2310" in fault.message
     # Whatever is asked, the wheels stop and stay stopped (polled: the quick-stop ramp takes
     # longer than a fixed 0.3 s in the emulated guest).
     assert wait_until(
@@ -357,8 +368,9 @@ def test_the_sync_can_be_sent_after_the_setpoints(rig, monkeypatch):
     assert 0x080 in sent and sent.index(0x080) > max(sent.index(i) for i in (0x201, 0x202, 0x203))
 
 
-def test_the_supply_voltage_is_read_from_the_drives_and_sags_with_load(rig):
-    drives, bank = rig
+def test_the_supply_voltage_is_read_from_the_drives_and_sags_with_load(epos_rig):
+    """The EPOS4's 0x2200:01 (a generic drive without 0x6079 says nothing: the next test)."""
+    drives, bank = epos_rig
     at_rest = bank.supply_voltage()
     assert at_rest is not None and 23.9 <= at_rest <= 24.0  # 24 V behind 0.2 Ω at the idle 0.2 A
     target = np.array([30.0, 30.0, 30.0])  # rad/s: 3440 rpm per motor at the rig's gearing
@@ -375,10 +387,24 @@ def test_the_supply_voltage_is_read_from_the_drives_and_sags_with_load(rig):
     bank.set_wheel_speeds(np.zeros(3))
 
 
-def test_a_supply_reading_in_another_unit_is_refused_not_taken(rig):
+def test_a_supply_reading_in_another_unit_is_refused_not_taken(epos_rig):
     """0x2200:01 is read in 0.1 V; a drive that reported mV would read 240 V for a 24 V supply:
     above the EPOS4's highest overvoltage limit (58 V) it is no reading at all."""
-    drives, bank = rig
+    drives, bank = epos_rig
     for node in drives.nodes.values():
         node._supply_voltage = lambda: 2400.0  # 24 000 in 0.1 V units: what 24 V in mV would look like
     assert bank.supply_voltage() is None
+
+
+def test_a_generic_drive_without_a_supply_object_reports_no_voltage(buses):
+    """The generic drive's EDS has no 0x6079 DC link voltage: the supply is unknown (None, which
+    the supply watch reports as such), never a number made up from another object."""
+    drive_bus, host_bus = buses
+    drives = new_drives("cia402", drive_bus).start()
+    bank = new_bank("cia402", host_bus, gearing=GEARING, **RIG_TIMEOUTS)
+    try:
+        bank.start()
+        assert bank.supply_voltage() is None
+    finally:
+        bank.close()
+        drives.close()

@@ -18,7 +18,18 @@ import uuid
 import can
 import numpy as np
 import pytest
-from can_helpers import GEARING, RIG_TIMEOUTS, crash, drive_for, reaches, scaled, standstill, wait_until
+from can_helpers import (
+    GEARING,
+    RIG_TIMEOUTS,
+    crash,
+    drive_for,
+    new_bank,
+    new_drives,
+    reaches,
+    scaled,
+    standstill,
+    wait_until,
+)
 
 from drivers import cia402
 from drivers.can_bus import open_bus
@@ -44,11 +55,11 @@ def fault_of(bank: EposBank, node_id: int, kind: str | None = None):
 
 
 # -- start and the host heartbeat ---------------------------------------------------------------
-def test_a_restart_after_a_crash_at_speed_turns_nothing_until_a_setpoint(bus_spec):
+def test_a_restart_after_a_crash_at_speed_turns_nothing_until_a_setpoint(bus_spec, drive_model):
     drive_bus = open_bus(bus_spec)
-    drives = SimulatedDrives(drive_bus).start()
-    first = EposBank(open_bus(bus_spec), gearing=GEARING, **RIG_TIMEOUTS)
-    second = EposBank(open_bus(bus_spec), gearing=GEARING, **RIG_TIMEOUTS)
+    drives = new_drives(drive_model, drive_bus).start()
+    first = new_bank(drive_model, open_bus(bus_spec), gearing=GEARING, **RIG_TIMEOUTS)
+    second = new_bank(drive_model, open_bus(bus_spec), gearing=GEARING, **RIG_TIMEOUTS)
     try:
         first.start()
         drive_for(first, [10.0, 10.0, 10.0], 0.3)
@@ -70,15 +81,15 @@ def test_a_restart_after_a_crash_at_speed_turns_nothing_until_a_setpoint(bus_spe
         drive_bus.shutdown()
 
 
-def test_start_acts_only_on_frames_that_arrive_after_it(bus_spec, master):
+def test_start_acts_only_on_frames_that_arrive_after_it(bus_spec, master, drive_model):
     """The driver's bus was opened long before start() (the agent builds its hardware, then
     waits seconds for the fleet clock): its socket queued the drives' boot-ups from their power-on
     and an earlier master's SDO traffic. Before, start() took those boot-ups for the answer to its
     own NMT reset and read the old SDO responses as answers to its own requests ("Unexpected
     response 0x43"); a restart after a crash failed that way on vcan0."""
     drive_bus, host_bus = open_bus(bus_spec), open_bus(bus_spec)
-    bank = EposBank(host_bus, gearing=GEARING, **RIG_TIMEOUTS)
-    drives = SimulatedDrives(drive_bus).start()
+    bank = new_bank(drive_model, host_bus, gearing=GEARING, **RIG_TIMEOUTS)
+    drives = new_drives(drive_model, drive_bus).start()
     statusword_read = bytes([0x43, 0x41, 0x60, 0x00, 0x37, 0x06, 0x00, 0x00])  # someone's upload of 0x6041
     for boot_ups in (False, True, False):  # old SDO traffic, the drives rebooting (power cycled), more traffic
         for _ in range(1000):
@@ -227,22 +238,78 @@ def test_a_settings_mismatch_refuses_the_start_in_one_line(buses, change, messag
         drives.close()
 
 
-def test_a_swapped_drive_is_refused_by_its_serial_number(buses):
+def test_a_generic_drive_whose_encoder_resolution_differs_is_refused_in_one_line(buses):
+    """A generic drive keeps its resolution in 0x608F (increments per motor turns), the standard
+    object; the EPOS4 in its own 0x3000:05 (the test above)."""
     drive_bus, host_bus = buses
-    drives = SimulatedDrives(drive_bus)
-    expected = tuple(drives.nodes[n].serial_number for n in (1, 2, 3))
-    drives.swap_drives(1, 3)
+    drives = new_drives("cia402", drive_bus)
+    drives.set_encoder_resolution(2, 4096)
     drives.start()
-    bank = EposBank(host_bus, gearing=GEARING, serial_numbers=expected)
+    bank = new_bank("cia402", host_bus, gearing=GEARING)
     try:
-        with pytest.raises(DriveError, match=rf"EPOS node 1: serial number {expected[2]}, .* expect {expected[0]} "):
+        with pytest.raises(DriveError, match=r"CiA 402 node 2: 0x608F position encoder resolution is 4096 .*2000"):
             bank.start()
         assert all(node.state is State.SWITCH_ON_DISABLED for node in drives.nodes.values())
     finally:
         bank.close()
         drives.close()
-    right = EposBank(host_bus, gearing=GEARING, serial_numbers=(expected[2], expected[1], expected[0]))
-    drives = SimulatedDrives(drive_bus)
+
+
+@pytest.mark.parametrize(("drive_unit", "stated"), [("rpm", "increments_per_s"), ("increments_per_s", "rpm")])
+def test_a_wrong_velocity_unit_is_a_fault_as_soon_as_the_wheels_turn(buses, drive_unit, stated):
+    """The robot file states the generic drive's velocity unit, and its EDS has no 0x60A9 to check
+    it by. Stated wrong, every setpoint is 33 times too fast or too slow (2000 increments per
+    turn / 60), and the driver, converting the drive's reports back with the same wrong unit, saw
+    the wheels at the speeds it asked for. Now the reported speed is compared with the encoder
+    (the position is in increments in either unit): a fault within a window, and all wheels stop."""
+    drive_bus, host_bus = buses
+    drives = SimulatedDrives(drive_bus, model="cia402", velocity_unit=drive_unit).start()
+    bank = new_bank("cia402", host_bus, gearing=GEARING, velocity_unit=stated, **RIG_TIMEOUTS)
+    try:
+        bank.start()
+        faults = lambda: [f for f in bank.read().faults if f.kind == "velocity"]  # noqa: E731
+        assert wait_until(lambda: faults(), 2.0, action=lambda: bank.set_wheel_speeds([1.0] * 3))
+        assert f"velocity_unit = {stated!r}" in faults()[0].message
+        assert wait_until(lambda: standstill(drives), 2.0, action=lambda: bank.set_wheel_speeds([1.0] * 3))
+    finally:
+        bank.close()
+        drives.close()
+
+
+def test_the_right_velocity_unit_raises_no_disagreement_through_ramps_and_reversals(buses):
+    """The same check does not fault a drive in its stated unit: full ramps up, a reversal at
+    full speed, and a quick stop, with a busy host (the test's own polling)."""
+    drive_bus, host_bus = buses
+    drives = new_drives("cia402", drive_bus).start()
+    bank = new_bank("cia402", host_bus, gearing=GEARING, **RIG_TIMEOUTS)
+    try:
+        bank.start()
+        for speeds in ([30.0, -30.0, 5.0], [-30.0, 30.0, -5.0], [0.5, 0.5, 0.5], [0.0, 0.0, 0.0]):
+            drive_for(bank, speeds, 0.5)
+        assert bank.read().faults == ()
+    finally:
+        bank.close()
+        drives.close()
+
+
+def test_a_swapped_drive_is_refused_by_its_serial_number(buses, drive_model):
+    drive_bus, host_bus = buses
+    drives = new_drives(drive_model, drive_bus)
+    expected = tuple(drives.nodes[n].serial_number for n in (1, 2, 3))
+    drives.swap_drives(1, 3)
+    drives.start()
+    bank = new_bank(drive_model, host_bus, gearing=GEARING, serial_numbers=expected)
+    try:
+        with pytest.raises(
+            DriveError, match=rf"(EPOS|CiA 402) node 1: serial number {expected[2]}, .* expect {expected[0]} "
+        ):
+            bank.start()
+        assert all(node.state is State.SWITCH_ON_DISABLED for node in drives.nodes.values())
+    finally:
+        bank.close()
+        drives.close()
+    right = new_bank(drive_model, host_bus, gearing=GEARING, serial_numbers=(expected[2], expected[1], expected[0]))
+    drives = new_drives(drive_model, drive_bus)
     drives.swap_drives(1, 3)
     drives.start()
     try:
@@ -254,10 +321,11 @@ def test_a_swapped_drive_is_refused_by_its_serial_number(buses):
 
 
 # -- EMCY, malformed frames, error frames ---------------------------------------------------------
-def test_a_warning_emcy_is_logged_and_does_not_stop(rig, master, caplog):
-    _drives, bank = rig
+def test_a_warning_emcy_is_logged_and_does_not_stop(epos_rig, master, caplog):
+    """maxon's table says which of the EPOS4's codes are warnings."""
+    _drives, bank = epos_rig
     drive_for(bank, [4.0, 4.0, 4.0], 0.2)
-    with caplog.at_level(logging.WARNING, logger="drivers.epos"):
+    with caplog.at_level(logging.WARNING, logger="drivers.cia402_drives"):
         master.send(cia402.EMCY_BASE + 2, encode_emergency(0xFF01, 0x00))  # system overloaded: a warning
         drive_for(bank, [4.0, 4.0, 4.0], 0.3)
     assert bank.read().faults == ()
@@ -266,6 +334,32 @@ def test_a_warning_emcy_is_logged_and_does_not_stop(rig, master, caplog):
     master.send(cia402.EMCY_BASE + 2, encode_emergency(0x8611, 0x80))  # following error: an error
     assert wait_until(lambda: any(f.code == 0x8611 for f in bank.read().faults), 1.0)
     assert "following error" in fault_of(bank, 2, "emcy").message.lower()
+
+
+def test_a_generic_drive_has_no_warnings_its_every_emcy_stops_the_wheels(buses, master):
+    """A generic CiA 402 drive sends the EPOS4's "system overloaded" warning code 0xFF01: CiA 301
+    makes every code of the 0xFFxx class device specific, so what it means is the vendor's, and
+    no document of this drive says it is harmless. Taken as maxon's warning, the wheels turned on
+    (the EPOS4's table had named the code for every drive); now it is an error of its class."""
+    drives, bank = _generic_rig(buses)
+    try:
+        drive_for(bank, [4.0, 4.0, 4.0], 0.2)
+        master.send(cia402.EMCY_BASE + 2, encode_emergency(0xFF01, 0x00))
+        assert wait_until(lambda: fault_of(bank, 2, "emcy") is not None, 1.0)
+        assert "device specific error 0xFF01" in fault_of(bank, 2, "emcy").message
+        assert bank.read().warnings == ()
+        assert wait_until(lambda: standstill(drives), 1.0, action=lambda: bank.set_wheel_speeds([4.0] * 3))
+    finally:
+        bank.close()
+        drives.close()
+
+
+def _generic_rig(buses):
+    drive_bus, host_bus = buses
+    drives = new_drives("cia402", drive_bus).start()
+    bank = new_bank("cia402", host_bus, gearing=GEARING, **RIG_TIMEOUTS)
+    bank.start()
+    return drives, bank
 
 
 @pytest.mark.parametrize(
@@ -298,12 +392,12 @@ CAN_ERR_CRTL_RX_WARNING = 0x04
     ],
     ids=["bus-off", "error-passive", "warning"],
 )
-def test_error_frames_bus_off_and_error_passive_stop_the_robot(error_class, data, stops):
+def test_error_frames_bus_off_and_error_passive_stop_the_robot(error_class, data, stops, drive_model):
     # Virtual bus only: SocketCAN error frames come from the CAN controller, not from a peer.
     spec = f"virtual:{uuid.uuid4().hex}"
     drive_bus, host_bus, controller = open_bus(spec), open_bus(spec), open_bus(spec)
-    drives = SimulatedDrives(drive_bus).start()
-    bank = EposBank(host_bus, gearing=GEARING, **RIG_TIMEOUTS)
+    drives = new_drives(drive_model, drive_bus).start()
+    bank = new_bank(drive_model, host_bus, gearing=GEARING, **RIG_TIMEOUTS)
     try:
         bank.start()
         drive_for(bank, [4.0, 4.0, 4.0], 0.2)
@@ -350,11 +444,11 @@ def test_the_host_heartbeat_is_sent_by_the_control_loop_itself(rig, master):
 
 
 # -- identifiers, non-finite setpoints, EMCY storms -------------------------------------------------
-def test_a_drive_on_the_host_node_id_is_refused_before_anything_is_sent():
+def test_a_drive_on_the_host_node_id_is_refused_before_anything_is_sent(drive_model):
     bus = can.Bus(interface="virtual", channel=uuid.uuid4().hex)
     try:
         with pytest.raises(ValueError, match="node id 100 is the host's: its heartbeat 0x764"):
-            EposBank(bus, node_ids=(1, 100, 3))
+            new_bank(drive_model, bus, node_ids=(1, 100, 3))
     finally:
         bus.shutdown()
 
@@ -374,11 +468,11 @@ def foreign_host_heartbeat(bus_spec: str, period: float = 0.05):
     return stop
 
 
-def test_start_is_refused_while_someone_else_sends_the_host_heartbeat(buses, bus_spec):
+def test_start_is_refused_while_someone_else_sends_the_host_heartbeat(buses, bus_spec, drive_model):
     drive_bus, host_bus = buses
-    drives = SimulatedDrives(drive_bus).start()
+    drives = new_drives(drive_model, drive_bus).start()
     stop = foreign_host_heartbeat(bus_spec)
-    bank = EposBank(host_bus, gearing=GEARING, **RIG_TIMEOUTS)
+    bank = new_bank(drive_model, host_bus, gearing=GEARING, **RIG_TIMEOUTS)
     try:
         # Were it accepted, those heartbeats would keep the drives enabled after this host died.
         with pytest.raises(DriveError, match=r"someone else on the bus sends the host's heartbeat 0x764"):
@@ -415,11 +509,11 @@ def test_one_non_finite_wheel_speed_stops_every_wheel_and_is_a_fault(rig, bad):
     assert wait_until(lambda: standstill(drives), 1.0, action=lambda: bank.set_wheel_speeds([1.0, 1.0, 1.0]))
 
 
-def test_an_emcy_storm_keeps_a_bounded_history_and_a_rate_limited_log(rig, master, caplog):
-    _drives, bank = rig
+def test_an_emcy_storm_keeps_a_bounded_history_and_a_rate_limited_log(epos_rig, master, caplog):
+    _drives, bank = epos_rig  # the EPOS4's warnings: a storm that does not stop the wheels
     bursts, burst = 40, 50  # 2000 warnings, in bursts that a SocketCAN socket's buffers take whole
     began = time.monotonic()
-    with caplog.at_level(logging.WARNING, logger="drivers.epos"):
+    with caplog.at_level(logging.WARNING, logger="drivers.cia402_drives"):
         for sent in range(burst, bursts * burst + 1, burst):
             for _ in range(burst):
                 master.send(cia402.EMCY_BASE + 2, encode_emergency(0xFF01, 0x00))  # warnings: the wheels turn on

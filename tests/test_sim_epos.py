@@ -1,8 +1,11 @@
-"""The simulated EPOS4 is at least as strict as the real one (CiA 301, CiA 402, maxon's DCF).
+"""The simulated drives are at least as strict as real ones (CiA 301, CiA 402, the drive's own
+dictionary): the EPOS4 with maxon's DCF, and the generic CiA 402 drive with its EDS.
 
 These tests talk to the simulated drives as a foreign CANopen master would (canopen
-``RemoteNode`` with maxon's DCF, never the project's driver), so what they check is the
-simulation, not our use of it.
+``RemoteNode`` with the drive's dictionary, never the project's driver), so what they check is
+the simulation, not our use of it. The tests of what only maxon's drive has (its DCF's limits,
+its warnings, its own objects) take the EPOS4 alone; the generic drive counts in rpm here, so that
+both read alike (its other unit is driven through the driver in tests/test_drive_safety.py).
 """
 
 from __future__ import annotations
@@ -17,16 +20,34 @@ from can_helpers import wait_until
 
 from drivers import cia402
 from drivers.cia402 import State, state_of
-from drivers.sim import FRAME_STEP_S, MotorSettings, SimulatedDrives
+from drivers.sim import FRAME_STEP_S, MODELS, MotorSettings, SimulatedDrives
+
+
+def one_drive(drive_bus, model: str, **options) -> SimulatedDrives:
+    return SimulatedDrives(drive_bus, node_ids=(1,), model=model, velocity_unit="rpm", **options).start()
 
 
 @pytest.fixture
-def drive(buses, master):
-    """One simulated drive (node 1) and a foreign master's RemoteNode for it."""
+def drive(buses, master, drive_model):
+    """One simulated drive of each model (node 1) and a foreign master's RemoteNode for it."""
     drive_bus, _ = buses
-    drives = SimulatedDrives(drive_bus, node_ids=(1,)).start()
+    drives = one_drive(drive_bus, drive_model)
+    yield drives.nodes[1], master.node(1, MODELS[drive_model]), master
+    drives.close()
+
+
+@pytest.fixture
+def epos_drive(buses, master):
+    """One simulated EPOS4 (node 1) and a foreign master's RemoteNode for it."""
+    drive_bus, _ = buses
+    drives = one_drive(drive_bus, "epos4")
     yield drives.nodes[1], master.node(1), master
     drives.close()
+
+
+def stored(entry) -> int:
+    """What a dictionary entry holds at power-on: its ParameterValue, else its DefaultValue."""
+    return entry.value if entry.value is not None else entry.default
 
 
 def enable(node: canopen.RemoteNode) -> None:
@@ -52,9 +73,10 @@ def test_reset_communication_restores_the_communication_objects(drive):
     master.reset_communication(1)
     assert node.sdo[cia402.PRODUCER_HEARTBEAT].raw == 0
     assert node.sdo[cia402.CONSUMER_HEARTBEAT][1].raw == 0
-    dcf = node.object_dictionary  # the values maxon's DCF stores (ParameterValue)
-    assert node.sdo[cia402.TPDO_PARAMETERS][1].raw == dcf[cia402.TPDO_PARAMETERS][1].value == 0x181
-    assert node.sdo[cia402.TPDO_MAPPING][0].raw == dcf[cia402.TPDO_MAPPING][0].value
+    dcf = node.object_dictionary  # the values the drive's dictionary stores
+    cob_id = node.sdo[cia402.TPDO_PARAMETERS][1].raw
+    assert cob_id == stored(dcf[cia402.TPDO_PARAMETERS][1]) and cob_id & ~cia402.PDO_NO_RTR == 0x181
+    assert node.sdo[cia402.TPDO_MAPPING][0].raw == stored(dcf[cia402.TPDO_MAPPING][0])
     assert node.sdo[cia402.PROFILE_ACCELERATION].raw == 1234
     assert simulated.nmt_state == cia402.NMT_STATE_PRE_OPERATIONAL
 
@@ -125,7 +147,8 @@ def test_pdos_are_dead_outside_operational(drive):
     assert simulated.state is State.OPERATION_ENABLED  # the RxPDO did not arrive
 
 
-def test_sdo_writes_follow_the_dictionary_limits(drive):
+def test_sdo_writes_follow_the_dictionary_limits(epos_drive):
+    drive = epos_drive  # maxon's own: the DCF's limits
     _, node, _ = drive
     assert abort_code(lambda: setattr(node.sdo[cia402.TARGET_VELOCITY], "raw", 200_000)) == 0x06090030
     assert abort_code(lambda: setattr(node.sdo[0x6080], "raw", 0)) == 0x06090030  # LowLimit 1
@@ -135,7 +158,8 @@ def test_sdo_writes_follow_the_dictionary_limits(drive):
     node.sdo[cia402.TARGET_VELOCITY].raw = 100_000  # HighLimit itself is fine
 
 
-def test_a_valid_pdo_cannot_be_remapped_and_a_mapping_fits_64_bits(drive):
+def test_a_valid_pdo_cannot_be_remapped_and_a_mapping_fits_64_bits(epos_drive):
+    drive = epos_drive  # maxon's own: the DCF's mappable objects
     _, node, _ = drive
     mapping, parameters = node.sdo[cia402.RPDO_MAPPING], node.sdo[cia402.RPDO_PARAMETERS]
     assert not parameters[1].raw & cia402.PDO_DISABLED  # RxPDO 1 is valid, as the DCF has it
@@ -166,7 +190,8 @@ def test_a_device_fault_switches_the_power_stage_off(drive):
     assert not node.sdo[cia402.STATUSWORD].raw & cia402.SW_VOLTAGE_ENABLED
 
 
-def test_a_following_error_ramps_down_as_0x605e_says_and_a_warning_changes_nothing(drive):
+def test_a_following_error_ramps_down_as_0x605e_says_and_a_warning_changes_nothing(epos_drive):
+    drive = epos_drive  # maxon's own: its warnings
     simulated, node, _ = drive
     enable(node)
     node.sdo[cia402.TARGET_VELOCITY].raw = 600
@@ -207,7 +232,8 @@ def test_the_dictionary_agrees_with_the_simulated_motor(buses, master):
         drives.close()
 
 
-def test_a_foreign_master_drives_it_with_canopens_own_pdo_configuration(drive):
+def test_a_foreign_master_drives_it_with_canopens_own_pdo_configuration(epos_drive):
+    drive = epos_drive  # maxon's own: its default option codes, its vendor id
     simulated, node, master = drive
     node.tpdo.read()
     node.rpdo.read()
@@ -312,15 +338,15 @@ def test_a_tpdo_reconfigured_in_operation_is_sent_as_configured_from_the_next_sy
     assert lengths_after(2) == [sum(mapped) // 8] * 2
 
 
-def test_a_sync_samples_the_motor_as_it_is_at_the_sync(buses, master):
+def test_a_sync_samples_the_motor_as_it_is_at_the_sync(buses, master, drive_model):
     """A real EPOS4 samples its position when the SYNC comes. The simulation steps its motors on
     a clock thread and at every frame it receives: with that thread at 250 ms (a stalled or
     starved thread, or simply a slow clock), the TxPDO must still report the motor at the SYNC,
     not where the clock last left it (it once did: up to a clock period old)."""
     drive_bus, _ = buses
-    drives = SimulatedDrives(drive_bus, node_ids=(1,), clock_period=0.25).start()
+    drives = one_drive(drive_bus, drive_model, clock_period=0.25)
     try:
-        simulated, node = drives.nodes[1], master.node(1)
+        simulated, node = drives.nodes[1], master.node(1, MODELS[drive_model])
         node.tpdo.read()
         node.tpdo[1].clear()
         node.tpdo[1].add_variable(cia402.POSITION_ACTUAL)
@@ -335,7 +361,7 @@ def test_a_sync_samples_the_motor_as_it_is_at_the_sync(buses, master):
             sent = time.monotonic()
             master.network.sync.transmit()
             node.tpdo[1].wait_for_reception(1.0)
-            reported = node.tpdo[1]["Position actual value"].raw
+            reported = node.tpdo[1].map[0].raw  # 0x6064, the one object mapped
             now, read = drives.motor_positions()[0], time.monotonic()
             # Sampled between the SYNC's sending and this read (a frame within FRAME_STEP_S of
             # the last step does not step again): within the motion in between.

@@ -1,7 +1,9 @@
-"""Simulated hardware: Maxon EPOS4 drives on a CAN bus (the robot plant and the camera are beside).
+"""Simulated hardware: wheel drives on a CAN bus (the robot plant and the camera are beside).
 
-``SimulatedDrives(bus, node_ids)`` puts simulated EPOS4 nodes (:mod:`drivers.sim.epos`; three
-by default, one per wheel) on a python-can bus, boots them and steps their motors up to the
+``SimulatedDrives(bus, node_ids)`` puts simulated drives on a python-can bus (three by default,
+one per wheel): maxon EPOS4 nodes (:mod:`drivers.sim.epos`), or, with ``model="cia402"``, generic
+CiA 402 drives presenting as their EDS describes them (:mod:`drivers.sim.cia402_drive`; the
+models by the robot file's backend names, :data:`MODELS`). It boots them and steps their motors up to the
 instant of every frame they receive
 (a new target acts from its arrival, a SYNC samples the motors as they are at the SYNC), of every
 read of their true positions, and of every host heartbeat deadline, with a clock thread for the
@@ -9,7 +11,7 @@ time between: the world does not wait for the thread that simulates it (after a 
 machine, the first thread to run may be the one that reads). However the time is cut, the motors
 move in steps of at most ``step_period`` (in one while a motor runs steady at its target, which is
 exact), so the physics does not depend on who stepped. The driver
-(:class:`drivers.epos.EposBank`) talks to them over the bus exactly as it would to real drives;
+(:mod:`drivers.wheel_drives`' backend of the same name) talks to them over the bus exactly as it would to real drives;
 two python-can ``virtual`` buses on the same channel see each other's frames.
 """
 
@@ -26,11 +28,19 @@ import numpy as np
 
 from drivers.kinematics import WheelGearing
 from drivers.sim.battery import SimulatedBattery
-from drivers.sim.epos import DEFAULT_DCF, MotorSettings, SimulatedEpos, SimulatedNetwork
+from drivers.sim.cia402_drive import GENERIC_EDS, MotorSettings, SimulatedCia402Drive, SimulatedNetwork
+from drivers.sim.epos import DEFAULT_DCF, SimulatedEpos
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_DCF", "FRAME_STEP_S", "MotorSettings", "SimulatedDrives", "SimulatedEpos", "motors_of"]
+__all__ = [
+    "DEFAULT_DCF", "FRAME_STEP_S", "GENERIC_EDS", "MODELS", "MotorSettings", "SimulatedCia402Drive",
+    "SimulatedDrives", "SimulatedEpos", "motors_of",
+]  # fmt: skip
+
+MODELS = {"epos4": DEFAULT_DCF, "cia402": GENERIC_EDS}
+"""The simulated drive models by the backend names of :data:`drivers.wheel_drives.BACKENDS`, each
+with the dictionary it presents unless it is given another."""
 
 
 MAX_STEP_S = 1.0  # longest motor step [s]: longer gaps are a stopped simulation, not a slow one
@@ -38,7 +48,7 @@ FRAME_STEP_S = 0.0002  # a frame this soon after the last step does not step aga
 
 
 class SimulatedDrives:
-    """Three (or any number of) simulated EPOS4 drives on ``bus``.
+    """Three (or any number of) simulated drives on ``bus``.
 
     Args:
         bus: the python-can bus the drives sit on (not closed by :meth:`close`: the caller owns it).
@@ -54,6 +64,10 @@ class SimulatedDrives:
         seed: seed of the random faults (dropped frames, encoder noise).
         battery: the pack all the drives run on (:mod:`drivers.sim.battery`); its voltage sags
             as their motors turn, and :meth:`set_supply` makes it low.
+        model: a key of :data:`MODELS`: "epos4" (maxon's) or "cia402" (a generic drive).
+        dcf: the dictionary the drives present (default: the model's own).
+        velocity_unit: (model "cia402") what its velocities count in
+            (:data:`drivers.cia402_settings.VELOCITY_UNITS`); the EPOS4 counts in rpm.
     """
 
     def __init__(
@@ -65,9 +79,14 @@ class SimulatedDrives:
         step_period: float = 0.004,
         clock_period: float = 0.02,
         seed: int = 0,
-        dcf: Path = DEFAULT_DCF,
+        dcf: Path | None = None,
         battery: SimulatedBattery | None = None,
+        model: str = "epos4",
+        velocity_unit: str = "increments_per_s",
     ) -> None:
+        if model not in MODELS:
+            raise ValueError(f"no simulated drive model {model!r}; there are {', '.join(MODELS)}")
+        dictionary = Path(dcf) if dcf is not None else MODELS[model]
         self.bus = bus
         self.battery = battery or SimulatedBattery()
         self.step_period = step_period
@@ -76,10 +95,17 @@ class SimulatedDrives:
         self.network = SimulatedNetwork(bus, self._passes, self._step_for_frame)
         self.network.NOTIFIER_CYCLE = 0.1
         motors = _motors(motor, len(node_ids))
-        self.nodes = {
-            node_id: SimulatedEpos(self.network, node_id, motors[i], self._rng, dcf, self._supply_voltage)
-            for i, node_id in enumerate(node_ids)
-        }
+        self.model = model
+        self.nodes: dict[int, SimulatedCia402Drive] = {}
+        for i, node_id in enumerate(node_ids):
+            node: SimulatedCia402Drive
+            if model == "epos4":
+                node = SimulatedEpos(self.network, node_id, motors[i], self._rng, dictionary, self._supply_voltage)
+            else:
+                node = SimulatedCia402Drive(
+                    self.network, node_id, motors[i], self._rng, dictionary, self._supply_voltage, velocity_unit
+                )
+            self.nodes[node_id] = node
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._step_lock = threading.Lock()
@@ -102,7 +128,7 @@ class SimulatedDrives:
             node.boot()
         self._stop.clear()
         self._stepped_at = time.monotonic()
-        self._thread = threading.Thread(target=self._run, name="simulated-epos", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="simulated-drives", daemon=True)
         self._thread.start()
         self._threads = set(threading.enumerate()) - before
         return self
@@ -147,7 +173,7 @@ class SimulatedDrives:
                 try:
                     node.advance(gap, now, self.step_period)
                 except Exception:  # a bug in the simulation must not die silently
-                    log.exception("simulated EPOS node %d: step failed", node.node_id)
+                    log.exception("simulated drive node %d: step failed", node.node_id)
 
     def close(self) -> None:
         """Power off: stop the motors' simulation, heartbeats and bus listening."""
@@ -187,7 +213,7 @@ class SimulatedDrives:
         self.battery.set_open_circuit(volts)
 
     def inject_error(self, node_id: int, code: int, persistent: bool = False) -> None:
-        """EPOS4 error ``code`` on ``node_id``, with maxon's reaction (:mod:`drivers.epos4_errors`);
+        """Error ``code`` on ``node_id``, with the drive's reaction (its table: maxon's, or CiA 301's classes);
         ``persistent`` keeps its cause until :meth:`clear_error` (fault resets fail until then)."""
         self.nodes[node_id].inject_error(code, persistent)
 
