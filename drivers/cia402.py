@@ -76,6 +76,12 @@ SI_UNIT_VELOCITY = 0x60A9
 MAX_ACCELERATION = 0x60C5
 TARGET_VELOCITY = 0x60FF
 
+# -- velocity units a drive may count 0x60FF, 0x606C and 0x607F in (the robot file names one) --
+VELOCITY_UNITS = {
+    "rpm": "motor revolutions per minute (0x60A9 = 0x00B44700)",
+    "increments_per_s": "encoder increments per second at the motor",
+}
+
 # -- modes of operation (0x6060) ---------------------------------------------------------------
 PROFILE_VELOCITY_MODE = 3
 

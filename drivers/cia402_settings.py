@@ -24,10 +24,7 @@ from drivers.epos_pdo import pdo_writes
 from drivers.identifiers import HOST_NODE_ID
 from drivers.kinematics import WheelGearing
 
-VELOCITY_UNITS = {
-    "rpm": "motor revolutions per minute (0x60A9 = 0x00B44700)",
-    "increments_per_s": "encoder increments per second at the motor",
-}
+VELOCITY_UNITS = cia402.VELOCITY_UNITS
 """The velocity units of 0x60FF/0x606C/0x607F the driver converts to, by the robot file's name."""
 
 # Quick stop and abort connection option codes as CiA 402 defines them for every drive.

@@ -33,6 +33,7 @@ from drivers.wheel_drives import WheelDrives, open_wheel_drives
 from robot_agent.config.robot import RobotConfig
 
 if TYPE_CHECKING:  # the simulation is imported only where it is built: a robot never loads it
+    from drivers.sim import SimulatedDrives
     from drivers.sim.plant import SimulatedRobot
 
 log = logging.getLogger("omni-agent")
@@ -104,7 +105,28 @@ def wheel_drives(bus: can.BusABC, config: RobotConfig, **overrides) -> WheelDriv
         sdo_timeout=drives.sdo_timeout_ms / 1000.0,
         serial_numbers=drives.serial_numbers,
     )
+    if drives.dictionary is not None:
+        options["dcf"] = drives.dictionary
+    if drives.velocity_unit is not None:
+        options["velocity_unit"] = drives.velocity_unit
     return open_wheel_drives(drives.backend, bus, drives.node_ids, **{**options, **overrides})
+
+
+def simulated_drives(bus: can.BusABC, config: RobotConfig) -> SimulatedDrives:
+    """Simulated drives of the robot file's kind on ``bus`` (its backend's model, dictionary and
+    velocity unit, its motors' encoders), not started: what the agent's --sim, ``omni-doctor
+    --sim`` and ``omni-calibrate --sim`` put on their virtual bus."""
+    from drivers.sim import SimulatedDrives, motors_of
+
+    drives = config.drives
+    return SimulatedDrives(
+        bus,
+        drives.node_ids,
+        motor=motors_of(config.drive.gearing),
+        model=drives.backend,
+        dcf=drives.dictionary,
+        velocity_unit=drives.velocity_unit or "rpm",
+    )
 
 
 def robot_camera(config: RobotConfig, device: str | None = None) -> FrameSource:
@@ -145,12 +167,11 @@ class SimulatedHardware(Hardware):
     def __init__(
         self, config: RobotConfig, robot_id: int, start: tuple[float, float, float], faults: tuple[Fault, ...] = ()
     ) -> None:
-        from drivers.sim import SimulatedDrives, motors_of
         from drivers.sim.plant import SimulatedRobot
 
         spec = f"virtual:omni-{robot_id}-{uuid.uuid4().hex}"
         drive_bus = open_bus(spec)
-        self.drives = SimulatedDrives(drive_bus, config.drives.node_ids, motor=motors_of(config.drive.gearing)).start()
+        self.drives = simulated_drives(drive_bus, config).start()
         self.plant = SimulatedRobot(self.drives, config.drive.kinematics, config.drive.gearing, start)
         self.camera_dead = threading.Event()
         # The camera sees the body where its wheels have brought it by the time of the frame.

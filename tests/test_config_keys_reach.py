@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import hashlib
+import shutil
 import typing
 from pathlib import PurePath
 
@@ -111,6 +112,9 @@ VALUES: dict[tuple[str, str, str], str] = {
     ("robot", "comms.tls", "certificate"): '"other.pem"',
     ("robot", "comms.tls", "key"): '"other.key"',
     ("robot", "comms.tls", "mutual"): "false",
+    ("robot", "drives", "backend"): '"cia402"',
+    ("robot", "drives", "dictionary"): '"epos4.dcf"',
+    ("robot", "drives", "velocity_unit"): '"rpm"',
     ("robot", "drives", "can"): '"socketcan:can1"',
     ("robot", "drives", "node_ids"): "[4, 5, 6]",
     ("robot", "drives", "serial_numbers"): "[11, 12, 13]",
@@ -186,6 +190,7 @@ INLINE = {**NO_BUILTIN, "name": '"inline"', "shapes": LINE, "schedule": '[{ shap
 CONTEXT: dict[tuple[str, str, str], tuple[dict[str, str | None], dict[str, str | None]]] = {
     ("robot", "comms", "mode"): ({}, {"connect": '["tcp/127.0.0.1:7447"]'}),
     ("robot", "kinematics", "wheels"): ({}, {"wheel_distance_m": None}),
+    ("robot", "drives", "backend"): ({}, {"dictionary": '"drive.eds"', "velocity_unit": '"increments_per_s"'}),
     ("robot", "control", "q"): ({"q": "[1.0, 1.0, 1.0]", "r": "[0.5, 0.5, 0.5]"}, {}),
     ("robot", "control", "r"): ({"q": "[2.0, 2.0, 2.0]", "r": "[1.0, 1.0, 1.0]"}, {}),
     ("robot", "comms.tls", "ca"): (TLS, {}),
@@ -211,7 +216,7 @@ CONTEXT: dict[tuple[str, str, str], tuple[dict[str, str | None], dict[str, str |
 }
 
 # Keys whose base value is their only valid one today; the test says so instead of passing them.
-ONE_VALUE = {("robot", "drives", "backend"): "one drive backend, epos4, so far"}
+ONE_VALUE: dict[tuple[str, str, str], str] = {}
 # A key standing for a whole table of its own, set by its keys' rows.
 TABLES = {("robot", "comms", "tls"): "comms.tls"}
 
@@ -319,6 +324,9 @@ def folder(tmp_path):
         text = f'name = "file"\nversion = 3\n\n[shapes.line]\n1 = [{p}, 0.5]\n2 = [{p}, -0.5]\n'
         (tmp_path / name).write_text(text + '\n[[schedule]]\nshape = "line"\n')
     (tmp_path / "field.toml").write_text("[field]\nlength = 10.0\nwidth = 7.0\n")
+    data = PurePath(__file__).parent.parent / "drivers" / "data"
+    for name, source in (("epos4.dcf", "epos4_50_15_node1.dcf"), ("drive.eds", "cia402_drive.eds")):
+        shutil.copyfile(data / source, tmp_path / name)
     return tmp_path
 
 

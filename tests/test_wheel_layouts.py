@@ -11,12 +11,11 @@ from pathlib import Path as FilePath
 
 import numpy as np
 import pytest
-from can_helpers import RIG_TIMEOUTS, reaches
+from can_helpers import RIG_TIMEOUTS, new_bank, new_drives, reaches
 from test_config import check_in_a_process
 
-from drivers.epos import EposBank
 from drivers.kinematics import WheelGearing
-from drivers.sim import SimulatedDrives, motors_of
+from drivers.sim import motors_of
 from robot_agent.config.robot import load_robot_config
 from robot_agent.config.toml_reader import ConfigError
 from tools import sim
@@ -159,13 +158,14 @@ def test_the_paper_layout_needs_its_wheel_distance(tmp_path):
     assert info.value.key == "kinematics.wheel_distance_m" and "[[kinematics.wheels]]" in str(info.value)
 
 
-def test_four_drives_with_their_own_gears_come_up_turn_and_stop(buses):
-    """One EPOS4 per wheel, as many as the layout has, each converted with its own gear and
-    encoder: the bring-up's zero setpoints, the wheels at speed, and a quick stop of all four."""
+def test_four_drives_with_their_own_gears_come_up_turn_and_stop(buses, drive_model):
+    """One drive per wheel (EPOS4s, or generic ones counting increments per second), as many as
+    the layout has, each converted with its own gear and encoder: the bring-up's zero setpoints,
+    the wheels at speed, and a quick stop of all four."""
     drive_bus, host_bus = buses
     gearing = WheelGearing((12.0, 12.0, 19.0, 12.0), (2000, 2000, 4096, 2000), (1, 1, -1, 1))
-    drives = SimulatedDrives(drive_bus, (1, 2, 3, 4), motor=motors_of(gearing)).start()
-    bank = EposBank(host_bus, (1, 2, 3, 4), gearing=gearing, **RIG_TIMEOUTS)
+    drives = new_drives(drive_model, drive_bus, node_ids=(1, 2, 3, 4), motor=motors_of(gearing)).start()
+    bank = new_bank(drive_model, host_bus, node_ids=(1, 2, 3, 4), gearing=gearing, **RIG_TIMEOUTS)
     try:
         bank.start()
         assert bank.read().enabled and len(bank.read().angles) == 4
@@ -180,7 +180,7 @@ def test_four_drives_with_their_own_gears_come_up_turn_and_stop(buses):
         bank.close()
         drives.close()
     with pytest.raises(ValueError, match="one drive per wheel: 4 wheels"):
-        EposBank(host_bus, (1, 2, 3), gearing=gearing)
+        new_bank(drive_model, host_bus, node_ids=(1, 2, 3), gearing=gearing)
 
 
 MIXED = """
@@ -207,20 +207,23 @@ build = "paper"
 
 
 def test_a_three_wheel_leader_leads_four_wheel_followers(tmp_path):
-    """The paper's experiment with a mixed fleet: the leader on the paper's three wheels, its
-    followers on four (X layout), each with one drive per wheel; the formation holds as well."""
+    """The paper's experiment with a mixed fleet: the leader on the paper's three wheels and maxon
+    EPOS4s, its followers on four (X layout) and generic CiA 402 drives, each with one drive per
+    wheel; the formation holds as well."""
     (tmp_path / "mixed.toml").write_text(MIXED)
     out = tmp_path / "run"
     assert sim.main(["--scenario", str(tmp_path / "mixed.toml"), "--out", str(out), "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert [robot["exit_code"] for robot in summary["robots"]] == [0, 0, 0]
-    assert summary["formation_error_rms_m"] <= 0.05 and summary["min_robot_distance_m"] >= 0.5
+    assert summary["formation_error_rms_m"] <= 0.01 and summary["min_robot_distance_m"] >= 0.5
     assert abs(summary["leader_speed_mean_mps"] - 0.4) <= 0.02
     config = out / "config"
-    assert load_robot_config(config / "robot0.toml").drive.kinematics.count == 3
+    leader = load_robot_config(config / "robot0.toml")
+    assert leader.drive.kinematics.count == 3 and leader.drives.backend == "epos4"
     for follower in (1, 2):
         robot = load_robot_config(config / f"robot{follower}.toml")
         assert robot.drive.kinematics.count == 4 and robot.drives.node_ids == (1, 2, 3, 4)
+        assert robot.drives.backend == "cia402" and robot.drives.velocity_unit == "increments_per_s"
         log = [json.loads(line) for line in (out / "logs" / f"robot{follower}.jsonl").read_text().splitlines()]
         moving = [row for row in log if row["state"] == "running"]
         assert moving and all(len(row["wheel_setpoints"]) == 4 for row in moving)

@@ -346,7 +346,7 @@ def wheels_command(args) -> int:
     from drivers.can_bus import BusError, open_bus
 
     robot = load_robot_config(args.config)
-    gearing, drives = robot.drive.gearing, robot.drives
+    drives = robot.drives
     injected = [name for name in ("wrong_sign", "swap", "counts", "turned_drives") if getattr(args, f"inject_{name}")]
     if injected and not args.sim:
         raise ValueError(f"--inject-{injected[0].replace('_', '-')} needs --sim")
@@ -362,10 +362,10 @@ def wheels_command(args) -> int:
     spec = args.can or drives.can
     simulated = None
     if args.sim:
-        from drivers.sim import SimulatedDrives, motors_of
+        from robot_agent.hardware import simulated_drives
 
         spec = f"virtual:calibrate-{uuid.uuid4().hex}"
-        simulated = SimulatedDrives(open_bus(spec), node_ids=drives.node_ids, motor=motors_of(gearing))
+        simulated = simulated_drives(open_bus(spec), robot)
         if args.inject_wrong_sign:
             simulated.invert_encoder(drives.node_ids[args.inject_wrong_sign - 1])
         if args.inject_swap:

@@ -178,12 +178,12 @@ class _SimulatedDrives:
 
     def __init__(self, robot: RobotConfig) -> None:
         from drivers.can_bus import open_bus
-        from drivers.sim import SimulatedDrives, motors_of
+        from robot_agent.hardware import simulated_drives
 
         drives = robot.drives
         self.spec = f"virtual:doctor-{uuid.uuid4().hex}"
         self.bus = open_bus(self.spec)
-        self.drives = SimulatedDrives(self.bus, drives.node_ids, motor=motors_of(robot.drive.gearing))
+        self.drives = simulated_drives(self.bus, robot)
         for node_id, serial in zip(drives.node_ids, drives.serial_numbers or (), strict=False):
             self.drives.nodes[node_id].serial_number = serial
         self.drives.start()

@@ -76,7 +76,7 @@ from tools.readiness import StartTolerance, go_no_go, start_poses
 from tools.scenario import BUILTIN_SCENARIOS, Fault, Scenario, check, load_scenario, with_formation
 from tools.sim_analysis import WHOLE, Window, analyse, load, start_time
 from tools.sim_figures import FIGURES, FORMATS, figures
-from tools.sim_robots import kinematics_table, wheel_count
+from tools.sim_robots import drives_table, kinematics_table, wheel_count
 
 if TYPE_CHECKING:
     from comms.messages import RobotState
@@ -135,6 +135,7 @@ def robot_table(
             "multicast_scouting": False,
         },
         "drives": {
+            **drives_table(build),
             "node_ids": list(range(1, wheel_count(build) + 1)),
             "heartbeat_timeout_ms": SIM_HEARTBEAT_TIMEOUT_MS,
             "low_supply_warning_v": 22.5,

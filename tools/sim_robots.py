@@ -1,8 +1,10 @@
-"""The robots ``omni-sim`` builds: their ``[kinematics]`` tables, by name.
+"""The robots ``omni-sim`` builds: their ``[kinematics]`` tables and their drives, by name.
 
-* ``paper``: the paper's three wheels (examples/robot.toml: δ = 30°, L_w = 0.185 m);
+* ``paper``: the paper's three wheels (examples/robot.toml: δ = 30°, L_w = 0.185 m) on maxon
+  EPOS4 drives;
 * ``four-x``: four wheels at the corners of a square (45°, 135°, -135°, -45°), 0.185 m from the
-  centre, each axle towards it (docs/wheel-geometry.md);
+  centre, each axle towards it (docs/wheel-geometry.md), on generic CiA 402 drives
+  (``drivers/data/cia402_drive.eds``, velocities in encoder increments per second);
 * ``four-plus``: four wheels on the axes (0°, 90°, 180°, -90°), likewise.
 
 Every build has the paper's wheels (radius 0.04 m), gear (12:1), encoders (2000 increments per
@@ -11,6 +13,10 @@ layout only.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
+
+GENERIC_EDS = Path(__file__).resolve().parent.parent / "drivers" / "data" / "cia402_drive.eds"
 
 _DRIVE_TRAIN = {
     "wheel_radius_m": 0.04,
@@ -32,6 +38,10 @@ BUILDS: dict[str, dict] = {
 }
 """The ``[kinematics]`` table of each build."""
 
+_GENERIC_DRIVES = {"backend": "cia402", "dictionary": str(GENERIC_EDS), "velocity_unit": "increments_per_s"}
+DRIVES: dict[str, dict] = {"paper": {"backend": "epos4"}, "four-x": _GENERIC_DRIVES, "four-plus": _GENERIC_DRIVES}
+"""The ``[drives]`` keys of each build's drive make (besides node ids and timeouts)."""
+
 
 def kinematics_table(build: str) -> dict:
     """A copy of build ``build``'s ``[kinematics]`` table (a :data:`BUILDS` name)."""
@@ -42,3 +52,8 @@ def kinematics_table(build: str) -> dict:
 def wheel_count(build: str) -> int:
     """How many wheels (and drives) build ``build`` has."""
     return len(BUILDS[build].get("wheels", ())) or 3
+
+
+def drives_table(build: str) -> dict:
+    """A copy of build ``build``'s ``[drives]`` keys of its drive make (:data:`DRIVES`)."""
+    return dict(DRIVES[build])

@@ -236,10 +236,15 @@ class DrivesConfig:
     drive whose heartbeat is missing that long. ``sdo_timeout_ms``: how long the host waits for a
     drive's SDO answer (an EPOS4 answers within a millisecond; a slow host's own threads may not).
     ``supply``: the battery's thresholds (:class:`robot_agent.safety.supply.SupplyLimits`).
+    ``dictionary``: the drives' own EDS or DCF (None: the backend's own, maxon's DCF for epos4);
+    ``velocity_unit``: what they count velocities in (:data:`drivers.cia402.VELOCITY_UNITS`;
+    None: the backend's, rpm for epos4).
     """
 
     backend: str = _DRIVES.backend
     can: str = _DRIVES.can
+    dictionary: FilePath | None = None
+    velocity_unit: str | None = None
     node_ids: tuple[int, ...] = (1, 2, 3)
     serial_numbers: tuple[int, ...] | None = None
     heartbeat_timeout_ms: int = _DRIVES.heartbeat_timeout_ms
@@ -542,15 +547,49 @@ def drives_from_table(table: DrivesTable, place: Place, wheels: int = 3) -> Driv
         raise place.error(
             "low_supply_hold_v", f"{hold:g} V: must be below low_supply_warning_v ({warning:g} V), or it never warns"
         )
+    dictionary, unit = _drive_dictionary(table, place), table.velocity_unit
+    if table.backend == "cia402" and unit is None:
+        raise place.error(
+            "velocity_unit", "the cia402 backend needs the drives' unit: rpm or increments_per_s (see its manual)"
+        )
+    if table.backend == "epos4" and unit not in (None, "rpm"):
+        raise place.error("velocity_unit", f"{unit!r}: the EPOS4 counts in rpm (0x60A9, checked at start)")
     return DrivesConfig(
         backend=table.backend,
         can=table.can,
+        dictionary=dictionary,
+        velocity_unit=unit,
         node_ids=node_ids,
         serial_numbers=table.serial_numbers,
         heartbeat_timeout_ms=table.heartbeat_timeout_ms,
         sdo_timeout_ms=table.sdo_timeout_ms,
         supply=SupplyLimits(warning_v=warning, hold_v=hold),
     )
+
+
+def _drive_dictionary(table: DrivesTable, place: Place) -> FilePath | None:
+    """``[drives] dictionary``, checked now: the file exists, parses, and has every object the
+    driver's safety promises need (:mod:`drivers.cia402_requirements`), so a drive that cannot be
+    driven safely is a configuration error rather than a refusal at the robot's start."""
+    if table.dictionary is None:
+        if table.backend == "cia402":
+            raise place.error("dictionary", "the cia402 backend needs the drives' own EDS or DCF file")
+        return None
+    file = place.file_path(table.dictionary)
+    if not file.is_file():
+        raise place.error("dictionary", f"file not found: {file}")
+    from drivers.cia402_requirements import requirement_problem
+    from drivers.object_dictionary import load_dictionary
+
+    try:
+        parsed = load_dictionary(file, 1)
+    except Exception as exc:  # canopen raises what configparser and its own parser raise
+        why = " ".join(str(exc).split())  # configparser's messages span lines
+        raise place.error("dictionary", f"{file.name} is no EDS or DCF canopen can read: {why}") from None
+    problem = requirement_problem(parsed)
+    if problem is not None:
+        raise place.error("dictionary", f"{file.name}: {problem}")
+    return file
 
 
 def comms_from_table(table: CommsTable, place: Place) -> SessionSettings:

@@ -18,6 +18,7 @@ from typing import Annotated, Literal
 from msgspec import Meta
 
 from drivers.cameras import CAMERAS
+from drivers.cia402 import VELOCITY_UNITS
 from drivers.wheel_drives import BACKENDS
 from localization.field import MAX_RESOLUTION, FieldDimensions
 from robot_agent.config.formation_file import FormationTable
@@ -279,8 +280,25 @@ class DrivesTable(Schema, frozen=True):
 
     backend: Annotated[
         Literal[tuple(BACKENDS)],  # type: ignore[valid-type]
-        Meta(description="the drives' driver: epos4 (maxon EPOS4)"),
+        Meta(description="the drives' driver: epos4 (maxon EPOS4) or cia402 (any CiA 402 drive, from its own EDS)"),
     ] = "epos4"
+    dictionary: (
+        Annotated[
+            str,
+            Meta(
+                min_length=1,
+                description="the drives' own EDS or DCF file, relative to this file (needed by cia402; epos4: maxon's)",
+            ),
+        ]
+        | None
+    ) = None
+    velocity_unit: (
+        Annotated[
+            Literal[tuple(VELOCITY_UNITS)],  # type: ignore[valid-type]
+            Meta(description="what the drives count 0x60FF and 0x606C in: rpm or increments_per_s (needed by cia402)"),
+        ]
+        | None
+    ) = None
     can: Annotated[str, Meta(description="socketcan:IFACE or virtual:NAME")] = "socketcan:can0"
     node_ids: (
         Annotated[
