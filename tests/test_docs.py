@@ -112,3 +112,14 @@ def test_a_command_a_page_shows_runs_here(page, command):
     environment = {**os.environ, "PATH": f"{scripts}{os.pathsep}{os.environ.get('PATH', '')}"}
     result = subprocess.run(argv, cwd=ROOT, env=environment, capture_output=True, text=True, timeout=180)
     assert result.returncode == 0, f"{page}: {command}\n{result.stdout[-2000:]}\n{result.stderr[-2000:]}"
+
+
+def test_the_drive_design_lists_every_object_a_drive_must_have():
+    """The README sends a lab with another make of drive to this table: it must be what the
+    driver refuses a drive without, object for object."""
+    from drivers.cia402_requirements import REQUIRED
+
+    text = (ROOT / "docs" / "design" / "drives.md").read_text()
+    listed = re.findall(r"^    \| `(0x[0-9A-F]{4}(?::[0-9A-F]{2})?)` \| ([^|]+) \|", text, re.M)
+    assert [(address, name.strip()) for address, name in listed] == [(r.address, r.name) for r in REQUIRED]
+    assert "docs/design/drives.md" in (ROOT / "README.md").read_text()
