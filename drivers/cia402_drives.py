@@ -232,7 +232,10 @@ class Cia402Bank:
             drive.agreement.reset()
             return
         increments_per_s = drive.velocity / self._per_rpm[node_id] * self._increments_per_rpm_s[node_id]
-        ratio = drive.agreement.sample(time.monotonic(), drive.counts, increments_per_s)
+        # Timed by the frame's own timestamp (when the drive sent it), not by when this thread got
+        # to it: after a stall of this thread, a burst of old reports would put the whole stall
+        # into one of them.
+        ratio = drive.agreement.sample(timestamp, drive.counts, increments_per_s)
         if ratio is not None:
             self._record(DriveFault(node_id, "velocity", self._disagreement_text(node_id, ratio)))
 

@@ -8,16 +8,21 @@ factor of ``encoder_counts_per_turn`` / 60: 33 for a 2000-increment encoder). Th
 0x6064 is in increments whatever the unit, so the reported speed, integrated over a window, must
 match what the encoder turned in it. :class:`VelocityAgreement` keeps that sum per drive.
 
-Windows are long enough (:data:`WINDOW_S`) that a stall of the host's threads (which moves the
-arrival times the integration uses) cannot make a factor of :data:`FACTOR` out of a right unit;
-units closer than that cannot be told from a loaded machine, and are close enough not to run
-away. Pure: samples in, a ratio out.
+The samples are timed by the frames' own timestamps (python-can's at sending on its virtual
+bus, the kernel's on SocketCAN: when the drive sent them), not by when the host's thread handled
+them: after a stall of that thread, a burst of old reports would otherwise put the whole stall
+into the first of them (7-26 times the encoder's travel in the emulated guest: a false fault).
+A gap of more than :data:`MAX_GAP_S` between two reports (a drive that paused, a clock that
+stepped) starts the window again. Windows are long enough (:data:`WINDOW_S`) that timing noise
+cannot make a factor of :data:`FACTOR` out of a right unit; units closer than that are not told
+apart, and are close enough not to run away. Pure: samples in, a ratio out.
 """
 
 from __future__ import annotations
 
 WINDOW_S = 0.2  # [s] of samples per comparison
 FACTOR = 3.0  # a speed this many times more or less than the encoder's is a disagreement
+MAX_GAP_S = 0.5  # [s] between two reports: longer, and the window starts again
 
 
 class VelocityAgreement:
@@ -39,13 +44,16 @@ class VelocityAgreement:
         self._reported = 0.0  # the reported speed integrated over the window [increments]
 
     def sample(self, now: float, counts: int, speed: float) -> float | None:
-        """A report at ``now`` [s]: the encoder at ``counts`` [increments] and the reported speed
+        """A report sent at ``now`` [s]: the encoder at ``counts`` [increments] and the reported speed
         ``speed`` [increments/s]. Returns the ratio reported/encoder travel when a window closes
         with the two more than :data:`FACTOR` apart (a disagreement), else None."""
         if self._start is None or self._last is None:
             self._start, self._last = (now, counts), (now, speed)
             return None
         last_time, last_speed = self._last
+        if not 0.0 <= now - last_time <= MAX_GAP_S:
+            self.reset()
+            return self.sample(now, counts, speed)
         self._reported += 0.5 * (speed + last_speed) * (now - last_time)  # trapezoid
         self._last = (now, speed)
         start_time, start_counts = self._start

@@ -292,6 +292,26 @@ def test_the_right_velocity_unit_raises_no_disagreement_through_ramps_and_revers
         drives.close()
 
 
+def test_a_stalled_host_thread_raises_no_velocity_disagreement(rig):
+    """The speed/encoder check integrates the reported speed over time. Timed by when the host's
+    bus thread handled each report, a stall of that thread (0.3 s here; the emulated guest and a
+    flood of EMCYs made them) put its whole length into the first report after it, against one
+    SYNC period of encoder travel: 7-26 times apart, a false fault that stopped the robot in the
+    systemd guest. Timed by the frames' own timestamps (when the drive sent them) it holds."""
+    _drives, bank = rig
+    assert reaches(bank, [8.0, 8.0, 8.0], timeout=2.0)
+    stalled = []
+
+    def stall(_can_id, _data, _timestamp) -> None:
+        if not stalled:
+            stalled.append(True)
+            time.sleep(0.3)
+
+    bank.network.subscribe(cia402.TPDO_BASES[0] + 1, stall)
+    drive_for(bank, [8.0, 8.0, 8.0], 1.0)
+    assert stalled and bank.read().faults == (), bank.read().faults
+
+
 def test_a_swapped_drive_is_refused_by_its_serial_number(buses, drive_model):
     drive_bus, host_bus = buses
     drives = new_drives(drive_model, drive_bus)
