@@ -109,6 +109,7 @@ class _DriveState:
         self.statusword = 0
         self.counts = 0  # cumulative, unwrapped
         self.raw_counts: int | None = None
+        self.counted_at = 0.0  # the timestamp of the frame that brought ``counts`` [s]
         self.velocity = 0  # 0x606C, in the drive's velocity unit
         self.stamp = 0.0  # newest TxPDO 1 (statusword, position)
         self.heartbeat = 0.0
@@ -220,6 +221,7 @@ class Cia402Bank:
             else:
                 drive.counts = counts
             drive.raw_counts = counts
+            drive.counted_at = timestamp  # when the drive sent it (the frame's timestamp)
             drive.statusword = statusword
             drive.stamp = time.monotonic()
 
@@ -232,18 +234,19 @@ class Cia402Bank:
             drive.agreement.reset()
             return
         increments_per_s = drive.velocity / self._per_rpm[node_id] * self._increments_per_rpm_s[node_id]
-        # Timed by the frame's own timestamp (when the drive sent it), not by when this thread got
-        # to it: after a stall of this thread, a burst of old reports would put the whole stall
-        # into one of them.
-        ratio = drive.agreement.sample(timestamp, drive.counts, increments_per_s)
+        # Timed by the position frame's own timestamp (drivers.velocity_check says why).
+        with self._lock:
+            counts, counted_at = drive.counts, drive.counted_at
+        ratio = drive.agreement.sample(counted_at, counts, increments_per_s)
         if ratio is not None:
             self._record(DriveFault(node_id, "velocity", self._disagreement_text(node_id, ratio)))
 
     def _disagreement_text(self, node_id: int, ratio: float) -> str:
         unit = self.options.velocity_unit
         return (
-            f"{self.DEVICE} {node_id}: its speed 0x606C says {ratio:.3g} × what its encoder 0x6064 turned over "
-            f"{WINDOW_S:g} s (more than {FACTOR:g}× apart): is velocity_unit = {unit!r} the drive's unit?"
+            f"{self.DEVICE} {node_id}: its speed 0x606C says {ratio:.3g} × what its encoder 0x6064 turned in "
+            f"{WINDOW_S:g} s of steady motion (more than {FACTOR:g}× apart): is velocity_unit = {unit!r} the "
+            "drive's unit?"
         )
 
     def _record(self, fault: DriveFault) -> None:

@@ -312,6 +312,18 @@ def test_a_stalled_host_thread_raises_no_velocity_disagreement(rig):
     assert stalled and bank.read().faults == (), bank.read().faults
 
 
+def test_a_slow_loop_that_starts_and_stops_raises_no_velocity_disagreement(rig):
+    """A loop at 5 Hz (the emulated guest's pace) asks for a report every 0.2 s and a speed every
+    0.4 s: a speed sampled just after a start, integrated over the window as if the wheel had
+    turned at it all along, made 5.4 times the encoder's travel, and a sample just before a stop
+    0.23 times: false faults that stopped the systemd guest's robots. Only steady windows count."""
+    _drives, bank = rig
+    for _ in range(4):
+        drive_for(bank, [10.0, -10.0, 10.0], 0.9, period=0.2)
+        drive_for(bank, [0.0, 0.0, 0.0], 0.9, period=0.2)
+    assert bank.read().faults == (), bank.read().faults
+
+
 def test_a_swapped_drive_is_refused_by_its_serial_number(buses, drive_model):
     drive_bus, host_bus = buses
     drives = new_drives(drive_model, drive_bus)

@@ -98,14 +98,10 @@ class SimulatedDrives:
         self.model = model
         self.nodes: dict[int, SimulatedCia402Drive] = {}
         for i, node_id in enumerate(node_ids):
-            node: SimulatedCia402Drive
-            if model == "epos4":
-                node = SimulatedEpos(self.network, node_id, motors[i], self._rng, dictionary, self._supply_voltage)
-            else:
-                node = SimulatedCia402Drive(
-                    self.network, node_id, motors[i], self._rng, dictionary, self._supply_voltage, velocity_unit
-                )
-            self.nodes[node_id] = node
+            kind = SimulatedEpos if model == "epos4" else SimulatedCia402Drive
+            self.nodes[node_id] = kind(
+                self.network, node_id, motors[i], self._rng, dictionary, self._supply_voltage, velocity_unit
+            )
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._step_lock = threading.Lock()

@@ -120,6 +120,8 @@ class SimulatedCia402Drive:
 
     ERRORS = staticmethod(cia301_errors.lookup)
     SERIAL_BASE = 0x0C1A_4020  # 0x1018:04 is this plus the node id: unique per simulated drive
+    DICTIONARY = GENERIC_EDS  # the dictionary it presents unless given another
+    FIXED_UNIT: str | None = None  # a make that counts in one unit only (the EPOS4: rpm)
 
     def __init__(
         self,
@@ -127,12 +129,15 @@ class SimulatedCia402Drive:
         node_id: int,
         motor: MotorSettings,
         rng: np.random.Generator,
-        dcf: Path = GENERIC_EDS,
+        dcf: Path | None = None,
         supply_voltage: Callable[[], float] = lambda: 24.0,
         velocity_unit: str = "increments_per_s",
     ) -> None:
-        """``supply_voltage``: the voltage at the drive's power input now [V] (0x6079, or the
-        vendor's object); ``velocity_unit``: what 0x60FF, 0x606C, 0x607F count in."""
+        """``dcf``: its dictionary (default :attr:`DICTIONARY`); ``supply_voltage``: the voltage
+        at the drive's power input now [V] (0x6079, or the vendor's object); ``velocity_unit``:
+        what 0x60FF, 0x606C, 0x607F count in (:attr:`FIXED_UNIT` where the make has one)."""
+        velocity_unit = self.FIXED_UNIT or velocity_unit
+        dcf = self.DICTIONARY if dcf is None else dcf
         if velocity_unit not in VELOCITY_UNITS:
             raise ValueError(f"velocity_unit {velocity_unit!r}: one of {', '.join(VELOCITY_UNITS)}")
         self.node_id = node_id

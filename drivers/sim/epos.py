@@ -15,11 +15,9 @@
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
 from pathlib import Path
 
 import canopen
-import numpy as np
 
 from drivers import cia402, epos4_errors
 from drivers.sim.cia402_drive import MotorSettings, SimulatedCia402Drive, SimulatedNetwork
@@ -35,18 +33,8 @@ class SimulatedEpos(SimulatedCia402Drive):
 
     ERRORS = staticmethod(epos4_errors.lookup)
     SERIAL_BASE = 0x2900_1300
-
-    def __init__(
-        self,
-        network: SimulatedNetwork,
-        node_id: int,
-        motor: MotorSettings,
-        rng: np.random.Generator,
-        dcf: Path = DEFAULT_DCF,
-        supply_voltage: Callable[[], float] = lambda: 24.0,
-    ) -> None:
-        """``supply_voltage``: the voltage at the drive's power input now [V] (0x2200:01)."""
-        super().__init__(network, node_id, motor, rng, dcf, supply_voltage, velocity_unit="rpm")
+    DICTIONARY = DEFAULT_DCF
+    FIXED_UNIT = "rpm"  # 0x60A9
 
     def _commissioned(self) -> list[tuple[int, int, int]]:
         """maxon's DCF is a drive set up for another motor (1300 rpm, a 26:1 gear): these replace
