@@ -146,8 +146,11 @@ class Cia402Bank:
         # The drives' velocity units per motor rpm, in wheel order (1.0 for drives in rpm).
         self._units_per_rpm = np.array([self.options.units_per_rpm(i) for i in range(len(self.node_ids))])
         self._per_rpm = dict(zip(self.node_ids, self._units_per_rpm.tolist(), strict=True))
+        # Encoder increments per second per velocity unit, for the speed/encoder check.
         counts = self.options.gearing.encoder_counts
-        self._increments_per_rpm_s = {node_id: counts[i] / 60.0 for i, node_id in enumerate(self.node_ids)}
+        self._increments_per_unit = {
+            node_id: counts[i] / 60.0 / self._per_rpm[node_id] for i, node_id in enumerate(self.node_ids)
+        }
         self._faults: list[DriveFault] = []
         self._warnings: list[str] = []
         self._lock = threading.Lock()
@@ -233,7 +236,7 @@ class Cia402Bank:
         if not self._commanding or self._stopped:
             drive.agreement.reset()
             return
-        increments_per_s = drive.velocity / self._per_rpm[node_id] * self._increments_per_rpm_s[node_id]
+        increments_per_s = drive.velocity * self._increments_per_unit[node_id]
         # Timed by the position frame's own timestamp (drivers.velocity_check says why).
         with self._lock:
             counts, counted_at = drive.counts, drive.counted_at

@@ -27,10 +27,6 @@ from drivers.kinematics import WheelGearing
 VELOCITY_UNITS = cia402.VELOCITY_UNITS
 """The velocity units of 0x60FF/0x606C/0x607F the driver converts to, by the robot file's name."""
 
-# Quick stop and abort connection option codes as CiA 402 defines them for every drive.
-QUICK_STOP_AND_HOLD = cia402.QUICK_STOP_AND_HOLD  # 6: quick-stop ramp, then stay in QUICK STOP ACTIVE
-ABORT_CONNECTION_QUICK_STOP = cia402.ABORT_CONNECTION_QUICK_STOP  # 3: quick stop on a lost heartbeat
-
 
 @dataclass(frozen=True)
 class DriveOptions:
@@ -94,9 +90,13 @@ class DriveOptions:
             return 1.0
         return self.gearing.encoder_counts[position] / 60.0
 
+    def rpm_per_wheel_rad_s(self, position: int) -> float:
+        """Motor rpm per wheel rad/s of the drive at ``position`` (its gear ratio)."""
+        return self.gearing.gear_ratios[position] * 60.0 / (2.0 * math.pi)
+
     def units_per_wheel_rad_s(self, position: int) -> float:
         """The drive's velocity units per wheel rad/s (its gear ratio and the unit)."""
-        return self.gearing.gear_ratios[position] * 60.0 / (2.0 * math.pi) * self.units_per_rpm(position)
+        return self.rpm_per_wheel_rad_s(position) * self.units_per_rpm(position)
 
 
 def has_object(dictionary: objectdictionary.ObjectDictionary, index: int, subindex: int = 0) -> bool:
@@ -125,8 +125,8 @@ def configuration(
         (cia402.PROFILE_ACCELERATION, 0, round(o.acceleration * per_rad_s)),
         (cia402.PROFILE_DECELERATION, 0, round(o.acceleration * per_rad_s)),
         (cia402.QUICK_STOP_DECELERATION, 0, round(o.quick_stop_deceleration * per_rad_s)),
-        (cia402.QUICK_STOP_OPTION, 0, QUICK_STOP_AND_HOLD),
-        (cia402.ABORT_CONNECTION_OPTION, 0, ABORT_CONNECTION_QUICK_STOP),
+        (cia402.QUICK_STOP_OPTION, 0, cia402.QUICK_STOP_AND_HOLD),
+        (cia402.ABORT_CONNECTION_OPTION, 0, cia402.ABORT_CONNECTION_QUICK_STOP),
     ]
     if has_object(dictionary, cia402.ERROR_BEHAVIOUR, 1):
         writes.append((cia402.ERROR_BEHAVIOUR, 1, cia402.COMMUNICATION_ERROR_PRE_OPERATIONAL))
@@ -148,6 +148,22 @@ def serial_problem(options: DriveOptions, read: Callable[[int, int], int], posit
         f"serial number {serial}, the robot file's serial_numbers expect {expected} at this node "
         "(a swapped cable, a wrong node id or a replaced drive?)"
     )
+
+
+def ramp_problem(read: Callable[[int, int], int], writes: dict[tuple[int, int], int], unit: str) -> str | None:
+    """The configured ramps (``writes``: (index, subindex) → value) that exceed the drive's 0x60C5
+    max acceleration, in one line naming them (``unit``: the acceleration unit, to print)."""
+    acceleration = read(cia402.MAX_ACCELERATION, 0)
+    ramps = [
+        (cia402.PROFILE_ACCELERATION, "0x6083 profile acceleration"),
+        (cia402.PROFILE_DECELERATION, "0x6084 profile deceleration"),
+        (cia402.QUICK_STOP_DECELERATION, "0x6085 quick stop deceleration"),
+    ]
+    too_fast = [f"{name} {writes[(index, 0)]}" for index, name in ramps if writes[(index, 0)] > acceleration]
+    if not too_fast:
+        return None
+    suffix = f" {unit}" if unit else ""
+    return f"0x60C5 max acceleration is {acceleration}{suffix}, below the configured {', '.join(too_fast)}{suffix}"
 
 
 def encoder_resolution(read: Callable[[int, int], int]) -> int | None:
@@ -191,20 +207,14 @@ def settings_problem(
             )
     if has_object(dictionary, cia402.MAX_MOTOR_SPEED):
         limit = read(cia402.MAX_MOTOR_SPEED, 0)
-        needed = math.ceil(o.max_wheel_speed * o.gearing.gear_ratios[position] * 60.0 / (2.0 * math.pi))
+        needed = math.ceil(o.max_wheel_speed * o.rpm_per_wheel_rad_s(position))
         if needed > limit:
             return (
                 f"0x6080 max motor speed is {limit} rpm, below the {needed} rpm of max_wheel_speed "
                 f"{o.max_wheel_speed:g} rad/s"
             )
     if has_object(dictionary, cia402.MAX_ACCELERATION):
-        acceleration = read(cia402.MAX_ACCELERATION, 0)
-        ramps = [
-            (cia402.PROFILE_ACCELERATION, "0x6083 profile acceleration"),
-            (cia402.PROFILE_DECELERATION, "0x6084 profile deceleration"),
-            (cia402.QUICK_STOP_DECELERATION, "0x6085 quick stop deceleration"),
-        ]
-        too_fast = [f"{name} {writes[(index, 0)]}" for index, name in ramps if writes[(index, 0)] > acceleration]
-        if too_fast:
-            return f"0x60C5 max acceleration is {acceleration}, below the configured {', '.join(too_fast)}"
+        problem = ramp_problem(read, writes, "")
+        if problem is not None:
+            return problem
     return serial_problem(o, read, position)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from drivers import cia402
-from drivers.cia402_settings import DriveOptions, serial_problem
+from drivers.cia402_settings import DriveOptions, ramp_problem, serial_problem
 from drivers.epos_pdo import pdo_writes
 
 DEFAULT_DCF = Path(__file__).resolve().parent / "data" / "epos4_50_15_node1.dcf"
@@ -43,8 +43,8 @@ def configuration(options: EposOptions, position: int = 0) -> list[tuple[int, in
     real EPOS4 dictionary (exists, writable, value fits the type). PDO COB-IDs are
     node-relative (the node id is added per drive).
     """
-    o, gearing = options, options.gearing
-    rpm_per_rad_s = gearing.gear_ratios[position] * 60.0 / (2.0 * math.pi)
+    o = options
+    rpm_per_rad_s = o.rpm_per_wheel_rad_s(position)
     writes = [
         (cia402.MODES_OF_OPERATION, 0, cia402.PROFILE_VELOCITY_MODE),
         (cia402.MAX_PROFILE_VELOCITY, 0, math.ceil(o.max_wheel_speed * rpm_per_rad_s)),
@@ -77,11 +77,6 @@ def settings_problem(
         (cia402.MAX_MOTOR_SPEED, 0, "0x6080 max motor speed"),
         (cia402.AXIS_CONFIGURATION, 6, "0x3000:06 max system speed"),
     ]
-    ramps = [
-        (cia402.PROFILE_ACCELERATION, "0x6083 profile acceleration"),
-        (cia402.PROFILE_DECELERATION, "0x6084 profile deceleration"),
-        (cia402.QUICK_STOP_DECELERATION, "0x6085 quick stop deceleration"),
-    ]
     if unit != cia402.RPM_UNIT:
         problem = f"0x60A9 SI unit velocity is 0x{unit:08X}; the driver needs 0x{cia402.RPM_UNIT:08X} (rpm)"
     elif resolution != o.gearing.encoder_counts[position]:
@@ -101,8 +96,7 @@ def settings_problem(
                 f"{name} is {value} rpm, below the configured 0x607F max profile velocity {profile} rpm "
                 f"(max_wheel_speed {o.max_wheel_speed:g} rad/s)"
             )
-    acceleration = read(cia402.MAX_ACCELERATION, 0)
-    too_fast = [f"{name} {writes[(index, 0)]}" for index, name in ramps if writes[(index, 0)] > acceleration]
-    if problem is None and too_fast:
-        problem = f"0x60C5 max acceleration is {acceleration} rpm/s, below the configured {', '.join(too_fast)} rpm/s"
+    ramps = ramp_problem(read, writes, "rpm/s")
+    if problem is None:
+        problem = ramps
     return problem if problem is not None else serial_problem(o, read, position)

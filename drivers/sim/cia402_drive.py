@@ -144,6 +144,7 @@ class SimulatedCia402Drive:
         self.velocity_unit = velocity_unit
         self._supply_voltage = supply_voltage
         self.motor = motor
+        self.units_per_rpm = self._units_of(motor)  # the drive's velocity units per motor rpm
         self._rng = rng
         self._lock = threading.RLock()
         self.node = StrictLocalNode(node_id, load_dictionary(dcf, node_id))
@@ -153,8 +154,6 @@ class SimulatedCia402Drive:
             for index, sub in (
                 (cia402.MAX_PROFILE_VELOCITY, 0),
                 (cia402.ERROR_BEHAVIOUR, 1),
-                (cia402.ERROR_CODE, 0),
-                (cia402.DC_LINK_VOLTAGE, 0),
                 (cia402.POSITION_ENCODER_RESOLUTION, 2),
             )
         }
@@ -198,12 +197,9 @@ class SimulatedCia402Drive:
         for index, subindex, value in self._commissioned():
             self.store(index, subindex, value)
 
-    @property
-    def units_per_rpm(self) -> float:
-        """The drive's velocity units per motor rpm."""
-        if self.velocity_unit == "rpm":
-            return 1.0
-        return self.motor.encoder_counts_per_turn / 60.0
+    def _units_of(self, motor: MotorSettings) -> float:
+        """The drive's velocity units per motor rpm with ``motor``'s encoder."""
+        return 1.0 if self.velocity_unit == "rpm" else motor.encoder_counts_per_turn / 60.0
 
     def _commissioned(self) -> list[tuple[int, int, int]]:
         """(index, subindex, value) saved in the drive for its motor: the ramps at the motor's
@@ -635,3 +631,4 @@ class SimulatedCia402Drive:
     def set_motor(self, **changes) -> None:
         """Change the simulated motor (:class:`MotorSettings` fields); the dictionary follows."""
         self.motor = dataclasses.replace(self.motor, **changes)
+        self.units_per_rpm = self._units_of(self.motor)
