@@ -18,7 +18,13 @@ What it is robust to (each seen in the emulated guests as a false fault before):
 * **sparse reports**: a slow loop asks for few (one or two a window in the guest), and a rate
   compared with a speed sampled at a start or a stop is anything; a window counts only when at
   least :data:`MIN_SPEEDS` reported speeds agree with each other within :data:`STEADY` (the wheel
-  turns steadily), which is where a wrong unit shows as plainly as anywhere.
+  turns steadily), which is where a wrong unit shows as plainly as anywhere;
+* **motion between reports**: an overloaded host toggling between running and holding turns a
+  wheel for a cycle between two reports that both find it standing: reported speeds of 0, all
+  alike, against the encoder's travel. So the encoder must be steady too: its rate between each
+  two positions of the window within :data:`STEADY` of the window's (or, over intervals too
+  short for that, within one increment of it), as it is when a wheel turns steadily and its
+  speed reads 0 (another sensor, or none), which stays a disagreement.
 
 A gap of more than :data:`MAX_GAP_S` between two positions (a drive that paused, a clock that
 stepped) starts the window again; units closer than :data:`FACTOR` are not told apart, and are
@@ -26,6 +32,8 @@ close enough not to run away. Pure: samples in, a ratio out.
 """
 
 from __future__ import annotations
+
+import itertools
 
 WINDOW_S = 0.2  # [s] of encoder travel per comparison, at the least
 FACTOR = 3.0  # a speed this many times more or less than the encoder's is a disagreement
@@ -51,6 +59,7 @@ class VelocityAgreement:
         self._start: tuple[float, int] | None = None  # (time [s], counts) of the window's first position
         self._last_time = 0.0  # of the newest position [s]
         self._speeds: list[float] = []  # reported speeds in the window [increments/s]
+        self._positions: list[tuple[float, int]] = []  # (time [s], counts), the window's, oldest first
 
     def sample(self, position_time: float, counts: int, speed: float) -> float | None:
         """A reported ``speed`` [increments/s], with the newest position ``counts`` [increments]
@@ -59,20 +68,36 @@ class VelocityAgreement:
         :data:`FACTOR` apart (a disagreement), else None."""
         if self._start is None or not 0.0 <= position_time - self._last_time <= MAX_GAP_S:
             self._start, self._last_time, self._speeds = (position_time, counts), position_time, [speed]
+            self._positions = [(position_time, counts)]
             return None
         self._last_time = position_time
         self._speeds.append(speed)
+        if position_time > self._positions[-1][0]:  # a position repeated by a speed-only report adds nothing
+            self._positions.append((position_time, counts))
         start_time, start_counts = self._start
         span = position_time - start_time
         if span < WINDOW_S:
             return None
-        speeds, travelled = self._speeds, float(counts - start_counts)
-        self._start, self._speeds = (position_time, counts), [speed]
+        speeds, positions, travelled = self._speeds, self._positions, float(counts - start_counts)
+        self._start, self._speeds, self._positions = (position_time, counts), [speed], [(position_time, counts)]
         mean = sum(speeds) / len(speeds)
         steady = len(speeds) >= MIN_SPEEDS and all(abs(value - mean) <= STEADY * abs(mean) for value in speeds)
-        if not steady or max(abs(travelled), abs(mean) * span) < self.min_increments:
+        if not steady or not _steady_encoder(positions, travelled / span):
+            return None
+        if max(abs(travelled), abs(mean) * span) < self.min_increments:
             return None
         if travelled * mean <= 0.0:  # the encoder stands, or turns the other way
             return float("inf") if travelled == 0.0 else 0.0
         ratio = mean * span / travelled
         return ratio if not 1.0 / FACTOR <= ratio <= FACTOR else None
+
+
+def _steady_encoder(positions: list[tuple[float, int]], rate: float) -> bool:
+    """Whether the encoder turned at ``rate`` [increments/s] all through ``positions`` ((time [s],
+    counts), oldest first): between each two, its travel within :data:`STEADY` of ``rate``'s over
+    that interval, or within one increment of it (quantization, over a short interval)."""
+    for (t0, c0), (t1, c1) in itertools.pairwise(positions):
+        expected = rate * (t1 - t0)
+        if abs((c1 - c0) - expected) > max(STEADY * abs(expected), 1.0):
+            return False
+    return True
