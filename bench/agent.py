@@ -6,10 +6,13 @@ Runs a leader (alone) for ``--seconds`` on simulated hardware and reports, from 
 the median and p95 of each phase of the cycle: odometry (drive feedback, odometry and the
 particles' motion), localization (reading the estimate), NMPC (with the plan's publication), CAN
 (wheel speed commands and SYNC), comms (telemetry), and the whole cycle (``leader cycle``, with
-the agent's CPU: its threads' CPU time over the loop's wall time, in % of one core), plus the
-sampling period δ the agent chose. Each frame's work (line extraction and MCL update) runs on
-the camera's thread while the loop sleeps (robot_agent/runtime/concurrent_localizer.py): ``frame work``
-is its time per frame, not part of any cycle, and its CPU is in the agent's. The simulated
+the agent's CPU: its threads' CPU time over the loop's wall time, in % of one core; and its p99
+and maximum, which a long ``--seconds`` makes meaningful), plus the sampling period δ the agent
+chose. The CPU is also given part by part (``cpu: ...`` rows: the agent's loop, its frames'
+work, its other threads; the simulated camera, drives and body), and for the whole robot. Each
+frame's work (line extraction and MCL update) runs on the camera's thread while the loop sleeps
+(robot_agent/runtime/concurrent_localizer.py): ``frame work`` is its time per frame, not part of
+any cycle, and its CPU is in the agent's. The simulated
 hardware (drives, their heartbeats, the camera's rendering: about 1.3 ms a frame) runs on threads
 of the same process, and steps the simulated body on the loop's thread for the run log's true
 pose; its CPU is on a line of its own and costs nothing on a robot.
@@ -41,6 +44,7 @@ import numpy as np
 
 from bench.figures import timing
 from drivers.can_bus import open_bus
+from robot_agent.hardware import SIMULATED_CAMERA_THREAD
 from robot_agent.runtime.cpu_usage import CpuUsage
 from tools.scenario import load_scenario
 from tools.sim import write_configs
@@ -112,11 +116,16 @@ def main(argv: list[str] | None = None) -> int:
         timing(
             "leader cycle",
             [row["cycle_ms"] / 1e3 for row in rows],
+            tail=True,
             cpu_percent=round(cpu.percent(cpu.agent_s), 2),
             loop_cpu_percent=round(cpu.percent(cpu.loop_s), 2),
         )
     )
     results.append({"measure": "simulated hardware", "cpu_percent": round(cpu.percent(cpu.simulation_s), 2)})
+    for part, seconds in cpu.parts(SIMULATED_CAMERA_THREAD).items():
+        results.append({"measure": f"cpu: {part}", "cpu_percent": round(cpu.percent(seconds), 2)})
+    whole = round(cpu.percent(cpu.process_s), 2)
+    results.append({"measure": "cpu: robot (agent and simulated hardware)", "cpu_percent": whole})
     results.append(timing("sampling period δ", [row["dt"] for row in rows]))
     for row in results:
         if args.json:

@@ -85,6 +85,11 @@ def test_the_agents_own_work_on_a_simulation_thread_is_the_agents():
     assert usage.simulation_s == pytest.approx(by_name["sim camera"] - processed, abs=0.01)
     assert usage.simulation_s < 0.6 * by_name["sim camera"]  # a quarter of each frame's work is rendering
     assert usage.agent_s == usage.process_s - usage.simulation_s
+    parts = usage.parts("sim camera")
+    assert parts["agent: frames (extraction, MCL)"] == pytest.approx(processed, abs=0.01)
+    assert parts["simulated camera"] == pytest.approx(by_name["sim camera"] - processed, abs=0.01)
+    assert parts["simulated drives"] == pytest.approx(0.0, abs=0.01)  # no other simulation thread
+    assert sum(parts.values()) == pytest.approx(usage.process_s)
 
 
 def test_the_simulations_own_work_on_the_loop_is_the_simulations():
@@ -103,3 +108,20 @@ def test_the_simulations_own_work_on_the_loop_is_the_simulations():
     assert usage.simulation_s == pytest.approx(stepped[0], abs=1e-6)  # no simulation thread: only that
     assert usage.loop_s > usage.simulation_s  # the loop's thread did both
     assert usage.agent_s == usage.process_s - usage.simulation_s
+    parts = usage.parts("sim camera")
+    assert parts["simulated body"] == pytest.approx(stepped[0], abs=1e-6)
+    assert parts["agent: control loop"] == pytest.approx(usage.loop_s - stepped[0], abs=1e-6)
+    assert parts["simulated camera"] == parts["simulated drives"] == pytest.approx(0.0, abs=1e-6)
+    assert sum(parts.values()) == pytest.approx(usage.process_s)
+
+
+def test_a_cpu_file_of_an_earlier_agent_still_reads(tmp_path):
+    """``robot<N>.cpu.json`` written before the frames' and body's shares were kept: read, as 0."""
+    import json
+
+    from robot_agent.runtime.cpu_usage import CpuUsage
+
+    path = tmp_path / "robot0.cpu.json"
+    path.write_text(json.dumps({"wall_s": 10.0, "process_s": 2.0, "loop_s": 1.0, "simulation_s": 0.5, "threads": {}}))
+    usage = CpuUsage.read(path)
+    assert (usage.frames_s, usage.body_s, usage.agent_s) == (0.0, 0.0, 1.5)

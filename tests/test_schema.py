@@ -29,12 +29,14 @@ SHIPPED = {
         "robot_agent/data/formations/four.toml",
         "robot_agent/data/formations/six.toml",
         "robot_agent/data/formations/ten.toml",
+        "robot_agent/data/formations/twenty.toml",
         "tests/data/own_track/abreast.toml",
     ],
     "scenario": [
         "tools/data/scenarios/paper.toml",
         "tools/data/scenarios/six.toml",
         "tools/data/scenarios/ten.toml",
+        "tools/data/scenarios/twenty.toml",
         "tests/data/own_track/mine.toml",
     ],
 }

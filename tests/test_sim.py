@@ -66,9 +66,16 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
         # CPU over the loop, the agent's threads apart from the simulated hardware's (no bound:
         # a figure, measured by bench/agent.py; here only that every agent reported it)
         assert robot["agent_cpu_percent"] > 0.0 and robot["simulation_cpu_percent"] > 0.0
+    # The fleet's figures: the overrun share of all cycles, the mean robot's CPU, as printed.
+    cycles, overruns = (sum(robot[key] for robot in summary["robots"]) for key in ("cycles", "overruns"))
+    assert summary["overruns_percent"] == pytest.approx(100.0 * overruns / cycles)
+    robot_cpu = [robot["agent_cpu_percent"] + robot["simulation_cpu_percent"] for robot in summary["robots"]]
+    assert summary["robot_cpu_percent"] == pytest.approx(float(np.mean(robot_cpu)))
+    assert summary["agent_cpu_percent"] < summary["robot_cpu_percent"]
     for figure in ("fig6_snapshots.png", "fig7_pose_errors.png", "fig8_velocities.png"):
         assert (out / figure).stat().st_size > 10_000
     printed = capsys.readouterr().out
+    assert f"overruns {summary['overruns_percent']:.2f} % of cycles, CPU per robot" in printed
     assert "formation error RMS" in printed and f"live view on ws://127.0.0.1:{port}" in printed
     for robot in (0, 1, 2):  # a full collection would walk them all in the loop: 150 ms
         assert "start-up objects frozen" in (out / "logs" / f"robot{robot}.log").read_text()
@@ -243,6 +250,10 @@ def test_the_built_in_scenarios_and_a_formation_for_six():
     assert ten.robots == tuple(range(10)) and ten.fleet.formation.followers == list(range(1, 10))
     assert ten.min_period_s is None and ten.fleet.formation.name == "ten"
     assert [entry.shape for entry in ten.fleet.formation.schedule] == ["open", "closed", "open"]
+    # Twenty on an ellipse (the lemniscate is too short for them: its crossing), at the same δ.
+    twenty = load_scenario("twenty")
+    assert twenty.robots == tuple(range(20)) and twenty.fleet.formation.followers == list(range(1, 20))
+    assert twenty.min_period_s is None and twenty.fleet.formation.name == "twenty"
     assert paper.robots == (0, 1, 2) and paper.fleet.formation.name == "paper" and paper.duration == 45.0
     assert (paper.clock_offset, paper.clock_drift, paper.fleet.speed) == (0.3, 1e-4, 0.4)
     assert six.robots == tuple(range(6)) and six.fleet.formation.followers == [1, 2, 3, 4, 5]
@@ -268,7 +279,10 @@ def test_the_built_in_scenarios_and_a_formation_for_six():
         (["--duration", "-3"], "--duration: must be > 0 s"),
         (["--plan-loss", "1.5"], "--plan-loss is in [0, 1)"),
         (["--latency", "-5"], "--plan-latency in [0, 5000] ms"),
-        (["--scenario", "marathon"], "expected a built-in scenario (four-wheel, paper, six, ten) or a .toml file"),
+        (
+            ["--scenario", "marathon"],
+            "expected a built-in scenario (four-wheel, paper, six, ten, twenty) or a .toml file",
+        ),
         (["--scenario", "missing.toml"], "missing.toml: file not found"),
         (["--robots", "0"], "--robots: from 1 to 32 robots"),
     ],

@@ -645,6 +645,10 @@ def main(argv: list[str] | None = None) -> int:
             f"closest robots {summary['min_robot_distance_m']:.2f} m, "
             f"leader speed {summary['leader_speed_mean_mps']:.3f} m/s"
         )
+        print(
+            f"overruns {summary['overruns_percent']:.2f} % of cycles, CPU per robot "
+            f"{summary['robot_cpu_percent']:.1f} % of a core (agent {summary['agent_cpu_percent']:.1f} %)"
+        )
     for index, run in enumerate(summary.get("runs", [])):
         if "formation_error_rms_m" in run:
             rms, worst = run["formation_error_rms_m"] * 100, run["formation_error_max_m"] * 100

@@ -202,5 +202,22 @@ def analyse(
         "formation_error_max_m": largest(errors),
         "min_robot_distance_m": closest,
         "leader_speed_mean_mps": speed,
+        **fleet_load(summary_robots),
         "robots": summary_robots,
+    }
+
+
+def fleet_load(robots: list[dict]) -> dict[str, float]:
+    """The whole fleet's real-time figures from the robots' summaries: the share of all their
+    cycles that overran their sampling period [%], and the mean CPU of one robot (its agent and
+    its simulated hardware) and of one agent alone [% of a core]; each NaN without figures."""
+    cycles = sum(int(robot.get("cycles", 0)) for robot in robots)
+    overruns = sum(int(robot.get("overruns", 0)) for robot in robots)
+    measured = [robot for robot in robots if "agent_cpu_percent" in robot]
+    agent = [float(robot["agent_cpu_percent"]) for robot in measured]
+    total = [float(robot["agent_cpu_percent"]) + float(robot["simulation_cpu_percent"]) for robot in measured]
+    return {
+        "overruns_percent": 100.0 * overruns / cycles if cycles else math.nan,
+        "robot_cpu_percent": float(np.mean(total)) if total else math.nan,
+        "agent_cpu_percent": float(np.mean(agent)) if agent else math.nan,
     }

@@ -74,7 +74,7 @@ class FormationTable(Schema, frozen=True):
 
 
 _DATA = FilePath(__file__).resolve().parent.parent / "data" / "formations"
-BUILTIN_FORMATIONS = {name: _DATA / f"{name}.toml" for name in ("paper", "four", "six", "ten")}
+BUILTIN_FORMATIONS = {name: _DATA / f"{name}.toml" for name in ("paper", "four", "six", "ten", "twenty")}
 
 
 def paper_formation() -> Formation:

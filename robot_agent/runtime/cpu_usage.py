@@ -45,11 +45,31 @@ class CpuUsage:
     loop_s: float  # the control loop's thread
     simulation_s: float  # the simulated hardware's threads (0 on a robot)
     threads: dict[str, float]  # "name (native id)" → seconds, every Python thread
+    frames_s: float = 0.0  # the agent's frame work on a simulated camera's thread (in agent_s)
+    body_s: float = 0.0  # the simulated body stepped on the loop's thread (in simulation_s)
 
     @property
     def agent_s(self) -> float:
         """The agent's own threads: the process without the simulated hardware."""
         return self.process_s - self.simulation_s
+
+    def parts(self, camera_thread: str) -> dict[str, float]:
+        """The process's CPU seconds by part: the agent's loop, its frames' work and its other
+        threads (CAN notifier, Zenoh, supply monitor), and the simulated hardware's camera
+        (rendering, on the thread named ``camera_thread``), drives (bus, motors, heartbeats) and
+        body (stepped on the loop). The parts sum to ``process_s``; on a robot the simulated
+        ones are 0 and the frames' work is in "agent: other threads" (the camera's own thread)."""
+        camera = sum(s for name, s in self.threads.items() if name.rsplit(" (", 1)[0] == camera_thread)
+        camera = max(camera - self.frames_s, 0.0)
+        loop = self.loop_s - self.body_s
+        return {
+            "agent: control loop": loop,
+            "agent: frames (extraction, MCL)": self.frames_s,
+            "agent: other threads": self.agent_s - loop - self.frames_s,
+            "simulated camera": camera,
+            "simulated drives": self.simulation_s - camera - self.body_s,
+            "simulated body": self.body_s,
+        }
 
     def percent(self, seconds: float) -> float:
         """``seconds`` as a percentage of one core over the wall time."""
@@ -69,7 +89,8 @@ class CpuUsage:
     def read(cls, path: Path) -> CpuUsage:
         """What :meth:`as_dict` wrote to ``path`` (OSError, ValueError, KeyError, TypeError if not)."""
         data = json.loads(path.read_text())
-        return cls(**{field.name: data[field.name] for field in dataclasses.fields(cls)})
+        fields = dataclasses.fields(cls)
+        return cls(**{f.name: data[f.name] for f in fields if f.name in data or f.default is dataclasses.MISSING})
 
 
 class CpuMeter:
@@ -99,12 +120,14 @@ class CpuMeter:
 
     def usage(self) -> CpuUsage:
         threads = {t: s - self._threads.get(t, 0.0) for t, s in _thread_seconds().items()}
+        frames = self._agent_on_simulation() - self._agent_on_simulation_start
+        body = self._simulation_on_agent() - self._simulation_on_agent_start
         return CpuUsage(
             wall_s=time.monotonic() - self._wall,
             process_s=time.process_time() - self._process,
             loop_s=threads.get(self._loop, 0.0),
-            simulation_s=sum(s for t, s in threads.items() if self._is_simulation(t))
-            - (self._agent_on_simulation() - self._agent_on_simulation_start)
-            + (self._simulation_on_agent() - self._simulation_on_agent_start),
+            simulation_s=sum(s for t, s in threads.items() if self._is_simulation(t)) - frames + body,
             threads={f"{t.name} ({t.native_id})": round(s, 4) for t, s in threads.items()},
+            frames_s=frames,
+            body_s=body,
         )
