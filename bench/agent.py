@@ -17,13 +17,10 @@ hardware (drives, their heartbeats, the camera's rendering: about 1.3 ms a frame
 of the same process, and steps the simulated body on the loop's thread for the run log's true
 pose; its CPU is on a line of its own and costs nothing on a robot.
 
-Baseline, measured in the same run before the agent starts: two fixed pieces of work timed
-right after a sleep of one period, the way the loop wakes up every cycle, and back to back: 200
-small numpy operations (the same four 50 times, so warm after the first round) and one CAN frame
-sent on a python-can virtual bus (code that runs once, as most of a cycle's code does). On this
-machine a sleep costs the next cycle a cold start (the caches and branch predictors of a core
-that idled, or that the host gave to another guest meanwhile): the gap between the two figures
-of each pair is the part of every phase's figure that is the machine's, not the code's.
+Baseline, measured in the same run before the agent starts (:mod:`tools.machine_pace`): two
+fixed pieces of work timed right after a sleep of one period, the way the loop wakes up every
+cycle, and back to back; the gap between the two figures of each pair is the part of every
+phase's figure that is the machine's, not the code's.
 """
 
 from __future__ import annotations
@@ -33,65 +30,16 @@ import json
 import subprocess
 import sys
 import tempfile
-import time
-import uuid
-from collections.abc import Callable
 from pathlib import Path
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
-import can
-import numpy as np
 
 from bench.figures import timing
-from drivers.can_bus import open_bus
 from robot_agent.hardware import SIMULATED_CAMERA_THREAD
 from robot_agent.runtime.cpu_usage import CpuUsage
+from tools.machine_pace import baseline
 from tools.scenario import load_scenario
 from tools.sim import write_configs
-
-
-def _work(a: np.ndarray) -> float:
-    total = 0.0
-    for _ in range(50):
-        total += float(np.sum(a * 2.0 + 1.0))
-    return total
-
-
-def _timed(name: str, work: Callable[[], object], sleep_s: float, repeats: int) -> dict:
-    """``work()``'s time, each call right after a sleep of ``sleep_s`` [s] (0: back to back)."""
-    times = []
-    for _ in range(repeats):
-        if sleep_s:
-            time.sleep(sleep_s)
-        start = time.perf_counter()
-        work()
-        times.append(time.perf_counter() - start)
-    return timing(name, times)
-
-
-def baseline(period_s: float, repeats: int = 200) -> list[dict]:
-    """Two fixed pieces of work, each back to back and right after sleeping ``period_s`` [s]:
-    200 small numpy operations (the same four, 50 times: warm after the first round), and one
-    CAN frame sent on a python-can virtual bus (code run once, as most of a cycle's is)."""
-    a = np.ones(64)
-    rows = [
-        _timed("baseline: fixed work, back to back", lambda: _work(a), 0.0, repeats),
-        _timed("baseline: fixed work after a sleep of δ", lambda: _work(a), period_s, repeats),
-    ]
-    spec = f"virtual:bench-agent-{uuid.uuid4().hex}"
-    sender, receiver = open_bus(spec), open_bus(spec)
-    frame = can.Message(arbitration_id=0x201, data=bytes(6), is_extended_id=False)
-
-    def send() -> None:
-        sender.send(frame)
-
-    try:
-        rows.append(_timed("baseline: one CAN frame sent, back to back", send, 0.0, repeats))
-        rows.append(_timed("baseline: one CAN frame sent after a sleep of δ", send, period_s, repeats))
-    finally:
-        sender.shutdown()
-        receiver.shutdown()
-    return rows
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -72,10 +72,14 @@ def test_a_short_paper_run_keeps_the_formation_and_every_agent_exits_0(tmp_path,
     robot_cpu = [robot["agent_cpu_percent"] + robot["simulation_cpu_percent"] for robot in summary["robots"]]
     assert summary["robot_cpu_percent"] == pytest.approx(float(np.mean(robot_cpu)))
     assert summary["agent_cpu_percent"] < summary["robot_cpu_percent"]
+    # Beside them, the machine's pace in the same run (tools/machine_pace.py): its phase shows.
+    pace = summary["machine_baseline_ms"]
+    assert len(pace) == 4 and all(value > 0.0 for value in pace.values())
     for figure in ("fig6_snapshots.png", "fig7_pose_errors.png", "fig8_velocities.png"):
         assert (out / figure).stat().st_size > 10_000
     printed = capsys.readouterr().out
     assert f"overruns {summary['overruns_percent']:.2f} % of cycles, CPU per robot" in printed
+    assert "machine baseline: fixed work" in printed
     assert "formation error RMS" in printed and f"live view on ws://127.0.0.1:{port}" in printed
     for robot in (0, 1, 2):  # a full collection would walk them all in the loop: 150 ms
         assert "start-up objects frozen" in (out / "logs" / f"robot{robot}.log").read_text()
@@ -391,3 +395,19 @@ def test_an_unknown_figure_format_is_refused_before_anything_runs(tmp_path, caps
     assert sim.main(["--format", "png,gif", "--out", str(tmp_path / "run")]) == 2
     assert capsys.readouterr().err.splitlines()[-1].endswith("--format: expected some of png, svg, pdf, got 'png,gif'")
     assert not (tmp_path / "run").exists()
+
+
+def test_a_scenario_sets_every_robots_camera_rate(tmp_path):
+    """``[robots] camera_rate_hz``: each robot file of the run asks its camera for that rate (the
+    agents' frames are about half the CPU of a simulated robot); without it, the robot file's."""
+    from robot_agent.config.robot import load_robot_config
+    from tools.scenario import load_scenario
+
+    text = (FilePath(sim.__file__).parent / "data" / "scenarios" / "ten.toml").read_text()
+    (tmp_path / "slow.toml").write_text(text.replace("count = 10", "count = 10\ncamera_rate_hz = 15.0"))
+    scenario = load_scenario(str(tmp_path / "slow.toml"))
+    assert scenario.camera_rate_hz == 15.0 and load_scenario("ten").camera_rate_hz is None
+    slow = sim.write_configs(tmp_path / "slow", [0, 1], scenario.fleet_table, camera_rate=scenario.camera_rate_hz)
+    plain = sim.write_configs(tmp_path / "plain", [0, 1], scenario.fleet_table)
+    assert [load_robot_config(slow[robot]).camera.rate_hz for robot in (0, 1)] == [15.0, 15.0]
+    assert load_robot_config(plain[0]).camera.rate_hz == 30.0

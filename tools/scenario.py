@@ -26,6 +26,7 @@ A scenario file (``omni-sim --scenario FILE.toml``; the built-in ``paper`` is
     start_spread_m = 0.12        # each robot starts near its formation place at s = 0, off by up
     start_spread_rad = 0.25      # to this much (uniform, seeded), as in the paper
     min_period_s = 0.05          # optional: every robot's lower bound of the sampling period δ_k
+    camera_rate_hz = 15.0        # optional: every robot's camera rate (default: the robot file's 30)
     build = "paper"              # every robot's wheels (tools/sim_robots.py): paper, four-x, four-plus
     [[robots.build_of]]          # or one robot's
     id = 0
@@ -87,6 +88,7 @@ class RobotsTable(Schema, frozen=True):
     start_spread_m: Annotated[float, Meta(ge=0.0, le=1.0, description="start off the formation place by up to")] = 0.12
     start_spread_rad: Annotated[float, Meta(ge=0.0, le=3.2, description="start heading off by up to")] = 0.25
     min_period_s: Annotated[float, Meta(gt=0.0, le=1.0, description="every robot's least δ_k [s]")] | None = None
+    camera_rate_hz: Annotated[float, Meta(ge=1.0, le=120.0, description="every robot's camera rate [Hz]")] | None = None
     build: Annotated[Literal[tuple(BUILDS)], Meta(description="every robot's wheels (tools/sim_robots.py)")] = "paper"  # type: ignore[valid-type]
     build_of: tuple[BuildTable, ...] = ()
     start: tuple[StartTable, ...] = ()
@@ -149,6 +151,7 @@ class Scenario:
     start_spread_m: float = 0.12
     start_spread_rad: float = 0.25
     min_period_s: float | None = None  # every robot's lower bound of δ_k; None: the robot default
+    camera_rate_hz: float | None = None  # every robot's camera rate [Hz]; None: the robot default
     faults: tuple[Fault, ...] = ()
     file: FilePath | None = None
     snapshots_s: tuple[float, ...] | None = None  # Fig. 6's moments [s]; None: from the formation
@@ -214,6 +217,7 @@ def scenario_from_table(data: dict, place: Place) -> Scenario:
         start_spread_m=robots.start_spread_m,
         start_spread_rad=robots.start_spread_rad,
         min_period_s=robots.min_period_s,
+        camera_rate_hz=robots.camera_rate_hz,
         build=robots.build,
         build_of={entry.id: entry.build for entry in robots.build_of},
         faults=tuple(

@@ -71,6 +71,7 @@ from robot_agent.geometry import start_pose as formation_start
 from robot_agent.geometry.angles import wrap_angle
 from robot_agent.version import add_version_option
 from tools.live_view import DEFAULT_HOST, DEFAULT_PORT, LiveView, LiveViewError, RunLogFollower
+from tools.machine_pace import AFTER_SLEEP, BACK_TO_BACK, baseline
 from tools.mcap_log import json_safe, path_poses, write_run
 from tools.readiness import StartTolerance, go_no_go, start_poses
 from tools.scenario import BUILTIN_SCENARIOS, Fault, Scenario, check, load_scenario, with_formation
@@ -81,6 +82,7 @@ from tools.sim_robots import drives_table, kinematics_table, wheel_count
 if TYPE_CHECKING:
     from comms.messages import RobotState
 
+PACE_REPEATS = 25  # of each fixed piece of work after the run (about 1 s)
 READY_TIMEOUT_S = 60.0  # for every agent to start (the first run compiles the NMPC code)
 BACKSTOP_S = 120.0  # agents stop by themselves this long after the planned end, if omni-sim died
 HOME_ALLOWANCE_S = 120.0  # between two runs: the stop, the drive home and the go/no-go [s]
@@ -99,6 +101,7 @@ def robot_table(
     min_period: float | None = None,
     peer_ports: dict[int, int] | None = None,
     build: str = "paper",
+    camera_rate: float | None = None,
 ) -> dict:
     """Robot ``robot``'s file for a fleet on this one machine, as a table.
 
@@ -108,7 +111,8 @@ def robot_table(
     connects to every robot of a lower id, so each hears every other's state (the proximity
     guard: robot_agent.safety.proximity). Every robot also connects to ``watch_port`` when given
     (omni-sim's own session: Zenoh peers do not relay for each other, so it must hear each robot
-    directly). Table I weights by role; ``min_period`` bounds δ_k from below [s]; the simulated
+    directly). Table I weights by role; ``min_period`` bounds δ_k from below [s]; ``camera_rate``
+    sets the camera's frames a second (default: the robot file's own); the simulated
     drives wait ``SIM_HEARTBEAT_TIMEOUT_MS`` for the host's heartbeat; ``build``: the robot's
     wheels and drive train (:data:`tools.sim_robots.BUILDS`), one drive per wheel.
     """
@@ -141,6 +145,7 @@ def robot_table(
             "low_supply_warning_v": 22.5,
             "low_supply_hold_v": 21.5,
         },
+        **({"camera": {"rate_hz": camera_rate}} if camera_rate is not None else {}),
     }
 
 
@@ -156,6 +161,7 @@ def write_configs(
     watch_port: int | None = None,
     min_period: float | None = None,
     builds: dict[int, str] | None = None,
+    camera_rate: float | None = None,
 ) -> dict[int, FilePath]:
     """A fleet file and one robot file per robot, in a mesh on free loopback ports (see
     :func:`robot_table`); ``builds``: robot id → its build (default: the paper's)."""
@@ -167,7 +173,8 @@ def write_configs(
         files[robot] = folder / f"robot{robot}.toml"
         build = (builds or {}).get(robot, "paper")
         text = robot_file_text(
-            robot, ports[LEADER], watch_port=watch_port, min_period=min_period, peer_ports=ports, build=build
+            robot, ports[LEADER], watch_port=watch_port, min_period=min_period, peer_ports=ports, build=build,
+            camera_rate=camera_rate,
         )  # fmt: skip
         files[robot].write_text(text)
     return files
@@ -324,8 +331,9 @@ def run_agents(
     written."""
     watch_port = free_loopback_port()
     files = write_configs(
-        out / "config", list(scenario.robots), scenario.fleet_table, watch_port, scenario.min_period_s, scenario.builds
-    )
+        out / "config", list(scenario.robots), scenario.fleet_table, watch_port, scenario.min_period_s, scenario.builds,
+        scenario.camera_rate_hz,
+    )  # fmt: skip
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(scenario.seed)
@@ -627,10 +635,13 @@ def main(argv: list[str] | None = None) -> int:
             live.close()
     codes = result.codes
     wall = time.monotonic() - started
+    # The machine's pace right after the run: its figures beside a baseline of the same phase.
+    pace = {row["measure"]: row["median_ms"] for row in baseline(repeats=PACE_REPEATS)}
     windows = run_windows(result.starts, scenario.duration)
     summary = analyse(out, codes, scenario, wall, windows[0])
     if args.runs > 1:
         summary["runs"] = [analyse(out, codes, scenario, wall, window) for window in windows]
+    summary["machine_baseline_ms"] = pace
     (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2))  # NaN (no data) is null
     figures(out, scenario, args.format, windows[0])
     write_mcap(out, scenario, result.started_wall or time.time())
@@ -649,6 +660,10 @@ def main(argv: list[str] | None = None) -> int:
             f"overruns {summary['overruns_percent']:.2f} % of cycles, CPU per robot "
             f"{summary['robot_cpu_percent']:.1f} % of a core (agent {summary['agent_cpu_percent']:.1f} %)"
         )
+    print(
+        f"machine baseline: fixed work {pace[BACK_TO_BACK]:.2f} ms back to back, "
+        f"{pace[AFTER_SLEEP]:.2f} ms after a sleep of 20 ms (tools/machine_pace.py)"
+    )
     for index, run in enumerate(summary.get("runs", [])):
         if "formation_error_rms_m" in run:
             rms, worst = run["formation_error_rms_m"] * 100, run["formation_error_max_m"] * 100
