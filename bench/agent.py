@@ -17,6 +17,10 @@ hardware (drives, their heartbeats, the camera's rendering: about 1.3 ms a frame
 of the same process, and steps the simulated body on the loop's thread for the run log's true
 pose; its CPU is on a line of its own and costs nothing on a robot.
 
+References, measured in the same run before the agent starts: the NMPC's solve and a frame's
+work done back to back by ``bench/nmpc.py`` and ``bench/localization.py``; the agent's own
+figures of the two give ``times_reference``, how many times the reference's median they take.
+
 Baseline, measured in the same run before the agent starts (:mod:`tools.machine_pace`): two
 fixed pieces of work timed right after a sleep of one period, the way the loop wakes up every
 cycle, and back to back; the gap between the two figures of each pair is the part of every
@@ -35,11 +39,27 @@ from pathlib import Path
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 
 from bench.figures import timing
+from bench.localization import costs
+from bench.nmpc import leader_case
+from localization.field import Field
+from robot_agent.geometry import Path as TrackPath
 from robot_agent.hardware import SIMULATED_CAMERA_THREAD
 from robot_agent.runtime.cpu_usage import CpuUsage
 from tools.machine_pace import baseline
 from tools.scenario import load_scenario
 from tools.sim import write_configs
+
+NMPC_REFERENCE = "reference: NMPC solve, back to back (bench/nmpc.py: leader, N = 20)"
+FRAME_REFERENCE = "reference: a frame's work, back to back (bench/localization.py: the agent's count)"
+
+
+def references() -> list[dict]:
+    """The agent's two largest pieces of work, done back to back in this run by their own
+    benches: the leader's NMPC (N = 20, as the agent's; 5 s of closed loop) and a frame's line
+    extraction and MCL update (the agent's particle count, 200 frames along the path)."""
+    solves, _error = leader_case(20, 5.0, False)
+    frame = next(row for row in costs(Field(), TrackPath.lemniscate()) if "the agent's" in row["measure"])
+    return [timing(NMPC_REFERENCE, solves), {**frame, "measure": FRAME_REFERENCE}]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,6 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     results = baseline(0.02)
+    reference = {row["measure"]: row for row in references()}
+    results += reference.values()
     with tempfile.TemporaryDirectory() as folder:
         leader = write_configs(Path(folder), [0], load_scenario("paper").fleet_table)[0]  # omni-sim's leader file
         command = [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--robot", "0", "--config", str(leader),
@@ -58,8 +80,14 @@ def main(argv: list[str] | None = None) -> int:
     rows = [row for row in rows if row["state"] == "running"]
     for phase in ["odometry", "localization", "nmpc", "can", "comms"]:
         results.append(timing(f"phase {phase}", [row["phases_ms"].get(phase, 0.0) / 1e3 for row in rows]))
+    solves = [row["solve_ms"] / 1e3 for row in rows if row["solve_ms"] > 0]
+    solve = timing("NMPC solve in the agent", solves)
+    solve["times_reference"] = round(solve["median_ms"] / reference[NMPC_REFERENCE]["median_ms"], 2)
+    results.append(solve)
     frames = [row["phases_ms"]["frame"] / 1e3 for row in rows if "frame" in row["phases_ms"]]
-    results.append(timing("frame work (camera thread)", frames, frames=len(frames)))
+    frame = timing("frame work (camera thread)", frames, frames=len(frames))
+    frame["times_reference"] = round(frame["median_ms"] / reference[FRAME_REFERENCE]["median_ms"], 2)
+    results.append(frame)
     results.append(
         timing(
             "leader cycle",
