@@ -56,30 +56,27 @@ class VelocityAgreement:
 
     def reset(self) -> None:
         """Forget the window (the wheels were stopped or the drives brought up again)."""
-        self._start: tuple[float, int] | None = None  # (time [s], counts) of the window's first position
-        self._last_time = 0.0  # of the newest position [s]
+        self._positions: list[tuple[float, int]] = []  # (time [s], counts) of the window, its start first
         self._speeds: list[float] = []  # reported speeds in the window [increments/s]
-        self._positions: list[tuple[float, int]] = []  # (time [s], counts), the window's, oldest first
 
     def sample(self, position_time: float, counts: int, speed: float) -> float | None:
         """A reported ``speed`` [increments/s], with the newest position ``counts`` [increments]
         and the timestamp ``position_time`` [s] of its frame. Returns the ratio of the reported
         speed to the encoder's rate when a steady window closes with them more than
         :data:`FACTOR` apart (a disagreement), else None."""
-        if self._start is None or not 0.0 <= position_time - self._last_time <= MAX_GAP_S:
-            self._start, self._last_time, self._speeds = (position_time, counts), position_time, [speed]
-            self._positions = [(position_time, counts)]
+        positions = self._positions
+        if not positions or not 0.0 <= position_time - positions[-1][0] <= MAX_GAP_S:
+            self._positions, self._speeds = [(position_time, counts)], [speed]
             return None
-        self._last_time = position_time
         self._speeds.append(speed)
-        if position_time > self._positions[-1][0]:  # a position repeated by a speed-only report adds nothing
-            self._positions.append((position_time, counts))
-        start_time, start_counts = self._start
+        if position_time > positions[-1][0]:  # a position repeated by a speed-only report adds nothing
+            positions.append((position_time, counts))
+        start_time, start_counts = positions[0]
         span = position_time - start_time
         if span < WINDOW_S:
             return None
-        speeds, positions, travelled = self._speeds, self._positions, float(counts - start_counts)
-        self._start, self._speeds, self._positions = (position_time, counts), [speed], [(position_time, counts)]
+        speeds, travelled = self._speeds, float(counts - start_counts)
+        self._positions, self._speeds = [(position_time, counts)], [speed]
         mean = sum(speeds) / len(speeds)
         steady = len(speeds) >= MIN_SPEEDS and all(abs(value - mean) <= STEADY * abs(mean) for value in speeds)
         if not steady or not _steady_encoder(positions, travelled / span):
