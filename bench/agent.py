@@ -12,10 +12,10 @@ chose. The CPU is also given part by part (``cpu: ...`` rows: the agent's loop, 
 work, its other threads; the simulated camera, drives and body), and for the whole robot. Each
 frame's work (line extraction and MCL update) runs on the camera's thread while the loop sleeps
 (robot_agent/runtime/concurrent_localizer.py): ``frame work`` is its time per frame, not part of
-any cycle, and its CPU is in the agent's. The simulated
-hardware (drives, their heartbeats, the camera's rendering: about 1.3 ms a frame) runs on threads
-of the same process, and steps the simulated body on the loop's thread for the run log's true
-pose; its CPU is on a line of its own and costs nothing on a robot.
+any cycle, and its CPU is in the agent's. The simulated hardware (drives, their heartbeats, the
+camera's rendering) runs on threads of the same process, and steps the simulated body on the
+loop's thread for the run log's true pose; its CPU is on lines of its own and costs nothing on a
+robot.
 
 References, measured in the same run before the agent starts: the NMPC's solve and a frame's
 work done back to back by ``bench/nmpc.py`` and ``bench/localization.py``; the agent's own
@@ -38,14 +38,15 @@ from pathlib import Path
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 
-from bench.figures import timing
-from bench.localization import costs
+from bench.localization import drive_along, frame_work
 from bench.nmpc import leader_case
+from localization.camera import CameraModel
 from localization.field import Field
+from localization.lines import LineExtractor
 from robot_agent.geometry import Path as TrackPath
 from robot_agent.hardware import SIMULATED_CAMERA_THREAD
 from robot_agent.runtime.cpu_usage import CpuUsage
-from tools.machine_pace import baseline
+from tools.machine_pace import baseline, timing
 from tools.scenario import load_scenario
 from tools.sim import write_configs
 
@@ -58,7 +59,9 @@ def references() -> list[dict]:
     benches: the leader's NMPC (N = 20, as the agent's; 5 s of closed loop) and a frame's line
     extraction and MCL update (the agent's particle count, 200 frames along the path)."""
     solves, _error = leader_case(20, 5.0, False)
-    frame = next(row for row in costs(Field(), TrackPath.lemniscate()) if "the agent's" in row["measure"])
+    field = Field()
+    poses, frames = drive_along(TrackPath.lemniscate(), field)
+    frame = frame_work(field, LineExtractor(CameraModel()), poses, frames, "the agent's", 300)
     return [timing(NMPC_REFERENCE, solves), {**frame, "measure": FRAME_REFERENCE}]
 
 

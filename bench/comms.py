@@ -28,7 +28,6 @@ import timeit
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 
-from bench.figures import timing
 from comms import topics
 from comms.clock import ClockServer, ClockSynchronizer, FleetClock, SkewedClock
 from comms.messages import SCHEMA_VERSION, LeaderPlan, decode, encode
@@ -36,6 +35,7 @@ from comms.publisher import PLAN_QOS, Identity, Publisher, Qos
 from comms.receiver import Receiver
 from comms.session import SessionSettings, free_loopback_port, open_session
 from robot_agent.formation.reference import PlanLimits, ReferenceEstimator
+from tools.machine_pace import timing
 
 PLAN_FIELDS = dict(s_dot=[0.4] * 20, dt=0.05, pose=(0.0, 0.0, 0.0), formation_version=1)
 

@@ -25,7 +25,6 @@ import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench
 import numpy as np
 from test_localization import run, settled_after
 
-from bench.figures import timing
 from drivers.sim.camera import SimulatedCamera
 from localization.camera import CameraModel
 from localization.field import Field
@@ -33,6 +32,7 @@ from localization.lines import LineExtractor
 from localization.mcl import MCLSettings, MonteCarloLocalization
 from localization.se2 import between
 from robot_agent.geometry import Path
+from tools.machine_pace import timing
 
 
 def costs(field: Field, path: Path) -> list[dict]:
@@ -43,7 +43,7 @@ def costs(field: Field, path: Path) -> list[dict]:
     filter resampling random particles over the whole field every frame."""
     model = CameraModel()
     camera, extractor = SimulatedCamera(field, model, seed=1), LineExtractor(model)
-    poses = [(*path.point(s), float(path.heading(s))) for s in np.linspace(0.0, 12.0, 200)]
+    poses = poses_along(path)
     motions = [between(before, after) for before, after in zip(poses[:1] + poses[:-1], poses, strict=True)]
     frames, points, render_s, extract_s = [], [], [], []
     for pose in poses:
@@ -74,25 +74,43 @@ def costs(field: Field, path: Path) -> list[dict]:
         if particles == 1000:
             rows.append(timing("MCL motion (the particles moved by odometry), 1000 particles", motion_s))
     for name, tracking in (("1000 particles", None), ("the agent's: 1000, 300 while tracking", 300)):
-        mcl = MonteCarloLocalization(field, MCLSettings(particles=1000, tracking_particles=tracking), seed=3)
-        mcl.initialize(poses[0])
-        combined, errors = [], []
-        for motion, frame, pose in zip(motions, frames, poses, strict=True):
-            mcl.predict(motion)
-            mcl.move_particles()  # timed on its own above, as it was when predict moved them
-            start = time.perf_counter()
-            mcl.update(extractor.extract(frame))
-            combined.append(time.perf_counter() - start)
-            estimate = mcl.estimate()
-            errors.append(math.hypot(estimate.x - pose[0], estimate.y - pose[1]))
-        rows.append(
-            timing(
-                f"line extraction + MCL update ({name})",
-                combined,
-                position_error_median_m=round(float(np.median(errors)), 4),
-            )
-        )
+        rows.append(frame_work(field, extractor, poses, frames, name, tracking))
     return rows
+
+
+def poses_along(path: Path) -> list[tuple[float, float, float]]:
+    """The bench's drive: 200 poses (x, y, θ) [m, m, rad] along the first 12 m of ``path``."""
+    return [(*path.point(s), float(path.heading(s))) for s in np.linspace(0.0, 12.0, 200)]
+
+
+def drive_along(path: Path, field: Field) -> tuple[list, list]:
+    """:func:`poses_along` and the simulated camera's frames from them (as :func:`costs` renders)."""
+    camera = SimulatedCamera(field, CameraModel(), seed=1)
+    poses = poses_along(path)
+    return poses, [camera.render(pose) for pose in poses]
+
+
+def frame_work(
+    field: Field, extractor: LineExtractor, poses: list, frames: list, name: str, tracking: int | None
+) -> dict:
+    """A frame's work (line extraction + MCL update, 1000 particles, ``tracking`` while
+    tracking) along ``poses`` with their ``frames``, back to back, the particles moved by the
+    exact odometry between frames; with the filter's median position error."""
+    motions = [between(before, after) for before, after in zip(poses[:1] + poses[:-1], poses, strict=True)]
+    mcl = MonteCarloLocalization(field, MCLSettings(particles=1000, tracking_particles=tracking), seed=3)
+    mcl.initialize(poses[0])
+    combined, errors = [], []
+    for motion, frame, pose in zip(motions, frames, poses, strict=True):
+        mcl.predict(motion)
+        mcl.move_particles()  # timed on its own in costs(), as it was when predict moved them
+        start = time.perf_counter()
+        mcl.update(extractor.extract(frame))
+        combined.append(time.perf_counter() - start)
+        estimate = mcl.estimate()
+        errors.append(math.hypot(estimate.x - pose[0], estimate.y - pose[1]))
+    return timing(
+        f"line extraction + MCL update ({name})", combined, position_error_median_m=round(float(np.median(errors)), 4)
+    )
 
 
 def accuracy(field: Field, path: Path) -> list[dict]:

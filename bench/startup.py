@@ -23,7 +23,7 @@ from pathlib import Path
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path)
 
-from bench.figures import timing
+from tools.machine_pace import timing
 from tools.scenario import load_scenario
 from tools.sim import write_configs
 
