@@ -173,9 +173,14 @@ def write_configs(
         files[robot] = folder / f"robot{robot}.toml"
         build = (builds or {}).get(robot, "paper")
         text = robot_file_text(
-            robot, ports[LEADER], watch_port=watch_port, min_period=min_period, peer_ports=ports, build=build,
+            robot,
+            ports[LEADER],
+            watch_port=watch_port,
+            min_period=min_period,
+            peer_ports=ports,
+            build=build,
             camera_rate=camera_rate,
-        )  # fmt: skip
+        )
         files[robot].write_text(text)
     return files
 
@@ -331,9 +336,14 @@ def run_agents(
     written."""
     watch_port = free_loopback_port()
     files = write_configs(
-        out / "config", list(scenario.robots), scenario.fleet_table, watch_port, scenario.min_period_s, scenario.builds,
-        scenario.camera_rate_hz,
-    )  # fmt: skip
+        out / "config",
+        list(scenario.robots),
+        scenario.fleet_table,
+        watch_port=watch_port,
+        min_period=scenario.min_period_s,
+        builds=scenario.builds,
+        camera_rate=scenario.camera_rate_hz,
+    )
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(scenario.seed)
