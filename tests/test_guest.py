@@ -104,6 +104,16 @@ def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_p
     assert counts["tests"] >= expected and counts["failures"] == counts["errors"] == 0, (counts, expected)
 
 
+def operator_started(start: dict, context: str) -> None:
+    """The operator's start took (perhaps at a later try: the emulated station is slow), and no
+    failed try was a resume the robot refused for the stop it acknowledged: that is a race of
+    stops and resumes, not a slow computer."""
+    assert start["returncode"] == 0, (start, context)
+    for failed in start["failed"]:
+        assert "not this robot's newest stop" not in failed.get("journal", ""), (failed, context)
+    print(f"operator's start: {start['tries']} tries;", [failed["output"] for failed in start["failed"]])
+
+
 @pytest.mark.systemd
 def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
     # One guest at a time (the xdist group of this module): beside the vcan guest both took
@@ -133,7 +143,7 @@ def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
     assert start["StatusText"] == "stopped_by_command", start
     assert checks["held"]["StatusText"] == "stopped_by_command" and not checks["held"]["wheels_turned"], checks
     assert checks["watchdog"]["watchdog_moved"] and checks["watchdog"]["NRestarts"] == "0", checks["watchdog"]
-    assert checks["operator_start"]["returncode"] == 0, checks["operator_start"]
+    operator_started(checks["operator_start"], context)
 
     # systemctl stop while the wheels turn: the agent quick-stops, disables the drives and exits 0
     # within TimeoutStopSec (else systemd would have killed it: Result timeout, not success).
@@ -145,7 +155,7 @@ def test_the_agent_unit_under_systemd_in_a_qemu_guest(kernel, tmp_path):
     restart = checks["restart"]
     assert restart["returncode"] == 0 and restart["StatusText"] == "stopped_by_command", restart
     assert not checks["held_again"]["wheels_turned"], checks["held_again"]
-    assert checks["operator_start_again"]["returncode"] == 0, checks["operator_start_again"]
+    operator_started(checks["operator_start_again"], context)
 
     # SIGSTOP at speed: the drives stop by themselves, the watchdog kills the agent, a restart.
     hung = checks["sigstop"]

@@ -12,7 +12,8 @@ need few full starts:
 
 1. ``start``: READY (``systemctl start`` of a Type=notify unit returns after it), the status
    text: held, "waiting for the start command", the wheels still; the watchdog pinged (its
-   timestamp moves) without a restart; then the operator's ``omni-fleet start --robot 0``;
+   timestamp moves) without a restart; then the operator's ``omni-fleet start --robot 0``
+   (typed again after a failure, up to :data:`START_TRIES` times: the host test reads why);
 2. ``stop`` while the wheels turn: the unit stops within TimeoutStopSec with exit status 0
    (``Result=success``: systemd did not have to kill it) and the drives disabled;
 3. ``restart``: started again, READY again, and held again (a clean stop too: only an
@@ -56,6 +57,7 @@ FLEET_START_S = 600.0  # from the leader's READY to a start that both robots tak
 STATUS = re.compile(r"node (\d+): (\S+) (\S+) (-?\d+) rpm")
 START_TIMEOUT_S = 600.0  # a start under emulation takes about 2 minutes
 MOVING_TIMEOUT_S = 150.0  # from READY to wheels at speed
+START_TRIES = 3  # an operator's start typed again after a failure (operator_start_retried)
 
 
 def show(*properties: str, unit: str = UNIT) -> dict[str, str]:
@@ -166,11 +168,28 @@ def operator_start(robots: tuple[int, ...] = (0,)) -> dict:
     command += [word for robot in robots for word in ("--robot", str(robot))]
     command += ["--max-state-age", "10"]  # the emulated loop takes up to a second a cycle
     result = subprocess.run([*command, "--wait", "60"], capture_output=True, text=True, timeout=400)
-    return {
+    observed = {
         "returncode": result.returncode,
         "output": (result.stdout + result.stderr)[-2000:],
         "after_s": round(time.monotonic() - started, 1),
     }
+    if result.returncode != 0:  # what the robots said meanwhile (a refused command is logged)
+        observed["journal"] = journal(60)
+        if len(robots) > 1:
+            observed["leader_journal"] = journal(40, LEADER_UNIT)
+    return observed
+
+
+def operator_start_retried(tries: int = START_TRIES) -> dict:
+    """:func:`operator_start`, typed again (as an operator would) after a try that failed: the
+    station's Python starts 27 times slower here, and a busy host made it miss its 3 s for the
+    fleet clock. Every try is kept; the host test checks what the robot said of each."""
+    attempts = []
+    for _ in range(tries):
+        attempts.append(operator_start())
+        if attempts[-1]["returncode"] == 0:
+            break
+    return {**attempts[-1], "tries": len(attempts), "failed": attempts[:-1]}
 
 
 def main_pid() -> int:
@@ -320,11 +339,11 @@ def main() -> int:
         ("start", start_unit),
         ("held", lambda: held_still(drives)),
         ("watchdog", lambda: watchdog(3.0)),
-        ("operator_start", operator_start),
+        ("operator_start", operator_start_retried),
         ("stop", lambda: stop_at_speed(drives)),
         ("restart", start_unit),
         ("held_again", lambda: held_still(drives)),
-        ("operator_start_again", operator_start),
+        ("operator_start_again", operator_start_retried),
         ("sigstop", lambda: {"pid": main_pid(), **hang_at_speed(drives)}),
         ("sigkill", lambda: kill_restarted(drives, results["sigstop"]["pid"])),
         ("stopped", lambda: {"returncode": systemctl("stop", UNIT, timeout=120.0).returncode}),
