@@ -67,6 +67,7 @@ class FrameSource:
         self._captured_at_call = captured_at_call
         self._stamp_of_last, self._on_close = stamp_of_last, on_close
         self._process: Callable[[np.ndarray, float], object] | None = None
+        self._reads: Callable[[], np.ndarray] | None = None
         self._lock = threading.Lock()
         self._newest: tuple[Any, float] | None = None
         self._stop = threading.Event()
@@ -76,13 +77,22 @@ class FrameSource:
         self.processing_failures = 0
         self.processing_s = 0.0  # this thread's CPU seconds in process_with's function
 
-    def process_with(self, process: Callable[[np.ndarray, float], object]) -> None:
+    def process_with(
+        self, process: Callable[[np.ndarray, float], object], reads: Callable[[], np.ndarray] | None = None
+    ) -> None:
         """Before :meth:`start`: run ``process(frame, stamp)`` on every frame on the camera's
         thread; ``latest()`` then gives its result. A frame whose processing raises is a failed
-        frame (logged)."""
+        frame (logged). ``reads()``, called on the camera's thread before each grab, gives the
+        flat indices of the only pixels ``process`` reads (:meth:`pixels_read`)."""
         if self._thread is not None:
             raise RuntimeError(f"{self.name}: process_with() after start()")
-        self._process = process
+        self._process, self._reads = process, reads
+
+    def pixels_read(self) -> np.ndarray | None:
+        """The flat pixel indices (row-major) that the processing reads of the next frame, or None
+        (all of them, or none processes frames). A source that renders its frames (the
+        simulation's) may render only these; a camera reads the whole frame all the same."""
+        return self._reads() if self._reads is not None and self._process is not None else None
 
     def start(self) -> FrameSource:
         self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from localization.camera import CameraModel
-from localization.mirror import body_circle
+from localization.mirror import body_circle, body_circle_pixels
 
 
 @dataclass(frozen=True)
@@ -90,11 +90,23 @@ class LineExtractor:
     def _place_rays(self, center: tuple[float, float]) -> None:
         self.center = center
         width = self.model.image_size[1]
-        v, u = np.divmod(self._pixels(center, self.radii), width)
+        pixels = self._pixels(center, self.radii)
+        read = [pixels.ravel()]
+        if self.track_center:
+            read.append(body_circle_pixels(center, self.model.inner_px, len(self.angles), self.model.image_size))
+        self._read = np.unique(np.concatenate(read))
+        v, u = np.divmod(pixels, width)
         # The ray samples' pixels as one map for cv2.remap (nearest neighbour, integer pixels):
         # it reads only those pixels of the interleaved frame. Splitting the frame into planes
         # first copied all of it (0.7 ms for 480 × 480, 1.2 ms in the agent's loop).
         self._map = cv2.convertMaps(u.astype(np.float32), v.astype(np.float32), cv2.CV_16SC2)[0]
+
+    def pixels_read(self) -> NDArray:
+        """The flat indices (row-major, ``v * width + u``) of every pixel the next :meth:`extract`
+        reads: its rays, and the body's edge rays when it tracks the centre. The same array
+        object until the rays move. A frame that is right at these pixels gives the same
+        points whatever the others hold (the simulated camera renders only these)."""
+        return self._read
 
     def _track_center(self, frame: NDArray) -> None:
         """Re-centre the rays on the body's edge circle (:func:`localization.mirror.body_circle`)."""
@@ -129,10 +141,12 @@ class LineExtractor:
             raise BadFrame("no frame")
         if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.shape != (height, width, 3):
             raise BadFrame(f"expected a {height}×{width} BGR uint8 frame, got {getattr(frame, 'shape', type(frame))}")
-        if self.track_center and self._frames % self.center_interval == 0:
-            self._track_center(frame)  # a mirror does not move between frames: every Nth is enough
-        self._frames += 1
         pixels = cv2.remap(frame, self._map, None, cv2.INTER_NEAREST)  # (rays, samples, 3) BGR
+        # A mirror does not move between frames: every Nth frame is enough to track it, and the
+        # rays it moves are read from the next frame on (this one's are read: pixels_read holds).
+        if self.track_center and self._frames % self.center_interval == 0:
+            self._track_center(frame)
+        self._frames += 1
         self.brightness = sum(cv2.mean(pixels)[:3]) / 3.0
         # The classes in uint8 with OpenCV's saturating arithmetic (widening to int16 took a
         # third of the classification's time): high - low >= 0 always, and g - max(b, r)

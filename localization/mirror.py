@@ -17,15 +17,27 @@ from numpy.typing import NDArray
 BRIGHT = 60  # the body is darker than this in every channel; the carpet is brighter in one
 
 
-def body_circle(
-    frame: NDArray, center: tuple[float, float], radius: float, rays: int = 90, brightness: int = BRIGHT
-) -> tuple[float, float, float] | None:
-    """(cx, cy, r) of the body's edge near ``center``/``radius`` [px], or None if not found."""
-    height, width = frame.shape[:2]
+def _samples(center: tuple[float, float], radius: float, rays: int, shape: tuple[int, ...]):
+    """The rays' angles [rad], the radii along them [px], and their pixels (v, u), (rays, radii)."""
+    height, width = shape[:2]
     angles = np.linspace(0.0, 2.0 * math.pi, rays, endpoint=False)
     radii = np.arange(max(radius * 0.6, 1.0), radius * 1.4, 0.5)
     u = np.clip(np.rint(center[0] + radii[None, :] * np.cos(angles)[:, None]).astype(int), 0, width - 1)
     v = np.clip(np.rint(center[1] + radii[None, :] * np.sin(angles)[:, None]).astype(int), 0, height - 1)
+    return angles, radii, v, u
+
+
+def body_circle_pixels(center: tuple[float, float], radius: float, rays: int, shape: tuple[int, ...]) -> NDArray:
+    """The flat indices of the pixels :func:`body_circle` reads in a frame of ``shape``."""
+    _, _, v, u = _samples(center, radius, rays, shape)
+    return (v * shape[1] + u).ravel()
+
+
+def body_circle(
+    frame: NDArray, center: tuple[float, float], radius: float, rays: int = 90, brightness: int = BRIGHT
+) -> tuple[float, float, float] | None:
+    """(cx, cy, r) of the body's edge near ``center``/``radius`` [px], or None if not found."""
+    angles, radii, v, u = _samples(center, radius, rays, frame.shape)
     bright = frame[v, u].max(axis=2) > brightness
     found = bright.any(axis=1)
     if found.sum() < 0.8 * rays:

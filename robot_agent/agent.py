@@ -142,7 +142,7 @@ class Agent:
         # Each frame is used on the camera's thread as it arrives (lines, then the particles'
         # weights); the loop moves the particles by odometry and reads the estimate.
         self.localizer = ConcurrentLocalizer(localizer)
-        self.camera.process_with(self.localizer.on_frame)
+        self.camera.process_with(self.localizer.on_frame, reads=self.localizer.pixels_read)
         self.sampling = SamplingPeriod(config.sampling)
         network = self.fleet.network
         self.hold = HoldFile(options.state_dir) if options.state_dir is not None else None

@@ -149,16 +149,17 @@ def _simulated_camera(
     config: RobotConfig, robot_id: int, pose: Callable[[], tuple[float, float, float]], dead: threading.Event
 ) -> FrameSource:
     """The simulated omnidirectional camera, rendering the field from ``pose()`` at the robot
-    file's ``[camera] rate_hz``; no frames while ``dead`` is set."""
+    file's ``[camera] rate_hz``; no frames while ``dead`` is set. It renders only the pixels its
+    frames' processing reads (:meth:`FrameSource.pixels_read`), exactly as the whole frame has them."""
     from drivers.sim.camera import SimulatedCamera
 
     renderer = SimulatedCamera(config.fleet.field_map, config.camera.camera_model, seed=robot_id)
-    return FrameSource(
-        lambda: None if dead.is_set() else renderer.render(pose()),
-        config.camera.rate_hz,
-        name=SIMULATED_CAMERA_THREAD,
-        captured_at_call=True,
-    )
+
+    def grab():  # only the pixels the agent reads (a fraction of the cost of the whole frame)
+        return None if dead.is_set() else renderer.render(pose(), pixels=source.pixels_read())
+
+    source = FrameSource(grab, config.camera.rate_hz, name=SIMULATED_CAMERA_THREAD, captured_at_call=True)
+    return source
 
 
 class SimulatedHardware(Hardware):

@@ -6,12 +6,19 @@ ring, the ground point it sees in the robot frame. Rendering a frame is then a r
 translation of those points and a lookup in the field raster: green carpet, white lines,
 a grey floor beyond the field, the robot's own dark body in the middle, black outside the
 mirror, other robots as dark discs, then image noise, blur and a brightness factor. BGR uint8.
+
+A frame's consumer that reads only some of its pixels (the line extractor reads its rays: a
+tenth of the frame) may have only those rendered (``render(pixels=...)``), as a camera reads out
+a region of interest: those pixels hold exactly what the whole frame holds there (the blur's
+neighbours are rendered too), the rest is black. A test compares the two pixel for pixel.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -28,6 +35,7 @@ ROBOT = np.array([20, 20, 20], np.float32)
 
 
 _NOISE_BANK = 8
+PIXEL = np.dtype("V3")  # one BGR pixel as an item
 
 
 class SimulatedCamera:
@@ -81,34 +89,111 @@ class SimulatedCamera:
             noise = self._rng.normal(0.0, noise_std, (height, width, 3))
             self._noise.append((np.clip(noise, 0, 255).astype(np.uint8), np.clip(-noise, 0, 255).astype(np.uint8)))
 
+        self._region: _Region | None = None  # the last region of interest rendered
+
     def render(
         self,
         pose: tuple[float, float, float],
         others: Sequence[tuple[float, float]] = (),
         brightness: float = 1.0,
+        pixels: NDArray | None = None,
     ) -> NDArray:
-        """The frame seen from ``pose`` (x, y, θ) [m, m, rad], world frame."""
-        resolution = self.field.resolution
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        col0 = (pose[0] - self._origin[0]) / resolution
-        row0 = (pose[1] - self._origin[1]) / resolution
-        map_x = cv2.addWeighted(self._x, c, self._y, -s, col0)
-        map_y = cv2.addWeighted(self._x, s, self._y, c, row0)
-        cv2.copyTo(self._special_x, self._no_ground, map_x)
-        cv2.copyTo(self._special_y, self._no_ground, map_y)
-        frame = cv2.remap(self._picture, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-        for ox, oy in others:
-            dx = map_x - (ox - self._origin[0]) / resolution
-            dy = map_y - (oy - self._origin[1]) / resolution
-            disc = self._valid & (dx * dx + dy * dy < (self.robot_radius / resolution) ** 2)
-            frame[disc] = ROBOT.astype(np.uint8)
-        if self._noise:
-            positive, negative = self._noise[int(self._rng.integers(len(self._noise)))]
-            frame = cv2.subtract(cv2.add(frame, positive), negative)
-        if brightness != 1.0:
-            frame = cv2.convertScaleAbs(frame, alpha=brightness)
+        """The frame seen from ``pose`` (x, y, θ) [m, m, rad], world frame; with ``pixels`` (flat
+        row-major indices) only those are rendered, the rest of the frame is black."""
+        if pixels is None:
+            frame = self._draw(self._tables, self._noise, pose, others, brightness)
+        else:
+            if self._region is None or not self._region.covers(pixels):
+                self._region = _Region.of(pixels, self)
+            region = self._region
+            drawn = self._draw(region.tables, region.noise, pose, others, brightness)
+            frame = np.zeros((*self.model.image_size, 3), np.uint8)
+            # Pixels as 3-byte items: a third of the time of assigning (N, 3) rows.
+            frame.reshape(-1, 3).view(PIXEL)[:, 0][region.rendered] = drawn.reshape(-1, 3).view(PIXEL)[:, 0]
         if self.blur:
             # σ = 0: OpenCV's own 3 × 3 kernel (σ 0.8, [1 2 1] / 4) on its fixed-point path,
             # half the time of the same kernel asked for by σ (within 2 grey levels of it).
             frame = cv2.GaussianBlur(frame, (3, 3), 0)
         return frame
+
+    @property
+    def _tables(self) -> _Tables:
+        return _Tables(self._x, self._y, self._special_x, self._special_y, self._no_ground, self._valid)
+
+    def _draw(
+        self,
+        tables: _Tables,
+        noise: list[tuple[NDArray, NDArray]],
+        pose: tuple[float, float, float],
+        others: Sequence[tuple[float, float]],
+        brightness: float,
+    ) -> NDArray:
+        """The pixels of ``tables`` seen from ``pose``, before the blur (an image of their shape)."""
+        resolution = self.field.resolution
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        col0 = (pose[0] - self._origin[0]) / resolution
+        row0 = (pose[1] - self._origin[1]) / resolution
+        map_x = cv2.addWeighted(tables.x, c, tables.y, -s, col0)
+        map_y = cv2.addWeighted(tables.x, s, tables.y, c, row0)
+        cv2.copyTo(tables.special_x, tables.no_ground, map_x)
+        cv2.copyTo(tables.special_y, tables.no_ground, map_y)
+        frame = cv2.remap(self._picture, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        for ox, oy in others:
+            dx = map_x - (ox - self._origin[0]) / resolution
+            dy = map_y - (oy - self._origin[1]) / resolution
+            disc = tables.valid & (dx * dx + dy * dy < (self.robot_radius / resolution) ** 2)
+            frame[disc] = ROBOT.astype(np.uint8)
+        if noise:
+            positive, negative = noise[int(self._rng.integers(len(noise)))]
+            frame = cv2.subtract(cv2.add(frame, positive), negative)
+        if brightness != 1.0:
+            frame = cv2.convertScaleAbs(frame, alpha=brightness)
+        return frame
+
+
+@dataclass(frozen=True)
+class _Tables:
+    """The ground-ray table of some pixels (an image's, or a row of chosen pixels'): field-raster
+    cells (x, y) in the robot frame, the special cells and mask of the pixels that see no ground,
+    the pixels that do."""
+
+    x: NDArray
+    y: NDArray
+    special_x: NDArray
+    special_y: NDArray
+    no_ground: NDArray
+    valid: NDArray
+
+
+@dataclass(frozen=True)
+class _Region:
+    """A region of interest: the pixels asked for (``asked``), and those rendered for them
+    (``rendered``: with their 3 × 3 neighbours, for the blur), with their tables and noise as
+    images of whole rows of the frame's width."""
+
+    asked: NDArray
+    rendered: NDArray
+    tables: _Tables
+    noise: list[tuple[NDArray, NDArray]]
+
+    def covers(self, pixels: NDArray) -> bool:
+        return pixels is self.asked or np.array_equal(pixels, self.asked)
+
+    @staticmethod
+    def of(pixels: NDArray, camera: SimulatedCamera) -> _Region:
+        height, width = camera.model.image_size
+        asked = np.zeros(height * width, np.uint8)
+        asked[pixels] = 1
+        grown = cv2.dilate(asked.reshape(height, width), np.ones((3, 3), np.uint8))
+        rendered = np.flatnonzero(grown)
+        # As a block of full rows (cv2.remap takes at most 32767 columns), the last pixel repeated.
+        rendered = np.pad(rendered, (0, -rendered.size % width), mode="edge")
+
+        def row(image: NDArray) -> NDArray:
+            chosen = image.reshape(height * width, *image.shape[2:])[rendered]
+            return np.ascontiguousarray(chosen.reshape(-1, width, *image.shape[2:]))
+
+        full = camera._tables
+        tables = _Tables(*(row(getattr(full, name.name)) for name in dataclasses.fields(full)))
+        noise = [(row(positive), row(negative)) for positive, negative in camera._noise]
+        return _Region(pixels, rendered, tables, noise)

@@ -112,6 +112,11 @@ class ConcurrentLocalizer:
         with self._lock:
             return self.localizer.estimate()
 
+    def pixels_read(self) -> NDArray:
+        """The pixels :meth:`on_frame` reads of the next frame (the camera's thread):
+        :meth:`localization.lines.LineExtractor.pixels_read`."""
+        return self.localizer.extractor.pixels_read()
+
     def on_frame(self, frame: NDArray, stamp: float) -> FrameResult:
         """A frame captured at monotonic ``stamp`` [s] (the camera's thread): its lines, then the
         correction, carried to the present by the odometry since ``stamp``."""
