@@ -89,6 +89,7 @@ class SimulatedCamera:
             noise = self._rng.normal(0.0, noise_std, (height, width, 3))
             self._noise.append((np.clip(noise, 0, 255).astype(np.uint8), np.clip(-noise, 0, 255).astype(np.uint8)))
 
+        self._whole = _Tables(self._x, self._y, self._special_x, self._special_y, self._no_ground, self._valid)
         self._region: _Region | None = None  # the last region of interest rendered
 
     def render(
@@ -101,10 +102,10 @@ class SimulatedCamera:
         """The frame seen from ``pose`` (x, y, θ) [m, m, rad], world frame; with ``pixels`` (flat
         row-major indices) only those are rendered, the rest of the frame is black."""
         if pixels is None:
-            frame = self._draw(self._tables, self._noise, pose, others, brightness)
+            frame = self._draw(self._whole, self._noise, pose, others, brightness)
         else:
             if self._region is None or not self._region.covers(pixels):
-                self._region = _Region.of(pixels, self)
+                self._region = _Region.of(pixels, self._whole, self._noise, self.model.image_size)
             region = self._region
             drawn = self._draw(region.tables, region.noise, pose, others, brightness)
             frame = np.zeros((*self.model.image_size, 3), np.uint8)
@@ -115,10 +116,6 @@ class SimulatedCamera:
             # half the time of the same kernel asked for by σ (within 2 grey levels of it).
             frame = cv2.GaussianBlur(frame, (3, 3), 0)
         return frame
-
-    @property
-    def _tables(self) -> _Tables:
-        return _Tables(self._x, self._y, self._special_x, self._special_y, self._no_ground, self._valid)
 
     def _draw(
         self,
@@ -180,8 +177,10 @@ class _Region:
         return pixels is self.asked or np.array_equal(pixels, self.asked)
 
     @staticmethod
-    def of(pixels: NDArray, camera: SimulatedCamera) -> _Region:
-        height, width = camera.model.image_size
+    def of(pixels: NDArray, whole: _Tables, noise: list[tuple[NDArray, NDArray]], size: tuple[int, int]) -> _Region:
+        """The region of ``pixels`` in frames of ``size`` (height, width), from the whole frame's
+        tables and noise images."""
+        height, width = size
         asked = np.zeros(height * width, np.uint8)
         asked[pixels] = 1
         grown = cv2.dilate(asked.reshape(height, width), np.ones((3, 3), np.uint8))
@@ -189,11 +188,9 @@ class _Region:
         # As a block of full rows (cv2.remap takes at most 32767 columns), the last pixel repeated.
         rendered = np.pad(rendered, (0, -rendered.size % width), mode="edge")
 
-        def row(image: NDArray) -> NDArray:
+        def rows(image: NDArray) -> NDArray:
             chosen = image.reshape(height * width, *image.shape[2:])[rendered]
             return np.ascontiguousarray(chosen.reshape(-1, width, *image.shape[2:]))
 
-        full = camera._tables
-        tables = _Tables(*(row(getattr(full, name.name)) for name in dataclasses.fields(full)))
-        noise = [(row(positive), row(negative)) for positive, negative in camera._noise]
-        return _Region(pixels, rendered, tables, noise)
+        tables = _Tables(**{field.name: rows(getattr(whole, field.name)) for field in dataclasses.fields(whole)})
+        return _Region(pixels, rendered, tables, [(rows(plus), rows(minus)) for plus, minus in noise])
