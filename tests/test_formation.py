@@ -74,6 +74,25 @@ def test_derivatives_agree_with_finite_differences(paper):
             np.testing.assert_allclose(fd2, getattr(mid, second), atol=1e-5)
 
 
+@pytest.mark.parametrize("name", sorted(BUILTIN_FORMATIONS))
+def test_the_offsets_do_not_depend_on_which_arc_lengths_are_asked_together(name):
+    # The control loop asks for a horizon of 21 arc lengths, which skips the ramps it does not
+    # meet: the numbers must be those of every arc length asked alone and of all of them at
+    # once (to the last bits that numpy's vector and scalar arithmetic differ by).
+    formation = read_formation_file(BUILTIN_FORMATIONS[name])
+    s = np.linspace(-1.0, formation.schedule_end + 2.0, 4001)
+    for follower in formation.followers:
+        together = formation.offset(follower, s)
+        alone = [formation.offset(follower, float(value)) for value in s[::50]]
+        horizons = [formation.offset(follower, s[i : i + 21]) for i in range(0, s.size - 21, 21)]
+        for key in ("p", "dp", "ddp", "q", "dq", "ddq"):
+            every = getattr(together, key)
+            single = np.array([getattr(one, key) for one in alone])
+            np.testing.assert_allclose(single, every[::50], rtol=0.0, atol=1e-12, err_msg=f"{follower} {key}")
+            pieces = np.concatenate([getattr(piece, key) for piece in horizons])
+            np.testing.assert_allclose(pieces, every[: pieces.size], rtol=0.0, atol=1e-12, err_msg=f"{follower} {key}")
+
+
 def test_paper_passes_its_checks_on_the_lemniscate(paper, lemniscate):
     paper.check(lemniscate, SafetyLimits())
 

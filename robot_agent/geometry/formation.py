@@ -62,7 +62,16 @@ class OffsetProfile:
         value = np.full(s.shape, self.initial)
         first = np.zeros(s.shape)
         second = np.zeros(s.shape)
+        # A ramp wholly ahead of every s changes nothing, one wholly behind them sets the value
+        # only: the same numbers without the quintic's dozen array operations (a control
+        # horizon meets a ramp in few cycles; NaNs compare false and take the full path).
+        low, high = (float(s.min()), float(s.max())) if s.size else (0.0, 0.0)
         for ramp in self.ramps:
+            if high <= ramp.s_start:
+                continue
+            if low >= ramp.s_end:
+                value = np.full(s.shape, ramp.end_value)
+                continue
             width = ramp.s_end - ramp.s_start
             change = ramp.end_value - ramp.start_value
             sd = np.clip((s - ramp.s_start) / width, 0.0, 1.0)
