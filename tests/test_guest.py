@@ -105,10 +105,12 @@ def test_every_vcan_test_passes_on_socketcan_vcan0_in_a_qemu_guest(kernel, tmp_p
 
 
 def operator_started(start: dict, context: str) -> None:
-    """The operator's start took (perhaps at a later try: the emulated station is slow), and no
-    failed try was a resume the robot refused for the stop it acknowledged: that is a race of
+    """The operator's start took (perhaps at a later try: the emulated station is slow) by the
+    agent that was held when it was first typed (not one restarted after a fault meanwhile), and
+    no failed try was a resume the robot refused for the stop it acknowledged: that is a race of
     stops and resumes, not a slow computer."""
     assert start["returncode"] == 0, (start, context)
+    assert start["same_agent"], ("the agent restarted between the tries", start, context)
     for failed in start["failed"]:
         assert "not this robot's newest stop" not in failed.get("journal", ""), (failed, context)
     print(f"operator's start: {start['tries']} tries;", [failed["output"] for failed in start["failed"]])

@@ -58,6 +58,10 @@ STATUS = re.compile(r"node (\d+): (\S+) (\S+) (-?\d+) rpm")
 START_TIMEOUT_S = 600.0  # a start under emulation takes about 2 minutes
 MOVING_TIMEOUT_S = 150.0  # from READY to wheels at speed
 START_TRIES = 3  # an operator's start typed again after a failure (operator_start_retried)
+# The station's CPU while the unit's robot is alone: the third, idle until the boot-order check's
+# leader. On the second, its start-up (Python 27 times slower here) starved the simulated drives
+# there until their watch on the host's heartbeat failed (EMCY 0x8130; CI, a busy host).
+STATION_CPU = 2
 
 
 def show(*properties: str, unit: str = UNIT) -> dict[str, str]:
@@ -161,10 +165,11 @@ def held_still(drives: DriveWatch, seconds: float = 5.0) -> dict:
     return {**show("StatusText"), "wheels_turned": turned}
 
 
-def operator_start(robots: tuple[int, ...] = (0,)) -> dict:
-    """``omni-fleet start --robot 0`` from a station on the guest's loopback, as an operator types it."""
+def operator_start(robots: tuple[int, ...] = (0,), cpu: int = STATION_CPU) -> dict:
+    """``omni-fleet start --robot 0`` from a station on the guest's loopback, as an operator
+    types it, on the guest's CPU ``cpu``."""
     started = time.monotonic()
-    command = [sys.executable, "-m", "tools.fleet", "--config", str(STATION_FILE), "start"]
+    command = ["taskset", "-c", str(cpu), sys.executable, "-m", "tools.fleet", "--config", str(STATION_FILE), "start"]
     command += [word for robot in robots for word in ("--robot", str(robot))]
     command += ["--max-state-age", "10"]  # the emulated loop takes up to a second a cycle
     result = subprocess.run([*command, "--wait", "60"], capture_output=True, text=True, timeout=400)
@@ -183,13 +188,16 @@ def operator_start(robots: tuple[int, ...] = (0,)) -> dict:
 def operator_start_retried(tries: int = START_TRIES) -> dict:
     """:func:`operator_start`, typed again (as an operator would) after a try that failed: the
     station's Python starts 27 times slower here, and a busy host made it miss its 3 s for the
-    fleet clock. Every try is kept; the host test checks what the robot said of each."""
+    fleet clock. Every try is kept, and the unit's restarts meanwhile: the host test checks what
+    the robot said of each try, and that it is the same agent that took the start."""
+    restarts, pid = show("NRestarts")["NRestarts"], main_pid()
     attempts = []
     for _ in range(tries):
         attempts.append(operator_start())
         if attempts[-1]["returncode"] == 0:
             break
-    return {**attempts[-1], "tries": len(attempts), "failed": attempts[:-1]}
+    same = show("NRestarts")["NRestarts"] == restarts and main_pid() == pid
+    return {**attempts[-1], "tries": len(attempts), "failed": attempts[:-1], "same_agent": same}
 
 
 def main_pid() -> int:
@@ -296,7 +304,7 @@ def fleet_start(drives: DriveWatch, follower: int) -> dict:
     attempts: list[dict] = []
     deadline = time.monotonic() + FLEET_START_S
     while time.monotonic() < deadline:
-        attempts.append(operator_start((0, 1)))
+        attempts.append(operator_start((0, 1), cpu=1))  # the third CPU is the leader's now
         if attempts[-1]["returncode"] == 0:
             break
         time.sleep(10.0)

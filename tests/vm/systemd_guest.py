@@ -112,7 +112,7 @@ WantedBy=multi-user.target
 
 
 LEADER_CAMERA_HZ = 3.0
-GUEST_CPUS = 3  # the unit's agent, the simulated drives (and the checks), the boot-order check's leader
+GUEST_CPUS = 3  # the agent; the simulated drives (and the checks); the station, then the late leader
 LEADER_LISTEN = "tcp/127.0.0.1:7447"
 FOLLOWER_LISTEN = "tcp/127.0.0.1:7448"
 # The operator's station on the guest's loopback (omni-fleet start), connecting to each robot
