@@ -100,6 +100,11 @@ After=multi-user.target omni-drives.service
 [Service]
 Type=oneshot
 CPUAffinity=1
+# Below the simulated drives on their CPU: the operator's station that the checks start there
+# (Python 27 times slower under emulation) starved them until the follower's agent found no
+# TxPDO for 5 s and faulted (CI, a busy host).
+CPUWeight=10
+Nice=10
 ExecStart={python} {project}/tests/vm/systemd_checks.py
 ExecStopPost=/usr/bin/systemctl --no-block poweroff
 WorkingDirectory={project}
