@@ -19,11 +19,17 @@ without touching hardware or network.
 Exit codes: 0 after a clean stop (SIGTERM/SIGINT, or --duration), 2 for bad arguments or
 configuration (one line naming the file and key), 1 for a fault that stopped the robot (one
 line saying which). Logs go to stdout, one line per event (journald picks them up).
+
+A loop that hangs is ended by systemd's watchdog with SIGABRT; the agent then writes every
+thread's stack to standard error (the journal: where the loop was) before it dies of it.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import faulthandler
+import io
 import logging
 import math
 import os
@@ -225,6 +231,14 @@ def describe(config, args) -> str:
     return "\n".join(lines)
 
 
+def say_where_each_thread_was() -> None:
+    """On SIGABRT (systemd's watchdog), SIGSEGV, SIGBUS, SIGFPE or SIGILL: every thread's stack to
+    standard error, then the signal's own end (the process still dies of it, and systemd still
+    says "watchdog"). Without a file descriptor behind standard error there is nowhere to write."""
+    with contextlib.suppress(AttributeError, ValueError, io.UnsupportedOperation):
+        faulthandler.enable(file=sys.stderr, all_threads=True)
+
+
 @guarded("omni-agent")
 def main(argv: list[str] | None = None) -> int:
     given = sys.argv[1:] if argv is None else list(argv)
@@ -313,6 +327,7 @@ def main(argv: list[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         for signum in (signal.SIGTERM, signal.SIGINT):
             signal.signal(signum, lambda *_: stop.set())
+        say_where_each_thread_was()
     try:
         code = agent.run(stop)
     except DriveError as exc:  # a drive that refuses the start (settings, serial number, wiring): one line

@@ -119,6 +119,27 @@ def test_a_crash_holds_the_next_start_and_a_clean_stop_does_not(tmp_path):
     assert (state / "hold.json").exists()  # still held: the next start is held too
 
 
+def test_an_agent_the_watchdog_kills_says_where_each_thread_was(tmp_path):
+    """systemd's watchdog ends a loop that stopped pinging with SIGABRT. Before, the agent died
+    without a word (the systemd guest: a cycle past WatchdogSec=2s, and the journal said nothing
+    of where the loop was). Now every thread's stack goes to standard error (the journal), and
+    the process still dies of SIGABRT (systemd's Result "watchdog", then its restart)."""
+    leader, _ = configs(tmp_path)
+    seen: list[str] = []
+    agent = sim_agent("leader", 0, leader, "--duration", "60")
+    try:
+        read_until(agent, "-> running", seen)
+        agent.send_signal(signal.SIGABRT)
+        code, output = finish(agent, timeout=30)
+    finally:
+        kill_all([agent])
+    assert code == -signal.SIGABRT, "".join(seen) + output
+    assert "Fatal Python error: Aborted" in output, output
+    stacks = output[output.index("Fatal Python error: Aborted") :]
+    assert stacks.count("Thread 0x") >= 2, stacks  # the loop's and the others'
+    assert "robot_agent/agent.py" in stacks, stacks  # where the control loop was
+
+
 def leader_and_follower(tmp_path, duration: float, follower_faults: tuple[str, ...] = ()):
     leader, follower = configs(tmp_path)
     lead = sim_agent("leader", 0, leader, "--duration", str(duration), "--log-dir", str(tmp_path))

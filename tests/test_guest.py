@@ -110,7 +110,7 @@ def operator_started(start: dict, context: str) -> None:
     no failed try was a resume the robot refused for the stop it acknowledged: that is a race of
     stops and resumes, not a slow computer."""
     assert start["returncode"] == 0, (start, context)
-    assert start["same_agent"], ("the agent restarted between the tries", start, context)
+    assert start["same_agent"], ("the agent restarted between the tries", start.get("ended_agent_journal"), context)
     for failed in start["failed"]:
         assert "not this robot's newest stop" not in failed.get("journal", ""), (failed, context)
     print(f"operator's start: {start['tries']} tries;", [failed["output"] for failed in start["failed"]])

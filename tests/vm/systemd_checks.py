@@ -197,7 +197,10 @@ def operator_start_retried(tries: int = START_TRIES) -> dict:
         if attempts[-1]["returncode"] == 0:
             break
     same = show("NRestarts")["NRestarts"] == restarts and main_pid() == pid
-    return {**attempts[-1], "tries": len(attempts), "failed": attempts[:-1], "same_agent": same}
+    observed = {**attempts[-1], "tries": len(attempts), "failed": attempts[:-1], "same_agent": same}
+    if not same:  # how the held agent ended (systemd's words are on the console)
+        observed["ended_agent_journal"] = journal_of(pid, 40)
+    return observed
 
 
 def main_pid() -> int:

@@ -7,9 +7,10 @@ which runs in the guest's root (a tmpfs, with a writable copy of the host's ``/e
 * the project's ``deploy/systemd/omni-agent.service``, unchanged, plus a drop-in with what the
   guest must change: ``User=root`` and ``ProtectHome=no`` (the test's Python lives under /root,
   which an ``omni`` user cannot read and ProtectHome hides), ``TimeoutStartSec`` (start-up
-  is about 27 times slower than on the host) and ``CPUAffinity=0`` (its real-time loop, which
-  never sleeps under emulation, starved everything else on both CPUs); the watchdog, the stop
-  timeout, the scheduling policy and the hardening are the robot's;
+  is about 27 times slower than on the host), ``CPUAffinity=0`` (its real-time loop, which
+  never sleeps under emulation, starved everything else on both CPUs) and ``WatchdogSec``
+  (:data:`GUEST_WATCHDOG_S`: one emulated cycle outlasted the robot's 2 s); the stop timeout,
+  the scheduling policy and the hardening are the robot's;
 * ``/opt/omniformation/bin``: the running virtual environment's (where ``install.sh`` puts it);
 * ``/etc/omniformation``: a leader's robot file on ``socketcan:can0`` (a vcan interface named as
   on the robot, so the unit's ``BindsTo=`` its device works unchanged), Zenoh on loopback, alone
@@ -59,19 +60,27 @@ HEARTBEAT_TIMEOUT_MS = 5000  # the most a robot file may say: the guest's loop i
 SDO_TIMEOUT_MS = 5000  # the drives' process and the agent share the guest's slow CPU: 500 ms timed out
 GUEST_SLOWNESS = 30.0  # the file is written before the guest boots and measures itself: 15-35 seen
 
-DROP_IN = """\
+# The guest's watchdog [s]. A cycle of the emulated loop takes up to a second, and on a busy host
+# (CI) one took longer than the robot's WatchdogSec=2s right after the operator's start: systemd
+# killed an agent that was only slow, the start was lost and the robot restarted. Five times the
+# robot's is still a hang to systemd (the SIGSTOP check), 8 s later.
+GUEST_WATCHDOG_S = 10
+
+DROP_IN = f"""\
 # The test guest: its Python is under /root (not readable by an omni user, hidden by ProtectHome),
 # and it starts Python programs about 27 times slower than its host (under TCG): READY comes
 # 40 s after the start there, 90 s when the host is busy: past the unit's 60 s.
 # The agent keeps the unit's SCHED_FIFO, on the first CPU only: under emulation its loop never
 # sleeps, and at real-time priority on both CPUs it starved the simulated drives (which on a robot
 # are hardware of their own), systemd and this test's checks.
+# A cycle there takes up to a second, once more than the robot's WatchdogSec=2s (a busy host).
 [Service]
 User=root
 Group=root
 ProtectHome=no
 TimeoutStartSec=900
 CPUAffinity=0
+WatchdogSec={GUEST_WATCHDOG_S}s
 """
 
 DRIVES_UNIT = """\
