@@ -112,6 +112,14 @@ def wheel_drives(bus: can.BusABC, config: RobotConfig, **overrides) -> WheelDriv
     return open_wheel_drives(drives.backend, bus, drives.node_ids, **{**options, **overrides})
 
 
+# The simulated drives' clock [s] beside an agent: the host's every frame, every SYNC and every
+# read of the plant steps their motors (to the instant), and the clock also wakes at each host
+# heartbeat deadline, so between those it only keeps the motors' gaps below drivers.sim's
+# MAX_STEP_S. Every 20 ms (drivers.sim's default) it cost about 0.7 % of a core a robot in
+# `omni-sim --scenario ten` for steps that a frame made anyway (docs/performance.md).
+SIMULATED_DRIVES_CLOCK_S = 0.2
+
+
 def simulated_drives(bus: can.BusABC, config: RobotConfig) -> SimulatedDrives:
     """Simulated drives of the robot file's kind on ``bus`` (its backend's model, dictionary and
     velocity unit, its motors' encoders), not started: what the agent's --sim, ``omni-doctor
@@ -126,6 +134,7 @@ def simulated_drives(bus: can.BusABC, config: RobotConfig) -> SimulatedDrives:
         model=drives.backend,
         dcf=drives.dictionary,
         velocity_unit=drives.velocity_unit or "rpm",
+        clock_period=SIMULATED_DRIVES_CLOCK_S,
     )
 
 
