@@ -110,6 +110,15 @@ class IpoptBaseline:
         return SQPResult(z, states, cost, iterations, ok, ok, violation)
 
 
+SETTLE_S = 5.0  # the tracking errors count from here on [s]: the first seconds close the start's offset
+
+
+def settled_mean(errors: list[float]) -> float:
+    """The mean of the errors after :data:`SETTLE_S` [m]; nan for a run no longer than that
+    (``bench/agent.py`` times 5 s of solves and does not use the error)."""
+    return float(np.mean(errors)) if errors else math.nan
+
+
 def leader_case(horizon: int, duration: float, baseline: bool) -> tuple[list[float], float]:
     path = Path.lemniscate()
     mpc = LeaderMPC(path, MPCSettings(wheel_matrix=KINEMATICS.wheel_rows, horizon=horizon, weights=TABLE_I["leader"]))
@@ -130,9 +139,9 @@ def leader_case(horizon: int, duration: float, baseline: bool) -> tuple[list[flo
         pose = integrate_body_velocity(pose, *solution.command, DT)
         projection = path.project(pose[:2], s_robot, 0.5)
         s_robot = projection.s
-        if (step + 1) * DT > 5.0:
+        if (step + 1) * DT > SETTLE_S:
             errors.append(abs(projection.lateral))
-    return times, float(np.mean(errors))
+    return times, settled_mean(errors)
 
 
 def follower_case(horizon: int, duration: float, baseline: bool) -> tuple[list[float], float]:
@@ -150,9 +159,9 @@ def follower_case(horizon: int, duration: float, baseline: bool) -> tuple[list[f
         times.append(solution.stats.solve_time_s)
         pose = integrate_body_velocity(pose, *solution.command, DT)
         now = follower_reference(path, formation, 2, U_O * (t + DT), U_O)
-        if t + DT > 5.0:
+        if t + DT > SETTLE_S:
             errors.append(math.hypot(pose[0] - now.x, pose[1] - now.y))
-    return times, float(np.mean(errors))
+    return times, settled_mean(errors)
 
 
 def main(argv: list[str] | None = None) -> int:
