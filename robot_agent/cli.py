@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import faulthandler
-import io
 import logging
 import math
 import os
@@ -234,8 +233,9 @@ def describe(config, args) -> str:
 def say_where_each_thread_was() -> None:
     """On SIGABRT (systemd's watchdog), SIGSEGV, SIGBUS, SIGFPE or SIGILL: every thread's stack to
     standard error, then the signal's own end (the process still dies of it, and systemd still
-    says "watchdog"). Without a file descriptor behind standard error there is nowhere to write."""
-    with contextlib.suppress(AttributeError, ValueError, io.UnsupportedOperation):
+    says "watchdog"). Without standard error (None: closed at the start) or a file descriptor
+    behind it there is nowhere to write, and the agent runs without."""
+    with contextlib.suppress(RuntimeError, AttributeError, ValueError):  # io.UnsupportedOperation is a ValueError
         faulthandler.enable(file=sys.stderr, all_threads=True)
 
 

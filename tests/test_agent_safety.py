@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 import os
 import signal
+import subprocess
+import sys
 import time
 
 from agent_helpers import configs, finish, kill_all, listen_port, operator_command, read_until, rows, sim_agent
@@ -138,6 +140,27 @@ def test_an_agent_the_watchdog_kills_says_where_each_thread_was(tmp_path):
     stacks = output[output.index("Fatal Python error: Aborted") :]
     assert stacks.count("Thread 0x") >= 2, stacks  # the loop's and the others'
     assert "robot_agent/agent.py" in stacks, stacks  # where the control loop was
+
+
+def test_an_agent_started_with_standard_error_closed_runs(tmp_path):
+    """With no standard error (``2>&-``: Python's ``sys.stderr`` is None) there is nowhere to
+    write the stacks of a fatal signal; the agent runs all the same (it stopped with a traceback
+    of faulthandler's RuntimeError before its loop)."""
+    leader, _ = configs(tmp_path)
+    command = [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--robot", "0"]
+    command += ["--config", str(leader), "--sim", "--duration", "2"]
+    agent = subprocess.Popen(
+        ["sh", "-c", 'exec "$@" 2>&-', "sh", *command],
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        code, output = finish(agent, timeout=60)
+    finally:
+        kill_all([agent])
+    assert code == 0, output
+    assert "-> running" in output, output
 
 
 def leader_and_follower(tmp_path, duration: float, follower_faults: tuple[str, ...] = ()):
