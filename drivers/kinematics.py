@@ -274,6 +274,14 @@ class OmniKinematics:
         matrix = self.wheel_matrix
         return _read_only(np.linalg.inv(matrix) if self.count == 3 else np.linalg.pinv(matrix))
 
+    @cached_property
+    def inverse_rows(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """The rows of eq. 7's (least-squares) inverse as floats: the loop's odometry maps three
+        wheel turns a cycle through them in plain Python (a 3 × 3 numpy product cost 80 µs in a
+        slow phase of this machine, after the loop's sleep; the same in floats a tenth of that)."""
+        rows = tuple(tuple(float(value) for value in row) for row in self._inverse_wheel_matrix)
+        return rows[0], rows[1], rows[2]
+
     def wheel_speeds(self, u: float, v: float, omega: float) -> NDArray:
         """Eq. 7: body velocity (u, v [m/s], ω [rad/s]) → n wheel angular speeds [rad/s]."""
         return self.wheel_matrix @ np.array([u, v, omega], dtype=float)

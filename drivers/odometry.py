@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from drivers.kinematics import OmniKinematics, integrate_body_velocity
 
@@ -31,37 +31,47 @@ class OdometryStep:
             explains (:meth:`drivers.kinematics.OmniKinematics.fit`): 0 on three wheels.
     """
 
-    displacement: NDArray
+    displacement: tuple[float, float, float]
     pose: tuple[float, float, float]
     slip: float = 0.0
 
 
 class WheelOdometry:
-    """Integrates wheel angles into body displacements and a dead-reckoned pose."""
+    """Integrates wheel angles into body displacements and a dead-reckoned pose.
+
+    The step is plain Python on the wheels' floats (numpy only for the slip of more than three
+    wheels): it runs once a cycle right after the loop wakes, where each numpy call on three
+    numbers cost tens of µs in a slow phase of this machine (docs/performance.md)."""
 
     def __init__(self, kinematics: OmniKinematics, pose: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         self.kinematics = kinematics
         self.pose = pose
-        self._angles: NDArray | None = None
+        self._angles: list[float] | None = None
 
     def reset(self, pose: tuple[float, float, float], angles: ArrayLike | None = None) -> None:
         """Set the dead-reckoned pose (and optionally the current wheel angles [rad])."""
         self.pose = pose
-        self._angles = None if angles is None else np.asarray(angles, dtype=float).copy()
+        self._angles = None if angles is None else self._floats(angles)
+
+    def _floats(self, angles: ArrayLike) -> list[float]:
+        values = angles.tolist() if isinstance(angles, np.ndarray) else list(np.ravel(angles))
+        if len(values) != self.kinematics.count:
+            raise ValueError(f"expected {self.kinematics.count} wheel angles, got {len(values)}")
+        return [float(value) for value in values]
 
     def update(self, angles: ArrayLike) -> OdometryStep:
         """Wheel angles now [rad] → the motion since the previous call (zero on the first)."""
-        angles = np.asarray(angles, dtype=float).reshape(self.kinematics.count)
-        finite = all(math.isfinite(value) for value in angles.tolist())
+        values = self._floats(angles)
+        finite = all(math.isfinite(value) for value in values)
         if self._angles is None or not finite:
             if finite:
-                self._angles = angles.copy()
-            return OdometryStep(np.zeros(3), self.pose)
-        turned = angles - self._angles
-        self._angles = angles.copy()
+                self._angles = values
+            return OdometryStep((0.0, 0.0, 0.0), self.pose)
+        turned = [now - before for now, before in zip(values, self._angles, strict=True)]
+        self._angles = values
         # Eq. 7 inverted for a displacement: the same linear map as for velocities (dt = 1).
-        fit = self.kinematics.fit(turned)
-        u, v, omega = fit.body
-        displacement = np.array(integrate_body_velocity((0.0, 0.0, 0.0), u, v, omega, 1.0))
+        u, v, omega = (sum(w * t for w, t in zip(row, turned, strict=True)) for row in self.kinematics.inverse_rows)
+        slip = self.kinematics.fit(np.array(turned)).residual if self.kinematics.count > 3 else 0.0
+        displacement = integrate_body_velocity((0.0, 0.0, 0.0), u, v, omega, 1.0)
         self.pose = integrate_body_velocity(self.pose, u, v, omega, 1.0)
-        return OdometryStep(displacement, self.pose, fit.residual)
+        return OdometryStep(displacement, self.pose, slip)

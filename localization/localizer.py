@@ -93,8 +93,12 @@ class Localizer:
     def predict(self, displacement: ArrayLike, stamp: float | None = None) -> None:
         """Odometry since the last call: (Δx, Δy, Δθ) in the body frame [m, m, rad], measured
         up to ``stamp`` (monotonic [s]; give it to let frames be carried to the present)."""
-        step = np.asarray(displacement, dtype=float)
-        values = tuple(step.tolist()) if step.shape == (3,) else ()  # math on three floats, not numpy
+        if isinstance(displacement, tuple) and len(displacement) == 3:  # the loop's odometry: floats
+            step: object = displacement
+            values = tuple(float(v) for v in displacement)
+        else:
+            array = np.asarray(displacement, dtype=float)
+            step, values = array, tuple(array.tolist()) if array.shape == (3,) else ()  # math on floats
         if values and all(math.isfinite(v) for v in values):
             self.filter.predict(values)
             if stamp is not None:

@@ -31,7 +31,7 @@ from can_helpers import (
 from drivers.can_bus import BusError, open_bus, open_logged_bus, parse_spec
 from drivers.epos import EposBank
 from drivers.epos_settings import DEFAULT_DCF, EposOptions, configuration
-from drivers.kinematics import paper_layout
+from drivers.kinematics import OmniKinematics, Wheel, integrate_body_velocity, paper_layout
 from drivers.odometry import WheelOdometry
 from drivers.sim import SimulatedDrives
 from drivers.wheel_drives import DriveError
@@ -203,6 +203,29 @@ def test_odometry_from_the_drives_matches_the_commanded_motion(rig):
     # up, and no more than 0.5 rad/s for as long as the wheels can have turned (in the emulated
     # guest the zero command takes a while to arrive: 0.67 rad there once, beside another worker).
     assert 0.75 * 0.5 <= step.pose[2] <= 0.5 * moving_s
+
+
+def test_odometry_in_floats_is_eq_7_inverted_by_numpy_on_three_and_on_five_wheels():
+    """The loop's odometry maps the wheel turns in plain Python floats: the same displacement
+    as eq. 7's numpy inverse, to rounding, and on five wheels the same slip."""
+    five = OmniKinematics(tuple(Wheel(72.0 * k, 0.2, 72.0 * k + 90.0, 0.05) for k in range(5)))
+    rng = np.random.default_rng(7)
+    for kinematics in (paper_layout(30.0, 0.185, 0.04), five):
+        odometry = WheelOdometry(kinematics, pose=(0.5, -0.2, 0.4))
+        angles = rng.uniform(-10.0, 10.0, kinematics.count)
+        odometry.update(angles)
+        for _ in range(20):
+            turned = rng.uniform(-0.3, 0.3, kinematics.count)
+            angles = angles + turned
+            before = odometry.pose
+            step = odometry.update(angles)
+            fit = kinematics.fit(turned)
+            expected = integrate_body_velocity((0.0, 0.0, 0.0), *fit.body, 1.0)
+            np.testing.assert_allclose(step.displacement, expected, rtol=1e-12, atol=1e-14)
+            np.testing.assert_allclose(step.pose, integrate_body_velocity(before, *fit.body, 1.0), atol=1e-12)
+            assert step.slip == pytest.approx(fit.residual, rel=1e-9, abs=1e-15)
+    with pytest.raises(ValueError, match="expected 3 wheel angles"):
+        WheelOdometry(paper_layout(30.0, 0.185, 0.04)).update([0.0, 1.0])
 
 
 def test_odometry_is_exact_for_constant_body_velocity():

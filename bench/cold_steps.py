@@ -1,0 +1,82 @@
+"""The loop's small per-cycle steps, each timed right after a sleep of δ and back to back.
+
+    python bench/cold_steps.py [--json] [--repeats 300]
+
+The agent's loop sleeps between cycles, and in a slow phase of this machine the first run of
+any code after a sleep costs many times what the same code costs back to back (the caches and
+branch predictors of a core that idled, or that the host gave to another guest meanwhile): a
+3 × 3 numpy product took 80 µs after a sleep of 20 ms and 4 µs back to back. Most of a cycle is
+such steps, each run once. This bench times a few of them both ways, with the baseline of
+:mod:`tools.machine_pace` in the same run, so that a change to one of them can be judged in
+any phase: an empty call (the timer's own cost), numpy's array of three floats and its 3 × 3
+product (what eq. 7 and its inverse are on three wheels), eq. 7 itself
+(:meth:`drivers.kinematics.OmniKinematics.wheel_speeds`) and the odometry step
+(:meth:`drivers.odometry.WheelOdometry.update`, eq. 7 inverted and eq. 6, once a cycle).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+
+import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
+import numpy as np
+
+from drivers.kinematics import paper_layout
+from drivers.odometry import WheelOdometry
+from tools.machine_pace import baseline, timing
+
+PERIOD_S = 0.02  # the agent's default sampling period δ
+
+
+def steps() -> dict[str, Callable[[int], object]]:
+    """The steps by name, each a function of the call's number (so no two calls are alike)."""
+    kinematics = paper_layout(30.0, 0.185, 0.04)
+    odometry = WheelOdometry(kinematics)
+    matrix = np.eye(3)
+    vector = np.ones(3)
+    angles = [np.array([0.01 * k, 0.02 * k, -0.01 * k]) for k in range(1000)]  # made before the timing
+    return {
+        "an empty call": lambda k: None,
+        "numpy: an array of three floats": lambda k: np.array([1.0 * k, 2.0, 3.0]),
+        "numpy: a 3 × 3 product": lambda k: matrix @ vector,
+        "eq. 7: wheel speeds of a body velocity": lambda k: kinematics.wheel_speeds(0.3, 0.1 * (k % 3), 0.2),
+        "the odometry step (eq. 7 inverted, eq. 6)": lambda k: odometry.update(angles[k % len(angles)]),
+    }
+
+
+def timed(step: Callable[[int], object], sleep_s: float, repeats: int) -> list[float]:
+    """CPU seconds of the calling thread per call of ``step``, each after a sleep of ``sleep_s``."""
+    times = []
+    for k in range(repeats):
+        if sleep_s:
+            time.sleep(sleep_s)
+        start = time.thread_time()
+        step(k)
+        times.append(time.thread_time() - start)
+    return times
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--repeats", type=int, default=300)
+    args = parser.parse_args(argv)
+    results = baseline(PERIOD_S)
+    for name, step in steps().items():
+        results.append(timing(f"{name}, after a sleep of δ", timed(step, PERIOD_S, args.repeats)))
+        results.append(timing(f"{name}, back to back", timed(step, 0.0, args.repeats)))
+    for row in results:
+        if args.json:
+            print(json.dumps(row))
+        else:
+            figures = "   ".join(f"{key} {value}" for key, value in row.items() if key != "measure")
+            print(f"{row['measure']:60s} {figures}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
