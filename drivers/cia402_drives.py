@@ -688,7 +688,8 @@ class Cia402Bank:
             raise DriveError(f"{type(self).__name__}.start() must succeed before commanding wheel speeds")
         self._check_drives()
         limit = self.options.max_wheel_speed
-        values = [float(v) for v in np.asarray(speeds, float).ravel()]
+        flat = speeds.ravel() if isinstance(speeds, np.ndarray) else np.ravel(speeds)
+        values = [float(v) for v in flat.tolist()]
         if len(values) != len(self.node_ids):
             raise ValueError(f"expected {len(self.node_ids)} wheel speeds, got {len(values)}")
         if all(math.isfinite(v) for v in values):
@@ -696,8 +697,16 @@ class Cia402Bank:
         else:  # garbage from the controller: no wheel may act on any part of it
             self._record(DriveFault(None, "setpoint", f"non-finite wheel speed in {values} rad/s: all wheels stopped"))
             wheels = [0.0] * len(values)
-        units = self.options.gearing.motor_rpm(wheels) * self._units_per_rpm
-        self._send_setpoints([round(float(value)) for value in units])
+        # WheelGearing.motor_rpm's arithmetic, in floats (three numpy operations on three numbers
+        # cost more than the rest of this method in a slow phase: bench/cold_steps.py).
+        gearing = self.options.gearing
+        units = [
+            wheel * sign * gear * 60.0 / (2.0 * math.pi) * self._per_rpm[node_id]
+            for wheel, sign, gear, node_id in zip(
+                wheels, gearing.signs, gearing.gear_ratios, self.node_ids, strict=True
+            )
+        ]
+        self._send_setpoints([round(value) for value in units])
         if sync:
             self.sync()
         self._send_host_heartbeat()

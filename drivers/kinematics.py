@@ -283,8 +283,13 @@ class OmniKinematics:
         return rows[0], rows[1], rows[2]
 
     def wheel_speeds(self, u: float, v: float, omega: float) -> NDArray:
-        """Eq. 7: body velocity (u, v [m/s], ω [rad/s]) → n wheel angular speeds [rad/s]."""
-        return self.wheel_matrix @ np.array([u, v, omega], dtype=float)
+        """Eq. 7: body velocity (u, v [m/s], ω [rad/s]) → n wheel angular speeds [rad/s].
+
+        The rows in floats, one array made of the result: the loop's command goes through it
+        once a cycle, where numpy's product of the matrix and an array made of (u, v, ω) cost
+        twice as much in a slow phase (``bench/cold_steps.py``)."""
+        u, v, omega = float(u), float(v), float(omega)
+        return np.array([a * u + b * v + c * omega for a, b, c in self.wheel_rows])
 
     def body_velocity(self, wheel_speeds: ArrayLike) -> NDArray:
         """Eq. 7 inverted (least squares for more than three wheels): n wheel angular speeds
