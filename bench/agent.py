@@ -46,7 +46,7 @@ from localization.lines import LineExtractor
 from robot_agent.geometry import Path as TrackPath
 from robot_agent.hardware import SIMULATED_CAMERA_THREAD
 from robot_agent.runtime.cpu_usage import CpuUsage
-from tools.machine_pace import baseline, timing
+from tools.machine_pace import baseline, print_rows, timing
 from tools.scenario import load_scenario
 from tools.sim import write_configs
 
@@ -106,12 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     whole = round(cpu.percent(cpu.process_s), 2)
     results.append({"measure": "cpu: robot (agent and simulated hardware)", "cpu_percent": whole})
     results.append(timing("sampling period δ", [row["dt"] for row in rows]))
-    for row in results:
-        if args.json:
-            print(json.dumps(row))
-        else:
-            figures = "   ".join(f"{key} {value}" for key, value in row.items() if key != "measure")
-            print(f"{row['measure']:48s} {figures}")
+    print_rows(results, args.json)
     return 0
 
 

@@ -17,7 +17,6 @@ product (what eq. 7 and its inverse are on three wheels), eq. 7 itself
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -27,7 +26,7 @@ import numpy as np
 
 from drivers.kinematics import paper_layout
 from drivers.odometry import WheelOdometry
-from tools.machine_pace import baseline, timing
+from tools.machine_pace import baseline, print_rows, timing
 
 PERIOD_S = 0.02  # the agent's default sampling period δ
 
@@ -69,12 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, step in steps().items():
         results.append(timing(f"{name}, after a sleep of δ", timed(step, PERIOD_S, args.repeats)))
         results.append(timing(f"{name}, back to back", timed(step, 0.0, args.repeats)))
-    for row in results:
-        if args.json:
-            print(json.dumps(row))
-        else:
-            figures = "   ".join(f"{key} {value}" for key, value in row.items() if key != "measure")
-            print(f"{row['measure']:60s} {figures}")
+    print_rows(results, args.json, width=60)
     return 0
 
 

@@ -12,11 +12,12 @@ part of any figure that is the machine's, not the code's. ``bench/agent.py`` pri
 its run, ``omni-sim`` after its run, in its summary.
 
 :func:`timing` is the figures every benchmark prints for a measure: median and p95 [ms] (and,
-for the measures whose tail matters, p99 and the maximum).
+for the measures whose tail matters, p99 and the maximum); :func:`print_rows` prints them.
 """
 
 from __future__ import annotations
 
+import json
 import time
 import uuid
 from collections.abc import Callable
@@ -40,6 +41,17 @@ def timing(name: str, seconds, *, tail: bool = False, **extra) -> dict:
     if tail:
         figures |= {"p99_ms": round(float(np.percentile(ms, 99)), 4), "max_ms": round(float(ms.max()), 4)}
     return {"measure": name, **figures, **extra}
+
+
+def print_rows(rows: list[dict], as_json: bool, width: int = 48) -> None:
+    """A benchmark's rows on standard output: one JSON object a line, or the measure's name in
+    a column of ``width`` and its figures after it."""
+    for row in rows:
+        if as_json:
+            print(json.dumps(row), flush=True)
+        else:
+            figures = "   ".join(f"{key} {value}" for key, value in row.items() if key != "measure")
+            print(f"{row['measure']:{width}s} {figures}", flush=True)
 
 
 def _work(a: np.ndarray) -> float:
