@@ -8,6 +8,7 @@ speed, a hung loop, a drive that leaves OPERATION ENABLED, ...) are in ``test_dr
 
 from __future__ import annotations
 
+import itertools
 import time
 import uuid
 
@@ -342,7 +343,10 @@ def test_a_bus_error_stops_the_wheels_and_recover_reopens_with_backoff():
         assert any(f.kind == "bus" and "bus-off" in f.message for f in bank.read().faults)
         # The drives stop by themselves once the host's heartbeat (on the broken bus) is gone.
         assert wait_until(lambda: np.all(np.abs(drives.motor_velocities()) < 1.0), 1.5)
-        openings = iter([OSError("interface still down"), None])
+        # The interface is down once, then opens every time: a start that fails on the reopened
+        # bus (a stall of this machine past the drives' 250 ms watch on the host's heartbeat,
+        # seen in CI) is what the next attempt is for, and no attempt finds the test out of buses.
+        openings = itertools.chain([OSError("interface still down")], itertools.repeat(None))
 
         def reopen():
             failure = next(openings)
