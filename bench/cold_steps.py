@@ -10,28 +10,43 @@ such steps, each run once. This bench times a few of them both ways, with the ba
 :mod:`tools.machine_pace` in the same run, so that a change to one of them can be judged in
 any phase: an empty call (the timer's own cost), numpy's array of three floats and its 3 × 3
 product (what eq. 7 and its inverse are on three wheels), eq. 7 itself
-(:meth:`drivers.kinematics.OmniKinematics.wheel_speeds`) and the odometry step
-(:meth:`drivers.odometry.WheelOdometry.update`, eq. 7 inverted and eq. 6, once a cycle).
+(:meth:`drivers.kinematics.OmniKinematics.wheel_speeds`), the drives' feedback as the loop reads
+it (:meth:`drivers.epos.EposBank.read` on a bus with no drives: its arithmetic, not its frames)
+and the odometry step (:meth:`drivers.odometry.WheelOdometry.update`, eq. 7 inverted and eq. 6).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
-from collections.abc import Callable
+import uuid
+from collections.abc import Callable, Iterator
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 import numpy as np
 
-from drivers.kinematics import paper_layout
+from drivers.can_bus import open_bus
+from drivers.kinematics import WheelGearing, paper_layout
 from drivers.odometry import WheelOdometry
+from drivers.wheel_drives import WheelDrives, open_wheel_drives
 from tools.machine_pace import baseline, print_rows, timing
 
 PERIOD_S = 0.02  # the agent's default sampling period δ
 
 
-def steps() -> dict[str, Callable[[int], object]]:
+@contextlib.contextmanager
+def idle_bank() -> Iterator[WheelDrives]:
+    """An EPOS4 bank of three drives on a virtual bus of its own, not started (nothing answers)."""
+    bus = open_bus(f"virtual:cold-steps-{uuid.uuid4().hex}")
+    try:
+        yield open_wheel_drives("epos4", bus, (1, 2, 3), gearing=WheelGearing.uniform(12.0, 2000, (1, -1, 1)))
+    finally:
+        bus.shutdown()
+
+
+def steps(bank: WheelDrives) -> dict[str, Callable[[int], object]]:
     """The steps by name, each a function of the call's number (so no two calls are alike)."""
     kinematics = paper_layout(30.0, 0.185, 0.04)
     odometry = WheelOdometry(kinematics)
@@ -43,6 +58,7 @@ def steps() -> dict[str, Callable[[int], object]]:
         "numpy: an array of three floats": lambda k: np.array([1.0 * k, 2.0, 3.0]),
         "numpy: a 3 × 3 product": lambda k: matrix @ vector,
         "eq. 7: wheel speeds of a body velocity": lambda k: kinematics.wheel_speeds(0.3, 0.1 * (k % 3), 0.2),
+        "the drives' feedback (a bank's read)": lambda k: bank.read(),
         "the odometry step (eq. 7 inverted, eq. 6)": lambda k: odometry.update(angles[k % len(angles)]),
     }
 
@@ -65,9 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=300)
     args = parser.parse_args(argv)
     results = baseline(PERIOD_S)
-    for name, step in steps().items():
-        results.append(timing(f"{name}, after a sleep of δ", timed(step, PERIOD_S, args.repeats)))
-        results.append(timing(f"{name}, back to back", timed(step, 0.0, args.repeats)))
+    with idle_bank() as bank:
+        for name, step in steps(bank).items():
+            results.append(timing(f"{name}, after a sleep of δ", timed(step, PERIOD_S, args.repeats)))
+            results.append(timing(f"{name}, back to back", timed(step, 0.0, args.repeats)))
     print_rows(results, args.json, width=60)
     return 0
 
