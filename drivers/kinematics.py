@@ -276,9 +276,9 @@ class OmniKinematics:
 
     @cached_property
     def inverse_rows(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-        """The rows of eq. 7's (least-squares) inverse as floats: the loop's odometry maps three
-        wheel turns a cycle through them in plain Python (a 3 × 3 numpy product cost 80 µs in a
-        slow phase of this machine, after the loop's sleep; the same in floats a tenth of that)."""
+        """The rows of eq. 7's (least-squares) inverse as floats: the loop's odometry maps the
+        wheel turns through them in plain Python once a cycle (right after the loop's sleep, a
+        3 × 3 numpy product cost 78 µs in a slow phase of this machine: bench/cold_steps.py)."""
         rows = tuple(tuple(float(value) for value in row) for row in self._inverse_wheel_matrix)
         return rows[0], rows[1], rows[2]
 

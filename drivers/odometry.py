@@ -54,7 +54,8 @@ class WheelOdometry:
         self._angles = None if angles is None else self._floats(angles)
 
     def _floats(self, angles: ArrayLike) -> list[float]:
-        values = angles.tolist() if isinstance(angles, np.ndarray) else list(np.ravel(angles))
+        flat = angles.ravel() if isinstance(angles, np.ndarray) else np.ravel(angles)
+        values = flat.tolist()
         if len(values) != self.kinematics.count:
             raise ValueError(f"expected {self.kinematics.count} wheel angles, got {len(values)}")
         return [float(value) for value in values]
