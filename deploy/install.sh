@@ -146,7 +146,7 @@ if [[ ! -x "$opt/bin/python" ]]; then
     say "create the virtual environment $opt"
     act "$python" -m venv "$opt"
 fi
-stamp="$(cd "$source_dir" && find pyproject.toml robot_agent drivers localization comms tools \
+stamp="$(cd "$source_dir" && find pyproject.toml setup.py robot_agent drivers localization comms tools \
     -type f ! -path '*/__pycache__/*' ! -name '*.pyc' -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-64)"
 if [[ "$(cat "$opt/.source-sha256" 2>/dev/null)" != "$stamp" ]]; then
     say "install the package from $source_dir into $opt"

@@ -19,10 +19,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from localization import _kernels
 from localization.camera import CameraModel
 from localization.mirror import body_circle, body_circle_pixels
 
@@ -72,11 +72,16 @@ class LineExtractor:
         self.gap_px = gap_px
         self.radii = np.arange(model.inner_px + 2.0, model.outer_px - 2.0, 1.0)
         self.angles = np.linspace(0.0, 2.0 * math.pi, rays, endpoint=False)
-        self._distances = model.distance(self.radii)
+        self._distances = np.ascontiguousarray(model.distance(self.radii), float)
+        self._cos, self._sin = np.cos(self.angles), np.sin(self.angles)
         # A crossing is about as wide as a line at that range: a much longer run is a ray grazing
         # a line (its midpoint is not on the line's centre) and is rejected.
         metres_per_px = np.gradient(self._distances)
-        self._max_run = np.minimum(2.5 * line_width / metres_per_px + 3.0, max_run_px)
+        self._max_run = np.ascontiguousarray(np.minimum(2.5 * line_width / metres_per_px + 3.0, max_run_px), float)
+        # The crossings' output buffers (at most one a sample).
+        self._found_rays = np.empty(rays * self.radii.size, np.int64)
+        self._found_centres = np.empty(rays * self.radii.size, float)
+        self._found_points = np.empty((rays * self.radii.size, 2), float)
         self._place_rays(self.center)
 
     def _pixels(self, center: tuple[float, float], radii: NDArray) -> NDArray:
@@ -89,17 +94,12 @@ class LineExtractor:
 
     def _place_rays(self, center: tuple[float, float]) -> None:
         self.center = center
-        width = self.model.image_size[1]
         pixels = self._pixels(center, self.radii)
         read = [pixels.ravel()]
         if self.track_center:
             read.append(body_circle_pixels(center, self.model.inner_px, len(self.angles), self.model.image_size))
         self._read = np.unique(np.concatenate(read))
-        v, u = np.divmod(pixels, width)
-        # The ray samples' pixels as one map for cv2.remap (nearest neighbour, integer pixels):
-        # it reads only those pixels of the interleaved frame. Splitting the frame into planes
-        # first copied all of it (0.7 ms for 480 × 480, 1.2 ms in the agent's loop).
-        self._map = cv2.convertMaps(u.astype(np.float32), v.astype(np.float32), cv2.CV_16SC2)[0]
+        self._ray_pixels = np.ascontiguousarray(pixels, dtype=np.int64)  # (rays, samples)
 
     def pixels_read(self) -> NDArray:
         """The flat indices (row-major, ``v * width + u``) of every pixel the next :meth:`extract`
@@ -121,12 +121,13 @@ class LineExtractor:
             self._place_rays((cu, cv))
 
     def extract(self, frame: NDArray) -> NDArray:
-        """Line points (N, 2) [m] in the robot frame; raises :class:`BadFrame` for unusable frames."""
-        rays, centre = self.crossings(frame)
-        distance = np.interp(centre, np.arange(self.radii.size), self._distances)
-        angle = self.angles[rays]
-        finite = np.isfinite(distance)
-        result = np.column_stack([distance * np.cos(angle), distance * np.sin(angle)])[finite]
+        """Line points (N, 2) [m] in the robot frame; raises :class:`BadFrame` for unusable frames.
+
+        Each crossing's centre (:meth:`crossings`) at its ground distance (the camera model's,
+        linear between samples) along its ray's angle; those beyond the horizon (an infinite
+        distance) are dropped, and more than ``max_points`` are evenly thinned."""
+        _, found = self._scan(frame)
+        result = self._found_points[:found].copy()
         if len(result) > self.max_points:
             result = result[np.linspace(0, len(result) - 1, self.max_points).astype(int)]
         return result
@@ -136,47 +137,30 @@ class LineExtractor:
 
         The sample index i is at pixel radius ``self.radii[0] + i`` from ``self.center``.
         """
+        count, _ = self._scan(frame)
+        return self._found_rays[:count].copy(), self._found_centres[:count].copy()
+
+    def _scan(self, frame: NDArray) -> tuple[int, int]:
+        """The frame's crossings and their points into this extractor's buffers (their counts);
+        the brightness of its ray samples; every ``center_interval`` frames, the mirror centre."""
         height, width = self.model.image_size
         if frame is None:
             raise BadFrame("no frame")
         if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.shape != (height, width, 3):
             raise BadFrame(f"expected a {height}×{width} BGR uint8 frame, got {getattr(frame, 'shape', type(frame))}")
-        pixels = cv2.remap(frame, self._map, None, cv2.INTER_NEAREST)  # (rays, samples, 3) BGR
         # A mirror does not move between frames: every Nth frame is enough to track it, and the
         # rays it moves are read from the next frame on (this one's are read: pixels_read holds).
+        ray_pixels, cos, sin = self._ray_pixels, self._cos, self._sin
         if self.track_center and self._frames % self.center_interval == 0:
             self._track_center(frame)
         self._frames += 1
-        self.brightness = sum(cv2.mean(pixels)[:3]) / 3.0
-        # The classes in uint8 with OpenCV's saturating arithmetic (widening to int16 took a
-        # third of the classification's time): high - low >= 0 always, and g - max(b, r)
-        # saturates at 0, which is below any green margin > 0 (a margin of 0 compares directly).
-        b, g, r = cv2.split(pixels)
-        low = cv2.min(cv2.min(b, g), r)
-        high = cv2.max(cv2.max(b, g), r)
+        # The colour classes, the runs and their points in one C loop (localization/_kernels.c):
+        # the same crossings and points as numpy's and OpenCV's arrays gave (a test compares
+        # them), in one call where those took two dozen, each run cold after the thread's sleep.
         c = self.colors
-        white = (low >= c.white_min) & (cv2.subtract(high, low) <= c.white_max_spread)
-        other = cv2.max(b, r)
-        greener = cv2.subtract(g, other) >= c.green_margin if c.green_margin > 0 else g >= other
-        green = (g >= c.green_min) & greener
-        # White runs, all rays at once: pad each ray with False at both ends, so that in row-major
-        # order the edges alternate: a run's start (rising edge), then one past its end (falling).
-        rays, samples = white.shape
-        padded = np.zeros((rays, samples + 2), dtype=bool)
-        padded[:, 1:-1] = white
-        edges = np.flatnonzero(padded[:, 1:] != padded[:, :-1])  # flat indices into (rays, samples + 1)
-        ray_start, start = np.divmod(edges[0::2], samples + 1)
-        stop = edges[1::2] - ray_start * (samples + 1)
-        length = stop - start
-        # Green within gap_px before the start and after the end (the green samples padded
-        # with gap_px non-green ones at both ends of each ray, so no index leaves the ray).
-        gap = self.gap_px
-        greens = np.zeros((rays, samples + 2 * gap), dtype=bool)
-        greens[:, gap : gap + samples] = green
-        before = np.zeros(len(start), dtype=bool)
-        after = np.zeros(len(start), dtype=bool)
-        for k in range(gap):
-            before |= greens[ray_start, start + k]  # sample start - gap + k
-            after |= greens[ray_start, stop + gap + k]  # sample stop + k
-        keep = (length <= self._max_run[np.minimum(start, samples - 1)]) & before & after
-        return ray_start[keep], 0.5 * (start[keep] + stop[keep] - 1)
+        crossings, points, self.brightness = _kernels.crossings(
+            np.ascontiguousarray(frame), ray_pixels, ray_pixels.shape[0], ray_pixels.shape[1],
+            c.white_min, c.white_max_spread, c.green_min, c.green_margin, self._max_run, self.gap_px,
+            self._distances, cos, sin, self._found_rays, self._found_centres, self._found_points,
+        )  # fmt: skip
+        return crossings, points

@@ -33,10 +33,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from localization import _kernels
 from localization.field import Field
 from localization.se2 import as_motion, compose
 
@@ -125,7 +125,7 @@ class MonteCarloLocalization:
         self._log_floor = math.log(s.z_rand)
         self._log_step = (math.log(s.z_hit + s.z_rand) - self._log_floor) / 255.0
         quantized = np.rint((log_likelihood - self._log_floor) / self._log_step).clip(0, 255).astype(np.uint8)
-        self._rasters = list(quantized.reshape(len(band_ranges), *distance.shape))
+        self._raster_stack = np.ascontiguousarray(quantized.reshape(len(band_ranges), *distance.shape))
 
     # -- initialization -----------------------------------------------------------------------
     def initialize(self, pose: tuple[float, float, float], std: tuple[float, float, float] = (0.1, 0.1, 0.1)) -> None:
@@ -220,16 +220,11 @@ class MonteCarloLocalization:
             return
         (dx, dy, dtheta), (v_trans, v_strafe, v_rot) = self._pending_motion, self._pending_variance
         self._forget_motion()
-        n = len(self.particles)
-        noise = self._rng.standard_normal((3, n))  # one draw for the three, scaled per row
-        ndx = dx + math.sqrt(v_trans) * noise[0]
-        ndy = dy + math.sqrt(v_strafe) * noise[1]
-        ndtheta = dtheta + math.sqrt(v_rot) * noise[2]
-        theta = self.particles[:, 2]
-        c, sn = np.cos(theta), np.sin(theta)
-        self.particles[:, 0] += c * ndx - sn * ndy
-        self.particles[:, 1] += sn * ndx + c * ndy
-        self.particles[:, 2] = _wrap(theta + ndtheta)
+        self.particles = np.ascontiguousarray(self.particles, dtype=float)
+        noise = self._rng.standard_normal((3, len(self.particles)))  # one draw for the three, scaled per row
+        # Each particle moved in its own frame, its heading wrapped: one C loop
+        # (localization/_kernels.c) where numpy's arrays took a dozen calls.
+        _kernels.move(self.particles, noise, dx, dy, dtheta, math.sqrt(v_trans), math.sqrt(v_strafe), math.sqrt(v_rot))
 
     def _forget_motion(self) -> None:
         self._pending_motion = (0.0, 0.0, 0.0)
@@ -249,50 +244,28 @@ class MonteCarloLocalization:
         if len(pts) > s.max_points:
             chosen = np.arange(s.max_points) * (len(pts) - 1) // max(s.max_points - 1, 1)  # evenly spaced
             pts, ranges = pts[chosen], ranges[chosen]
+        # Every point seen from every particle, looked up in its range band's raster (nearest
+        # cell; off the raster, its edge) and summed per particle, and the weights updated with
+        # the sums: one C loop (localization/_kernels.c), where a (M, 3) @ (3, 2n) product,
+        # cv2.remap and cv2.reduce per band and a dozen numpy calls on the weights took two dozen
+        # calls, each run cold after the camera thread's sleep.
         field = self.field
-        inverse = 1.0 / field.resolution
-        # The points grouped by range band (each band has its own raster), then every point
-        # seen from every particle, in raster cells: one (M, 3) @ (3, 2n) product of the points
-        # in homogeneous form and each particle's rotation and position gives the columns
-        # (first n) and rows (last n) of all M × n lookups (float32: a cell is 2 cm, and
-        # float32 resolves 10 m to 1 µm).
-        band = np.searchsorted(self._band_edges, ranges)
-        order = np.argsort(band, kind="stable")
-        bounds = np.searchsorted(band[order], np.arange(len(self._rasters) + 1))
-        n = len(self.particles)
-        theta = self.particles[:, 2].astype(np.float32)
-        c, sn = np.cos(theta), np.sin(theta)
-        transform = np.empty((3, 2 * n), dtype=np.float32)
-        transform[0, :n], transform[1, :n], transform[0, n:], transform[1, n:] = c, -sn, sn, c
-        transform[2, :n] = (self.particles[:, 0] - field.x0) * inverse
-        transform[2, n:] = (self.particles[:, 1] - field.y0) * inverse
-        homogeneous = np.ones((len(pts), 3), dtype=np.float32)
-        homogeneous[:, :2] = pts[order] * inverse
-        cells = homogeneous @ transform  # (M, 2n)
-        # cv2.remap looks the cells up (nearest cell; off the raster, its edge), band by band,
-        # and cv2.reduce sums each particle's column.
-        quantized = np.zeros(n, dtype=np.int32)
-        for raster, low, high in zip(self._rasters, bounds[:-1], bounds[1:], strict=True):
-            if high > low:
-                looked = cv2.remap(
-                    raster, cells[low:high, :n], cells[low:high, n:], cv2.INTER_NEAREST,
-                    borderMode=cv2.BORDER_REPLICATE,
-                )  # fmt: skip
-                quantized += cv2.reduce(looked, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[0]
-        log_weight = len(pts) * self._log_floor + self._log_step * quantized.astype(np.float64)
-        # Per-point geometric mean likelihood: comparable across frames with different M.
-        per_point = np.exp(log_weight / len(pts))
-        average = float(self.weights @ per_point)
+        rows, cols = field.shape
+        self.particles = np.ascontiguousarray(self.particles, dtype=float)
+        self.weights = np.ascontiguousarray(self.weights, dtype=float)
+        bands = np.searchsorted(self._band_edges, ranges).astype(np.uint8)
+        log_weight = np.empty(len(self.weights))
+        average, squares = _kernels.weigh(
+            self.particles, self.weights, np.ascontiguousarray(pts), bands, self._raster_stack, rows, cols,
+            field.x0, field.y0, 1.0 / field.resolution, self._log_floor, self._log_step, log_weight,
+        )  # fmt: skip
+        # The per-point geometric mean likelihood (comparable across frames with different M),
+        # averaged under the weights before this update.
         self.last_likelihood = average / (s.z_hit + s.z_rand)
-        weights = self.weights * np.exp(log_weight - log_weight.max())
-        total = weights.sum()
-        self.weights = (
-            weights / total if total > 0 and np.isfinite(total) else np.full(len(weights), 1.0 / len(weights))
-        )
         self._w_slow = average if self._w_slow == 0.0 else self._w_slow + s.alpha_slow * (average - self._w_slow)
         self._w_fast = average if self._w_fast == 0.0 else self._w_fast + s.alpha_fast * (average - self._w_fast)
         inject = max(0.0, 1.0 - self._w_fast / self._w_slow) if self._w_slow > 0 else 0.0
-        if inject > 0.05 or 1.0 / float(self.weights @ self.weights) < s.resample_ratio * len(self.weights):
+        if inject > 0.05 or 1.0 / squares < s.resample_ratio * len(self.weights):
             self._resample(inject)
         self._estimate = None
 
@@ -338,25 +311,18 @@ class MonteCarloLocalization:
 
     def _cluster_estimate(self) -> PoseEstimate:
         self.move_particles()
-        best = self.particles[int(np.argmax(self.weights))]
-        # Offsets from the heaviest particle, heading wrapped: the cluster is within
-        # cluster_radius and 0.5 rad of it, so its offsets need no more wrapping below.
-        offset = self.particles - best
-        offset[:, 2] = _wrap(offset[:, 2])
-        ox, oy, ot = offset.T
-        member = (ox * ox + oy * oy < self.settings.cluster_radius**2) & (np.abs(ot) < 0.5)
-        # The cluster's weights, zero outside it (the same sums as over the members alone,
-        # without copying them out: twice as fast for 1000 particles).
-        weights = np.where(member, self.weights, 0.0)
-        total = float(weights.sum())
-        w = weights / total
-        dx, dy = float(w @ ox), float(w @ oy)
-        # The circular mean of the headings, about the heaviest particle's (rotation-invariant).
-        dtheta = math.atan2(float(w @ np.sin(ot)), float(w @ np.cos(ot)))
-        x, y = float(best[0] + dx), float(best[1] + dy)
-        theta = math.remainder(float(best[2]) + dtheta, 2.0 * math.pi)
-        residual = offset - (dx, dy, dtheta)
-        covariance = (residual * w[:, None]).T @ residual
+        # The particles within cluster_radius and 0.5 rad of the heaviest one: their weighted
+        # mean offset from it (circular for the heading: rotation-invariant), and the covariance
+        # of their offsets about it. One C loop (localization/_kernels.c).
+        self.particles = np.ascontiguousarray(self.particles, dtype=float)
+        self.weights = np.ascontiguousarray(self.weights, dtype=float)
+        covariance = np.zeros((3, 3))
+        best, total, dx, dy, dtheta = _kernels.cluster(
+            self.particles, self.weights, self.settings.cluster_radius, 0.5, covariance
+        )
+        bx, by, bt = (float(value) for value in self.particles[best])
+        x, y = bx + dx, by + dy
+        theta = math.remainder(bt + dtheta, 2.0 * math.pi)
         spread = math.sqrt(max(covariance[0, 0] + covariance[1, 1], 0.0))
         confidence = total * self.last_likelihood * math.exp(-spread / 0.1)
         return PoseEstimate(x, y, theta, covariance, float(min(max(confidence, 0.0), 1.0)))

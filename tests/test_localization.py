@@ -277,6 +277,87 @@ def test_the_lookups_off_the_raster_use_its_edge(field):
     assert np.all(np.isfinite(mcl.weights)) and mcl.weights.sum() == pytest.approx(1.0)
 
 
+def test_the_weights_are_each_particles_lookups_of_its_points_in_the_likelihood_field(field):
+    """The update's C loop against numpy: every point seen from every particle (a spread cloud,
+    some far off the raster), looked up at the nearest cell of its range band's raster (half to
+    even; off the raster, its edge), summed per particle; the weights multiplied by the sums'
+    likelihoods and normalized; the likelihood averaged under the weights before."""
+    s = MCLSettings(particles=400, tracking_particles=None, resample_ratio=0.0)
+    mcl = MonteCarloLocalization(field, s, seed=4)
+    rng = np.random.default_rng(5)
+    mcl.particles = np.column_stack(
+        [rng.uniform(-14, 14, 400), rng.uniform(-10, 10, 400), rng.uniform(-math.pi, math.pi, 400)]
+    )
+    before = rng.uniform(0.5, 1.5, 400)
+    mcl.weights = before / before.sum()
+    prior = mcl.weights.copy()
+    points = rng.uniform(-5.5, 5.5, (80, 2))
+    mcl.update(points)
+
+    ranges = np.hypot(points[:, 0], points[:, 1])
+    used = points[ranges <= s.max_range]
+    band = np.searchsorted(mcl._band_edges, np.hypot(used[:, 0], used[:, 1]))
+    x, y, theta = (mcl.particles[:, k, None] for k in range(3))
+    inverse = 1.0 / field.resolution
+    u = np.rint(np.cos(theta) * used[:, 0] * inverse - np.sin(theta) * used[:, 1] * inverse + (x - field.x0) * inverse)
+    v = np.rint(np.sin(theta) * used[:, 0] * inverse + np.cos(theta) * used[:, 1] * inverse + (y - field.y0) * inverse)
+    rows, cols = field.shape
+    looked = mcl._raster_stack[band, np.clip(v, 0, rows - 1).astype(int), np.clip(u, 0, cols - 1).astype(int)]
+    log_weight = len(used) * mcl._log_floor + mcl._log_step * looked.sum(axis=1)
+    expected = prior * np.exp(log_weight - log_weight.max())
+    assert mcl.weights == pytest.approx(expected / expected.sum(), rel=1e-12, abs=1e-300)
+    average = float(prior @ np.exp(log_weight / len(used)))
+    assert mcl.last_likelihood == pytest.approx(average / (s.z_hit + s.z_rand), rel=1e-12)
+
+
+def _wrapped(angle):
+    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
+
+
+def test_the_particles_motion_and_the_cluster_estimate_are_numpys(field):
+    """The motion update and the cluster estimate (C loops) against numpy on clouds whose headings
+    straddle ±π: each particle moved in its own frame by the step and its scaled noise, the
+    heading wrapped; the cluster about the heaviest particle, its weighted mean (circular in
+    heading), covariance and confidence."""
+    rng = np.random.default_rng(8)
+    for trial in range(5):
+        mcl = MonteCarloLocalization(field, MCLSettings(particles=500), seed=trial)
+        start = np.column_stack(
+            [rng.normal(1.0, 0.3, 500), rng.normal(-2.0, 0.3, 500), _wrapped(rng.normal(math.pi, 0.4, 500))]
+        )
+        mcl.particles = start.copy()
+        weights = rng.uniform(0.0, 1.0, 500)
+        mcl.weights = weights / weights.sum()
+        mcl.predict((0.05, -0.02, 0.03))
+        noise = np.random.default_rng(trial).standard_normal((3, 500))  # the filter's own draw
+        (dx, dy, dtheta), (vt, vs, vr) = mcl._pending_motion, mcl._pending_variance
+        mcl.move_particles()
+        ndx, ndy = dx + math.sqrt(vt) * noise[0], dy + math.sqrt(vs) * noise[1]
+        c, sn = np.cos(start[:, 2]), np.sin(start[:, 2])
+        turned = _wrapped(start[:, 2] + dtheta + math.sqrt(vr) * noise[2])
+        moved = np.column_stack([start[:, 0] + c * ndx - sn * ndy, start[:, 1] + sn * ndx + c * ndy, turned])
+        assert mcl.particles == pytest.approx(moved, abs=1e-12)
+
+        mcl.last_likelihood = 0.8
+        estimate = mcl._cluster_estimate()
+        best = mcl.particles[int(np.argmax(mcl.weights))]
+        offset = mcl.particles - best
+        offset[:, 2] = _wrapped(offset[:, 2])
+        member = (offset[:, 0] ** 2 + offset[:, 1] ** 2 < 0.25) & (np.abs(offset[:, 2]) < 0.5)
+        w = np.where(member, mcl.weights, 0.0)
+        total = w.sum()
+        w = w / total
+        mean = (w @ offset[:, 0], w @ offset[:, 1], math.atan2(w @ np.sin(offset[:, 2]), w @ np.cos(offset[:, 2])))
+        residual = offset - mean
+        covariance = (residual * w[:, None]).T @ residual
+        assert estimate.pose == pytest.approx(
+            (best[0] + mean[0], best[1] + mean[1], math.remainder(best[2] + mean[2], 2 * math.pi)), abs=1e-12
+        )
+        assert estimate.covariance == pytest.approx(covariance, abs=1e-12)
+        spread = math.sqrt(covariance[0, 0] + covariance[1, 1])
+        assert estimate.confidence == pytest.approx(min(total * 0.8 * math.exp(-spread / 0.1), 1.0), abs=1e-12)
+
+
 def true_distance_to_lines(field: Field, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Distance [m] from points to the nearest line centre, from the segments and circles."""
     distance = np.full(np.shape(x), np.inf)
@@ -355,10 +436,9 @@ def test_the_estimate_after_a_start_includes_the_steps_predicted_since(field):
 
 
 def _crossings_reference(extractor: LineExtractor, frame) -> tuple:
-    """The crossings as computed before the uint8 classification: int16 arithmetic throughout."""
-    import cv2
-
-    pixels = cv2.remap(frame, extractor._map, None, cv2.INTER_NEAREST)
+    """The crossings by numpy's arrays in int16 arithmetic throughout (the extractor's own loop
+    is C's, in uint8)."""
+    pixels = frame.reshape(-1, 3)[extractor._ray_pixels]  # (rays, samples, 3)
     b, g, r = (pixels[:, :, channel].astype(np.int16) for channel in range(3))
     low, high = np.minimum(np.minimum(b, g), r), np.maximum(np.maximum(b, g), r)
     c = extractor.colors
@@ -383,9 +463,10 @@ def _crossings_reference(extractor: LineExtractor, frame) -> tuple:
 
 @pytest.mark.parametrize("margin, spread", [(35, 60), (0, 60), (1, 0), (255, 255), (10, 254)])
 def test_the_uint8_colour_classes_find_the_crossings_int16_arithmetic_finds(field, margin, spread):
-    """The classification runs in uint8 with saturating arithmetic: the same crossings as the
-    int16 arithmetic on rendered frames and on noise, for every edge of the colour classes (a
-    green margin of 0, where saturation would call every pixel green, included)."""
+    """The classification runs in uint8 with saturating arithmetic (in C): the same crossings as
+    numpy's int16 arithmetic on rendered frames and on noise, for every edge of the colour
+    classes (a green margin of 0, where saturation would call every pixel green, included); and
+    the same points and brightness as numpy gives from those crossings."""
     from localization.lines import ColorClasses
 
     colors = ColorClasses(white_min=170, white_max_spread=spread, green_min=70, green_margin=margin)
@@ -395,10 +476,17 @@ def test_the_uint8_colour_classes_find_the_crossings_int16_arithmetic_finds(fiel
     frames = [camera.render((0.4 * k, -0.3 * k, 0.5 * k)) for k in range(4)]
     frames += [rng.integers(0, 256, (480, 480, 3), dtype=np.uint8) for _ in range(3)]
     frames += [np.where(rng.random((480, 480, 1)) < 0.5, [40, 140, 45], [235, 235, 235]).astype(np.uint8)]
+    extractor.max_points = 10**6  # every point, unthinned
     for frame in frames:
         rays, centre = extractor.crossings(frame)
         expected_rays, expected_centre = _crossings_reference(extractor, frame)
         assert np.array_equal(rays, expected_rays) and np.array_equal(centre, expected_centre)
+        distance = np.interp(centre, np.arange(extractor.radii.size), extractor.model.distance(extractor.radii))
+        angle = extractor.angles[rays]
+        points = np.column_stack([distance * np.cos(angle), distance * np.sin(angle)])[np.isfinite(distance)]
+        assert np.array_equal(extractor.extract(frame), points)
+        samples = frame.reshape(-1, 3)[extractor._ray_pixels]
+        assert extractor.brightness == pytest.approx(float(samples.mean()), abs=1e-9)
 
 
 def test_the_filter_keeps_fewer_particles_while_it_tracks_and_all_of_them_once_lost(field, path):

@@ -1,0 +1,12 @@
+"""The package's one compiled part: the localization's per-frame loops (localization/_kernels.c).
+
+Everything else is in pyproject.toml; setuptools reads both. A C compiler and Python's headers
+are all it needs (no numpy at build time: the module takes buffers).
+"""
+
+from setuptools import Extension, setup
+
+# -fno-math-errno: lrint and the like inline (no libm call to set errno, which nothing reads).
+FLAGS = ["-O3", "-fno-math-errno"]
+
+setup(ext_modules=[Extension("localization._kernels", ["localization/_kernels.c"], extra_compile_args=FLAGS)])
