@@ -697,16 +697,12 @@ class Cia402Bank:
         else:  # garbage from the controller: no wheel may act on any part of it
             self._record(DriveFault(None, "setpoint", f"non-finite wheel speed in {values} rad/s: all wheels stopped"))
             wheels = [0.0] * len(values)
-        # WheelGearing.motor_rpm's arithmetic, in floats (three numpy operations on three numbers
-        # cost more than the rest of this method in a slow phase: bench/cold_steps.py).
-        gearing = self.options.gearing
-        units = [
-            wheel * sign * gear * 60.0 / (2.0 * math.pi) * self._per_rpm[node_id]
-            for wheel, sign, gear, node_id in zip(
-                wheels, gearing.signs, gearing.gear_ratios, self.node_ids, strict=True
-            )
-        ]
-        self._send_setpoints([round(value) for value in units])
+        # In floats (three numpy operations on three numbers cost more than the rest of this
+        # method in a slow phase: bench/cold_steps.py).
+        rpm = self.options.gearing.motor_rpm_of(wheels)
+        self._send_setpoints(
+            [round(value * self._per_rpm[node_id]) for value, node_id in zip(rpm, self.node_ids, strict=True)]
+        )
         if sync:
             self.sync()
         self._send_host_heartbeat()

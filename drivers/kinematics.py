@@ -48,6 +48,7 @@ four-wheel X and + layouts), and ``omni-calibrate wheels --ground`` measures the
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -375,8 +376,16 @@ class WheelGearing:
 
     def motor_rpm(self, wheel_speeds: ArrayLike) -> NDArray:
         """Wheel angular speeds [rad/s] → motor speeds [rpm], with the per-wheel sign."""
-        signs, gears, _ = self._arrays
-        return np.asarray(wheel_speeds, dtype=float) * signs * gears * 60.0 / (2.0 * math.pi)
+        wheels = np.asarray(wheel_speeds, dtype=float)
+        return np.array(self.motor_rpm_of(wheels.ravel().tolist()), dtype=float).reshape(wheels.shape)
+
+    def motor_rpm_of(self, wheel_speeds: Sequence[float]) -> list[float]:
+        """:meth:`motor_rpm` of one speed a wheel [rad/s], in floats: the drives' conversion every
+        cycle, where numpy's operations on three numbers cost more than the arithmetic."""
+        return [
+            wheel * sign * gear * 60.0 / (2.0 * math.pi)
+            for wheel, sign, gear in zip(wheel_speeds, self.signs, self.gear_ratios, strict=True)
+        ]
 
     def wheel_speeds(self, motor_rpm: ArrayLike) -> NDArray:
         """Motor speeds [rpm] → wheel angular speeds [rad/s], with the per-wheel sign."""

@@ -203,6 +203,7 @@ def test_gearing_round_trips_and_signs():
     np.testing.assert_allclose(gearing.wheel_speeds(rpm), wheels)
     # The same arithmetic, in the same order, as the one-gear formula: the same bits.
     assert np.array_equal(rpm, wheels * np.array([1.0, -1.0, 1.0]) * 12.0 * 60.0 / (2.0 * math.pi))
+    assert gearing.motor_rpm_of([1.0, 2.0, -3.0]) == rpm.tolist()  # the drives' per-cycle floats
     counts = np.array([12345.0, -2345.0, 7.0])
     assert np.array_equal(gearing.wheel_angles(counts), counts / (2000 * 12.0) * np.array([1, -1, 1]) * 2.0 * math.pi)
     # One wheel turn is gear_ratio × counts increments.
