@@ -111,7 +111,12 @@ def stop_then_resume(session) -> None:
 
     now = clock.time()
     estop.put(command(1, "emergency_stop", now))
-    operator.put(command(2, "resume", now - 0.001))
+    # The resume three times, as omni-fleet sends a command (one seq: a robot acts on it once):
+    # a lost sample must not let the test pass without a resume to refuse.
+    resume = command(2, "resume", now - 0.001)
+    for _ in range(3):
+        operator.put(resume)
+        time.sleep(0.02)
     time.sleep(0.5)
 
 
