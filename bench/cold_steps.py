@@ -12,7 +12,11 @@ any phase: an empty call (the timer's own cost), numpy's array of three floats a
 product (what eq. 7 and its inverse are on three wheels), eq. 7 itself
 (:meth:`drivers.kinematics.OmniKinematics.wheel_speeds`), the drives' feedback as the loop reads
 it (:meth:`drivers.epos.EposBank.read` on a bus with no drives: its arithmetic, not its frames)
-and the odometry step (:meth:`drivers.odometry.WheelOdometry.update`, eq. 7 inverted and eq. 6).
+and the odometry step (:meth:`drivers.odometry.WheelOdometry.update`, eq. 7 inverted and eq. 6);
+and the camera thread's per-frame steps, each once a frame after its own sleep in the agent:
+a frame's line extraction (:meth:`localization.lines.LineExtractor.extract`) and the filter's
+update and estimate on its points (:class:`localization.mcl.MonteCarloLocalization`, tracking a
+standing robot: 300 particles).
 """
 
 from __future__ import annotations
@@ -30,7 +34,12 @@ import numpy as np
 from drivers.can_bus import open_bus
 from drivers.kinematics import WheelGearing, paper_layout
 from drivers.odometry import WheelOdometry
+from drivers.sim.camera import SimulatedCamera
 from drivers.wheel_drives import WheelDrives, open_wheel_drives
+from localization.camera import CameraModel
+from localization.field import Field
+from localization.lines import LineExtractor
+from localization.mcl import MonteCarloLocalization
 from tools.machine_pace import baseline, print_rows, timing
 
 PERIOD_S = 0.02  # the agent's default sampling period δ
@@ -53,6 +62,21 @@ def steps(bank: WheelDrives) -> dict[str, Callable[[int], object]]:
     matrix = np.eye(3)
     vector = np.ones(3)
     angles = [np.array([0.01 * k, 0.02 * k, -0.01 * k]) for k in range(1000)]  # made before the timing
+    field, model = Field(), CameraModel()
+    extractor = LineExtractor(model)
+    pose = (0.5, 0.3, 0.2)  # m, m, rad: in view of the centre circle and the halfway line
+    frame = SimulatedCamera(field, model, seed=1).render(pose, pixels=extractor.pixels_read())
+    points = extractor.extract(frame)
+    particles = MonteCarloLocalization(field, seed=0)
+    particles.initialize(pose, (0.02, 0.02, 0.02))
+
+    def update(k: int) -> None:
+        particles.predict((0.0, 0.0, 0.0))
+        particles.update(points)
+        particles.estimate()
+
+    for _ in range(20):  # until it tracks with its tracking count
+        update(0)
     return {
         "an empty call": lambda k: None,
         "numpy: an array of three floats": lambda k: np.array([1.0 * k, 2.0, 3.0]),
@@ -60,6 +84,8 @@ def steps(bank: WheelDrives) -> dict[str, Callable[[int], object]]:
         "eq. 7: wheel speeds of a body velocity": lambda k: kinematics.wheel_speeds(0.3, 0.1 * (k % 3), 0.2),
         "the drives' feedback (a bank's read)": lambda k: bank.read(),
         "the odometry step (eq. 7 inverted, eq. 6)": lambda k: odometry.update(angles[k % len(angles)]),
+        "a frame's line extraction": lambda k: extractor.extract(frame),
+        f"a frame's update and estimate ({len(particles.particles)} particles)": update,
     }
 
 
@@ -85,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, step in steps(bank).items():
             results.append(timing(f"{name}, after a sleep of δ", timed(step, PERIOD_S, args.repeats)))
             results.append(timing(f"{name}, back to back", timed(step, 0.0, args.repeats)))
-    print_rows(results, args.json, width=60)
+    print_rows(results, args.json, width=70)
     return 0
 
 
