@@ -157,15 +157,15 @@ done:
 
 PyDoc_STRVAR(weigh_doc,
 "weigh(particles, weights, points, bands, rasters, rows, cols, x0, y0, inverse, log_floor,\n"
-"      log_step, log_weights) -> (average, sum_of_squares)\n\n"
+"      log_step) -> (average, sum_of_squares)\n\n"
 "The measurement update of the particles' weights by the line points (eq. of the likelihood\n"
 "field, localization/mcl.py): particles float64 (n, 3) x, y [m], theta [rad] in the world\n"
 "frame; weights float64 (n), updated in place; points float64 (m, 2) [m] in the robot frame;\n"
 "bands uint8 (m), each point's raster; rasters uint8 (bands, rows, cols), the quantized\n"
 "log-likelihood of a cell, log = log_floor + log_step * value; the raster's cell (0, 0) is at\n"
 "(x0, y0) [m], inverse its cells per metre. Each point seen from each particle is looked up in\n"
-"its band's raster at the nearest cell (rounded half to even; off the raster, its edge):\n"
-"log_weights float64 (n) receives each particle's sum of log-likelihoods. Returns the weighted\n"
+"its band's raster at the nearest cell (rounded half to even; off the raster, its edge), and\n"
+"summed per particle: its log-weight. Returns the weighted\n"
 "mean, under the old weights, of each particle's per-point likelihood exp(log_weight / m), and\n"
 "the sum of the squares of the new weights (normalized, or all 1/n when their total is not\n"
 "positive and finite).");
@@ -173,11 +173,11 @@ PyDoc_STRVAR(weigh_doc,
 static PyObject *weigh(PyObject *self, PyObject *args)
 {
     (void)self;
-    Py_buffer particles, weights, points, bands, rasters, log_weights;
+    Py_buffer particles, weights, points, bands, rasters;
     Py_ssize_t rows, cols;
     double x0, y0, inverse, log_floor, log_step;
-    if (!PyArg_ParseTuple(args, "y*w*y*y*y*nndddddw*", &particles, &weights, &points, &bands, &rasters,
-                          &rows, &cols, &x0, &y0, &inverse, &log_floor, &log_step, &log_weights))
+    if (!PyArg_ParseTuple(args, "y*w*y*y*y*nnddddd", &particles, &weights, &points, &bands, &rasters,
+                          &rows, &cols, &x0, &y0, &inverse, &log_floor, &log_step))
         return NULL;
     PyObject *result = NULL;
     Py_ssize_t n = weights.len / 8, m = bands.len;
@@ -187,7 +187,7 @@ static PyObject *weigh(PyObject *self, PyObject *args)
         goto done;
     }
     if (check_size(&particles, n * 24, "particles") || check_size(&weights, n * 8, "weights")
-        || check_size(&points, m * 16, "points") || check_size(&log_weights, n * 8, "log_weights"))
+        || check_size(&points, m * 16, "points"))
         goto done;
     if (rasters.len % cells != 0) {
         PyErr_SetString(PyExc_ValueError, "weigh: rasters are not of rows * cols cells");
@@ -203,14 +203,17 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     }
     const double *pose = particles.buf;
     double *seen = PyMem_Malloc((size_t)m * 2 * sizeof(double));  /* the points in raster cells */
-    if (seen == NULL) {
+    double *log_weight = PyMem_Malloc((size_t)n * sizeof(double));  /* each particle's */
+    if (seen == NULL || log_weight == NULL) {
+        PyMem_Free(seen);
+        PyMem_Free(log_weight);
         PyErr_NoMemory();
         goto done;
     }
     for (Py_ssize_t j = 0; j < 2 * m; j++)
         seen[j] = ((const double *)points.buf)[j] * inverse;
     const uint8_t *raster = rasters.buf;
-    double *w = weights.buf, *log_weight = log_weights.buf;
+    double *w = weights.buf;
     double average = 0.0, squares = 0.0;
     Py_BEGIN_ALLOW_THREADS
     double highest = -INFINITY;
@@ -246,6 +249,7 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     }
     Py_END_ALLOW_THREADS
     PyMem_Free(seen);
+    PyMem_Free(log_weight);
     result = Py_BuildValue("dd", average, squares);
 done:
     PyBuffer_Release(&particles);
@@ -253,7 +257,6 @@ done:
     PyBuffer_Release(&points);
     PyBuffer_Release(&bands);
     PyBuffer_Release(&rasters);
-    PyBuffer_Release(&log_weights);
     return result;
 }
 

@@ -34,7 +34,6 @@ def weigh(
     inverse: float,
     log_floor: float,
     log_step: float,
-    log_weights: NDArray,
     /,
 ) -> tuple[float, float]: ...
 def move(

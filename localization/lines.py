@@ -150,7 +150,7 @@ class LineExtractor:
             raise BadFrame(f"expected a {height}×{width} BGR uint8 frame, got {getattr(frame, 'shape', type(frame))}")
         # A mirror does not move between frames: every Nth frame is enough to track it, and the
         # rays it moves are read from the next frame on (this one's are read: pixels_read holds).
-        ray_pixels, cos, sin = self._ray_pixels, self._cos, self._sin
+        ray_pixels = self._ray_pixels
         if self.track_center and self._frames % self.center_interval == 0:
             self._track_center(frame)
         self._frames += 1
@@ -161,6 +161,6 @@ class LineExtractor:
         crossings, points, self.brightness = _kernels.crossings(
             np.ascontiguousarray(frame), ray_pixels, ray_pixels.shape[0], ray_pixels.shape[1],
             c.white_min, c.white_max_spread, c.green_min, c.green_margin, self._max_run, self.gap_px,
-            self._distances, cos, sin, self._found_rays, self._found_centres, self._found_points,
+            self._distances, self._cos, self._sin, self._found_rays, self._found_centres, self._found_points,
         )  # fmt: skip
         return crossings, points

@@ -127,6 +127,25 @@ class MonteCarloLocalization:
         quantized = np.rint((log_likelihood - self._log_floor) / self._log_step).clip(0, 255).astype(np.uint8)
         self._raster_stack = np.ascontiguousarray(quantized.reshape(len(band_ranges), *distance.shape))
 
+    @property
+    def particles(self) -> NDArray:
+        """The particles (n, 3): x, y [m], θ [rad], world frame; float64, C-contiguous (as the C
+        loops of localization/_kernels.c take them, whatever is assigned)."""
+        return self._particles
+
+    @particles.setter
+    def particles(self, value: ArrayLike) -> None:
+        self._particles = np.ascontiguousarray(value, dtype=float)
+
+    @property
+    def weights(self) -> NDArray:
+        """The particles' weights (n), summing to 1; float64, C-contiguous."""
+        return self._weights
+
+    @weights.setter
+    def weights(self, value: ArrayLike) -> None:
+        self._weights = np.ascontiguousarray(value, dtype=float)
+
     # -- initialization -----------------------------------------------------------------------
     def initialize(self, pose: tuple[float, float, float], std: tuple[float, float, float] = (0.1, 0.1, 0.1)) -> None:
         """Particles around a known start pose."""
@@ -220,7 +239,6 @@ class MonteCarloLocalization:
             return
         (dx, dy, dtheta), (v_trans, v_strafe, v_rot) = self._pending_motion, self._pending_variance
         self._forget_motion()
-        self.particles = np.ascontiguousarray(self.particles, dtype=float)
         noise = self._rng.standard_normal((3, len(self.particles)))  # one draw for the three, scaled per row
         # Each particle moved in its own frame, its heading wrapped: one C loop
         # (localization/_kernels.c) where numpy's arrays took a dozen calls.
@@ -251,13 +269,10 @@ class MonteCarloLocalization:
         # calls, each run cold after the camera thread's sleep.
         field = self.field
         rows, cols = field.shape
-        self.particles = np.ascontiguousarray(self.particles, dtype=float)
-        self.weights = np.ascontiguousarray(self.weights, dtype=float)
         bands = np.searchsorted(self._band_edges, ranges).astype(np.uint8)
-        log_weight = np.empty(len(self.weights))
         average, squares = _kernels.weigh(
             self.particles, self.weights, np.ascontiguousarray(pts), bands, self._raster_stack, rows, cols,
-            field.x0, field.y0, 1.0 / field.resolution, self._log_floor, self._log_step, log_weight,
+            field.x0, field.y0, 1.0 / field.resolution, self._log_floor, self._log_step,
         )  # fmt: skip
         # The per-point geometric mean likelihood (comparable across frames with different M),
         # averaged under the weights before this update.
@@ -314,8 +329,6 @@ class MonteCarloLocalization:
         # The particles within cluster_radius and 0.5 rad of the heaviest one: their weighted
         # mean offset from it (circular for the heading: rotation-invariant), and the covariance
         # of their offsets about it. One C loop (localization/_kernels.c).
-        self.particles = np.ascontiguousarray(self.particles, dtype=float)
-        self.weights = np.ascontiguousarray(self.weights, dtype=float)
         covariance = np.zeros((3, 3))
         best, total, dx, dy, dtheta = _kernels.cluster(
             self.particles, self.weights, self.settings.cluster_radius, 0.5, covariance
