@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import tomllib
 from pathlib import Path as FilePath
 
@@ -104,13 +105,31 @@ def sim_agent(
 
 
 def finish(process: subprocess.Popen, timeout: float = 30.0) -> tuple[int, str]:
+    """(exit code, the rest of the output) once ``process`` ends; after ``timeout`` [s] its process
+    group is killed and :class:`subprocess.TimeoutExpired` raised.
+
+    The rest is read through ``process.stdout``, the file object :func:`read_until` reads: what it
+    buffered past its line is part of the rest (``Popen.communicate`` with a timeout reads the
+    descriptor and loses it)."""
+    chunks: list[str] = []
+
+    def read_to_the_end() -> None:
+        if process.stdout is not None:
+            chunks.append(process.stdout.read())
+        process.wait()
+
+    reader = threading.Thread(target=read_to_the_end, daemon=True)
+    reader.start()
+    reader.join(timeout)
     try:
-        output, _ = process.communicate(timeout=timeout)
+        if reader.is_alive():
+            raise subprocess.TimeoutExpired(process.args, timeout)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
             process.wait(5)
-    return process.returncode, output
+        reader.join(10)  # the pipe closes with the group
+    return process.returncode, "".join(chunks)
 
 
 def kill_all(processes) -> None:
@@ -164,6 +183,7 @@ def operator_command(ports: tuple[int, ...], action: str, target: int = -1) -> N
 
 def read_until(process: subprocess.Popen, text: str, seen: list[str]) -> str:
     """Read ``process``'s log until a line contains ``text`` (that line); fail at its end."""
+    assert process.stdout is not None
     for line in process.stdout:
         seen.append(line)
         if text in line:
