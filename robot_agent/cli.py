@@ -230,13 +230,19 @@ def describe(config, args) -> str:
     return "\n".join(lines)
 
 
-def say_where_each_thread_was() -> None:
-    """On SIGABRT (systemd's watchdog), SIGSEGV, SIGBUS, SIGFPE or SIGILL: every thread's stack to
-    standard error, then the signal's own end (the process still dies of it, and systemd still
-    says "watchdog"). Without standard error (None: closed at the start) or a file descriptor
-    behind it there is nowhere to write, and the agent runs without."""
+def say_where_the_loop_was() -> None:
+    """On SIGABRT (systemd's watchdog), SIGSEGV, SIGBUS, SIGFPE or SIGILL: the stack of the thread
+    that takes the signal to standard error, then the signal's own end (the process still dies of
+    it, and systemd still says "watchdog"). Linux gives a signal sent to the process (systemd's
+    kill) to its main thread, where the control loop runs, whenever that thread can take it; a
+    fault goes to the thread that faulted.
+
+    Only that thread: a dump of every thread reads the frames of threads that run on meanwhile,
+    and under load one in ten such dumps itself crashed (SIGSEGV half-way, the stacks lost).
+    Without standard error (None: closed at the start) or a file descriptor behind it there is
+    nowhere to write, and the agent runs without."""
     with contextlib.suppress(RuntimeError, AttributeError, ValueError):  # io.UnsupportedOperation is a ValueError
-        faulthandler.enable(file=sys.stderr, all_threads=True)
+        faulthandler.enable(file=sys.stderr, all_threads=False)
 
 
 @guarded("omni-agent")
@@ -327,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         for signum in (signal.SIGTERM, signal.SIGINT):
             signal.signal(signum, lambda *_: stop.set())
-        say_where_each_thread_was()
+        say_where_the_loop_was()
     try:
         code = agent.run(stop)
     except DriveError as exc:  # a drive that refuses the start (settings, serial number, wiring): one line

@@ -121,11 +121,13 @@ def test_a_crash_holds_the_next_start_and_a_clean_stop_does_not(tmp_path):
     assert (state / "hold.json").exists()  # still held: the next start is held too
 
 
-def test_an_agent_the_watchdog_kills_says_where_each_thread_was(tmp_path):
+def test_an_agent_the_watchdog_kills_says_where_its_loop_was(tmp_path):
     """systemd's watchdog ends a loop that stopped pinging with SIGABRT. Before, the agent died
     without a word (the systemd guest: a cycle past WatchdogSec=2s, and the journal said nothing
-    of where the loop was). Now every thread's stack goes to standard error (the journal), and
-    the process still dies of SIGABRT (systemd's Result "watchdog", then its restart)."""
+    of where the loop was). Now the control loop's stack goes to standard error (the journal),
+    and the process still dies of SIGABRT (systemd's Result "watchdog", then its restart). A dump
+    of every thread crashed half-way in one of ten runs beside a busy CPU (SIGSEGV, exit -11, the
+    stacks cut off): the loop's own thread is the one dumped."""
     leader, _ = configs(tmp_path)
     seen: list[str] = []
     agent = sim_agent("leader", 0, leader, "--duration", "60")
@@ -138,8 +140,9 @@ def test_an_agent_the_watchdog_kills_says_where_each_thread_was(tmp_path):
     assert code == -signal.SIGABRT, "".join(seen) + output
     assert "Fatal Python error: Aborted" in output, output
     stacks = output[output.index("Fatal Python error: Aborted") :]
-    assert stacks.count("Thread 0x") >= 2, stacks  # the loop's and the others'
-    assert "robot_agent/agent.py" in stacks, stacks  # where the control loop was
+    assert "Segmentation fault" not in stacks, stacks
+    assert "robot_agent/agent.py" in stacks and "in _loop" in stacks, stacks  # where the control loop was
+    assert "robot_agent/cli.py" in stacks, stacks  # the main thread's stack, whole down to main()
 
 
 def test_an_agent_started_with_standard_error_closed_runs(tmp_path):
