@@ -4,6 +4,7 @@ on three simulated agents on loopback with a station beside them."""
 
 from __future__ import annotations
 
+import datetime
 import json
 import math
 import os
@@ -22,6 +23,7 @@ from robot_agent.config.robot import load_fleet_config
 from tools.readiness import start_poses
 from tools.sim import write_configs
 
+STALL_SIGNS = ("slow loop", "not localized")  # what a loop stalled for 0.5 s may pause a home for
 OFF = {0: (-0.6, -0.6), 1: (-0.7, 0.3), 2: (-0.7, -0.3)}  # each robot this far from its start pose [m]
 
 
@@ -56,6 +58,11 @@ def displaced_fleet(tmp_path):
         yield agents, station, starts
     finally:
         kill_all(agents.values())
+
+
+def logged_at(line: str) -> datetime.datetime:
+    """The local time an agent's log line was written (its first 23 characters)."""
+    return datetime.datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f")
 
 
 def drive(station, robot: int, keys: list[tuple[float, str]]) -> subprocess.Popen:
@@ -161,9 +168,10 @@ def drive_refused(station, robot: int) -> str:
 @pytest.mark.timeout(300)
 def test_home_waits_for_a_robot_whose_loop_stalls_on_its_way(displaced_fleet):
     """A loop that stalls (a slow phase of the machine, a stolen CPU) pauses a robot's home: it
-    stands held until its loop keeps its pace again, then goes on. The station waits for it
-    rather than calling the robot stopped. (The pause is a cycle or two: whether the station
-    sees it is chance; test_manual shows what it prints when it does.)"""
+    stands held until its loop keeps its pace again (and its pose is fresh again), then goes on.
+    The station waits for it rather than calling the robot stopped. (The pause is a cycle or
+    two: whether the station sees it is chance; test_manual shows what it prints when it
+    does.)"""
     agents, station, _ = displaced_fleet
     home = subprocess.Popen(
         [sys.executable, "-m", "tools.fleet", "--config", str(station), "home", "--wait", "5"],
@@ -178,6 +186,7 @@ def test_home_waits_for_a_robot_whose_loop_stalls_on_its_way(displaced_fleet):
                 break
         else:
             raise AssertionError("no robot set off for home")
+        stalled = datetime.datetime.now()
         for agent in agents.values():  # every loop stalls for 0.5 s, mid-way
             os.kill(agent.pid, signal.SIGSTOP)
         time.sleep(0.5)
@@ -191,6 +200,18 @@ def test_home_waits_for_a_robot_whose_loop_stalls_on_its_way(displaced_fleet):
             os.killpg(home.pid, signal.SIGKILL)
     assert home.returncode == 0, output
     kill_all(agents.values())
-    journal = agents[moving[0]].stdout.read()
-    assert "manual -> stopped_by_command (home paused: slow loop" in journal, journal
+    journal = agents[moving[0]].stdout.read().splitlines()
+    # The stall's first sign in the loop is chance: its own overrun ("slow loop"), or a pose
+    # gone stale while the camera's thread stood still too ("not localized"). Either pauses it.
+    paused = next(
+        (
+            i
+            for i, line in enumerate(journal)
+            if "manual -> stopped_by_command (home paused: " in line and logged_at(line) >= stalled
+        ),
+        None,
+    )
+    assert paused is not None, "\n".join(journal)
+    assert any(f"home paused: {why}" in journal[paused] for why in STALL_SIGNS), journal[paused]
+    assert any("-> manual (home by an operator)" in line for line in journal[paused:]), journal[paused:]
     assert output.strip().endswith("home: all 3 robots at their start poses, held for omni-fleet start"), output
