@@ -156,62 +156,95 @@ done:
 }
 
 PyDoc_STRVAR(weigh_doc,
-"weigh(particles, weights, points, bands, rasters, rows, cols, x0, y0, inverse, log_floor,\n"
-"      log_step) -> (average, sum_of_squares)\n\n"
+"weigh(particles, weights, points, max_range, max_points, band_edges, rasters, rows, cols, x0,\n"
+"      y0, inverse, log_floor, log_step) -> (used, average, sum_of_squares)\n\n"
 "The measurement update of the particles' weights by the line points (eq. of the likelihood\n"
 "field, localization/mcl.py): particles float64 (n, 3) x, y [m], theta [rad] in the world\n"
-"frame; weights float64 (n), updated in place; points float64 (m, 2) [m] in the robot frame;\n"
-"bands uint8 (m), each point's raster; rasters uint8 (bands, rows, cols), the quantized\n"
+"frame; weights float64 (n), updated in place; points float64 (k, 2) [m] in the robot frame.\n"
+"The points used are those within max_range [m] of the robot, in their order, and of more\n"
+"than max_points of them the max_points evenly spaced (index j * (count - 1) // (max_points -\n"
+"1)); each is looked up in the raster of its range band: the number of band_edges (float64,\n"
+"ascending [m]) below its range. rasters uint8 (bands, rows, cols), the quantized\n"
 "log-likelihood of a cell, log = log_floor + log_step * value; the raster's cell (0, 0) is at\n"
 "(x0, y0) [m], inverse its cells per metre. Each point seen from each particle is looked up in\n"
 "its band's raster at the nearest cell (rounded half to even; off the raster, its edge), and\n"
-"summed per particle: its log-weight. Returns the weighted\n"
-"mean, under the old weights, of each particle's per-point likelihood exp(log_weight / m), and\n"
-"the sum of the squares of the new weights (normalized, or all 1/n when their total is not\n"
-"positive and finite).");
+"summed per particle: its log-weight. Returns the count m of points used (0: the weights are\n"
+"left as they were), the weighted mean, under the old weights, of each particle's per-point\n"
+"likelihood exp(log_weight / m), and the sum of the squares of the new weights (normalized, or\n"
+"all 1/n when their total is not positive and finite).");
 
 static PyObject *weigh(PyObject *self, PyObject *args)
 {
     (void)self;
-    Py_buffer particles, weights, points, bands, rasters;
-    Py_ssize_t rows, cols;
-    double x0, y0, inverse, log_floor, log_step;
-    if (!PyArg_ParseTuple(args, "y*w*y*y*y*nnddddd", &particles, &weights, &points, &bands, &rasters,
-                          &rows, &cols, &x0, &y0, &inverse, &log_floor, &log_step))
+    Py_buffer particles, weights, points, edges, rasters;
+    Py_ssize_t max_points, rows, cols;
+    double max_range, x0, y0, inverse, log_floor, log_step;
+    if (!PyArg_ParseTuple(args, "y*w*y*dny*y*nnddddd", &particles, &weights, &points, &max_range, &max_points,
+                          &edges, &rasters, &rows, &cols, &x0, &y0, &inverse, &log_floor, &log_step))
         return NULL;
     PyObject *result = NULL;
-    Py_ssize_t n = weights.len / 8, m = bands.len;
+    Py_ssize_t n = weights.len / 8, count = points.len / 16, edge_count = edges.len / 8;
     Py_ssize_t cells = rows * cols;
-    if (rows < 1 || cols < 1 || m < 1 || n < 1) {
-        PyErr_SetString(PyExc_ValueError, "weigh: rows, cols, points and particles must be >= 1");
+    uint8_t *band = NULL;
+    double *seen = NULL, *log_weight = NULL;
+    if (rows < 1 || cols < 1 || n < 1 || max_points < 1) {
+        PyErr_SetString(PyExc_ValueError, "weigh: rows, cols, particles and max_points must be >= 1");
         goto done;
     }
     if (check_size(&particles, n * 24, "particles") || check_size(&weights, n * 8, "weights")
-        || check_size(&points, m * 16, "points"))
+        || check_size(&points, count * 16, "points") || check_size(&edges, edge_count * 8, "band_edges"))
         goto done;
-    if (rasters.len % cells != 0) {
-        PyErr_SetString(PyExc_ValueError, "weigh: rasters are not of rows * cols cells");
+    if (rasters.len % cells != 0 || rasters.len / cells < edge_count + 1) {
+        PyErr_SetString(PyExc_ValueError, "weigh: rasters are not of rows * cols cells, one per band");
         goto done;
     }
-    const uint8_t *band = bands.buf;
-    Py_ssize_t band_count = rasters.len / cells;
-    for (Py_ssize_t j = 0; j < m; j++) {
-        if (band[j] >= band_count) {
-            PyErr_SetString(PyExc_ValueError, "weigh: a point's band has no raster");
-            goto done;
-        }
-    }
-    const double *pose = particles.buf;
-    double *seen = PyMem_Malloc((size_t)m * 2 * sizeof(double));  /* the points in raster cells */
-    double *log_weight = PyMem_Malloc((size_t)n * sizeof(double));  /* each particle's */
-    if (seen == NULL || log_weight == NULL) {
-        PyMem_Free(seen);
-        PyMem_Free(log_weight);
+    const double *all = points.buf, *edge = edges.buf;
+    /* The points within range, then evenly thinned to max_points: their indices into all. */
+    Py_ssize_t *kept = PyMem_Malloc((size_t)(count > 0 ? count : 1) * sizeof(Py_ssize_t));
+    double *range = PyMem_Malloc((size_t)(count > 0 ? count : 1) * sizeof(double));
+    if (kept == NULL || range == NULL) {
+        PyMem_Free(kept);
+        PyMem_Free(range);
         PyErr_NoMemory();
         goto done;
     }
-    for (Py_ssize_t j = 0; j < 2 * m; j++)
-        seen[j] = ((const double *)points.buf)[j] * inverse;
+    Py_ssize_t within = 0;
+    for (Py_ssize_t j = 0; j < count; j++) {
+        double r = hypot(all[2 * j], all[2 * j + 1]);
+        if (r <= max_range) {
+            kept[within] = j;
+            range[within++] = r;
+        }
+    }
+    Py_ssize_t m = within > max_points ? max_points : within;
+    if (m == 0) {
+        PyMem_Free(kept);
+        PyMem_Free(range);
+        result = Py_BuildValue("ndd", (Py_ssize_t)0, 0.0, 0.0);
+        goto done;
+    }
+    seen = PyMem_Malloc((size_t)m * 2 * sizeof(double));  /* the points used, in raster cells */
+    band = PyMem_Malloc((size_t)m);
+    log_weight = PyMem_Malloc((size_t)n * sizeof(double));  /* each particle's */
+    if (seen == NULL || band == NULL || log_weight == NULL) {
+        PyMem_Free(kept);
+        PyMem_Free(range);
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_ssize_t divisor = max_points - 1 > 1 ? max_points - 1 : 1;
+    for (Py_ssize_t j = 0; j < m; j++) {
+        Py_ssize_t pick = within > max_points ? (Py_ssize_t)((long long)j * (within - 1) / divisor) : j;
+        Py_ssize_t b = 0;
+        while (b < edge_count && edge[b] < range[pick])  /* numpy's searchsorted, side "left" */
+            b++;
+        band[j] = (uint8_t)b;
+        seen[2 * j] = all[2 * kept[pick]] * inverse;
+        seen[2 * j + 1] = all[2 * kept[pick] + 1] * inverse;
+    }
+    PyMem_Free(kept);
+    PyMem_Free(range);
+    const double *pose = particles.buf;
     const uint8_t *raster = rasters.buf;
     double *w = weights.buf;
     double average = 0.0, squares = 0.0;
@@ -248,14 +281,15 @@ static PyObject *weigh(PyObject *self, PyObject *args)
         squares += w[i] * w[i];
     }
     Py_END_ALLOW_THREADS
-    PyMem_Free(seen);
-    PyMem_Free(log_weight);
-    result = Py_BuildValue("dd", average, squares);
+    result = Py_BuildValue("ndd", m, average, squares);
 done:
+    PyMem_Free(seen);
+    PyMem_Free(band);
+    PyMem_Free(log_weight);
     PyBuffer_Release(&particles);
     PyBuffer_Release(&weights);
     PyBuffer_Release(&points);
-    PyBuffer_Release(&bands);
+    PyBuffer_Release(&edges);
     PyBuffer_Release(&rasters);
     return result;
 }

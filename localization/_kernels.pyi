@@ -25,7 +25,9 @@ def weigh(
     particles: NDArray,
     weights: NDArray,
     points: NDArray,
-    bands: NDArray,
+    max_range: float,
+    max_points: int,
+    band_edges: NDArray,
     rasters: NDArray,
     rows: int,
     cols: int,
@@ -35,7 +37,7 @@ def weigh(
     log_floor: float,
     log_step: float,
     /,
-) -> tuple[float, float]: ...
+) -> tuple[int, float, float]: ...
 def move(
     particles: NDArray,
     noise: NDArray,

@@ -253,27 +253,22 @@ class MonteCarloLocalization:
     def update(self, points: ArrayLike) -> None:
         """Weight the particles by the line points (M, 2) [m] seen in the robot frame."""
         self.move_particles()
-        seen: NDArray = np.asarray(points, dtype=float).reshape(-1, 2)
+        seen = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
         s = self.settings
-        ranges = np.hypot(seen[:, 0], seen[:, 1])
-        pts, ranges = seen[ranges <= s.max_range], ranges[ranges <= s.max_range]
-        if len(pts) == 0:
-            return
-        if len(pts) > s.max_points:
-            chosen = np.arange(s.max_points) * (len(pts) - 1) // max(s.max_points - 1, 1)  # evenly spaced
-            pts, ranges = pts[chosen], ranges[chosen]
-        # Every point seen from every particle, looked up in its range band's raster (nearest
-        # cell; off the raster, its edge) and summed per particle, and the weights updated with
-        # the sums: one C loop (localization/_kernels.c), where a (M, 3) @ (3, 2n) product,
-        # cv2.remap and cv2.reduce per band and a dozen numpy calls on the weights took two dozen
-        # calls, each run cold after the camera thread's sleep.
+        # The points within max_range, evenly thinned to max_points, each looked up in its
+        # range band's raster from every particle (nearest cell; off the raster, its edge) and
+        # summed per particle, and the weights updated with the sums: one C loop
+        # (localization/_kernels.c), where the range filter, the thinning and the bands, a
+        # (M, 3) @ (3, 2n) product, cv2.remap and cv2.reduce per band and a dozen numpy calls on
+        # the weights took three dozen calls, each run cold after the camera thread's sleep.
         field = self.field
         rows, cols = field.shape
-        bands = np.searchsorted(self._band_edges, ranges).astype(np.uint8)
-        average, squares = _kernels.weigh(
-            self.particles, self.weights, np.ascontiguousarray(pts), bands, self._raster_stack, rows, cols,
-            field.x0, field.y0, 1.0 / field.resolution, self._log_floor, self._log_step,
+        used, average, squares = _kernels.weigh(
+            self.particles, self.weights, seen, s.max_range, s.max_points, self._band_edges, self._raster_stack,
+            rows, cols, field.x0, field.y0, 1.0 / field.resolution, self._log_floor, self._log_step,
         )  # fmt: skip
+        if used == 0:
+            return
         # The per-point geometric mean likelihood (comparable across frames with different M),
         # averaged under the weights before this update.
         self.last_likelihood = average / (s.z_hit + s.z_rand)

@@ -277,12 +277,14 @@ def test_the_lookups_off_the_raster_use_its_edge(field):
     assert np.all(np.isfinite(mcl.weights)) and mcl.weights.sum() == pytest.approx(1.0)
 
 
-def test_the_weights_are_each_particles_lookups_of_its_points_in_the_likelihood_field(field):
-    """The update's C loop against numpy: every point seen from every particle (a spread cloud,
-    some far off the raster), looked up at the nearest cell of its range band's raster (half to
-    even; off the raster, its edge), summed per particle; the weights multiplied by the sums'
-    likelihoods and normalized; the likelihood averaged under the weights before."""
-    s = MCLSettings(particles=400, tracking_particles=None, resample_ratio=0.0)
+@pytest.mark.parametrize("count, max_points", [(80, 100), (240, 100), (240, 7), (30, 1)])
+def test_the_weights_are_each_particles_lookups_of_its_points_in_the_likelihood_field(field, count, max_points):
+    """The update's C loop against numpy: the points within range (some are beyond it), of more
+    than ``max_points`` of them that many evenly spaced, every one seen from every particle (a
+    spread cloud, some far off the raster), looked up at the nearest cell of its range band's
+    raster (half to even; off the raster, its edge), summed per particle; the weights multiplied
+    by the sums' likelihoods and normalized; the likelihood averaged under the weights before."""
+    s = MCLSettings(particles=400, tracking_particles=None, resample_ratio=0.0, max_points=max_points)
     mcl = MonteCarloLocalization(field, s, seed=4)
     rng = np.random.default_rng(5)
     mcl.particles = np.column_stack(
@@ -291,11 +293,14 @@ def test_the_weights_are_each_particles_lookups_of_its_points_in_the_likelihood_
     before = rng.uniform(0.5, 1.5, 400)
     mcl.weights = before / before.sum()
     prior = mcl.weights.copy()
-    points = rng.uniform(-5.5, 5.5, (80, 2))
+    points = rng.uniform(-5.5, 5.5, (count, 2))
     mcl.update(points)
 
     ranges = np.hypot(points[:, 0], points[:, 1])
     used = points[ranges <= s.max_range]
+    assert len(used) > max_points or count == 80  # the cases thin, but for the first
+    if len(used) > max_points:
+        used = used[np.arange(max_points) * (len(used) - 1) // max(max_points - 1, 1)]
     band = np.searchsorted(mcl._band_edges, np.hypot(used[:, 0], used[:, 1]))
     x, y, theta = (mcl.particles[:, k, None] for k in range(3))
     inverse = 1.0 / field.resolution
@@ -308,6 +313,17 @@ def test_the_weights_are_each_particles_lookups_of_its_points_in_the_likelihood_
     assert mcl.weights == pytest.approx(expected / expected.sum(), rel=1e-12, abs=1e-300)
     average = float(prior @ np.exp(log_weight / len(used)))
     assert mcl.last_likelihood == pytest.approx(average / (s.z_hit + s.z_rand), rel=1e-12)
+
+
+def test_points_all_beyond_range_leave_the_weights_as_they_were(field):
+    mcl = MonteCarloLocalization(field, MCLSettings(particles=50, tracking_particles=None), seed=1)
+    mcl.initialize((0.0, 0.0, 0.0))
+    before = np.linspace(1.0, 2.0, 50)
+    mcl.weights = before / before.sum()
+    prior = mcl.weights.copy()
+    mcl.update(np.array([[6.0, 0.0], [0.0, -5.01], [np.nan, 0.0]]))
+    mcl.update(np.empty((0, 2)))
+    assert np.array_equal(mcl.weights, prior)
 
 
 def _wrapped(angle):
