@@ -1,8 +1,9 @@
 /* The per-frame loops of the localization in C: a frame's line crossings along the extractor's
- * rays (localization/lines.py), and the particle filter's motion update, weighting by the
- * likelihood field and cluster estimate (localization/mcl.py). Each replaces a few dozen numpy and OpenCV calls by one loop, which
- * matters after the camera thread's sleep between frames, when every call's first run is slow
- * (docs/performance.md). The Python modules own the meaning and the checks; these functions
+ * rays (localization/lines.py), the edge of the robot's body along rays (localization/mirror.py),
+ * and the particle filter's motion update, weighting by the likelihood field and cluster
+ * estimate (localization/mcl.py). Each replaces a few dozen numpy and OpenCV calls by one loop,
+ * which matters after the camera thread's sleep between frames, when every call's first run is
+ * slow (docs/performance.md). The Python modules own the meaning and the checks; these functions
  * take contiguous buffers (numpy arrays) of the types and sizes their docstrings give, check the
  * sizes, and raise ValueError on a mismatch. No numpy C API: the buffer protocol only. */
 
@@ -406,11 +407,67 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(first_bright_doc,
+"first_bright(frame, pixels, rays, samples, brightness, out) -> found\n\n"
+"Along rays of samples of a BGR uint8 frame (pixels int64 (rays, samples), flat pixel indices\n"
+"into it), the first sample of each ray with a channel above brightness: its index along the\n"
+"ray, or -1 for none, written to out (int64, rays). Returns how many rays found one (the edge of\n"
+"the robot's dark body, localization/mirror.py).");
+
+static PyObject *first_bright(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer frame, pixels, out;
+    Py_ssize_t rays, samples;
+    int brightness;
+    if (!PyArg_ParseTuple(args, "y*y*nniw*", &frame, &pixels, &rays, &samples, &brightness, &out))
+        return NULL;
+    PyObject *result = NULL;
+    if (rays < 0 || samples < 0) {
+        PyErr_SetString(PyExc_ValueError, "first_bright: rays and samples must be >= 0");
+        goto done;
+    }
+    if (check_size(&pixels, rays * samples * 8, "pixels") || check_size(&out, rays * 8, "out"))
+        goto done;
+    if (frame.len % 3 != 0) {
+        PyErr_SetString(PyExc_ValueError, "first_bright: the frame is not of 3-byte pixels");
+        goto done;
+    }
+    const uint8_t *image = frame.buf;
+    const int64_t *index = pixels.buf;
+    int64_t *first = out.buf;
+    Py_ssize_t pixel_count = frame.len / 3, found = 0;
+    for (Py_ssize_t k = 0; k < rays * samples; k++) {
+        if (index[k] < 0 || index[k] >= pixel_count) {
+            PyErr_SetString(PyExc_ValueError, "first_bright: a pixel index is outside the frame");
+            goto done;
+        }
+    }
+    for (Py_ssize_t r = 0; r < rays; r++) {
+        first[r] = -1;
+        for (Py_ssize_t j = 0; j < samples; j++) {
+            const uint8_t *bgr = image + 3 * index[r * samples + j];
+            if (bgr[0] > brightness || bgr[1] > brightness || bgr[2] > brightness) {
+                first[r] = j;
+                found++;
+                break;
+            }
+        }
+    }
+    result = PyLong_FromSsize_t(found);
+done:
+    PyBuffer_Release(&frame);
+    PyBuffer_Release(&pixels);
+    PyBuffer_Release(&out);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"crossings", crossings, METH_VARARGS, crossings_doc},
     {"weigh", weigh, METH_VARARGS, weigh_doc},
     {"move", move, METH_VARARGS, move_doc},
     {"cluster", cluster, METH_VARARGS, cluster_doc},
+    {"first_bright", first_bright, METH_VARARGS, first_bright_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from localization import _kernels
 from localization.camera import CameraModel
-from localization.mirror import body_circle, body_circle_pixels
+from localization.mirror import BodyRays, body_circle
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,7 @@ class LineExtractor:
         self._found_rays = np.empty(rays * self.radii.size, np.int64)
         self._found_centres = np.empty(rays * self.radii.size, float)
         self._found_points = np.empty((rays * self.radii.size, 2), float)
+        self._body_rays: BodyRays | None = None  # where the body's edge is looked for (track_center)
         self._place_rays(self.center)
 
     def _pixels(self, center: tuple[float, float], radii: NDArray) -> NDArray:
@@ -97,7 +98,8 @@ class LineExtractor:
         pixels = self._pixels(center, self.radii)
         read = [pixels.ravel()]
         if self.track_center:
-            read.append(body_circle_pixels(center, self.model.inner_px, len(self.angles), self.model.image_size))
+            self._body_rays = BodyRays.around(center, self.model.inner_px, len(self.angles), self.model.image_size)
+            read.append(self._body_rays.pixels.ravel())
         self._read = np.unique(np.concatenate(read))
         self._ray_pixels = np.ascontiguousarray(pixels, dtype=np.int64)  # (rays, samples)
 
@@ -110,7 +112,7 @@ class LineExtractor:
 
     def _track_center(self, frame: NDArray) -> None:
         """Re-centre the rays on the body's edge circle (:func:`localization.mirror.body_circle`)."""
-        fit = body_circle(frame, self.center, self.model.inner_px, rays=len(self.angles))
+        fit = body_circle(frame, self.center, self.model.inner_px, len(self.angles), body_rays=self._body_rays)
         if fit is None:
             return
         cu, cv, _ = fit

@@ -133,6 +133,56 @@ def test_the_extractor_tracks_a_shifted_mirror_centre(field):
     assert extractor.center == pytest.approx(true_model.center_px, abs=1.0)
 
 
+def _numpy_body_circle(frame, center, radius, rays=90, brightness=60):
+    """The body circle as numpy found it before the C loop: every ray's samples gathered."""
+    height, width = frame.shape[:2]
+    angles = np.linspace(0.0, 2.0 * math.pi, rays, endpoint=False)
+    radii = np.arange(max(radius * 0.6, 1.0), radius * 1.4, 0.5)
+    u = np.clip(np.rint(center[0] + radii[None, :] * np.cos(angles)[:, None]).astype(int), 0, width - 1)
+    v = np.clip(np.rint(center[1] + radii[None, :] * np.sin(angles)[:, None]).astype(int), 0, height - 1)
+    bright = frame[v, u].max(axis=2) > brightness
+    found = bright.any(axis=1)
+    if found.sum() < 0.8 * rays:
+        return None
+    edge = radii[np.argmax(bright, axis=1)[found]] - 0.25
+    eu = center[0] + edge * np.cos(angles[found])
+    ev = center[1] + edge * np.sin(angles[found])
+    system = np.column_stack([eu, ev, np.ones_like(eu)])
+    (d, e, f), *_ = np.linalg.lstsq(system, -(eu * eu + ev * ev), rcond=None)
+    cx, cy = -d / 2.0, -e / 2.0
+    squared = cx * cx + cy * cy - f
+    return (float(cx), float(cy), float(math.sqrt(squared))) if squared > 0 else None
+
+
+def test_the_body_circle_is_numpys_on_rendered_shifted_noise_and_dark_frames(field):
+    """The body's edge found by the C loop: the same circle as numpy's gather of every sample,
+    on frames of a centred and a shifted mirror, at every brightness threshold of the body's
+    edge, near the frame's border (the rays clipped to it), on noise, and none on a dark frame."""
+    from localization.mirror import BodyRays, body_circle
+
+    model = CameraModel()
+    shifted = model.with_changes((5.0, -3.0))
+    rng = np.random.default_rng(8)
+    frames = [
+        SimulatedCamera(field, model, seed=1).render((0.5, 0.2, 0.3)),
+        SimulatedCamera(field, shifted, seed=2).render((-1.0, 0.8, 2.0)),
+        rng.integers(0, 256, (*model.image_size, 3), dtype=np.uint8),
+    ]
+    centres = [model.center_px, (model.center_px[0] + 4.0, model.center_px[1] - 2.5), (3.0, 5.0)]
+    for frame in frames:
+        for center in centres:
+            for brightness in (30, 60, 200):
+                expected = _numpy_body_circle(frame, center, model.inner_px, 90, brightness)
+                assert body_circle(frame, center, model.inner_px, 90, brightness) == expected
+                kept = BodyRays.around(center, model.inner_px, 90, frame.shape)
+                assert body_circle(frame, center, model.inner_px, 90, brightness, body_rays=kept) == expected
+    assert body_circle(frames[0], model.center_px, model.inner_px) is not None
+    dark = np.zeros((*model.image_size, 3), np.uint8)
+    assert body_circle(dark, model.center_px, model.inner_px) is None
+    with pytest.raises(ValueError, match="BGR uint8"):
+        body_circle(frames[0].astype(np.float32), model.center_px, model.inner_px)
+
+
 def test_the_simulated_camera_shows_body_lines_and_other_robots(field):
     model = CameraModel()
     camera = SimulatedCamera(field, model, noise_std=0.0, blur=False)
