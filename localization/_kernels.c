@@ -157,12 +157,15 @@ done:
 }
 
 PyDoc_STRVAR(weigh_doc,
-"weigh(particles, weights, points, max_range, max_points, band_edges, rasters, rows, cols, x0,\n"
-"      y0, inverse, log_floor, log_step) -> (used, average, sum_of_squares)\n\n"
+"weigh(particles, weights, points, dx, dy, dtheta, max_range, max_points, band_edges, rasters,\n"
+"      rows, cols, x0, y0, inverse, log_floor, log_step) -> (used, average, sum_of_squares)\n\n"
 "The measurement update of the particles' weights by the line points (eq. of the likelihood\n"
 "field, localization/mcl.py): particles float64 (n, 3) x, y [m], theta [rad] in the world\n"
-"frame; weights float64 (n), updated in place; points float64 (k, 2) [m] in the robot frame.\n"
-"The points used are those within max_range [m] of the robot, in their order, and of more\n"
+"frame; weights float64 (n), updated in place; points float64 (k, 2) [m] in the robot frame\n"
+"of their frame's capture, carried into the robot's frame moved by (dx, dy, dtheta) since (in\n"
+"the earlier frame: p' = R(-dtheta) (p - (dx, dy)), as localization/se2.py's into_later_frame;\n"
+"not at all when the three are 0). The points used are those within max_range [m] of the\n"
+"robot, in their order, and of more\n"
 "than max_points of them the max_points evenly spaced (index j * (count - 1) // (max_points -\n"
 "1)); each is looked up in the raster of its range band: the number of band_edges (float64,\n"
 "ascending [m]) below its range. rasters uint8 (bands, rows, cols), the quantized\n"
@@ -179,9 +182,10 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     (void)self;
     Py_buffer particles, weights, points, edges, rasters;
     Py_ssize_t max_points, rows, cols;
-    double max_range, x0, y0, inverse, log_floor, log_step;
-    if (!PyArg_ParseTuple(args, "y*w*y*dny*y*nnddddd", &particles, &weights, &points, &max_range, &max_points,
-                          &edges, &rasters, &rows, &cols, &x0, &y0, &inverse, &log_floor, &log_step))
+    double dx, dy, dtheta, max_range, x0, y0, inverse, log_floor, log_step;
+    if (!PyArg_ParseTuple(args, "y*w*y*ddddny*y*nnddddd", &particles, &weights, &points, &dx, &dy, &dtheta,
+                          &max_range, &max_points, &edges, &rasters, &rows, &cols, &x0, &y0, &inverse, &log_floor,
+                          &log_step))
         return NULL;
     PyObject *result = NULL;
     Py_ssize_t n = weights.len / 8, count = points.len / 16, edge_count = edges.len / 8;
@@ -199,15 +203,30 @@ static PyObject *weigh(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "weigh: rasters are not of rows * cols cells, one per band");
         goto done;
     }
-    const double *all = points.buf, *edge = edges.buf;
-    /* The points within range, then evenly thinned to max_points: their indices into all. */
+    const double *edge = edges.buf;
+    /* The points carried into the later frame; those within range, then evenly thinned to
+     * max_points: their indices into all. */
     Py_ssize_t *kept = PyMem_Malloc((size_t)(count > 0 ? count : 1) * sizeof(Py_ssize_t));
     double *range = PyMem_Malloc((size_t)(count > 0 ? count : 1) * sizeof(double));
-    if (kept == NULL || range == NULL) {
+    double *all = PyMem_Malloc((size_t)(count > 0 ? count : 1) * 2 * sizeof(double));
+    if (kept == NULL || range == NULL || all == NULL) {
         PyMem_Free(kept);
         PyMem_Free(range);
+        PyMem_Free(all);
         PyErr_NoMemory();
         goto done;
+    }
+    const double *given = points.buf;
+    if (dx == 0.0 && dy == 0.0 && dtheta == 0.0) {
+        for (Py_ssize_t j = 0; j < 2 * count; j++)
+            all[j] = given[j];
+    } else {
+        double c = cos(dtheta), s = sin(dtheta);
+        for (Py_ssize_t j = 0; j < count; j++) {
+            double sx = given[2 * j] - dx, sy = given[2 * j + 1] - dy;
+            all[2 * j] = c * sx + s * sy;
+            all[2 * j + 1] = -s * sx + c * sy;
+        }
     }
     Py_ssize_t within = 0;
     for (Py_ssize_t j = 0; j < count; j++) {
@@ -221,6 +240,7 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     if (m == 0) {
         PyMem_Free(kept);
         PyMem_Free(range);
+        PyMem_Free(all);
         result = Py_BuildValue("ndd", (Py_ssize_t)0, 0.0, 0.0);
         goto done;
     }
@@ -230,6 +250,7 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     if (seen == NULL || band == NULL || log_weight == NULL) {
         PyMem_Free(kept);
         PyMem_Free(range);
+        PyMem_Free(all);
         PyErr_NoMemory();
         goto done;
     }
@@ -245,6 +266,7 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     }
     PyMem_Free(kept);
     PyMem_Free(range);
+    PyMem_Free(all);
     const double *pose = particles.buf;
     const uint8_t *raster = rasters.buf;
     double *w = weights.buf;

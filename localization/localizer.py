@@ -35,7 +35,7 @@ from localization.camera import CameraModel
 from localization.field import Field
 from localization.lines import BadFrame, ColorClasses, LineExtractor
 from localization.mcl import MCLSettings, MonteCarloLocalization, PoseEstimate
-from localization.se2 import Pose, between, compose, into_later_frame
+from localization.se2 import Pose, between, compose
 
 log = logging.getLogger(__name__)
 
@@ -159,10 +159,8 @@ class Localizer:
             kind, detail = measurement.problem or ("bad frame", "no points")
             self._skip(kind, detail)
             return False
-        points = measurement.points
-        if stamp is not None:
-            points = into_later_frame(points, self._motion_since(stamp))
-        self.filter.update(points)
+        # A frame taken before (or after) the last odometry step: its points carried to it.
+        self.filter.update(measurement.points, self._motion_since(stamp) if stamp is not None else (0.0, 0.0, 0.0))
         self.frames += 1
         self._penalty = 1.0
         return True

@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from localization import _kernels
 from localization.field import Field
-from localization.se2 import as_motion, compose
+from localization.se2 import Pose, as_motion, compose
 
 
 @dataclass(frozen=True)
@@ -250,12 +250,16 @@ class MonteCarloLocalization:
         self._pending_steps = 0
 
     # -- measurement ---------------------------------------------------------------------------
-    def update(self, points: ArrayLike) -> None:
-        """Weight the particles by the line points (M, 2) [m] seen in the robot frame."""
+    def update(self, points: ArrayLike, moved_since: Pose = (0.0, 0.0, 0.0)) -> None:
+        """Weight the particles by the line points (M, 2) [m] seen in the robot frame;
+        ``moved_since``: the robot's motion (Δx, Δy, Δθ) since the points were seen, in the frame
+        they were seen in (they are carried into the robot's frame now:
+        :func:`localization.se2.into_later_frame`)."""
         self.move_particles()
         seen = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
         s = self.settings
-        # The points within max_range, evenly thinned to max_points, each looked up in its
+        # The points carried into the robot's frame now, those within max_range, evenly thinned
+        # to max_points, each looked up in its
         # range band's raster from every particle (nearest cell; off the raster, its edge) and
         # summed per particle, and the weights updated with the sums: one C loop
         # (localization/_kernels.c), where the range filter, the thinning and the bands, a
@@ -263,8 +267,10 @@ class MonteCarloLocalization:
         # the weights took three dozen calls, each run cold after the camera thread's sleep.
         field = self.field
         rows, cols = field.shape
+        dx, dy, dtheta = moved_since
         used, average, squares = _kernels.weigh(
-            self.particles, self.weights, seen, s.max_range, s.max_points, self._band_edges, self._raster_stack,
+            self.particles, self.weights, seen, dx, dy, dtheta, s.max_range, s.max_points, self._band_edges,
+            self._raster_stack,
             rows, cols, field.x0, field.y0, 1.0 / field.resolution, self._log_floor, self._log_step,
         )  # fmt: skip
         if used == 0:

@@ -365,6 +365,23 @@ def test_the_weights_are_each_particles_lookups_of_its_points_in_the_likelihood_
     assert mcl.last_likelihood == pytest.approx(average / (s.z_hit + s.z_rand), rel=1e-12)
 
 
+@pytest.mark.parametrize("moved", [(0.0, 0.0, 0.0), (0.12, -0.03, 0.05), (-0.4, 0.2, -0.3)])
+def test_points_carried_into_the_later_frame_weigh_as_se2_carries_them(field, moved):
+    """``update(points, moved_since)`` carries the points in its C loop as
+    :func:`localization.se2.into_later_frame` does: twin filters, one given the carried points."""
+    from localization.se2 import into_later_frame
+
+    settings = MCLSettings(particles=300, tracking_particles=None, resample_ratio=0.0, max_points=60)
+    twins = [MonteCarloLocalization(field, settings, seed=3) for _ in range(2)]
+    for mcl in twins:
+        mcl.initialize((1.0, -0.5, 0.4), std=(0.3, 0.3, 0.2))
+    points = np.random.default_rng(6).uniform(-5.5, 5.5, (150, 2))  # some beyond range, thinned
+    twins[0].update(points, moved)
+    twins[1].update(into_later_frame(points, moved))
+    assert twins[0].weights == pytest.approx(twins[1].weights, rel=1e-12, abs=1e-300)
+    assert twins[0].last_likelihood == pytest.approx(twins[1].last_likelihood, rel=1e-12)
+
+
 def test_points_all_beyond_range_leave_the_weights_as_they_were(field):
     mcl = MonteCarloLocalization(field, MCLSettings(particles=50, tracking_particles=None), seed=1)
     mcl.initialize((0.0, 0.0, 0.0))
