@@ -191,7 +191,8 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     Py_ssize_t n = weights.len / 8, count = points.len / 16, edge_count = edges.len / 8;
     Py_ssize_t cells = rows * cols;
     uint8_t *band = NULL;
-    double *seen = NULL, *log_weight = NULL;
+    Py_ssize_t *kept = NULL;
+    double *all = NULL, *range = NULL, *seen = NULL, *log_weight = NULL;
     if (rows < 1 || cols < 1 || n < 1 || max_points < 1) {
         PyErr_SetString(PyExc_ValueError, "weigh: rows, cols, particles and max_points must be >= 1");
         goto done;
@@ -206,13 +207,10 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     const double *edge = edges.buf;
     /* The points carried into the later frame; those within range, then evenly thinned to
      * max_points: their indices into all. */
-    Py_ssize_t *kept = PyMem_Malloc((size_t)(count > 0 ? count : 1) * sizeof(Py_ssize_t));
-    double *range = PyMem_Malloc((size_t)(count > 0 ? count : 1) * sizeof(double));
-    double *all = PyMem_Malloc((size_t)(count > 0 ? count : 1) * 2 * sizeof(double));
+    kept = PyMem_Malloc((size_t)(count > 0 ? count : 1) * sizeof(Py_ssize_t));
+    range = PyMem_Malloc((size_t)(count > 0 ? count : 1) * sizeof(double));
+    all = PyMem_Malloc((size_t)(count > 0 ? count : 1) * 2 * sizeof(double));
     if (kept == NULL || range == NULL || all == NULL) {
-        PyMem_Free(kept);
-        PyMem_Free(range);
-        PyMem_Free(all);
         PyErr_NoMemory();
         goto done;
     }
@@ -238,9 +236,6 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     }
     Py_ssize_t m = within > max_points ? max_points : within;
     if (m == 0) {
-        PyMem_Free(kept);
-        PyMem_Free(range);
-        PyMem_Free(all);
         result = Py_BuildValue("ndd", (Py_ssize_t)0, 0.0, 0.0);
         goto done;
     }
@@ -248,9 +243,6 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     band = PyMem_Malloc((size_t)m);
     log_weight = PyMem_Malloc((size_t)n * sizeof(double));  /* each particle's */
     if (seen == NULL || band == NULL || log_weight == NULL) {
-        PyMem_Free(kept);
-        PyMem_Free(range);
-        PyMem_Free(all);
         PyErr_NoMemory();
         goto done;
     }
@@ -264,9 +256,6 @@ static PyObject *weigh(PyObject *self, PyObject *args)
         seen[2 * j] = all[2 * kept[pick]] * inverse;
         seen[2 * j + 1] = all[2 * kept[pick] + 1] * inverse;
     }
-    PyMem_Free(kept);
-    PyMem_Free(range);
-    PyMem_Free(all);
     const double *pose = particles.buf;
     const uint8_t *raster = rasters.buf;
     double *w = weights.buf;
@@ -306,6 +295,9 @@ static PyObject *weigh(PyObject *self, PyObject *args)
     Py_END_ALLOW_THREADS
     result = Py_BuildValue("ndd", m, average, squares);
 done:
+    PyMem_Free(kept);
+    PyMem_Free(range);
+    PyMem_Free(all);
     PyMem_Free(seen);
     PyMem_Free(band);
     PyMem_Free(log_weight);
