@@ -259,19 +259,19 @@ class MonteCarloLocalization:
         seen = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
         s = self.settings
         # The points carried into the robot's frame now, those within max_range, evenly thinned
-        # to max_points, each looked up in its
-        # range band's raster from every particle (nearest cell; off the raster, its edge) and
-        # summed per particle, and the weights updated with the sums: one C loop
-        # (localization/_kernels.c), where the range filter, the thinning and the bands, a
-        # (M, 3) @ (3, 2n) product, cv2.remap and cv2.reduce per band and a dozen numpy calls on
-        # the weights took three dozen calls, each run cold after the camera thread's sleep.
+        # to max_points, each looked up in its range band's raster from every particle (nearest
+        # cell; off the raster, its edge) and summed per particle, and the weights updated with
+        # the sums: one C loop (localization/_kernels.c), where the carry, the range filter, the
+        # thinning and the bands, a (M, 3) @ (3, 2n) product, cv2.remap and cv2.reduce per band
+        # and a dozen numpy calls on the weights took four dozen calls, each run cold after the
+        # camera thread's sleep.
         field = self.field
         rows, cols = field.shape
         dx, dy, dtheta = moved_since
         used, average, squares = _kernels.weigh(
             self.particles, self.weights, seen, dx, dy, dtheta, s.max_range, s.max_points, self._band_edges,
-            self._raster_stack,
-            rows, cols, field.x0, field.y0, 1.0 / field.resolution, self._log_floor, self._log_step,
+            self._raster_stack, rows, cols, field.x0, field.y0, 1.0 / field.resolution, self._log_floor,
+            self._log_step,
         )  # fmt: skip
         if used == 0:
             return
