@@ -12,6 +12,7 @@ of work on every computer; it is 1 where nothing sets it.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
@@ -101,6 +102,28 @@ def drive_for(bank: Cia402Bank, speeds, seconds: float, period: float = 0.01) ->
         bank.read()
         bank.set_wheel_speeds(speeds)
         time.sleep(period)
+
+
+@contextlib.contextmanager
+def loop_running(bank: Cia402Bank, speeds, period: float = 0.01):
+    """The control loop of :func:`drive_for` on a thread while the block runs, so that its host
+    heartbeat goes on while the test does slow things beside it (SDO transfers of a foreign
+    master, which on a loaded machine outlast the drives' heartbeat timeout)."""
+    stop = threading.Event()
+
+    def run() -> None:
+        while not stop.is_set():
+            bank.read()
+            bank.set_wheel_speeds(speeds)
+            stop.wait(period)
+
+    thread = threading.Thread(target=run, name="test control loop", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(5.0)
 
 
 def reaches(bank: Cia402Bank, speeds, timeout: float = 1.0) -> bool:

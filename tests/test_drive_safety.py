@@ -23,6 +23,7 @@ from can_helpers import (
     RIG_TIMEOUTS,
     crash,
     drive_for,
+    loop_running,
     new_bank,
     new_drives,
     reaches,
@@ -161,9 +162,13 @@ def test_a_drive_that_goes_pre_operational_is_a_fault_and_is_stopped_by_sdo(rig,
 def test_a_drive_whose_txpdos_stop_is_a_fault(rig, master):
     drives, bank = rig
     drive_for(bank, [5.0, 5.0, 5.0], 0.3)
-    for number in (0, 1):  # TxPDO 1 and 2 of node 1 invalid: its heartbeat goes on, its feedback stops
-        cob_id = master.node(1).sdo[cia402.TPDO_PARAMETERS + number][1].raw
-        master.node(1).sdo[cia402.TPDO_PARAMETERS + number][1].raw = cob_id | cia402.PDO_DISABLED
+    # The loop runs on while a foreign master invalidates node 1's TxPDO 1 and 2 (its heartbeat
+    # goes on, its feedback stops): the SDO transfers outlasted the drives' heartbeat timeout on
+    # a loaded machine, and the heartbeat loss, not the feedback, was the fault.
+    with loop_running(bank, [5.0, 5.0, 5.0]):
+        for number in (0, 1):
+            cob_id = master.node(1).sdo[cia402.TPDO_PARAMETERS + number][1].raw
+            master.node(1).sdo[cia402.TPDO_PARAMETERS + number][1].raw = cob_id | cia402.PDO_DISABLED
     assert wait_until(
         lambda: fault_of(bank, 1, "feedback") is not None, 1.5, action=lambda: bank.set_wheel_speeds([5.0, 5.0, 5.0])
     )
