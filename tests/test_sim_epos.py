@@ -371,6 +371,52 @@ def test_a_sync_samples_the_motor_as_it_is_at_the_sync(buses, master, drive_mode
         drives.close()
 
 
+def test_a_sync_handled_late_still_samples_the_motor_at_the_sync(buses, master, drive_model):
+    """On the bus a SYNC is an instant; the drive samples its position there. The simulation
+    hands a frame to its drives on a thread of this process, which a busy machine runs late:
+    here a listener ahead of the drives' holds every SYNC 30 ms. The TxPDO must still report the
+    motor as it was when the SYNC was sent (it once reported it 30 ms later: at 600 rpm about
+    one fifth of a motor turn). The drives' clock is slow here (250 ms, as beside an agent):
+    a thread that steps the motors past a frame's instant before the frame is handled makes
+    the frame act from that step."""
+    drive_bus, _ = buses
+    drives = one_drive(drive_bus, drive_model, clock_period=0.25)
+    held = 0.03
+
+    def hold_syncs(message) -> None:
+        if message.arbitration_id == cia402.SYNC_COB_ID:
+            time.sleep(held)
+
+    try:
+        simulated, node = drives.nodes[1], master.node(1, MODELS[drive_model])
+        node.tpdo.read()
+        node.tpdo[1].clear()
+        node.tpdo[1].add_variable(cia402.POSITION_ACTUAL)
+        node.tpdo[1].trans_type = 1
+        node.tpdo[1].enabled = True
+        node.tpdo.save()
+        enable(node)
+        node.sdo[cia402.TARGET_VELOCITY].raw = 600
+        assert wait_until(lambda: abs(drives.motor_velocities()[0] - 600) < 1, 2.0)
+        counts_per_s = 600 / 60 * simulated.motor.encoder_counts_per_turn
+        drives.network.notifier.listeners.insert(0, hold_syncs)
+        for _ in range(3):
+            before = time.monotonic()
+            master.network.sync.transmit()
+            after = time.monotonic()
+            node.tpdo[1].wait_for_reception(1.0)
+            reported = node.tpdo[1].map[0].raw  # 0x6064, the one object mapped
+            now, read = drives.motor_positions()[0], time.monotonic()
+            assert read - after >= held  # the SYNC was handled late
+            # The motor at the SYNC: between where it was just before sending it (less the
+            # steps a burst of frames shares) and just after.
+            at_before = now - counts_per_s * (read - before + FRAME_STEP_S)
+            at_after = now - counts_per_s * (read - after)
+            assert at_before - 1 <= reported <= at_after + 1
+    finally:
+        drives.close()
+
+
 def test_how_the_time_is_cut_does_not_change_the_motion():
     """The motors are stepped by a clock thread, by every frame and by every read, so the gaps
     between steps are whatever those make them. A gap is cut into steps of at most the step

@@ -4,8 +4,9 @@
 one per wheel): maxon EPOS4 nodes (:mod:`drivers.sim.epos`), or, with ``model="cia402"``, generic
 CiA 402 drives presenting as their EDS describes them (:mod:`drivers.sim.cia402_drive`; the
 models by the robot file's backend names, :data:`MODELS`). It boots them and steps their motors up to the
-instant of every frame they receive
-(a new target acts from its arrival, a SYNC samples the motors as they are at the SYNC), of every
+instant of every frame they receive, the instant it was on the bus (a new target acts from its
+arrival, a SYNC samples the motors as they are at the SYNC, however late this process's thread
+hands the frame over), of every
 read of their true positions, and of every host heartbeat deadline, with a clock thread for the
 time between: the world does not wait for the thread that simulates it (after a stall of the
 machine, the first thread to run may be the one that reads). However the time is cut, the motors
@@ -45,6 +46,10 @@ with the dictionary it presents unless it is given another."""
 
 MAX_STEP_S = 1.0  # longest motor step [s]: longer gaps are a stopped simulation, not a slow one
 FRAME_STEP_S = 0.0002  # a frame this soon after the last step does not step again (a burst of RxPDOs) [s]
+# A frame's timestamp (wall clock, as python-can's buses stamp them) older than this, or in the
+# future, is none to trust (a wall clock stepped between sending and handling, a bus that
+# stamps nothing): the frame then acts at the instant it is handled [s].
+FRAME_AGE_LIMIT_S = MAX_STEP_S
 
 
 class SimulatedDrives:
@@ -149,25 +154,34 @@ class SimulatedDrives:
                 wait = min(wait, max(deadline - now, 0.0) + 1e-4)
         return wait
 
-    def _step_for_frame(self) -> None:
-        """Before a received frame is handled: the motors up to now, unless just stepped."""
-        if time.monotonic() - self._stepped_at >= FRAME_STEP_S:
-            self._step_to_now()
+    def _step_for_frame(self, timestamp: float) -> None:
+        """Before a received frame is handled: the motors up to the instant it was on the bus
+        (its ``timestamp``: wall clock [s]), unless they were stepped within FRAME_STEP_S of
+        it (the RxPDOs of a cycle, sent together, step once). A frame older than the motors'
+        last step acts from that step."""
+        now = time.monotonic()
+        age = time.time() - timestamp
+        instant = now - age if 0.0 <= age <= FRAME_AGE_LIMIT_S else now
+        if instant - self._stepped_at >= FRAME_STEP_S:
+            self._step_to(instant)
 
     def _step_to_now(self) -> None:
-        """Step the motors from their last step to now (:meth:`SimulatedEpos.advance`: in steps
-        of at most ``step_period``; any thread, one at a time)."""
+        """Step the motors from their last step to now (any thread, one at a time)."""
+        self._step_to(time.monotonic())
+
+    def _step_to(self, instant: float) -> None:
+        """Step the motors from their last step to monotonic ``instant`` [s], if it is later
+        (:meth:`SimulatedEpos.advance`: in steps of at most ``step_period``)."""
         with self._step_lock:
-            now = time.monotonic()
             # A late wake-up (a stall of the whole machine) is time the motors ran through; only
             # a stop of the process itself (SIGSTOP, a debugger) is cut to MAX_STEP_S.
-            gap = min(now - self._stepped_at, MAX_STEP_S)
+            gap = min(instant - self._stepped_at, MAX_STEP_S)
             if gap <= 0.0:
                 return
-            self._stepped_at = now
+            self._stepped_at = instant
             for node in self.nodes.values():
                 try:
-                    node.advance(gap, now, self.step_period)
+                    node.advance(gap, instant, self.step_period)
                 except Exception:  # a bug in the simulation must not die silently
                     log.exception("simulated drive node %d: step failed", node.node_id)
 

@@ -97,11 +97,11 @@ class MotorSettings:
 
 class SimulatedNetwork(canopen.Network):
     """A canopen network whose outgoing frames pass through the node's fault injection, and
-    whose every incoming frame is handled at the instant it arrives: ``before_frame()`` (the
-    motors stepped up to now) runs first, so a new target acts from its arrival on and a SYNC
-    samples the motors as they are at the SYNC."""
+    whose every incoming frame is handled as at the instant it was on the bus:
+    ``before_frame(timestamp)`` (the motors stepped up to the frame's timestamp) runs first, so
+    a new target acts from its arrival on and a SYNC samples the motors as they are at the SYNC."""
 
-    def __init__(self, bus: can.BusABC, gate, before_frame=lambda: None) -> None:
+    def __init__(self, bus: can.BusABC, gate, before_frame=lambda timestamp: None) -> None:
         super().__init__(bus)
         self._gate = gate
         self._before_frame = before_frame
@@ -111,7 +111,7 @@ class SimulatedNetwork(canopen.Network):
             super().send_message(can_id, data, remote)
 
     def notify(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        self._before_frame()
+        self._before_frame(timestamp)
         super().notify(can_id, data, timestamp)
 
 
