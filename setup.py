@@ -1,7 +1,8 @@
-"""The package's one compiled part: the localization's per-frame loops (localization/_kernels.c).
+"""The package's compiled parts: the localization's per-frame loops (localization/_kernels.c)
+and the simulated camera's blur (drivers/sim/_camera_kernels.c).
 
 Everything else is in pyproject.toml; setuptools reads both. A C compiler and Python's headers
-are all it needs (no numpy at build time: the module takes buffers).
+are all they need (no numpy at build time: the modules take buffers).
 """
 
 from setuptools import Extension, setup
@@ -9,4 +10,9 @@ from setuptools import Extension, setup
 # -fno-math-errno: lrint and the like inline (no libm call to set errno, which nothing reads).
 FLAGS = ["-O3", "-fno-math-errno"]
 
-setup(ext_modules=[Extension("localization._kernels", ["localization/_kernels.c"], extra_compile_args=FLAGS)])
+setup(
+    ext_modules=[
+        Extension("localization._kernels", ["localization/_kernels.c"], extra_compile_args=FLAGS),
+        Extension("drivers.sim._camera_kernels", ["drivers/sim/_camera_kernels.c"], extra_compile_args=FLAGS),
+    ]
+)

@@ -42,6 +42,23 @@ def test_a_region_holds_exactly_what_the_whole_frame_holds_there(field):
         assert np.count_nonzero(part.reshape(-1, 3).any(axis=1)) < 0.5 * full.shape[0] * full.shape[1]
 
 
+def test_a_region_on_the_frame_edges_has_the_blur_border_of_the_whole_frame(field):
+    # Beyond the mirror the frame is black plus image noise, so the blur at the frame's edges
+    # depends on which pixel stands in for the one past the edge (OpenCV reflects about the edge
+    # pixel). Every edge pixel, the four corners, and a few inside the mirror ring.
+    model = CameraModel()
+    height, width = model.image_size
+    edges = np.concatenate(
+        [np.arange(width), (height - 1) * width + np.arange(width), np.arange(height) * width,
+         np.arange(height) * width + width - 1, [(height // 2) * width + width // 2 + 100]]
+    )  # fmt: skip
+    whole, region = SimulatedCamera(field, model, seed=5), SimulatedCamera(field, model, seed=5)
+    for pose in poses(4, seed=2):
+        full = whole.render(pose)
+        part = region.render(pose, pixels=edges)
+        assert np.array_equal(part.reshape(-1, 3)[edges], full.reshape(-1, 3)[edges]), pose
+
+
 def test_the_extractor_reads_only_the_pixels_it_names_while_it_tracks_a_moved_mirror(field):
     # The mirror 6 px off where the model says: the extractor re-centres its rays (every tenth
     # frame), and each frame it reads must be among the pixels it named before that frame. The

@@ -9,8 +9,9 @@ mirror, other robots as dark discs, then image noise, blur and a brightness fact
 
 A frame's consumer that reads only some of its pixels (the line extractor reads its rays: a
 tenth of the frame) may have only those rendered (``render(pixels=...)``), as a camera reads out
-a region of interest: those pixels hold exactly what the whole frame holds there (the blur's
-neighbours are rendered too), the rest is black. A test compares the two pixel for pixel.
+a region of interest: those pixels hold exactly what the whole frame holds there (their blur's
+neighbours are drawn too, and the blur is OpenCV's, bit for bit, at those pixels only: one C
+loop, ``_camera_kernels.c``), the rest is black. A test compares the two pixel for pixel.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from drivers.sim import _camera_kernels
 from localization.camera import CameraModel
 from localization.field import Field
 
@@ -109,6 +111,11 @@ class SimulatedCamera:
             region = self._region
             drawn = self._draw(region.tables, region.noise, pose, others, brightness)
             frame = np.zeros((*self.model.image_size, 3), np.uint8)
+            if self.blur:
+                # The asked pixels blurred from the drawn ones: a fifth of the time of drawing
+                # them all into the frame and blurring the whole of it, after the camera's sleep.
+                _camera_kernels.blur_at(drawn, region.neighbours, region.asked_flat, frame)
+                return frame
             # Pixels as 3-byte items: a third of the time of assigning (N, 3) rows.
             frame.reshape(-1, 3).view(PIXEL)[:, 0][region.rendered] = drawn.reshape(-1, 3).view(PIXEL)[:, 0]
         if self.blur:
@@ -166,12 +173,17 @@ class _Tables:
 class _Region:
     """A region of interest: the pixels asked for (``asked``), and those rendered for them
     (``rendered``: with their 3 × 3 neighbours, for the blur), with their tables and noise as
-    images of whole rows of the frame's width."""
+    images of whole rows of the frame's width; for the blur, the asked pixels as int64 flat
+    indices (``asked_flat``) and, for each, where its 9 neighbours are among the rendered ones
+    (``neighbours``, int32 (asked, 9), row by row from the upper left; OpenCV's border, reflected
+    without the edge pixel, at the frame's edges)."""
 
     asked: NDArray
     rendered: NDArray
     tables: _Tables
     noise: list[tuple[NDArray, NDArray]]
+    asked_flat: NDArray
+    neighbours: NDArray
 
     def covers(self, pixels: NDArray) -> bool:
         return pixels is self.asked or np.array_equal(pixels, self.asked)
@@ -185,6 +197,17 @@ class _Region:
         asked[pixels] = 1
         grown = cv2.dilate(asked.reshape(height, width), np.ones((3, 3), np.uint8))
         rendered = np.flatnonzero(grown)
+        # Each asked pixel's neighbours among the rendered pixels (before the padding below).
+        position = np.full(height * width, -1, np.int64)
+        position[rendered] = np.arange(rendered.size)
+        asked_flat = np.flatnonzero(asked)
+        row, col = np.divmod(asked_flat, width)
+        around = []
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                r, c = _reflect_101(row + dy, height), _reflect_101(col + dx, width)
+                around.append(position[r * width + c])
+        neighbours = np.ascontiguousarray(np.stack(around, axis=1), dtype=np.int32)
         # As a block of full rows (cv2.remap takes at most 32767 columns), the last pixel repeated.
         rendered = np.pad(rendered, (0, -rendered.size % width), mode="edge")
 
@@ -193,4 +216,11 @@ class _Region:
             return np.ascontiguousarray(chosen.reshape(-1, width, *image.shape[2:]))
 
         tables = _Tables(**{field.name: rows(getattr(whole, field.name)) for field in dataclasses.fields(whole)})
-        return _Region(pixels, rendered, tables, [(rows(plus), rows(minus)) for plus, minus in noise])
+        noise_rows = [(rows(plus), rows(minus)) for plus, minus in noise]
+        return _Region(pixels, rendered, tables, noise_rows, asked_flat, neighbours)
+
+
+def _reflect_101(index: NDArray, size: int) -> NDArray:
+    """Indices past an edge (-1, or ``size``) reflected about the edge pixel, as OpenCV's
+    BORDER_REFLECT_101 (its blur's default border): -1 is 1, ``size`` is ``size - 2``."""
+    return np.where(index < 0, -index, np.where(index >= size, 2 * (size - 1) - index, index))
