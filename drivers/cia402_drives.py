@@ -65,7 +65,7 @@ from pathlib import Path
 import can
 import canopen
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from drivers import cia301_errors, cia402
 from drivers.bus_monitor import BusMonitor
@@ -749,12 +749,12 @@ class Cia402Bank:
             elif power is not State.OPERATION_ENABLED:
                 self._record(DriveFault(node_id, "state", f"{name}: left OPERATION_ENABLED, now {power.name}"))
 
-    def motor_positions(self) -> NDArray:
+    def motor_positions(self) -> list[float]:
         """Each motor's position [increments], cumulative, from the drives' newest TxPDOs (node
         order). Checks nothing and sends nothing: for a simulated robot body moved by real drives
         (``omni-agent --hil``), not for control."""
         with self._lock:
-            return np.array([self._drives[n].counts for n in self.node_ids], dtype=float)
+            return [float(self._drives[n].counts) for n in self.node_ids]
 
     def read(self) -> WheelFeedback:
         """The latest feedback (never blocks); a drive found unfit here stops all wheels."""

@@ -292,6 +292,14 @@ class OmniKinematics:
         u, v, omega = float(u), float(v), float(omega)
         return np.array([a * u + b * v + c * omega for a, b, c in self.wheel_rows])
 
+    def body_velocity_of(self, wheel_speeds: Sequence[float]) -> tuple[float, float, float]:
+        """:meth:`body_velocity` of n floats, in floats (``inverse_rows``): for what runs once a
+        cycle or a frame, where numpy's product on three numbers costs more than the arithmetic."""
+        if len(wheel_speeds) != self.count:
+            raise ValueError(f"expected {self.count} wheel speeds, got {len(wheel_speeds)}")
+        u, v, omega = (sum(w * t for w, t in zip(row, wheel_speeds, strict=True)) for row in self.inverse_rows)
+        return u, v, omega
+
     def body_velocity(self, wheel_speeds: ArrayLike) -> NDArray:
         """Eq. 7 inverted (least squares for more than three wheels): n wheel angular speeds
         [rad/s] → (u, v, ω) in the body frame (or wheel turns [rad] → a body displacement)."""
@@ -396,3 +404,12 @@ class WheelGearing:
         """Motor encoder positions [increments] → wheel angles [rad], with the per-wheel sign."""
         signs, _, per_wheel_turn = self._arrays
         return np.asarray(encoder_counts, dtype=float) / per_wheel_turn * signs * 2.0 * math.pi
+
+    def wheel_angles_of(self, encoder_counts: Sequence[float]) -> list[float]:
+        """:meth:`wheel_angles` of one position a motor, in floats (the same arithmetic)."""
+        return [
+            float(counts) / (float(encoder) * gear) * sign * 2.0 * math.pi
+            for counts, encoder, gear, sign in zip(
+                encoder_counts, self.encoder_counts, self.gear_ratios, self.signs, strict=True
+            )
+        ]

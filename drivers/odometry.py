@@ -71,7 +71,7 @@ class WheelOdometry:
         turned = [now - before for now, before in zip(values, self._angles, strict=True)]
         self._angles = values
         # Eq. 7 inverted for a displacement: the same linear map as for velocities (dt = 1).
-        u, v, omega = (sum(w * t for w, t in zip(row, turned, strict=True)) for row in self.kinematics.inverse_rows)
+        u, v, omega = self.kinematics.body_velocity_of(turned)
         slip = self.kinematics.fit(np.array(turned)).residual if self.kinematics.count > 3 else 0.0
         displacement = integrate_body_velocity((0.0, 0.0, 0.0), u, v, omega, 1.0)
         self.pose = integrate_body_velocity(self.pose, u, v, omega, 1.0)

@@ -150,7 +150,7 @@ class WheelDrives(Protocol):
     def wheel_position(self, wheel: int) -> int:
         """Wheel ``wheel``'s (0-based) encoder position now [increments], read from the drive."""
 
-    def motor_positions(self) -> NDArray:
+    def motor_positions(self) -> list[float]:
         """Each motor's position [increments] from the drives' newest reports, checking and
         sending nothing: for a simulated body moved by real drives (``omni-agent --hil``)."""
 

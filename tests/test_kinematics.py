@@ -217,6 +217,24 @@ def test_each_wheel_has_its_own_gear_and_encoder():
     np.testing.assert_allclose(gearing.motor_rpm([turn] * 4), [720.0, 720.0, -1140.0, 720.0])
 
 
+@pytest.mark.parametrize("kinematics", [KIN, FOUR_X, FOUR_PLUS], ids=["paper", "four-x", "four-plus"])
+def test_the_float_conversions_are_the_array_ones(kinematics):
+    # The simulated body and the odometry run eq. 7 inverted and the gearing in floats (once a
+    # cycle, where numpy's calls cost more than the arithmetic): the same numbers as the arrays'.
+    rng = np.random.default_rng(3)
+    n = kinematics.count
+    gearing = WheelGearing(tuple(rng.uniform(5.0, 30.0, n)), tuple(int(c) for c in rng.integers(500, 5000, n)),
+                           tuple(int(s) for s in rng.choice([-1, 1], n)))  # fmt: skip
+    for _ in range(20):
+        speeds = rng.normal(0.0, 10.0, n)
+        np.testing.assert_allclose(kinematics.body_velocity_of(speeds.tolist()), kinematics.body_velocity(speeds),
+                                   rtol=1e-12, atol=1e-12)  # fmt: skip
+        counts = rng.normal(0.0, 1e6, n)
+        assert gearing.wheel_angles_of(counts.tolist()) == gearing.wheel_angles(counts).tolist()
+    with pytest.raises(ValueError, match=f"expected {n} wheel speeds"):
+        kinematics.body_velocity_of([0.0] * (n + 1))
+
+
 @pytest.mark.parametrize(
     "args",
     [

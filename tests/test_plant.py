@@ -77,7 +77,7 @@ def test_the_drives_true_positions_are_those_of_the_instant_they_are_read():
         after, later = drives.motor_positions(), time.monotonic()
         counts_per_s = drives.motor_velocities() / 60.0 * 2000
         assert np.all(np.abs(counts_per_s) > 1000)  # the motors turn
-        np.testing.assert_allclose((after - before) / (later - at), counts_per_s, rtol=0.05)
+        np.testing.assert_allclose(np.subtract(after, before) / (later - at), counts_per_s, rtol=0.05)
     finally:
         bank.close()
         drives.close()

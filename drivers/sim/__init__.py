@@ -204,11 +204,11 @@ class SimulatedDrives:
         self.close()
 
     # -- what the robot plant needs -------------------------------------------------------------
-    def motor_positions(self) -> np.ndarray:
+    def motor_positions(self) -> list[float]:
         """True motor positions [increments] at this instant, before encoder faults, in node order."""
         if self._thread is not None:
             self._step_to_now()
-        return np.array([node.position for node in self.nodes.values()])
+        return [node.position for node in self.nodes.values()]
 
     def motor_velocities(self) -> np.ndarray:
         """True motor speeds [rpm], in node order."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -26,15 +27,17 @@ class MotorEncoders(Protocol):
     """What moves the body: the motors' cumulative positions [increments], in wheel order (the
     simulated drives themselves, or a driver's view of real ones: ``EposBank.motor_positions``)."""
 
-    def motor_positions(self) -> NDArray: ...
+    def motor_positions(self) -> Sequence[float]: ...
 
 
 class BodyKinematics(Protocol):
     """How the body really moves for given wheel turns: eq. 7 inverted (:class:`OmniKinematics`;
     with more than three wheels, the rigid motion nearest to what the wheels did), or a robot
-    built otherwise (:class:`TurnedDriveFrame`)."""
+    built otherwise (:class:`TurnedDriveFrame`). ``body_velocity_of`` is the same in floats."""
 
     def body_velocity(self, wheel_speeds: ArrayLike) -> NDArray: ...
+
+    def body_velocity_of(self, wheel_speeds: Sequence[float]) -> tuple[float, float, float]: ...
 
 
 @dataclass(frozen=True)
@@ -49,9 +52,12 @@ class TurnedDriveFrame:
     angle: float
 
     def body_velocity(self, wheel_speeds: ArrayLike) -> NDArray:
-        u, v, omega = self.kinematics.body_velocity(wheel_speeds)
+        return np.array(self.body_velocity_of(np.asarray(wheel_speeds, dtype=float).tolist()))
+
+    def body_velocity_of(self, wheel_speeds: Sequence[float]) -> tuple[float, float, float]:
+        u, v, omega = self.kinematics.body_velocity_of(wheel_speeds)
         c, s = math.cos(self.angle), math.sin(self.angle)
-        return np.array([c * u - s * v, s * u + c * v, omega])
+        return c * u - s * v, s * u + c * v, omega
 
 
 class SimulatedRobot:
@@ -71,7 +77,7 @@ class SimulatedRobot:
         self._rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
         self._pose = pose
-        self._angles = gearing.wheel_angles(drives.motor_positions())
+        self._angles = gearing.wheel_angles_of(drives.motor_positions())
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -82,11 +88,14 @@ class SimulatedRobot:
         """Move the true pose by the wheels' motion since the last step; returns the new pose.
         Safe from any thread (each turn is counted once)."""
         with self._lock:
-            angles = self.gearing.wheel_angles(self.drives.motor_positions())
-            turned = angles - self._angles
+            # In floats: a step runs once a cycle and once a frame, each right after a sleep,
+            # where numpy's operations on three numbers cost more than the arithmetic.
+            angles = self.gearing.wheel_angles_of(self.drives.motor_positions())
+            turned = [now - before for now, before in zip(angles, self._angles, strict=True)]
             self._angles = angles
             if self.slip:
-                turned = turned * (1.0 - self.slip * self._rng.random(turned.shape[0]))
-            u, v, omega = self.kinematics.body_velocity(turned)  # a displacement: dt = 1
+                lost = self._rng.random(len(turned)).tolist()
+                turned = [value * (1.0 - self.slip * loss) for value, loss in zip(turned, lost, strict=True)]
+            u, v, omega = self.kinematics.body_velocity_of(turned)  # a displacement: dt = 1
             self._pose = integrate_body_velocity(self._pose, u, v, omega, 1.0)
             return self._pose
