@@ -278,15 +278,15 @@ def test_a_stall_of_the_simulation_does_not_stop_the_motor(drive):
     enable(node)
     node.sdo[cia402.TARGET_VELOCITY].raw = 600
     assert wait_until(lambda: abs(simulated.velocity_rpm - 600) < 5, 2.0)
-    step, stalled = simulated.step, []
+    advance, stalled = simulated.advance, []
 
-    def stalling_step(dt: float, now: float) -> None:
+    def stalling_advance(gap: float, end: float) -> None:
         if not stalled:
-            stalled.append(dt)
+            stalled.append(gap)
             time.sleep(0.3)  # the thread does not run, as in a stall of the whole machine
-        step(dt, now)
+        advance(gap, end)
 
-    simulated.step = stalling_step
+    simulated.advance = stalling_advance
     start, before = time.monotonic(), simulated.position
     assert wait_until(lambda: len(stalled) == 1 and time.monotonic() - start > 0.8, 3.0)
     elapsed, counted = time.monotonic() - start, simulated.position - before
@@ -419,35 +419,76 @@ def test_a_sync_handled_late_still_samples_the_motor_at_the_sync(buses, master, 
 
 def test_how_the_time_is_cut_does_not_change_the_motion():
     """The motors are stepped by a clock thread, by every frame and by every read, so the gaps
-    between steps are whatever those make them. A gap is cut into steps of at most the step
-    period while anything changes (the ramp, the motor's lag), and taken in one step while the
-    motor runs steady at its target, where one step is exact: twin drives, one stepped 4 ms at
-    a time and one in a few long gaps, move alike."""
+    between steps are whatever those make them. Each step is the closed form of the motion (the
+    demand's ramps, the motor's lag): twin drives, one stepped 4 ms at a time and one in a few
+    long gaps cut at random, move alike through a ramp up, a reversal through zero (the
+    deceleration down to zero, then the acceleration) and a steady cruise."""
     from drivers.sim.epos import SimulatedEpos, SimulatedNetwork
 
     twins = []
     for _ in range(2):
         twin = SimulatedEpos(SimulatedNetwork(None, lambda can_id: True), 1, MotorSettings(), np.random.default_rng(0))
         twin.state = State.OPERATION_ENABLED
-        twin.node.set_data(cia402.TARGET_VELOCITY, 0, struct.pack("<i", 1000))
         twins.append(twin)
     fine, coarse = twins
-    period = 0.004
-    for k in range(1, 251):  # one second in 4 ms steps: the ramp, the lag settling, then steady
-        fine.advance(period, k * period, period)
-    calls = []
-    step = coarse.step
-    coarse.step = lambda dt, now: (calls.append(dt), step(dt, now))
-    coarse.advance(0.3, 0.3, period)  # ramping: cut into 4 ms steps, as the twin's
-    assert len(calls) == 75
-    coarse.advance(0.7, 1.0, period)  # the rest: the ramp's end and the lag, then steady
-    assert fine.position == pytest.approx(coarse.position, abs=1e-3)
-    assert abs(fine.velocity_rpm - 1000) < 1e-3  # steady at the target
-    calls.clear()
-    fine_before = fine.position
-    coarse.advance(0.5, 1.5, period)  # steady: one step, exact
-    for k in range(1, 126):
-        fine.advance(period, 1.0 + k * period, period)
-    assert len(calls) == 1
-    assert coarse.position - fine_before == pytest.approx(fine.position - fine_before, abs=1e-3)
-    assert fine.position - fine_before == pytest.approx(1000 / 60 * 2000 * 0.5, abs=1e-2)
+    rng = np.random.default_rng(4)
+    now = 0.0
+    for target, seconds in ((1000, 1.0), (-800, 1.5), (-800, 0.5)):
+        for twin in twins:
+            twin.node.set_data(cia402.TARGET_VELOCITY, 0, struct.pack("<i", target))
+        for k in range(1, round(seconds / 0.004) + 1):
+            fine.advance(0.004, now + k * 0.004)
+        start = now
+        for cut in [*np.sort(rng.uniform(0.0, seconds, 3)), seconds]:
+            coarse.advance(now + cut - start, now + cut)
+            start = now + cut
+        now += seconds
+        assert coarse.velocity_rpm == pytest.approx(fine.velocity_rpm, abs=1e-6)
+        assert coarse.position == pytest.approx(fine.position, abs=1e-6 * abs(fine.position) + 1e-6)
+    assert abs(fine.velocity_rpm + 800) < 1e-3  # steady at the last target
+    before = fine.position
+    fine.advance(0.5, now + 0.5)
+    assert fine.position - before == pytest.approx(-800 / 60 * 2000 * 0.5, rel=1e-9)
+
+
+def test_a_step_is_the_lagged_ramps_solution():
+    """lagged_ramp against the motor's equation integrated in small steps: v' = (d - v) / τ,
+    d ramping at σ, and the turn the integral of v."""
+    from drivers.sim.cia402_drive import lagged_ramp
+
+    for demand, slope, velocity, tau, dt in ((0.0, 5000.0, 0.0, 0.02, 0.05), (300.0, -8000.0, 450.0, 0.03, 0.1)):
+        speed, turned = lagged_ramp(demand, slope, velocity, tau, dt)
+        n = 200_000
+        h = dt / n
+        v, area = velocity, 0.0
+        for k in range(n):  # RK2 on v' = (d(t) - v) / tau, the trapezoid for the turn
+            d0, d1 = demand + slope * k * h, demand + slope * (k + 1) * h
+            k1 = (d0 - v) / tau
+            k2 = (d1 - (v + h * k1)) / tau
+            v_next = v + 0.5 * h * (k1 + k2)
+            area += 0.5 * (v + v_next) * h
+            v = v_next
+        assert speed == pytest.approx(v, rel=1e-7, abs=1e-7)
+        assert turned == pytest.approx(area, rel=1e-7, abs=1e-7)
+
+
+def test_a_reversal_decelerates_to_zero_then_accelerates():
+    """0x6084 brings the demand down to zero, 0x6083 then up to the new target of the other
+    sign (the profile generator of CiA 402), whatever the steps: at 20,000 and 10,000 rpm/s from
+    1000 to -800 rpm, zero after 50 ms and the target after 130 ms."""
+    from drivers.sim.epos import SimulatedEpos, SimulatedNetwork
+
+    drive = SimulatedEpos(SimulatedNetwork(None, lambda can_id: True), 1, MotorSettings(), np.random.default_rng(0))
+    drive.state = State.OPERATION_ENABLED
+    drive.node.set_data(cia402.PROFILE_ACCELERATION, 0, struct.pack("<I", 10_000))
+    drive.node.set_data(cia402.PROFILE_DECELERATION, 0, struct.pack("<I", 20_000))
+    drive.node.set_data(cia402.TARGET_VELOCITY, 0, struct.pack("<i", 1000))
+    drive.advance(1.0, 1.0)
+    assert drive.demand_rpm == 1000.0
+    drive.node.set_data(cia402.TARGET_VELOCITY, 0, struct.pack("<i", -800))
+    drive.advance(0.03, 1.03)
+    assert drive.demand_rpm == pytest.approx(1000 - 20_000 * 0.03)
+    drive.advance(0.04, 1.07)  # through zero at 1.05 s
+    assert drive.demand_rpm == pytest.approx(-10_000 * 0.02)
+    drive.advance(0.1, 1.17)
+    assert drive.demand_rpm == -800.0

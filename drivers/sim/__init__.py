@@ -9,9 +9,9 @@ arrival, a SYNC samples the motors as they are at the SYNC, however late this pr
 hands the frame over), of every
 read of their true positions, and of every host heartbeat deadline, with a clock thread for the
 time between: the world does not wait for the thread that simulates it (after a stall of the
-machine, the first thread to run may be the one that reads). However the time is cut, the motors
-move in steps of at most ``step_period`` (in one while a motor runs steady at its target, which is
-exact), so the physics does not depend on who stepped. The driver
+machine, the first thread to run may be the one that reads). Each step is the motion's closed
+form (the ramps and the motor's lag, :func:`drivers.sim.cia402_drive.lagged_ramp`), so however
+the time is cut, the physics does not depend on who stepped. The driver
 (:mod:`drivers.wheel_drives`' backend of the same name) talks to them over the bus exactly as it would to real drives;
 two python-can ``virtual`` buses on the same channel see each other's frames.
 """
@@ -59,9 +59,6 @@ class SimulatedDrives:
         bus: the python-can bus the drives sit on (not closed by :meth:`close`: the caller owns it).
         node_ids: CANopen node ids.
         motor: encoder resolution, motor lag, max system speed, speed measurement noise.
-        step_period: the longest step of the motor simulation [s]. 4 ms: the motor lag is
-            discretized exactly, the ramps are exact too, and a finer step only costs CPU (about
-            5 % of a core per robot at 1 ms).
         clock_period: the longest the motors go unstepped when no frame comes and nothing reads
             them [s] (the clock thread wakes this often, and at every host heartbeat deadline).
             Every frame and every read steps them anyway, so a SYNC samples the motors at the
@@ -81,7 +78,6 @@ class SimulatedDrives:
         node_ids: Sequence[int] = (1, 2, 3),
         *,
         motor: MotorSettings | Sequence[MotorSettings] | None = None,
-        step_period: float = 0.004,
         clock_period: float = 0.02,
         seed: int = 0,
         dcf: Path | None = None,
@@ -94,7 +90,6 @@ class SimulatedDrives:
         dictionary = Path(dcf) if dcf is not None else MODELS[model]
         self.bus = bus
         self.battery = battery or SimulatedBattery()
-        self.step_period = step_period
         self.clock_period = clock_period
         self._rng = np.random.default_rng(seed)
         self.network = SimulatedNetwork(bus, self._passes, self._step_for_frame)
@@ -171,7 +166,7 @@ class SimulatedDrives:
 
     def _step_to(self, instant: float) -> None:
         """Step the motors from their last step to monotonic ``instant`` [s], if it is later
-        (:meth:`SimulatedEpos.advance`: in steps of at most ``step_period``)."""
+        (:meth:`SimulatedEpos.advance`: the motion's closed form over the gap)."""
         with self._step_lock:
             # A late wake-up (a stall of the whole machine) is time the motors ran through; only
             # a stop of the process itself (SIGSTOP, a debugger) is cut to MAX_STEP_S.
@@ -181,7 +176,7 @@ class SimulatedDrives:
             self._stepped_at = instant
             for node in self.nodes.values():
                 try:
-                    node.advance(gap, instant, self.step_period)
+                    node.advance(gap, instant)
                 except Exception:  # a bug in the simulation must not die silently
                     log.exception("simulated drive node %d: step failed", node.node_id)
 

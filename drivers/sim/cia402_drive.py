@@ -27,7 +27,8 @@ against CiA 301's PDO rules are aborted with their codes. On top of it:
   increments per second): the demand ramps to 0x60FF (clipped to 0x607F where the drive has it,
   else to the motor's limit) with 0x6083/0x6084 [unit/s]; the motor follows the demand with a
   first-order lag; 0x6064 integrates the motor [increments]; 0x606C reports the speed quantized
-  to one unit with measurement noise.
+  to one unit with measurement noise. The motion between two instants is the closed form of
+  those (:func:`lagged_ramp`), so however the time is cut it is the same.
 * RPDOs as mapped in 0x1400/0x1600, TPDOs as mapped in 0x1800/0x1A00 and sent on SYNC
   (transmission types 1-240).
 * Heartbeat consumer 0x1016: watching starts with the first heartbeat seen after it is set
@@ -70,7 +71,6 @@ GENERIC_EDS = Path(__file__).resolve().parent.parent / "data" / "cia402_drive.ed
 
 COMMUNICATION_OBJECTS = range(0x1000, 0x2000)
 COAST_TIME_CONSTANT = 0.2  # [s] friction brings an unpowered wheel to rest
-STEADY_RPM = 1e-3  # a motor this close to its demand runs steady (one step for any gap) [rpm]
 _POWERED = (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE)
 _VOLTAGE_ENABLED = (State.READY_TO_SWITCH_ON, State.SWITCHED_ON, *_POWERED)
 
@@ -560,75 +560,90 @@ class SimulatedCia402Drive:
         limit = self.speed_limit_rpm()
         return max(-limit, min(limit, target))
 
+    @property
+    def demand_rpm(self) -> float:
+        """The profile generator's output [motor rpm]: what the motor follows."""
+        return self._demand_rpm
+
     def host_deadline(self) -> float | None:
         """When the host's heartbeat, unless one comes first, is lost (monotonic [s]), or None
         while it is not watched: the clock steps the drive then, so the loss acts on time."""
         host, seen = self._host_heartbeat, self._host_seen
         return seen + host[1] if host is not None and seen is not None else None
 
-    def advance(self, gap: float, end: float, max_step: float) -> None:
-        """Advance the drive by ``gap`` [s] to monotonic ``end``, in :meth:`step` s of at most
-        ``max_step`` [s]; in one, exact then, while the motor runs steady at its target and no
-        host heartbeat deadline falls in the gap (a cruising robot's reads cost one step)."""
-        with self._lock:
-            steps = max(1, math.ceil(gap / max_step - 1e-9))
-            if steps > 1 and self._steady_until(end):
-                steps = 1
-            dt = gap / steps
-            for k in range(1, steps + 1):
-                self.step(dt, end - gap + k * dt)
-
-    def _steady_until(self, end: float) -> bool:
-        """Nothing changes before monotonic ``end`` but the position, at the demanded speed:
-        powered and enabled, the demand at the target, the motor at the demand (within
-        STEADY_RPM: its position then gains less than 1e-3 increments a second over a step's),
-        and no host heartbeat deadline before ``end``."""
-        deadline = self.host_deadline()
-        if deadline is not None and deadline <= end:
-            return False
-        return (
-            self.state is State.OPERATION_ENABLED
-            and self._target_rpm() == self._demand_rpm
-            and abs(self.velocity_rpm - self._demand_rpm) < STEADY_RPM
-        )
-
-    def step(self, dt: float, now: float) -> None:
-        """Advance the drive by ``dt`` [s] to monotonic ``now`` (:meth:`advance` calls it in
-        steps of at most its ``max_step``)."""
+    def advance(self, gap: float, end: float) -> None:
+        """Advance the drive by ``gap`` [s] to monotonic ``end``: the motion's closed form over
+        the gap, cut at a host heartbeat deadline in it (the loss acts from the deadline on)."""
         if self._rpdos_dirty and self.nmt_state == cia402.NMT_STATE_OPERATIONAL:
             self._rpdos_dirty = False
             self._refresh_rpdos()
         with self._lock:
             deadline = self.host_deadline()
-            if deadline is not None and now > deadline:
+            if deadline is not None and end - gap < deadline < end:
+                self._move(deadline - (end - gap))
+                gap = end - deadline
+            if deadline is not None and end > deadline:
                 self._host_seen = None  # watching again from the next heartbeat seen
                 log.info("node %d: host heartbeat lost", self.node_id)
                 self._error(0x8130)
-            stopping = self.state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE)
-            target = self._target_rpm()
-            if stopping:
-                rate = self._read(self._ramp_object, 0) / self.units_per_rpm
-            elif abs(target) > abs(self._demand_rpm) and target * self._demand_rpm >= 0.0:
-                rate = self._read(cia402.PROFILE_ACCELERATION, 0) / self.units_per_rpm
-            else:
-                rate = self._read(cia402.PROFILE_DECELERATION, 0) / self.units_per_rpm
-            if self.powered:
-                change = target - self._demand_rpm
-                self._demand_rpm += max(-rate * dt, min(rate * dt, change))
-                self.velocity_rpm += (self._demand_rpm - self.velocity_rpm) * (
-                    1.0 - math.exp(-dt / self.motor.time_constant)
-                )
-            else:
-                self._demand_rpm = self.velocity_rpm  # unpowered: the motor coasts
-                self.velocity_rpm *= math.exp(-dt / COAST_TIME_CONSTANT)
-            self.position += self.velocity_rpm / 60.0 * self.motor.encoder_counts_per_turn * dt
-            if stopping and abs(self.velocity_rpm) < 1.0 and abs(self._demand_rpm) < 1.0:
-                if self.state is State.FAULT_REACTION_ACTIVE:
-                    self._enter(State.FAULT)
-                elif self._read(cia402.QUICK_STOP_OPTION, 0) in (1, 2):
-                    self._enter(State.SWITCH_ON_DISABLED)
+            self._move(gap)
+
+    def _move(self, dt: float) -> None:
+        """The demand, motor speed and position ``dt`` [s] on, in the drive's present state; a
+        stop that brought the motor below 1 rpm then ends (its state's next, as 0x605A says)."""
+        stopping = self.state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE)
+        counts_per_rpm_s = self.motor.encoder_counts_per_turn / 60.0
+        if not self.powered:  # the motor coasts, the demand follows it
+            decay = math.exp(-dt / COAST_TIME_CONSTANT)
+            self.position += counts_per_rpm_s * self.velocity_rpm * COAST_TIME_CONSTANT * (1.0 - decay)
+            self.velocity_rpm *= decay
+            self._demand_rpm = self.velocity_rpm
+            return
+        target, tau = self._target_rpm(), self.motor.time_constant
+        if stopping:
+            ramp = self._read(self._ramp_object, 0) / self.units_per_rpm
+            acceleration = deceleration = ramp
+        else:
+            acceleration = self._read(cia402.PROFILE_ACCELERATION, 0) / self.units_per_rpm
+            deceleration = self._read(cia402.PROFILE_DECELERATION, 0) / self.units_per_rpm
+        demand, velocity, turned = self._demand_rpm, self.velocity_rpm, 0.0
+        left = dt
+        while left > 0.0:
+            # The demand's next stretch: towards the target at the acceleration while it moves
+            # away from zero, else at the deceleration; a demand of the other sign first goes
+            # to zero.
+            speeding_up = abs(target) > abs(demand) and target * demand >= 0.0
+            rate = acceleration if speeding_up else deceleration
+            until = 0.0 if target * demand < 0.0 else target
+            span = abs(until - demand) / rate if rate > 0.0 and until != demand else left
+            span = min(span, left)
+            slope = 0.0 if until == demand or rate <= 0.0 else math.copysign(rate, until - demand)
+            velocity, moved = lagged_ramp(demand, slope, velocity, tau, span)
+            turned += moved
+            demand = until if span < left or demand + slope * span == until else demand + slope * span
+            left -= span
+            if slope == 0.0:
+                break
+        self._demand_rpm, self.velocity_rpm = demand, velocity
+        self.position += counts_per_rpm_s * turned
+        if stopping and abs(velocity) < 1.0 and abs(demand) < 1.0:
+            if self.state is State.FAULT_REACTION_ACTIVE:
+                self._enter(State.FAULT)
+            elif self._read(cia402.QUICK_STOP_OPTION, 0) in (1, 2):
+                self._enter(State.SWITCH_ON_DISABLED)
 
     def set_motor(self, **changes) -> None:
         """Change the simulated motor (:class:`MotorSettings` fields); the dictionary follows."""
         self.motor = dataclasses.replace(self.motor, **changes)
         self.units_per_rpm = self._units_of(self.motor)
+
+
+def lagged_ramp(demand: float, slope: float, velocity: float, tau: float, dt: float) -> tuple[float, float]:
+    """A motor of first-order lag ``tau`` [s] at ``velocity`` following a demand that starts at
+    ``demand`` and changes by ``slope`` [rpm/s], ``dt`` [s] on: (its speed [rpm], how far it
+    turned [rpm·s]), exactly (v' = (d - v) / τ with d = d₀ + σ t)."""
+    decay = math.exp(-dt / tau)
+    offset = velocity - demand + slope * tau  # v(t) = d(t) - σ τ + offset e^(-t/τ)
+    speed = demand + slope * dt - slope * tau + offset * decay
+    turned = demand * dt + 0.5 * slope * dt * dt - slope * tau * dt + offset * tau * (1.0 - decay)
+    return speed, turned
