@@ -338,6 +338,22 @@ def test_a_tpdo_reconfigured_in_operation_is_sent_as_configured_from_the_next_sy
     assert lengths_after(2) == [sum(mapped) // 8] * 2
 
 
+def cruising_with_position_on_sync(drives: SimulatedDrives, master, model: str) -> tuple[canopen.RemoteNode, float]:
+    """Node 1 sending 0x6064 alone in TxPDO 1 at every SYNC, enabled and cruising at 600 rpm:
+    (its RemoteNode, its motor's increments a second)."""
+    node = master.node(1, MODELS[model])
+    node.tpdo.read()
+    node.tpdo[1].clear()
+    node.tpdo[1].add_variable(cia402.POSITION_ACTUAL)
+    node.tpdo[1].trans_type = 1
+    node.tpdo[1].enabled = True
+    node.tpdo.save()
+    enable(node)
+    node.sdo[cia402.TARGET_VELOCITY].raw = 600
+    assert wait_until(lambda: abs(drives.motor_velocities()[0] - 600) < 1, 2.0)
+    return node, 600 / 60 * drives.nodes[1].motor.encoder_counts_per_turn
+
+
 def test_a_sync_samples_the_motor_as_it_is_at_the_sync(buses, master, drive_model):
     """A real EPOS4 samples its position when the SYNC comes. The simulation steps its motors on
     a clock thread and at every frame it receives: with that thread at 250 ms (a stalled or
@@ -346,17 +362,7 @@ def test_a_sync_samples_the_motor_as_it_is_at_the_sync(buses, master, drive_mode
     drive_bus, _ = buses
     drives = one_drive(drive_bus, drive_model, clock_period=0.25)
     try:
-        simulated, node = drives.nodes[1], master.node(1, MODELS[drive_model])
-        node.tpdo.read()
-        node.tpdo[1].clear()
-        node.tpdo[1].add_variable(cia402.POSITION_ACTUAL)
-        node.tpdo[1].trans_type = 1
-        node.tpdo[1].enabled = True
-        node.tpdo.save()
-        enable(node)
-        node.sdo[cia402.TARGET_VELOCITY].raw = 600
-        assert wait_until(lambda: abs(drives.motor_velocities()[0] - 600) < 1, 2.0)
-        counts_per_s = 600 / 60 * simulated.motor.encoder_counts_per_turn
+        node, counts_per_s = cruising_with_position_on_sync(drives, master, drive_model)
         for _ in range(5):
             sent = time.monotonic()
             master.network.sync.transmit()
@@ -388,17 +394,7 @@ def test_a_sync_handled_late_still_samples_the_motor_at_the_sync(buses, master, 
             time.sleep(held)
 
     try:
-        simulated, node = drives.nodes[1], master.node(1, MODELS[drive_model])
-        node.tpdo.read()
-        node.tpdo[1].clear()
-        node.tpdo[1].add_variable(cia402.POSITION_ACTUAL)
-        node.tpdo[1].trans_type = 1
-        node.tpdo[1].enabled = True
-        node.tpdo.save()
-        enable(node)
-        node.sdo[cia402.TARGET_VELOCITY].raw = 600
-        assert wait_until(lambda: abs(drives.motor_velocities()[0] - 600) < 1, 2.0)
-        counts_per_s = 600 / 60 * simulated.motor.encoder_counts_per_turn
+        node, counts_per_s = cruising_with_position_on_sync(drives, master, drive_model)
         drives.network.notifier.listeners.insert(0, hold_syncs)
         for _ in range(3):
             before = time.monotonic()
