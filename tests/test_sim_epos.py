@@ -350,7 +350,8 @@ def cruising_with_position_on_sync(drives: SimulatedDrives, master, model: str) 
     node.tpdo.save()
     enable(node)
     node.sdo[cia402.TARGET_VELOCITY].raw = 600
-    assert wait_until(lambda: abs(drives.motor_velocities()[0] - 600) < 1, 2.0)
+    # Reading the positions steps the motors, whatever the drives' clock.
+    assert wait_until(lambda: abs(drives.motor_velocities()[0] - 600) < 1, 2.0, action=drives.motor_positions)
     return node, 600 / 60 * drives.nodes[1].motor.encoder_counts_per_turn
 
 
@@ -382,11 +383,11 @@ def test_a_sync_handled_late_still_samples_the_motor_at_the_sync(buses, master, 
     hands a frame to its drives on a thread of this process, which a busy machine runs late:
     here a listener ahead of the drives' holds every SYNC 30 ms. The TxPDO must still report the
     motor as it was when the SYNC was sent (it once reported it 30 ms later: at 600 rpm about
-    one fifth of a motor turn). The drives' clock is slow here (250 ms, as beside an agent):
-    a thread that steps the motors past a frame's instant before the frame is handled makes
-    the frame act from that step."""
+    one fifth of a motor turn). The drives' clock is off here (10 s): a thread that steps the
+    motors past a frame's instant before the frame is handled makes the frame act from that
+    step, and the clock would do that in one hold of eight at 250 ms."""
     drive_bus, _ = buses
-    drives = one_drive(drive_bus, drive_model, clock_period=0.25)
+    drives = one_drive(drive_bus, drive_model, clock_period=10.0)
     held = 0.03
 
     def hold_syncs(message) -> None:
@@ -402,12 +403,15 @@ def test_a_sync_handled_late_still_samples_the_motor_at_the_sync(buses, master, 
             after = time.monotonic()
             node.tpdo[1].wait_for_reception(1.0)
             reported = node.tpdo[1].map[0].raw  # 0x6064, the one object mapped
-            now, read = drives.motor_positions()[0], time.monotonic()
-            assert read - after >= held  # the SYNC was handled late
+            reading = time.monotonic()
+            now = drives.motor_positions()[0]  # the motor at an instant between reading and read
+            read = time.monotonic()
+            assert reading - after >= held  # the SYNC was handled late
             # The motor at the SYNC: between where it was just before sending it (less the
-            # steps a burst of frames shares) and just after.
+            # steps a burst of frames shares) and just after (at most and at least, whenever
+            # between reading and read the position was taken: a slow guest takes milliseconds).
             at_before = now - counts_per_s * (read - before + FRAME_STEP_S)
-            at_after = now - counts_per_s * (read - after)
+            at_after = now - counts_per_s * (reading - after)
             assert at_before - 1 <= reported <= at_after + 1
     finally:
         drives.close()

@@ -112,7 +112,7 @@ class SimulatedCamera:
             drawn = self._draw(region.tables, region.noise, pose, others, brightness)
             frame = np.zeros((*self.model.image_size, 3), np.uint8)
             if self.blur:
-                # The asked pixels blurred from the drawn ones: a fifth of the time of drawing
+                # The asked pixels blurred from the drawn ones: a quarter of the time of drawing
                 # them all into the frame and blurring the whole of it, after the camera's sleep.
                 _camera_kernels.blur_at(drawn, region.neighbours, region.asked_flat, frame)
                 return frame
