@@ -88,3 +88,15 @@ def test_a_frame_source_offers_the_pixels_its_processing_reads():
     plain = FrameSource(lambda: None)
     plain.process_with(lambda frame, stamp: frame)
     assert plain.pixels_read() is None
+
+
+def test_the_blur_loop_refuses_indices_outside_its_buffers():
+    from drivers.sim import _camera_kernels
+
+    drawn, frame = np.zeros((10, 3), np.uint8), np.zeros((4, 3), np.uint8)
+    with pytest.raises(ValueError, match="neighbour index"):
+        _camera_kernels.blur_at(drawn, np.full((1, 9), 10, np.int32), np.array([0]), frame)
+    with pytest.raises(ValueError, match="pixel index"):
+        _camera_kernels.blur_at(drawn, np.zeros((1, 9), np.int32), np.array([4]), frame)
+    with pytest.raises(ValueError, match="neighbours"):
+        _camera_kernels.blur_at(drawn, np.zeros((2, 9), np.int32), np.array([0]), frame)

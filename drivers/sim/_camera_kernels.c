@@ -21,7 +21,8 @@ PyDoc_STRVAR(blur_at_doc,
 "0), bit for bit: (the kernel [1 2 1]^T [1 2 1] times the 9 pixels + 8) >> 4, per channel).\n"
 "drawn is uint8 (M, 3): the drawn pixels; neighbours is int32 (N, 9): for each chosen pixel the\n"
 "rows of drawn that hold its 9 neighbours, row by row from its upper left; pixels is int64\n"
-"(N): where each goes in frame, a flat pixel index; frame is uint8 (P, 3), written there.");
+"(N): where each goes in frame, a flat pixel index; frame is uint8 (P, 3), written there\n"
+"(partly, if an index is out of range: ValueError).");
 
 static PyObject *blur_at(PyObject *self, PyObject *args)
 {
@@ -43,22 +44,21 @@ static PyObject *blur_at(PyObject *self, PyObject *args)
     const int32_t *around = neighbours.buf;
     const int64_t *where = pixels.buf;
     uint8_t *image = frame.buf;
+    /* Each index checked where it is used (an error leaves the frame part written: the caller
+     * gets the ValueError, not the frame). */
     for (Py_ssize_t i = 0; i < count; i++) {
         if (where[i] < 0 || where[i] >= frame_count) {
             PyErr_SetString(PyExc_ValueError, "blur_at: a pixel index is outside the frame");
             goto done;
         }
+        unsigned b = 8, g = 8, r = 8;
         for (int k = 0; k < 9; k++) {
-            if (around[9 * i + k] < 0 || around[9 * i + k] >= drawn_count) {
+            int32_t at = around[9 * i + k];
+            if (at < 0 || at >= drawn_count) {
                 PyErr_SetString(PyExc_ValueError, "blur_at: a neighbour index is outside the drawn pixels");
                 goto done;
             }
-        }
-    }
-    for (Py_ssize_t i = 0; i < count; i++) {
-        unsigned b = 8, g = 8, r = 8;
-        for (int k = 0; k < 9; k++) {
-            const uint8_t *bgr = source + 3 * (Py_ssize_t)around[9 * i + k];
+            const uint8_t *bgr = source + 3 * (Py_ssize_t)at;
             b += WEIGHTS[k] * bgr[0];
             g += WEIGHTS[k] * bgr[1];
             r += WEIGHTS[k] * bgr[2];

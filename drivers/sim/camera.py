@@ -105,23 +105,21 @@ class SimulatedCamera:
         row-major indices) only those are rendered, the rest of the frame is black."""
         if pixels is None:
             frame = self._draw(self._whole, self._noise, pose, others, brightness)
-        else:
-            if self._region is None or not self._region.covers(pixels):
-                self._region = _Region.of(pixels, self._whole, self._noise, self.model.image_size)
-            region = self._region
-            drawn = self._draw(region.tables, region.noise, pose, others, brightness)
-            frame = np.zeros((*self.model.image_size, 3), np.uint8)
-            if self.blur:
-                # The asked pixels blurred from the drawn ones: a quarter of the time of drawing
-                # them all into the frame and blurring the whole of it, after the camera's sleep.
-                _camera_kernels.blur_at(drawn, region.neighbours, region.asked_flat, frame)
-                return frame
-            # Pixels as 3-byte items: a third of the time of assigning (N, 3) rows.
-            frame.reshape(-1, 3).view(PIXEL)[:, 0][region.rendered] = drawn.reshape(-1, 3).view(PIXEL)[:, 0]
-        if self.blur:
             # σ = 0: OpenCV's own 3 × 3 kernel (σ 0.8, [1 2 1] / 4) on its fixed-point path,
             # half the time of the same kernel asked for by σ (within 2 grey levels of it).
-            frame = cv2.GaussianBlur(frame, (3, 3), 0)
+            return cv2.GaussianBlur(frame, (3, 3), 0) if self.blur else frame
+        if self._region is None or not self._region.covers(pixels):
+            self._region = _Region.of(pixels, self._whole, self._noise, self.model.image_size)
+        region = self._region
+        drawn = self._draw(region.tables, region.noise, pose, others, brightness)
+        frame = np.zeros((*self.model.image_size, 3), np.uint8)
+        if self.blur:
+            # The asked pixels blurred from the drawn ones: a quarter of the time of drawing
+            # them all into the frame and blurring the whole of it, after the camera's sleep.
+            _camera_kernels.blur_at(drawn, region.neighbours, region.asked_flat, frame)
+        else:
+            # Pixels as 3-byte items: a third of the time of assigning (N, 3) rows.
+            frame.reshape(-1, 3).view(PIXEL)[:, 0][region.rendered] = drawn.reshape(-1, 3).view(PIXEL)[:, 0]
         return frame
 
     def _draw(
