@@ -608,22 +608,26 @@ class SimulatedCia402Drive:
             deceleration = self._read(cia402.PROFILE_DECELERATION, 0) / self.units_per_rpm
         demand, velocity, turned = self._demand_rpm, self.velocity_rpm, 0.0
         left = dt
-        while left > 0.0:
+        while True:
             # The demand's next stretch: towards the target at the acceleration while it moves
             # away from zero, else at the deceleration; a demand of the other sign first goes
             # to zero.
             speeding_up = abs(target) > abs(demand) and target * demand >= 0.0
             rate = acceleration if speeding_up else deceleration
             until = 0.0 if target * demand < 0.0 else target
-            span = abs(until - demand) / rate if rate > 0.0 and until != demand else left
-            span = min(span, left)
-            slope = 0.0 if until == demand or rate <= 0.0 else math.copysign(rate, until - demand)
+            if rate <= 0.0 or until == demand:  # the demand holds for the rest of the gap
+                velocity, moved = lagged_ramp(demand, 0.0, velocity, tau, left)
+                turned += moved
+                break
+            slope, span = math.copysign(rate, until - demand), abs(until - demand) / rate
+            if span >= left:  # the gap ends within the stretch
+                velocity, moved = lagged_ramp(demand, slope, velocity, tau, left)
+                turned += moved
+                demand += slope * left
+                break
             velocity, moved = lagged_ramp(demand, slope, velocity, tau, span)
             turned += moved
-            demand = until if span < left or demand + slope * span == until else demand + slope * span
-            left -= span
-            if slope == 0.0:
-                break
+            demand, left = until, left - span
         self._demand_rpm, self.velocity_rpm = demand, velocity
         self.position += counts_per_rpm_s * turned
         if stopping and abs(velocity) < 1.0 and abs(demand) < 1.0:
