@@ -10,7 +10,13 @@
   loopback, in the same run;
 * encode / decode: time per LeaderPlan (20 steps);
 * clock sync: offset error after synchronizing a follower whose clock is 0.4 s off and 100 ppm
-  fast against a master with its own offset, sampled for 3 s with periodic resync.
+  fast against a master with its own offset, sampled for 3 s with periodic resync;
+* hearing the fleet: the CPU of a follower's process of the scenario `ten` (a loop at 50 Hz,
+  nothing else) that hears what such a follower hears from another process: the states of the
+  nine others at the fleet's default state rate (10 Hz) and the leader's plan every 20 ms; per
+  cycle, over one-second windows, with each message handled on arrival on Zenoh's thread (the
+  baseline) and taken by the loop once a cycle (:meth:`comms.receiver.Receiver.take`, as the
+  agent does), alternated three times.
 
 Prints median and p95 of each, or with ``--json`` one JSON object per line.
 """
@@ -19,21 +25,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import socket
 import struct
+import subprocess
 import sys
 import threading
 import time
 import timeit
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
+import numpy as np
 
 from comms import topics
 from comms.clock import ClockServer, ClockSynchronizer, FleetClock, SkewedClock
-from comms.messages import SCHEMA_VERSION, LeaderPlan, decode, encode
+from comms.messages import SCHEMA_VERSION, LeaderPlan, RobotState, decode, encode
 from comms.publisher import PLAN_QOS, Identity, Publisher, Qos
 from comms.receiver import Receiver
 from comms.session import SessionSettings, free_loopback_port, open_session
+from robot_agent.config.robot import FleetNetwork
 from robot_agent.formation.reference import PlanLimits, ReferenceEstimator
 from tools.machine_pace import timing
 
@@ -149,11 +159,121 @@ def clock_sync() -> dict:
     return timing("clock offset error", errors, injected_offset_s=-0.5, injected_drift_ppm=130)
 
 
+HEARD_ROBOTS = 9  # the others a robot of the scenario `ten` hears
+CYCLE_S = 0.02  # the loops' period, and the leader's plans' [s]
+STATE_EVERY = round(1.0 / (FleetNetwork().state_rate * CYCLE_S))  # a state every this many cycles
+
+
+def _state(sender: int, seq: int) -> RobotState:
+    return RobotState(
+        version=SCHEMA_VERSION, fleet="bench", sender=sender, incarnation=1, seq=seq, stamp=float(seq),
+        role="follower", pose=(0.01 * seq, 0.0, 0.0), reference=(0.0, 0.0, 0.0), errors=(0.0, 0.0, 0.0),
+        confidence=1.0, cycle_ms=1.0, solve_ms=0.5, solver_status="optimal", fallbacks=0, safety_state="running",
+    )  # fmt: skip
+
+
+def _publish_fleet(port: int, seconds: float) -> None:
+    """A process of its own: the leader's plan every cycle and HEARD_ROBOTS robots' states
+    every STATE_EVERY cycles (robot 1 is the leader, robots 2... followers) for ``seconds``."""
+    session = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
+    plans = session.declare_publisher(topics.leader_plan("bench"))
+    states = [session.declare_publisher(topics.robot_state("bench", robot)) for robot in range(HEARD_ROBOTS)]
+    start, cycle = time.monotonic(), 0
+    while time.monotonic() < start + seconds:
+        cycle += 1
+        plans.put(encode(sample_plan(cycle, float(cycle))))
+        if cycle % STATE_EVERY == 0:
+            for robot, publisher in enumerate(states):
+                publisher.put(encode(_state(robot, cycle)))
+        time.sleep(max(0.0, start + cycle * CYCLE_S - time.monotonic()))
+    session.close()
+
+
+def _hear_fleet(port: int, taken: bool, seconds: float) -> dict:
+    """A process of its own: a loop at 50 Hz hearing the plans and states (on arrival, or
+    ``taken`` each cycle); the process's CPU seconds a cycle in each one-second window, and the
+    messages heard."""
+    session = open_session(SessionSettings(connect=(f"tcp/127.0.0.1:{port}",)))
+    heard = [0]
+
+    def count(_message) -> None:
+        heard[0] += 1
+
+    options: dict = {"queued": 64} if taken else {"on_message": count}
+    receivers = [Receiver(session, topics.leader_plan("bench"), LeaderPlan, "bench", senders={0}, **options)]
+    receivers += [
+        Receiver(session, topics.robot_state("bench", robot), RobotState, "bench", senders={robot}, **options)
+        for robot in range(HEARD_ROBOTS)
+    ]
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and not all(receiver.take() or receiver.accepted for receiver in receivers):
+        time.sleep(CYCLE_S)  # until every robot is heard
+
+    def cpu() -> float:
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        return usage.ru_utime + usage.ru_stime
+
+    windows, cycles = [], 0
+    heard[0] = 0
+    window_start, window_cpu = time.monotonic(), cpu()
+    end = window_start + seconds
+    while time.monotonic() < end:
+        for receiver in receivers:
+            heard[0] += len(receiver.take())
+        cycles += 1
+        time.sleep(CYCLE_S)
+        if time.monotonic() - window_start >= 1.0:
+            windows.append((cpu() - window_cpu) / cycles)
+            window_start, window_cpu, cycles = time.monotonic(), cpu(), 0
+    for receiver in receivers:
+        receiver.close()
+    session.close()
+    return {"per_cycle_s": windows, "heard": heard[0]}
+
+
+def hearing_the_fleet(seconds: float = 8.0, pairs: int = 3) -> list[dict]:
+    """The CPU a cycle of a follower's process hearing its fleet (module docstring): the
+    publishers and the listener each a process of this script."""
+    per_cycle: dict[bool, list[float]] = {False: [], True: []}
+    heard = {False: 0, True: 0}
+    for _ in range(pairs):
+        for taken in (False, True):
+            port = free_loopback_port()
+            publisher = subprocess.Popen([sys.executable, __file__, "--publish-fleet", f"{port}", f"{seconds + 15.0}"])
+            try:
+                mode = "taken" if taken else "arrival"
+                listener = subprocess.run(
+                    [sys.executable, __file__, "--hear-fleet", f"{port}", mode, f"{seconds}"],
+                    capture_output=True, text=True, timeout=seconds + 60.0, check=True,
+                )  # fmt: skip
+            finally:
+                publisher.terminate()
+                publisher.wait(10.0)
+            result = json.loads(listener.stdout.strip().splitlines()[-1])
+            per_cycle[taken] += result["per_cycle_s"]
+            heard[taken] += result["heard"]
+    rows = []
+    for taken, name in ((False, "on arrival (baseline)"), (True, "taken by the loop each cycle")):
+        cpu_percent = 100.0 * float(np.median(per_cycle[taken])) / CYCLE_S
+        name = f"hearing the fleet of `ten`, CPU a cycle: {name}"
+        rows.append(timing(name, per_cycle[taken], cpu_percent=round(cpu_percent, 2), messages_heard=heard[taken]))
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--samples", type=int, default=2000, help="latency samples per transport")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    parser.add_argument("--publish-fleet", nargs=2, metavar=("PORT", "SECONDS"), help=argparse.SUPPRESS)
+    parser.add_argument("--hear-fleet", nargs=3, metavar=("PORT", "MODE", "SECONDS"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.publish_fleet:  # the processes of hearing_the_fleet
+        _publish_fleet(int(args.publish_fleet[0]), float(args.publish_fleet[1]))
+        return 0
+    if args.hear_fleet:
+        port, mode, seconds = args.hear_fleet
+        print(json.dumps(_hear_fleet(int(port), mode == "taken", float(seconds))))
+        return 0
     rows = [
         zenoh_latency(args.samples, checked=False),
         zenoh_latency(args.samples, checked=True, qos=Qos()),
@@ -161,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         tcp_latency(args.samples),
         *codec(),
         clock_sync(),
+        *hearing_the_fleet(),
     ]
     for row in rows:
         if args.json:

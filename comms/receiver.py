@@ -13,6 +13,16 @@ consumer's decision (a follower switches to a restarted leader only for a plan t
 checks, and then never takes the old one again: :mod:`robot_agent.formation.reference`), so that one
 forged message with a new incarnation cannot cut a robot off its leader. Messages for which
 ``unordered`` is true (an emergency stop) skip the order and duplicate checks.
+
+A receiver handles each sample on Zenoh's thread as it arrives (a Python callback, the GIL taken
+for each), or, with ``queued``, lets samples wait in Zenoh's own ring of the newest ``queued``
+(no Python runs for them on arrival; the oldest are dropped when the ring is full) until the
+consumer's thread takes them all at once (:meth:`Receiver.take`). The control loop takes the
+states and plans it hears every cycle that way: a robot of a fleet of n hears n - 1 states a
+cycle, and handled back to back on the loop's thread they cost a fraction of as many callbacks,
+each on a thread woken for it. A message taken is known to have arrived after the previous
+take and no later than this one: :meth:`Receiver.take` records it as heard at the earlier of
+the two, so that a silence is never shorter than it was.
 """
 
 from __future__ import annotations
@@ -23,6 +33,8 @@ import time
 from collections import Counter
 from collections.abc import Callable, Collection
 from typing import Generic, TypeVar
+
+import zenoh
 
 from comms.messages import InvalidMessage, Message, OversizedMessage, decode, decode_received
 
@@ -56,14 +68,17 @@ class Receiver(Generic[M]):
         key: key expression to subscribe to (may contain wildcards).
         kind: the message class accepted (e.g. :class:`comms.messages.LeaderPlan`).
         fleet: messages of other fleets are dropped.
-        on_message: called with each message that passed these checks, from the network thread;
-            a ``str`` it returns refuses the message (the reason): it is counted as dropped and
-            does not count for its sender's order, so a refused seq cannot hide later messages.
+        on_message: called with each message that passed these checks, from Zenoh's thread
+            (with ``queued``, the taker's); a ``str`` it returns refuses the message (the
+            reason): it is counted as dropped and does not count for its sender's order, so a
+            refused seq cannot hide later messages.
         clock: a callable giving the receive time recorded with each message.
         senders: the sender ids accepted (None: any).
         unordered: messages for which this is true skip the order and duplicate checks.
         incarnations: how many incarnations per sender keep their own order (the oldest is
             forgotten beyond that).
+        queued: samples wait in a ring of the newest ``queued`` until :meth:`take` (None: each
+            is handled on arrival, on Zenoh's thread); ``on_message`` then runs in the taker's thread.
     """
 
     def __init__(
@@ -78,7 +93,10 @@ class Receiver(Generic[M]):
         senders: Collection[int] | None = None,
         unordered: Callable[[M], bool] | None = None,
         incarnations: int = 8,
+        queued: int | None = None,
     ) -> None:
+        if queued is not None and queued < 1:
+            raise ValueError(f"queued: at least 1 sample, got {queued}")
         self.kind, self.fleet, self.on_message, self.clock = kind, fleet, on_message, clock
         self.allowed = None if senders is None else frozenset(senders)
         self.unordered = unordered
@@ -90,26 +108,49 @@ class Receiver(Generic[M]):
         self._lock = threading.Lock()
         self._newest: dict[int, tuple[M, float]] = {}
         self._log = RateLimitedLog(log, log_period)
-        self._subscriber = session.declare_subscriber(key, self._on_sample) if session is not None else None
+        self.queued = queued
+        self._taken_at: float | None = None  # the clock at the last take
+        if session is None:
+            self._subscriber = None
+        elif queued is None:
+            self._subscriber = session.declare_subscriber(key, self._on_sample)
+        else:
+            self._subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(queued))
 
     def _drop(self, reason: str, detail: str) -> None:
         with self._lock:
             self.drops[reason] += 1
         self._log.event(f"dropped message ({reason})", detail)
 
-    def _on_sample(self, sample) -> None:
+    def take(self) -> list[M]:
+        """A ``queued`` receiver: every sample waiting, handled now in order, in this thread; the
+        messages accepted (each recorded as heard at the previous take, the earliest it can have
+        come, or now at the first). Nothing for a receiver that handles samples on arrival."""
+        if self.queued is None or self._subscriber is None:
+            return []
+        now = self.clock()
+        since = now if self._taken_at is None else self._taken_at
+        self._taken_at = now
+        accepted = []
+        while (sample := self._subscriber.try_recv()) is not None:
+            message = self._on_sample(sample, since)
+            if message is not None:
+                accepted.append(message)
+        return accepted
+
+    def _on_sample(self, sample, received: float | None = None) -> M | None:
         try:
             message = decode_received(sample.payload)
         except OversizedMessage as exc:
             self._drop("oversized", str(exc))
-            return
+            return None
         except InvalidMessage as exc:
             self._drop("invalid", str(exc))
-            return
+            return None
         except Exception as exc:  # a payload that cannot even be read
             self._drop("unreadable", str(exc))
-            return
-        self._accept(message)
+            return None
+        return self._accept(message, received)
 
     def handle(self, payload: bytes) -> M | None:
         """Process one payload as if it arrived; returns the message if accepted."""
@@ -120,7 +161,7 @@ class Receiver(Generic[M]):
             return None
         return self._accept(message)
 
-    def _accept(self, message: object) -> M | None:
+    def _accept(self, message: object, received: float | None = None) -> M | None:
         if not isinstance(message, self.kind):
             self._drop("wrong type", type(message).__name__)
             return None
@@ -130,7 +171,7 @@ class Receiver(Generic[M]):
         if self.allowed is not None and message.sender not in self.allowed:
             self._drop("sender not allowed", f"sender {message.sender} on {self.kind.__name__}")
             return None
-        received = self.clock()
+        received = self.clock() if received is None else received
         ordered = self.unordered is None or not self.unordered(message)
         with self._lock:
             reason = self._order(message) if ordered else None
@@ -144,7 +185,7 @@ class Receiver(Generic[M]):
         if self.on_message is not None:
             try:
                 refusal = self.on_message(message)
-            except Exception:  # the consumer's bug must not kill the network thread
+            except Exception:  # the consumer's bug must not kill Zenoh's thread, or the taker
                 log.exception("message handler failed")
                 refusal = None
             if isinstance(refusal, str):  # refused: it counts for nothing, the sender's order included

@@ -81,6 +81,9 @@ PLACE_SPREAD = (0.02, 0.02, 0.02)
 SEARCH_RADIUS_M = 1.5
 SEARCH_HEADING_RAD = 0.6
 WAIT_LOG_S = 30.0  # how often a robot that holds says again that it still does [s]
+# The states of each other robot kept until the loop takes them: 1.3 s of a robot's states at
+# 50 Hz (a stalled loop finds the newest; the oldest go when the ring is full).
+STATES_QUEUED = 64
 
 
 @dataclass(frozen=True)
@@ -207,23 +210,29 @@ class Agent:
             unordered=lambda _: True,
         )  # fmt: skip
         # Every other robot's state: the proximity guard's (a robot that stands is an obstacle)
-        # and the role's (the leader waits for its followers).
+        # and the role's (the leader waits for its followers); the loop takes them each cycle.
         self._neighbours = [
             Receiver(
-                self.session, topics.robot_state(fleet, robot), RobotState, fleet, on_message=self._on_state,
-                senders={robot},
+                self.session, topics.robot_state(fleet, robot), RobotState, fleet, senders={robot},
+                queued=STATES_QUEUED,
             )
             for robot in (LEADER, *self.fleet.formation.followers)
             if robot != me
         ]  # fmt: skip
+        self._states_taken = (time.monotonic(), self.clock.time())
         self._alive = declare_presence(self.session, fleet, me)
         self._closers.insert(0, self._alive.undeclare)
         return True
 
-    def _on_state(self, state: RobotState) -> None:
-        """Network thread: another robot's state."""
-        self.proximity.offer(state, time.monotonic())
-        self.role.heard(state)
+    def _take_states(self) -> None:
+        """The loop's thread: the other robots' states that came since the last cycle, each
+        heard at that cycle's take (monotonic and fleet time), the earliest it can have come."""
+        heard, heard_fleet = self._states_taken
+        self._states_taken = (time.monotonic(), self.clock.time())
+        for receiver in self._neighbours:
+            for state in receiver.take():
+                self.proximity.offer(state, heard)
+                self.role.heard(state, heard_fleet)
 
     def _on_command(self, command: Command) -> None:
         """Network thread: a command for this robot is kept, with this robot's fleet time, for
@@ -341,6 +350,7 @@ class Agent:
         camera_silent = time.monotonic() - carried.last_frame if carried.last_frame > 0.0 else math.inf
         estimate = self.localizer.estimate()
         phases["localization"] = time.monotonic() - mark
+        self._take_states()
         self.role.deliver()
         # The simulation's true pose at `now`: the run log pairs them, and a stall between the two
         # (the machine's, or this process's) would show as a formation error.

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -55,6 +56,70 @@ def test_a_plan_goes_from_leader_to_follower():
         publisher.put(encode(sent[2]))  # an old one again
         assert wait_for(lambda: receiver.drops["invalid"] == 1 and receiver.drops["out of order"] >= 1)
         receiver.close()
+
+
+def _plans(first: int, last: int) -> list[LeaderPlan]:
+    fields = dict(version=SCHEMA_VERSION, fleet="lab", sender=0, incarnation=5, s_dot=[0.4] * 20, dt=0.05)
+    return [
+        LeaderPlan(**fields, seq=seq, stamp=10.0 + seq, s=0.4 * seq, pose=(1, 2, 3), formation_version=1)
+        for seq in range(first, last + 1)
+    ]
+
+
+def test_a_queued_receiver_runs_no_python_on_arrival_and_the_taker_gets_the_newest_in_order():
+    """The loop takes the states and plans it hears once a cycle: nothing of theirs runs on
+    Zenoh's threads (a callback each, the GIL taken each time, on a thread woken for it), and a
+    loop that stalled finds the newest, in order, with the oldest dropped from the full ring."""
+    with session_pair() as (leader, follower, _):
+        threads = []
+        queued = Receiver(
+            follower, topics.leader_plan("lab"), LeaderPlan, "lab", queued=16,
+            on_message=lambda plan: threads.append(threading.current_thread()),
+        )  # fmt: skip
+        on_arrival = Receiver(follower, topics.leader_plan("lab"), LeaderPlan, "lab")
+        publisher = leader.declare_publisher(topics.leader_plan("lab"))
+        plans = _plans(1, 41)
+        assert wait_for(lambda: (publisher.put(encode(plans[0])), on_arrival.accepted > 0)[1])
+        for plan in plans[1:40]:
+            publisher.put(encode(plan))
+        # Zenoh hands each sample to both subscribers in turn: once the one that handles them on
+        # arrival has the 41st, the ring has had the first 40.
+        assert wait_for(lambda: on_arrival.latest() is not None and on_arrival.latest()[0].seq == 40)
+        publisher.put(encode(plans[40]))
+        assert wait_for(lambda: on_arrival.latest()[0].seq == 41)
+        assert threads == [] and queued.accepted == 0  # nothing ran until the take
+        taken = [plan.seq for plan in queued.take()]
+        assert len(taken) == 16 and taken == list(range(taken[0], taken[0] + 16)) and taken[-1] >= 40
+        assert set(threads) == {threading.current_thread()} and len(threads) == 16
+        assert queued.take() == [] and queued.latest()[0].seq == taken[-1]
+        queued.close()
+        on_arrival.close()
+
+
+def test_a_message_taken_counts_as_heard_at_the_take_before_it():
+    """A message waiting in the ring came after the previous take, and no later than this one:
+    it is recorded at the previous take, so a robot heard only before a stall of the loop is
+    not taken for one heard just now (the proximity guard's and the leader's silences)."""
+    with session_pair() as (leader, follower, _):
+        instants = iter([100.0, 105.0, 107.0])
+        queued = Receiver(
+            follower, topics.leader_plan("lab"), LeaderPlan, "lab", queued=8, clock=lambda: next(instants)
+        )
+        on_arrival = Receiver(follower, topics.leader_plan("lab"), LeaderPlan, "lab")
+        publisher = leader.declare_publisher(topics.leader_plan("lab"))
+        plans = _plans(1, 2)
+        assert wait_for(lambda: (publisher.put(encode(plans[0])), on_arrival.accepted > 0)[1])
+        assert [plan.seq for plan in queued.take()] == [1]  # the first take: heard at it
+        assert queued.latest() == (plans[0], 100.0)
+        publisher.put(encode(plans[1]))
+        assert wait_for(lambda: on_arrival.latest()[0].seq == 2)
+        assert [plan.seq for plan in queued.take()] == [2]
+        assert queued.latest() == (plans[1], 100.0)  # not 105: it may have come right after 100
+        assert queued.take() == []
+        queued.close()
+        on_arrival.close()
+        with pytest.raises(ValueError, match="at least 1"):
+            Receiver(None, topics.leader_plan("lab"), LeaderPlan, "lab", queued=0)
 
 
 @pytest.mark.parametrize("offset, drift", [(0.5, 100e-6), (-0.5, -100e-6), (0.0, 0.0)])

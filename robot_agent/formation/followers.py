@@ -24,7 +24,8 @@ from robot_agent.formation.leader_progress): a leader restarted while that follo
 runs again. The speed target changes at most ``brake_m_s2`` per second, so that the
 virtual vehicle, and the followers' references from its plans, stop within the wheels' limits.
 
-Pure logic apart from a lock: the agent passes in each state as it arrives, with its fleet time.
+Pure logic apart from a lock: the agent's loop passes in each state it takes, with the fleet time
+it was heard by.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ class FollowerWatch:
         self._expected: set[int] = set()  # followers that ran in the leader's last run
 
     def offer(self, state: RobotState, now: float) -> None:
-        """A follower's state arrived at fleet time ``now`` [s] (network thread)."""
+        """A follower's state, heard by fleet time ``now`` [s]."""
         if state.sender in self.followers:
             with self._lock:
                 self._last[state.sender] = (state, now)

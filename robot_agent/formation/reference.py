@@ -65,7 +65,7 @@ class LeaderMotion:
 
 def arc_at(plan: LeaderPlan, t: float) -> float:
     """C's arc length [m] at one fleet time ``t`` [s]: :func:`leader_motion` for a scalar, in plain
-    Python (a plan check on the network thread costs microseconds, not numpy's tens), by the
+    Python (a plan check costs microseconds, not numpy's tens), by the
     rule the leader's own virtual vehicle follows (:func:`planned_arc`)."""
     return planned_arc(plan.s, plan.s_dot, plan.dt, max(t - plan.stamp, 0.0))
 

@@ -39,6 +39,9 @@ from robot_agent.sim.impaired_link import ImpairedLink
 
 log = logging.getLogger("omni-agent")
 
+# The leader's plans kept until the follower's loop takes them: 1.3 s of plans at 50 Hz.
+PLANS_QUEUED = 64
+
 
 @dataclass(frozen=True)
 class RoleInputs:
@@ -64,7 +67,8 @@ class Role(Protocol):
         ...
 
     def deliver(self) -> None:
-        """Once per cycle, before :meth:`inputs` (the simulated impaired link hands over plans)."""
+        """Once per cycle, before :meth:`inputs`: the plans heard since the last cycle are
+        taken (and the simulated impaired link hands over its own)."""
         ...
 
     def inputs(self, now: float) -> RoleInputs: ...
@@ -90,8 +94,9 @@ class Role(Protocol):
         """An operator's resume reached this robot (robot_agent.safety.commands took it)."""
         ...
 
-    def heard(self, state: RobotState) -> None:
-        """Another robot's state arrived (a network thread; the agent listens to every robot)."""
+    def heard(self, state: RobotState, now: float) -> None:
+        """Another robot's state, heard by fleet time ``now`` [s] (the loop's thread takes every
+        robot's each cycle)."""
         ...
 
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None: ...
@@ -162,9 +167,9 @@ class LeaderRole:
         )
         return True
 
-    def heard(self, state: RobotState) -> None:
+    def heard(self, state: RobotState, now: float) -> None:
         """A follower's state: the leader's pace waits for it (robot_agent.formation.followers)."""
-        self.followers.offer(state, self.clock.time())
+        self.followers.offer(state, now)
 
     def deliver(self) -> None:
         pass
@@ -282,7 +287,7 @@ class FollowerRole:
         sync.start(first=0.0)
         closers.insert(0, sync.close)
 
-        def judge(plan: LeaderPlan) -> str | None:  # judged on this robot's fleet clock when it arrives
+        def judge(plan: LeaderPlan) -> str | None:  # judged on this robot's fleet clock when the loop takes it
             if self.plans_cut is not None and self.plans_cut.is_set():
                 return None  # the simulated world cut the link: as if it never came
             return self.estimator.offer(plan, self.clock.time())
@@ -293,11 +298,16 @@ class FollowerRole:
             consumer = self.link.offer
         fleet = self.fleet.name
         self._plans = Receiver(
-            session, topics.leader_plan(fleet), LeaderPlan, fleet, on_message=consumer, senders={LEADER}
-        )
+            session, topics.leader_plan(fleet), LeaderPlan, fleet, on_message=consumer, senders={LEADER},
+            queued=PLANS_QUEUED,
+        )  # fmt: skip
         return True
 
     def deliver(self) -> None:
+        """The plans that came since the last cycle, judged now (the impaired link's, in
+        simulation, then hands over those whose latency has passed)."""
+        if self._plans is not None:  # connected
+            self._plans.take()
         if self.link is not None:
             self.link.deliver()
 
@@ -330,7 +340,7 @@ class FollowerRole:
         """The operator vouches for the leader: its next incarnation is followed wherever it starts."""
         self.estimator.confirm_restart()
 
-    def heard(self, state: RobotState) -> None:
+    def heard(self, state: RobotState, now: float) -> None:
         """Nothing: a follower follows the leader's plans, not the others' states."""
 
     def log_fields(self, row: dict[str, Any], solution: Solution | None) -> None:

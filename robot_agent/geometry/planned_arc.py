@@ -9,7 +9,7 @@ def planned_arc(s: float, rates, dt: float, elapsed: float) -> float:
 
     The one rule by which both the leader's virtual vehicle (:mod:`robot_agent.control.leader`)
     and a follower's reconstruction (:func:`robot_agent.formation.reference.arc_at`) move, so the
-    two agree; plain Python, so a plan check on the network thread costs microseconds.
+    two agree; plain Python, so a plan check costs microseconds.
     """
     whole = min(int(elapsed / dt + 1e-9), len(rates) - 1)
     return s + sum(rates[:whole]) * dt + rates[whole] * (elapsed - whole * dt)

@@ -52,8 +52,9 @@ class ProximitySettings:
 
 
 class ProximityGuard:
-    """Robot ``robot``'s view of the others (see the module docstring). ``offer`` is called from
-    the network threads, ``blocks`` from the control loop; times are this robot's monotonic clock."""
+    """Robot ``robot``'s view of the others (see the module docstring). ``offer`` and ``blocks``
+    are called from the control loop (the lock lets any thread offer); times are this robot's
+    monotonic clock."""
 
     def __init__(self, robot: int, settings: ProximitySettings) -> None:
         self.robot, self.settings = robot, settings
