@@ -12,6 +12,7 @@ that cannot open reports the endpoints and the reason in one line (:class:`Sessi
 from __future__ import annotations
 
 import json
+import random
 import re
 import socket
 from dataclasses import dataclass, field
@@ -94,11 +95,42 @@ class SessionSettings:
         )
 
 
+LOWEST_PICKED_PORT = 10000  # below: ports that services are known by
+EPHEMERAL_RANGE_FILE = Path("/proc/sys/net/ipv4/ip_local_port_range")
+
+
+def ephemeral_ports() -> tuple[int, int]:
+    """The kernel's range of source ports for outgoing connections (first, last), as this
+    network namespace has it; Linux's default where it cannot be read."""
+    try:
+        low, high = (int(word) for word in EPHEMERAL_RANGE_FILE.read_text().split())
+    except (OSError, ValueError):
+        return 32768, 60999
+    return low, high
+
+
 def free_loopback_port() -> int:
     """A TCP port on 127.0.0.1 that nothing listens on now (for loopback fleets: tests,
-    benchmarks, the simulation). Another process may take it before it is used; callers that
-    start several sessions ask for one port each."""
-    with socket.socket() as probe:
+    benchmarks, the simulation), drawn at random outside the kernel's ephemeral range: a port of
+    that range (what binding port 0 gives) can be taken by any outgoing connection made before
+    the port is listened on, a session's own connections to the others included. Another
+    process may still take it before it is used; callers that start several sessions ask for
+    one port each."""
+    low, high = ephemeral_ports()
+    candidates = [
+        *range(LOWEST_PICKED_PORT, max(low, LOWEST_PICKED_PORT)),
+        *range(max(high + 1, LOWEST_PICKED_PORT), 65536),
+    ]
+    draw = random.SystemRandom()  # not the seedable module RNG: parallel pickers must not agree
+    for _ in range(200 if candidates else 0):
+        port = draw.choice(candidates)
+        with socket.socket() as probe:
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    with socket.socket() as probe:  # every port outside the range taken: one of the range
         probe.bind(("127.0.0.1", 0))
         return probe.getsockname()[1]
 
