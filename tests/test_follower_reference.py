@@ -7,7 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from robot_agent.geometry import LEADER, Formation, Path, follower_reference
+from comms.messages import SCHEMA_VERSION, LeaderPlan
+from robot_agent.config.formation_file import BUILTIN_FORMATIONS, read_formation_file
+from robot_agent.formation.reference import leader_motion
+from robot_agent.geometry import LEADER, Formation, Path, _kernels, follower_reference
+from robot_agent.geometry.follower_reference import follower_reference_along
 from robot_agent.geometry.formation import ScheduleEntry, Shape
 
 U_C = 0.4  # m/s, the paper's u_o
@@ -100,3 +104,49 @@ def test_scalars_give_floats_and_arrays_give_arrays(lemniscate, paper):
     horizon = follower_reference(lemniscate, paper, 2, np.linspace(1.0, 2.0, 20), np.full(20, U_C))
     assert horizon.x.shape == (20,) and horizon.omega.shape == (20,)
     assert -math.pi < horizon.theta.min() and horizon.theta.max() <= math.pi
+
+
+@pytest.mark.parametrize("name", ["paper", "ten"])
+def test_the_compiled_horizon_is_numpys_arithmetic(lemniscate, name):
+    """The control loop computes a follower's horizon in C (robot_agent/geometry/_kernels.c),
+    where numpy's sixty calls took most of a millisecond after the loop's sleep: the same numbers
+    to rounding, across the ramps of the formation, the closed path's wrap and, on an open path,
+    beyond its ends, and the leader's own reference (robot 0) as the point C."""
+    formation = read_formation_file(BUILTIN_FORMATIONS[name])
+    open_path = Path.from_waypoints([(0.0, 0.0), (2.0, 0.5), (4.0, -0.5), (6.0, 0.0)], closed=False)
+    rng = np.random.default_rng(3)
+    for path in (lemniscate, open_path):
+        beyond = 2.0 if not path.closed else 0.0
+        for follower in (LEADER, *formation.followers):
+            s_c = np.sort(rng.uniform(-beyond, formation.schedule_end + path.length + beyond, 400))
+            u_c = rng.uniform(0.0, 0.8, s_c.size)
+            expected = follower_reference(path, formation, follower, s_c, u_c)
+            compiled, finite = follower_reference_along(path, formation, follower, s_c, u_c)
+            assert finite
+            for field in ("s", "x", "y", "theta", "u", "omega", "kappa", "p", "q"):
+                np.testing.assert_allclose(getattr(compiled, field), getattr(expected, field), rtol=0, atol=1e-12)
+
+
+def test_the_compiled_leader_motion_is_numpys():
+    rates = np.array([0.1, 0.4, 0.0, 0.35, 0.8])
+    plan = LeaderPlan(
+        version=SCHEMA_VERSION, fleet="lab", sender=0, incarnation=1, seq=1, stamp=10.0, s=3.25,
+        s_dot=list(rates), dt=0.05, pose=(0.0, 0.0, 0.0), formation_version=1,
+    )  # fmt: skip
+    for now, step in ((9.9, 0.01), (10.0, 0.05), (10.013, 0.02), (10.3, 0.1)):
+        times = now + step * np.arange(21)
+        expected = leader_motion(plan, times)
+        s_c, s_dot = np.empty(21), np.empty(21)
+        _kernels.leader_motion(now, step, plan.stamp, plan.s, plan.dt, rates, s_c, s_dot)
+        np.testing.assert_array_equal(s_c, expected.s)
+        np.testing.assert_array_equal(s_dot, expected.s_dot)
+    with pytest.raises(ValueError, match="out_rates"):
+        _kernels.leader_motion(10.0, 0.02, 10.0, 0.0, 0.05, rates, np.empty(3), np.empty(4))
+
+
+def test_a_horizon_of_nan_is_not_finite(lemniscate, paper):
+    s_c = np.array([1.0, np.nan, 2.0])
+    reference, finite = follower_reference_along(lemniscate, paper, 1, s_c, np.full(3, 0.4))
+    assert not finite and np.isnan(reference.x[1])
+    with pytest.raises(ValueError, match="one-dimensional"):
+        follower_reference_along(lemniscate, paper, 1, np.zeros((2, 2)), np.zeros((2, 2)))

@@ -45,7 +45,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from comms.messages import LeaderPlan
 from robot_agent.config.robot import FleetNetwork
-from robot_agent.geometry import FollowerReference, Formation, Path, follower_reference
+from robot_agent.geometry import FollowerReference, Formation, Path, _kernels
+from robot_agent.geometry.follower_reference import follower_reference_along
 from robot_agent.geometry.planned_arc import planned_arc
 
 log = logging.getLogger(__name__)
@@ -132,6 +133,8 @@ class ReferenceEstimator:
         self.retired: set[int] = set()  # incarnations of the leader that were replaced
         self._taken_at = -math.inf  # monotonic time of the newest plan taken [s]
         self._restart_confirmed = False  # an operator's resume lets a new incarnation on anywhere
+        self._rates: NDArray = np.zeros(1)  # the ṡ of the plan last referenced, as floats
+        self._rates_of: LeaderPlan | None = None
 
     @property
     def stale(self) -> int:
@@ -243,15 +246,18 @@ class ReferenceEstimator:
         if plan is None:
             return None
         try:
-            with np.errstate(all="ignore"):
-                motion = leader_motion(plan, now + dt * np.arange(steps + 1))
-                reference = follower_reference(self.path, self.formation, self.follower_id, motion.s, motion.s_dot)
+            # Both steps in C (robot_agent/geometry/_kernels.c): leader_motion and
+            # follower_reference's arithmetic, without their sixty numpy calls a cycle.
+            if self._rates_of is not plan:
+                self._rates, self._rates_of = np.asarray(plan.s_dot, dtype=float), plan
+            s_c, s_dot = np.empty(steps + 1), np.empty(steps + 1)
+            _kernels.leader_motion(now, dt, plan.stamp, plan.s, plan.dt, self._rates, s_c, s_dot)
+            reference, finite = follower_reference_along(self.path, self.formation, self.follower_id, s_c, s_dot)
         except Exception as exc:  # never into the loop: the caller holds
             self.failures += 1
             log.warning("no reference from the leader's plan: %s", exc)
             return None
-        values = np.concatenate([reference.x, reference.y, reference.theta, reference.u, reference.omega])
-        if not np.all(np.isfinite(values)):
+        if not finite:
             self.failures += 1
             return None
         return reference

@@ -32,7 +32,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robot_agent.geometry.formation import Formation, FormationOffset
+from robot_agent.geometry import _kernels
+from robot_agent.geometry.formation import Formation, FormationOffset, OffsetProfile
 
 if TYPE_CHECKING:
     from robot_agent.geometry.path import Path
@@ -130,6 +131,30 @@ def follower_reference(
         p=out(np.asarray(offset.p)),
         q=out(np.asarray(q)),
     )
+
+
+_STILL = OffsetProfile(0.0)  # the leader's offsets: none
+
+
+def follower_reference_along(
+    path: Path, formation: Formation, follower_id: int, s_c: NDArray, u_c: NDArray
+) -> tuple[FollowerReference, bool]:
+    """:func:`follower_reference` at C's arc lengths ``s_c`` [m] and rates ``u_c`` [m/s], both
+    float64 arrays of one dimension and length (a follower's horizon), in one C loop
+    (robot_agent/geometry/_kernels.c): the same arithmetic, where after the control loop's sleep
+    numpy's sixty calls took 0.6 ms. Also whether x, y, θ, u and ω are all finite."""
+    if s_c.ndim != 1 or s_c.shape != u_c.shape:
+        raise ValueError(f"s_c and u_c: one-dimensional, of one length (got {s_c.shape} and {u_c.shape})")
+    p, q = (_STILL, _STILL) if follower_id == LEADER else formation.profiles(follower_id)
+    tables = path.tables()
+    out = np.empty((9, len(s_c)))
+    finite = _kernels.follower_reference(
+        np.ascontiguousarray(s_c, dtype=float), np.ascontiguousarray(u_c, dtype=float),
+        p.initial, p.ramp_table, q.initial, q.ramp_table,
+        tables.nodes, tables.spans, tables.coefficients, tables.length, tables.closed, tables.start, tables.end, out,
+    )  # fmt: skip
+    sigma, x, y, theta, u, omega, kappa, p_values, q_values = out
+    return FollowerReference(sigma, x, y, theta, u, omega, kappa, p_values, q_values), finite
 
 
 def start_pose(path: Path, formation: Formation, robot: int) -> tuple[float, float, float]:

@@ -23,6 +23,7 @@ reference points (leader included) may come closer than 2 × robot radius + marg
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -55,6 +56,13 @@ class OffsetProfile:
 
     initial: float
     ramps: tuple[Ramp, ...] = ()
+
+    @functools.cached_property
+    def ramp_table(self) -> NDArray:
+        """The ramps as rows (s_start, s_end, start value, end value) [m]: for the compiled
+        reference (robot_agent/geometry/_kernels.c), which evaluates what :meth:`evaluate` does."""
+        rows = [(ramp.s_start, ramp.s_end, ramp.start_value, ramp.end_value) for ramp in self.ramps]
+        return np.ascontiguousarray(np.array(rows, dtype=float).reshape(-1, 4))
 
     def evaluate(self, s_c: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
         """(value [m], d/ds_c [-], d²/ds_c² [1/m]) at s_c (any shape)."""
@@ -224,16 +232,21 @@ class Formation:
         ends = [entry.window[1] for entry in self.schedule if entry.window is not None]
         return max(ends, default=0.0)
 
-    def offset(self, follower: int, s_c: ArrayLike) -> FormationOffset:
-        """Offset of ``follower`` at leader arc length(s) ``s_c`` [m]."""
+    def profiles(self, follower: int) -> tuple[OffsetProfile, OffsetProfile]:
+        """(p, q) of ``follower`` as functions of s_c."""
         try:
             profile = self._profiles[follower]
         except KeyError:
             raise FormationError(
                 f"formation {self.name!r} has no follower {follower} (followers: {self.followers})"
             ) from None
-        p, dp, ddp = profile["p"].evaluate(s_c)
-        q, dq, ddq = profile["q"].evaluate(s_c)
+        return profile["p"], profile["q"]
+
+    def offset(self, follower: int, s_c: ArrayLike) -> FormationOffset:
+        """Offset of ``follower`` at leader arc length(s) ``s_c`` [m]."""
+        p_profile, q_profile = self.profiles(follower)
+        p, dp, ddp = p_profile.evaluate(s_c)
+        q, dq, ddq = q_profile.evaluate(s_c)
         return FormationOffset(p, dp, ddp, q, dq, ddq)
 
     def check(self, path: Path, limits: SafetyLimits | None = None) -> None:

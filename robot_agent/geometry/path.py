@@ -60,6 +60,22 @@ class PathFrame:
 
 
 @dataclass(frozen=True)
+class PathTables:
+    """A path's segments as :meth:`Path.tables` gives them: the nodes' arc lengths [m]
+    (segments + 1), the segments' lengths [m], their quintic coefficients in τ = (s - s_j) / h_j,
+    lowest order first, for x, y, θ (unwrapped), k and dk/ds (segments × 5 × 6), the length
+    [m], whether it is closed, and (x, y, θ) at its start and end [m, m, rad]."""
+
+    nodes: NDArray
+    spans: NDArray
+    coefficients: NDArray
+    length: float
+    closed: bool
+    start: NDArray
+    end: NDArray
+
+
+@dataclass(frozen=True)
 class Projection:
     """The point of the path nearest to a query point.
 
@@ -190,6 +206,7 @@ class Path:
         self._spans: list[float] = []  # and of the segments' lengths
         self._start = (float(x0[0]), float(y0[0]), float(th0[0]))
         self._end = (float(x1[-1]), float(y1[-1]), float(th1[-1]))
+        self._tables: PathTables | None = None  # made by tables() when first asked
 
     @classmethod
     def _integrate_speed(cls, curve: Curve, t0: NDArray, t1: NDArray) -> NDArray:
@@ -287,6 +304,16 @@ class Path:
         s = np.asarray(s, dtype=float)
         _, x, y, theta, kappa, dkappa = self._evaluate(s)
         return PathFrame(s=s, x=x, y=y, theta=wrap_angles(theta), kappa=kappa, dkappa=dkappa)
+
+    def tables(self) -> PathTables:
+        """The piecewise quintics themselves, for the compiled reference
+        (robot_agent/geometry/_kernels.c), which evaluates what :meth:`frame` does."""
+        if self._tables is None:
+            self._tables = PathTables(
+                self._s_nodes, self._h, self._coefficients, self.length, self.closed,
+                np.array(self._start), np.array(self._end),
+            )  # fmt: skip
+        return self._tables
 
     def frame_at(self, s: float) -> tuple[float, float, float, float]:
         """(x, y, θ_r, k) at one arc length, as Python floats: for the control loop, where a
