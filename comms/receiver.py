@@ -18,9 +18,9 @@ A receiver handles each sample on Zenoh's thread as it arrives (a Python callbac
 for each), or, with ``queued``, lets samples wait in Zenoh's own ring of the newest ``queued``
 (no Python runs for them on arrival; the oldest are dropped when the ring is full) until the
 consumer's thread takes them all at once (:meth:`Receiver.take`). The control loop takes the
-states and plans it hears every cycle that way: a robot of a fleet of n hears n - 1 states a
-cycle, and handled back to back on the loop's thread they cost a fraction of as many callbacks,
-each on a thread woken for it. A message taken is known to have arrived after the previous
+states and plans it hears every cycle that way: a robot hears the states of every other robot
+of its fleet, and handled back to back on the loop's thread they cost a fraction of as many
+callbacks, each on a thread woken for it. A message taken is known to have arrived after the previous
 take and no later than this one: :meth:`Receiver.take` records it as heard at the earlier of
 the two, so that a silence is never shorter than it was.
 """

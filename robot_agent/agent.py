@@ -81,8 +81,8 @@ PLACE_SPREAD = (0.02, 0.02, 0.02)
 SEARCH_RADIUS_M = 1.5
 SEARCH_HEADING_RAD = 0.6
 WAIT_LOG_S = 30.0  # how often a robot that holds says again that it still does [s]
-# The states of each other robot kept until the loop takes them: 1.3 s of a robot's states at
-# 50 Hz (a stalled loop finds the newest; the oldest go when the ring is full).
+# The states of each other robot kept until the loop takes them: 6.4 s of a robot's states at
+# the fleet's default 10 Hz (a stalled loop finds the newest; the oldest go when the ring is full).
 STATES_QUEUED = 64
 
 
@@ -225,8 +225,9 @@ class Agent:
         return True
 
     def _take_states(self) -> None:
-        """The loop's thread: the other robots' states that came since the last cycle, each
-        heard at that cycle's take (monotonic and fleet time), the earliest it can have come."""
+        """The loop's thread: the other robots' states that came since the last cycle's take,
+        each counted as heard at that take (monotonic and fleet time), the earliest it can have
+        come."""
         heard, heard_fleet = self._states_taken
         self._states_taken = (time.monotonic(), self.clock.time())
         for receiver in self._neighbours:
