@@ -133,7 +133,7 @@ def test_the_compiled_leader_motion_is_numpys():
         version=SCHEMA_VERSION, fleet="lab", sender=0, incarnation=1, seq=1, stamp=10.0, s=3.25,
         s_dot=list(rates), dt=0.05, pose=(0.0, 0.0, 0.0), formation_version=1,
     )  # fmt: skip
-    for now, step in ((9.9, 0.01), (10.0, 0.05), (10.013, 0.02), (10.3, 0.1)):
+    for now, step in ((9.9, 0.01), (10.0, 0.05), (10.013, 0.02), (10.3, 0.1), (10.4, -0.02)):
         times = now + step * np.arange(21)
         expected = leader_motion(plan, times)
         s_c, s_dot = np.empty(21), np.empty(21)

@@ -60,14 +60,21 @@ static PyObject *leader_motion(PyObject *self, PyObject *args)
         goto done;
     const double *rate = rates.buf;
     double *s_out = out_s.buf, *rate_out = out_rates.buf;
+    /* numpy's cumsum of rates · dt, in its order: the running sum of the first `summed` terms,
+     * carried on from one time to the next (they come in order) and begun again otherwise. */
+    double cumulative = 0.0;
+    Py_ssize_t summed = 0;
     for (Py_ssize_t i = 0; i < n; i++) {
         double elapsed = (now + grid * (double)i) - stamp;
         elapsed = elapsed > 0.0 || isnan(elapsed) ? elapsed : 0.0; /* np.maximum: NaN stays NaN */
         double step = floor(elapsed / dt + 1e-9); /* a time on a grid line starts its interval */
         Py_ssize_t index = isnan(step) ? 0 : (step > (double)(m - 1) ? m - 1 : (Py_ssize_t)step);
-        double cumulative = 0.0; /* numpy's cumsum of rates · dt, in its order */
-        for (Py_ssize_t j = 0; j < index; j++)
-            cumulative += rate[j] * dt;
+        if (index < summed) {
+            cumulative = 0.0;
+            summed = 0;
+        }
+        for (; summed < index; summed++)
+            cumulative += rate[summed] * dt;
         s_out[i] = s0 + cumulative + rate[index] * (elapsed - (double)index * dt);
         rate_out[i] = rate[index];
     }
