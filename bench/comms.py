@@ -174,7 +174,7 @@ def _state(sender: int, seq: int) -> RobotState:
 
 def _publish_fleet(port: int, seconds: float) -> None:
     """A process of its own: the leader's plan every cycle and HEARD_ROBOTS robots' states
-    every STATE_EVERY cycles (robot 1 is the leader, robots 2... followers) for ``seconds``."""
+    every STATE_EVERY cycles (robots 0, the leader, to HEARD_ROBOTS - 1) for ``seconds``."""
     session = open_session(SessionSettings(listen=(f"tcp/127.0.0.1:{port}",)))
     plans = session.declare_publisher(topics.leader_plan("bench"))
     states = [session.declare_publisher(topics.robot_state("bench", robot)) for robot in range(HEARD_ROBOTS)]
