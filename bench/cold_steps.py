@@ -11,10 +11,13 @@ such steps, each run once. This bench times a few of them both ways, with the ba
 any phase: an empty call (the timer's own cost), numpy's array of three floats and its 3 × 3
 product (what eq. 7 and its inverse are on three wheels), eq. 7 itself
 (:meth:`drivers.kinematics.OmniKinematics.wheel_speeds`), the drives' feedback as the loop reads
-it (:meth:`drivers.epos.EposBank.read` on a bus with no drives: its arithmetic, not its frames)
-and the odometry step (:meth:`drivers.odometry.WheelOdometry.update`, eq. 7 inverted and eq. 6);
-and the camera thread's per-frame steps, each once a frame after its own sleep in the agent:
-a frame's line extraction (:meth:`localization.lines.LineExtractor.extract`) and the filter's
+it (:meth:`drivers.epos.EposBank.read` on a bus with no drives: its arithmetic, not its frames),
+the odometry step (:meth:`drivers.odometry.WheelOdometry.update`, eq. 7 inverted and eq. 6) and
+a follower's reference over its horizon from the leader's newest plan
+(:meth:`robot_agent.formation.reference.ReferenceEstimator.reference`, N = 20, the paper's
+formation on the lemniscate: two C loops), beside the same by numpy's arithmetic; and the camera
+thread's per-frame steps, each once a frame after its own sleep in the agent: a frame's line
+extraction (:meth:`localization.lines.LineExtractor.extract`) and the filter's
 update and estimate on its points (:class:`localization.mcl.MonteCarloLocalization`, tracking a
 standing robot: 300 particles).
 """
@@ -31,6 +34,7 @@ from collections.abc import Callable, Iterator
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 import numpy as np
 
+from comms.messages import SCHEMA_VERSION, LeaderPlan
 from drivers.can_bus import open_bus
 from drivers.kinematics import WheelGearing, paper_layout
 from drivers.odometry import WheelOdometry
@@ -40,6 +44,9 @@ from localization.camera import CameraModel
 from localization.field import Field
 from localization.lines import LineExtractor
 from localization.mcl import MonteCarloLocalization
+from robot_agent.config.formation_file import paper_formation
+from robot_agent.formation.reference import ReferenceEstimator, leader_motion
+from robot_agent.geometry import Path, follower_reference
 from tools.machine_pace import baseline, print_rows, timing
 
 PERIOD_S = 0.02  # the agent's default sampling period δ
@@ -77,6 +84,20 @@ def steps(bank: WheelDrives) -> dict[str, Callable[[int], object]]:
 
     for _ in range(20):  # until it tracks with its tracking count
         update(0)
+    estimator = ReferenceEstimator(Path.lemniscate(), paper_formation(), follower_id=2)
+    estimator.update(
+        LeaderPlan(
+            version=SCHEMA_VERSION, fleet="bench", sender=0, incarnation=1, seq=1, stamp=5.0, s=3.0,
+            s_dot=[0.4] * 20, dt=PERIOD_S, pose=(0.0, 0.0, 0.0), formation_version=1,
+        )
+    )  # fmt: skip
+
+    def numpy_reference(now: float) -> object:
+        """What the estimator's two C loops compute, by numpy's arithmetic (the tests' reference)."""
+        assert estimator.plan is not None
+        motion = leader_motion(estimator.plan, now + PERIOD_S * np.arange(21))
+        return follower_reference(estimator.path, estimator.formation, 2, motion.s, motion.s_dot)
+
     return {
         "an empty call": lambda k: None,
         "numpy: an array of three floats": lambda k: np.array([1.0 * k, 2.0, 3.0]),
@@ -84,6 +105,10 @@ def steps(bank: WheelDrives) -> dict[str, Callable[[int], object]]:
         "eq. 7: wheel speeds of a body velocity": lambda k: kinematics.wheel_speeds(0.3, 0.1 * (k % 3), 0.2),
         "the drives' feedback (a bank's read)": lambda k: bank.read(),
         "the odometry step (eq. 7 inverted, eq. 6)": lambda k: odometry.update(angles[k % len(angles)]),
+        "a follower's reference over its horizon (N = 20)": lambda k: estimator.reference(
+            5.01 + 1e-4 * (k % 100), PERIOD_S, 20
+        ),
+        "the same in numpy (leader_motion, follower_reference)": lambda k: numpy_reference(5.01 + 1e-4 * (k % 100)),
         "a frame's line extraction": lambda k: extractor.extract(frame),
         f"a frame's update and estimate ({len(particles.particles)} particles)": update,
     }
