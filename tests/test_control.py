@@ -271,3 +271,52 @@ def test_the_virtual_vehicle_moves_with_the_clock_the_plans_are_stamped_with(lem
     mpc.reset(pose, s_guess=0.0)
     untimed = mpc.solve(pose, 0.05)
     assert mpc.solve(pose, 0.05).s == pytest.approx(untimed.s + untimed.s_dot[0] * 0.05, abs=1e-12)
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_the_leaders_path_window_is_the_paths_own_numbers(lemniscate, closed):
+    """The C call that gives the leader its errors and the curvature's fit (one a cycle) agrees
+    with the path's numpy evaluation: eq. 2's errors at s, and the fit of k at its nodes over the
+    horizon's reach, around a closed path and beyond both ends of an open one (straight on)."""
+    from robot_agent.geometry import Path
+    from robot_agent.geometry.angles import wrap_angle
+
+    path = lemniscate if closed else Path.from_waypoints([(0.0, 0.0), (2.0, 0.5), (4.0, -0.5), (6.0, 0.0)], False)
+    mpc = LeaderMPC(path, settings(horizon=20))
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        s = float(rng.uniform(-3.0, path.length + 3.0))
+        pose = (float(rng.uniform(-3.0, 7.0)), float(rng.uniform(-2.0, 2.0)), float(rng.uniform(-4.0, 4.0)))
+        dt = float(rng.uniform(0.01, 0.1))
+        errors, reach, coefficients, frame = mpc._path_parameters(pose, s, dt)
+        at = path.frame(s)
+        c, sn = math.cos(float(at.theta)), math.sin(float(at.theta))
+        dx, dy = pose[0] - float(at.x), pose[1] - float(at.y)
+        expected = (c * dx + sn * dy, -sn * dx + c * dy, wrap_angle(pose[2] - float(at.theta)))
+        np.testing.assert_allclose(errors, expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(frame, (at.x, at.y, at.theta, at.kappa), rtol=0, atol=1e-12)
+        assert reach == pytest.approx(mpc.settings.limits.max_path_rate * 20 * dt)
+        fit = mpc._fit @ path.curvature(s + reach * mpc._fit_nodes)
+        np.testing.assert_allclose(coefficients, fit, rtol=0, atol=1e-10)
+
+
+def test_the_bounds_are_the_limits_of_each_step_and_of_the_first_from_the_last_control():
+    """lba ≤ A z ≤ uba, per step: wheel speeds and the speed polygon within their static limits,
+    and the wheel steps within ±a_max δ, the first from the wheels' speeds of the last control."""
+    from robot_agent.control.limits import ControlConstraints
+
+    limits = settings().limits
+    constraints = ControlConstraints(limits, KINEMATICS.wheel_rows, 5, 4)
+    wheels, per_step = len(constraints.wheel), constraints.rows_per_step
+    for dt, last in [(0.05, (0.1, -0.2, 0.3)), (0.021, (0.0, 0.0, 0.0)), (0.08, (-0.3, 0.1, -1.0))]:
+        lower, upper = constraints.bounds(dt, np.array(last))
+        static = np.concatenate(
+            [np.full(wheels, limits.max_wheel_speed), np.full(per_step - 2 * wheels, constraints.polygon_bound)]
+        )
+        expected_upper = np.tile(np.concatenate([static, np.full(wheels, limits.max_wheel_acceleration * dt)]), 5)
+        expected_lower = -expected_upper
+        first = constraints.wheel @ np.array(last)
+        expected_upper[per_step - wheels : per_step] += first
+        expected_lower[per_step - wheels : per_step] += first
+        np.testing.assert_allclose(upper, expected_upper, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(lower, expected_lower, rtol=0, atol=1e-12)

@@ -58,9 +58,10 @@ class _Evaluated:
         self.compiled = False
 
     def __call__(self, *args: NDArray) -> list[NDArray]:
-        out = self.function(*args)
-        out = out if isinstance(out, tuple) else (out,)
-        return [np.asarray(value) for value in out]
+        """Evaluate on arguments as :meth:`_Native.__call__` takes them (its shape or its size)."""
+        shapes = [self.function.size_in(i) for i in range(len(args))]
+        out = self.function(*(np.reshape(a, shape, order="F") for a, shape in zip(args, shapes, strict=True)))
+        return [np.asarray(value) for value in (out if isinstance(out, tuple) else (out,))]
 
 
 class _Native:
@@ -77,6 +78,7 @@ class _Native:
         getattr(self._library, f"{name}_work")(*(ctypes.byref(size) for size in sizes))
         n_arg, n_res, n_iw, n_w = (size.value for size in sizes)
         self._inputs = [np.zeros(function.sparsity_in(i).shape, order="F") for i in range(function.n_in())]
+        self._flat_inputs = [buffer.reshape(-1, order="F") for buffer in self._inputs]  # views (column-major)
         self._outputs = [np.zeros(function.sparsity_out(i).shape, order="F") for i in range(function.n_out())]
         self._arg = (_DOUBLE_P * max(n_arg, 1))(*(a.ctypes.data_as(_DOUBLE_P) for a in self._inputs))
         self._res = (_DOUBLE_P * max(n_res, 1))(*(r.ctypes.data_as(_DOUBLE_P) for r in self._outputs))
@@ -86,9 +88,20 @@ class _Native:
         self._w_p = self._w.ctypes.data_as(_DOUBLE_P)
 
     def __call__(self, *args: NDArray) -> list[NDArray]:
-        """Evaluate; the returned arrays are reused by the next call (copy what you keep)."""
-        for buffer, value in zip(self._inputs, args, strict=True):
-            buffer[...] = np.reshape(value, buffer.shape, order="F")
+        """Evaluate; the returned arrays are reused by the next call (copy what you keep).
+
+        Each argument is an array of its input's shape, or of its size, read in column-major
+        order (a vector for an n × 1 input, z for an n_u × N one); an array of the input's shape
+        is copied as it is, a vector into the buffer's flat view (one copy each: the loop calls
+        these once a cycle, where every numpy call counts)."""
+        for buffer, flat, value in zip(self._inputs, self._flat_inputs, args, strict=True):
+            shape = getattr(value, "shape", None)
+            if shape == buffer.shape:
+                buffer[...] = value
+            elif shape is not None and len(shape) == 1 and shape[0] == flat.shape[0]:
+                flat[...] = value
+            else:
+                buffer[...] = np.reshape(value, buffer.shape, order="F")
         if self._entry(self._arg, self._res, self._iw_p, self._w_p, 0) != 0:
             raise RuntimeError(f"{self.function.name()}: evaluation failed")
         return self._outputs

@@ -47,8 +47,7 @@ from robot_agent.control.models import path_following, rk4
 from robot_agent.control.mpc import ModelPredictiveController, Solution
 from robot_agent.control.settings import MPCSettings
 from robot_agent.control.terminal import leader_terminal_control
-from robot_agent.geometry import Path
-from robot_agent.geometry.angles import wrap_angle
+from robot_agent.geometry import Path, _kernels
 from robot_agent.geometry.planned_arc import planned_arc
 
 _CURVATURE_DEGREE = 12
@@ -73,11 +72,14 @@ class LeaderSolution(Solution):
         s: the virtual vehicle's cumulative arc length s_k at the start of this step [m].
         s_dot: the optimal ṡ sequence ṡ_k|k … ṡ_k+N-1|k [m/s], one per step of length ``dt``.
         path_s: predicted s at each step, shape (N + 1,) [m].
+        frame: the path at s, (x, y, θ_r, k) [m, m, rad, 1/m]: the virtual vehicle's point and
+            heading, in whose frame ``errors`` are taken.
     """
 
     s: float
     s_dot: NDArray
     path_s: NDArray
+    frame: tuple[float, float, float, float]
 
 
 class LeaderMPC(ModelPredictiveController):
@@ -95,11 +97,9 @@ class LeaderMPC(ModelPredictiveController):
         degree = _CURVATURE_DEGREE
         nodes = np.cos(np.pi * (np.arange(degree + 1) + 0.5) / (degree + 1))  # Chebyshev points
         self._fit_nodes = (nodes + 1.0) / 2.0  # fractions of the reachable arc
-        self._fit = np.linalg.pinv(np.polynomial.chebyshev.chebvander(nodes, degree))
-        # k(s) on a 1 mm table: linear interpolation is within 1e-6 1/m and costs microseconds.
-        margin = 0.0 if path.closed else 10.0
-        self._table_s = np.arange(-margin, path.length + margin + 1e-3, 1e-3)
-        self._table_k = np.ascontiguousarray(path.curvature(self._table_s))  # np.interp copies anything else
+        self._fit = np.ascontiguousarray(np.linalg.pinv(np.polynomial.chebyshev.chebvander(nodes, degree)))
+        self._tables = path.tables()
+        self._coefficients = np.zeros(degree + 1)  # the fit's, written by each solve
 
         def kappa(sigma, q):
             """k at arc length s_k + σ from the Chebyshev coefficients in q."""
@@ -123,26 +123,29 @@ class LeaderMPC(ModelPredictiveController):
 
         n_parameters = _COEFFICIENTS + degree + 1
         super().__init__(settings, 4, 4, n_parameters, step, stage_residual, terminal_residual, "leader")
+        # Step k's parameters in row k, the same in every row; the transpose is the (n_q, N) the
+        # SQP takes. Written in place by each solve (two numpy calls where a tile took five).
+        self._parameters = np.zeros((settings.horizon, n_parameters))
         # The virtual vehicle: s at the last solve (or reset), the ṡ sequence it planned (ṡ_k|k
         # first, the one applied), its δ_k, and the solve's time (None: untimed, or a reset); s
         # itself is derived from these.
         self._vehicle: tuple[float, tuple[float, ...], float, float | None] | None = None
 
     def _path_parameters(self, pose: tuple[float, float, float], s_now: float, dt: float):
-        """(errors x_e, y_e, θ_e at s_now, reachable arc [m], Chebyshev coefficients of k over it).
+        """(errors (x_e, y_e, θ_e) at s_now [m, m, rad], reachable arc [m], Chebyshev
+        coefficients of k over it (a buffer, rewritten by the next call), the path at s_now
+        (x, y, θ_r, k)).
 
-        One evaluation of the path: the virtual vehicle's point and the fit nodes together.
+        One C call (robot_agent/geometry/_kernels.c): the virtual vehicle's point and k at the
+        fit's nodes, from the path's own quintics (what :meth:`Path.frame` evaluates).
         """
         reach = max(self.settings.limits.max_path_rate * self.settings.horizon * dt, 1e-3)
-        x, y, theta, kappa = self.path.frame_at(s_now)
-        dx, dy = pose[0] - x, pose[1] - y
-        c, s = math.cos(theta), math.sin(theta)
-        errors = np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(pose[2] - theta)])
-        samples = s_now + reach * self._fit_nodes
-        if self.path.closed:
-            samples = np.mod(samples, self.path.length)
-        curvature = np.interp(samples, self._table_s, self._table_k)
-        return errors, reach, self._fit @ curvature, kappa
+        t = self._tables
+        x_e, y_e, theta_e, *frame = _kernels.path_window(
+            pose[0], pose[1], pose[2], s_now, reach, self._fit_nodes, self._fit,
+            t.nodes, t.spans, t.coefficients, t.length, t.closed, t.start, t.end, self._coefficients,
+        )  # fmt: skip
+        return (x_e, y_e, theta_e), reach, self._coefficients, tuple(frame)
 
     # -- virtual vehicle ----------------------------------------------------------------------
     @property
@@ -183,7 +186,7 @@ class LeaderMPC(ModelPredictiveController):
 
     def errors(self, pose: tuple[float, float, float]) -> NDArray:
         """(x_e, y_e, θ_e) of ``pose`` in the path frame at the virtual vehicle [m, m, rad]."""
-        return self._path_parameters(pose, self.s, 0.05)[0]
+        return np.array(self._path_parameters(pose, self.s, 0.05)[0])
 
     # -- the cycle ----------------------------------------------------------------------------
     def solve(
@@ -205,19 +208,21 @@ class LeaderMPC(ModelPredictiveController):
         if now is not None and not math.isfinite(now):
             raise ValueError(f"the time of the solve must be a finite number of seconds, got {now}")
         s_now = self._s_at(now)
-        error, reach, coefficients, kappa_now = self._path_parameters(pose, s_now, dt)
-        parameters = np.concatenate([[dt, u_o, reach], coefficients])
+        error, reach, coefficients, frame = self._path_parameters(pose, s_now, dt)
+        parameters = self._parameters
+        parameters[:, _COEFFICIENTS:] = coefficients
+        parameters[:, :_COEFFICIENTS] = (dt, u_o, reach)
         x0 = np.array([*error, 0.0])
 
         def terminal() -> NDArray:
-            return leader_terminal_control(error, kappa_now, self.settings.terminal, u_o)
+            return leader_terminal_control(error, frame[3], self.settings.terminal, u_o)
 
-        plan, states, stats = self._optimize(x0, np.tile(parameters[:, None], (1, self.settings.horizon)), dt, terminal)
+        plan, states, stats = self._optimize(x0, parameters.T, dt, terminal)
         # The QP meets 0 ≤ ṡ ≤ max within its tolerance (1e-9): at a standstill of the virtual
         # vehicle that is ṡ = -1e-10, which would make s run backwards and the plan invalid.
         s_dot = np.clip(plan[:, 3], 0.0, self.settings.limits.max_path_rate)
         path_s = s_now + states[:, 3]
-        self._vehicle = (s_now, tuple(float(v) for v in s_dot), dt, now)
+        self._vehicle = (s_now, tuple(s_dot.tolist()), dt, now)
         return LeaderSolution(
             command=plan[0, :3].copy(),
             controls=plan,
@@ -227,6 +232,7 @@ class LeaderMPC(ModelPredictiveController):
             s=s_now,
             s_dot=s_dot,
             path_s=path_s,
+            frame=frame,
         )
 
     def predicted_poses(self, solution: LeaderSolution) -> NDArray:

@@ -77,18 +77,27 @@ class ControlConstraints:
             lower.append(0.0)
         self.lbx = np.tile(lower, n)
         self.ubx = np.tile(upper, n)
+        # (lba; uba) is affine in (δ, c_{-1}): M (1, δ, u, v, ω) with M of finite numbers, so
+        # that the bounds are one product a cycle (each numpy call costs tens of µs after the
+        # loop's sleep).
+        wheels = len(self.wheel)
+        wheel_steps = np.zeros(len(self._upper_template))
+        wheel_steps.reshape(-1, self.rows_per_step)[:, -wheels:] = limits.max_wheel_acceleration
+        first = np.zeros((len(wheel_steps), 3))
+        first[self.rows_per_step - wheels : self.rows_per_step] = self.wheel  # c_{-1} through eq. 7
+        self._bounds_map = np.vstack(
+            [
+                np.column_stack([-self._upper_template, -wheel_steps, first]),
+                np.column_stack([self._upper_template, wheel_steps, first]),
+            ]
+        )
 
     def bounds(self, dt: float, last_control: NDArray) -> tuple[NDArray, NDArray]:
-        """(lba, uba) for step length ``dt`` [s] after applying ``last_control`` (u, v, ω)."""
-        upper = self._upper_template.copy()
-        wheels = len(self.wheel)
-        upper.reshape(-1, self.rows_per_step)[:, -wheels:] = self.limits.max_wheel_acceleration * dt  # the wheel steps
-        lower = -upper
-        first_accel = slice(self.rows_per_step - wheels, self.rows_per_step)
-        last_wheels = self.wheel @ np.asarray(last_control, dtype=float)[:3]
-        upper[first_accel] += last_wheels
-        lower[first_accel] += last_wheels
-        return lower, upper
+        """(lba, uba) for step length ``dt`` [s] after applying ``last_control`` (u, v, ω): the
+        wheel steps within ±a_max δ, the first from the wheels' speeds of ``last_control``."""
+        both = self._bounds_map @ (1.0, dt, float(last_control[0]), float(last_control[1]), float(last_control[2]))
+        rows = len(self._upper_template)
+        return both[:rows], both[rows:]
 
     def violation(self, z: NDArray, lower: NDArray, upper: NDArray) -> float:
         """Largest constraint violation of the flattened controls ``z`` (0 when feasible).

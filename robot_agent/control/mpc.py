@@ -146,7 +146,8 @@ class ModelPredictiveController:
         guess = shifted if shifted is not None else np.tile(terminal_command(), n)
         lower, upper = self.constraints.bounds(dt, self.last_control)
         result = None
-        if np.isfinite(x0).all() and np.isfinite(parameters).all() and np.isfinite(guess).all():
+        # A NaN or an infinity anywhere makes the sum so (three numpy calls where six were).
+        if math.isfinite(float(x0.sum()) + float(parameters.sum()) + float(guess.sum())):
             result = self.sqp.solve(
                 x0,
                 parameters,

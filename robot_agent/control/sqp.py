@@ -101,16 +101,24 @@ class QPStep:
         step: Δ (N n_u).
         rows: [I; A] Δ, the change of the constrained values [z; A z] for the whole step (a
             buffer as ``path``).
+        inside: z itself meets every bound and row (within the tolerance).
+        largest: max |Δ|.
+        violation: the largest constraint violation at z (0 when feasible).
         trial_states: the states x_0 … x_N at z + Δ, shape (N + 1, n_x), when computed with Δ.
         trial_cost: the cost at z + Δ (nan when not computed).
+        trial_violation: the largest constraint violation at z + Δ (nan when not computed).
     """
 
     path: NDArray
     cost: float
     step: NDArray
     rows: NDArray
+    inside: bool
+    largest: float
+    violation: float
     trial_states: NDArray | None = None
     trial_cost: float = float("nan")
+    trial_violation: float = float("nan")
 
 
 class CondensedSQP:
@@ -218,13 +226,13 @@ class CondensedSQP:
     # -- evaluation ---------------------------------------------------------------------------
     def rollout(self, x0: NDArray, z: NDArray, q: NDArray) -> tuple[NDArray, float]:
         """(states (N + 1, n_x), cost) of the controls ``z`` from ``x0``; q has shape (n_q, N)."""
-        states, cost = self._rollout(x0, np.reshape(z, (self.horizon, self.nu)).T, q)
+        states, cost = self._rollout(x0, z, q)  # z read column-major: c_0, c_1, … as columns
         return _with_start(x0, states), float(cost[0, 0])
 
     def _gauss_newton(self, x0: NDArray, z: NDArray, q: NDArray) -> tuple[NDArray, NDArray, NDArray, float]:
         """(H, g, states x_1 … x_N as columns (n_x × N, reused by the next call), cost) at z."""
         n, nr = self.horizon, self.n_r
-        states, packed, r_terminal, jac_terminal = self._linearize(x0, np.reshape(z, (n, self.nu)).T, q)
+        states, packed, r_terminal, jac_terminal = self._linearize(x0, z, q)
         if packed is not self._viewed:  # the compiled function reuses its output buffers: views last
             # packed is column-major: step k's column is r_k, then vec(rows_k), rows_k transposed
             self._packed_rows = packed[nr:].T.reshape(n, self.n_z, nr).transpose(0, 2, 1)
@@ -254,20 +262,29 @@ class CondensedSQP:
         """The step: :func:`solve_qp` with this problem's rows A and iteration bound."""
         return solve_qp(h, g, self._a, lower, upper, self.qp_iterations)
 
-    def qp_step(self, x0: NDArray, z: NDArray, q: NDArray, below: NDArray, above: NDArray) -> QPStep:
-        """The Gauss-Newton QP at z and its step Δ, ``below ≤ [I; A] Δ ≤ above``.
+    def qp_step(self, x0: NDArray, z: NDArray, q: NDArray, low: NDArray, high: NDArray) -> QPStep:
+        """The Gauss-Newton QP at z and its step Δ, for ``low ≤ [I; A] (z + Δ) ≤ high``.
 
         The free step of the Riccati recursion when it meets the bounds (with its rollout);
-        otherwise the condensed QP, solved by DAQP. Raises :class:`QPFailure` when that fails."""
-        controls = np.reshape(z, (self.horizon, self.nu)).T
-        path, cost, free, trial_path, trial_cost, check, rows = self._free_step(x0, controls, q, below, above)
-        if check[0, 0] <= _PRIMAL_TOLERANCE and math.isfinite(check[1, 0]):  # met, and no NaN in Δ
-            step = free.ravel(order="F")  # (n_u × N) column-major: c_0, c_1, … as z
+        otherwise the condensed QP, solved by DAQP. Raises :class:`QPFailure` when that fails.
+        One compiled call either way (the loop runs this once a cycle, after a sleep, where each
+        numpy call costs tens of microseconds): the free step, its rollout, and the figures the
+        solve decides on, as one vector."""
+        path, free, trial_path, rows, below, above, figures = self._free_step(x0, z, q, low, high)
+        cost, trial_cost, check, total, most_below, least_above, largest = figures[:, 0].tolist()
+        inside = most_below <= _PRIMAL_TOLERANCE and least_above >= -_PRIMAL_TOLERANCE
+        violation = max(0.0, most_below, -least_above)
+        if check <= _PRIMAL_TOLERANCE and math.isfinite(total):  # met, and no NaN in Δ
             trial_states = _with_start(x0, trial_path)
-            return QPStep(path, float(cost[0, 0]), step.copy(), rows.ravel(), trial_states, float(trial_cost[0, 0]))
+            step = free[:, 0].copy()
+            return QPStep(
+                path, cost, step, rows[:, 0], inside, largest, violation, trial_states, trial_cost, max(0.0, check)
+            )
+        below, above = below[:, 0].copy(), above[:, 0].copy()  # the buffers; the condensed QP calls again
         h, g, path, cost = self._gauss_newton(x0, z, q)
         step = self.solve_qp(h, g, below, above)
-        return QPStep(path, cost, step, np.concatenate([step, self._a @ step]))
+        largest = float(np.abs(step).max())
+        return QPStep(path, cost, step, np.concatenate([step, self._a @ step]), inside, largest, violation)
 
     # -- the solve ----------------------------------------------------------------------------
     def solve(
@@ -288,46 +305,47 @@ class CondensedSQP:
         z = np.array(z0, dtype=float)
         low = np.concatenate([lbx, lower])
         high = np.concatenate([ubx, upper])
-        values = np.concatenate([z, self._a @ z])  # [I; A] z, kept for the z of the moment
         states = np.full((self.horizon + 1, self.nx), np.nan)
-        cost = float("nan")
+        cost = violation = float("nan")  # the violation at z, nan while not known
         converged = False
         iterations = 0
         for iterations in range(1, max_iterations + 1):
-            # the step's bounds: lower - [I; A] z ≤ [I; A] Δ ≤ upper - [I; A] z
-            below, above = low - values, high - values
-            inside = bool(below.max() <= _PRIMAL_TOLERANCE and above.min() >= -_PRIMAL_TOLERANCE)
             try:
-                linear = self.qp_step(x0, z, q, below, above)
+                linear = self.qp_step(x0, z, q, low, high)
             except QPFailure:  # z, with the states and cost known of it (none at the start)
-                return SQPResult(z, states, cost, iterations, False, False, _violation(values, low, high))
+                return SQPResult(z, states, cost, iterations, False, False, self.violation(z, low, high))
             step, path, cost = linear.step, linear.path, linear.cost
-            if not np.isfinite(step).all():
-                violation = _violation(values, low, high)
-                return SQPResult(z, _with_start(x0, path), cost, iterations, False, False, violation)
+            if not math.isfinite(step.sum()):  # a NaN or an infinity in Δ
+                return SQPResult(z, _with_start(x0, path), cost, iterations, False, False, linear.violation)
             alpha = 1.0
             trial = z + step
+            violation = linear.trial_violation
             if linear.trial_states is not None:
                 trial_states, trial_cost = linear.trial_states, linear.trial_cost
             else:
                 trial_states, trial_cost = self.rollout(x0, trial, q)
-            if inside:
+            if linear.inside:
                 while trial_cost > cost and alpha > _MIN_STEP:
                     alpha *= 0.5
                     trial = z + alpha * step
                     trial_states, trial_cost = self.rollout(x0, trial, q)
+                    violation = float("nan")
                 if trial_cost > cost:  # no descent along the Gauss-Newton direction: stationary
                     converged = True  # z, its states and its cost stay those of the linearization
-                    states = _with_start(x0, path)
+                    states, violation = _with_start(x0, path), linear.violation
                     break
             z, states, cost = trial, trial_states, trial_cost
-            values = values + alpha * linear.rows  # [I; A] z of the new z
-            if alpha * float(np.abs(step).max()) < tolerance:
+            if alpha * linear.largest < tolerance:
                 converged = True
                 break
-        ok = bool(np.isfinite(z).all() and np.isfinite(states).all() and np.isfinite(cost))
-        violation = _violation(values, low, high)
+        ok = math.isfinite(float(z.sum()) + float(states.sum()) + cost)  # NaN or inf anywhere: not ok
+        if not math.isfinite(violation):
+            violation = self.violation(z, low, high)
         return SQPResult(z, states, cost, iterations, converged, ok, violation)
+
+    def violation(self, z: NDArray, low: NDArray, high: NDArray) -> float:
+        """The largest amount by which [I; A] z leaves [low, high] (0 when inside)."""
+        return _violation(np.concatenate([z, self._a @ z]), low, high)
 
 
 def _cholesky_solve(matrix, rhs):
@@ -355,10 +373,11 @@ def _riccati_function(
     R^x_k, R^c_k)), its stage function (x, c, q) → (x_next, ‖r_k‖²) and terminal function
     x → (r_T, ∂r_T/∂x), and the rows A:
 
-    (x_0, controls (n_u × N), q (n_q × N), below, above) → (x_1 … x_N at z as columns, cost at
-    z, the unconstrained Gauss-Newton step Δ (n_u × N), x_1 … x_N at z + Δ, cost at z + Δ,
-    (the largest amount by which [I; A] Δ leaves [below, above], Σ Δ), [I; A] Δ). The second
-    entry of the check is NaN when Δ has a NaN (the first is not: C's fmax drops NaN).
+    (x_0, z (N n_u), q (n_q × N), low, high) → (x_1 … x_N at z as columns, the unconstrained
+    Gauss-Newton step Δ (N n_u), x_1 … x_N at z + Δ, [I; A] Δ, the step's bounds below = low -
+    [I; A] z and above = high - [I; A] z, figures), the figures being (cost at z, cost at z + Δ,
+    the largest amount by which [I; A] Δ leaves [below, above], Σ Δ, max below, min above,
+    max |Δ|). Σ Δ is NaN when Δ has a NaN (the largest amount is not: C's fmax drops NaN).
 
     With A_k, B_k, R^x_k, R^c_k the derivatives of x_{k+1} and r_k by x_k and c_k, and R^T that of
     r_T, the linearized problem
@@ -414,10 +433,14 @@ def _riccati_function(
     )
 
     x0 = casadi.MX.sym("x0", nx)
-    controls = casadi.MX.sym("controls", nu, n)
+    z = casadi.MX.sym("z", n * nu)
+    controls = casadi.reshape(z, nu, n)  # column-major: c_0, c_1, … as columns
     params = casadi.MX.sym("q", q.size1(), n)
     n_rows = n * nu + constraint_matrix.shape[0]
-    below, above = casadi.MX.sym("below", n_rows), casadi.MX.sym("above", n_rows)
+    rows_matrix = casadi.sparsify(casadi.DM(constraint_matrix))
+    low, high = casadi.MX.sym("low", n_rows), casadi.MX.sym("high", n_rows)
+    values = casadi.vertcat(z, casadi.mtimes(rows_matrix, z))  # [I; A] z
+    below, above = low - values, high - values  # below ≤ [I; A] Δ ≤ above
     path, linearization = forward.mapaccum(n)(x0, controls, params)
     r_t, jac_t = terminal(path[:, -1])
     cost = casadi.sumsqr(linearization[:nr, :]) + casadi.sumsqr(r_t)
@@ -432,10 +455,18 @@ def _riccati_function(
     r_t_trial, _ = terminal(trial_path[:, -1])
     trial_total = casadi.sum2(steps[nu, :]) + casadi.sumsqr(r_t_trial)
     step = casadi.vec(steps[:nu, :])
-    values = casadi.vertcat(step, casadi.mtimes(casadi.sparsify(casadi.DM(constraint_matrix)), step))
-    check = casadi.vertcat(casadi.mmax(casadi.vertcat(below - values, values - above)), casadi.sum1(step))
-    outputs = [path, cost, steps[:nu, :], trial_path, trial_total, check, values]
-    inputs = [x0, controls, params, below, above]
+    moved = casadi.vertcat(step, casadi.mtimes(rows_matrix, step))  # [I; A] Δ
+    figures = casadi.vertcat(
+        cost,
+        trial_total,
+        casadi.mmax(casadi.vertcat(below - moved, moved - above)),
+        casadi.sum1(step),
+        casadi.mmax(below),
+        casadi.mmin(above),
+        casadi.mmax(casadi.fabs(step)),
+    )
+    outputs = [path, step, trial_path, moved, below, above, figures]
+    inputs = [x0, z, params, low, high]
     return casadi.Function(f"{name}_free_step", inputs, [casadi.densify(o) for o in outputs])
 
 

@@ -186,7 +186,7 @@ class LeaderRole:
         desired = self.speed.toward(self.config.control.desired_speed * pace.scale, dt)
         solution = self.controller.solve(pose, dt, desired_speed=desired, now=now)
         # The virtual vehicle: the point p(s) with the path's heading, which eq. 2's errors are taken in.
-        x, y, theta, kappa = self.fleet.path.frame_at(solution.s)
+        x, y, theta, kappa = solution.frame
         self.reference = (x, y, theta)
         self.reference_velocity = (float(solution.s_dot[0]), kappa * float(solution.s_dot[0]))
         if self.progress is not None and self.progress.due():  # the watch is asked only then
@@ -201,7 +201,7 @@ class LeaderRole:
         self._plans.put(
             stamp=now,
             s=solution.s,
-            s_dot=[float(v) for v in solution.s_dot],
+            s_dot=solution.s_dot.tolist(),  # Python floats, one call (not one a step)
             dt=dt,
             pose=tuple(float(v) for v in pose),
             formation_version=self.fleet.formation.version,

@@ -1,8 +1,10 @@
 /* A follower's reference over its horizon in C: the leader's virtual vehicle C along the newest
  * plan (robot_agent/formation/reference.py, leader_motion), and the follower's offsets, path
- * frame and eqs. 4-5 at C's arc lengths (robot_agent/geometry/follower_reference.py). Each
- * replaces some sixty numpy calls a control cycle, which after the loop's sleep cost 0.8 ms where
- * their arithmetic is microseconds (docs/performance.md). The Python modules own the meaning and
+ * frame and eqs. 4-5 at C's arc lengths (robot_agent/geometry/follower_reference.py); and the
+ * leader's view of the path at its own virtual vehicle (robot_agent/control/leader.py: the
+ * pose's errors and the curvature's fit over the horizon's reach). Each replaces some sixty
+ * (the leader's, a dozen) numpy calls a control cycle, which after the loop's sleep cost 0.8 ms
+ * (0.2 ms) where their arithmetic is microseconds (docs/performance.md). The Python modules own the meaning and
  * the checks, and hold the same arithmetic in numpy (a test compares the two on random cases);
  * these functions take contiguous float64 buffers of the sizes their docstrings give, check the
  * sizes, and raise ValueError on a mismatch. No numpy C API: the buffer protocol only. */
@@ -250,14 +252,78 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(path_window_doc,
+"path_window(x, y, theta, s, reach, fractions, fit, nodes, spans, coefficients, length, closed,\n"
+"            start, end, out)\n\n"
+"The leader's view of the path at its virtual vehicle (robot_agent/control/leader.py): the\n"
+"pose (x, y, theta) [m, m, rad] in the path frame at arc length s [m], and the curvature\n"
+"k [1/m] over the arc [s, s + reach] fitted by a polynomial. fractions (float64, m) are the fit's\n"
+"nodes as fractions of reach, fit (float64, d × m, row-major) the matrix from k at those nodes\n"
+"to the d coefficients, written to out (float64, d). The path as follower_reference takes it.\n"
+"Returns (x_e, y_e, θ_e, x_r, y_r, θ_r, k_r): the errors (eq. 2) [m, m, rad] and the path's\n"
+"point, heading and curvature at s.");
+
+static PyObject *path_window(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer fractions, fit, nodes, spans, coefficients, start, end, out;
+    double x, y, theta, s, reach, length;
+    int closed;
+    if (!PyArg_ParseTuple(args, "dddddy*y*y*y*y*dpy*y*w*", &x, &y, &theta, &s, &reach, &fractions, &fit, &nodes,
+                          &spans, &coefficients, &length, &closed, &start, &end, &out))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t d = (Py_ssize_t)sizeof(double);
+    Py_ssize_t m = fractions.len / d, count = out.len / d, segments = spans.len / d;
+    if (check_size(&fit, count * m * d, "fit") || check_size(&nodes, (segments + 1) * d, "nodes") ||
+        check_size(&coefficients, segments * 30 * d, "coefficients") || check_size(&start, 3 * d, "start") ||
+        check_size(&end, 3 * d, "end"))
+        goto done;
+    if (segments < 1 || m < 1) {
+        PyErr_SetString(PyExc_ValueError, "a path of at least one segment, and at least one node");
+        goto done;
+    }
+    struct path_tables path = {nodes.buf, spans.buf, coefficients.buf, segments, length, closed, {0}, {0}};
+    for (int k = 0; k < 3; k++) {
+        path.start[k] = ((const double *)start.buf)[k];
+        path.end[k] = ((const double *)end.buf)[k];
+    }
+    double frame[5];
+    path_at(&path, s, frame);
+    double c = cos(frame[2]), sn = sin(frame[2]), dx = x - frame[0], dy = y - frame[1];
+    const double *f = fractions.buf, *matrix = fit.buf;
+    double *o = out.buf;
+    for (Py_ssize_t j = 0; j < count; j++)
+        o[j] = 0.0;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        double sample[5];
+        path_at(&path, s + reach * f[i], sample);
+        for (Py_ssize_t j = 0; j < count; j++)
+            o[j] += matrix[j * m + i] * sample[3];
+    }
+    result = Py_BuildValue("(ddddddd)", c * dx + sn * dy, -sn * dx + c * dy, wrap_angle(theta - frame[2]), frame[0],
+                           frame[1], frame[2], frame[3]);
+done:
+    PyBuffer_Release(&fractions);
+    PyBuffer_Release(&fit);
+    PyBuffer_Release(&nodes);
+    PyBuffer_Release(&spans);
+    PyBuffer_Release(&coefficients);
+    PyBuffer_Release(&start);
+    PyBuffer_Release(&end);
+    PyBuffer_Release(&out);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"leader_motion", leader_motion, METH_VARARGS, leader_motion_doc},
     {"follower_reference", follower_reference, METH_VARARGS, follower_reference_doc},
+    {"path_window", path_window, METH_VARARGS, path_window_doc},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_kernels", "A follower's reference in C (robot_agent/geometry/_kernels.c).", -1, methods,
+    PyModuleDef_HEAD_INIT, "_kernels", "A follower's reference and the leader's path window in C (robot_agent/geometry/_kernels.c).", -1, methods,
     NULL, NULL, NULL, NULL,
 };
 

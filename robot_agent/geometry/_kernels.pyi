@@ -30,3 +30,21 @@ def follower_reference(
     out: NDArray,
     /,
 ) -> bool: ...
+def path_window(
+    x: float,
+    y: float,
+    theta: float,
+    s: float,
+    reach: float,
+    fractions: NDArray,
+    fit: NDArray,
+    nodes: NDArray,
+    spans: NDArray,
+    coefficients: NDArray,
+    length: float,
+    closed: bool,
+    start: NDArray,
+    end: NDArray,
+    out: NDArray,
+    /,
+) -> tuple[float, float, float, float, float, float, float]: ...
