@@ -132,3 +132,17 @@ def test_ruff_is_clean():
         timeout=120,
     )
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_every_step_bench_loop_steps_times_is_a_method_of_the_code():
+    """bench/loop_steps.py names the loop's methods by string: a renamed one must show here, not
+    as a bench that stops at its first run."""
+    import importlib
+
+    sys.path.insert(0, str(ROOT / "bench"))  # for its `import _paths`, which takes it off again
+    from bench.loop_steps import STEPS
+
+    for step in STEPS:
+        module, _, qualified = step.partition(":")
+        owner, _, method = qualified.rpartition(".")
+        assert callable(getattr(importlib.import_module(module), owner).__dict__.get(method)), step
