@@ -19,7 +19,10 @@ robot.
 
 References, measured in the same run before the agent starts: the NMPC's solve and a frame's
 work done back to back by ``bench/nmpc.py`` and ``bench/localization.py``; the agent's own
-figures of the two give ``times_reference``, how many times the reference's median they take.
+figures of the two give ``times_reference``, how many times the reference's median they take,
+and ``baseline_times`` beside it is the baseline's fixed work after a sleep against the same
+back to back: how much this phase of the machine makes work cost right after a sleep (about 1
+in a fast phase), to read ``times_reference`` against.
 
 Baseline, measured in the same run before the agent starts (:mod:`tools.machine_pace`): two
 fixed pieces of work timed right after a sleep of one period, the way the loop wakes up every
@@ -46,7 +49,7 @@ from localization.lines import LineExtractor
 from robot_agent.geometry import Path as TrackPath
 from robot_agent.hardware import SIMULATED_CAMERA_THREAD
 from robot_agent.runtime.cpu_usage import CpuUsage
-from tools.machine_pace import baseline, print_rows, timing
+from tools.machine_pace import AFTER_SLEEP, BACK_TO_BACK, baseline, print_rows, timing
 from tools.scenario import load_scenario
 from tools.sim import write_configs
 
@@ -83,13 +86,18 @@ def main(argv: list[str] | None = None) -> int:
     rows = [row for row in rows if row["state"] == "running"]
     for phase in ["odometry", "localization", "nmpc", "can", "comms"]:
         results.append(timing(f"phase {phase}", [row["phases_ms"].get(phase, 0.0) / 1e3 for row in rows]))
+    # The baseline's fixed work after a sleep of δ against back to back: the machine's share.
+    pace = {row["measure"]: row["median_ms"] for row in results}
+    machine = round(pace[AFTER_SLEEP] / pace[BACK_TO_BACK], 2)
     solves = [row["solve_ms"] / 1e3 for row in rows if row["solve_ms"] > 0]
     solve = timing("NMPC solve in the agent", solves)
     solve["times_reference"] = round(solve["median_ms"] / reference[NMPC_REFERENCE]["median_ms"], 2)
+    solve["baseline_times"] = machine
     results.append(solve)
     frames = [row["phases_ms"]["frame"] / 1e3 for row in rows if "frame" in row["phases_ms"]]
     frame = timing("frame work (camera thread)", frames, frames=len(frames))
     frame["times_reference"] = round(frame["median_ms"] / reference[FRAME_REFERENCE]["median_ms"], 2)
+    frame["baseline_times"] = machine
     results.append(frame)
     results.append(
         timing(
