@@ -55,8 +55,13 @@ class CopyingVirtualBus(VirtualBus):
     ``can.Bus(interface="virtual")`` on the same name sees its frames and it theirs."""
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.send_at(msg, msg.timestamp if self.preserve_timestamps else time.time(), timeout)
+
+    def send_at(self, msg: can.Message, timestamp: float, timeout: float | None = None) -> None:
+        """:meth:`send` with the frame's instant on the bus given (wall clock [s], as python-can
+        stamps frames): for a simulated device whose answer its thread sends late, but which on
+        a real bus would be there at once (drivers.sim: a TxPDO at the instant of its sample)."""
         self._check_if_open()
-        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         all_sent = True
         for bus_queue in self.channel:
             if bus_queue is self.queue and not self.receive_own_messages:

@@ -417,6 +417,40 @@ def test_a_sync_handled_late_still_samples_the_motor_at_the_sync(buses, master, 
         drives.close()
 
 
+@pytest.mark.parametrize("bus_spec", ["virtual"], indirect=True)  # SocketCAN's kernel stamps every frame itself
+def test_a_sync_handled_late_is_answered_at_the_instant_of_its_sample(buses, master, drive_model):
+    """A real drive answers a SYNC within a fraction of a millisecond, so on a real bus a TxPDO's
+    timestamp is the instant of the position it reports, and the host times positions by their
+    frames (drivers/velocity_check.py). The simulation samples the motor at the SYNC however
+    late its thread handles it (the test above): its answer must carry that instant too. It
+    once carried the late handling's: on a machine whose cores all the robots of ``omni-sim
+    --scenario twenty`` saturate, positions 30-150 ms older than their frames made a steadily
+    turning wheel's encoder seem three times slower than its speed, and the host quick-stopped
+    the robot for a wrong velocity unit it did not have."""
+    drive_bus, _ = buses
+    drives = one_drive(drive_bus, drive_model, clock_period=10.0)  # no clock step past the SYNC (the test above)
+    held = 0.03
+
+    def hold_syncs(message) -> None:
+        if message.arbitration_id == cia402.SYNC_COB_ID:
+            time.sleep(held)
+
+    try:
+        node, _ = cruising_with_position_on_sync(drives, master, drive_model)
+        drives.network.notifier.listeners.insert(0, hold_syncs)
+        for _ in range(3):
+            before = time.time()  # the SYNC's timestamp is taken between these (python-can's, at sending)
+            master.network.sync.transmit()
+            after = time.time()
+            node.tpdo[1].wait_for_reception(1.0)
+            answered = node.tpdo[1].timestamp  # the TxPDO's own frame timestamp
+            assert time.time() - after >= held  # the SYNC was handled late
+            # At the SYNC's instant, or the motors' last step just before it (FRAME_STEP_S).
+            assert before - FRAME_STEP_S - 1e-3 <= answered <= after + 1e-3, (answered - before, after - before)
+    finally:
+        drives.close()
+
+
 def test_how_the_time_is_cut_does_not_change_the_motion():
     """The motors are stepped by a clock thread, by every frame and by every read, so the gaps
     between steps are whatever those make them. Each step is the closed form of the motion (the

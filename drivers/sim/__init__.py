@@ -6,7 +6,7 @@ CiA 402 drives presenting as their EDS describes them (:mod:`drivers.sim.cia402_
 models by the robot file's backend names, :data:`MODELS`). It boots them and steps their motors up to the
 instant of every frame they receive, the instant it was on the bus (a new target acts from its
 arrival, a SYNC samples the motors as they are at the SYNC, however late this process's thread
-hands the frame over), of every
+hands the frame over, and on a virtual bus its answer is stamped at that instant), of every
 read of their true positions, and of every host heartbeat deadline, with a clock thread for the
 time between: the world does not wait for the thread that simulates it (after a stall of the
 machine, the first thread to run may be the one that reads). Each step is the motion's closed
@@ -92,7 +92,7 @@ class SimulatedDrives:
         self.battery = battery or SimulatedBattery()
         self.clock_period = clock_period
         self._rng = np.random.default_rng(seed)
-        self.network = SimulatedNetwork(bus, self._passes, self._step_for_frame)
+        self.network = SimulatedNetwork(bus, self._passes, self._step_for_frame, self._sampled_at)
         self.network.NOTIFIER_CYCLE = 0.1
         motors = _motors(motor, len(node_ids))
         self.model = model
@@ -159,6 +159,11 @@ class SimulatedDrives:
         instant = now - age if 0.0 <= age <= FRAME_AGE_LIMIT_S else now
         if instant - self._stepped_at >= FRAME_STEP_S:
             self._step_to(instant)
+
+    def _sampled_at(self) -> float:
+        """The instant the motors' state is of: their last step, on the wall clock [s] that frames
+        are stamped by (a SYNC handled late samples them as they were at the SYNC)."""
+        return time.time() - (time.monotonic() - self._stepped_at)
 
     def _step_to_now(self) -> None:
         """Step the motors from their last step to now (any thread, one at a time)."""

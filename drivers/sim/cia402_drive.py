@@ -99,16 +99,33 @@ class SimulatedNetwork(canopen.Network):
     """A canopen network whose outgoing frames pass through the node's fault injection, and
     whose every incoming frame is handled as at the instant it was on the bus:
     ``before_frame(timestamp)`` (the motors stepped up to the frame's timestamp) runs first, so
-    a new target acts from its arrival on and a SYNC samples the motors as they are at the SYNC."""
+    a new target acts from its arrival on and a SYNC samples the motors as they are at the SYNC.
+    ``sampled_at()`` is the instant (wall clock [s]) the motors' state is of: :meth:`send_sample`
+    stamps a frame that reports it (a SYNC's TxPDO) with it, where the bus lets a sender give
+    the instant (drivers.can_bus.CopyingVirtualBus.send_at; SocketCAN's kernel stamps frames at
+    sending, so in the QEMU guests a late answer still carries its lateness)."""
 
-    def __init__(self, bus: can.BusABC, gate, before_frame=lambda timestamp: None) -> None:
+    def __init__(self, bus: can.BusABC, gate, before_frame=lambda timestamp: None, sampled_at=None) -> None:
         super().__init__(bus)
         self._gate = gate
         self._before_frame = before_frame
+        self._sampled_at = sampled_at
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         if self._gate(can_id):
             super().send_message(can_id, data, remote)
+
+    def send_sample(self, can_id: int, data: bytes) -> None:
+        """A frame of the motors' state, on the bus at the instant of that state (a real drive
+        answers a SYNC at once; this thread may be handling the SYNC late)."""
+        send_at = getattr(self.bus, "send_at", None)
+        if send_at is None or self._sampled_at is None:
+            self.send_message(can_id, data)
+        elif self._gate(can_id):
+            message = can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id, data=data)
+            with self.send_lock:
+                send_at(message, self._sampled_at())
+            self.check()
 
     def notify(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self._before_frame(timestamp)
@@ -526,7 +543,7 @@ class SimulatedCia402Drive:
                 if self._sync_count % transmission:
                     continue
                 payload = b"".join(self.node.get_data(index, sub)[: bits // 8] for index, sub, bits in mapping)
-                self.network.send_message(cob_id, payload)
+                self.network.send_sample(cob_id, payload)
 
     def _synchronous_tpdos(self) -> list[tuple[int, int, list[tuple[int, int, int]]]]:
         """(CAN id, transmission type, mapping) of each valid synchronous TPDO, as the dictionary
