@@ -68,6 +68,14 @@ def references() -> list[dict]:
     return [timing(NMPC_REFERENCE, solves), {**frame, "measure": FRAME_REFERENCE}]
 
 
+def leader_arguments(folder: Path, seconds: float) -> list[str]:
+    """``omni-agent``'s arguments for a leader alone on simulated hardware for ``seconds``, with
+    omni-sim's leader file of the paper's scenario written into ``folder`` and its logs there."""
+    leader = write_configs(folder, [0], load_scenario("paper").fleet_table)[0]
+    return ["--role", "leader", "--robot", "0", "--config", str(leader), "--sim", "--duration", str(seconds),
+            "--log-dir", str(folder), "--log-level", "WARNING"]  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=20.0)
@@ -77,9 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     reference = {row["measure"]: row for row in references()}
     results += reference.values()
     with tempfile.TemporaryDirectory() as folder:
-        leader = write_configs(Path(folder), [0], load_scenario("paper").fleet_table)[0]  # omni-sim's leader file
-        command = [sys.executable, "-m", "robot_agent.cli", "--role", "leader", "--robot", "0", "--config", str(leader),
-                   "--sim", "--duration", str(args.seconds), "--log-dir", folder, "--log-level", "WARNING"]  # fmt: skip
+        command = [sys.executable, "-m", "robot_agent.cli", *leader_arguments(Path(folder), args.seconds)]
         subprocess.run(command, check=True, timeout=args.seconds + 60)
         rows = [json.loads(line) for line in (Path(folder) / "robot0.jsonl").read_text().splitlines()]
         cpu = CpuUsage.read(Path(folder) / "robot0.cpu.json")

@@ -31,9 +31,8 @@ from pathlib import Path
 
 import _paths  # noqa: F401 (first: puts the repository on sys.path, keeps bench/can.py from shadowing python-can)
 
+from bench.agent import leader_arguments
 from tools.machine_pace import baseline, print_rows
-from tools.scenario import load_scenario
-from tools.sim import write_configs
 
 STEPS = (
     "robot_agent.agent:Agent._sense",
@@ -106,11 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     restore = wrap(STEPS, totals, calls)
     try:
         with tempfile.TemporaryDirectory() as folder:
-            leader = write_configs(Path(folder), [0], load_scenario("paper").fleet_table)[0]  # omni-sim's leader file
-            command = ["--role", "leader", "--robot", "0", "--config", str(leader), "--sim",
-                       "--duration", str(args.seconds), "--log-dir", folder, "--log-level", "WARNING"]  # fmt: skip
             try:
-                code = cli.main(command)
+                code = cli.main(leader_arguments(Path(folder), args.seconds))
             except SystemExit as exit_:
                 code = exit_.code
     finally:

@@ -355,6 +355,17 @@ def cruising_with_position_on_sync(drives: SimulatedDrives, master, model: str) 
     return node, 600 / 60 * drives.nodes[1].motor.encoder_counts_per_turn
 
 
+def hold_syncs(drives: SimulatedDrives, seconds: float) -> None:
+    """Every SYNC held ``seconds`` before the drives see it: a listener ahead of theirs on their
+    bus's notifier (a busy machine's late thread)."""
+
+    def hold(message) -> None:
+        if message.arbitration_id == cia402.SYNC_COB_ID:
+            time.sleep(seconds)
+
+    drives.network.notifier.listeners.insert(0, hold)
+
+
 def test_a_sync_samples_the_motor_as_it_is_at_the_sync(buses, master, drive_model):
     """A real EPOS4 samples its position when the SYNC comes. The simulation steps its motors on
     a clock thread and at every frame it receives: with that thread at 250 ms (a stalled or
@@ -389,14 +400,9 @@ def test_a_sync_handled_late_still_samples_the_motor_at_the_sync(buses, master, 
     drive_bus, _ = buses
     drives = one_drive(drive_bus, drive_model, clock_period=10.0)
     held = 0.03
-
-    def hold_syncs(message) -> None:
-        if message.arbitration_id == cia402.SYNC_COB_ID:
-            time.sleep(held)
-
     try:
         node, counts_per_s = cruising_with_position_on_sync(drives, master, drive_model)
-        drives.network.notifier.listeners.insert(0, hold_syncs)
+        hold_syncs(drives, held)
         for _ in range(3):
             before = time.monotonic()
             master.network.sync.transmit()
@@ -430,14 +436,9 @@ def test_a_sync_handled_late_is_answered_at_the_instant_of_its_sample(buses, mas
     drive_bus, _ = buses
     drives = one_drive(drive_bus, drive_model, clock_period=10.0)  # no clock step past the SYNC (the test above)
     held = 0.03
-
-    def hold_syncs(message) -> None:
-        if message.arbitration_id == cia402.SYNC_COB_ID:
-            time.sleep(held)
-
     try:
         node, _ = cruising_with_position_on_sync(drives, master, drive_model)
-        drives.network.notifier.listeners.insert(0, hold_syncs)
+        hold_syncs(drives, held)
         for _ in range(3):
             before = time.time()  # the SYNC's timestamp is taken between these (python-can's, at sending)
             master.network.sync.transmit()

@@ -164,6 +164,28 @@ static void path_at(const struct path_tables *path, double s, double out[5])
     out[2] = wrap_angle(out[2]);
 }
 
+/* The path of the buffers (nodes, spans, coefficients, start, end) as the Python side gives
+ * them (Path.tables), their sizes checked: 0, or -1 with ValueError set. */
+static int path_of(struct path_tables *path, Py_buffer *nodes, Py_buffer *spans, Py_buffer *coefficients,
+                   double length, int closed, Py_buffer *start, Py_buffer *end)
+{
+    const Py_ssize_t d = (Py_ssize_t)sizeof(double);
+    Py_ssize_t segments = spans->len / d;
+    if (check_size(nodes, (segments + 1) * d, "nodes") || check_size(coefficients, segments * 30 * d, "coefficients") ||
+        check_size(start, 3 * d, "start") || check_size(end, 3 * d, "end"))
+        return -1;
+    if (segments < 1) {
+        PyErr_SetString(PyExc_ValueError, "a path of at least one segment");
+        return -1;
+    }
+    *path = (struct path_tables){nodes->buf, spans->buf, coefficients->buf, segments, length, closed, {0}, {0}};
+    for (int k = 0; k < 3; k++) {
+        path->start[k] = ((const double *)start->buf)[k];
+        path->end[k] = ((const double *)end->buf)[k];
+    }
+    return 0;
+}
+
 PyDoc_STRVAR(follower_reference_doc,
 "follower_reference(s_c, u_c, p_initial, p_ramps, q_initial, q_ramps, nodes, spans,\n"
 "                   coefficients, length, closed, start, end, out)\n\n"
@@ -187,19 +209,14 @@ static PyObject *follower_reference(PyObject *self, PyObject *args)
         return NULL;
     PyObject *result = NULL;
     const Py_ssize_t d = (Py_ssize_t)sizeof(double);
-    Py_ssize_t n = s_c.len / d, segments = spans.len / d;
-    if (check_size(&u_c, s_c.len, "u_c") || check_size(&nodes, (segments + 1) * d, "nodes") ||
-        check_size(&coefficients, segments * 30 * d, "coefficients") || check_size(&start, 3 * d, "start") ||
-        check_size(&end, 3 * d, "end") || check_size(&out, 9 * n * d, "out"))
+    Py_ssize_t n = s_c.len / d;
+    struct path_tables path;
+    if (check_size(&u_c, s_c.len, "u_c") || check_size(&out, 9 * n * d, "out") ||
+        path_of(&path, &nodes, &spans, &coefficients, length, closed, &start, &end))
         goto done;
-    if (segments < 1 || p_ramps.len % (4 * d) || q_ramps.len % (4 * d)) {
-        PyErr_SetString(PyExc_ValueError, "a path of at least one segment, and 4 numbers a ramp");
+    if (p_ramps.len % (4 * d) || q_ramps.len % (4 * d)) {
+        PyErr_SetString(PyExc_ValueError, "4 numbers a ramp");
         goto done;
-    }
-    struct path_tables path = {nodes.buf, spans.buf, coefficients.buf, segments, length, closed, {0}, {0}};
-    for (int k = 0; k < 3; k++) {
-        path.start[k] = ((const double *)start.buf)[k];
-        path.end[k] = ((const double *)end.buf)[k];
     }
     const double *sc = s_c.buf, *uc = u_c.buf;
     double *o = out.buf;
@@ -274,19 +291,14 @@ static PyObject *path_window(PyObject *self, PyObject *args)
         return NULL;
     PyObject *result = NULL;
     const Py_ssize_t d = (Py_ssize_t)sizeof(double);
-    Py_ssize_t m = fractions.len / d, count = out.len / d, segments = spans.len / d;
-    if (check_size(&fit, count * m * d, "fit") || check_size(&nodes, (segments + 1) * d, "nodes") ||
-        check_size(&coefficients, segments * 30 * d, "coefficients") || check_size(&start, 3 * d, "start") ||
-        check_size(&end, 3 * d, "end"))
+    Py_ssize_t m = fractions.len / d, count = out.len / d;
+    struct path_tables path;
+    if (check_size(&fit, count * m * d, "fit") ||
+        path_of(&path, &nodes, &spans, &coefficients, length, closed, &start, &end))
         goto done;
-    if (segments < 1 || m < 1) {
-        PyErr_SetString(PyExc_ValueError, "a path of at least one segment, and at least one node");
+    if (m < 1) {
+        PyErr_SetString(PyExc_ValueError, "at least one node");
         goto done;
-    }
-    struct path_tables path = {nodes.buf, spans.buf, coefficients.buf, segments, length, closed, {0}, {0}};
-    for (int k = 0; k < 3; k++) {
-        path.start[k] = ((const double *)start.buf)[k];
-        path.end[k] = ((const double *)end.buf)[k];
     }
     double frame[5];
     path_at(&path, s, frame);
