@@ -139,7 +139,8 @@ def test_every_step_bench_loop_steps_times_is_a_method_of_the_code():
     as a bench that stops at its first run."""
     import importlib
 
-    sys.path.insert(0, str(ROOT / "bench"))  # for its `import _paths`, which takes it off again
+    # The repository for the package, bench/ for its `import _paths` (which takes bench/ off again).
+    sys.path[:0] = [str(ROOT), str(ROOT / "bench")]
     from bench.loop_steps import STEPS
 
     for step in STEPS:
