@@ -164,8 +164,10 @@ def test_a_drive_whose_txpdos_stop_is_a_fault(rig, master):
     drive_for(bank, [5.0, 5.0, 5.0], 0.3)
     # The loop runs on while a foreign master invalidates node 1's TxPDO 1 and 2 (its heartbeat
     # goes on, its feedback stops): the SDO transfers outlasted the drives' heartbeat timeout on
-    # a loaded machine, and the heartbeat loss, not the feedback, was the fault.
-    with loop_running(bank, [5.0, 5.0, 5.0]):
+    # a loaded machine, and the heartbeat loss, not the feedback, was the fault. At the guest's
+    # pace (scaled): at 100 Hz there its frames outran the simulated drives, and the foreign
+    # master's SDO answer waited behind them past its timeout.
+    with loop_running(bank, [5.0, 5.0, 5.0], period=scaled(0.01)):
         for number in (0, 1):
             cob_id = master.node(1).sdo[cia402.TPDO_PARAMETERS + number][1].raw
             master.node(1).sdo[cia402.TPDO_PARAMETERS + number][1].raw = cob_id | cia402.PDO_DISABLED
