@@ -67,7 +67,6 @@ class ControlConstraints:
         static_upper = np.concatenate(
             [np.full(len(self.wheel), limits.max_wheel_speed), np.full(len(angles), self.polygon_bound)]
         )
-        self._static_upper = static_upper
         per_step_upper = np.concatenate([static_upper, np.zeros(len(self.wheel))])
         self._upper_template = np.tile(per_step_upper, horizon)
         upper = [limits.max_speed, limits.max_speed, limits.max_yaw_rate]
@@ -80,8 +79,8 @@ class ControlConstraints:
         # (lba; uba) is affine in (δ, c_{-1}): M (1, δ, u, v, ω) with M of finite numbers, so
         # that the bounds are one product a cycle (each numpy call costs tens of µs after the
         # loop's sleep).
-        wheels = len(self.wheel)
-        wheel_steps = np.zeros(len(self._upper_template))
+        wheels, self._rows = len(self.wheel), len(self._upper_template)
+        wheel_steps = np.zeros(self._rows)
         wheel_steps.reshape(-1, self.rows_per_step)[:, -wheels:] = limits.max_wheel_acceleration
         first = np.zeros((len(wheel_steps), 3))
         first[self.rows_per_step - wheels : self.rows_per_step] = self.wheel  # c_{-1} through eq. 7
@@ -96,8 +95,7 @@ class ControlConstraints:
         """(lba, uba) for step length ``dt`` [s] after applying ``last_control`` (u, v, ω): the
         wheel steps within ±a_max δ, the first from the wheels' speeds of ``last_control``."""
         both = self._bounds_map @ (1.0, dt, float(last_control[0]), float(last_control[1]), float(last_control[2]))
-        rows = len(self._upper_template)
-        return both[:rows], both[rows:]
+        return both[: self._rows], both[self._rows :]
 
     def violation(self, z: NDArray, lower: NDArray, upper: NDArray) -> float:
         """Largest constraint violation of the flattened controls ``z`` (0 when feasible).
